@@ -1,0 +1,246 @@
+"""Stimulus sets: paired visible + IR videos with target ground truth (format ``wisar-stimuli/1``).
+
+A stimulus set is a folder::
+
+    SET/
+      manifest.json
+      calibration.json          (or wherever "calibration" points, relative to SET)
+      <video files>             (any container OpenCV reads; paths relative to SET)
+      <targets CSV per video>
+
+``manifest.json``::
+
+    {
+      "format": "wisar-stimuli/1",
+      "name": "winter-synthetic",
+      "calibration": "calibration.json",
+      "videos": [
+        {"id": "v1", "role": "study", "number": 1,
+         "visible": "v1_visible.mp4", "ir": "v1_ir.mp4",
+         "fps": 30.0, "frames": 1800, "targets": "v1_targets.csv"},
+        {"id": "t1", "role": "training", "number": null, ...},
+        ...
+      ]
+    }
+
+``role`` is ``study`` or ``training``; study videos carry ``number`` 1-8, the
+column of Table 3.1 (training videos: ``null``). The targets CSV has one row
+per target per frame in view, with the columns :data:`TARGET_COLUMNS`:
+``target_id, kind (person|circle), variant, detectable_in (visible|ir|both),
+frame, x, y, w, h`` (box in visible-frame pixels, x/y the top-left corner).
+
+This module reads and checks the *format* of a set (manifest fields, the
+targets table). ``stimuli.check`` checks that the whole set is usable (files
+decode, frame counts match, targets fit the frames, calibration fits).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+
+from stimuli.common import InputError, read_versioned_json, sha256_file
+
+FORMAT = "wisar-stimuli/1"
+TARGET_COLUMNS = ("target_id", "kind", "variant", "detectable_in", "frame", "x", "y", "w", "h")
+TARGET_KINDS = ("person", "circle")
+DETECTABLE_IN = ("visible", "ir", "both")
+ROLES = ("study", "training")
+
+
+@dataclass(frozen=True)
+class VideoEntry:
+    """One paired video of a stimulus set. Paths are absolute."""
+
+    id: str
+    role: str
+    number: int | None
+    visible: Path
+    ir: Path
+    fps: float
+    frames: int
+    targets: Path
+
+    @property
+    def duration_s(self) -> float:
+        return self.frames / self.fps
+
+
+@dataclass(frozen=True)
+class StimulusSet:
+    """A parsed ``manifest.json``. Paths are absolute."""
+
+    root: Path
+    name: str
+    calibration: Path
+    videos: tuple[VideoEntry, ...]
+    manifest_path: Path
+
+    @property
+    def study_videos(self) -> tuple[VideoEntry, ...]:
+        """Study videos ordered by number."""
+        return tuple(sorted((v for v in self.videos if v.role == "study"), key=lambda v: v.number))
+
+    @property
+    def training_videos(self) -> tuple[VideoEntry, ...]:
+        return tuple(v for v in self.videos if v.role == "training")
+
+    def video(self, video_id: str) -> VideoEntry:
+        for v in self.videos:
+            if v.id == video_id:
+                return v
+        raise InputError(f"{self.manifest_path}: no video with id {video_id!r}; "
+                         f"the set has {', '.join(v.id for v in self.videos)}")
+
+    def manifest_sha256(self) -> str:
+        return sha256_file(self.manifest_path)
+
+    def calibration_sha256(self) -> str:
+        return sha256_file(self.calibration)
+
+
+def parse_manifest(root: str | Path) -> tuple[dict, list[str]]:
+    """Read ``root/manifest.json`` and list every format problem in it.
+
+    Returns
+    -------
+    data : dict
+        The parsed manifest.
+    problems : list of str
+        One line per problem, each naming the file and the field; empty when
+        the manifest is well formed.
+
+    Raises
+    ------
+    InputError
+        If the folder or the manifest is missing, not JSON, or of another format.
+    """
+    root = Path(root)
+    if not root.is_dir():
+        raise InputError(f"{root}: not a folder; expected a stimulus set folder with manifest.json "
+                         f"(make one with 'wisar synth {root}')")
+    mpath = root / "manifest.json"
+    data = read_versioned_json(mpath, FORMAT)
+    problems: list[str] = []
+
+    def bad(field: str, msg: str) -> None:
+        problems.append(f"{mpath}: field '{field}' {msg}")
+
+    if not isinstance(data.get("name"), str) or not data.get("name"):
+        bad("name", f"must be a non-empty string, got {data.get('name')!r}")
+    if not isinstance(data.get("calibration"), str) or not data.get("calibration"):
+        bad("calibration", f"must be the relative path of calibration.json, got {data.get('calibration')!r}")
+    videos = data.get("videos")
+    if not isinstance(videos, list) or not videos:
+        bad("videos", "must be a non-empty list of video entries")
+        return data, problems
+    seen_ids: set[str] = set()
+    for i, v in enumerate(videos):
+        where = f"videos[{i}]"
+        if not isinstance(v, dict):
+            bad(where, "must be an object")
+            continue
+        vid = v.get("id")
+        if not isinstance(vid, str) or not vid:
+            bad(f"{where}.id", f"must be a non-empty string, got {vid!r}")
+        elif vid in seen_ids:
+            bad(f"{where}.id", f"{vid!r} is used twice; ids must be unique")
+        else:
+            seen_ids.add(vid)
+            where = f"videos[{i}] ({vid})"
+        role = v.get("role")
+        if role not in ROLES:
+            bad(f"{where}.role", f"must be one of {ROLES}, got {role!r}")
+        num = v.get("number")
+        if role == "study" and not (isinstance(num, int) and not isinstance(num, bool) and 1 <= num <= 8):
+            bad(f"{where}.number", f"must be an integer 1-8 for a study video (the Table 3.1 column), got {num!r}")
+        if role == "training" and num is not None:
+            bad(f"{where}.number", f"must be null for a training video, got {num!r}")
+        for key in ("visible", "ir", "targets"):
+            if not isinstance(v.get(key), str) or not v.get(key):
+                bad(f"{where}.{key}", f"must be a relative file path, got {v.get(key)!r}")
+        fps = v.get("fps")
+        if not isinstance(fps, (int, float)) or isinstance(fps, bool) or not math.isfinite(fps) or fps <= 0:
+            bad(f"{where}.fps", f"must be a positive number, got {fps!r}")
+        frames = v.get("frames")
+        if not isinstance(frames, int) or isinstance(frames, bool) or frames <= 0:
+            bad(f"{where}.frames", f"must be a positive integer, got {frames!r}")
+    numbers = [v.get("number") for v in videos if isinstance(v, dict) and v.get("role") == "study"]
+    dup = sorted({n for n in numbers if isinstance(n, int) and numbers.count(n) > 1})
+    if dup:
+        bad("videos", f"study numbers must be unique, {dup} appear more than once")
+    if not any(isinstance(v, dict) and v.get("role") == "training" for v in videos):
+        bad("videos", "needs at least one training video (role 'training')")
+    return data, problems
+
+
+def load_set(root: str | Path) -> StimulusSet:
+    """Load a stimulus set's manifest, refusing a malformed one.
+
+    This checks the manifest only; run :func:`stimuli.check.check_set` to
+    check that the files exist and decode.
+
+    Raises
+    ------
+    InputError
+        With every manifest problem, one per line.
+    """
+    root = Path(root).resolve()
+    data, problems = parse_manifest(root)
+    if problems:
+        raise InputError("; ".join(problems))
+    videos = tuple(
+        VideoEntry(id=v["id"], role=v["role"], number=v.get("number"), visible=root / v["visible"],
+                   ir=root / v["ir"], fps=float(v["fps"]), frames=int(v["frames"]), targets=root / v["targets"])
+        for v in data["videos"])
+    return StimulusSet(root=root, name=data["name"], calibration=root / data["calibration"], videos=videos,
+                       manifest_path=root / "manifest.json")
+
+
+def load_targets(path: str | Path) -> pd.DataFrame:
+    """Read a targets CSV, checking its columns and values.
+
+    Returns
+    -------
+    DataFrame
+        Columns :data:`TARGET_COLUMNS`; ``frame`` int, ``x, y, w, h`` float
+        (visible-frame pixels).
+
+    Raises
+    ------
+    InputError
+        Naming the file, the column and the first bad row.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: targets file not found")
+    try:
+        df = pd.read_csv(path, dtype={"target_id": str, "kind": str, "variant": str, "detectable_in": str},
+                         keep_default_na=False)
+    except (pd.errors.ParserError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: not a readable CSV ({exc})") from None
+    missing = [c for c in TARGET_COLUMNS if c not in df.columns]
+    if missing:
+        raise InputError(f"{path}: missing columns {missing}; expected {list(TARGET_COLUMNS)}")
+    for col, allowed in (("kind", TARGET_KINDS), ("detectable_in", DETECTABLE_IN)):
+        badrows = df.index[~df[col].isin(allowed)]
+        if len(badrows):
+            r = badrows[0]
+            raise InputError(f"{path}: row {r + 2}, column '{col}': expected one of {allowed}, got {df.at[r, col]!r}")
+    for col in ("frame", "x", "y", "w", "h"):
+        num = pd.to_numeric(df[col], errors="coerce")
+        if num.isna().any():
+            r = int(num.index[num.isna()][0])
+            raise InputError(f"{path}: row {r + 2}, column '{col}': expected a number, got {df.at[r, col]!r}")
+        df[col] = num
+    if (df["frame"] != df["frame"].round()).any() or (df["frame"] < 0).any():
+        raise InputError(f"{path}: column 'frame' must hold non-negative whole frame numbers")
+    df["frame"] = df["frame"].astype(int)
+    for col in ("x", "y", "w", "h"):
+        df[col] = df[col].astype(float)
+    if ((df["w"] <= 0) | (df["h"] <= 0)).any():
+        raise InputError(f"{path}: columns 'w' and 'h' must be positive box sizes in pixels")
+    return df[list(TARGET_COLUMNS)].reset_index(drop=True)

@@ -1,0 +1,75 @@
+"""The ``wisar`` command line.
+
+Each stage module that offers commands has a ``register(subparsers)``
+function that adds its sub-commands and sets ``func`` on them (a callable
+taking the parsed ``argparse.Namespace`` and returning an exit code). The
+modules are imported only when the command line is built, one per stage, so
+``wisar --help`` lists everything and a command's heavy imports stay inside
+its ``func``.
+
+Exit codes: 0 success, 2 bad input (one line on stderr that says what was
+wrong and what to do), 1 an unexpected failure (traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from stimuli import __version__
+from stimuli.common import InputError
+
+#: Modules that register sub-commands, in the order of the data flow.
+COMMAND_MODULES = (
+    "stimuli.calibration.cli",   # rig render, calibrate
+    "stimuli.set_cli",           # synth, check
+    "stimuli.fusion_cli",        # fuse
+    "study.run_cli",             # schedule, run
+    "study.simulate_cli",        # simulate (and power)
+    "analysis.cli",              # analyze
+    "study.demo",                # demo
+)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that exits 2 with one line (not the whole usage) on bad options."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="wisar", description="Combined visible and infrared video for wilderness "
+                     "search and rescue: calibrate, fuse, run the user study, analyse it.")
+    parser.add_argument("--version", action="version", version=f"wisar-fusion {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name in COMMAND_MODULES:
+        try:  # DEV-ONLY: skip stages not written yet; removed at integration
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name == name:
+                continue
+            raise
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except InputError as exc:
+        print(f"wisar {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"wisar {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
