@@ -114,6 +114,8 @@ def calibration_from_dict(data: dict, *, source: str = "calibration") -> Calibra
 
 
 def _matrix(value: Any, shape: tuple[int, ...], where: str) -> np.ndarray:
+    if value is None:
+        raise InputError(f"{where}: missing; expected a numeric array of shape {shape}")
     try:
         arr = np.array(value, dtype=np.float64)
     except (TypeError, ValueError):
