@@ -1,0 +1,475 @@
+"""Study schedules: Table 3.1 counterbalancing, the training passes and the tone times (thesis 3.4).
+
+Everything here is a pure function of the run number, the seed and the
+stimulus set, in the manner of expyriment's counterbalancing: the same run
+gives the same schedule, and nothing is kept between calls.
+
+How a run's schedule is made (``make_schedule``)
+------------------------------------------------
+
+1. ``table_row = run % 4`` selects a row of :data:`TABLE_3_1` (thesis:
+   "taking n modulus 4 to find the row of the lookup table").
+2. Each study video's ``number`` (1-8) selects the column; the cell's code
+   gives its display (``S`` side-by-side, ``C`` combined) and its tone task
+   (``H`` two tones, ``L`` one tone).
+3. The order of the 8 videos is a random permutation drawn from the seed;
+   ``position`` 1-8 is the order of viewing. Because every row holds each
+   of SH, SL, CH, CL exactly twice and every column holds each of them once
+   in four consecutive rows, each participant sees each display x task
+   combination twice, and each video x display x task combination is seen
+   once in every four consecutive runs.
+4. Each trial gets a random tone schedule (:func:`make_tones`).
+
+The seed defaults to the run number and is recorded in the schedule. Random
+draws use NumPy's ``Generator`` (PCG64) seeded with ``SeedSequence([seed, 0])``
+for the study trials and ``SeedSequence([seed, 1, k])`` for training pass
+``k``, so a pass can be re-made alone. NumPy may change a ``Generator``
+method's stream between major versions; the written ``schedule.json`` is the
+record of what was shown, and a resumed session reads it rather than making
+it again.
+
+Tones (``ToneConfig``, ``tone_limits``, ``make_tones``)
+-------------------------------------------------------
+
+Per trial a random number of tones (``count_min``..``count_max``) with onsets
+uniformly distributed over the allowed window, at least ``min_gap_s`` apart
+(onset to onset), none in the first ``margin_start_s`` seconds, and every tone
+ending at least ``margin_end_s`` seconds before the end of the video. For a
+video too short for these numbers (test videos of a few seconds) the margins
+shrink to at most ``max_margin_fraction`` of the duration and the gap shrinks
+just enough to fit ``count_min`` tones, never below twice the tone duration;
+:func:`tone_limits` reports the values in force. The one-tone task plays only
+``high`` tones; the two-tone task plays a random number of each pitch (at
+least one of each) in random order: each tone is high or low with equal
+chance, drawn again if all came out the same.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from stimuli.common import InputError, read_versioned_json, write_json_atomic
+from study.formats import DISPLAY_CODES, DISPLAYS, PITCHES, SCHEDULE_FORMAT, TASK_CODES, TASKS
+
+#: Table 3.1 of the thesis, ``TABLE_3_1[row][number - 1]``: row = run mod 4,
+#: column = the video's study number 1-8. First letter: display (``S``
+#: side-by-side, ``C`` combined); second: task (``H`` two tones, ``L`` one tone).
+TABLE_3_1: tuple[tuple[str, ...], ...] = (
+    ("SH", "SL", "CH", "CL", "SH", "SL", "CH", "CL"),
+    ("SL", "CH", "CL", "SH", "SL", "CH", "CL", "SH"),
+    ("CH", "CL", "SH", "SL", "CH", "CL", "SH", "SL"),
+    ("CL", "SH", "SL", "CH", "CL", "SH", "SL", "CH"),
+)
+
+#: SeedSequence stream keys: ``[seed, _STUDY_STREAM]`` and ``[seed, _TRAINING_STREAM, pass]``.
+_STUDY_STREAM = 0
+_TRAINING_STREAM = 1
+
+
+@dataclass(frozen=True)
+class ToneConfig:
+    """The tone task's parameters, recorded in ``schedule.json`` as ``tone_config``.
+
+    The thesis gives none of these numbers ("The number of tones, frequency of
+    occurrence, and order of the tones were all random"); the defaults suit
+    videos of about a minute. Times are seconds on the video's timeline.
+
+    Attributes
+    ----------
+    count_min, count_max : int
+        Range (inclusive) of the number of tones per trial; ``count_min >= 2``
+        so that the two-tone task can play both pitches. Default 4..9.
+    min_gap_s : float
+        Minimum time between consecutive onsets, default 2.0 s. Must exceed
+        ``2 * tone_duration_s``.
+    margin_start_s : float
+        No onset in the first ``margin_start_s`` seconds of the video (3.0 s).
+    margin_end_s : float
+        Every tone ends at least ``margin_end_s`` before the video ends (3.0 s).
+    max_margin_fraction : float
+        For short videos each margin is at most this fraction of the video's
+        duration (0.15), so a 3-s test video still gets tones.
+    high_hz, low_hz : float
+        The two pitches, 1200 Hz and 400 Hz (a factor of three, "easily
+        discernable as one is a high pitch and the other is a low pitch",
+        Appendix A).
+    tone_duration_s : float
+        Length of each tone including its ramps (0.2 s).
+    ramp_s : float
+        Raised-cosine fade-in and fade-out length (0.01 s), against clicks.
+    level : float
+        Peak amplitude, full scale = 1.0 (0.3).
+    """
+
+    count_min: int = 4
+    count_max: int = 9
+    min_gap_s: float = 2.0
+    margin_start_s: float = 3.0
+    margin_end_s: float = 3.0
+    max_margin_fraction: float = 0.15
+    high_hz: float = 1200.0
+    low_hz: float = 400.0
+    tone_duration_s: float = 0.2
+    ramp_s: float = 0.01
+    level: float = 0.3
+
+    def __post_init__(self) -> None:
+        def bad(name: str, expected: str) -> None:
+            raise InputError(f"ToneConfig.{name}: expected {expected}, got {getattr(self, name)!r}")
+
+        for name in ("count_min", "count_max"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool):
+                bad(name, "an integer")
+        if self.count_min < 2:
+            bad("count_min", "at least 2 (the two-tone task plays both pitches)")
+        if self.count_max < self.count_min:
+            bad("count_max", f"at least count_min = {self.count_min}")
+        for name in ("min_gap_s", "high_hz", "low_hz", "tone_duration_s", "ramp_s", "level"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v <= 0:
+                bad(name, "a positive number")
+        for name in ("margin_start_s", "margin_end_s"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v < 0:
+                bad(name, "a non-negative number of seconds")
+        if not 0 <= self.max_margin_fraction < 0.5:
+            bad("max_margin_fraction", "a fraction in [0, 0.5)")
+        if self.level > 1:
+            bad("level", "a peak amplitude in (0, 1] (1 = full scale)")
+        if 2 * self.ramp_s > self.tone_duration_s:
+            bad("ramp_s", f"at most half of tone_duration_s = {self.tone_duration_s}")
+        if self.min_gap_s <= 2 * self.tone_duration_s:
+            bad("min_gap_s", f"more than twice tone_duration_s = {self.tone_duration_s} "
+                "(a tone-length silence between tones)")
+        if abs(self.high_hz - self.low_hz) < 0.25 * min(self.high_hz, self.low_hz):
+            bad("low_hz", f"a pitch clearly different from high_hz = {self.high_hz} (at least 25 % apart)")
+
+    def to_dict(self) -> dict[str, Any]:
+        """The fields as a JSON-ready dict (``schedule.json`` ``tone_config``)."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "ToneConfig":
+        """Rebuild from ``schedule.json``'s ``tone_config``, refusing unknown fields."""
+        if not isinstance(data, Mapping):
+            raise InputError(f"tone_config: expected an object of ToneConfig fields, got {type(data).__name__}")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise InputError(f"tone_config: unknown fields {unknown}; expected some of {sorted(known)}")
+        return cls(**dict(data))
+
+
+@dataclass(frozen=True)
+class ToneLimits:
+    """The tone constraints in force for one video (see :func:`tone_limits`).
+
+    Attributes
+    ----------
+    first_onset_s : float
+        Earliest allowed onset (the effective start margin), seconds.
+    last_onset_s : float
+        Latest allowed onset: duration - end margin - tone duration, seconds.
+    min_gap_s : float
+        Effective minimum onset-to-onset gap, seconds.
+    count_min, count_max : int
+        Range of the number of tones that fit.
+    """
+
+    first_onset_s: float
+    last_onset_s: float
+    min_gap_s: float
+    count_min: int
+    count_max: int
+
+
+def tone_limits(duration_s: float, config: ToneConfig = ToneConfig(), *, video_id: str = "video") -> ToneLimits:
+    """The margins, gap and count range that apply to a video of ``duration_s`` seconds.
+
+    Each margin is ``min(configured margin, config.max_margin_fraction *
+    duration_s)``; the gap is ``config.min_gap_s`` unless ``count_min`` tones
+    would not fit, then the largest gap that fits them; ``count_max`` is
+    lowered to what fits at that gap.
+
+    Raises
+    ------
+    InputError
+        If even ``count_min`` tones at a gap of twice the tone duration do
+        not fit: the message names the video and the duration needed.
+    """
+    margin_start = min(config.margin_start_s, config.max_margin_fraction * duration_s)
+    margin_end = min(config.margin_end_s, config.max_margin_fraction * duration_s)
+    first = margin_start
+    last = duration_s - margin_end - config.tone_duration_s
+    window = last - first
+    gap = config.min_gap_s
+    if window < (config.count_min - 1) * gap:
+        gap = window / (config.count_min - 1)
+    floor_gap = 2 * config.tone_duration_s
+    if gap < floor_gap:
+        need = ((config.count_min - 1) * floor_gap + config.tone_duration_s) / (1 - 2 * config.max_margin_fraction)
+        raise InputError(f"{video_id}: {duration_s:.2f} s is too short for the tone task "
+                         f"({config.count_min} tones of {config.tone_duration_s} s at least "
+                         f"{floor_gap:.2f} s apart need about {need:.2f} s); use a longer video, "
+                         "or lower ToneConfig.count_min or tone_duration_s")
+    # 1e-9: a window that is an exact multiple of the gap must not lose a tone to rounding.
+    fit = int(math.floor(window / gap + 1e-9)) + 1
+    return ToneLimits(first_onset_s=first, last_onset_s=last, min_gap_s=gap,
+                      count_min=config.count_min, count_max=min(config.count_max, fit))
+
+
+def make_tones(duration_s: float, task: str, rng: np.random.Generator, *,
+               config: ToneConfig = ToneConfig(), video_id: str = "video") -> list[dict]:
+    """A random tone schedule for one trial.
+
+    Parameters
+    ----------
+    duration_s : float
+        The video's duration (frames / fps), seconds.
+    task : str
+        ``two_tone`` or ``one_tone``.
+    rng : numpy.random.Generator
+        Source of randomness (consumed).
+    config : ToneConfig
+    video_id : str
+        For error messages.
+
+    Returns
+    -------
+    list of dict
+        ``{"onset_s": float, "pitch": "high" | "low"}`` sorted by onset,
+        seconds from the video's first frame. The count is uniform in the
+        :func:`tone_limits` range; the onsets are uniform over all placements
+        that keep the gap (n sorted uniform draws over the window shortened by
+        ``(n - 1) * gap``, the i-th shifted by ``i * gap``). One-tone: all
+        ``high``. Two-tone: each tone ``high`` or ``low`` with probability
+        1/2, conditioned on both pitches occurring.
+    """
+    if task not in TASKS:
+        raise InputError(f"task: expected one of {TASKS}, got {task!r}")
+    lim = tone_limits(duration_s, config, video_id=video_id)
+    n = int(rng.integers(lim.count_min, lim.count_max + 1))
+    slack = (lim.last_onset_s - lim.first_onset_s) - (n - 1) * lim.min_gap_s
+    u = np.sort(rng.uniform(0.0, max(slack, 0.0), n))
+    onsets = lim.first_onset_s + u + lim.min_gap_s * np.arange(n)
+    if task == "one_tone":
+        pitches = ["high"] * n
+    else:
+        # Each tone high or low with equal chance, drawn again if all came out the same pitch.
+        while True:
+            pitches = ["high" if h else "low" for h in rng.random(n) < 0.5]
+            if len(set(pitches)) == 2:
+                break
+    return [{"onset_s": float(t), "pitch": str(p)} for t, p in zip(onsets, pitches)]
+
+
+def _check_run(run: Any) -> int:
+    if not isinstance(run, (int, np.integer)) or isinstance(run, bool) or run < 0:
+        raise InputError(f"run: expected a non-negative whole run number, got {run!r}")
+    return int(run)
+
+
+def _check_seed(seed: Any) -> int:
+    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
+        raise InputError(f"seed: expected a non-negative integer, got {seed!r}")
+    return int(seed)
+
+
+def _decode(code: str) -> tuple[str, str]:
+    return DISPLAY_CODES[code[0]], TASK_CODES[code[1]]
+
+
+def make_schedule(run: int, stimulus_set, *, seed: int | None = None,
+                  tone_config: ToneConfig = ToneConfig()) -> dict:
+    """The schedule of one run: ``schedule.json`` content (``wisar-schedule/1``, docs/formats.md).
+
+    Parameters
+    ----------
+    run : int
+        The run (participant) number, >= 0; Table 3.1 row = ``run % 4``.
+    stimulus_set : stimuli.stimulus_set.StimulusSet
+        Must hold 8 study videos numbered 1-8 and at least one training video.
+    seed : int, optional
+        Default: the run number. Recorded in the schedule.
+    tone_config : ToneConfig
+
+    Returns
+    -------
+    dict
+        Keys ``format, run, seed, table_row, set {name, manifest_sha256},
+        tone_config, training, trials``; ``training`` is pass 1
+        (:func:`training_pass`), ``trials`` the 8 study trials in viewing
+        order, each ``{position, video_id, number, code, display, task,
+        tones}``.
+
+    Raises
+    ------
+    InputError
+        For a bad run number or seed, a set without study videos 1-8 or
+        without training videos, or a video too short for the tones.
+    """
+    run = _check_run(run)
+    seed = run if seed is None else _check_seed(seed)
+    study = stimulus_set.study_videos
+    numbers = sorted(v.number for v in study)
+    if numbers != list(range(1, 9)):
+        raise InputError(f"{stimulus_set.manifest_path}: expected 8 study videos numbered 1-8 "
+                         f"(the columns of Table 3.1), got numbers {numbers}; fix the manifest's "
+                         "'number' fields")
+    if not stimulus_set.training_videos:
+        raise InputError(f"{stimulus_set.manifest_path}: no training videos (role 'training'); "
+                         "the training section needs at least one")
+    row = run % 4
+    rng = np.random.default_rng(np.random.SeedSequence([seed, _STUDY_STREAM]))
+    order = rng.permutation(len(study))
+    trials = []
+    for position, idx in enumerate(order, start=1):
+        video = study[int(idx)]
+        code = TABLE_3_1[row][video.number - 1]
+        display, task = _decode(code)
+        tones = make_tones(video.duration_s, task, rng, config=tone_config, video_id=video.id)
+        trials.append({"position": position, "video_id": video.id, "number": video.number, "code": code,
+                       "display": display, "task": task, "tones": tones})
+    schedule = {
+        "format": SCHEDULE_FORMAT,
+        "run": run,
+        "seed": seed,
+        "table_row": row,
+        "set": {"name": stimulus_set.name, "manifest_sha256": stimulus_set.manifest_sha256()},
+        "tone_config": tone_config.to_dict(),
+        "training": [],
+        "trials": trials,
+    }
+    schedule["training"] = training_pass(schedule, 1, stimulus_set)
+    return schedule
+
+
+def training_pass(schedule: Mapping[str, Any], pass_index: int, stimulus_set) -> list[dict]:
+    """Training pass ``pass_index`` (1, 2, ...) of a schedule, the same every time it is asked for.
+
+    Each pass shows every training video, both display methods and both tone
+    tasks once each (thesis 3.4), in random order: with two training videos
+    that is two trials, one per video, one with each display and one with
+    each task. With one training video it is shown twice; with more than two,
+    displays and tasks are spread as evenly as possible.
+
+    Parameters
+    ----------
+    schedule : dict
+        A schedule from :func:`make_schedule` or :func:`load_schedule`
+        (its ``seed`` and ``tone_config`` are used).
+    pass_index : int
+        1 for the first pass.
+    stimulus_set : StimulusSet
+
+    Returns
+    -------
+    list of dict
+        ``{"index": 1.., "video_id", "display", "task", "tones"}`` in viewing order.
+    """
+    if not isinstance(pass_index, (int, np.integer)) or isinstance(pass_index, bool) or pass_index < 1:
+        raise InputError(f"pass_index: expected a training pass number 1, 2, ..., got {pass_index!r}")
+    seed = _check_seed(schedule.get("seed"))
+    config = ToneConfig.from_dict(schedule.get("tone_config", {}))
+    videos = list(stimulus_set.training_videos)
+    if not videos:
+        raise InputError(f"{stimulus_set.manifest_path}: no training videos (role 'training')")
+    rng = np.random.default_rng(np.random.SeedSequence([seed, _TRAINING_STREAM, int(pass_index)]))
+    n = max(2, len(videos))
+    shown = [videos[int(i)] for i in rng.permutation(len(videos))]
+    if len(shown) < n:
+        shown = shown * n
+        shown = shown[:n]
+    displays = [DISPLAYS[i % 2] for i in range(n)]
+    tasks = [TASKS[i % 2] for i in range(n)]
+    displays = [displays[int(i)] for i in rng.permutation(n)]
+    tasks = [tasks[int(i)] for i in rng.permutation(n)]
+    out = []
+    for index, (video, display, task) in enumerate(zip(shown, displays, tasks), start=1):
+        tones = make_tones(video.duration_s, task, rng, config=config, video_id=video.id)
+        out.append({"index": index, "video_id": video.id, "display": display, "task": task, "tones": tones})
+    return out
+
+
+def write_schedule(path: str | Path, schedule: Mapping[str, Any]) -> None:
+    """Write ``schedule.json`` atomically (write, fsync, rename)."""
+    write_json_atomic(path, dict(schedule))
+
+
+_TRIAL_KEYS = ("position", "video_id", "number", "code", "display", "task", "tones")
+_TRAINING_KEYS = ("index", "video_id", "display", "task", "tones")
+
+
+def load_schedule(path: str | Path) -> dict:
+    """Read a ``schedule.json``, refusing another format version or a malformed one.
+
+    Raises
+    ------
+    InputError
+        Naming the file and the field that is wrong.
+    """
+    path = Path(path)
+    data = read_versioned_json(path, SCHEDULE_FORMAT)
+    for key in ("run", "seed", "table_row", "set", "tone_config", "training", "trials"):
+        if key not in data:
+            raise InputError(f"{path}: field '{key}' missing; expected a complete {SCHEDULE_FORMAT} schedule "
+                             "(make it again with 'wisar schedule')")
+    try:
+        ToneConfig.from_dict(data["tone_config"])
+    except InputError as exc:
+        raise InputError(f"{path}: {exc}") from None
+    trials = data["trials"]
+    if not isinstance(trials, list) or len(trials) != 8:
+        raise InputError(f"{path}: field 'trials' must list the 8 study trials, got "
+                         f"{len(trials) if isinstance(trials, list) else type(trials).__name__}")
+    for name, items, keys in (("trials", trials, _TRIAL_KEYS), ("training", data["training"], _TRAINING_KEYS)):
+        if not isinstance(items, list):
+            raise InputError(f"{path}: field '{name}' must be a list")
+        for i, item in enumerate(items):
+            missing = [k for k in keys if not isinstance(item, dict) or k not in item]
+            if missing:
+                raise InputError(f"{path}: {name}[{i}] lacks {missing}")
+            if item["display"] not in DISPLAYS or item["task"] not in TASKS:
+                raise InputError(f"{path}: {name}[{i}]: display/task must be one of {DISPLAYS} / {TASKS}, "
+                                 f"got {item['display']!r} / {item['task']!r}")
+            for j, tone in enumerate(item["tones"]):
+                if not isinstance(tone, dict) or tone.get("pitch") not in PITCHES or \
+                        not isinstance(tone.get("onset_s"), (int, float)):
+                    raise InputError(f"{path}: {name}[{i}].tones[{j}]: expected "
+                                     f"{{'onset_s': seconds, 'pitch': one of {PITCHES}}}, got {tone!r}")
+    return data
+
+
+def schedule_summary(schedule: Mapping[str, Any]) -> str:
+    """A schedule as a short text table, for people (``wisar schedule`` can print it beside the JSON).
+
+    One header line (run, seed, Table 3.1 row, set), then one line per
+    training trial of pass 1 and per study trial: position, video, study
+    number, code, display, task, the tone counts per pitch and the onsets in
+    seconds from the video's first frame.
+    """
+    s = schedule
+    lines = [f"run {s['run']}  seed {s['seed']}  Table 3.1 row {s['table_row']}  set {s['set']['name']}"]
+
+    def row(label: str, item: Mapping[str, Any]) -> str:
+        tones = item["tones"]
+        n_high = sum(t["pitch"] == "high" for t in tones)
+        n_low = len(tones) - n_high
+        onsets = " ".join(f"{t['onset_s']:.2f}{'H' if t['pitch'] == 'high' else 'L'}" for t in tones)
+        code = item.get("code", "--")
+        number = item.get("number") if item.get("number") is not None else "-"
+        return (f"{label:<12}{item['video_id']:<10}{number!s:<4}{code:<5}{item['display']:<14}{item['task']:<10}"
+                f"high {n_high} low {n_low}  at {onsets}")
+
+    lines.append(f"{'trial':<12}{'video':<10}{'no':<4}{'code':<5}{'display':<14}{'task':<10}tones (s)")
+    for item in s["training"]:
+        lines.append(row(f"training {item['index']}", item))
+    for item in s["trials"]:
+        lines.append(row(f"study {item['position']}", item))
+    return "\n".join(lines)
