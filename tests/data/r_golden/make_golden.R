@@ -1,0 +1,171 @@
+# make_golden.R -- golden values for tests/test_mixed.py (analysis/mixed.py).
+#
+# Run from the repository root:
+#     Rscript tests/data/r_golden/make_golden.R
+# It writes, into tests/data/r_golden/:
+#     study_balanced.csv, study_missing.csv   simulated study-shaped data (made here, seeded)
+#     ergoStool.csv, sleepstudy.csv           exported from nlme / lme4
+#     boundary.csv                            simulated, a singular (zero subject variance) fit
+#     golden_<name>.json                      lme4 + lmerTest + emmeans + pbkrtest results
+# The Python tests read only these files; the project never needs R.
+#
+# Made with (Debian bookworm packages r-base-core r-cran-lme4 r-cran-lmertest
+# r-cran-emmeans r-cran-pbkrtest r-cran-nlme):
+#     R 4.2.2 Patched (2022-11-10 r83330), lme4 1.1.31, lmerTest 3.1.3,
+#     emmeans 1.8.4.1, pbkrtest 0.5.2, nlme 3.1.162, Matrix 1.5.3, numDeriv 2016.8.1.1
+# (the versions actually used are also stored in every golden_*.json).
+
+suppressPackageStartupMessages({
+  library(lme4); library(lmerTest); library(emmeans); library(pbkrtest)
+  library(nlme); library(jsonlite)
+})
+options(contrasts = c("contr.sum", "contr.poly"))
+out_dir <- "tests/data/r_golden"
+if (!dir.exists(out_dir)) stop("run from the repository root: Rscript tests/data/r_golden/make_golden.R")
+
+versions <- list(
+  R = R.version.string,
+  lme4 = as.character(packageVersion("lme4")),
+  lmerTest = as.character(packageVersion("lmerTest")),
+  emmeans = as.character(packageVersion("emmeans")),
+  pbkrtest = as.character(packageVersion("pbkrtest")),
+  nlme = as.character(packageVersion("nlme")),
+  Matrix = as.character(packageVersion("Matrix")),
+  numDeriv = as.character(packageVersion("numDeriv")))
+
+## ---- simulated study-shaped data -------------------------------------------
+## 32 runs (subjects) x 8 trials; each run sees the 8 videos once, in a random
+## order (position 1-8), and each display x task combination twice.
+set.seed(20090601)
+n_sub <- 32
+video_eff <- rnorm(8, 0, 0.35)
+video_fp <- rnorm(8, 0, 0.3)
+rows <- list()
+for (s in 1:n_sub) {
+  order <- sample(8)
+  cond <- sample(rep(1:4, 2))
+  u_conf <- rnorm(1, 0, 0.5)
+  u_fp <- rnorm(1, 0, 0.35)
+  for (p in 1:8) {
+    v <- order[p]
+    display <- c("combined", "side_by_side")[1 + (cond[p] - 1) %/% 2]
+    task <- c("one_tone", "two_tone")[1 + (cond[p] - 1) %% 2]
+    side <- display == "side_by_side"
+    two <- task == "two_tone"
+    conf <- 1.6 + 0.15 * side + 0.05 * two - 0.2 * side * (!two) +
+      video_eff[v] + 0.03 * p + u_conf + rnorm(1, 0, 0.8)
+    lam <- exp(0.6 + 0.25 * side + video_fp[v] + u_fp)
+    rows[[length(rows) + 1]] <- data.frame(
+      run = s, position = p, video = paste0("v", v), display = display,
+      task = task, confidence = round(conf, 3), false_positives = rpois(1, lam))
+  }
+}
+balanced <- do.call(rbind, rows)
+# a 3-level grouping of position, for a model with a multi-column interaction
+balanced$phase <- c("p1_early", "p2_mid", "p3_late")[findInterval(balanced$position, c(1, 4, 7))]
+write.csv(balanced, file.path(out_dir, "study_balanced.csv"), row.names = FALSE)
+drop <- sort(sample(nrow(balanced), 13))          # 13 of 256 = 5 %
+missing <- balanced[-drop, ]
+write.csv(missing, file.path(out_dir, "study_missing.csv"), row.names = FALSE)
+
+data("ergoStool", package = "nlme")
+ergo <- data.frame(effort = ergoStool$effort, Type = as.character(ergoStool$Type),
+                   Subject = as.character(ergoStool$Subject))
+write.csv(ergo, file.path(out_dir, "ergoStool.csv"), row.names = FALSE)
+data("sleepstudy", package = "lme4")
+sleep <- data.frame(Reaction = sleepstudy$Reaction, Days = sleepstudy$Days,
+                    Subject = as.character(sleepstudy$Subject))
+write.csv(sleep, file.path(out_dir, "sleepstudy.csv"), row.names = FALSE)
+
+## ---- golden values ---------------------------------------------------------
+as_rows <- function(df) lapply(seq_len(nrow(df)), function(i) as.list(df[i, , drop = FALSE]))
+
+golden <- function(name, data, dv, fixed, subject, factors, specs, pair_specs) {
+  d <- data
+  for (f in c(factors, subject)) d[[f]] <- factor(d[[f]])
+  fml <- as.formula(sprintf("%s ~ %s + (1 | %s)", dv, fixed, subject))
+  m <- lmerTest::lmer(fml, data = d, REML = TRUE)
+  vc <- as.data.frame(VarCorr(m))
+  s <- summary(m)$coefficients     # Satterthwaite t tests
+  fe <- data.frame(name = rownames(s), estimate = s[, "Estimate"], se = s[, "Std. Error"],
+                   df = s[, "df"], t = s[, "t value"], p = s[, "Pr(>|t|)"])
+  anova_tab <- function(ddf) {
+    a <- anova(m, type = 3, ddf = ddf)
+    data.frame(term = rownames(a), num_df = a$NumDF, den_df = a$DenDF,
+               F = a[["F value"]], p = a[["Pr(>F)"]])
+  }
+  ls_tab <- function(spec, mode) {
+    e <- emmeans(m, as.formula(paste("~", spec)), lmer.df = mode)
+    x <- as.data.frame(summary(e, level = 0.95))
+    names(x)[names(x) == "emmean"] <- "lsmean"
+    names(x)[names(x) == "SE"] <- "se"
+    names(x)[names(x) == "lower.CL"] <- "lower"
+    names(x)[names(x) == "upper.CL"] <- "upper"
+    for (f in strsplit(spec, ":")[[1]]) x[[f]] <- as.character(x[[f]])
+    x
+  }
+  pair_tab <- function(spec, mode) {
+    e <- emmeans(m, as.formula(paste("~", spec)), lmer.df = mode)
+    x <- as.data.frame(summary(pairs(e)))   # emmeans default: Tukey for > 2 means
+    data.frame(contrast = as.character(x$contrast), estimate = x$estimate, se = x$SE,
+               df = x$df, t = x$t.ratio, p = x$p.value)
+  }
+  modes <- c(satterthwaite = "satterthwaite", `kenward-roger` = "kenward-roger")
+  res <- list(
+    name = name, versions = versions,
+    command = "Rscript tests/data/r_golden/make_golden.R",
+    r_code = list(
+      model = sprintf("lmerTest::lmer(%s ~ %s + (1 | %s), REML = TRUE) with options(contrasts = c('contr.sum', 'contr.poly'))",
+                      dv, fixed, subject),
+      anova = "anova(m, type = 3, ddf = 'Satterthwaite' | 'Kenward-Roger')",
+      lsmeans = "summary(emmeans(m, ~ spec, lmer.df = 'satterthwaite' | 'kenward-roger'))",
+      pairs = "summary(pairs(emmeans(m, ~ spec, lmer.df = ...)))  (Tukey adjustment for > 2 means)",
+      fixed_effects = "summary(m)$coefficients (Satterthwaite)"),
+    dv = dv, fixed = fixed, subject = subject, factors = factors,
+    n_obs = nobs(m), n_subjects = as.integer(ngrps(m)[[subject]]),
+    theta = unname(getME(m, "theta")), sigma = sigma(m),
+    variance_components = list(subject = vc$vcov[vc$grp == subject],
+                               residual = vc$vcov[vc$grp == "Residual"]),
+    reml_criterion = unname(REMLcrit(m)),
+    fixed_effects = as_rows(fe),
+    anova = list(satterthwaite = as_rows(anova_tab("Satterthwaite")),
+                 `kenward-roger` = as_rows(anova_tab("Kenward-Roger"))),
+    lsmeans = lapply(setNames(specs, specs), function(sp)
+      lapply(modes, function(md) as_rows(ls_tab(sp, md)))),
+    pairs = lapply(setNames(pair_specs, pair_specs), function(sp)
+      lapply(modes, function(md) as_rows(pair_tab(sp, md)))))
+  write(toJSON(res, auto_unbox = TRUE, digits = NA, pretty = TRUE),
+        file.path(out_dir, sprintf("golden_%s.json", name)))
+  cat("wrote", name, "\n")
+}
+
+study_fixed <- "display * task + video + position"
+study_factors <- c("display", "task", "video", "position")
+for (dv in c("confidence", "false_positives")) {
+  golden(paste0("study_balanced_", dv), balanced, dv, study_fixed, "run", study_factors,
+         c("display", "task", "display:task"), c("display", "task", "video"))
+  golden(paste0("study_missing_", dv), missing, dv, study_fixed, "run", study_factors,
+         c("display", "task", "display:task"), c("display", "task", "video"))
+}
+golden("study_missing_phase", missing, "confidence", "display * task + video * phase", "run",
+       c("display", "task", "video", "phase"), c("display", "display:task", "phase", "video:phase"),
+       c("display:task", "phase"))
+golden("study_missing_covariate", missing, "confidence", "display * position + task + video", "run",
+       c("display", "task", "video"), c("display", "task", "display:task"), c("display", "video"))
+golden("ergoStool", ergo, "effort", "Type", "Subject", "Type", "Type", "Type")
+golden("sleepstudy", sleep, "Reaction", "Days", "Subject", character(0), character(0), character(0))
+
+## ---- a boundary (singular) fit: no subject variance ------------------------
+## 12 subjects x 6 rows, factor A (3 levels) twice per subject, numeric x; the
+## first seed from 1 on whose REML estimate of the subject variance is 0.
+for (seed in 1:200) {
+  set.seed(seed)
+  bd <- data.frame(subject = rep(sprintf("s%02d", 1:12), each = 6),
+                   A = rep(c("a", "b", "c"), 24), x = round(runif(72, 0, 10), 2))
+  bd$y <- round(5 + c(a = 0, b = 0.5, c = 1)[bd$A] + 0.1 * bd$x + rnorm(72), 3)
+  m0 <- lmer(y ~ A + x + (1 | subject), data = bd)
+  if (isSingular(m0)) break
+}
+bd$seed <- seed
+write.csv(bd, file.path(out_dir, "boundary.csv"), row.names = FALSE)
+golden("boundary", bd, "y", "A + x", "subject", "A", "A", "A")
