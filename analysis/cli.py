@@ -1,0 +1,88 @@
+"""``wisar analyze``: score the sessions, fit the models, write the tables, figures and report."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+
+
+def _grace(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds (a number >= 0), got {text!r}") from None
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"expected seconds (a number >= 0), got {text!r}")
+    return value
+
+
+def register(subparsers) -> None:
+    """Add the ``analyze`` sub-command."""
+    p = subparsers.add_parser(
+        "analyze", help="score study sessions and write the thesis' tables, figures and report",
+        description="Score every run-NNNN session folder in SESSIONS against the stimulus set SET "
+        "(key presses vs. target ground truth, tone counts), fit the thesis' mixed-model ANOVA "
+        "(display * task + video + position, run as random blocking factor) to each response, and write "
+        "trials.csv, detections.csv, anova.csv, lsmeans.csv, figures/*.png, report.md and a "
+        "self-contained report.html into --out. See docs/analysis.md.")
+    p.add_argument("sessions", metavar="SESSIONS", help="folder holding the run-NNNN session folders")
+    p.add_argument("--set", dest="set_root", required=True, metavar="SET",
+                   help="the stimulus set the sessions were run on (folder with manifest.json)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (created; its files are replaced)")
+    p.add_argument("--include-incomplete", action="store_true",
+                   help="also score sessions whose status is not 'completed' (their finished trials)")
+    p.add_argument("--grace-s", type=_grace, default=1.0, metavar="S",
+                   help="a press still hits a target that left view less than S seconds earlier (default 1.0)")
+    p.add_argument("--ddf", choices=("satterthwaite", "kenward-roger"), default="satterthwaite",
+                   help="denominator degrees of freedom of the F tests (default satterthwaite)")
+    p.set_defaults(func=run_analyze)
+
+
+def main_table(outputs) -> str:
+    """The display LS means of false positives and miscounted tones with their p values, as text."""
+    from analysis.tables import DISPLAY_LABELS, DISPLAY_ORDER, fmt_est, p_text
+
+    cols = [("false_positives", "False positives"), ("miscounted_tones", "Miscounted tones")]
+    width = 22
+    lines = ["Display method".ljust(16) + "".join(label.ljust(width) for _, label in cols)]
+    for disp in DISPLAY_ORDER:
+        cells = []
+        for resp, _ in cols:
+            if resp in outputs.models:
+                d = outputs.models[resp].lsmeans["display"].set_index("display")
+                cells.append(fmt_est(d.loc[disp, "lsmean"], d.loc[disp, "se"]) if disp in d.index else "")
+            else:
+                cells.append("(no model)")
+        lines.append(DISPLAY_LABELS[disp].ljust(16) + "".join(c.ljust(width) for c in cells))
+    ps = [p_text(outputs.models[r].p("display")) if r in outputs.models else "" for r, _ in cols]
+    lines.append("p (display)".ljust(16) + "".join(c.ljust(width) for c in ps))
+    return "\n".join(line.rstrip() for line in lines)
+
+
+def run_analyze(args: argparse.Namespace) -> int:
+    from analysis.report import analyze_study
+    from analysis.tables import p_text
+
+    outputs = analyze_study(args.sessions, args.set_root, args.out, grace_s=args.grace_s,
+                            include_incomplete=args.include_incomplete, ddf=args.ddf,
+                            show_progress=True)
+    s = outputs.files
+    print("LS means (SE) by display method (Tables 2.1 and 2.2):")
+    print(main_table(outputs))
+    d = outputs.detection
+    line = (f"Detection: {100 * d['rate']:.1f} % of {d['targets_shown']} target showings" if d["targets_shown"]
+            else "Detection: the study videos have no targets")
+    if "video_p" in d:
+        line += f"; video effect F = {d['video_F']:.3f}, {p_text(d['video_p'])}"
+    print(line)
+    if not outputs.balance.ok:
+        print("Schedule NOT balanced: " + "; ".join(outputs.balance.problems))
+    for note in outputs.notes:
+        print(f"note: {note}", file=sys.stderr)
+    print(f"Report: {s['report_html']} (and {s['report_md'].name}; tables as CSV in {outputs.out})")
+    return 0
+
+
+__all__ = ["register", "run_analyze", "main_table"]

@@ -1,0 +1,162 @@
+"""Figures of the analysis report (matplotlib, Agg backend, PNG files).
+
+Each function draws one figure from the tables of :mod:`analysis.tables` and
+writes it to ``path`` (PNG, 100 dpi by default); nothing is shown on screen.
+The figures use a matplotlib ``Figure`` object directly (not ``pyplot``), so
+no global state is touched and no display is needed.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from analysis.tables import DISPLAY_LABELS, DISPLAY_ORDER, RESPONSES, TASK_LABELS, TASK_ORDER, ModelSet
+
+#: Colours of the two display methods (Combined is the magenta overlay).
+DISPLAY_COLOURS = {"combined": "#c2188f", "side_by_side": "#3a6fb0"}
+
+
+def _figure(width_in: float, height_in: float):
+    from matplotlib.figure import Figure
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig = Figure(figsize=(width_in, height_in))
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig, path: Path, dpi: int) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, format="png", dpi=dpi)
+    return path
+
+
+def plot_lsmeans(models: ModelSet, path: str | Path, *, dpi: int = 100) -> Path:
+    """LS means with +-1 SE error bars, one panel per modelled response.
+
+    In each panel the x axis is the display method; the large markers are the
+    display LS means (Tables 2.1, 2.2, 3.3), the small ones beside them the
+    display x task LS means (Table 3.2), with open markers for the one-tone task.
+    The panel title carries the display effect's p value.
+    """
+    from analysis.tables import p_text
+
+    responses = [r for r in RESPONSES if r in models]
+    n = max(1, len(responses))
+    cols = min(3, n)
+    rows = int(np.ceil(n / cols))
+    fig = _figure(4.0 * cols, 3.2 * rows)
+    for i, resp in enumerate(responses):
+        ax = fig.add_subplot(rows, cols, i + 1)
+        m = models[resp]
+        d = m.lsmeans["display"].set_index("display")
+        dt = m.lsmeans["display:task"].set_index(["display", "task"])
+        for j, disp in enumerate(DISPLAY_ORDER):
+            if disp not in d.index:
+                continue
+            colour = DISPLAY_COLOURS[disp]
+            ax.errorbar([j], [d.loc[disp, "lsmean"]], yerr=[d.loc[disp, "se"]], fmt="o", ms=9, capsize=5,
+                        color=colour, label="display LS mean" if j == 0 else None)
+            for k, task in enumerate(TASK_ORDER):
+                if (disp, task) not in dt.index:
+                    continue
+                ax.errorbar([j + 0.22 + 0.1 * k], [dt.loc[(disp, task), "lsmean"]], yerr=[dt.loc[(disp, task), "se"]],
+                            fmt="s" if task == "two_tone" else "D", ms=5, capsize=3, color=colour,
+                            mfc=colour if task == "two_tone" else "white",
+                            label=f"{TASK_LABELS[task]}" if j == 0 else None)
+        ax.set_xticks(range(len(DISPLAY_ORDER)), [DISPLAY_LABELS[x] for x in DISPLAY_ORDER])
+        ax.set_xlim(-0.5, len(DISPLAY_ORDER) - 0.3)
+        ax.set_title(f"{RESPONSES[resp]}\n(display {p_text(m.p('display'))})", fontsize=10)
+        ax.set_ylabel("LS mean (+-1 SE)")
+        ax.grid(axis="y", alpha=0.3)
+        if i == 0:
+            ax.legend(fontsize=7, loc="best")
+    if not responses:
+        fig.add_subplot(1, 1, 1).text(0.5, 0.5, "no response could be modelled", ha="center", va="center")
+    return _save(fig, path, dpi)
+
+
+def plot_detection_per_video(per_video: pd.DataFrame, path: str | Path, *, video_p: float | None = None,
+                             dpi: int = 100) -> Path:
+    """Observed detection rate (%) per study video, one bar per display method.
+
+    ``per_video`` is :func:`analysis.tables.detection_per_video`'s table.
+    """
+    from analysis.tables import p_text
+
+    fig = _figure(max(5.0, 0.8 * len(per_video) + 2), 3.6)
+    ax = fig.add_subplot(1, 1, 1)
+    x = np.arange(len(per_video))
+    width = 0.38
+    for k, disp in enumerate(DISPLAY_ORDER):
+        ax.bar(x + (k - 0.5) * width, 100 * per_video[f"rate_{disp}"].to_numpy(dtype=float), width,
+               color=DISPLAY_COLOURS[disp], label=DISPLAY_LABELS[disp])
+    ax.plot(x, 100 * per_video["rate"].to_numpy(dtype=float), "k_", ms=18, mew=2, label="both")
+    ax.set_xticks(x, [f"{v}\n(#{n})" for v, n in zip(per_video["video"], per_video["number"])])
+    ax.set_ylim(0, 119)
+    ax.set_yticks(range(0, 101, 20))
+    ax.set_ylabel("targets detected (%)")
+    title = "Detection rate per video"
+    if video_p is not None:
+        title += f" (video effect {p_text(video_p)})"
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=8, loc="upper center", ncol=3, frameon=False)
+    ax.grid(axis="y", alpha=0.3)
+    return _save(fig, path, dpi)
+
+
+def plot_detection_per_target(per_target: pd.DataFrame, path: str | Path, *, dpi: int = 100) -> Path:
+    """Detection rate (%) of each target by display method, regularly missed targets in red.
+
+    ``per_target`` is :func:`analysis.tables.detection_per_target`'s table.
+    """
+    n = len(per_target)
+    fig = _figure(7.0, max(2.5, 0.32 * n + 1.2))
+    ax = fig.add_subplot(1, 1, 1)
+    y = np.arange(n)[::-1]
+    height = 0.4
+    for k, disp in enumerate(DISPLAY_ORDER):
+        ax.barh(y + (0.5 - k) * height, 100 * per_target[f"rate_{disp}"].to_numpy(dtype=float), height,
+                color=DISPLAY_COLOURS[disp], label=DISPLAY_LABELS[disp])
+    labels = [f"{v} {t} ({kind}, {det})" for v, t, kind, det in
+              zip(per_target["video"], per_target["target_id"], per_target["kind"], per_target["detectable_in"])]
+    ax.set_yticks(y, labels, fontsize=7)
+    for tick, missed in zip(ax.get_yticklabels(), per_target["regularly_missed"]):
+        if missed:
+            tick.set_color("red")
+            tick.set_fontweight("bold")
+    ax.set_xlim(0, 100)
+    ax.set_xlabel("detected (%); red labels: regularly missed")
+    ax.set_title("Detection per target", fontsize=10)
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.08 - 0.5 / max(n, 1)), ncol=2,
+              frameon=False)
+    ax.grid(axis="x", alpha=0.3)
+    return _save(fig, path, dpi)
+
+
+def plot_followup(tables: list, path: str | Path, *, dpi: int = 100) -> Path:
+    """Follow-up answers (Tables 3.4-3.6 and question 1) as horizontal percentage bars.
+
+    ``tables`` is :func:`analysis.tables.followup_tables`'s list.
+    """
+    n = max(1, len(tables))
+    fig = _figure(9.0, 2.2 * n)
+    for i, t in enumerate(tables):
+        ax = fig.add_subplot(n, 1, i + 1)
+        v = t.values
+        y = np.arange(len(v))[::-1]
+        ax.barh(y, v["Percent"].to_numpy(dtype=float), color="#777777")
+        ax.set_yticks(y, v["Response"].tolist(), fontsize=7)
+        ax.set_xlim(0, 112)
+        ax.set_xticks(range(0, 101, 20))
+        ax.set_title(t.title, fontsize=8)
+        for yy, p in zip(y, v["Percent"].to_numpy(dtype=float)):
+            if p == p:
+                ax.text(p + 1, yy, f"{p:.1f}%", va="center", fontsize=7)
+    ax.set_xlabel("participants (%)")
+    return _save(fig, path, dpi)

@@ -1,0 +1,513 @@
+"""The thesis' tables from a scored study (thesis 2.4 and 3.5, Tables 2.1, 2.2, 3.2-3.6).
+
+Input is the long ``trials`` table of :mod:`analysis.scoring` (one row per
+run x study trial), its ``detections`` table and the stacked questionnaires.
+Every model is the one of the thesis: "mixed models ANOVA with subjects as a
+random blocking factor; all other variables fixed effects; results as Least
+Squares Means", i.e. per response::
+
+    fit_mixed(trials, dv, "display * task + video + position", "run",
+              factors=["display", "task", "video", "position"])
+
+(:func:`analysis.mixed.fit_mixed`: REML, Type III F tests, emmeans-style LS
+means). Rows whose response is empty (a trial without answers, a video
+without targets for the detection rate) are left out of that response's
+model. A response that is constant, or whose fit fails, gets no model and a
+note saying why.
+
+Functions return DataFrames with documented columns (pingouin's shape);
+:mod:`analysis.report` lays them out. Numbers are kept unrounded here; the
+``"LS mean (SE)"`` strings use 4 decimals as the thesis does.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import pandas as pd
+
+
+#: The fixed part of every model (thesis 3.5), and the columns that are factors.
+FIXED = "display * task + video + position"
+FACTORS = ("display", "task", "video", "position")
+SUBJECT = "run"
+
+#: Responses modelled, in report order, with their labels.
+RESPONSES = {
+    "false_positives": "False Positives",
+    "miscounted_tones": "Miscounted Tones",
+    "tone_confidence": "Tone Counting Confidence",
+    "marked_all_confidence": "Marked-All Confidence",
+    "missed_reported": "Objects Reported Missed",
+    "detection_rate": "Detection Rate",
+}
+#: LS-means specifications computed for every response.
+LSMEAN_SPECS = ("display", "task", "display:task")
+#: Extra LS-means specifications for some responses (the per-video detection table).
+EXTRA_LSMEAN_SPECS = {"detection_rate": ("video",)}
+
+DISPLAY_LABELS = {"combined": "Combined", "side_by_side": "Side-By-Side"}
+TASK_LABELS = {"two_tone": "Two Tone", "one_tone": "Single Tone"}
+#: Thesis order of rows: Combined before Side-By-Side, Two Tone before Single Tone.
+DISPLAY_ORDER = ("combined", "side_by_side")
+TASK_ORDER = ("two_tone", "one_tone")
+
+#: Appendix C, the follow-up questions and their options in the order printed.
+#: Used to order the rows of Tables 3.4-3.6 and to show options nobody chose
+#: (0 %); answers not in these lists are appended, so a reworded form still counts.
+FOLLOWUP_OPTIONS = {
+    "1": ("Yes", "No"),
+    "2": ("Side-By-Side was easiest", "Side-By-Side was slightly easier", "There was no difference",
+          "Combined was slightly easier", "Combined was easiest"),
+    "3": ("Side-By-Side was easiest", "Side-By-Side was slightly easier", "There was no difference",
+          "Combined was slightly easier", "Combined was easiest"),
+    "4": ("Side-By-Side was preferred", "Side-By-Side was slightly preferred", "I have no preference",
+          "Combined was slightly preferred", "Combined was preferred"),
+}
+FOLLOWUP_TITLES = {
+    "1": "Follow-up question 1: did misalignment of the heat overlay cause difficulty?",
+    "2": "Table 3.4: Subject responses to which display method was easier to find objects in.",
+    "3": "Table 3.5: Responses to which display method they felt was easiest to watch.",
+    "4": "Table 3.6: Preferences for display method for a real search scenario.",
+}
+
+FitFunction = Callable[..., object]
+
+
+def _fit_function() -> FitFunction:
+    from analysis.mixed import fit_mixed
+
+    return fit_mixed
+
+
+def fmt_est(value: float, se: float) -> str:
+    """``"1.8454 (0.3033)"``: an LS mean with its standard error, 4 decimals (thesis layout)."""
+    return f"{value:.4f} ({se:.4f})"
+
+
+def fmt_p(p: float) -> str:
+    """A p value with 4 decimals, ``"< 0.0001"`` below that (thesis: "p < 0.0001")."""
+    if p is None or not np.isfinite(p):
+        return "n/a"
+    return "< 0.0001" if p < 0.0001 else f"{p:.4f}"
+
+
+def p_text(p: float) -> str:
+    """``"p = 0.0417"``, or ``"p < 0.0001"``."""
+    s = fmt_p(p)
+    return f"p {s}" if s.startswith("<") else f"p = {s}"
+
+
+# --------------------------------------------------------------------------- models
+
+
+@dataclass(frozen=True)
+class ResponseModel:
+    """One response's mixed model results.
+
+    Attributes
+    ----------
+    response : str
+    n : int
+        Rows used (trials with a value).
+    anova : DataFrame
+        ``term, num_df, den_df, F, p`` (Type III).
+    lsmeans : dict
+        Spec (``"display"``, ``"task"``, ``"display:task"``) -> DataFrame
+        ``<factors>, lsmean, se, df, lower, upper``.
+    pairs : dict
+        Factor (``"display"``, ``"task"``) -> DataFrame ``contrast, estimate, se, df, t, p``.
+    variance_components : dict
+        ``{"subject": variance, "residual": variance}``.
+    """
+
+    response: str
+    n: int
+    anova: pd.DataFrame
+    lsmeans: dict
+    pairs: dict
+    variance_components: dict
+
+    def p(self, term: str) -> float:
+        """The ANOVA p value of ``term`` (``"display"``, ``"display:task"``, ``"video"``, ...)."""
+        row = self.anova[self.anova["term"] == term]
+        if row.empty:
+            raise KeyError(f"{self.response}: no ANOVA term {term!r}; terms are {self.anova['term'].tolist()}")
+        return float(row["p"].iloc[0])
+
+    def term(self, term: str) -> pd.Series:
+        return self.anova[self.anova["term"] == term].iloc[0]
+
+
+@dataclass(frozen=True)
+class ModelSet:
+    """All responses' models; ``skipped`` maps a response without a model to the reason."""
+
+    models: dict
+    skipped: dict = field(default_factory=dict)
+    ddf: str = "satterthwaite"
+    fixed: str = FIXED
+
+    def __getitem__(self, response: str) -> ResponseModel:
+        return self.models[response]
+
+    def __contains__(self, response: str) -> bool:
+        return response in self.models
+
+
+def fit_responses(trials: pd.DataFrame, *, responses=tuple(RESPONSES), fixed: str = FIXED,
+                  ddf: str = "satterthwaite", fit: FitFunction | None = None) -> ModelSet:
+    """Fit the thesis' mixed model to each response of ``trials``.
+
+    Parameters
+    ----------
+    trials : DataFrame
+        ``analysis.scoring.TRIAL_COLUMNS`` (at least ``run``, the factor
+        columns and the responses).
+    responses : sequence of str
+        Columns to model.
+    fixed : str
+        Fixed part of the model (default :data:`FIXED`).
+    ddf : {"satterthwaite", "kenward-roger"}
+        Denominator degrees of freedom of the F tests.
+    fit : callable, optional
+        ``fit_mixed(data, dv, fixed, subject, *, factors=None)``; default
+        :func:`analysis.mixed.fit_mixed`.
+
+    Returns
+    -------
+    ModelSet
+    """
+    fit = fit or _fit_function()
+    models, skipped = {}, {}
+    for resp in responses:
+        data = trials.dropna(subset=[resp]).copy()
+        for col in FACTORS:
+            data[col] = data[col].astype(str)
+        data[resp] = data[resp].astype(float)
+        if data[SUBJECT].nunique() < 2:
+            skipped[resp] = f"fewer than 2 runs with a value ({data[SUBJECT].nunique()})"
+            continue
+        if data[resp].nunique() < 2:
+            skipped[resp] = f"constant ({data[resp].iloc[0] if len(data) else 'no values'}): nothing to test"
+            continue
+        try:
+            m = fit(data, resp, fixed, SUBJECT, factors=list(FACTORS))
+            anova = m.anova(ddf=ddf).reset_index(drop=True)
+            specs = LSMEAN_SPECS + EXTRA_LSMEAN_SPECS.get(resp, ())
+            lsm = {spec: m.lsmeans(spec, ddf=ddf).reset_index(drop=True) for spec in specs}
+            pairs = {f: m.pairs(f, ddf=ddf).reset_index(drop=True) for f in ("display", "task")}
+            vc = dict(m.variance_components)
+        except Exception as exc:  # a report with one response missing beats no report; the note says why
+            skipped[resp] = f"model failed: {type(exc).__name__}: {exc}"
+            continue
+        models[resp] = ResponseModel(response=resp, n=len(data), anova=anova, lsmeans=lsm, pairs=pairs,
+                                     variance_components=vc)
+    return ModelSet(models=models, skipped=skipped, ddf=ddf, fixed=fixed)
+
+
+def anova_long(models: ModelSet) -> pd.DataFrame:
+    """Every response's ANOVA rows: ``response, term, num_df, den_df, F, p, ddf, n`` (``anova.csv``)."""
+    parts = [m.anova.assign(response=r, ddf=models.ddf, n=m.n) for r, m in models.models.items()]
+    cols = ["response", "term", "num_df", "den_df", "F", "p", "ddf", "n"]
+    return pd.concat(parts, ignore_index=True)[cols] if parts else pd.DataFrame(columns=cols)
+
+
+def lsmeans_long(models: ModelSet) -> pd.DataFrame:
+    """Every response's LS means: ``response, spec, display, task, video, lsmean, se, df, lower, upper``
+    (``lsmeans.csv``; the factor columns not in a row's ``spec`` are empty)."""
+    cols = ["response", "spec", "display", "task", "video", "lsmean", "se", "df", "lower", "upper"]
+    parts = []
+    for r, m in models.models.items():
+        for spec, df in m.lsmeans.items():
+            d = df.copy()
+            for c in ("display", "task", "video"):
+                if c not in d:
+                    d[c] = ""
+            parts.append(d.assign(response=r, spec=spec))
+    return pd.concat(parts, ignore_index=True)[cols] if parts else pd.DataFrame(columns=cols)
+
+
+# --------------------------------------------------------------------------- thesis tables
+
+
+@dataclass(frozen=True)
+class ThesisTable:
+    """A table laid out as in the thesis.
+
+    Attributes
+    ----------
+    key : str
+        Short id (``"2.1"``, ``"3.2"``, ``"detection"``, ...).
+    title : str
+        Caption.
+    table : DataFrame
+        Display strings, thesis layout (first columns the factor levels).
+    values : DataFrame
+        The numbers behind ``table`` (unrounded).
+    p : float or None
+        The p value the thesis quotes with the table.
+    p_term : str
+        Which ANOVA term ``p`` belongs to.
+    """
+
+    key: str
+    title: str
+    table: pd.DataFrame
+    values: pd.DataFrame
+    p: float | None = None
+    p_term: str = ""
+
+
+def _ordered(df: pd.DataFrame, cols: list[str]) -> pd.DataFrame:
+    orders = {"display": DISPLAY_ORDER, "task": TASK_ORDER}
+    key = {c: df[c].map({v: i for i, v in enumerate(orders[c])}) for c in cols}
+    return df.assign(**{f"_{c}": key[c] for c in cols}).sort_values([f"_{c}" for c in cols]).drop(
+        columns=[f"_{c}" for c in cols]).reset_index(drop=True)
+
+
+def lsmeans_table(models: ModelSet, response: str, spec: str, *, key: str, title: str,
+                  p_term: str | None = None) -> ThesisTable:
+    """An "LS mean (SE)" table of one response by ``spec`` with the p value of ``p_term``.
+
+    ``spec`` is ``"display"`` or ``"display:task"``; ``p_term`` defaults to
+    ``spec`` (the main effect, or the interaction).
+    """
+    m = models[response]
+    cols = spec.split(":")
+    vals = _ordered(m.lsmeans[spec].copy(), cols)
+    label = f"Least Squares Means (Std. Error) of {RESPONSES.get(response, response)}"
+    out = pd.DataFrame({
+        **({"Display Method": vals["display"].map(DISPLAY_LABELS)} if "display" in cols else {}),
+        **({"Secondary Task": vals["task"].map(TASK_LABELS)} if "task" in cols else {}),
+        label: [fmt_est(a, b) for a, b in zip(vals["lsmean"], vals["se"])],
+    })
+    term = p_term or spec
+    return ThesisTable(key=key, title=title, table=out, values=vals, p=m.p(term), p_term=term)
+
+
+def thesis_lsmeans_tables(models: ModelSet) -> list[ThesisTable]:
+    """Tables 2.1, 2.2, 3.2, 3.3 (those whose response has a model)."""
+    specs = [
+        ("2.1", "false_positives", "display", "Table 2.1: False positives by display method."),
+        ("2.2", "miscounted_tones", "display", "Table 2.2: Miscounted tones by display method."),
+        ("3.2", "tone_confidence", "display:task",
+         "Table 3.2: Tone-count confidence (0 = most confident, 4 = least) by display method and "
+         "secondary task; p of the interaction."),
+        ("3.3", "tone_confidence", "display",
+         "Table 3.3: Tone-count confidence (0 = most confident, 4 = least) by display method."),
+    ]
+    return [lsmeans_table(models, r, s, key=k, title=t) for k, r, s, t in specs if r in models]
+
+
+def main_effects_table(models: ModelSet) -> pd.DataFrame:
+    """One row per modelled response: display and task LS means (SE) and the p values of
+    display, task, display:task and video (the "what mattered" overview).
+
+    Columns: ``response, Combined, Side-By-Side, p display, Two Tone, Single Tone, p task,
+    p display:task, p video, p position``.
+    """
+    rows = []
+    for r, m in models.models.items():
+        d = m.lsmeans["display"].set_index("display")
+        t = m.lsmeans["task"].set_index("task")
+        row = {"response": RESPONSES.get(r, r)}
+        for lv in DISPLAY_ORDER:
+            row[DISPLAY_LABELS[lv]] = fmt_est(d.loc[lv, "lsmean"], d.loc[lv, "se"]) if lv in d.index else ""
+        row["p display"] = fmt_p(m.p("display"))
+        for lv in TASK_ORDER:
+            row[TASK_LABELS[lv]] = fmt_est(t.loc[lv, "lsmean"], t.loc[lv, "se"]) if lv in t.index else ""
+        row["p task"] = fmt_p(m.p("task"))
+        for term in ("display:task", "video", "position"):
+            row[f"p {term}"] = fmt_p(m.p(term)) if term in set(m.anova["term"]) else "n/a"
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+# --------------------------------------------------------------------------- detection
+
+
+def detection_overall(trials: pd.DataFrame, detections: pd.DataFrame, per_target: pd.DataFrame) -> dict:
+    """Overall detection figures.
+
+    Returns a dict: ``targets_shown`` (target showings), ``hits``,
+    ``rate`` (hits / showings), ``person_rate``, ``circle_rate``,
+    ``regularly_missed`` (list of ``video/target_id``) and
+    ``rate_without_regularly_missed`` (the thesis' "only 2 % of the rest of
+    the possible objects were missed").
+    """
+    shown = len(detections)
+    hits = int(detections["hit"].sum()) if shown else 0
+    out = {"targets_shown": shown, "hits": hits, "rate": hits / shown if shown else float("nan")}
+    for kind in ("person", "circle"):
+        d = detections[detections["kind"] == kind]
+        out[f"{kind}_rate"] = float(d["hit"].mean()) if len(d) else float("nan")
+    missed = per_target[per_target["regularly_missed"].to_numpy(dtype=bool)]
+    out["regularly_missed"] = [f"{v}/{t}" for v, t in zip(missed["video"], missed["target_id"])]
+    keys = set(zip(missed["video"], missed["target_id"]))
+    keep = np.array([(v, t) not in keys for v, t in zip(detections["video"], detections["target_id"])], dtype=bool)
+    rest = detections[keep]
+    out["rate_without_regularly_missed"] = float(rest["hit"].mean()) if len(rest) else float("nan")
+    return out
+
+
+def detection_per_video(detections: pd.DataFrame, models: ModelSet | None = None) -> pd.DataFrame:
+    """Observed detection rate per study video, overall and by display, with its LS mean.
+
+    Columns: ``video, number, targets`` (targets in the video), ``showings``
+    (runs that watched it), ``hits, rate, rate_combined, rate_side_by_side``
+    (observed proportions) and, when ``models`` has the detection-rate model,
+    ``lsmean, se`` (LS mean of the per-trial detection rate for the video).
+    """
+    rows = []
+    for (video, number), g in detections.groupby(["video", "number"], sort=False):
+        row = {"video": video, "number": int(number), "targets": g["target_id"].nunique(),
+               "showings": g["run"].nunique(), "hits": int(g["hit"].sum()), "rate": float(g["hit"].mean())}
+        for disp in DISPLAY_ORDER:
+            d = g[g["display"] == disp]
+            row[f"rate_{disp}"] = float(d["hit"].mean()) if len(d) else float("nan")
+        rows.append(row)
+    cols = ["video", "number", "targets", "showings", "hits", "rate", "rate_combined", "rate_side_by_side"]
+    out = pd.DataFrame(rows, columns=cols).sort_values("number").reset_index(drop=True)
+    if models is not None and "detection_rate" in models and "video" in models["detection_rate"].lsmeans:
+        v = models["detection_rate"].lsmeans["video"].assign(video=lambda d: d["video"].astype(str))
+        out = out.merge(v[["video", "lsmean", "se"]], on="video", how="left")
+    return out
+
+
+def detection_per_target(detections: pd.DataFrame, *, missed_below: float = 0.5) -> pd.DataFrame:
+    """Detection of each target by display; which targets are "regularly missed" (Figs. 3.3/3.4).
+
+    A target is *regularly missed* when its detection rate is below
+    ``missed_below`` under **each** display method that showed it (the
+    thesis: "two objects that were regularly missed when viewed with both
+    methods").
+
+    Columns: ``video, number, target_id, kind, variant, detectable_in,
+    in_view_s, showings, hits, rate, rate_combined, rate_side_by_side,
+    mean_latency_s, regularly_missed``.
+    """
+    rows = []
+    for (video, number, tid), g in detections.groupby(["video", "number", "target_id"], sort=False):
+        row = {"video": video, "number": int(number), "target_id": tid, "kind": g["kind"].iloc[0],
+               "variant": g["variant"].iloc[0], "detectable_in": g["detectable_in"].iloc[0],
+               "in_view_s": float(g["in_view_s"].iloc[0]), "showings": len(g), "hits": int(g["hit"].sum()),
+               "rate": float(g["hit"].mean())}
+        rates = []
+        for disp in DISPLAY_ORDER:
+            d = g[g["display"] == disp]
+            row[f"rate_{disp}"] = float(d["hit"].mean()) if len(d) else float("nan")
+            if len(d):
+                rates.append(row[f"rate_{disp}"])
+        row["mean_latency_s"] = float(g["latency_s"].mean()) if g["hit"].any() else float("nan")
+        row["regularly_missed"] = bool(rates) and all(r < missed_below for r in rates)
+        rows.append(row)
+    cols = ["video", "number", "target_id", "kind", "variant", "detectable_in", "in_view_s", "showings", "hits",
+            "rate", "rate_combined", "rate_side_by_side", "mean_latency_s", "regularly_missed"]
+    return pd.DataFrame(rows, columns=cols).sort_values(["number", "target_id"]).reset_index(drop=True)
+
+
+# --------------------------------------------------------------------------- questionnaires
+
+
+def answer_percentages(questionnaire: pd.DataFrame, form: str, item: str,
+                       options: tuple[str, ...] = ()) -> pd.DataFrame:
+    """Percent of the participants who answered ``form`` item ``item`` choosing each option.
+
+    Rows follow ``options`` (shown with 0 % when nobody chose them), then any
+    other answer given. A participant counts once: their last answer to the item.
+
+    Columns: ``Response, Count, Percent`` (percent of those who answered, 0-100).
+    """
+    q = questionnaire[(questionnaire["form"] == form) & (questionnaire["item"].astype(str) == str(item))]
+    q = q.sort_values("t_s", kind="stable").groupby("run").tail(1)
+    q = q[q["answer"].astype(str).str.strip() != ""]
+    counts = q["answer"].astype(str).str.strip().value_counts()
+    order = list(options) + [a for a in counts.index if a not in options]
+    n = int(counts.sum())
+    return pd.DataFrame({"Response": order, "Count": [int(counts.get(a, 0)) for a in order],
+                         "Percent": [100.0 * counts.get(a, 0) / n if n else float("nan") for a in order]})
+
+
+def followup_tables(questionnaire: pd.DataFrame) -> list[ThesisTable]:
+    """Follow-up question 1 and Tables 3.4-3.6 (follow-up items 2-4) as percentages."""
+    out = []
+    for item in ("1", "2", "3", "4"):
+        vals = answer_percentages(questionnaire, "followup", item, FOLLOWUP_OPTIONS[item])
+        shown = vals.assign(Percent=[fmt_percent(p) for p in vals["Percent"]])
+        key = {"1": "followup-1", "2": "3.4", "3": "3.5", "4": "3.6"}[item]
+        out.append(ThesisTable(key=key, title=FOLLOWUP_TITLES[item], table=shown, values=vals))
+    return out
+
+
+def fmt_percent(p: float) -> str:
+    """Thesis style: 18.75%, 3.125%, 0.0% (up to 3 decimals, no trailing zeros but one)."""
+    if p != p:
+        return "n/a"
+    s = f"{p:.3f}".rstrip("0")
+    return (s + "0" if s.endswith(".") else s) + "%"
+
+
+def pretraining_table(questionnaire: pd.DataFrame) -> pd.DataFrame:
+    """Appendix B answers: ``item, Response, Count, Percent`` for every pre-training item."""
+    q = questionnaire[questionnaire["form"] == "pre_training"]
+    parts = []
+    for item in sorted(q["item"].astype(str).unique(), key=lambda s: (len(s), s)):
+        t = answer_percentages(questionnaire, "pre_training", item)
+        parts.append(t.assign(item=item))
+    cols = ["item", "Response", "Count", "Percent"]
+    return pd.concat(parts, ignore_index=True)[cols] if parts else pd.DataFrame(columns=cols)
+
+
+# --------------------------------------------------------------------------- balance
+
+
+@dataclass(frozen=True)
+class BalanceCheck:
+    """Whether the schedules were balanced as Table 3.1 intends (thesis 3.4).
+
+    Attributes
+    ----------
+    ok : bool
+    problems : tuple of str
+        One line per departure.
+    cells : DataFrame
+        Counts per ``video`` (rows) x ``display/task`` (columns).
+    per_run : DataFrame
+        Counts per ``run`` (rows) x ``display/task`` (columns).
+    """
+
+    ok: bool
+    problems: tuple
+    cells: pd.DataFrame
+    per_run: pd.DataFrame
+
+
+def balance_check(schedule: pd.DataFrame) -> BalanceCheck:
+    """Check the study schedules: each participant saw every video once and each display x task
+    combination twice; every video x display x task combination was seen equally often.
+
+    ``schedule`` has one row per run x study trial with ``run, video, display, task``
+    (``analysis.scoring.ScoringResult.schedule``).
+    """
+    s = schedule.assign(condition=[f"{DISPLAY_LABELS.get(d, d)} / {TASK_LABELS.get(t, t)}"
+                                   for d, t in zip(schedule["display"], schedule["task"])])
+    conds = [f"{DISPLAY_LABELS[d]} / {TASK_LABELS[t]}" for d in DISPLAY_ORDER for t in TASK_ORDER]
+    cells = pd.crosstab(s["video"], s["condition"]).reindex(columns=conds, fill_value=0)
+    per_run = pd.crosstab(s["run"], s["condition"]).reindex(columns=conds, fill_value=0)
+    problems = []
+    bad_runs = per_run.index[(per_run != 2).any(axis=1)].tolist()
+    if bad_runs:
+        problems.append(f"runs without each display x task combination exactly twice: {bad_runs}")
+    n_videos = s["video"].nunique()
+    per_video = s.groupby("run")["video"].agg(["nunique", "size"])
+    bad = per_video.index[(per_video["nunique"] != per_video["size"]) | (per_video["size"] != n_videos)].tolist()
+    if bad:
+        problems.append(f"runs that did not see each of the {n_videos} videos exactly once: {bad}")
+    if cells.to_numpy().size and cells.to_numpy().min() != cells.to_numpy().max():
+        problems.append(f"video x display x task combinations seen unequally often "
+                        f"({cells.to_numpy().min()} to {cells.to_numpy().max()} times); Table 3.1 balances them "
+                        "over each block of 4 consecutive runs")
+    return BalanceCheck(ok=not problems, problems=tuple(problems), cells=cells, per_run=per_run)
