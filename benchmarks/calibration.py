@@ -1,0 +1,158 @@
+"""Benchmark of ``wisar calibrate`` on rendered rigs: time and accuracy against truth.json.
+
+Usage::
+
+    python benchmarks/calibration.py [--pairs 20] [--seeds 0,1,2] [--runs 3] [--work DIR]
+    python benchmarks/calibration.py --acceptance [--pairs 10] [--seeds 0,1,2] [--work DIR]
+
+For every seed it renders ``--pairs`` pairs (kept in ``--work`` so a second run
+skips rendering), calibrates them ``--runs`` times and reports the median wall
+time, beside a baseline measured in the same run: reading the images and the
+Hough-only grid detection (no refinement, no calibration). Then the accuracy
+table: crossings RMS (Hough-only and refined), focal lengths and principal
+points against the true cameras, the mount rotation error, and the error of W
+over the whole IR image, plus the share of pairs accepted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from stimuli.calibration.extract import GridNotFound, detect_grid  # noqa: E402
+from stimuli.calibration.homography import rotation_angle_deg  # noqa: E402
+from stimuli.calibration.pipeline import CalibrationOptions, calibrate_folder, find_pairs  # noqa: E402
+from stimuli.synthetic.rig import render_rig_set  # noqa: E402
+
+
+def hough_only(folder: Path, rows: int, cols: int) -> None:
+    for _, vis, ir in find_pairs(folder):
+        for path, pol in ((vis, "auto"), (ir, "bright")):
+            try:
+                detect_grid(cv2.imread(str(path), cv2.IMREAD_UNCHANGED), rows=rows, cols=cols, polarity=pol)
+            except GridNotFound:
+                pass
+
+
+def w_error_px(W: np.ndarray, W_true: np.ndarray, ir_size) -> float:
+    xs, ys = np.meshgrid(np.linspace(0, ir_size[0] - 1, 33), np.linspace(0, ir_size[1] - 1, 25))
+    P = np.stack([xs.ravel(), ys.ravel(), np.ones(xs.size)])
+    a, b = W @ P, W_true @ P
+    return float(np.linalg.norm(a[:2] / a[2] - b[:2] / b[2], axis=0).max())
+
+
+ACCEPTANCE_CASES = (  # (label, rows, cols, spacing_m, distance range, max tilts)
+    ("7x9 default poses", 7, 9, 0.1, (1.0, 2.2), (30.0, 30.0, 10.0)),
+    ("7x9 far 2.2-3.0 m", 7, 9, 0.1, (2.2, 3.0), (30.0, 30.0, 10.0)),
+    ("7x9 tilted 40 deg", 7, 9, 0.1, (1.0, 2.2), (40.0, 40.0, 15.0)),
+    ("6x6 square, 0.12 m", 6, 6, 0.12, (1.0, 2.2), (30.0, 30.0, 10.0)),
+    ("5x8", 5, 8, 0.1, (1.0, 2.2), (30.0, 30.0, 10.0)),
+)
+
+
+def acceptance(work: Path, pairs: int, seeds: list[int]) -> None:
+    """Share of rendered pairs that calibrate_folder accepts, per rig size and pose range."""
+    from stimuli.synthetic.rig import PoseRange
+
+    print("| case | seeds | pairs accepted | reasons of rejections |")
+    print("|---|---|---|---|")
+    for label, rows, cols, spacing, dist, tilt in ACCEPTANCE_CASES:
+        used = total = 0
+        reasons = []
+        for seed in seeds:
+            folder = work / f"acc_{rows}x{cols}_{dist[0]}_{dist[1]}_{tilt[0]}_s{seed}_n{pairs}"
+            if not (folder / "truth.json").is_file():
+                render_rig_set(folder, pairs=pairs, seed=seed, rows=rows, cols=cols, spacing_m=spacing,
+                               poses=PoseRange(distance_m=dist, tilt_deg=tilt))
+            result = calibrate_folder(folder, rows=rows, cols=cols, spacing_m=spacing, show_progress=False)
+            used += sum(p.used for p in result.pairs)
+            total += len(result.pairs)
+            reasons += [p.reason for p in result.pairs if not p.used]
+        print(f"| {label} | {','.join(map(str, seeds))} | {used}/{total} ({100 * used / total:.0f} %) | "
+              f"{'; '.join(reasons) or '-'} |", flush=True)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--acceptance", action="store_true",
+                    help="instead: share of pairs accepted across rig sizes and pose ranges")
+    ap.add_argument("--pairs", type=int, default=20)
+    ap.add_argument("--seeds", default="0,1,2")
+    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--work", default=None, help="folder for the rendered sets (default: a temporary folder)")
+    args = ap.parse_args(argv)
+    work = Path(args.work or tempfile.mkdtemp(prefix="wisar-bench-"))
+    if args.acceptance:
+        acceptance(work, args.pairs, [int(s) for s in args.seeds.split(",")])
+        return 0
+    rows_out = []
+    for seed in [int(s) for s in args.seeds.split(",")]:
+        folder = work / f"rig_seed{seed}_n{args.pairs}"
+        if not (folder / "truth.json").is_file():
+            render_rig_set(folder, pairs=args.pairs, seed=seed)
+        truth = json.loads((folder / "truth.json").read_text())
+        t_full, t_base, c_full, c_base = [], [], [], []
+        for _ in range(args.runs):
+            t0, c0 = time.perf_counter(), time.process_time()
+            hough_only(folder, 7, 9)
+            t_base.append(time.perf_counter() - t0)
+            c_base.append(time.process_time() - c0)
+            t0, c0 = time.perf_counter(), time.process_time()
+            result = calibrate_folder(folder, show_progress=False)
+            t_full.append(time.perf_counter() - t0)
+            c_full.append(time.process_time() - c0)
+        thesis = calibrate_folder(folder, show_progress=False, options=CalibrationOptions(mount_method="thesis"))
+        cal = result.calibration
+        m = truth["mount"]
+        row = {"seed": seed, "pairs": args.pairs, "used": sum(p.used for p in result.pairs),
+               "calibrate_s": statistics.median(t_full), "hough_only_s": statistics.median(t_base),
+               "calibrate_cpu_s": statistics.median(c_full), "hough_only_cpu_s": statistics.median(c_base)}
+        for cam, c in (("visible", cal.visible), ("ir", cal.ir)):
+            K = np.array(m[cam]["K"])
+            row[f"{cam}_f_err_pct"] = float(100 * np.abs(np.diag(c.K)[:2] / np.diag(K)[:2] - 1).max())
+            row[f"{cam}_pp_err_px"] = float(np.abs(c.K[:2, 2] - K[:2, 2]).max())
+            h_err, r_err = [], []
+            for p, tp in zip(result.pairs, truth["pairs"]):
+                if p.used:
+                    true = np.array(tp[f"points_{cam}"]).reshape(7, 9, 2)
+                    h_err.append(np.linalg.norm(getattr(p, f"hough_{cam}") - true, axis=2).ravel())
+                    r_err.append(np.linalg.norm(getattr(p, f"refined_{cam}") - true, axis=2)[getattr(p, f"valid_{cam}")])
+            row[f"{cam}_hough_rms_px"] = float(np.sqrt(np.mean(np.concatenate(h_err) ** 2)))
+            row[f"{cam}_refined_rms_px"] = float(np.sqrt(np.mean(np.concatenate(r_err) ** 2)))
+        row["rotation_err_deg"] = rotation_angle_deg(cal.R_ir_to_visible @ np.array(m["R_ir_to_visible"]).T)
+        row["W_max_err_px"] = w_error_px(cal.W_ir_to_visible, np.array(m["W_ir_to_visible"]), cal.ir.image_size)
+        tc = thesis.calibration
+        row["thesis_rotation_err_deg"] = rotation_angle_deg(tc.R_ir_to_visible @ np.array(m["R_ir_to_visible"]).T)
+        row["thesis_W_max_err_px"] = w_error_px(tc.W_ir_to_visible, np.array(m["W_ir_to_visible"]), tc.ir.image_size)
+        for cam, c in (("visible", tc.visible), ("ir", tc.ir)):
+            K = np.array(m[cam]["K"])
+            row[f"thesis_{cam}_f_err_pct"] = float(100 * np.abs(np.diag(c.K)[:2] / np.diag(K)[:2] - 1).max())
+        rows_out.append(row)
+        print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()}), flush=True)
+    print("\n| seed | used | calibrate wall s / CPU s (median) | hough-only wall s / CPU s | CPU ratio | "
+          "vis RMS hough / refined px | IR RMS hough / refined px | f err % vis / IR | pp err px vis / IR | "
+          "rot err deg | W max err px | thesis-only rot err deg / W max err px |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows_out:
+        print(f"| {r['seed']} | {r['used']}/{r['pairs']} | {r['calibrate_s']:.2f} / {r['calibrate_cpu_s']:.2f} | "
+              f"{r['hough_only_s']:.2f} / {r['hough_only_cpu_s']:.2f} | "
+              f"{r['calibrate_cpu_s'] / r['hough_only_cpu_s']:.1f} | {r['visible_hough_rms_px']:.3f} / "
+              f"{r['visible_refined_rms_px']:.3f} | {r['ir_hough_rms_px']:.3f} / {r['ir_refined_rms_px']:.3f} | "
+              f"{r['visible_f_err_pct']:.3f} / {r['ir_f_err_pct']:.3f} | {r['visible_pp_err_px']:.2f} / "
+              f"{r['ir_pp_err_px']:.2f} | {r['rotation_err_deg']:.3f} | {r['W_max_err_px']:.2f} | "
+              f"{r['thesis_rotation_err_deg']:.3f} / {r['thesis_W_max_err_px']:.2f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

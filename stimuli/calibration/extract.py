@@ -1,0 +1,357 @@
+"""Point extraction from a rig image (thesis 2.3.1, "Point Extraction").
+
+Steps, for one image:
+
+1. a ridge map of the wires (Hessian of the Gaussian-smoothed grey image;
+   bright or dark wires), thresholded, keeping the largest connected
+   component (the wires of the rig are connected through their crossings);
+2. OpenCV's standard Hough transform on that mask;
+3. duplicates merged: two Hough lines are the same wire when their positions
+   agree across the rig (compared in the image, so that a near-vertical line
+   reported as theta ~ 0 and as theta ~ pi with the opposite rho is one line);
+4. the lines split into the horizontal-ish family (the ``rows`` wires) and the
+   vertical-ish family (the ``cols`` wires), each sorted top-to-bottom or
+   left-to-right, so point (i, j) is the crossing of horizontal wire i with
+   vertical wire j in *every* camera of the mount;
+5. every pair crossing at less than 45 degrees is refused; the crossings
+   must lie inside the image and on the wires, and the lines of one family
+   must not cross each other inside the rig: otherwise the image is rejected
+   with the reason.
+
+Pixel coordinates are (x, y) = (column, row); a Hough line (rho, theta) is the
+set of points with x cos(theta) + y sin(theta) = rho.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+
+class GridNotFound(Exception):
+    """The rig grid could not be found in an image; ``str()`` is the reason shown to the user."""
+
+    def __init__(self, reason: str, *, found: tuple[int, int] | None = None):
+        super().__init__(reason)
+        self.found = found  # (horizontal, vertical) wire counts found, when known
+
+
+@dataclass(frozen=True)
+class ExtractOptions:
+    """Options of the grid extraction.
+
+    Attributes
+    ----------
+    ridge_sigma_px : float
+        Gaussian scale of the Hessian ridge filter, pixels.
+    threshold_frac : float
+        Ridge mask threshold as a fraction of the 99.8th percentile of the ridge map.
+    hough_rho_px, hough_theta_deg : float
+        Hough accumulator resolution.
+    min_crossing_deg : float
+        Smallest accepted angle between a horizontal and a vertical wire (thesis: 45).
+    duplicate_frac : float
+        Two lines closer than this fraction of the wire spacing everywhere across the rig are one wire.
+    """
+
+    ridge_sigma_px: float = 1.0
+    threshold_frac: float = 0.3
+    hough_rho_px: float = 1.0
+    hough_theta_deg: float = 0.5
+    min_crossing_deg: float = 45.0
+    duplicate_frac: float = 0.4
+
+
+@dataclass(frozen=True)
+class Line:
+    """An image line x cos(theta) + y sin(theta) = rho, with its Hough votes."""
+
+    rho: float
+    theta: float
+    votes: float
+
+    @property
+    def normal(self) -> np.ndarray:
+        return np.array([np.cos(self.theta), np.sin(self.theta)])
+
+    @property
+    def is_horizontal(self) -> bool:
+        """True if the line runs within 45 degrees of the image x axis (normal near the y axis)."""
+        return abs(np.sin(self.theta)) >= abs(np.cos(self.theta))
+
+    def position(self, t: np.ndarray | float) -> np.ndarray:
+        """y at x = t for a horizontal-ish line, x at y = t for a vertical-ish one."""
+        c, s = np.cos(self.theta), np.sin(self.theta)
+        t = np.asarray(t, dtype=np.float64)
+        return (self.rho - t * c) / s if self.is_horizontal else (self.rho - t * s) / c
+
+
+def intersect(a: Line, b: Line) -> np.ndarray:
+    """Crossing point (x, y) of two lines (raises ``numpy.linalg.LinAlgError`` if parallel)."""
+    A = np.array([a.normal, b.normal])
+    return np.linalg.solve(A, np.array([a.rho, b.rho]))
+
+
+def crossing_angle_deg(a: Line, b: Line) -> float:
+    """Angle between two lines in degrees, in [0, 90]."""
+    d = abs(float(np.cos(a.theta - b.theta)))
+    return float(np.degrees(np.arccos(min(1.0, d))))
+
+
+@dataclass
+class GridDetection:
+    """The rig grid found in one image.
+
+    Attributes
+    ----------
+    points : ndarray, shape (rows, cols, 2)
+        Crossing (i, j) of horizontal wire i (top to bottom) and vertical wire j
+        (left to right), (x, y) pixels, from the Hough lines.
+    horizontal, vertical : list of Line
+        The wires, sorted.
+    polarity : str
+        ``"bright"`` or ``"dark"`` wires.
+    weights : ndarray, shape (H, W), float32
+        Wire intensity above the local background (grey top-hat or black-hat), for the refinement.
+    """
+
+    points: np.ndarray
+    horizontal: list
+    vertical: list
+    polarity: str
+    weights: np.ndarray = field(repr=False)
+
+
+def to_grey(image: np.ndarray) -> np.ndarray:
+    """8-bit or float image (H, W) or (H, W, 3) BGR -> float32 grey (H, W)."""
+    if image.ndim == 3:
+        image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.shape[2] == 3 else image[..., 0]
+    return image.astype(np.float32)
+
+
+def ridge_maps(grey: np.ndarray, sigma_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """Bright and dark ridge strength from the Hessian of the smoothed image.
+
+    Returns
+    -------
+    bright, dark : ndarray, shape (H, W), float32
+        ``max(0, -lambda_min)`` and ``max(0, lambda_max)`` of the Hessian (scale-normalised by sigma^2).
+    """
+    g = cv2.GaussianBlur(grey, (0, 0), sigma_px)
+    dxx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3)
+    dyy = cv2.Sobel(g, cv2.CV_32F, 0, 2, ksize=3)
+    dxy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3)
+    half_tr = (dxx + dyy) / 2
+    root = np.sqrt(((dxx - dyy) / 2) ** 2 + dxy ** 2)
+    s2 = sigma_px ** 2
+    return np.maximum(0, -(half_tr - root)) * s2, np.maximum(0, half_tr + root) * s2
+
+
+def ridge_centre_mask(ridge: np.ndarray) -> np.ndarray:
+    """Non-maximum suppression across the ridge: True where ``ridge`` is a local maximum
+    along the direction of its strongest curvature (the wire's normal), like Canny's thinning.
+
+    Parameters
+    ----------
+    ridge : ndarray, shape (H, W)
+
+    Returns
+    -------
+    ndarray of bool, shape (H, W)
+    """
+    # OpenCV has no public ridge NMS in the headless build; this is the 4-direction Canny scheme.
+    g = cv2.GaussianBlur(ridge, (0, 0), 0.7)
+    gxx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3)
+    gyy = cv2.Sobel(g, cv2.CV_32F, 0, 2, ksize=3)
+    gxy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3)
+    # direction of the most negative curvature of the ridge map = across the wire
+    angle = 0.5 * np.arctan2(2 * gxy, gxx - gyy) + np.pi / 2
+    sector = np.round(angle / (np.pi / 4)).astype(int) % 4  # 0: x, 1: diagonal, 2: y, 3: anti-diagonal
+    p = np.pad(g, 1, mode="edge")
+    c = p[1:-1, 1:-1]
+    neighbours = {0: (p[1:-1, 2:], p[1:-1, :-2]), 1: (p[2:, 2:], p[:-2, :-2]),
+                  2: (p[2:, 1:-1], p[:-2, 1:-1]), 3: (p[2:, :-2], p[:-2, 2:])}
+    keep = np.zeros(g.shape, dtype=bool)
+    for k, (a, b) in neighbours.items():
+        sel = sector == k
+        keep |= sel & (c >= a) & (c >= b)
+    return keep
+
+
+def wire_weights(grey: np.ndarray, polarity: str, *, wire_px: int = 4) -> np.ndarray:
+    """Wire intensity above the local background: grey top-hat (bright) or black-hat (dark).
+
+    The structuring element is a disk of radius ``wire_px``, wider than a wire, so the
+    opening (closing) is the background under the wire.
+    """
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * wire_px + 1, 2 * wire_px + 1))
+    op = cv2.MORPH_TOPHAT if polarity == "bright" else cv2.MORPH_BLACKHAT
+    return cv2.morphologyEx(grey, op, k)
+
+
+def _hough(mask: np.ndarray, opts: ExtractOptions, min_votes: int) -> list[Line]:
+    res = cv2.HoughLinesWithAccumulator(mask, opts.hough_rho_px, np.deg2rad(opts.hough_theta_deg), min_votes)
+    if res is None:
+        return []
+    res = res.reshape(-1, 3)
+    order = np.argsort(-res[:, 2], kind="stable")
+    return [Line(float(r), float(t), float(v)) for r, t, v in res[order]]
+
+
+def merge_duplicates(lines: list[Line], *, span: tuple[float, float], min_gap_px: float) -> list[Line]:
+    """Keep the strongest of every group of lines that are the same wire.
+
+    Two lines of one family are the same wire when their positions (``Line.position``)
+    at both ends and the middle of ``span`` differ by less than ``min_gap_px``. This is
+    done in image coordinates, so the two Hough representations of one near-vertical
+    line, (rho, ~0) and (-rho, ~pi), are recognised as one.
+
+    Parameters
+    ----------
+    lines : list of Line
+        Sorted by decreasing votes; all of one family.
+    span : (float, float)
+        Range of the other image coordinate over which the rig lies (x for
+        horizontal lines, y for vertical ones), pixels.
+    min_gap_px : float
+    """
+    if not lines:
+        return []
+    ts = np.array([span[0], (span[0] + span[1]) / 2, span[1]])
+    rho = np.array([ln.rho for ln in lines])[:, None]
+    c = np.cos([ln.theta for ln in lines])[:, None]
+    s = np.sin([ln.theta for ln in lines])[:, None]
+    pos = (rho - ts[None, :] * c) / s if lines[0].is_horizontal else (rho - ts[None, :] * s) / c
+    # greedy, strongest first: keep the strongest remaining line, drop every line within the gap of it
+    kept: list[int] = []
+    alive = np.ones(len(lines), dtype=bool)
+    while alive.any():
+        k = int(np.argmax(alive))
+        kept.append(k)
+        alive &= np.max(np.abs(pos - pos[k]), axis=1) >= min_gap_px
+    return [lines[k] for k in kept]
+
+
+def _choose_polarity(grey: np.ndarray, opts: ExtractOptions) -> list[tuple[str, np.ndarray]]:
+    bright, dark = ridge_maps(grey, opts.ridge_sigma_px)
+    pb, pd = np.percentile(bright, 99.8), np.percentile(dark, 99.8)
+    order = [("bright", bright), ("dark", dark)]
+    return order if pb >= pd else order[::-1]
+
+
+def detect_grid(image: np.ndarray, *, rows: int, cols: int, polarity: str = "auto",
+                opts: ExtractOptions = ExtractOptions()) -> GridDetection:
+    """Find the rows x cols wire grid in one image.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W) or (H, W, 3)
+        8-bit grey or BGR image.
+    rows, cols : int
+        Horizontal and vertical wires of the rig.
+    polarity : {"auto", "bright", "dark"}
+        Wire polarity; ``"auto"`` tries the stronger ridge polarity first, then the other.
+    opts : ExtractOptions
+
+    Returns
+    -------
+    GridDetection
+
+    Raises
+    ------
+    GridNotFound
+        With the reason (no rig, wrong number of wires, shallow crossings, ...).
+    """
+    grey = to_grey(image)
+    if polarity == "auto":
+        candidates = _choose_polarity(grey, opts)
+    else:
+        b, d = ridge_maps(grey, opts.ridge_sigma_px)
+        candidates = [(polarity, b if polarity == "bright" else d)]
+    first_error: GridNotFound | None = None
+    for pol, ridge in candidates:
+        try:
+            return _detect_with(grey, ridge, pol, rows=rows, cols=cols, opts=opts)
+        except GridNotFound as exc:
+            first_error = first_error or exc
+    assert first_error is not None
+    raise first_error
+
+
+def _detect_with(grey: np.ndarray, ridge: np.ndarray, polarity: str, *, rows: int, cols: int,
+                 opts: ExtractOptions) -> GridDetection:
+    h, w = grey.shape
+    peak = float(np.percentile(ridge, 99.8))
+    if not peak > 0:
+        raise GridNotFound("no wires found (the image is flat)")
+    mask = (ridge > opts.threshold_frac * peak).astype(np.uint8)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    if n < 2:
+        raise GridNotFound("no wires found")
+    biggest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    mask = np.where(labels == biggest, 255, 0).astype(np.uint8)
+    thin = np.where((labels == biggest) & ridge_centre_mask(ridge), 255, 0).astype(np.uint8)
+    x0, y0 = stats[biggest, cv2.CC_STAT_LEFT], stats[biggest, cv2.CC_STAT_TOP]
+    bw, bh = stats[biggest, cv2.CC_STAT_WIDTH], stats[biggest, cv2.CC_STAT_HEIGHT]
+    if bw < 3 * cols or bh < 3 * rows:
+        raise GridNotFound(f"no rig found (largest wire structure is only {bw} x {bh} px)")
+    min_votes = max(8, int(0.15 * min(bw, bh)))
+    lines = _hough(thin, opts, min_votes)[:4000]
+    horiz = [ln for ln in lines if ln.is_horizontal]
+    vert = [ln for ln in lines if not ln.is_horizontal]
+    # wire spacing from the rig's extent; wires run half a spacing past the last crossing
+    gap_h = opts.duplicate_frac * bh / rows
+    gap_v = opts.duplicate_frac * bw / cols
+    horiz = merge_duplicates(horiz, span=(x0, x0 + bw), min_gap_px=gap_h)
+    vert = merge_duplicates(vert, span=(y0, y0 + bh), min_gap_px=gap_v)
+    n_h, n_v = _count_strong(horiz, rows), _count_strong(vert, cols)
+    if n_h != rows or n_v != cols:
+        raise GridNotFound(f"found {n_h} horizontal and {n_v} vertical wires, expected {rows} and {cols}",
+                           found=(n_h, n_v))
+    horiz, vert = horiz[:rows], vert[:cols]
+    xc, yc = x0 + bw / 2, y0 + bh / 2
+    horiz.sort(key=lambda ln: float(ln.position(xc)))
+    vert.sort(key=lambda ln: float(ln.position(yc)))
+    for family, span in ((horiz, (x0, x0 + bw)), (vert, (y0, y0 + bh))):
+        ends = np.array([[ln.position(span[0]), ln.position(span[1])] for ln in family])
+        if np.any(np.diff(ends, axis=0) <= 0):
+            raise GridNotFound("two wires of one direction cross inside the rig: not a grid")
+    pts = np.empty((rows, cols, 2))
+    for i, a in enumerate(horiz):
+        for j, b in enumerate(vert):
+            ang = crossing_angle_deg(a, b)
+            if ang < opts.min_crossing_deg:
+                raise GridNotFound(f"wires {i} and {j} cross at {ang:.0f} degrees (< {opts.min_crossing_deg:.0f})")
+            pts[i, j] = intersect(a, b)
+    if np.any(pts[..., 0] < 0) or np.any(pts[..., 0] > w - 1) or np.any(pts[..., 1] < 0) or np.any(pts[..., 1] > h - 1):
+        raise GridNotFound("a grid crossing falls outside the image: the rig must be fully in view")
+    # every crossing must be on the wires: the (half-threshold) ridge mask is set within 2 px of it
+    weak = (ridge > 0.5 * opts.threshold_frac * peak).astype(np.uint8)
+    dil = cv2.dilate(weak, np.ones((5, 5), np.uint8))
+    xi = np.clip(np.round(pts[..., 0]).astype(int), 0, w - 1)
+    yi = np.clip(np.round(pts[..., 1]).astype(int), 0, h - 1)
+    off = int(np.count_nonzero(dil[yi, xi] == 0))
+    if off:
+        raise GridNotFound(f"{off} of {rows * cols} grid crossings are not on a wire: not the rig grid")
+    weights = wire_weights(grey, polarity)
+    return GridDetection(points=pts, horizontal=horiz, vertical=vert, polarity=polarity, weights=weights)
+
+
+def _count_strong(lines: list[Line], expected: int) -> int:
+    """Number of wires among merged Hough lines sorted by votes.
+
+    The ``expected`` strongest lines are the wires if the next line has less than
+    0.6 of their median votes (diagonals through the crossings and clutter collect
+    far fewer votes on the thinned ridge mask than a wire; the median tolerates the
+    perspective shortening of the far wires). Otherwise the count reported is the
+    number of lines with at least 0.6 of that median.
+    """
+    if len(lines) <= expected:
+        return len(lines)
+    votes = np.array([ln.votes for ln in lines])
+    ref = float(np.median(votes[:expected]))
+    if votes[expected] < 0.6 * ref:
+        return expected
+    return int(np.count_nonzero(votes >= 0.6 * ref))

@@ -1,0 +1,429 @@
+"""Calibrate a folder of rig image pairs (thesis 2.3.1): grid extraction, refinement,
+intrinsics per camera (OpenCV's calibrateCamera, the Bouguet model), the mount
+rotation from the per-pair homographies, and W = K_vis R K_ir^-1 (Eq. 2.4).
+
+The input folder holds pairs ``<name>_visible.<ext>`` + ``<name>_ir.<ext>``
+(``docs/formats.md``); the result is a :class:`CalibrationResult` whose
+``calibration`` goes to ``save_calibration``.
+"""
+
+from __future__ import annotations
+
+import re
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from stimuli import __version__
+from stimuli.calibration.extract import ExtractOptions, GridNotFound, detect_grid
+from stimuli.calibration.format import Calibration, CameraCalibration
+from stimuli.calibration.homography import (decompose_homography, rotation_angle_deg, rotation_mean,
+                                            select_solution)
+from stimuli.calibration.refine import RefineOptions, refine_grid
+from stimuli.common import InputError, progress
+
+IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".bmp", ".jpg", ".jpeg")
+_PAIR_RE = re.compile(r"^(?P<name>.+)_(?P<cam>visible|ir)$", re.IGNORECASE)
+MIN_PAIRS = 3
+
+
+@dataclass(frozen=True)
+class CalibrationOptions:
+    """Options of :func:`calibrate_folder` beyond the rig geometry.
+
+    Attributes
+    ----------
+    extract : ExtractOptions
+    refine_visible, refine_ir : RefineOptions
+        The IR wires are wider (heat and softer optics), so their pixel band is wider.
+    max_bad_frac : float
+        A pair is rejected when more than this fraction of its crossings in either image
+        failed to refine or disagree with the fitted lens model.
+    outlier_px : float
+        A crossing farther than max(outlier_px, 5 x RMS) from its reprojection is dropped.
+    mount_method : {"refined", "thesis"}
+        ``"thesis"``: the mount rotation is the mean of the per-pair homography
+        decompositions and the intrinsics those of ``calibrateCamera`` (thesis 2.3.1).
+        ``"refined"`` (default): the same, then a joint least-squares refinement of both
+        cameras' intrinsics and the mount pose over all pairs (``cv2.stereoCalibrate``,
+        starting from the per-camera intrinsics); the decomposition mean is kept in the
+        summary as a check. On rendered rigs this brings W from about 1 px to about
+        0.1-0.2 px of the truth (see docs/calibration.md).
+    """
+
+    extract: ExtractOptions = ExtractOptions()
+    refine_visible: RefineOptions = RefineOptions(band_px=1.25)
+    refine_ir: RefineOptions = RefineOptions(band_px=1.75)
+    max_bad_frac: float = 0.1
+    outlier_px: float = 0.5
+    mount_method: str = "refined"
+
+
+@dataclass
+class PairResult:
+    """What happened to one image pair.
+
+    ``hough_*`` and ``refined_*`` are (rows, cols, 2) crossings (x, y) pixels, or None when not
+    found; ``valid_*`` (rows, cols) bool marks the crossings used.
+    """
+
+    name: str
+    visible_path: Path
+    ir_path: Path
+    used: bool = False
+    reason: str = ""
+    found: dict = field(default_factory=dict)
+    hough_visible: np.ndarray | None = None
+    hough_ir: np.ndarray | None = None
+    refined_visible: np.ndarray | None = None
+    refined_ir: np.ndarray | None = None
+    valid_visible: np.ndarray | None = None
+    valid_ir: np.ndarray | None = None
+    rms_visible_px: float = float("nan")
+    rms_ir_px: float = float("nan")
+    rotation: np.ndarray | None = None
+    rotation_deviation_deg: float = float("nan")
+
+    def to_dict(self) -> dict:
+        d = {"name": self.name, "used": self.used, "reason": self.reason}
+        if self.used:
+            d.update({"points_visible": int(self.valid_visible.sum()), "points_ir": int(self.valid_ir.sum()),
+                      "rms_visible_px": round(float(self.rms_visible_px), 4),
+                      "rms_ir_px": round(float(self.rms_ir_px), 4),
+                      "rotation_deviation_deg": round(float(self.rotation_deviation_deg), 4)})
+        return d
+
+
+@dataclass
+class CalibrationResult:
+    """Result of :func:`calibrate_folder`.
+
+    Attributes
+    ----------
+    calibration : Calibration
+        Ready for ``save_calibration``.
+    pairs : list of PairResult
+    rotation_spread_deg : dict
+        ``rms`` and ``max`` angle between each pair's rotation and the mean, degrees.
+    """
+
+    calibration: Calibration
+    pairs: list
+    rotation_spread_deg: dict
+
+    def summary(self) -> str:
+        """Human-readable summary: pairs used and rejected, RMS per camera, the mount rotation."""
+        cal = self.calibration
+        used = [p for p in self.pairs if p.used]
+        rejected = [p for p in self.pairs if not p.used]
+        rvec = cv2.Rodrigues(cal.R_ir_to_visible)[0].ravel()
+        euler = _euler_xyz_deg(cal.R_ir_to_visible)
+        lines = [f"pairs: {len(used)} used, {len(rejected)} rejected (of {len(self.pairs)})"]
+        lines += [f"  rejected {p.name}: {p.reason}" for p in rejected]
+        for cam, c in (("visible", cal.visible), ("ir", cal.ir)):
+            lines.append(f"{cam:8s} {c.image_size[0]}x{c.image_size[1]}: fx {c.K[0, 0]:.2f} fy {c.K[1, 1]:.2f} "
+                         f"cx {c.K[0, 2]:.2f} cy {c.K[1, 2]:.2f} px, dist "
+                         f"[{', '.join(f'{v:.4f}' for v in c.dist)}], RMS {c.rms_px:.3f} px")
+        lines.append(f"mount rotation IR->visible: {np.degrees(np.linalg.norm(rvec)):.3f} deg "
+                     f"(about x {euler[0]:.3f}, y {euler[1]:.3f}, z {euler[2]:.3f} deg)")
+        lines.append(f"spread of per-pair rotations: RMS {self.rotation_spread_deg['rms']:.3f} deg, "
+                     f"max {self.rotation_spread_deg['max']:.3f} deg")
+        if cal.extra.get("mount_method") == "refined":
+            lines.append(f"  (joint refinement of both cameras and the mount; the mean of the per-pair "
+                         f"decompositions differs from it by {cal.extra['rotation_decomposition_vs_refined_deg']:.3f} deg)")
+        else:
+            lines.append("  (mount rotation: mean of the per-pair homography decompositions, thesis 2.3.1)")
+        return "\n".join(lines)
+
+
+def _euler_xyz_deg(R: np.ndarray) -> np.ndarray:
+    """Angles (rx, ry, rz) in degrees with R = Rz Ry Rx (as ``mount.rotation_from_euler_deg``)."""
+    ry = np.arcsin(-np.clip(R[2, 0], -1, 1))
+    rx = np.arctan2(R[2, 1], R[2, 2])
+    rz = np.arctan2(R[1, 0], R[0, 0])
+    return np.degrees([rx, ry, rz])
+
+
+def find_pairs(rig_dir: str | Path) -> list[tuple[str, Path, Path]]:
+    """The image pairs of a rig folder, sorted by name.
+
+    Raises
+    ------
+    InputError
+        Folder missing, no pairs, or an image without its partner.
+    """
+    root = Path(rig_dir)
+    if not root.is_dir():
+        raise InputError(f"{root}: not a folder; expected a folder of <name>_visible.png + <name>_ir.png pairs")
+    found: dict[str, dict[str, Path]] = {}
+    for path in sorted(root.iterdir()):
+        if not path.is_file() or path.suffix.lower() not in IMAGE_SUFFIXES:
+            continue
+        m = _PAIR_RE.match(path.stem)
+        if not m:
+            continue
+        slot = found.setdefault(m.group("name"), {})
+        cam = m.group("cam").lower()
+        if cam in slot:
+            raise InputError(f"{path}: a second {cam} image for pair '{m.group('name')}' (also {slot[cam].name}); "
+                             f"keep one of them")
+        slot[cam] = path
+    if not found:
+        raise InputError(f"{root}: no rig image pairs found; expected files <name>_visible.png and <name>_ir.png "
+                         f"(render a synthetic set with 'wisar rig render {root}')")
+    pairs = []
+    for name, slot in sorted(found.items()):
+        for cam, other in (("visible", "ir"), ("ir", "visible")):
+            if cam in slot and other not in slot:
+                raise InputError(f"{slot[cam]}: no matching {other} image ({name}_{other}{slot[cam].suffix}); "
+                                 f"add it or remove this file")
+        pairs.append((name, slot["visible"], slot["ir"]))
+    return pairs
+
+
+def _read_image(path: Path) -> np.ndarray:
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None or img.size == 0:
+        raise InputError(f"{path}: unreadable image; expected an 8-bit grey or colour image OpenCV can read "
+                         f"(re-export it as PNG, or remove the pair)")
+    if img.ndim == 3 and img.shape[2] == 4:
+        img = img[..., :3]
+    if img.dtype != np.uint8:
+        img = cv2.normalize(img.astype(np.float32), None, 0, 255, cv2.NORM_MINMAX)
+    return img
+
+
+def _object_points(rows: int, cols: int, spacing_m: float) -> np.ndarray:
+    j, i = np.meshgrid(np.arange(cols), np.arange(rows))
+    return np.stack([j * spacing_m, i * spacing_m, np.zeros_like(i, dtype=float)], axis=-1).astype(np.float64)
+
+
+def _calibrate_camera(pairs: list[PairResult], cam: str, obj: np.ndarray, size: tuple[int, int]):
+    objs, imgs = [], []
+    for p in pairs:
+        pts, valid = getattr(p, f"refined_{cam}"), getattr(p, f"valid_{cam}")
+        objs.append(obj[valid].astype(np.float32).reshape(-1, 1, 3))
+        imgs.append(pts[valid].astype(np.float32).reshape(-1, 1, 2))
+    flags = cv2.CALIB_FIX_K3  # the Bouguet toolbox default: k1, k2, p1, p2 (no 6th-order term)
+    crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+    rms, K, dist, rvecs, tvecs = cv2.calibrateCamera(objs, imgs, size, None, None, flags=flags, criteria=crit)
+    residuals = []
+    for p, o, im, rv, tv in zip(pairs, objs, imgs, rvecs, tvecs):
+        proj, _ = cv2.projectPoints(o.astype(np.float64), rv, tv, K, dist)
+        residuals.append(np.linalg.norm(proj.reshape(-1, 2) - im.reshape(-1, 2), axis=1))
+    return float(rms), K, dist.ravel()[:5], residuals
+
+
+def _normalised(points: np.ndarray, K: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-10)
+    return cv2.undistortPoints(points.reshape(-1, 1, 2).astype(np.float64), K, dist, criteria=crit).reshape(-1, 2)
+
+
+def _detect_pair(p: PairResult, vis: np.ndarray, ir: np.ndarray, rows: int, cols: int,
+                 opts: CalibrationOptions) -> None:
+    for cam, img, pol, ropts in (("visible", vis, "auto", opts.refine_visible), ("ir", ir, "bright", opts.refine_ir)):
+        try:
+            det = detect_grid(img, rows=rows, cols=cols, polarity=pol, opts=opts.extract)
+        except GridNotFound as exc:
+            p.reason = f"{cam}: {exc}"
+            if exc.found:
+                p.found[cam] = exc.found
+            return
+        ref = refine_grid(det.weights, det.points, opts=ropts)
+        setattr(p, f"hough_{cam}", det.points)
+        setattr(p, f"refined_{cam}", ref.points)
+        setattr(p, f"valid_{cam}", ref.converged.copy())
+        bad = int((~ref.converged).sum())
+        if bad > opts.max_bad_frac * rows * cols:
+            p.reason = f"{cam}: refinement failed at {bad} of {rows * cols} crossings (wires too faint or blurred)"
+            return
+    p.used = True
+
+
+def calibrate_folder(rig_dir, *, rows: int = 7, cols: int = 9, spacing_m: float = 0.1, exclude=(),
+                     report_dir=None, show_progress: bool = True,
+                     options: CalibrationOptions = CalibrationOptions()) -> CalibrationResult:
+    """Calibrate the visible + IR mount from a folder of rig image pairs.
+
+    Parameters
+    ----------
+    rig_dir : path-like
+        Folder of ``<name>_visible.png`` + ``<name>_ir.png`` pairs (other files are ignored).
+    rows, cols : int
+        Horizontal and vertical wires of the rig.
+    spacing_m : float
+        Wire spacing, metres.
+    exclude : iterable of str
+        Pair names to leave out (after looking at the report).
+    report_dir : path-like, optional
+        Write the report figures there (see ``stimuli.calibration.report``).
+    show_progress : bool
+        Progress bar on stderr.
+    options : CalibrationOptions
+
+    Returns
+    -------
+    CalibrationResult
+
+    Raises
+    ------
+    InputError
+        Empty folder, unmatched or unreadable image, unknown excluded name, images of
+        different sizes, or fewer than 3 usable pairs (e.g. wrong --rows/--cols).
+    """
+    if rows < 3 or cols < 3:
+        raise InputError(f"--rows and --cols must be at least 3, got {rows} x {cols}")
+    if not spacing_m > 0:
+        raise InputError(f"--spacing-m must be a positive length in metres, got {spacing_m}")
+    found = find_pairs(rig_dir)
+    names = {n for n, _, _ in found}
+    exclude = [e for e in (x.strip() for x in exclude) if e]
+    unknown = [e for e in exclude if e not in names]
+    if unknown:
+        raise InputError(f"--exclude: no pair named {', '.join(unknown)} in {rig_dir}; "
+                         f"pairs are {', '.join(sorted(names))}")
+    pairs = [PairResult(n, v, i) for n, v, i in found]
+    sizes: dict[str, tuple[int, int]] = {}
+    items = progress(pairs, desc="detecting rig grids") if show_progress else pairs
+    for p in items:
+        vis, ir = _read_image(p.visible_path), _read_image(p.ir_path)
+        for cam, img, path in (("visible", vis, p.visible_path), ("ir", ir, p.ir_path)):
+            size = (img.shape[1], img.shape[0])
+            if sizes.setdefault(cam, size) != size:
+                raise InputError(f"{path}: image is {size[0]}x{size[1]} but the first {cam} image is "
+                                 f"{sizes[cam][0]}x{sizes[cam][1]}; all {cam} images must come from one camera")
+        if p.name in exclude:
+            p.reason = "excluded by --exclude"
+            continue
+        _detect_pair(p, vis, ir, rows, cols, options)
+
+    obj = _object_points(rows, cols, spacing_m)
+    cams: dict[str, tuple] = {}
+    for attempt in range(4):  # calibrate, drop crossings off the lens model, reject poor pairs, again
+        used = _require_pairs(pairs, rows, cols, rig_dir)
+        changed = False
+        final = attempt == 3  # the last round only calibrates
+        for cam in ("visible", "ir"):
+            rms, K, dist, residuals = _calibrate_camera(used, cam, obj, sizes[cam])
+            cams[cam] = (rms, K, dist)
+            limit = max(options.outlier_px, 5 * rms)
+            for p, res in zip(used, residuals):
+                valid = getattr(p, f"valid_{cam}")
+                idx = np.flatnonzero(valid.ravel())
+                off = idx[res > limit]
+                if off.size and not final:
+                    valid.flat[off] = False
+                    changed = True
+                kept = res[res <= limit]
+                setattr(p, f"rms_{cam}_px", float(np.sqrt(np.mean(kept ** 2))) if kept.size else float("nan"))
+                if (~valid).sum() > options.max_bad_frac * rows * cols and p.used:
+                    p.used = False
+                    p.reason = (f"{cam}: {int((~valid).sum())} of {rows * cols} crossings off the lens model by "
+                                f"more than {limit:.2f} px (mis-detected grid? see the report)")
+        if not changed:
+            break
+    used = _require_pairs(pairs, rows, cols, rig_dir)
+
+    if options.mount_method not in ("refined", "thesis"):
+        raise InputError(f"mount_method must be 'refined' or 'thesis', got {options.mount_method!r}")
+    (rms_v, K_v, dist_v), (rms_i, K_i, dist_i) = cams["visible"], cams["ir"]
+    rotations = []
+    for p in used:
+        both = (p.valid_visible & p.valid_ir).ravel()
+        pv = _normalised(p.refined_visible.reshape(-1, 2)[both], K_v, dist_v)
+        qi = _normalised(p.refined_ir.reshape(-1, 2)[both], K_i, dist_i)
+        # p' ~ H q'. Fitted as the map visible -> IR and inverted: OpenCV's least squares
+        # minimises the error in the destination image, and the IR crossings are the noisier.
+        H_vis_to_ir, _ = cv2.findHomography(pv, qi, 0)
+        H = np.linalg.inv(H_vis_to_ir)
+        try:
+            R, _, _ = select_solution(decompose_homography(H))
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            p.used, p.reason = False, f"mount: homography decomposition failed ({exc})"
+            continue
+        p.rotation = R
+        rotations.append(R)
+    used = _require_pairs(pairs, rows, cols, rig_dir)
+    R_mean = rotation_mean(rotations)
+    devs = []
+    for p in used:
+        p.rotation_deviation_deg = rotation_angle_deg(p.rotation @ R_mean.T)
+        devs.append(p.rotation_deviation_deg)
+    spread = {"rms": float(np.sqrt(np.mean(np.square(devs)))), "max": float(np.max(devs))}
+    extra = {"rotation_deg": float(rotation_angle_deg(R_mean)), "rotation_spread_deg": spread,
+             "mount_method": options.mount_method, "software": f"wisar-fusion {__version__}"}
+    R_mount = R_mean
+    if options.mount_method == "refined":
+        R_mount, K_v, dist_v, K_i, dist_i, rms_v, rms_i, t_m = _joint_refinement(used, obj, K_v, dist_v, K_i,
+                                                                                 dist_i, sizes)
+        extra.update({"rotation_deg": float(rotation_angle_deg(R_mount)),
+                      "rotation_decomposition_mean": R_mean.tolist(),
+                      "rotation_decomposition_vs_refined_deg": rotation_angle_deg(R_mean @ R_mount.T),
+                      "baseline_m_at_rig": [float(v) for v in t_m]})
+    W = K_v @ R_mount @ np.linalg.inv(K_i)
+    W = W / W[2, 2]
+    cal = Calibration(
+        visible=CameraCalibration(image_size=sizes["visible"], K=K_v, dist=dist_v, rms_px=rms_v),
+        ir=CameraCalibration(image_size=sizes["ir"], K=K_i, dist=dist_i, rms_px=rms_i),
+        R_ir_to_visible=R_mount, W_ir_to_visible=W,
+        rig={"rows": rows, "cols": cols, "spacing_m": spacing_m},
+        pairs=[p.to_dict() for p in pairs], extra=extra)
+    result = CalibrationResult(calibration=cal, pairs=pairs, rotation_spread_deg=spread)
+    if report_dir is not None:
+        from stimuli.calibration.report import write_report
+
+        write_report(result, report_dir, show_progress=show_progress)
+    return result
+
+
+def _joint_refinement(used: list[PairResult], obj: np.ndarray, K_v, dist_v, K_i, dist_i, sizes):
+    """Refine both cameras and the mount pose together over all pairs (``cv2.stereoCalibrate``).
+
+    Camera 1 is the IR camera and camera 2 the visible one, so OpenCV's R maps IR camera
+    coordinates to visible camera coordinates (X_vis = R X_ir + T), our R_ir_to_visible.
+    Returns the rotation, both refined intrinsics, each camera's reprojection RMS with
+    its refined intrinsics (pose per pair by ``solvePnP``), and T (metres).
+    """
+    O, A, B = [], [], []
+    for p in used:
+        both = p.valid_visible & p.valid_ir
+        O.append(obj[both].astype(np.float32).reshape(-1, 1, 3))
+        A.append(p.refined_visible[both].astype(np.float32).reshape(-1, 1, 2))
+        B.append(p.refined_ir[both].astype(np.float32).reshape(-1, 1, 2))
+    crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
+    flags = cv2.CALIB_USE_INTRINSIC_GUESS | cv2.CALIB_FIX_K3
+    out = cv2.stereoCalibrate(O, B, A, K_i.copy(), dist_i.copy(), K_v.copy(), dist_v.copy(), sizes["ir"],
+                              flags=flags, criteria=crit)
+    _, K_i2, d_i2, K_v2, d_v2, R, T = out[:7]
+    d_i2, d_v2 = d_i2.ravel()[:5], d_v2.ravel()[:5]
+
+    def rms(K, d, imgs):
+        sq = []
+        for o, im in zip(O, imgs):
+            _, rv, tv = cv2.solvePnP(o.astype(np.float64), im.astype(np.float64), K, d)
+            proj, _ = cv2.projectPoints(o.astype(np.float64), rv, tv, K, d)
+            sq.append(np.sum((proj.reshape(-1, 2) - im.reshape(-1, 2)) ** 2, axis=1))
+        return float(np.sqrt(np.mean(np.concatenate(sq))))
+
+    U, _, Vt = np.linalg.svd(R)  # guard the last bits of orthonormality
+    R = U @ Vt
+    return R, K_v2, d_v2, K_i2, d_i2, rms(K_v2, d_v2, A), rms(K_i2, d_i2, B), T.ravel()
+
+
+def _require_pairs(pairs: list[PairResult], rows: int, cols: int, rig_dir) -> list[PairResult]:
+    used = [p for p in pairs if p.used]
+    if len(used) >= MIN_PAIRS:
+        return used
+    counts = Counter(f for p in pairs for f in p.found.values())
+    hint = "take more pairs with the whole rig in view of both cameras, or check the report (--report DIR)"
+    if counts:
+        (h, v), n = counts.most_common(1)[0]
+        if n >= max(1, len([p for p in pairs if not p.used]) // 2) and (h, v) != (rows, cols):
+            hint = (f"the images show {h} horizontal and {v} vertical wires, not {rows} x {cols}: "
+                    f"try --rows {h} --cols {v}")
+    reasons = "; ".join(f"{p.name}: {p.reason}" for p in pairs if not p.used)[:400]
+    raise InputError(f"{rig_dir}: only {len(used)} usable rig pairs, at least {MIN_PAIRS} are needed ({reasons}); "
+                     f"{hint}")

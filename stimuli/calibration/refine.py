@@ -1,0 +1,238 @@
+"""Sub-pixel refinement of the grid crossings (thesis 2.3.1 and 3.1).
+
+For every crossing a small window is cut around it (smaller than the wire
+spacing, so the lens distortion stays local). The two wires through the
+crossing are first approximated from the neighbouring crossings of the grid;
+then an E-M iteration alternates
+
+- E: every window pixel near a line estimate is assigned to the nearer line
+  (pixels farther than ``band_px`` from both are ignored);
+- M: each line is re-fitted by weighted linear regression of its pixels
+  (Eq. 3.1-3.3) with the pixel's wire intensity above the local background
+  as its weight (wire polarity is handled by the caller's weight image:
+  top-hat for bright wires, black-hat for dark ones);
+
+and re-centres the window on the new crossing, until the crossing moves less
+than ``tol_px``.
+
+Which formulation of Eq. 3.1 is used: y = beta_y x + eps_y when the weighted
+spread of the pixels along x is the larger (a line within 45 degrees of
+horizontal), x = beta_x y + eps_x otherwise. The thesis says "the
+formulation that has the largest beta"; read literally that would regress a
+horizontal line's x on y, whose slope is undefined, so we read it as the
+formulation whose slope is the best determined (|beta| <= 1). The means in
+Eq. 3.2-3.3 are the weighted means, which makes the fit the weighted least
+squares line (what ``numpy.polyfit(..., w=sqrt(w))`` computes).
+
+Pixel coordinates are (x, y) = (column, row); pixel (r, c) of an image is at
+(x, y) = (c, r).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def regress_y_on_x(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[float, float]:
+    """Weighted regression y = beta_y x + eps_y (Eq. 3.2).
+
+    Parameters
+    ----------
+    x, y, w : ndarray, shape (N,)
+        Pixel coordinates and non-negative weights.
+
+    Returns
+    -------
+    beta_y, eps_y : float
+    """
+    sw = w.sum()
+    xm, ym = (w * x).sum() / sw, (w * y).sum() / sw
+    beta = float((w * (x - xm) * (y - ym)).sum() / (w * (x - xm) ** 2).sum())
+    return beta, float(ym - beta * xm)
+
+
+def regress_x_on_y(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[float, float]:
+    """Weighted regression x = beta_x y + eps_x (Eq. 3.3).
+
+    Returns
+    -------
+    beta_x, eps_x : float
+    """
+    sw = w.sum()
+    xm, ym = (w * x).sum() / sw, (w * y).sum() / sw
+    beta = float((w * (x - xm) * (y - ym)).sum() / (w * (y - ym) ** 2).sum())
+    return beta, float(xm - beta * ym)
+
+
+def fit_line(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Weighted line fit choosing the formulation of Eq. 3.1 by the pixels' spread.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        (a, b, c) with a x + b y = c and a^2 + b^2 = 1.
+    """
+    sw = w.sum()
+    xm, ym = (w @ x) / sw, (w @ y) / sw
+    dx, dy = x - xm, y - ym
+    wdx = w * dx
+    sxx, sxy, syy = wdx @ dx, wdx @ dy, (w * dy) @ dy
+    if sxx >= syy:
+        beta = sxy / sxx                      # Eq. 3.2: y = beta x + eps
+        line = np.array([-beta, 1.0, ym - beta * xm])
+    else:
+        beta = sxy / syy                      # Eq. 3.3: x = beta y + eps
+        line = np.array([1.0, -beta, xm - beta * ym])
+    return line / np.hypot(line[0], line[1])
+
+
+def line_through(point: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """(a, b, c) of the line through ``point`` (x, y) along ``direction`` (dx, dy), unit normal."""
+    n = np.array([-direction[1], direction[0]], dtype=np.float64)
+    n /= np.linalg.norm(n)
+    return np.array([n[0], n[1], float(n @ point)])
+
+
+def intersect_lines(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Crossing (x, y) of two lines given as (a, b, c)."""
+    return np.linalg.solve(np.array([a[:2], b[:2]]), np.array([a[2], b[2]]))
+
+
+@dataclass(frozen=True)
+class RefineOptions:
+    """Options of the crossing refinement.
+
+    Attributes
+    ----------
+    window_frac : float
+        Window half-size as a fraction of the distance to the nearest neighbouring crossing.
+    window_px : tuple of float
+        (min, max) window half-size, pixels.
+    band_px : float
+        Pixels farther than this from both line estimates are not used, pixels.
+    max_iter : int
+        E-M iterations at most.
+    tol_px : float
+        Convergence: the crossing moved less than this, pixels.
+    """
+
+    window_frac: float = 0.7
+    window_px: tuple[float, float] = (4.0, 16.0)
+    band_px: float = 1.5
+    max_iter: int = 30
+    tol_px: float = 1e-3
+
+
+@dataclass(frozen=True)
+class RefineResult:
+    """Refined crossings of one image.
+
+    Attributes
+    ----------
+    points : ndarray, shape (rows, cols, 2)
+        (x, y) pixels.
+    iterations : ndarray of int, shape (rows, cols)
+    converged : ndarray of bool, shape (rows, cols)
+    """
+
+    points: np.ndarray
+    iterations: np.ndarray
+    converged: np.ndarray
+
+
+def refine_crossing(weights: np.ndarray, start: np.ndarray, dir_a: np.ndarray, dir_b: np.ndarray, *,
+                    half_window_px: float, opts: RefineOptions = RefineOptions()) -> tuple[np.ndarray, int, bool]:
+    """Refine one crossing of two wires by the E-M weighted regression.
+
+    Parameters
+    ----------
+    weights : ndarray, shape (H, W)
+        Wire intensity above the background (>= 0 on the wires).
+    start : ndarray, shape (2,)
+        First estimate (x, y) of the crossing.
+    dir_a, dir_b : ndarray, shape (2,)
+        First estimates of the two wire directions (dx, dy), e.g. from the neighbouring crossings.
+    half_window_px : float
+        Window half-size, pixels.
+
+    Returns
+    -------
+    point : ndarray, shape (2,)
+    iterations : int
+    converged : bool
+        False if it did not settle or ran away from the start by more than the window.
+    """
+    h_img, w_img = weights.shape
+    line_a = line_through(start, dir_a)
+    line_b = line_through(start, dir_b)
+    c = np.asarray(start, dtype=np.float64)
+    r = int(np.ceil(half_window_px))
+    window = None
+    floor = None
+    for it in range(1, opts.max_iter + 1):
+        cx, cy = int(round(c[0])), int(round(c[1]))
+        if window is None or window[0] != (cx, cy):
+            x0, x1 = max(cx - r, 0), min(cx + r, w_img - 1)
+            y0, y1 = max(cy - r, 0), min(cy + r, h_img - 1)
+            if x1 - x0 < 3 or y1 - y0 < 3:
+                return c, it, False
+            patch = weights[y0:y1 + 1, x0:x1 + 1].astype(np.float64).ravel()
+            if floor is None:
+                floor = float(np.median(patch))  # the background level of the window is weight 0
+            ys, xs = np.mgrid[y0:y1 + 1, x0:x1 + 1]
+            wv = np.clip(patch - floor, 0, None)
+            window = ((cx, cy), xs.ravel().astype(np.float64), ys.ravel().astype(np.float64), wv)
+        _, xs, ys, wv = window
+        da = np.abs(line_a[0] * xs + line_a[1] * ys - line_a[2])
+        db = np.abs(line_b[0] * xs + line_b[1] * ys - line_b[2])
+        sel_a = (da <= opts.band_px) & (da < db) & (wv > 0)
+        sel_b = (db <= opts.band_px) & (db < da) & (wv > 0)
+        if sel_a.sum() < 4 or sel_b.sum() < 4:
+            return c, it, False
+        line_a = fit_line(xs[sel_a], ys[sel_a], wv[sel_a])
+        line_b = fit_line(xs[sel_b], ys[sel_b], wv[sel_b])
+        try:
+            new_c = intersect_lines(line_a, line_b)
+        except np.linalg.LinAlgError:
+            return c, it, False
+        if np.linalg.norm(new_c - start) > half_window_px:
+            return new_c, it, False
+        moved = float(np.linalg.norm(new_c - c))
+        c = new_c
+        if moved < opts.tol_px:
+            return c, it, True
+    return c, opts.max_iter, False
+
+
+def refine_grid(weights: np.ndarray, points: np.ndarray, *, opts: RefineOptions = RefineOptions()) -> RefineResult:
+    """Refine every crossing of a detected grid.
+
+    Parameters
+    ----------
+    weights : ndarray, shape (H, W)
+        Wire intensity above the background.
+    points : ndarray, shape (rows, cols, 2)
+        Coarse crossings (x, y); (i, j) is horizontal wire i, vertical wire j.
+
+    Returns
+    -------
+    RefineResult
+    """
+    rows, cols = points.shape[:2]
+    out = np.empty_like(points, dtype=np.float64)
+    iters = np.zeros((rows, cols), dtype=int)
+    conv = np.zeros((rows, cols), dtype=bool)
+    for i in range(rows):
+        for j in range(cols):
+            p = points[i, j]
+            dir_h = points[i, min(j + 1, cols - 1)] - points[i, max(j - 1, 0)]
+            dir_v = points[min(i + 1, rows - 1), j] - points[max(i - 1, 0), j]
+            nb = [points[i + di, j + dj] for di, dj in ((0, 1), (0, -1), (1, 0), (-1, 0))
+                  if 0 <= i + di < rows and 0 <= j + dj < cols]
+            d_min = min(float(np.linalg.norm(q - p)) for q in nb)
+            half = float(np.clip(opts.window_frac * d_min, *opts.window_px))
+            out[i, j], iters[i, j], conv[i, j] = refine_crossing(weights, p, dir_h, dir_v,
+                                                                half_window_px=half, opts=opts)
+    return RefineResult(points=out, iterations=iters, converged=conv)

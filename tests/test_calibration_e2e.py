@@ -1,0 +1,150 @@
+"""End to end on rendered rigs: accuracy against truth.json and acceptance of pairs."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from stimuli.calibration import CalibrationOptions, calibrate_folder, load_calibration
+from stimuli.calibration.extract import GridNotFound, detect_grid
+from stimuli.calibration.homography import rotation_angle_deg
+from stimuli.calibration.refine import refine_grid
+from study.cli import main
+from tests._rigsets import rendered_set
+
+
+@pytest.fixture(scope="module")
+def calibrated(tmp_path_factory):
+    folder, truth = rendered_set(tmp_path_factory, pairs=8, seed=21)
+    out = tmp_path_factory.mktemp("cal") / "calibration.json"
+    report = out.parent / "report"
+    code = main(["calibrate", str(folder), "--out", str(out), "--report", str(report)])
+    assert code == 0
+    result = calibrate_folder(folder, show_progress=False)
+    return folder, truth, out, report, result
+
+
+def _point_errors(result, truth, cam, kind):
+    errs = []
+    for p, tp in zip(result.pairs, truth["pairs"]):
+        assert p.name == tp["name"]
+        if p.used:
+            true = np.array(tp[f"points_{cam}"]).reshape(7, 9, 2)
+            err = np.linalg.norm(getattr(p, f"{kind}_{cam}") - true, axis=2)
+            errs.append(err[p.valid_visible & p.valid_ir] if kind == "refined" else err.ravel())
+    return np.concatenate(errs)
+
+
+def test_all_rendered_pairs_are_used(calibrated):
+    _, _, _, _, result = calibrated
+    assert sum(p.used for p in result.pairs) >= 8 * 0.95
+
+
+def test_refined_crossings_reach_a_tenth_of_a_pixel_visible_and_0_15_ir(calibrated):
+    _, truth, _, _, result = calibrated
+    for cam, limit in (("visible", 0.10), ("ir", 0.15)):
+        refined = np.sqrt(np.mean(_point_errors(result, truth, cam, "refined") ** 2))
+        hough = np.sqrt(np.mean(_point_errors(result, truth, cam, "hough") ** 2))
+        assert refined <= limit
+        assert hough > 2 * refined  # the refinement is what gets there
+
+
+def test_intrinsics_match_the_true_cameras(calibrated):
+    _, truth, out, _, _ = calibrated
+    cal = load_calibration(out)
+    for cam, c in (("visible", cal.visible), ("ir", cal.ir)):
+        K = np.array(truth["mount"][cam]["K"])
+        assert abs(c.K[0, 0] / K[0, 0] - 1) < 0.005 and abs(c.K[1, 1] / K[1, 1] - 1) < 0.005
+        assert np.abs(c.K[:2, 2] - K[:2, 2]).max() < 2.0
+        assert tuple(c.image_size) == tuple(truth["mount"][cam]["image_size"])
+
+
+def test_mount_rotation_within_a_tenth_of_a_degree(calibrated):
+    _, truth, out, _, _ = calibrated
+    cal = load_calibration(out)
+    R_true = np.array(truth["mount"]["R_ir_to_visible"])
+    assert rotation_angle_deg(cal.R_ir_to_visible @ R_true.T) < 0.1
+
+
+def _w_error_px(W, W_true):
+    xs, ys = np.meshgrid(np.linspace(0, 319, 17), np.linspace(0, 239, 13))
+    P = np.stack([xs.ravel(), ys.ravel(), np.ones(xs.size)])
+    a, b = W @ P, W_true @ P
+    return np.linalg.norm(a[:2] / a[2] - b[:2] / b[2], axis=0)
+
+
+def test_W_maps_the_whole_ir_image_close_to_the_true_W(calibrated):
+    # The issue's target is 0.5 visible px with a full set (20 pairs: about 0.1-0.3 px, see the
+    # benchmark); this set has only 8 pairs, where about 0.6 px is reached.
+    _, truth, out, _, _ = calibrated
+    cal = load_calibration(out)
+    err = _w_error_px(cal.W_ir_to_visible, np.array(truth["mount"]["W_ir_to_visible"]))
+    assert err.max() < 1.0
+    assert np.median(err) < 0.5
+
+
+def test_thesis_mount_method_agrees_with_the_refined_one(calibrated):
+    folder, truth, out, _, _ = calibrated
+    refined = load_calibration(out)
+    thesis = calibrate_folder(folder, show_progress=False, options=CalibrationOptions(mount_method="thesis"))
+    R_true = np.array(truth["mount"]["R_ir_to_visible"])
+    assert rotation_angle_deg(thesis.calibration.R_ir_to_visible @ R_true.T) < 0.15
+    assert rotation_angle_deg(thesis.calibration.R_ir_to_visible @ refined.R_ir_to_visible.T) < 0.2
+    assert thesis.calibration.extra["mount_method"] == "thesis"
+    # the decomposition mean alone leaves W a few px off at the IR image border with 8 pairs
+    assert _w_error_px(thesis.calibration.W_ir_to_visible, np.array(truth["mount"]["W_ir_to_visible"])).max() < 3.0
+
+
+def test_calibration_json_lists_every_pair_and_the_summary_the_rotation(calibrated):
+    folder, truth, out, _, result = calibrated
+    data = json.loads(out.read_text())
+    assert [p["name"] for p in data["pairs"]] == [p["name"] for p in truth["pairs"]]
+    assert all(set(p) >= {"name", "used", "reason"} for p in data["pairs"])
+    assert data["rig"] == {"rows": 7, "cols": 9, "spacing_m": 0.1}
+    text = result.summary()
+    assert "8 used, 0 rejected" in text and "mount rotation" in text and "spread" in text
+    assert "RMS" in text
+
+
+def test_report_has_grid_undistortion_and_checkerboard_figures(calibrated):
+    _, truth, _, report, _ = calibrated
+    for p in truth["pairs"]:
+        for kind in ("grid", "undistort", "checker"):
+            img = cv2.imread(str(report / f"{p['name']}_{kind}.png"))
+            assert img is not None and img.shape[0] >= 480
+
+
+def test_excluded_pair_is_listed_as_rejected(calibrated):
+    folder, _, _, _, _ = calibrated
+    result = calibrate_folder(folder, exclude=["pair02"], show_progress=False)
+    rec = {p["name"]: p for p in result.calibration.pairs}
+    assert rec["pair02"] == {"name": "pair02", "used": False, "reason": "excluded by --exclude"}
+    assert sum(p["used"] for p in rec.values()) == 7
+
+
+@pytest.mark.parametrize("rows, cols, spacing_m, distance_m, seed", [
+    (6, 6, 0.12, None, 31),          # square rig: rows and columns told apart by direction
+    (5, 8, 0.1, None, 32),
+    (7, 9, 0.1, (2.2, 3.0), 33),     # far rig: about 12 px between IR wires
+])
+def test_at_least_95_percent_of_images_are_detected_across_sizes_and_poses(tmp_path_factory, rows, cols,
+                                                                           spacing_m, distance_m, seed):
+    folder, truth = rendered_set(tmp_path_factory, pairs=4, seed=seed, rows=rows, cols=cols,
+                                 spacing_m=spacing_m, distance_m=distance_m)
+    ok = 0
+    total = 0
+    for p in truth["pairs"]:
+        for cam in ("visible", "ir"):
+            total += 1
+            img = cv2.imread(str(folder / f"{p['name']}_{cam}.png"), cv2.IMREAD_UNCHANGED)
+            try:
+                det = detect_grid(img, rows=rows, cols=cols, polarity="auto" if cam == "visible" else "bright")
+            except GridNotFound:
+                continue
+            ref = refine_grid(det.weights, det.points)
+            true = np.array(p[f"points_{cam}"]).reshape(rows, cols, 2)
+            err = np.linalg.norm(ref.points - true, axis=2)
+            if np.median(err) < 0.3:  # found, in the right (i, j) order
+                ok += 1
+    assert ok >= 0.95 * total
