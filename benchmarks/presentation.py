@@ -1,0 +1,206 @@
+"""Benchmark (not CI): one 60 s 640x480 combined trial at real-time pacing, headless.
+
+Measures, for the runner's presentation loop (``study.presentation.play_video``
+with background decoding, fusion with flicker, the real clock):
+
+- dropped frames,
+- the SD of the flip intervals (ms),
+- key-press timestamp error: a thread posts key presses into the pygame
+  event queue at known times; error = logged ``t_s`` - time of posting (ms),
+
+against a naive baseline measured in the same run: ``time.sleep(1 / fps)``
+after each frame (no common start time) with keys read once per frame.
+
+Usage::
+
+    SDL_VIDEODRIVER=dummy python benchmarks/presentation.py [--duration-s 60] [--window 640x480] [--runs 3]
+
+The 60 s video pair is made once (in --work, default /tmp/wisar-bench-presentation)
+by rendering one synthetic flyover of 10 s (``stimuli.synthetic.flyover``)
+and writing it 6 times over, so decoding and fusion costs are those of
+real synthetic stimuli.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import threading
+import time
+from pathlib import Path
+
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
+os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+
+import numpy as np  # noqa: E402
+
+
+def make_video(work: Path, duration_s: float) -> tuple[Path, Path, float, int, Path]:
+    """A visible + IR pair of ``duration_s`` seconds and its calibration (cached in ``work``)."""
+    from stimuli.synthetic.flyover import DEFAULT_PLANS, render_video_files
+    from stimuli.video import VideoWriter, iter_frames
+
+    work.mkdir(parents=True, exist_ok=True)
+    vis_out, ir_out = work / f"bench_{duration_s:g}s_visible.mp4", work / f"bench_{duration_s:g}s_ir.mp4"
+    cal = work / "calibration.json"
+    if not cal.exists():
+        from stimuli.calibration.format import save_calibration
+        from stimuli.synthetic.flyover import calibration_from_mount
+
+        save_calibration(calibration_from_mount(), cal)  # the true mount of the synthetic videos
+    if not (vis_out.exists() and ir_out.exists()):
+        src = work / "src"
+        src.mkdir(exist_ok=True)
+        entry = render_video_files(DEFAULT_PLANS[0], src, seed=1, duration_s=10.0)["entry"]
+        vis = list(iter_frames(src / entry["visible"]))
+        ir = list(iter_frames(src / entry["ir"]))
+        fps = float(entry["fps"])
+        n = int(round(duration_s * fps))
+        with VideoWriter(vis_out, fps=fps, size=(vis[0].shape[1], vis[0].shape[0])) as wv, \
+                VideoWriter(ir_out, fps=fps, size=(ir[0].shape[1], ir[0].shape[0])) as wi:
+            for i in range(n):
+                j = i % (2 * len(vis) - 2)  # play forwards then backwards: no jump at the seam
+                j = j if j < len(vis) else 2 * len(vis) - 2 - j
+                wv.write(vis[j])
+                wi.write(ir[j])
+    from stimuli.video import video_info
+
+    info = video_info(vis_out)
+    return vis_out, ir_out, info.fps, info.frames, cal
+
+
+class _KeyPoster(threading.Thread):
+    """Posts a key press into the pygame queue every ``every_s`` (jittered), recording when."""
+
+    def __init__(self, display, clock, *, start_s: float, end_s: float, every_s: float = 0.37) -> None:
+        super().__init__(daemon=True)
+        self.display, self.clock = display, clock
+        self.start_s, self.end_s, self.every_s = start_s, end_s, every_s
+        self.posted: list[float] = []
+
+    def run(self) -> None:
+        rng = np.random.default_rng(0)
+        t = self.start_s
+        while t < self.end_s:
+            self.clock.sleep_until(t)
+            self.posted.append(self.clock.now())
+            self.display.post_key("z", "z")
+            t += self.every_s * (0.5 + rng.random())
+
+
+def run_ours(display, vis: Path, ir: Path, fps: float, n: int, cal: Path) -> dict:
+    from stimuli.calibration.format import load_calibration
+    from stimuli.fusion import Flicker, FramePipeline
+    from study.agents import KeyboardSource
+    from study.clock import RealClock
+    from study.display import scale_to_window
+    from study.presentation import FrameSource, flip_stats, play_video
+
+    pipe = FramePipeline(load_calibration(cal), threshold=150, alpha=0.5, hue_deg=300.0)
+    flicker = Flicker(0.5, 0.5)
+    size = display.size
+    frames = FrameSource(vis, ir, n_frames=n, compose=lambda i, v, r: scale_to_window(
+        pipe.fused(v, r) if flicker.shows_overlay(i / fps) else v, size))
+    clock = RealClock()
+    display.poll_keys(0.0)
+    poster = _KeyPoster(display, clock, start_s=clock.now() + 0.5, end_s=clock.now() + n / fps - 0.5)
+    rows: list[dict] = []
+    poster.start()
+    try:
+        res = play_video(display=display, clock=clock, keys=KeyboardSource(display), frames=frames, fps=fps,
+                         n_frames=n, log=rows.append)
+    finally:
+        frames.close()
+    poster.join()
+    logged = [r["t_s"] for r in rows if r["event"] == "key"]
+    err = [1e3 * (a - b) for a, b in zip(logged, poster.posted)]
+    out = flip_stats(res, fps=fps)
+    out.update(keys_posted=len(poster.posted), keys_logged=len(logged),
+               key_error_median_ms=statistics.median(err), key_error_max_ms=max(err))
+    return out
+
+
+def run_baseline(display, vis: Path, ir: Path, fps: float, n: int, cal: Path) -> dict:
+    """Naive loop: decode+fuse, draw, flip, ``time.sleep(1/fps)``; keys read once per frame."""
+    import cv2
+
+    from stimuli.calibration.format import load_calibration
+    from stimuli.fusion import Flicker, FramePipeline
+    from study.clock import RealClock
+    from study.display import scale_to_window
+
+    pipe = FramePipeline(load_calibration(cal), threshold=150, alpha=0.5, hue_deg=300.0)
+    flicker = Flicker(0.5, 0.5)
+    cv, ci = cv2.VideoCapture(str(vis)), cv2.VideoCapture(str(ir))
+    clock = RealClock()
+    display.poll_keys(0.0)
+    poster = _KeyPoster(display, clock, start_s=clock.now() + 0.5, end_s=clock.now() + n / fps - 0.5)
+    poster.start()
+    flips, logged = [], []
+    for i in range(n):
+        ok1, v = cv.read()
+        ok2, r = ci.read()
+        if not (ok1 and ok2):
+            break
+        r = cv2.cvtColor(r, cv2.COLOR_BGR2GRAY)
+        frame = scale_to_window(pipe.fused(v, r) if flicker.shows_overlay(i / fps) else v, display.size)
+        logged += [k.t_s for k in display.poll_keys(clock.now())]
+        display.draw_frame(frame)
+        display.flip()
+        flips.append(clock.now())
+        time.sleep(1.0 / fps)
+    poster.join()
+    logged += [k.t_s for k in display.poll_keys(clock.now())]
+    cv.release()
+    ci.release()
+    iv = np.diff(flips) * 1e3
+    drift = (flips[-1] - flips[0]) - (len(flips) - 1) / fps
+    err = [1e3 * (a - b) for a, b in zip(logged, poster.posted)]
+    return {"frames_shown": len(flips), "interval_mean_ms": float(iv.mean()), "interval_sd_ms": float(iv.std(ddof=1)),
+            "interval_max_ms": float(iv.max()), "drift_ms": 1e3 * drift,
+            "key_error_median_ms": statistics.median(err), "key_error_max_ms": max(err)}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--duration-s", type=float, default=60.0)
+    ap.add_argument("--window", default="640x480")
+    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--work", default="/tmp/wisar-bench-presentation")
+    ap.add_argument("--no-baseline", action="store_true")
+    args = ap.parse_args()
+    from study.display import Display
+
+    vis, ir, fps, n, cal = make_video(Path(args.work), args.duration_s)
+    w, h = (int(x) for x in args.window.split("x"))
+    display = Display(size=(w, h))
+    results = {"ours": [], "baseline": []}
+    try:
+        for k in range(args.runs):
+            results["ours"].append(run_ours(display, vis, ir, fps, n, cal))
+            print("ours", k + 1, json.dumps(results["ours"][-1]), file=sys.stderr)
+            if not args.no_baseline:
+                results["baseline"].append(run_baseline(display, vis, ir, fps, n, cal))
+                print("baseline", k + 1, json.dumps(results["baseline"][-1]), file=sys.stderr)
+    finally:
+        display.close()
+    summary = {"video": {"frames": n, "fps": fps, "window": [w, h], "driver": os.environ.get("SDL_VIDEODRIVER")},
+               "runs": args.runs}
+    for name, rs in results.items():
+        if rs:
+            summary[name] = {key: statistics.median(r[key] for r in rs) for key in rs[0]}
+    if results["baseline"]:
+        o, b = summary["ours"], summary["baseline"]
+        summary["ratio_baseline_over_ours"] = {
+            "interval_sd": b["interval_sd_ms"] / max(o["interval_sd_ms"], 1e-9),
+            "key_error_median": b["key_error_median_ms"] / max(o["key_error_median_ms"], 1e-9)}
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,193 @@
+"""Input sources for the runner, and the oracle agent.
+
+- :class:`KeyboardSource`: a person at the keyboard (pygame events through
+  ``study.display.Display.poll_keys``).
+- :class:`ScriptedSource`: plays an :class:`study.agent_api.Agent` through
+  the real runner. The runner tells the source what is on screen
+  (``on_*`` hooks); the source asks the agent and turns the answer into key
+  presses that the real form handlers and presentation loop consume: a
+  choice becomes its number key and Enter, a number its digits and Enter,
+  a video plan key presses due at ``video start + video_t_s``.
+- :class:`OracleAgent`: presses the right key 0.5 s after each target enters
+  view and answers with the truth, so scoring can be tested end to end.
+
+Both sources have the same hooks, so the session state machine does not
+know which one it drives; the keyboard's hooks do nothing.
+"""
+
+from __future__ import annotations
+
+import collections
+from typing import Sequence
+
+
+from study.agent_api import Agent, FormAnswer, FormItem, KeyPress, PostVideoAnswers, TrialContext
+from study.forms import ABORT_KEY, CONTINUE_KEYS, REPEAT_TRAINING, KeyInput, keys_for_choice, keys_for_number
+
+
+class KeyboardSource:
+    """Key presses from the participant's keyboard."""
+
+    name = "human"
+
+    def __init__(self, display) -> None:
+        self._display = display
+
+    def poll(self, now_s: float) -> list[KeyInput]:
+        return self._display.poll_keys(now_s)
+
+    def next_due_s(self) -> float | None:
+        return None
+
+    # hooks: a person reads the screen
+    def on_text_screen(self, name: str) -> None: ...
+    def on_form_item(self, item: FormItem) -> None: ...
+    def on_repeat_offer(self, passes_done: int) -> None: ...
+    def on_video(self, trial: TrialContext) -> None: ...
+    def on_video_start(self, start_s: float) -> None: ...
+    def on_video_end(self) -> None: ...
+    def on_post_video(self, trial: TrialContext, tones_presented: dict[str, int]) -> None: ...
+    def on_number(self, field: str) -> None: ...
+    def stuck(self) -> bool:
+        return False
+
+
+class ScriptedSource:
+    """Key presses typed by an :class:`Agent` into the real runner.
+
+    Parameters
+    ----------
+    agent : Agent
+    display : Display or None
+        If given, its window events are read too (so the window stays
+        responsive) but only the experimenter's abort and "quit" pass through.
+    """
+
+    def __init__(self, agent: Agent, *, display=None) -> None:
+        self.agent = agent
+        self.name = getattr(agent, "name", type(agent).__name__)
+        self._display = display
+        self._typed: collections.deque[KeyInput] = collections.deque()
+        self._plan: list[KeyPress] = []
+        self._timed: collections.deque[tuple[float, str]] = collections.deque()
+        self._post: PostVideoAnswers | None = None
+
+    # ---- input
+    def poll(self, now_s: float) -> list[KeyInput]:
+        out: list[KeyInput] = []
+        if self._display is not None:
+            out += [k for k in self._display.poll_keys(now_s) if k.key in ("quit", ABORT_KEY)]
+        while self._timed and self._timed[0][0] <= now_s:
+            _, key = self._timed.popleft()
+            out.append(KeyInput(key=key, char=key if len(key) == 1 else "", t_s=now_s))
+        if self._typed:  # one typed key per poll, as a person types
+            k = self._typed.popleft()
+            out.append(KeyInput(key=k.key, char=k.char, t_s=now_s))
+        return out
+
+    def next_due_s(self) -> float | None:
+        return self._timed[0][0] if self._timed else None
+
+    def stuck(self) -> bool:
+        """True when the agent has typed everything it meant to and the screen is still waiting."""
+        return not self._typed and not self._timed
+
+    # ---- hooks
+    def on_text_screen(self, name: str) -> None:
+        self._typed.append(KeyInput(key=CONTINUE_KEYS[0], char=" "))
+
+    def on_form_item(self, item: FormItem) -> None:
+        answer = self.agent.answer_form(item)
+        self._typed.extend(keys_for_choice(item, answer))
+
+    def on_repeat_offer(self, passes_done: int) -> None:
+        again = bool(self.agent.repeat_training(passes_done))
+        self._typed.extend(keys_for_choice(REPEAT_TRAINING, FormAnswer(REPEAT_TRAINING.options[0 if again else 1])))
+
+    def on_video(self, trial: TrialContext) -> None:
+        self._plan = sorted(self.agent.plan_video(trial), key=lambda k: k.video_t_s)
+
+    def on_video_start(self, start_s: float) -> None:
+        self._timed = collections.deque((start_s + float(k.video_t_s), k.key) for k in self._plan)
+
+    def on_video_end(self) -> None:
+        self._timed.clear()  # presses planned after the last frame are not made
+        self._plan = []
+
+    def on_post_video(self, trial: TrialContext, tones_presented: dict[str, int]) -> None:
+        self._post = self.agent.post_video(trial, dict(tones_presented))
+
+    def on_number(self, field: str) -> None:
+        if self._post is None:
+            raise RuntimeError("on_number before on_post_video")
+        value = getattr(self._post, field)
+        if value is None:
+            raise ValueError(f"agent {self.name}: post-video answer {field} is None but the form asks for it")
+        self._typed.extend(keys_for_number(int(value)))
+
+
+class OracleAgent:
+    """The participant who knows the truth.
+
+    Presses 'z' (person) or 'x' (red circle) ``delay_s`` after each target
+    first enters view (its first frame in the targets CSV, at ``frame / fps``
+    seconds), reports no missed objects, full confidence (0) and the exact
+    tone counts it is told were played. Answers the questionnaires with the
+    first option ("No" on Appendix B item 1) and declines to repeat training.
+
+    Parameters
+    ----------
+    delay_s : float
+    """
+
+    name = "oracle"
+
+    def __init__(self, *, delay_s: float = 0.5) -> None:
+        self.delay_s = float(delay_s)
+
+    def answer_form(self, item: FormItem) -> FormAnswer:
+        if item.free_text or not item.options:
+            return FormAnswer(answer="", text="")
+        return FormAnswer(answer=item.options[0])
+
+    def plan_video(self, trial: TrialContext) -> Sequence[KeyPress]:
+        t = trial.targets
+        if len(t) == 0:
+            return []
+        first = t.groupby("target_id", sort=False).agg(frame=("frame", "min"), kind=("kind", "first"))
+        duration_s = trial.frames / trial.fps
+        presses = []
+        for _, row in first.sort_values("frame").iterrows():
+            at = float(row["frame"]) / trial.fps + self.delay_s
+            # a target entering in the last half second is pressed just before the end
+            at = min(at, duration_s - 0.5 / trial.fps)
+            presses.append(KeyPress(video_t_s=at, key="z" if row["kind"] == "person" else "x"))
+        return presses
+
+    def post_video(self, trial: TrialContext, tones_presented: dict[str, int]) -> PostVideoAnswers:
+        return PostVideoAnswers(missed_reported=0, marked_all_confidence=0,
+                                high_tones_reported=int(tones_presented.get("high", 0)),
+                                low_tones_reported=(int(tones_presented.get("low", 0))
+                                                    if trial.task == "two_tone" else None),
+                                tone_confidence=0)
+
+    def repeat_training(self, passes_done: int) -> bool:
+        return False
+
+
+def make_agent(name: str, *, run: int, seed: int | None = None):
+    """The agent for ``--agent``: None for ``human``, :class:`OracleAgent`, or ``study.participant.ModelAgent``."""
+    from stimuli.common import InputError
+
+    if name == "human":
+        return None
+    if name == "oracle":
+        return OracleAgent()
+    if name == "model":
+        try:
+            from study.participant import make_model_agent
+        except ImportError as exc:
+            raise InputError(f"--agent model needs study.participant, which is not available ({exc}); "
+                             f"use --agent oracle or human") from None
+        return make_model_agent(run=run, seed=0 if seed is None else seed)
+    raise InputError(f"--agent must be human, oracle or model, got {name!r}")

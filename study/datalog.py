@@ -1,0 +1,259 @@
+"""Crash-safe session data: the session folder, append-only CSV logs, session.json.
+
+Guarantees (``docs/formats.md``, "Session folder"):
+
+- :func:`create_session_dir` creates ``sessions/run-NNNN/`` exclusively
+  (``os.mkdir`` fails if it exists), so two sessions never share a folder.
+- :class:`CsvLog` appends one row per :meth:`CsvLog.write` with a single
+  ``os.write`` on an ``O_APPEND`` descriptor: when ``write`` returns, the row
+  is in the operating system's page cache and survives any death of the
+  process (SIGKILL included). Each row is then fsynced (made durable against
+  power loss): at once (``fsync="inline"``), or by a helper thread
+  (``fsync="background"``, used for events.csv, which gets a row every frame
+  flip, so that a slow disk never delays a flip; :meth:`CsvLog.sync` waits
+  for it). A file never holds a half-written row from a killed process.
+- :class:`SessionFile` replaces ``session.json`` atomically (write a
+  temporary file, fsync, rename, fsync the folder).
+- :class:`SessionLock` holds an ``flock`` on ``run-NNNN/.lock`` while a
+  runner uses the folder; the kernel drops it when the process dies, which is
+  how ``--resume`` tells a crashed session from one still running.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import threading
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+from stimuli.common import InputError, read_versioned_json, write_json_atomic
+from study.formats import SESSION_FORMAT
+
+
+def session_dir_name(run: int) -> str:
+    """``run-NNNN`` for run number ``run`` (zero-padded to 4 digits)."""
+    return f"run-{int(run):04d}"
+
+
+def create_session_dir(sessions_dir: str | os.PathLike, run: int) -> Path:
+    """Create ``sessions_dir/run-NNNN`` exclusively and return it.
+
+    Raises
+    ------
+    InputError
+        If the folder already exists (the run was started before).
+    """
+    sessions_dir = Path(sessions_dir)
+    sessions_dir.mkdir(parents=True, exist_ok=True)
+    path = sessions_dir / session_dir_name(run)
+    try:
+        os.mkdir(path)
+    except FileExistsError:
+        raise InputError(f"{path}: run {run} already has a session folder; continue it with --resume, "
+                         f"or choose another --run number (data are never overwritten)") from None
+    from stimuli.common import fsync_dir
+
+    fsync_dir(sessions_dir)
+    return path
+
+
+def _format_value(value: Any) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "1" if value else "0"
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            return ""
+        return repr(round(value, 6)) if abs(value) < 1e12 else repr(value)
+    return str(value)
+
+
+class CsvLog:
+    """An append-only CSV file, one durable row per :meth:`write`.
+
+    Parameters
+    ----------
+    path : path-like
+        Created with a header row if missing or empty; otherwise appended to
+        (its header must equal ``columns``).
+    columns : sequence of str
+    fsync : {"inline", "background"}
+        When each row is fsynced: inside :meth:`write`, or by a helper thread
+        right after (see the module docstring).
+    """
+
+    def __init__(self, path: str | os.PathLike, columns: Iterable[str], *, fsync: str = "inline") -> None:
+        if fsync not in ("inline", "background"):
+            raise ValueError(f"fsync must be 'inline' or 'background', got {fsync!r}")
+        self.path = Path(path)
+        self.columns = tuple(columns)
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+        size = os.fstat(self._fd).st_size
+        if size == 0:
+            self._write_raw(self._line(self.columns))
+            os.fsync(self._fd)
+        else:
+            with open(self.path, "r", encoding="utf-8", newline="") as fh:
+                header = fh.readline()
+            got = next(csv.reader([header]), [])
+            if tuple(got) != self.columns:
+                os.close(self._fd)
+                raise InputError(f"{self.path}: columns are {got}, expected {list(self.columns)}; "
+                                 f"this file was not written by this version of the runner")
+            with open(self.path, "rb") as fh:
+                fh.seek(size - 1)
+                if fh.read(1) != b"\n":
+                    # Only a power loss can leave a torn last row (a killed
+                    # process cannot: rows go out in one write). End it so
+                    # new rows start on their own line; readers skip it.
+                    self._write_raw("\n")
+        self._mode = fsync
+        self._pending = 0
+        self._synced = 0
+        self._cond = threading.Condition()
+        self._closed = False
+        self._thread: threading.Thread | None = None
+        if fsync == "background":
+            self._thread = threading.Thread(target=self._fsync_loop, name=f"fsync {self.path.name}", daemon=True)
+            self._thread.start()
+
+    @staticmethod
+    def _line(values: Iterable[Any]) -> str:
+        buf = io.StringIO()
+        csv.writer(buf, lineterminator="\n").writerow([_format_value(v) for v in values])
+        return buf.getvalue()
+
+    def _write_raw(self, text: str) -> None:
+        data = text.encode("utf-8")
+        n = os.write(self._fd, data)
+        if n != len(data):  # regular files do not write short unless the disk is full
+            raise OSError(f"{self.path}: short write ({n} of {len(data)} bytes); is the disk full?")
+
+    def write(self, row: Mapping[str, Any]) -> None:
+        """Append one row (missing columns are empty; unknown keys are an error)."""
+        unknown = set(row) - set(self.columns)
+        if unknown:
+            raise KeyError(f"{self.path.name}: unknown columns {sorted(unknown)}; columns are {list(self.columns)}")
+        self._write_raw(self._line(row.get(c) for c in self.columns))
+        if self._mode == "inline":
+            os.fsync(self._fd)
+        else:
+            with self._cond:
+                self._pending += 1
+                self._cond.notify_all()
+
+    def _fsync_loop(self) -> None:
+        while True:
+            with self._cond:
+                while self._synced == self._pending and not self._closed:
+                    self._cond.wait()
+                if self._closed and self._synced == self._pending:
+                    return
+                target = self._pending
+            os.fsync(self._fd)
+            with self._cond:
+                self._synced = target
+                self._cond.notify_all()
+
+    def sync(self) -> None:
+        """Block until every row written so far is fsynced."""
+        if self._mode == "inline":
+            return
+        with self._cond:
+            while self._synced < self._pending:
+                self._cond.wait()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        if self._thread is not None:
+            with self._cond:
+                self._closed = True
+                self._cond.notify_all()
+            self._thread.join()
+        self._closed = True
+        os.fsync(self._fd)
+        os.close(self._fd)
+
+    def __enter__(self) -> "CsvLog":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def read_rows(path: str | os.PathLike) -> list[dict[str, str]]:
+    """The rows of a session CSV as dicts of strings ([] if the file is missing).
+
+    A torn last row (possible only after a power loss) is skipped.
+    """
+    path = Path(path)
+    if not path.is_file():
+        return []
+    with open(path, "r", encoding="utf-8", newline="") as fh:
+        reader = csv.reader(fh)
+        header = next(reader, None)
+        if header is None:
+            return []
+        return [dict(zip(header, r)) for r in reader if len(r) == len(header)]
+
+
+class SessionFile:
+    """``session.json`` (format ``wisar-session/1``), replaced atomically on every update."""
+
+    def __init__(self, path: str | os.PathLike, data: dict) -> None:
+        self.path = Path(path)
+        self.data = dict(data)
+        self.data["format"] = SESSION_FORMAT
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "SessionFile":
+        return cls(path, read_versioned_json(path, SESSION_FORMAT))
+
+    def update(self, **fields: Any) -> None:
+        """Set top-level fields and write the file atomically."""
+        self.data.update(fields)
+        self.save()
+
+    def save(self) -> None:
+        out = {"format": SESSION_FORMAT}
+        out.update({k: v for k, v in self.data.items() if k != "format"})
+        write_json_atomic(self.path, out)
+
+
+class SessionLock:
+    """An exclusive ``flock`` on ``folder/.lock`` for as long as the runner uses the folder.
+
+    Raises
+    ------
+    InputError
+        If another live process holds it.
+    """
+
+    def __init__(self, folder: str | os.PathLike) -> None:
+        import fcntl
+
+        self.path = Path(folder) / ".lock"
+        self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = ""
+            try:
+                holder = Path(self.path).read_text().strip()
+            except OSError:
+                pass
+            os.close(self._fd)
+            raise InputError(f"{folder}: this session is in use by another running process"
+                             f"{f' (pid {holder})' if holder else ''}; wait for it to end or stop it first") from None
+        os.ftruncate(self._fd, 0)
+        os.write(self._fd, str(os.getpid()).encode())
+
+    def release(self) -> None:
+        if self._fd >= 0:
+            os.close(self._fd)  # closing drops the flock
+            self._fd = -1

@@ -1,0 +1,305 @@
+"""The participant's window: the only module that imports pygame (lazily, inside :class:`Display`).
+
+- :func:`fit_rect` and :func:`scale_to_window` (pure OpenCV/numpy) scale a
+  video frame to the window keeping its aspect ratio (black borders); the
+  presentation's decoding thread calls them so the main thread only blits.
+- :class:`Display` opens the window (or fullscreen), draws text screens and
+  forms (:class:`study.forms.FormView`), video frames with the confirmation
+  text at the bottom, image screens (the target examples), reads key
+  presses as :class:`study.forms.KeyInput`, and saves a PNG of every
+  distinct screen when ``screenshots_dir`` is given.
+
+Headless use (tests, simulation): ``SDL_VIDEODRIVER=dummy``.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+from typing import Sequence
+
+import cv2
+import numpy as np
+
+from stimuli.common import InputError
+from study.forms import FormView, KeyInput
+
+BACKGROUND = (20, 20, 20)
+FOREGROUND = (235, 235, 235)
+DIM = (160, 160, 160)
+HIGHLIGHT = (70, 110, 200)
+WARNING = (255, 120, 90)
+
+
+def fit_rect(src_size: tuple[int, int], dst_size: tuple[int, int]) -> tuple[int, int, int, int]:
+    """Largest rectangle of ``src_size``'s aspect ratio centred in ``dst_size``.
+
+    Parameters
+    ----------
+    src_size, dst_size : (width, height), pixels.
+
+    Returns
+    -------
+    (x, y, w, h) : int
+        Top-left corner and size of the rectangle inside the destination.
+    """
+    sw, sh = src_size
+    dw, dh = dst_size
+    if sw <= 0 or sh <= 0 or dw <= 0 or dh <= 0:
+        raise ValueError(f"sizes must be positive, got {src_size} and {dst_size}")
+    scale = min(dw / sw, dh / sh)
+    w = max(1, min(dw, int(round(sw * scale))))
+    h = max(1, min(dh, int(round(sh * scale))))
+    return (dw - w) // 2, (dh - h) // 2, w, h
+
+
+def scale_to_window(frame: np.ndarray, window_size: tuple[int, int]) -> np.ndarray:
+    """Scale a BGR frame (H, W, 3) uint8 to fill ``window_size`` = (width, height), keeping aspect.
+
+    Returns a C-contiguous (height, width, 3) uint8 array, the frame centred
+    on black. Downscaling uses ``INTER_AREA``, upscaling ``INTER_LINEAR``.
+    """
+    if frame.ndim == 2:
+        frame = cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR)
+    h, w = frame.shape[:2]
+    ww, wh = window_size
+    x, y, sw, sh = fit_rect((w, h), (ww, wh))
+    if (sw, sh) == (w, h) and (ww, wh) == (w, h):
+        return np.ascontiguousarray(frame)
+    interp = cv2.INTER_AREA if sw < w else cv2.INTER_LINEAR
+    out = np.zeros((wh, ww, 3), np.uint8)
+    out[y:y + sh, x:x + sw] = cv2.resize(frame, (sw, sh), interpolation=interp)
+    return out
+
+
+def _normalise_key(name: str) -> str:
+    """pygame key names to the names study.forms uses (keypad digits and Enter as the main ones)."""
+    m = re.fullmatch(r"\[(.)\]", name)
+    if m:
+        return m.group(1)
+    return {"enter": "return", "keypad enter": "return"}.get(name, name)
+
+
+class Display:
+    """The participant's window.
+
+    Parameters
+    ----------
+    size : (width, height)
+        Window size in pixels (ignored with ``fullscreen``: the screen's size).
+    fullscreen : bool
+    screenshots_dir : path-like or None
+        Save ``<name>.png`` of each distinct screen here (once per name).
+    title : str
+
+    Raises
+    ------
+    InputError
+        If the display cannot be opened (no X server, bad driver).
+    """
+
+    def __init__(self, *, size: tuple[int, int] = (1280, 720), fullscreen: bool = False,
+                 screenshots_dir: str | os.PathLike | None = None, title: str = "wisar-fusion user study") -> None:
+        os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+        try:
+            import pygame
+        except ImportError as exc:  # pragma: no cover - pygame is a dependency
+            raise InputError(f"pygame is not installed ({exc}); run 'pip install pygame'") from None
+        self._pg = pygame
+        try:
+            pygame.display.init()
+            pygame.font.init()
+            if fullscreen:
+                self.surface = pygame.display.set_mode((0, 0), pygame.FULLSCREEN)
+            else:
+                self.surface = pygame.display.set_mode(tuple(int(v) for v in size))
+        except pygame.error as exc:
+            driver = os.environ.get("SDL_VIDEODRIVER", "(default)")
+            raise InputError(f"cannot open the display (SDL_VIDEODRIVER={driver}): {exc}; on a lab machine "
+                             f"check that a desktop session is running; for a headless run set "
+                             f"SDL_VIDEODRIVER=dummy") from None
+        pygame.display.set_caption(title)
+        pygame.key.set_repeat()  # no auto-repeat: one press, one event
+        if fullscreen:
+            pygame.mouse.set_visible(False)
+        self.size = self.surface.get_size()
+        self.screenshots_dir = Path(screenshots_dir) if screenshots_dir else None
+        if self.screenshots_dir:
+            self.screenshots_dir.mkdir(parents=True, exist_ok=True)
+        self._shots: set[str] = set()
+        self._fonts: dict[int, object] = {}
+        self._text_cache: dict[tuple[str, int, tuple], object] = {}
+        self.driver = pygame.display.get_driver()
+
+    # ------------------------------------------------------------ input
+    def poll_keys(self, t_s: float) -> list[KeyInput]:
+        """Read pending key presses, stamped with session time ``t_s``.
+
+        Closing the window gives ``KeyInput("quit")``. With Ctrl or Alt held
+        the name is prefixed (``"ctrl+shift+q"``).
+        """
+        pg = self._pg
+        out = []
+        for ev in pg.event.get():
+            if ev.type == pg.QUIT:
+                out.append(KeyInput(key="quit", t_s=t_s))
+            elif ev.type == pg.KEYDOWN:
+                name = _normalise_key(pg.key.name(ev.key))
+                mods = ev.mod
+                if mods & (pg.KMOD_CTRL | pg.KMOD_ALT):
+                    prefix = ("ctrl+" if mods & pg.KMOD_CTRL else "") + ("alt+" if mods & pg.KMOD_ALT else "") \
+                        + ("shift+" if mods & pg.KMOD_SHIFT else "")
+                    name = prefix + name
+                out.append(KeyInput(key=name, char=getattr(ev, "unicode", "") or "", t_s=t_s))
+        return out
+
+    def post_key(self, key: str, char: str = "") -> None:
+        """Put a key press on the event queue as if typed (any thread may call it; benchmarks use it)."""
+        pg = self._pg
+        code = pg.key.key_code(key)
+        pg.event.post(pg.event.Event(pg.KEYDOWN, key=code, mod=0, unicode=char, scancode=0))
+
+    # ------------------------------------------------------------ drawing
+    def _font(self, px: int):
+        f = self._fonts.get(px)
+        if f is None:
+            f = self._fonts[px] = self._pg.font.Font(None, px)
+        return f
+
+    def _wrap(self, text: str, font, width: int) -> list[str]:
+        lines: list[str] = []
+        for para in text.split("\n"):
+            words = para.split(" ")
+            line = ""
+            for word in words:
+                trial = f"{line} {word}" if line else word
+                if font.size(trial)[0] <= width or not line:
+                    line = trial
+                else:
+                    lines.append(line)
+                    line = word
+            lines.append(line)
+        return lines
+
+    def _layout(self, view: FormView, px: int) -> tuple[list[tuple[str, int, tuple, int, bool]], int]:
+        """Lines of a form as (text, font px, colour, indent, highlighted) and the total height."""
+        w, _ = self.size
+        margin = w // 20
+        width = w - 2 * margin
+        items: list[tuple[str, int, tuple, int, bool]] = []
+        title_px = int(px * 1.5)
+        if view.title:
+            items.append((view.title, title_px, FOREGROUND, 0, False))
+            items.append(("", px // 2, FOREGROUND, 0, False))
+        body = self._font(px)
+        for p in view.paragraphs:
+            for line in self._wrap(p, body, width):
+                items.append((line, px, FOREGROUND, 0, False))
+            items.append(("", px // 2, FOREGROUND, 0, False))
+        for i, opt in enumerate(view.options):
+            for j, line in enumerate(self._wrap(f"{i + 1}.  {opt}", body, width - px * 2)):
+                items.append((line, px, FOREGROUND, px if j == 0 else px * 3, view.selected == i))
+        if view.show_text:
+            items.append(("", px // 2, FOREGROUND, 0, False))
+            if view.text_label:
+                items.append((view.text_label, px, DIM, 0, False))
+            for line in self._wrap(view.text + "_", body, width - px):
+                items.append((line, px, (255, 255, 160), px, False))
+        if view.message:
+            items.append(("", px // 2, FOREGROUND, 0, False))
+            items.append((view.message, px, WARNING, 0, False))
+        if view.hint:
+            items.append(("", px, FOREGROUND, 0, False))
+            items.append((view.hint, px, DIM, 0, False))
+        height = sum(int(s * 1.25) for _, s, _, _, _ in items)
+        return items, height
+
+    def draw_form(self, view: FormView) -> None:
+        """Draw a text screen or form and show it (flip); screenshot ``view.name`` once."""
+        pg = self._pg
+        w, h = self.size
+        px = max(14, h // 26)
+        items, height = self._layout(view, px)
+        while height > h * 0.92 and px > 12:  # long pages (Appendix A) shrink to fit
+            px -= 1
+            items, height = self._layout(view, px)
+        self.surface.fill(BACKGROUND)
+        margin_x = w // 20
+        y = max(h // 30, (h - height) // 2 if height < h * 0.6 else h // 30)
+        for text, size, colour, indent, highlighted in items:
+            lh = int(size * 1.25)
+            if text:
+                surf = self._font(size).render(text, True, colour)
+                if highlighted:
+                    pg.draw.rect(self.surface, HIGHLIGHT, (margin_x + indent - 8, y - 4, surf.get_width() + 16, lh))
+                self.surface.blit(surf, (margin_x + indent, y))
+            y += lh
+        pg.display.flip()
+        self.screenshot(view.name)
+
+    def draw_images(self, name: str, title: str, images: Sequence[tuple[str, np.ndarray]], hint: str) -> None:
+        """A screen of labelled images in one row (BGR uint8 arrays), e.g. the target examples."""
+        pg = self._pg
+        w, h = self.size
+        self.surface.fill(BACKGROUND)
+        px = max(14, h // 26)
+        t = self._font(int(px * 1.5)).render(title, True, FOREGROUND)
+        self.surface.blit(t, ((w - t.get_width()) // 2, h // 20))
+        n = max(1, len(images))
+        cell_w = (w - w // 10) // n
+        cell_h = int(h * 0.6)
+        top = h // 20 + int(px * 3)
+        for i, (label, img) in enumerate(images):
+            x0 = w // 20 + i * cell_w
+            ih, iw = img.shape[:2]
+            x, y, sw, sh = fit_rect((iw, ih), (cell_w - 20, cell_h))
+            scaled = cv2.resize(img, (sw, sh), interpolation=cv2.INTER_NEAREST if sw > iw else cv2.INTER_AREA)
+            if scaled.ndim == 2:
+                scaled = cv2.cvtColor(scaled, cv2.COLOR_GRAY2BGR)
+            scaled = np.ascontiguousarray(scaled)
+            surf = pg.image.frombuffer(scaled.tobytes(), (sw, sh), "BGR")
+            self.surface.blit(surf, (x0 + 10 + x, top + y))
+            for j, line in enumerate(self._wrap(label, self._font(px), cell_w - 20)):
+                ls = self._font(px).render(line, True, FOREGROUND)
+                self.surface.blit(ls, (x0 + (cell_w - ls.get_width()) // 2, top + cell_h + 10 + j * int(px * 1.25)))
+        hs = self._font(px).render(hint, True, DIM)
+        self.surface.blit(hs, ((w - hs.get_width()) // 2, h - 2 * px))
+        pg.display.flip()
+        self.screenshot(name)
+
+    def draw_frame(self, frame: np.ndarray, *, confirmation: str | None = None) -> None:
+        """Blit a window-sized BGR frame (H, W, 3) uint8 (see :func:`scale_to_window`) and the confirmation text.
+
+        Does not flip: the presentation loop calls :meth:`flip` at the frame's time.
+        """
+        pg = self._pg
+        fh, fw = frame.shape[:2]
+        surf = pg.image.frombuffer(frame.data if frame.flags.c_contiguous else frame.tobytes(), (fw, fh), "BGR")
+        self.surface.blit(surf, (0, 0))
+        if confirmation:
+            w, h = self.size
+            key = (confirmation, 0, ())
+            text = self._text_cache.get(key)
+            if text is None:
+                text = self._text_cache[key] = self._font(max(18, h // 18)).render(confirmation, True, (255, 255, 255))
+            tw, th = text.get_size()
+            x, y = (w - tw) // 2, h - th - h // 40
+            pg.draw.rect(self.surface, (0, 0, 0), (x - 12, y - 6, tw + 24, th + 12))
+            self.surface.blit(text, (x, y))
+
+    def flip(self) -> None:
+        self._pg.display.flip()
+
+    def screenshot(self, name: str) -> Path | None:
+        """Save the current window as ``screenshots_dir/<name>.png`` the first time ``name`` is seen."""
+        if not self.screenshots_dir or name in self._shots:
+            return None
+        self._shots.add(name)
+        safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", name)
+        path = self.screenshots_dir / f"{safe}.png"
+        self._pg.image.save(self.surface, str(path))
+        return path
+
+    def close(self) -> None:
+        self._pg.display.quit()

@@ -1,0 +1,478 @@
+"""Showing one video: frame pacing, background decoding, drops, flips, key presses, tone onsets.
+
+Timing model (all times from one :class:`study.clock.Clock`, session seconds):
+
+- The first frame is flipped as soon as it is decoded; the time after that
+  flip is the video's start ``start_s``, and ``video_t_s`` of anything is its
+  session time minus ``start_s``.
+- Frame ``i`` is due at ``start_s + i / fps`` (always from the one start
+  time, so errors never accumulate into drift). The loop waits for it while
+  polling the input every ``poll_interval_s`` (0.5 ms: a key press is
+  stamped at most that late; on a virtual clock the loop jumps straight to
+  the next due key or frame).
+- If, when a frame is ready to be shown, the clock has already reached the
+  next frame's time, the late frames are skipped (not shown late, which
+  would shift the rest of the video) and a ``frame_drop`` row gives how many.
+- Every flip is logged (``flip``, frame shown, its session time).
+
+Frames are decoded and composed (side-by-side, or fused with flicker) and
+scaled to the window in a background thread (:class:`FrameSource`), a few
+frames ahead, so the main thread only blits and flips.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Mapping, Protocol, Sequence
+
+import cv2
+import numpy as np
+
+from stimuli.common import InputError
+from study.forms import ABORT_KEY, CONFIRMATIONS, KeyInput
+
+_END = object()
+
+
+class FrameSource:
+    """Decode a visible + IR video pair in a background thread and compose each frame.
+
+    Parameters
+    ----------
+    visible_path, ir_path : path-like
+    compose : callable (index, visible, ir) -> ndarray
+        Builds the frame to show from frame ``index`` of both videos (BGR
+        uint8, shapes as decoded); should return it scaled to the window.
+    n_frames : int
+        Frames to read (the manifest's count).
+    ahead : int
+        Frames decoded ahead of the one shown.
+    grey_ir : bool
+        Convert IR frames to (H, W) grey before ``compose``.
+    """
+
+    def __init__(self, visible_path: str | Path, ir_path: str | Path, *,
+                 compose: Callable[[int, np.ndarray, np.ndarray], np.ndarray], n_frames: int,
+                 ahead: int = 12, grey_ir: bool = True) -> None:
+        self._paths = (Path(visible_path), Path(ir_path))
+        for p in self._paths:
+            if not p.is_file():
+                raise InputError(f"{p}: video file not found; run 'wisar check' on the stimulus set")
+        self._compose = compose
+        self._n = int(n_frames)
+        self._grey_ir = grey_ir
+        self._q: queue.Queue = queue.Queue(maxsize=max(1, ahead))
+        self._stop = threading.Event()
+        self.error: BaseException | None = None
+        self._next = 0
+        self._thread = threading.Thread(target=self._run, name="decode", daemon=True)
+        self._thread.start()
+
+    def _put(self, item) -> bool:
+        while not self._stop.is_set():
+            try:
+                self._q.put(item, timeout=0.05)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def _run(self) -> None:
+        caps = [cv2.VideoCapture(str(p)) for p in self._paths]
+        try:
+            for p, c in zip(self._paths, caps):
+                if not c.isOpened():
+                    raise InputError(f"{p}: OpenCV cannot open this video")
+            for i in range(self._n):
+                if self._stop.is_set():
+                    return
+                ok_v, vis = caps[0].read()
+                ok_i, ir = caps[1].read()
+                if not (ok_v and ok_i):
+                    break  # shorter than the manifest says: end here (wisar check reports it)
+                if self._grey_ir and ir.ndim == 3:
+                    ir = cv2.cvtColor(ir, cv2.COLOR_BGR2GRAY)
+                if not self._put((i, self._compose(i, vis, ir))):
+                    return
+        except BaseException as exc:  # handed to the main thread by get()
+            self.error = exc
+        finally:
+            for c in caps:
+                c.release()
+            self._put(_END)
+
+    def get(self, index: int) -> np.ndarray | None:
+        """Frame ``index`` (frames before it are discarded); None past the end of the video."""
+        while True:
+            item = self._q.get()
+            if item is _END:
+                self._q.put(_END)
+                if self.error is not None:
+                    raise self.error
+                return None
+            i, frame = item
+            if i >= index:
+                self._next = i + 1
+                return frame
+
+    def ready(self) -> bool:
+        """True when a decoded frame (or the end) is waiting, so :meth:`get` will not block."""
+        return not self._q.empty()
+
+    def close(self) -> None:
+        self._stop.set()
+        while True:
+            try:
+                self._q.get_nowait()
+            except queue.Empty:
+                break
+        self._thread.join(timeout=2.0)
+
+
+class InputSource(Protocol):
+    """Where key presses come from (``study.agents``: the keyboard, or a scripted agent)."""
+
+    def poll(self, now_s: float) -> list[KeyInput]:
+        """Key presses that have happened by ``now_s``, stamped ``now_s``."""
+
+    def next_due_s(self) -> float | None:
+        """Session time of the next scripted key press, or None if not known in advance."""
+
+
+class ToneSink(Protocol):
+    def schedule_trial(self, tones, video_start_s: float) -> None: ...
+    def poll_onsets(self) -> list: ...
+
+
+@dataclass
+class PlaybackResult:
+    """What happened while one video was shown.
+
+    Attributes
+    ----------
+    start_s, end_s : float
+        Session times of the first flip and of the end of the last frame.
+    frames_shown, frames_dropped : int
+    flips : list of (frame, t_s)
+    keys : list of (t_s, key, frame)
+        Marking key presses (``study.formats.PERSON_KEYS`` / ``CIRCLE_KEYS``
+        and any other key pressed during the video).
+    tone_onsets : list of (pitch, t_s)
+    aborted : bool
+        The experimenter pressed the abort key (or closed the window).
+    """
+
+    start_s: float = math.nan
+    end_s: float = math.nan
+    frames_shown: int = 0
+    frames_dropped: int = 0
+    flips: list = field(default_factory=list)
+    keys: list = field(default_factory=list)
+    tone_onsets: list = field(default_factory=list)
+    aborted: bool = False
+
+
+def play_video(**options) -> "PlaybackResult":
+    """Show a video (see :func:`_play_video` for the parameters), with a short GIL switch interval.
+
+    While playing, Python's thread switch interval is lowered from 5 ms to
+    0.2 ms so the decoding thread cannot keep the main thread from its flip
+    for long; it is restored afterwards.
+    """
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(min(old, 0.0002))
+    try:
+        return _play_video(**options)
+    finally:
+        sys.setswitchinterval(old)
+
+
+def _play_video(*, display, clock, keys: InputSource, frames: FrameSource, fps: float, n_frames: int,
+               log: Callable[[dict], None], sink: ToneSink | None = None, tones: Sequence[Mapping] = (),
+               confirmations: Mapping[str, str] = CONFIRMATIONS, confirmation_s: float = 1.0,
+               poll_interval_s: float = 0.0005, abort_keys: Sequence[str] = (ABORT_KEY, "quit"),
+               on_start: Callable[[float], None] | None = None, screenshot_name: str | None = None,
+               log_flips: bool = True) -> PlaybackResult:
+    """Show ``n_frames`` frames at ``fps`` from one start time, logging flips, drops, keys and tones.
+
+    Parameters
+    ----------
+    display : study.display.Display
+    clock : study.clock.Clock
+    keys : InputSource
+    frames : FrameSource
+        Yields window-sized BGR frames.
+    fps : float
+    n_frames : int
+    log : callable(dict)
+        Receives one dict per event with ``t_s, event, frame, video_t_s,
+        key, detail`` (the caller adds phase/trial/... and writes events.csv).
+    sink : audio sink or None
+        ``schedule_trial(tones, video_start_s)`` is called right after the
+        first flip; its ``poll_onsets()`` are logged as ``tone_onset``.
+    tones : sequence of {"onset_s", "pitch"}
+    confirmation_s : float
+        How long the confirmation text stays at the bottom, seconds.
+    on_start : callable(start_s) or None
+        Called right after the first flip (the scripted input uses it to
+        place its key presses on the video's time line).
+    screenshot_name : str or None
+        Save a screenshot of the first frame under this name, and one with
+        the confirmation text under ``<name>_confirmation``.
+
+    Returns
+    -------
+    PlaybackResult
+    """
+    res = PlaybackResult()
+    fps = float(fps)
+    virtual = getattr(clock, "name", "") == "virtual"
+    frame = frames.get(0)
+    if frame is None:
+        raise InputError("the video has no frames; run 'wisar check' on the stimulus set")
+    confirm_text: str | None = None
+    confirm_until = -math.inf
+    shown = 0
+    shot_confirm = False
+
+    def emit(event: str, t_s: float, **kw) -> None:
+        row = {"t_s": t_s, "event": event}
+        row.update(kw)
+        log(row)
+
+    def handle_tones() -> None:
+        if sink is not None:
+            for pitch, onset_s in sink.poll_onsets():
+                res.tone_onsets.append((pitch, onset_s))
+                emit("tone_onset", onset_s, video_t_s=onset_s - res.start_s, detail=pitch)
+
+    def handle_input(now: float) -> None:
+        nonlocal confirm_text, confirm_until
+        handle_tones()  # onsets up to now first, so rows stay in time order
+        for k in keys.poll(now):
+            if k.key in abort_keys:
+                res.aborted = True
+                return
+            vt = k.t_s - res.start_s
+            res.keys.append((k.t_s, k.key, shown))
+            emit("key", k.t_s, frame=shown, video_t_s=vt, key=k.key)
+            if k.key in confirmations:
+                confirm_text = confirmations[k.key]
+                confirm_until = k.t_s + confirmation_s
+
+    def wait_until(target: float) -> None:
+        while not res.aborted:
+            now = clock.now()
+            if now >= target:
+                # tones up to now are logged before the flip (rows stay in time
+                # order); keys due exactly at a flip are read after it: frame i
+                # is on screen during [start + i / fps, start + (i + 1) / fps)
+                handle_tones()
+                return
+            handle_input(now)
+            if res.aborted:
+                return
+            # a virtual clock jumps to the next flip or scripted key; a real one polls every poll_interval_s
+            step = target if virtual else min(target, now + poll_interval_s)
+            due = keys.next_due_s()
+            if due is not None and now < due < step:
+                step = due
+            clock.sleep_until(step)
+
+    # first frame: shown as soon as it is ready; its flip defines the start
+    display.draw_frame(frame)
+    display.flip()
+    res.start_s = clock.now()
+    emit("video_start", res.start_s, frame=0, video_t_s=0.0)
+    if log_flips:
+        emit("flip", res.start_s, frame=0, video_t_s=0.0)
+    res.flips.append((0, res.start_s))
+    res.frames_shown = 1
+    if screenshot_name:
+        display.screenshot(screenshot_name)
+    if on_start is not None:
+        on_start(res.start_s)
+    if sink is not None:
+        sink.schedule_trial(list(tones), res.start_s)
+
+    ready = None if virtual else getattr(frames, "ready", None)
+    i = 1
+    while i < n_frames and not res.aborted:
+        if ready is not None:
+            while not ready() and not res.aborted:  # decoding fell behind: keep reading keys meanwhile
+                handle_input(clock.now())
+                time.sleep(poll_interval_s)
+        frame = frames.get(i)
+        if frame is None:
+            break
+        now = clock.now()
+        due = int(math.floor((now - res.start_s) * fps + 1e-9))
+        if due > i and i < n_frames - 1:
+            # frame i's slot has passed: skip to the frame due now rather than show the rest late
+            target_i = min(due, n_frames - 1)
+            emit("frame_drop", now, frame=target_i, video_t_s=now - res.start_s, detail=str(target_i - i))
+            res.frames_dropped += target_i - i
+            frame = frames.get(target_i)
+            if frame is None:
+                break
+            i = target_i
+        # draw into the back buffer now; at the frame's time only the flip is left
+        show_confirm = confirm_text if clock.now() < confirm_until else None
+        display.draw_frame(frame, confirmation=show_confirm)
+        wait_until(res.start_s + i / fps)
+        if res.aborted:
+            break
+        display.flip()
+        t = clock.now()
+        shown = i
+        res.flips.append((i, t))
+        res.frames_shown += 1
+        if log_flips:
+            emit("flip", t, frame=i, video_t_s=t - res.start_s)
+        if show_confirm and screenshot_name and not shot_confirm:
+            display.screenshot(f"{screenshot_name}_confirmation")
+            shot_confirm = True
+        i += 1
+    if not res.aborted:
+        wait_until(res.start_s + n_frames / fps)  # the last frame's full duration
+    res.end_s = clock.now()
+    if not res.aborted:
+        emit("video_end", res.end_s, frame=shown, video_t_s=res.end_s - res.start_s,
+             detail=f"shown={res.frames_shown} dropped={res.frames_dropped}")
+    return res
+
+
+def flip_stats(result: PlaybackResult, *, fps: float) -> dict:
+    """Timing of one playback: dropped frames, flip-interval spread, lateness against the schedule.
+
+    Returns
+    -------
+    dict
+        ``frames_shown``, ``frames_dropped``, ``interval_mean_ms``,
+        ``interval_sd_ms`` (sample SD of the intervals between consecutive
+        flips of consecutive frames), ``interval_max_ms``, ``late_median_ms``
+        ``late_p99_ms``, ``late_max_ms`` (flip time minus ``start + frame / fps``).
+    """
+    flips = np.array(result.flips, dtype=float).reshape(-1, 2)
+    frames, t = flips[:, 0], flips[:, 1]
+    consecutive = np.diff(frames) == 1
+    iv = np.diff(t)[consecutive] * 1e3
+    late = (t - (result.start_s + frames / fps)) * 1e3
+    return {"frames_shown": int(result.frames_shown), "frames_dropped": int(result.frames_dropped),
+            "fps": float(fps),
+            "interval_mean_ms": float(iv.mean()) if iv.size else float("nan"),
+            "interval_sd_ms": float(iv.std(ddof=1)) if iv.size > 1 else float("nan"),
+            "interval_max_ms": float(iv.max()) if iv.size else float("nan"),
+            "late_median_ms": float(np.median(late)), "late_p99_ms": float(np.percentile(late, 99)),
+            "late_max_ms": float(late.max())}
+
+
+class PatternFrames:
+    """A moving test pattern in place of a :class:`FrameSource` (the rig check without a stimulus set)."""
+
+    def __init__(self, window_size: tuple[int, int], *, n_frames: int) -> None:
+        self._size = window_size
+        self._n = n_frames
+
+    def get(self, index: int) -> np.ndarray | None:
+        if index >= self._n:
+            return None
+        w, h = self._size
+        img = np.full((h, w, 3), 40, np.uint8)
+        x = int((index * 8) % w)
+        img[:, max(0, x - 20):x + 20] = 230  # a bar sweeping right: judder is easy to see
+        cv2.putText(img, f"frame {index}", (20, h // 2), cv2.FONT_HERSHEY_SIMPLEX, 1.5, (255, 255, 255), 2)
+        return img
+
+    def close(self) -> None:
+        pass
+
+
+def rig_check(*, set_path=None, fullscreen: bool = False, window_size: tuple[int, int] = (1280, 720),
+              audio: str = "auto", seconds: float = 5.0, clock=None) -> dict:
+    """The pre-session rig check (``wisar run --check``).
+
+    Shows ``seconds`` of video at its frame rate on this display (the first
+    study video of ``set_path`` in the combined display, or a test pattern
+    at 30 fps), measures the flip timing, shows the numbers on screen, then
+    plays the high and the low tone through the session's audio path.
+
+    Returns
+    -------
+    dict
+        :func:`flip_stats` fields, ``display`` (driver, size), ``audio`` (the
+        :func:`study.audio.play_test_tone` report, or None for ``none``), and
+        ``ok`` (no dropped frame, flip-interval SD <= 1 ms, every tone played).
+    """
+    from study.agents import KeyboardSource
+    from study.clock import RealClock
+    from study.display import Display, scale_to_window
+    from study.forms import TextScreen
+
+    clock = clock or RealClock()
+    display = Display(size=window_size, fullscreen=fullscreen)
+    try:
+        if set_path is not None:
+            from stimuli.calibration.format import load_calibration
+            from stimuli.fusion import Flicker, FramePipeline
+            from stimuli.stimulus_set import load_set
+
+            sset = load_set(set_path)
+            video = sset.study_videos[0] if sset.study_videos else sset.videos[0]
+            pipe = FramePipeline(load_calibration(sset.calibration), threshold=150, alpha=0.5, hue_deg=300.0)
+            flick = Flicker(0.5, 0.5)
+            from study.session import flicker_on
+
+            fps = video.fps
+            n = min(video.frames, int(round(seconds * fps)))
+            size = display.size
+            frames = FrameSource(video.visible, video.ir, n_frames=n, compose=lambda i, v, ir: scale_to_window(
+                pipe.fused(v, ir) if flicker_on(flick, i / fps) else v, size))
+            source_name = f"{video.id} (combined)"
+        else:
+            fps = 30.0
+            n = int(round(seconds * fps))
+            frames = PatternFrames(display.size, n_frames=n)
+            source_name = "test pattern"
+        keys = KeyboardSource(display)
+        try:
+            res = play_video(display=display, clock=clock, keys=keys, frames=frames, fps=fps, n_frames=n,
+                             log=lambda row: None)
+        finally:
+            frames.close()
+        stats = flip_stats(res, fps=fps)
+        stats.update({"source": source_name, "display": {"driver": display.driver, "size": list(display.size)}})
+        tone = None
+        if audio != "none":
+            from study.audio import play_test_tone
+
+            tone = play_test_tone(audio, now=clock.now)
+        stats["audio"] = tone
+        stats["ok"] = bool(stats["frames_dropped"] == 0 and stats["interval_sd_ms"] <= 1.0
+                           and (tone is None or not tone.get("missing")))
+        lines = (f"Video: {source_name}, {stats['frames_shown']} frames at {fps:g} fps, "
+                 f"{stats['frames_dropped']} dropped.",
+                 f"Flip interval: mean {stats['interval_mean_ms']:.2f} ms, SD {stats['interval_sd_ms']:.3f} ms, "
+                 f"max {stats['interval_max_ms']:.2f} ms.",
+                 "Tones: " + ("none (--audio none)" if tone is None else
+                              ", ".join(f"{t['pitch']} {t['frequency_hz']:g} Hz played" for t in tone["tones"])
+                              + (f"; MISSING {tone['missing']}" if tone["missing"] else "")),
+                 "RIG OK" if stats["ok"] else "RIG NOT OK: see the numbers above and docs/study.md")
+        screen = TextScreen("rig_check", "Rig check", lines, hint="Press the space bar to close.")
+        display.draw_form(screen.view())
+        import time as _time
+
+        deadline = _time.monotonic() + 30.0
+        while _time.monotonic() < deadline and not any(screen.handle(k) for k in keys.poll(clock.now())):
+            _time.sleep(0.01)
+            if display.driver == "dummy":
+                break
+        return stats
+    finally:
+        display.close()

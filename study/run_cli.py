@@ -1,0 +1,113 @@
+"""``wisar schedule`` and ``wisar run``: the lab commands (docs/study.md is the lab manual)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from stimuli.common import InputError
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "schedule", help="print a run's schedule (Table 3.1 displays/tasks, video order, tones)",
+        description="Print the schedule.json content of run N for stimulus set SET: the Table 3.1 row "
+                    "(N mod 4), the random video order, display and tone task of each study trial, the "
+                    "first training pass and every tone time. The same run always gives the same schedule.")
+    p.add_argument("--run", type=int, required=True, metavar="N", help="run (participant) number, >= 0")
+    p.add_argument("--set", required=True, metavar="SET", help="stimulus set folder (manifest.json)")
+    p.add_argument("--seed", type=int, default=None, help="schedule seed (default: the run number)")
+    p.set_defaults(func=_schedule)
+
+    r = subparsers.add_parser(
+        "run", help="run one participant's session (or --check the rig)",
+        description="Run the user study session of run N: consent, instructions, pre-training questionnaire, "
+                    "examples, training, the 8 study trials, follow-up questions. Data go to "
+                    "SESSIONS/run-NNNN/ (schedule.json, session.json, events.csv, responses.csv, "
+                    "questionnaire.csv), every row written to disk at once. The experimenter's abort key is "
+                    "Ctrl+Shift+Q. After a crash, run the same command with --resume.")
+    r.add_argument("--run", type=int, metavar="N", help="run (participant) number, >= 0")
+    r.add_argument("--set", metavar="SET", help="stimulus set folder (checked with 'wisar check' first)")
+    r.add_argument("--sessions", default="sessions", metavar="DIR", help="folder of session folders (default: sessions)")
+    r.add_argument("--fullscreen", action="store_true", help="use the whole screen (do this for participants)")
+    r.add_argument("--window", default="1280x720", metavar="WxH", help="window size when not fullscreen (1280x720)")
+    r.add_argument("--audio", choices=("auto", "sounddevice", "none"), default="auto",
+                   help="tone output: auto/sounddevice need PortAudio and a device; none = no sound "
+                        "(pilot runs; recorded in session.json)")
+    r.add_argument("--resume", action="store_true",
+                   help="continue an interrupted session of this run (same schedule; an interrupted video "
+                        "restarts from its beginning)")
+    r.add_argument("--agent", choices=("human", "oracle", "model"), default="human",
+                   help="who plays: a person (default), the oracle (presses the right key 0.5 s after each "
+                        "target appears, answers the truth), or the simulated participant")
+    r.add_argument("--clock", choices=("real", "virtual"), default="real",
+                   help="virtual: time advances only while the runner waits (agents only; faster than real time)")
+    r.add_argument("--virtual-real-s-per-s", type=float, default=0.0, metavar="R",
+                   help="with --clock virtual: real seconds slept per virtual second (0 = full speed; "
+                        "tests use e.g. 0.3 to have time to interrupt a video)")
+    r.add_argument("--screenshots", metavar="DIR", help="save a PNG of every distinct screen in DIR")
+    r.add_argument("--seed", type=int, default=None, help="schedule seed for a new session (default: the run number)")
+    r.add_argument("--check", action="store_true",
+                   help="pre-session rig check: show a video at its frame rate and report the measured frame "
+                        "timing, then play the two tones")
+    r.add_argument("--check-seconds", type=float, default=5.0, metavar="S", help="length of the --check video (5 s)")
+    r.set_defaults(func=_run)
+
+
+def _window(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+        if w < 160 or h < 120:
+            raise ValueError
+        return w, h
+    except ValueError:
+        raise InputError(f"--window: expected WIDTHxHEIGHT in pixels (at least 160x120), e.g. 1280x720, "
+                         f"got {text!r}") from None
+
+
+def _schedule(args: argparse.Namespace) -> int:
+    from stimuli.stimulus_set import load_set
+    from study.schedule import make_schedule
+
+    sched = make_schedule(args.run, load_set(args.set), seed=args.seed)
+    json.dump(sched, sys.stdout, indent=2)
+    sys.stdout.write("\n")
+    return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    if args.check:
+        return _rig_check(args)
+    if args.run is None or args.set is None:
+        raise InputError("wisar run needs --run N and --set SET (or --check for the rig check)")
+    if args.clock == "virtual" and args.agent == "human":
+        raise InputError("--clock virtual only makes sense with a program playing (--agent oracle or model); "
+                         "a person needs --clock real")
+    from study.agents import make_agent
+    from study.session import SessionConfig, run_session
+
+    config = SessionConfig(run=args.run, set_path=Path(args.set), sessions_dir=Path(args.sessions),
+                           fullscreen=args.fullscreen, window_size=_window(args.window), audio=args.audio,
+                           clock=args.clock, resume=args.resume,
+                           screenshots_dir=Path(args.screenshots) if args.screenshots else None,
+                           agent=args.agent, seed=args.seed, virtual_real_s_per_s=args.virtual_real_s_per_s,
+                           show_progress=True)
+    agent = make_agent(args.agent, run=args.run, seed=args.seed)
+    print(f"wisar run: run {args.run}, set {args.set}, agent {args.agent}, clock {args.clock}, audio {args.audio}"
+          f"{' (resume)' if args.resume else ''}", file=sys.stderr)
+    folder = run_session(config, agent=agent)
+    status = json.loads((folder / "session.json").read_text())["status"]
+    print(f"{folder} {status}")
+    return 0
+
+
+def _rig_check(args: argparse.Namespace) -> int:
+    from study.presentation import rig_check
+
+    report = rig_check(set_path=Path(args.set) if args.set else None, fullscreen=args.fullscreen,
+                       window_size=_window(args.window), audio=args.audio, seconds=args.check_seconds)
+    json.dump(report, sys.stdout, indent=2)
+    sys.stdout.write("\n")
+    return 0 if report["ok"] else 1

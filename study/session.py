@@ -1,0 +1,643 @@
+"""The study session: the state machine from consent to thank-you, resume, abort (thesis 2.4, 3.4, App. A-C).
+
+One session, in order:
+
+1. consent (one item, "I agree") -> 2. instructions (Appendix A) ->
+3. pre-training questionnaire (Appendix B, items 1-6) -> 4. example images
+of both target kinds (cropped from the set's videos with the targets CSVs)
+-> 5. training: each pass is :func:`study.schedule.training_pass`, then the
+offer to repeat it, as often as wanted -> 6. the 8 study trials of
+``schedule.json`` -> 7. follow-up questionnaire (Appendix C, items 1-5) ->
+8. thank-you.
+
+A trial: a screen saying whether one or two tones will play (space to
+start), the video (side-by-side, or combined: fused with threshold 150,
+opacity 50 % and flicker), then the post-video questions (objects not
+marked, confidence, tone counts, confidence; digits + Enter).
+
+Data (``docs/formats.md``): the folder ``run-NNNN`` is created exclusively;
+``schedule.json`` is written before the first screen; ``session.json`` is
+replaced atomically at every step (``progress``); events.csv,
+responses.csv and questionnaire.csv get one durable row per event/answer.
+
+Resume (``SessionConfig.resume``): what is done is read back from the data
+files, so a SIGKILL at any moment is safe: questionnaire items with a row in
+questionnaire.csv and trials with a row in responses.csv are not asked
+again; a trial whose video started but has no response row is shown again
+from its start as attempt + 1, after a ``trial_interrupted`` row for the
+attempt that died. Training repeat decisions are kept in session.json
+(``training_repeats``). The session clock continues from the last logged
+``t_s``.
+
+Abort: the experimenter's :data:`study.forms.ABORT_KEY` (Ctrl+Shift+Q) or
+closing the window ends the session as ``aborted`` with all data kept.
+
+Entry point for programs (the simulator runs it in worker processes)::
+
+    from study.session import SessionConfig, run_session
+    folder = run_session(SessionConfig(run=5, set_path="SET", sessions_dir="sessions",
+                                       audio="none", clock="virtual"), agent=my_agent)
+"""
+
+from __future__ import annotations
+
+import collections
+import datetime as _dt
+import os
+import signal
+import socket
+import threading
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from stimuli import __version__
+from stimuli.common import InputError
+from study import forms
+from study.agent_api import FormItem, TrialContext
+from study.datalog import CsvLog, SessionFile, SessionLock, create_session_dir, read_rows, session_dir_name
+from study.formats import EVENT_COLUMNS, QUESTIONNAIRE_COLUMNS, RESPONSE_COLUMNS, STATUSES
+
+ABORT_KEYS = (forms.ABORT_KEY, "quit")
+
+
+@dataclass(frozen=True)
+class SessionConfig:
+    """Everything a session needs (``wisar run`` options); recorded in session.json ``config``.
+
+    Attributes
+    ----------
+    run : int
+        Run (participant) number; Table 3.1 row = run % 4.
+    set_path : path
+        Stimulus set folder (manifest.json).
+    sessions_dir : path
+        Where ``run-NNNN/`` is created.
+    fullscreen : bool
+    window_size : (width, height)
+        Window size in pixels when not fullscreen.
+    audio : {"auto", "sounddevice", "none"}
+    clock : {"real", "virtual"}
+    resume : bool
+        Continue an interrupted session instead of starting one.
+    screenshots_dir : path or None
+        Save a PNG of every distinct screen here.
+    agent : str
+        Name recorded when no agent object is passed (``human``).
+    seed : int or None
+        Schedule seed (default: the run number).
+    threshold, alpha, hue_deg : Eq. 2.5/2.6 parameters of the combined display (150, 0.5, 300).
+    flicker_on_s, flicker_off_s : float
+        Overlay on / off durations of the combined display, seconds.
+    confirmation_s : float
+        How long the key confirmation text stays, seconds (about 1 s, App. A).
+    virtual_real_s_per_s : float
+        Real seconds slept per virtual second (virtual clock only; tests).
+    check_set : bool
+        Run ``stimuli.check.check_set`` first (always on for ``wisar run``).
+    audio_device : int, str or None
+        sounddevice output device.
+    show_progress : bool
+        One line on stderr per phase and trial (for the experimenter's terminal).
+    """
+
+    run: int
+    set_path: Path
+    sessions_dir: Path = Path("sessions")
+    fullscreen: bool = False
+    window_size: tuple[int, int] = (1280, 720)
+    audio: str = "auto"
+    clock: str = "real"
+    resume: bool = False
+    screenshots_dir: Path | None = None
+    agent: str = "human"
+    seed: int | None = None
+    threshold: int = 150
+    alpha: float = 0.5
+    hue_deg: float = 300.0
+    flicker_on_s: float = 0.5
+    flicker_off_s: float = 0.5
+    confirmation_s: float = 1.0
+    virtual_real_s_per_s: float = 0.0
+    check_set: bool = True
+    audio_device: int | str | None = None
+    show_progress: bool = False
+
+    def snapshot(self) -> dict:
+        d = asdict(self)
+        return {k: (str(v) if isinstance(v, Path) else list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+
+
+class SessionAborted(Exception):
+    """The experimenter pressed the abort key."""
+
+
+def _now_iso() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).astimezone().isoformat(timespec="seconds")
+
+
+def _int_or_none(s: str) -> int | None:
+    try:
+        return int(float(s))
+    except (TypeError, ValueError):
+        return None
+
+
+def _check_stimulus_set(set_path: Path, *, run_check: bool, show_progress: bool = False):
+    from stimuli.stimulus_set import load_set
+
+    sset = load_set(set_path)
+    if run_check:
+        from stimuli.check import check_set
+
+        problems = check_set(sset.root, show_progress=show_progress)
+        if problems:
+            more = f" (and {len(problems) - 3} more)" if len(problems) > 3 else ""
+            raise InputError(f"{sset.root}: the stimulus set fails 'wisar check': "
+                             + "; ".join(str(p) for p in problems[:3]) + more
+                             + f"; run 'wisar check {sset.root}' for the full list and fix the set")
+    for v in sset.videos:
+        for p in (v.visible, v.ir, v.targets):
+            if not p.is_file():
+                raise InputError(f"{sset.manifest_path}: video {v.id}: file {p} is missing; "
+                                 f"restore it or fix the manifest, then run 'wisar check'")
+    return sset
+
+
+class _Runner:
+    """One session in progress (internal; use :func:`run_session`)."""
+
+    def __init__(self, config: SessionConfig, *, agent=None) -> None:
+        self.config = config
+        self.agent = agent
+        self.sset = None
+        self.display = None
+        self.sink = None
+        self.lock = None
+        self.logs: dict[str, CsvLog] = {}
+        self.session: SessionFile | None = None
+        self.folder: Path | None = None
+        self._pipeline = None
+        self._targets: dict[str, Any] = {}
+        self.answered: set[tuple[str, str]] = set()
+        self.responded: set[tuple[str, str, str]] = set()
+        self.attempts: dict[tuple[str, str, str], int] = {}
+
+    # ------------------------------------------------------------------ setup
+    def prepare(self) -> None:
+        """Every check that can fail on bad input, before any participant screen."""
+        cfg = self.config
+        from stimuli.calibration.format import load_calibration
+        from study.clock import make_clock
+        from study.schedule import ToneConfig, load_schedule, make_schedule
+
+        if not isinstance(cfg.run, int) or isinstance(cfg.run, bool) or cfg.run < 0:
+            raise InputError(f"--run: expected a run number >= 0, got {cfg.run!r}")
+        self.sset = _check_stimulus_set(Path(cfg.set_path), run_check=cfg.check_set,
+                                        show_progress=self.agent is None)
+        self.calibration = load_calibration(self.sset.calibration)
+        self.folder = Path(cfg.sessions_dir) / session_dir_name(cfg.run)
+        offset_s = 0.0
+        if cfg.resume:
+            if not (self.folder / "session.json").is_file():
+                raise InputError(f"{self.folder}: no session to resume (no session.json); "
+                                 f"start run {cfg.run} without --resume")
+            self.lock = SessionLock(self.folder)
+            self.session = SessionFile.load(self.folder / "session.json")
+            if self.session.data.get("status") == "completed":
+                raise InputError(f"{self.folder}: run {cfg.run} is already completed; nothing to resume "
+                                 f"(choose a new --run number for a new participant)")
+            self.schedule = load_schedule(self.folder / "schedule.json")
+            want = self.schedule["set"].get("manifest_sha256")
+            if want != self.sset.manifest_sha256():
+                raise InputError(f"{self.sset.manifest_path}: this is not the stimulus set run {cfg.run} started "
+                                 f"with (manifest sha256 differs from schedule.json); resume with the same --set")
+            events = read_rows(self.folder / "events.csv")
+            times = [float(r["t_s"]) for r in events if r.get("t_s")]
+            offset_s = (max(times) + 1e-3) if times else 0.0
+            for r in events:
+                if r["event"] == "video_start":
+                    key = (r["phase"], r["trial"], r["pass"])
+                    self.attempts[key] = max(self.attempts.get(key, 0), _int_or_none(r["attempt"]) or 1)
+            for r in read_rows(self.folder / "responses.csv"):
+                self.responded.add((r["phase"], r["trial"], r["pass"]))
+            for r in read_rows(self.folder / "questionnaire.csv"):
+                self.answered.add((r["form"], r["item"]))
+        else:
+            if (self.folder / "session.json").exists() or self.folder.exists():
+                raise InputError(f"{self.folder}: run {cfg.run} already has a session folder; continue it with "
+                                 f"--resume, or choose another --run number (data are never overwritten)")
+            self.schedule = make_schedule(cfg.run, self.sset, seed=cfg.seed)
+        self.clock = make_clock(cfg.clock, offset_s=offset_s, virtual_real_s_per_s=cfg.virtual_real_s_per_s)
+        from study.audio import open_sink
+
+        self.sink = open_sink(cfg.audio, now=self.clock.now, config=ToneConfig.from_dict(self.schedule["tone_config"]),
+                              device=cfg.audio_device)
+        self.sink.start()
+        self._make_pipeline()
+        from study.display import Display
+
+        self.display = Display(size=cfg.window_size, fullscreen=cfg.fullscreen, screenshots_dir=cfg.screenshots_dir)
+        if self.agent is None:
+            from study.agents import KeyboardSource
+
+            self.source = KeyboardSource(self.display)
+            self.agent_name = "human"
+        else:
+            from study.agents import ScriptedSource
+
+            self.source = ScriptedSource(self.agent, display=self.display)
+            self.agent_name = str(getattr(self.agent, "name", cfg.agent))
+
+    def _make_pipeline(self) -> None:
+        from stimuli.fusion import Flicker, FramePipeline
+
+        cfg = self.config
+        self._pipeline = FramePipeline(self.calibration, threshold=cfg.threshold, alpha=cfg.alpha, hue_deg=cfg.hue_deg)
+        self._flicker = Flicker(cfg.flicker_on_s, cfg.flicker_off_s)
+
+    def open_data(self) -> None:
+        """Create (or reopen) the session folder and its files; the last step before the first screen."""
+        cfg = self.config
+        from study.schedule import write_schedule
+
+        if not cfg.resume:
+            self.folder = create_session_dir(cfg.sessions_dir, cfg.run)
+            self.lock = SessionLock(self.folder)
+            write_schedule(self.folder / "schedule.json", self.schedule)
+            self.session = SessionFile(self.folder / "session.json", {
+                "run": cfg.run, "status": "running", "software_version": __version__,
+                "started_at": _now_iso(), "ended_at": None})
+        self.logs = {"events": CsvLog(self.folder / "events.csv", EVENT_COLUMNS, fsync="background"),
+                     "responses": CsvLog(self.folder / "responses.csv", RESPONSE_COLUMNS),
+                     "questionnaire": CsvLog(self.folder / "questionnaire.csv", QUESTIONNAIRE_COLUMNS)}
+        d = self.session.data
+        previous = d.get("status")
+        if not cfg.resume:
+            d["config"] = cfg.snapshot()  # a resume keeps the first snapshot and adds its own under "resumes"
+        d.update({"run": cfg.run, "status": "running", "agent": self.agent_name, "clock": self.clock.name,
+                  "audio": self.sink.name,
+                  "set": {"name": self.sset.name, "path": str(self.sset.root),
+                          "manifest_sha256": self.sset.manifest_sha256(),
+                          "calibration_sha256": self.sset.calibration_sha256()},
+                  "audio_details": self.sink.describe(),
+                  "display": {"driver": self.display.driver, "size": list(self.display.size),
+                              "fullscreen": cfg.fullscreen},
+                  "pid": os.getpid(), "host": socket.gethostname()})
+        d.setdefault("resumes", [])
+        d.setdefault("training_repeats", [])
+        d.setdefault("progress", {})
+        if cfg.resume:
+            d["resumes"].append({"at": _now_iso(), "t_s": self.clock.now(), "previous_status": previous,
+                                 "config": cfg.snapshot()})
+            d["ended_at"] = None
+        self.session.save()
+        self.event("session_resume" if cfg.resume else "session_start", phase="",
+                   detail=f"previous_status={previous}" if cfg.resume else f"agent={self.agent_name}")
+
+    # ------------------------------------------------------------------ logging
+    def event(self, event: str, **fields: Any) -> None:
+        row = {"t_s": self.clock.now(), "event": event}
+        row.update(fields)
+        self.logs["events"].write(row)
+
+    def progress(self, **where: Any) -> None:
+        self.session.update(progress=where)
+        if self.config.show_progress:
+            import sys
+
+            print(f"wisar run: run {self.config.run} at " + ", ".join(f"{k} {v}" for k, v in where.items()
+                                                                    if v is not None), file=sys.stderr, flush=True)
+
+    def screen(self, name: str, phase: str, **fields: Any) -> None:
+        self.event("screen", phase=phase, detail=name, **fields)
+
+    # ------------------------------------------------------------------ screens
+    def _run_form(self, form, phase: str, **fields: Any) -> None:
+        self.screen(form.name, phase, **fields)
+        self.display.draw_form(form.view())
+        while True:
+            now = self.clock.now()
+            keys = self.source.poll(now)
+            for k in keys:
+                if k.key in ABORT_KEYS:
+                    raise SessionAborted()
+                done = form.handle(k)
+                self.display.draw_form(form.view())
+                if done:
+                    return
+            if not keys:
+                if self.source.stuck():
+                    raise RuntimeError(f"agent {self.agent_name!r} typed an answer that screen {form.name!r} "
+                                       f"does not accept ({form.view().message or 'no confirm'}); fix the agent")
+                self.clock.sleep_until(now + 0.005)
+
+    def text_screen(self, name: str, phase: str, title: str, paragraphs, **fields: Any) -> None:
+        self.source.on_text_screen(name)
+        self._run_form(forms.TextScreen(name, title, tuple(paragraphs)), phase, **fields)
+
+    def form_item(self, item: FormItem) -> None:
+        key = (item.form, item.item)
+        if key in self.answered:
+            return
+        self.progress(phase=item.form, item=item.item)
+        form = forms.FreeTextQuestion(item) if item.free_text else forms.ChoiceQuestion(item)
+        self.source.on_form_item(item)
+        self._run_form(form, item.form)
+        ans = form.answer
+        self.logs["questionnaire"].write({"run": self.config.run, "form": item.form, "item": item.item,
+                                          "answer": ans.answer, "text": ans.text, "t_s": self.clock.now()})
+        self.answered.add(key)
+
+    def examples(self) -> None:
+        self.progress(phase="examples")
+        images = example_images(self.sset, self._pipeline)
+        self.screen("examples", "examples")
+        self.source.on_text_screen("examples")
+        self.display.draw_images("examples", "Example targets", images,
+                                 "Press the space bar to continue.")
+        screen = forms.TextScreen("examples", "", ())
+        while True:
+            now = self.clock.now()
+            keys = self.source.poll(now)
+            for k in keys:
+                if k.key in ABORT_KEYS:
+                    raise SessionAborted()
+                if screen.handle(k):
+                    return
+            if not keys:
+                self.clock.sleep_until(now + 0.005)
+
+    # ------------------------------------------------------------------ trials
+    def _targets_for(self, video) -> Any:
+        if video.id not in self._targets:
+            from stimuli.stimulus_set import load_targets
+
+            self._targets[video.id] = load_targets(video.targets)
+        return self._targets[video.id]
+
+    def _composer(self, display_mode: str, fps: float) -> Callable:
+        pipeline, flicker, size = self._pipeline, self._flicker, self.display.size
+        from study.display import scale_to_window
+
+        if display_mode == "side_by_side":
+            def compose(i, vis, ir):
+                return scale_to_window(pipeline.side_by_side(vis, ir), size)
+        else:
+            def compose(i, vis, ir):
+                frame = pipeline.fused(vis, ir) if flicker_on(flicker, i / fps) else vis
+                return scale_to_window(frame, size)
+        return compose
+
+    def trial(self, phase: str, spec: dict, *, trial_no: int, pass_no: int | None) -> None:
+        key = (phase, str(trial_no), "" if pass_no is None else str(pass_no))
+        if key in self.responded:
+            return
+        from study.presentation import FrameSource, play_video
+
+        video = self.sset.video(spec["video_id"])
+        attempt = self.attempts.get(key, 0) + 1
+        base = {"phase": phase, "trial": trial_no, "pass": pass_no, "attempt": attempt, "video_id": video.id}
+        ids = {k: v for k, v in base.items() if k != "phase"}
+        if attempt > 1:
+            self.event("trial_interrupted", **dict(base, attempt=attempt - 1),
+                       detail="resumed: the video is shown again from its start")
+        self.attempts[key] = attempt
+        self.progress(phase=phase, trial=trial_no, **{"pass": pass_no}, attempt=attempt, video_id=video.id)
+        ctx = TrialContext(phase=phase, trial=trial_no, training_pass=pass_no, video_id=video.id,
+                           number=video.number, display=spec["display"], task=spec["task"], fps=video.fps,
+                           frames=video.frames, targets=self._targets_for(video),
+                           tones=tuple(dict(t) for t in spec["tones"]))
+        title, paras = forms.tone_announcement(spec["task"])
+        self.text_screen(f"announce_{spec['task']}", phase, title, paras, **ids)
+        self.source.on_video(ctx)
+        self.screen(f"video_{spec['display']}", phase, **ids)
+        frames = FrameSource(video.visible, video.ir, compose=self._composer(spec["display"], video.fps),
+                             n_frames=video.frames)
+        events = self.logs["events"]
+        try:
+            res = play_video(display=self.display, clock=self.clock, keys=self.source, frames=frames, fps=video.fps,
+                             n_frames=video.frames, log=lambda row: events.write(dict(base, **row)), sink=self.sink,
+                             tones=ctx.tones, confirmation_s=self.config.confirmation_s,
+                             on_start=self.source.on_video_start, screenshot_name=f"video_{spec['display']}",
+                             abort_keys=ABORT_KEYS)
+        finally:
+            frames.close()
+            self.source.on_video_end()
+        if res.aborted:
+            self.sink.cancel()
+            raise SessionAborted()
+        onsets = list(res.tone_onsets)
+        for pitch, t in self.sink.poll_onsets():  # a tone the sink reported after the last flip
+            onsets.append((pitch, t))
+            events.write(dict(base, t_s=t, event="tone_onset", video_t_s=t - res.start_s, detail=pitch))
+        events.sync()
+        presented = collections.Counter(p for p, _ in onsets)
+        tones_presented = {"high": presented.get("high", 0), "low": presented.get("low", 0)}
+        self.source.on_post_video(ctx, tones_presented)
+        answers: dict[str, int | None] = {"low_tones_reported": None}
+        for fld, question, max_value in forms.post_video_questions(spec["task"]):
+            q = forms.NumberQuestion(f"post_video:{fld}", question, max_value=max_value)
+            self.source.on_number(fld)
+            self._run_form(q, phase, **ids)
+            answers[fld] = q.value
+        self.logs["responses"].write(dict(
+            run=self.config.run, phase=phase, trial=trial_no, attempt=attempt, video_id=video.id,
+            number=video.number, display=spec["display"], task=spec["task"], t_s=self.clock.now(),
+            **{"pass": pass_no}, **answers))
+        self.responded.add(key)
+
+    def training(self) -> None:
+        from study.schedule import training_pass
+
+        if any(k[0] == "study" for k in list(self.attempts) + list(self.responded)):
+            return  # the study had begun: training is over
+        repeats: list = self.session.data.setdefault("training_repeats", [])
+        pass_no = 1
+        while True:
+            specs = self.schedule["training"] if pass_no == 1 else training_pass(self.schedule, pass_no, self.sset)
+            for spec in specs:
+                self.trial("training", spec, trial_no=int(spec["index"]), pass_no=pass_no)
+            if len(repeats) >= pass_no:
+                again = bool(repeats[pass_no - 1])
+            else:
+                self.progress(phase="training", item="repeat", **{"pass": pass_no})
+                self.source.on_repeat_offer(pass_no)
+                form = forms.ChoiceQuestion(forms.REPEAT_TRAINING, title="Training")
+                self._run_form(form, "training", **{"pass": pass_no})
+                again = form.answer.answer == forms.REPEAT_TRAINING.options[0]
+                repeats.append(again)
+                self.session.update(training_repeats=repeats)
+            if not again:
+                return
+            pass_no += 1
+
+    # ------------------------------------------------------------------ the whole session
+    def run(self) -> None:
+        self.form_item(forms.CONSENT)
+        pre = forms.PRE_TRAINING
+        if not any((i.form, i.item) in self.answered for i in pre):
+            self.progress(phase="instructions")
+            pages = forms.INSTRUCTION_PAGES
+            for n, (a, b) in enumerate(pages, start=1):
+                self.text_screen(f"instructions_{n}", "instructions", f"{forms.INSTRUCTIONS_TITLE} ({n} of {len(pages)})",
+                                 forms.INSTRUCTIONS[a:b])
+        for item in pre:
+            self.form_item(item)
+        if not any(k[0] in ("training", "study") for k in self.attempts):
+            self.examples()
+        self.training()
+        for spec in self.schedule["trials"]:
+            self.trial("study", spec, trial_no=int(spec["position"]), pass_no=None)
+        for item in forms.FOLLOWUP:
+            self.form_item(item)
+        self.progress(phase="thanks")
+        self.text_screen("thanks", "thanks", "Thank you",
+                         ("Thank you for your participation in this study.",
+                          "Please let the experimenter know that you have finished."))
+
+    def finish(self, status: str) -> None:
+        if status not in STATUSES:
+            raise ValueError(status)
+        try:
+            if status == "aborted":
+                self.event("abort", phase=self.session.data.get("progress", {}).get("phase", ""),
+                           detail="experimenter abort key")
+            if status in ("completed", "aborted"):
+                self.event("session_end", phase="thanks" if status == "completed" else "", detail=status)
+        finally:
+            for log in self.logs.values():
+                log.close()
+            self.session.update(status=status, ended_at=_now_iso())
+
+    def close_devices(self) -> None:
+        for closer in (getattr(self.sink, "close", None), getattr(self.display, "close", None),
+                       getattr(self.lock, "release", None)):
+            if closer is not None:
+                try:
+                    closer()
+                except Exception:  # closing must not hide the session's own error
+                    pass
+
+
+def flicker_on(flicker, t_s: float) -> bool:
+    """Whether ``stimuli.fusion.Flicker`` shows the overlay on the frame shown at video time ``t_s``."""
+    return bool(flicker.shows_overlay(t_s))
+
+
+def example_images(stimulus_set, pipeline, *, margin: float = 1.5, min_px: int = 64) -> list[tuple[str, np.ndarray]]:
+    """Crops of one person and one red circle from the set's videos: visible and combined view.
+
+    Training videos are searched (so study targets are not shown in
+    advance; study videos only if no training video has the kind). For each
+    kind a target detectable in both videos is preferred (its combined crop
+    shows the heat overlay), then the largest box, cropped with ``margin`` times its size around it
+    (at least ``min_px`` pixels).
+
+    Returns
+    -------
+    list of (label, image)
+        BGR uint8 crops (H, W, 3); empty for a kind that no video contains.
+    """
+    import cv2
+
+    from stimuli.stimulus_set import load_targets
+
+    labels = {"person": "a person lying down", "circle": "a red circle"}
+    out: list[tuple[str, np.ndarray]] = []
+    groups = [list(stimulus_set.training_videos), list(stimulus_set.study_videos)]
+    for kind in ("person", "circle"):
+        best = None  # (score, video, row) over the training videos, else the study videos
+        for videos in groups:
+            for v in videos:
+                t = load_targets(v.targets)
+                t = t[t["kind"] == kind]
+                if t.empty:
+                    continue
+                # prefer a target seen in both videos, so the combined crop shows the overlay; then the largest
+                score = (t["detectable_in"] == "both") * 1e9 + t["w"] * t["h"]
+                idx = score.idxmax()
+                if best is None or score[idx] > best[0]:
+                    best = (float(score[idx]), v, t.loc[idx])
+            if best is not None:
+                break
+        if best is None:
+            continue
+        _, v, row = best
+        frames = []
+        for path in (v.visible, v.ir):
+            cap = cv2.VideoCapture(str(path))
+            cap.set(cv2.CAP_PROP_POS_FRAMES, int(row["frame"]))
+            ok, img = cap.read()
+            cap.release()
+            frames.append(img if ok else None)
+        vis, ir = frames
+        if vis is None or ir is None:
+            continue
+        ir_grey = cv2.cvtColor(ir, cv2.COLOR_BGR2GRAY) if ir.ndim == 3 else ir
+        fused = pipeline.fused(vis, ir_grey)
+        cx, cy = row["x"] + row["w"] / 2, row["y"] + row["h"] / 2
+        half = max(min_px / 2, margin * max(row["w"], row["h"]))
+        h, w = vis.shape[:2]
+        x0, x1 = int(max(0, cx - half)), int(min(w, cx + half))
+        y0, y1 = int(max(0, cy - half)), int(min(h, cy + half))
+        out.append((f"{labels[kind].capitalize()} (visible video)", vis[y0:y1, x0:x1].copy()))
+        out.append((f"{labels[kind].capitalize()} (combined display)", fused[y0:y1, x0:x1].copy()))
+    return out
+
+
+def run_session(config: SessionConfig, *, agent=None) -> Path:
+    """Run (or resume) one session and return its folder ``sessions_dir/run-NNNN``.
+
+    Parameters
+    ----------
+    config : SessionConfig
+    agent : study.agent_api.Agent or None
+        None: a person at the keyboard. Otherwise the agent plays the
+        participant through the real forms and presentation loop.
+
+    Returns
+    -------
+    Path
+        The session folder; its session.json ``status`` is ``completed`` or
+        ``aborted``.
+
+    Raises
+    ------
+    InputError
+        Bad input (set fails ``wisar check``, missing video, display or audio
+        cannot open, run folder exists without ``resume``), before any
+        participant screen and before the folder is created.
+    KeyboardInterrupt
+        Ctrl+C or SIGTERM; the session is marked ``interrupted`` (resume it).
+    """
+    runner = _Runner(config, agent=agent)
+    old_term = None
+    if threading.current_thread() is threading.main_thread():
+        def _term(signum, frame):
+            raise KeyboardInterrupt(f"signal {signum}")
+        old_term = signal.signal(signal.SIGTERM, _term)
+    try:
+        try:
+            runner.prepare()
+            runner.open_data()
+        except BaseException:
+            runner.close_devices()
+            raise
+        status = "interrupted"
+        try:
+            runner.run()
+            status = "completed"
+        except SessionAborted:
+            status = "aborted"
+        finally:
+            try:
+                runner.finish(status)
+            finally:
+                runner.close_devices()
+        return runner.folder
+    finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
