@@ -1,0 +1,217 @@
+"""Speed of ``FramePipeline.fused`` (thesis Eq. 2.5/2.6 with the IR warp), not run in CI.
+
+    python benchmarks/fusion.py                 # both sizes, 1 and 2 OpenCV threads
+    python benchmarks/fusion.py --quick         # fewer frames
+    python benchmarks/fusion.py --threads 2 --sizes 640x480
+
+For each frame size and IR content it times, in the same process and on the
+same frames (medians over many frames):
+
+- ``fused``: ``FramePipeline.fused(visible, ir)`` returning a new frame, the
+  warp included (the number the bars are about);
+- ``fused in place``: ``fused(visible, ir, out=visible)``, what a player that
+  owns the decoded frame can do;
+- ``copy``: ``visible.copy()``, the floor;
+- ``opencv full``: a straightforward OpenCV version (full-frame remap,
+  cvtColor HSV->BGR, addWeighted, masked copy);
+- ``numpy``: the straightforward per-pixel numpy implementation of the same
+  equations (bilinear warp, HSV, blend in float64), fewer frames.
+
+and prints the ratios and the bars of issue 3 (640x480 + 320x240: <= 0.3 ms;
+3840x2160 + 640x512: <= 12 ms with 5 % of the IR pixels hot, <= 35 ms with
+all hot). "5 % hot (blobs)" are discs of hot pixels (people, animals, warm
+rocks) covering 5 % of the IR frame; "5 % hot (scattered)" are single random
+pixels, the worst layout for the same fraction (every tile becomes hot).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from stimuli.calibration.format import Calibration, CameraCalibration  # noqa: E402
+from stimuli.fusion import FramePipeline  # noqa: E402
+from stimuli.synthetic.mount import DEFAULT_MOUNT  # noqa: E402
+
+THRESHOLD = 150
+ALPHA = 0.5
+HUE_DEG = 300.0
+
+
+def thesis_calibration() -> Calibration:
+    """The synthetic mount: visible 640x480, IR 320x240 (the thesis' cameras)."""
+    m = DEFAULT_MOUNT
+    return Calibration(visible=CameraCalibration(m.visible.image_size, m.visible.K, m.visible.dist),
+                       ir=CameraCalibration(m.ir.image_size, m.ir.K, m.ir.dist),
+                       R_ir_to_visible=m.R_ir_to_visible, W_ir_to_visible=m.W_ir_to_visible)
+
+
+def drone_calibration() -> Calibration:
+    """A current SAR drone: visible 3840x2160 (65 deg), IR 640x512 (67 deg, so it covers the whole frame)."""
+    m = DEFAULT_MOUNT
+    Kv = np.array([[3000.0, 0, 1919.5], [0, 3000.0, 1079.5], [0, 0, 1]])
+    Ki = np.array([[480.0, 0, 319.5], [0, 480.0, 255.5], [0, 0, 1]])
+    W = Kv @ m.R_ir_to_visible @ np.linalg.inv(Ki)
+    return Calibration(visible=CameraCalibration((3840, 2160), Kv, m.visible.dist),
+                       ir=CameraCalibration((640, 512), Ki, m.ir.dist),
+                       R_ir_to_visible=m.R_ir_to_visible, W_ir_to_visible=W / W[2, 2])
+
+
+def ir_frame(size: tuple[int, int], hot_fraction: float, layout: str, rng: np.random.Generator) -> np.ndarray:
+    """A raw IR frame with ``hot_fraction`` of its pixels above the threshold."""
+    w, h = size
+    ir = cv2.GaussianBlur(rng.integers(40, THRESHOLD - 10, (h, w)).astype(np.uint8), (0, 0), 1.5)
+    if hot_fraction >= 1:
+        return rng.integers(THRESHOLD + 1, 256, (h, w)).astype(np.uint8)
+    if layout == "scattered":
+        hot = rng.random((h, w)) < hot_fraction
+    else:
+        mask = np.zeros((h, w), np.uint8)
+        scale = w / 320
+        while np.count_nonzero(mask) < hot_fraction * w * h:
+            r = int(rng.integers(2, 16) * scale)
+            cv2.circle(mask, (int(rng.integers(0, w)), int(rng.integers(0, h))), r, 1, -1)
+        hot = mask.astype(bool)
+    ir[hot] = rng.integers(THRESHOLD + 1, 256, int(hot.sum()))
+    return ir
+
+
+# ------------------------------------------------------------ the baselines
+
+def numpy_fused(visible: np.ndarray, ir: np.ndarray, map_x: np.ndarray, map_y: np.ndarray) -> np.ndarray:
+    """Eq. 2.5/2.6 written straightforwardly per pixel in numpy (float64)."""
+    h, w = ir.shape
+    x0, y0 = np.floor(map_x).astype(np.int64), np.floor(map_y).astype(np.int64)
+    fx, fy = map_x - x0, map_y - y0
+    irf = ir.astype(np.float64)
+
+    def at(yy, xx):
+        inside = (xx >= 0) & (xx < w) & (yy >= 0) & (yy < h)
+        return np.where(inside, irf[np.clip(yy, 0, h - 1), np.clip(xx, 0, w - 1)], 0.0)
+
+    i = ((1 - fx) * (1 - fy) * at(y0, x0) + fx * (1 - fy) * at(y0, x0 + 1)
+         + (1 - fx) * fy * at(y0 + 1, x0) + fx * fy * at(y0 + 1, x0 + 1))
+    i = np.rint(i)
+    s = v = i / 255.0
+    hh = (HUE_DEG % 360.0) / 60.0
+    sector = int(hh) % 6
+    f = hh - int(hh)
+    p, q, t = v * (1 - s), v * (1 - s * f), v * (1 - s * (1 - f))
+    r, g, b = [(v, t, p), (q, v, p), (p, v, t), (p, q, v), (t, p, v), (v, p, q)][sector]
+    overlay = np.stack([b, g, r], axis=-1) * 255.0
+    out = visible * (1 - ALPHA) + overlay * ALPHA
+    return np.where((i > THRESHOLD)[..., None], np.clip(np.rint(out), 0, 255), visible).astype(np.uint8)
+
+
+def opencv_full_frame(visible: np.ndarray, ir: np.ndarray, map_x: np.ndarray, map_y: np.ndarray) -> np.ndarray:
+    """A straightforward OpenCV version: warp everything, colour everything, blend, masked copy."""
+    i = cv2.remap(ir, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    hsv = cv2.merge([np.full_like(i, int(HUE_DEG / 2)), i, i])
+    overlay = cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)
+    blend = cv2.addWeighted(visible, 1 - ALPHA, overlay, ALPHA, 0.0)
+    out = visible.copy()
+    cv2.copyTo(blend, cv2.compare(i, THRESHOLD, cv2.CMP_GT), out)
+    return out
+
+
+# ------------------------------------------------------------ timing
+
+def median_ms(fn, n: int, best: list | None = None) -> float:
+    """Median wall time of ``fn(k)`` for k in range(n), ms; appends the fastest to ``best``."""
+    times = []
+    for k in range(n):
+        t0 = time.perf_counter()
+        fn(k)
+        times.append(time.perf_counter() - t0)
+    if best is not None:
+        best.append(1e3 * min(times))
+    return 1e3 * statistics.median(times)
+
+
+def bench_size(name: str, cal: Calibration, *, frames: int, numpy_frames: int, threads: list[int],
+               bars: dict[str, float], rng: np.random.Generator) -> list[str]:
+    t0 = time.perf_counter()
+    pipe = FramePipeline(cal, threshold=THRESHOLD, alpha=ALPHA, hue_deg=HUE_DEG)
+    build_s = time.perf_counter() - t0
+    W, H = pipe.visible_size
+    w, h = pipe.ir_size
+    mx, my = pipe.maps
+    print(f"\n== {name}: visible {W}x{H}, IR {w}x{h}; maps built in {build_s:.2f} s; tiles {pipe._geo.tile}")
+    n_distinct = 4
+    visibles = [rng.integers(0, 256, (H, W, 3), dtype=np.uint8) for _ in range(n_distinct)]
+    scenarios = [("0 % hot", 0.0, "blobs"), ("5 % hot (blobs)", 0.05, "blobs"),
+                 ("5 % hot (scattered)", 0.05, "scattered"), ("all hot", 1.0, "blobs")]
+    failures = []
+    for label, frac, layout in scenarios:
+        irs = [ir_frame((w, h), frac, layout, rng) for _ in range(n_distinct)]
+        area = np.mean([pipe.hot_region(i).mean() for i in irs])
+        work = [v.copy() for v in visibles]
+        ref = numpy_fused(visibles[0], irs[0], mx.astype(np.float64), my.astype(np.float64))
+        diff = int(np.abs(pipe.fused(visibles[0], irs[0]).astype(int) - ref).max())
+        print(f"-- {label}: region processed {100 * area:.1f} % of the frame; "
+              f"max |fused - numpy float| = {diff} grey level(s)")
+        for nt in threads:
+            cv2.setNumThreads(nt)
+            best: list[float] = []
+            fused = median_ms(lambda k: pipe.fused(visibles[k % n_distinct], irs[k % n_distinct]), frames, best)
+            inplace = median_ms(lambda k: pipe.fused(work[k % n_distinct], irs[k % n_distinct],
+                                                     out=work[k % n_distinct]), frames, best)
+            copy = median_ms(lambda k: visibles[k % n_distinct].copy(), frames, best)
+            full = median_ms(lambda k: opencv_full_frame(visibles[k % n_distinct], irs[k % n_distinct], mx, my),
+                             max(5, frames // 4))
+            nump = median_ms(lambda k: numpy_fused(visibles[k % n_distinct], irs[k % n_distinct], mx, my),
+                             numpy_frames)
+            bar = bars.get(label)
+            verdict = ""
+            if bar is not None:
+                ok = fused <= bar
+                verdict = f"  bar <= {bar} ms: {'PASS' if ok else 'FAIL'}"
+                if not ok:
+                    failures.append(f"{name} {label} threads={nt}: {fused:.3f} ms > {bar} ms")
+            print(f"   threads={nt}: fused {fused:8.3f} ms | in place {inplace:8.3f} | copy {copy:7.3f} | "
+                  f"opencv full {full:8.3f} | numpy {nump:9.2f}  ->  fused/copy {fused / copy:5.1f}x, "
+                  f"opencv full/fused {full / fused:5.1f}x, numpy/fused {nump / fused:6.1f}x{verdict}")
+            print(f"              (fastest frame: fused {best[0]:.3f} ms, in place {best[1]:.3f}, "
+                  f"copy {best[2]:.3f}; the median is the figure, the fastest shows the cost without contention)")
+    return failures
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="fewer frames")
+    ap.add_argument("--threads", default="1,2", help="OpenCV thread counts to try (default 1,2)")
+    ap.add_argument("--sizes", default="640x480,3840x2160", help="which of 640x480, 3840x2160 to run")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    threads = [int(t) for t in args.threads.split(",")]
+    rng = np.random.default_rng(args.seed)
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
+          f"load average {os.getloadavg()[0]:.2f}; numpy {np.__version__}, OpenCV {cv2.__version__}")
+    failures: list[str] = []
+    if "640x480" in args.sizes:
+        failures += bench_size("thesis cameras", thesis_calibration(), frames=60 if args.quick else 400,
+                               numpy_frames=5 if args.quick else 20, threads=threads,
+                               bars={"5 % hot (blobs)": 0.3}, rng=rng)
+    if "3840x2160" in args.sizes:
+        failures += bench_size("SAR drone", drone_calibration(), frames=10 if args.quick else 40,
+                               numpy_frames=2 if args.quick else 3, threads=threads,
+                               bars={"5 % hot (blobs)": 12.0, "all hot": 35.0}, rng=rng)
+    print(f"\nload average at the end {os.getloadavg()[0]:.2f} (on {os.cpu_count()} CPUs; above that, "
+          f"other processes share the cores and every figure is inflated)")
+    if failures:
+        print("over the bar:\n  " + "\n  ".join(failures))
+    return 1 if failures else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

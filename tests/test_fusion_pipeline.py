@@ -1,0 +1,283 @@
+"""FramePipeline: the IR-to-visible map against the true synthetic mount
+(cv2.projectPoints of far scene points), the sparse fused frame against
+fuse() on the full remap, and the presentation frames."""
+
+import cv2
+import numpy as np
+import pytest
+
+from stimuli.calibration.format import Calibration, CameraCalibration
+from stimuli.fusion import FramePipeline, _distort_normalized, fuse
+from stimuli.synthetic.mount import DEFAULT_MOUNT, Mount, Camera
+
+
+def calibration_of(mount: Mount) -> Calibration:
+    """The calibration a perfect calibration stage would write for ``mount``."""
+    return Calibration(
+        visible=CameraCalibration(tuple(mount.visible.image_size), mount.visible.K, mount.visible.dist, 0.0),
+        ir=CameraCalibration(tuple(mount.ir.image_size), mount.ir.K, mount.ir.dist, 0.0),
+        R_ir_to_visible=mount.R_ir_to_visible, W_ir_to_visible=mount.W_ir_to_visible)
+
+
+@pytest.fixture(scope="module")
+def pipeline() -> FramePipeline:
+    return FramePipeline(calibration_of(DEFAULT_MOUNT))
+
+
+def far_points(mount: Mount, *, depth_m: float = 5000.0, n: int = 15) -> np.ndarray:
+    """Scene points (N, 3) in visible camera coordinates spread over the visible frame."""
+    W, H = mount.visible.image_size
+    K = mount.visible.K
+    xs, ys = np.meshgrid(np.linspace(0.03 * W, 0.97 * W, n), np.linspace(0.03 * H, 0.97 * H, n))
+    rays = np.stack([(xs.ravel() - K[0, 2]) / K[0, 0], (ys.ravel() - K[1, 2]) / K[1, 1], np.ones(xs.size)], -1)
+    return rays * depth_m
+
+
+def ir_frame_with_spots(points_ir: np.ndarray, size: tuple[int, int], sigma_px: float = 1.6) -> np.ndarray:
+    w, h = size
+    yy, xx = np.mgrid[0:h, 0:w].astype(float)
+    img = np.zeros((h, w))
+    for x, y in points_ir:
+        img = np.maximum(img, np.exp(-((xx - x) ** 2 + (yy - y) ** 2) / (2 * sigma_px ** 2)))
+    return np.rint(40 + 215 * img).astype(np.uint8)
+
+
+def test_ir_coordinates_match_the_projection_of_far_points(pipeline):
+    X = far_points(DEFAULT_MOUNT)
+    p_vis = DEFAULT_MOUNT.visible.project(X)
+    p_ir = DEFAULT_MOUNT.ir.project(DEFAULT_MOUNT.visible_to_ir_points(X))
+    w, h = DEFAULT_MOUNT.ir.image_size
+    seen = (p_ir[:, 0] > 0) & (p_ir[:, 0] < w - 1) & (p_ir[:, 1] > 0) & (p_ir[:, 1] < h - 1)
+    assert seen.sum() > 100
+    got = pipeline.ir_coordinates(p_vis)
+    # parallax of the 5.5 cm baseline at 5 km is < 0.005 IR px
+    assert np.abs(got[seen] - p_ir[seen]).max() < 0.01
+
+
+def test_maps_hold_ir_coordinates_of_every_visible_pixel(pipeline):
+    mx, my = pipeline.maps
+    rng = np.random.default_rng(0)
+    W, H = pipeline.visible_size
+    px = np.stack([rng.integers(0, W, 200), rng.integers(0, H, 200)], -1)
+    expect = pipeline.ir_coordinates(px.astype(float))
+    got = np.stack([mx[px[:, 1], px[:, 0]], my[px[:, 1], px[:, 0]]], -1).astype(float)
+    seen = np.isfinite(expect).all(axis=1)
+    assert seen.sum() > 150
+    assert np.abs(got[seen] - expect[seen]).max() < 1e-3       # float32 maps
+    assert np.all(got[~seen] == -1000)
+
+
+def test_aligned_ir_puts_ir_spots_on_the_visible_pixels_of_the_same_points(pipeline):
+    X = far_points(DEFAULT_MOUNT, n=7)
+    p_vis = DEFAULT_MOUNT.visible.project(X)
+    p_ir = DEFAULT_MOUNT.ir.project(DEFAULT_MOUNT.visible_to_ir_points(X))
+    w, h = DEFAULT_MOUNT.ir.image_size
+    keep = (p_ir[:, 0] > 8) & (p_ir[:, 0] < w - 8) & (p_ir[:, 1] > 8) & (p_ir[:, 1] < h - 8)
+    aligned = pipeline.aligned_ir(ir_frame_with_spots(p_ir[keep], (w, h))).astype(float) - 40
+    errors = []
+    for x, y in p_vis[keep]:
+        x0, y0 = int(round(x)) - 6, int(round(y)) - 6
+        win = aligned[y0:y0 + 13, x0:x0 + 13]
+        yy, xx = np.mgrid[y0:y0 + 13, x0:x0 + 13]
+        errors.append(np.hypot((win * xx).sum() / win.sum() - x, (win * yy).sum() / win.sum() - y))
+    assert len(errors) > 20 and max(errors) < 0.2
+
+
+def test_undistort_visible_shows_the_pinhole_image_and_aligns_ir_to_it():
+    cal = calibration_of(DEFAULT_MOUNT)
+    p = FramePipeline(cal, undistort_visible=True)
+    X = far_points(DEFAULT_MOUNT)
+    K = DEFAULT_MOUNT.visible.K
+    p_pinhole = (X[:, :2] / X[:, 2:]) @ K[:2, :2].T + K[:2, 2]
+    p_ir = DEFAULT_MOUNT.ir.project(DEFAULT_MOUNT.visible_to_ir_points(X))
+    got = p.ir_coordinates(p_pinhole)
+    seen = np.isfinite(got).all(axis=1) & (p_ir[:, 0] > 0) & (p_ir[:, 0] < 319) & (p_ir[:, 1] > 0) & (p_ir[:, 1] < 239)
+    assert seen.sum() > 100 and np.abs(got[seen] - p_ir[seen]).max() < 0.01
+    rng = np.random.default_rng(1)
+    vis = cv2.GaussianBlur(rng.integers(0, 256, (480, 640, 3), dtype=np.uint8), (0, 0), 2)
+    # the visible frame is what cv2.undistort makes of it (the outside oracle)
+    diff = np.abs(p.shown_visible(vis).astype(int) - cv2.undistort(vis, K, DEFAULT_MOUNT.visible.dist).astype(int))
+    assert diff[4:-4, 4:-4].max() <= 1
+
+
+def random_ir(rng, size, layout: str, threshold: int = 150) -> np.ndarray:
+    w, h = size
+    ir = rng.integers(0, threshold + 1, (h, w)).astype(np.uint8)
+    if layout == "none":
+        return ir
+    if layout == "all":
+        return rng.integers(threshold + 1, 256, (h, w)).astype(np.uint8)
+    if layout == "scattered":
+        hot = rng.random((h, w)) < 0.05
+    elif layout == "edges":
+        hot = np.zeros((h, w), bool)
+        hot[:, :3] = hot[:, -3:] = hot[:3] = hot[-3:] = True
+    else:
+        hot = np.zeros((h, w), np.uint8)
+        for _ in range(12):
+            cv2.circle(hot, (int(rng.integers(0, w)), int(rng.integers(0, h))), int(rng.integers(1, 15)), 1, -1)
+        hot = hot.astype(bool)
+    ir[hot] = rng.integers(threshold + 1, 256, hot.sum())
+    return ir
+
+
+@pytest.mark.parametrize("layout", ["none", "blobs", "scattered", "edges", "all"])
+def test_fused_is_fuse_of_the_full_aligned_ir_bit_for_bit(pipeline, layout):
+    rng = np.random.default_rng(hash(layout) % 2**32)
+    for _ in range(3):
+        vis = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
+        ir = random_ir(rng, (320, 240), layout)
+        expected = fuse(vis, pipeline.aligned_ir(ir), threshold=150, alpha=0.5, hue_deg=300.0)
+        assert np.array_equal(pipeline.fused(vis, ir), expected)
+        # the same in place, and into a caller's buffer
+        out = np.empty_like(vis)
+        assert pipeline.fused(vis, ir, out=out) is out and np.array_equal(out, expected)
+        inplace = vis.copy()
+        pipeline.fused(inplace, ir, out=inplace)
+        assert np.array_equal(inplace, expected)
+
+
+@pytest.mark.parametrize("threshold", [0, 100, 254, 255, "otsu", "p95"])
+def test_fused_with_other_options_is_fuse_of_the_aligned_ir(pipeline, threshold):
+    p = pipeline.replace(threshold=threshold, alpha=0.3, hue_deg=45.0)
+    assert p.maps[0] is not None and p.threshold == threshold and p.alpha == 0.3 and p.hue_deg == 45.0
+    rng = np.random.default_rng(11)
+    vis = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    ir = random_ir(rng, (320, 240), "blobs")
+    t = p.resolve_threshold(ir)
+    expected = fuse(vis, p.aligned_ir(ir), threshold=t, alpha=0.3, hue_deg=45.0)
+    assert np.array_equal(p.fused(vis, ir), expected)
+
+
+def test_hot_region_covers_every_hot_aligned_pixel_and_little_more(pipeline):
+    rng = np.random.default_rng(12)
+    for _ in range(5):
+        ir = random_ir(rng, (320, 240), "blobs")
+        region = pipeline.hot_region(ir)
+        hot = pipeline.aligned_ir(ir) > 150
+        assert hot.any() and not (hot & ~region).any()
+        assert region.mean() < 4 * hot.mean() + 0.02
+
+
+def test_sizes_that_do_not_divide_into_tiles_use_strips_and_stay_exact():
+    # A 643 x 481 visible camera (prime-ish sizes) and a 317 x 239 IR camera.
+    vis_cam = Camera((643, 481), DEFAULT_MOUNT.visible.K + np.array([[0, 0, 1.5], [0, 0, 0.5], [0, 0, 0]]),
+                     DEFAULT_MOUNT.visible.dist)
+    ir_cam = Camera((317, 239), DEFAULT_MOUNT.ir.K, DEFAULT_MOUNT.ir.dist)
+    p = FramePipeline(calibration_of(Mount(visible=vis_cam, ir=ir_cam)))
+    assert p._geo.strips  # the case under test
+    rng = np.random.default_rng(13)
+    for layout in ("blobs", "edges", "all"):
+        vis = rng.integers(0, 256, (481, 643, 3), dtype=np.uint8)
+        ir = random_ir(rng, (317, 239), layout)
+        assert np.array_equal(p.fused(vis, ir), fuse(vis, p.aligned_ir(ir)))
+        assert not ((p.aligned_ir(ir) > 150) & ~p.hot_region(ir)).any()
+
+
+def test_undistorted_fused_is_fuse_on_the_undistorted_frame():
+    p = FramePipeline(calibration_of(DEFAULT_MOUNT), undistort_visible=True)
+    rng = np.random.default_rng(14)
+    vis = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    for layout in ("blobs", "all"):
+        ir = random_ir(rng, (320, 240), layout)
+        expected = fuse(p.shown_visible(vis), p.aligned_ir(ir))
+        assert np.array_equal(p.fused(vis, ir), expected)
+        inplace = vis.copy()
+        assert np.array_equal(p.fused(inplace, ir, out=inplace), expected)
+
+
+def test_bgr_ir_frames_are_their_grey_conversion(pipeline):
+    rng = np.random.default_rng(15)
+    vis = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    grey = random_ir(rng, (320, 240), "blobs")
+    bgr = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
+    assert np.array_equal(pipeline.fused(vis, bgr), pipeline.fused(vis, grey))
+    assert np.array_equal(pipeline.aligned_ir(bgr), pipeline.aligned_ir(grey))
+
+
+def test_side_by_side_is_visible_left_and_ir_scaled_to_its_height(pipeline):
+    rng = np.random.default_rng(16)
+    vis = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    ir = rng.integers(0, 256, (240, 320), dtype=np.uint8)
+    sbs = pipeline.side_by_side(vis, ir)
+    assert sbs.shape == (480, 640 + 640, 3)
+    assert np.array_equal(sbs[:, :640], vis)
+    right = cv2.resize(ir, (640, 480), interpolation=cv2.INTER_LINEAR)
+    assert np.array_equal(sbs[:, 640:], cv2.cvtColor(right, cv2.COLOR_GRAY2BGR))
+
+
+def test_checkerboard_alternates_visible_and_aligned_ir_squares(pipeline):
+    rng = np.random.default_rng(17)
+    vis = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    ir = rng.integers(0, 256, (240, 320), dtype=np.uint8)
+    board = pipeline.checkerboard(vis, ir, squares=8)     # 80 px squares
+    aligned = cv2.cvtColor(pipeline.aligned_ir(ir), cv2.COLOR_GRAY2BGR)
+    for (i, j) in [(0, 0), (0, 1), (1, 0), (1, 1), (5, 7), (2, 3)]:
+        sl = np.s_[i * 80:(i + 1) * 80, j * 80:(j + 1) * 80]
+        assert np.array_equal(board[sl], vis[sl] if (i + j) % 2 == 0 else aligned[sl])
+    with pytest.raises(ValueError, match="squares must be a positive int"):
+        pipeline.checkerboard(vis, ir, squares=0)
+
+
+def test_pipeline_refuses_frames_of_another_size_or_type(pipeline):
+    vis = np.zeros((480, 640, 3), np.uint8)
+    with pytest.raises(ValueError, match=r"ir_raw is 640x480, expected 320x240"):
+        pipeline.fused(vis, np.zeros((480, 640), np.uint8))
+    with pytest.raises(ValueError, match=r"visible is 320x240, expected 640x480"):
+        pipeline.fused(np.zeros((240, 320, 3), np.uint8), np.zeros((240, 320), np.uint8))
+    with pytest.raises(ValueError, match=r"ir_raw must be .*got shape \(240, 320, 2\)"):
+        pipeline.aligned_ir(np.zeros((240, 320, 2), np.uint8))
+    with pytest.raises(ValueError, match=r"calibration must be a .*Calibration.*got dict"):
+        FramePipeline({"visible": {}})
+    with pytest.raises(ValueError, match=r"alpha .*got 2"):
+        FramePipeline(calibration_of(DEFAULT_MOUNT), alpha=2)
+
+
+def test_numpy_distortion_model_is_opencvs():
+    rng = np.random.default_rng(18)
+    xy = rng.uniform(-0.6, 0.6, (500, 2))
+    K = np.eye(3)
+    for dist in (np.array([-0.24, 0.13, -0.001, 0.0008, 0.0]), np.array([0.1, -0.05, 0.002, 0.001]),
+                 np.array([-0.2, 0.05, 0.001, -0.002, 0.01, 0.02, -0.01, 0.003])):
+        ref, _ = cv2.projectPoints(np.c_[xy, np.ones(len(xy))].reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K, dist)
+        assert np.abs(_distort_normalized(xy, dist) - ref.reshape(-1, 2)).max() < 1e-12
+
+
+def test_many_hot_tiles_are_processed_in_chunks_exactly(monkeypatch):
+    import stimuli.fusion as fusion
+
+    monkeypatch.setattr(fusion, "_MAX_STACK_ROWS", 7)   # cv2.remap's row limit, made small
+    p = FramePipeline(calibration_of(DEFAULT_MOUNT))
+    rng = np.random.default_rng(19)
+    vis = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    ir = random_ir(rng, (320, 240), "blobs")
+    assert p.hot_region(ir).mean() > 7 * 16 * 8 / (640 * 480)   # more than one chunk
+    assert np.array_equal(p.fused(vis, ir), fuse(vis, p.aligned_ir(ir)))
+
+
+def test_every_visible_pixel_reads_only_ir_pixels_inside_its_tiles_box(pipeline):
+    # Hot IR pixels on a lattice of step 7, over all 49 offsets, so that every
+    # IR pixel is hot once: wherever the remap gives a visible pixel any of its
+    # heat, that pixel's tile must be in the region the pipeline processes.
+    w, h = pipeline.ir_size
+    any_heat = pipeline.replace(threshold=0)
+    for dx in range(7):
+        for dy in range(7):
+            ir = np.zeros((h, w), np.uint8)
+            ir[dy::7, dx::7] = 255
+            reached = any_heat.aligned_ir(ir) > 0
+            assert reached.any() and not (reached & ~any_heat.hot_region(ir)).any()
+
+
+def test_out_that_is_a_view_of_the_visible_frame_fuses_in_place(pipeline):
+    rng = np.random.default_rng(20)
+    vis = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    for layout in ("blobs", "all"):
+        ir = random_ir(rng, (320, 240), layout)
+        expected = pipeline.fused(vis, ir)
+        frame = vis.copy()
+        pipeline.fused(frame, ir, out=frame[:])
+        assert np.array_equal(frame, expected)
+    with pytest.raises(ValueError, match="overlaps visible only in part"):
+        big = np.zeros((481, 640, 3), np.uint8)
+        pipeline.fused(big[:480], ir, out=big[1:])
