@@ -1,0 +1,275 @@
+"""Validate a stimulus set before a session uses it (``wisar check SET``).
+
+:func:`check_set` lists *every* problem at once, each naming the file and the
+field, so a researcher fixing a set built from real footage sees all that is
+wrong in one run. The checks:
+
+1. ``manifest.json`` against the format ``wisar-stimuli/1``
+   (:func:`stimuli.stimulus_set.parse_manifest`): fields, ids, roles, study
+   numbers 1-8 unique, at least one training video; and all of 1-8 present
+   (the counterbalancing table has eight columns).
+2. Every file named is present; every video opens and decodes with OpenCV,
+   its decoded frame count equals ``frames`` and its fps equals ``fps``; the
+   visible and IR video of an entry have the same number of frames.
+3. Every targets CSV reads (:func:`stimuli.stimulus_set.load_targets`), each
+   row's ``frame`` lies in ``0 .. frames-1`` and its box inside the visible
+   image; a target keeps one kind, variant and ``detectable_in``; a target
+   has at most one row per frame.
+4. The calibration is present and valid
+   (:func:`stimuli.calibration.format.load_calibration`: W invertible, a
+   proper rotation, camera matrices), and its image sizes equal the sizes of
+   the visible and IR videos.
+
+Frame counts are counted by decoding (``cv2.VideoCapture.grab``), not taken
+from the container, because a container's count can be an estimate and the
+runner shows the frames the decoder gives.
+"""
+
+from __future__ import annotations
+
+import re
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from stimuli.common import InputError, progress
+
+#: fps may differ from the manifest's by this much (containers store fps as a rational).
+FPS_TOLERANCE = 0.01
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One thing wrong with a stimulus set.
+
+    Attributes
+    ----------
+    file : str
+        The file the problem is in (or about).
+    field : str
+        The field, column or property, e.g. ``videos[3] (v4).frames`` or ``frame``.
+    message : str
+        What was expected, what came, and what to do.
+    """
+
+    file: str
+    field: str
+    message: str
+
+    def __str__(self) -> str:
+        return f"{self.file}: field '{self.field}' {self.message}" if self.field else f"{self.file}: {self.message}"
+
+
+_MANIFEST_PROBLEM = re.compile(r"^(?P<file>.*?): field '(?P<field>[^']*)' (?P<msg>.*)$", re.S)
+
+
+def _from_manifest_line(line: str, manifest: Path) -> Problem:
+    m = _MANIFEST_PROBLEM.match(line)
+    if m:
+        return Problem(m.group("file"), m.group("field"), m.group("msg"))
+    return Problem(str(manifest), "", line)
+
+
+@dataclass(frozen=True)
+class _Decoded:
+    frames: int
+    fps: float
+    size: tuple[int, int]
+
+
+def _decode(path: Path) -> _Decoded | str:
+    """Open and decode a video to the end; the decoded frame count, or why it failed."""
+    import cv2
+
+    cap = cv2.VideoCapture(str(path))
+    try:
+        if not cap.isOpened():
+            return "OpenCV cannot open this video; convert it to .mp4 (mp4v or H.264) or .mkv (FFV1)"
+        fps = float(cap.get(cv2.CAP_PROP_FPS))
+        size = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
+        n = 0
+        ok, frame = cap.read()  # decode the first frame fully: the size is the decoded one
+        if ok:
+            n = 1
+            size = (frame.shape[1], frame.shape[0])
+        while cap.grab():
+            n += 1
+        if n == 0:
+            return "OpenCV opens this video but decodes no frame; re-encode it"
+        return _Decoded(frames=n, fps=fps, size=size)
+    finally:
+        cap.release()
+
+
+def check_set(root: str | Path, *, show_progress: bool = False) -> list[Problem]:
+    """Every problem of the stimulus set at ``root`` (empty when the set is usable).
+
+    Parameters
+    ----------
+    root : path-like
+        The set folder (with ``manifest.json``).
+    show_progress : bool
+        Draw a progress bar on stderr while the videos are decoded.
+
+    Returns
+    -------
+    list of Problem
+        ``str(problem)`` is one line naming the file and the field.
+    """
+    from stimuli.stimulus_set import parse_manifest
+
+    root = Path(root)
+    mpath = root / "manifest.json"
+    try:
+        data, lines = parse_manifest(root)
+    except InputError as exc:
+        where = str(mpath) if root.is_dir() else str(root)
+        msg = str(exc)
+        return [Problem(where, "", msg[len(where) + 2:] if msg.startswith(where + ": ") else msg)]
+    problems = [_from_manifest_line(s, mpath) for s in lines]
+    videos = data.get("videos") if isinstance(data.get("videos"), list) else []
+
+    numbers = [v.get("number") for v in videos if isinstance(v, dict) and v.get("role") == "study"]
+    missing = [n for n in range(1, 9) if n not in numbers]
+    if missing and videos:
+        problems.append(Problem(str(mpath), "videos", f"needs study videos numbered 1-8, one each (the columns "
+                                f"of Table 3.1); numbers {missing} are missing"))
+
+    # -- calibration ---------------------------------------------------------------------------
+    cal = None
+    cal_rel = data.get("calibration")
+    cal_path = root / cal_rel if isinstance(cal_rel, str) and cal_rel else None
+    if cal_path is not None:
+        if not cal_path.is_file():
+            problems.append(Problem(str(mpath), "calibration", f"names {cal_rel!r}, which does not exist in {root}; "
+                                    f"put the mount's calibration.json there (wisar calibrate RIG_DIR --out ...)"))
+        else:
+            from stimuli.calibration.format import load_calibration
+            try:
+                cal = load_calibration(cal_path)
+            except InputError as exc:
+                msg = str(exc)
+                m = re.match(r"^.*?: field '([^']*)' (.*)$", msg, re.S)
+                if m:
+                    problems.append(Problem(str(cal_path), m.group(1), m.group(2)))
+                else:
+                    problems.append(Problem(str(cal_path), "", msg.split(": ", 1)[-1] if msg.startswith(str(cal_path))
+                                            else msg))
+
+    # -- which files to decode -------------------------------------------------------------------
+    entries = []  # (index, label, entry dict)
+    to_decode: dict[Path, None] = {}
+    for i, v in enumerate(videos):
+        if not isinstance(v, dict):
+            continue
+        label = f"videos[{i}] ({v['id']})" if isinstance(v.get("id"), str) and v.get("id") else f"videos[{i}]"
+        entries.append((i, label, v))
+        for key in ("visible", "ir", "targets"):
+            rel = v.get(key)
+            if not isinstance(rel, str) or not rel:
+                continue  # parse_manifest reported it
+            p = root / rel
+            if not p.is_file():
+                problems.append(Problem(str(mpath), f"{label}.{key}", f"names {rel!r}, which does not exist in {root}"))
+            elif key != "targets":
+                to_decode[p] = None
+
+    decoded: dict[Path, _Decoded | str] = {}
+    if to_decode:
+        paths = list(to_decode)
+        with ThreadPoolExecutor(max_workers=2) as pool:  # OpenCV decodes without holding the GIL
+            it = pool.map(_decode, paths)
+            if show_progress:
+                it = progress(it, total=len(paths), desc=f"wisar check: decoding {len(paths)} videos")
+            results = list(it)
+        decoded = dict(zip(paths, results))
+
+    # -- per video ---------------------------------------------------------------------------
+    for i, label, v in entries:
+        frames = v.get("frames") if isinstance(v.get("frames"), int) and not isinstance(v.get("frames"), bool) else None
+        fps = v.get("fps") if isinstance(v.get("fps"), (int, float)) and not isinstance(v.get("fps"), bool) else None
+        got: dict[str, _Decoded] = {}
+        for key in ("visible", "ir"):
+            rel = v.get(key)
+            if not isinstance(rel, str) or not rel:
+                continue
+            p = root / rel
+            res = decoded.get(p)
+            if res is None:
+                continue
+            if isinstance(res, str):
+                problems.append(Problem(str(p), f"{label}.{key}", res))
+                continue
+            got[key] = res
+            if frames is not None and res.frames != frames:
+                problems.append(Problem(str(p), f"{label}.frames", f"declares {frames} frames in {mpath.name}, "
+                                        f"but OpenCV decodes {res.frames}; set 'frames' to {res.frames} or "
+                                        f"re-encode the video"))
+            if fps is not None and abs(res.fps - fps) > FPS_TOLERANCE:
+                problems.append(Problem(str(p), f"{label}.fps", f"declares {fps:g} fps in {mpath.name}, but the video "
+                                        f"runs at {res.fps:g} fps; set 'fps' to {res.fps:g} or re-encode the video"))
+            if cal is not None:
+                cam = cal.visible if key == "visible" else cal.ir
+                if tuple(res.size) != tuple(cam.image_size):
+                    problems.append(Problem(str(p), f"{label}.{key}", f"is {res.size[0]}x{res.size[1]} pixels but "
+                                            f"the calibration's {key}.image_size is {cam.image_size[0]}x"
+                                            f"{cam.image_size[1]} ({cal_path.name}); calibrate the mount at the "
+                                            f"video's resolution"))
+        if "visible" in got and "ir" in got and got["visible"].frames != got["ir"].frames:
+            problems.append(Problem(str(mpath), f"{label}.ir", f"the visible video has {got['visible'].frames} frames "
+                                    f"and the IR video {got['ir'].frames}; the pair must have equal frame counts "
+                                    f"(trim the longer one so frame k of both was taken at the same moment)"))
+        rel = v.get("targets")
+        if isinstance(rel, str) and rel and (root / rel).is_file():
+            size = got["visible"].size if "visible" in got else (tuple(cal.visible.image_size) if cal else None)
+            n_frames = frames if frames is not None else (got["visible"].frames if "visible" in got else None)
+            problems.extend(_check_targets(root / rel, label=label, n_frames=n_frames, size=size))
+    return problems
+
+
+def _check_targets(path: Path, *, label: str, n_frames: int | None, size: tuple[int, int] | None) -> list[Problem]:
+    """Problems of one targets CSV: format, frame range, boxes inside the image, per-target consistency."""
+    from stimuli.stimulus_set import load_targets
+
+    try:
+        df = load_targets(path)
+    except InputError as exc:
+        msg = str(exc)
+        prefix = f"{path}: "
+        msg = msg[len(prefix):] if msg.startswith(prefix) else msg
+        m = re.search(r"column '([^']*)'", msg)
+        return [Problem(str(path), m.group(1) if m else f"{label}.targets", msg)]
+    out: list[Problem] = []
+
+    def rows_text(mask: np.ndarray) -> str:
+        idx = np.flatnonzero(mask) + 2  # file line numbers: header is line 1
+        shown = ", ".join(str(r) for r in idx[:5])
+        return f"row {shown}" if len(idx) == 1 else f"{len(idx)} rows ({shown}{', ...' if len(idx) > 5 else ''})"
+
+    if n_frames is not None:
+        bad = (df["frame"].to_numpy() >= n_frames)
+        if bad.any():
+            out.append(Problem(str(path), "frame", f"must be 0 to {n_frames - 1} (the video has {n_frames} frames); "
+                               f"{rows_text(bad)} lie beyond, up to frame {int(df['frame'].max())}"))
+    if size is not None:
+        w, h = size
+        x, y, bw, bh = (df[c].to_numpy() for c in ("x", "y", "w", "h"))
+        bad = (x < 0) | (y < 0) | (x + bw > w) | (y + bh > h)
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            out.append(Problem(str(path), "x, y, w, h", f"boxes must lie inside the {w}x{h} visible image; "
+                               f"{rows_text(bad)} do not, e.g. target {df.at[k, 'target_id']} frame "
+                               f"{df.at[k, 'frame']}: x={x[k]:g} y={y[k]:g} w={bw[k]:g} h={bh[k]:g}"))
+    for col in ("kind", "variant", "detectable_in"):
+        n_values = df.groupby("target_id")[col].nunique()
+        mixed = n_values[n_values > 1]
+        if len(mixed):
+            out.append(Problem(str(path), col, f"must be the same in every row of a target; targets "
+                               f"{list(mixed.index[:5])} change it"))
+    dup = df.duplicated(["target_id", "frame"])
+    if dup.any():
+        out.append(Problem(str(path), "target_id, frame", f"a target has one row per frame in view; "
+                           f"{rows_text(dup.to_numpy())} repeat a (target_id, frame) pair"))
+    return out

@@ -1,0 +1,63 @@
+"""``wisar synth`` (the synthetic winter set) and ``wisar check`` (validate any stimulus set)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+
+def register(subparsers) -> None:
+    """Add the ``synth`` and ``check`` sub-commands to the ``wisar`` parser."""
+    p = subparsers.add_parser(
+        "synth", help="write the synthetic winter flyover set (8 study + 2 training videos)",
+        description="Render the embedded default stimulus set: 8 study videos (numbers 1-8, 15 targets: "
+                    "8 people, 7 red circles) and 2 training videos of a mini-UAV flying at 60-100 m over "
+                    "winter terrain, each as a visible 640x480 and an IR 320x240 video from the two cameras "
+                    "of one mount, with targets CSVs, calibration.json and truth.json. Deterministic for a "
+                    "seed. See docs/stimuli.md.")
+    p.add_argument("out_set", metavar="OUT_SET", help="new folder for the set (must not exist or be empty)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0); the same seed gives the same set")
+    p.add_argument("--duration-s", type=float, default=60.0,
+                   help="length of every video in seconds, 3-600 (default 60)")
+    p.add_argument("--calibration", metavar="C", default=None,
+                   help="copy this calibration.json into the set instead of rendering rig images of the mount "
+                        "and calibrating them (faster)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="processes rendering at once (default: the number of CPUs, at most 4)")
+    p.set_defaults(func=_synth)
+
+    c = subparsers.add_parser(
+        "check", help="validate a stimulus set before a session uses it",
+        description="Check a stimulus set (manifest.json, videos, targets CSVs, calibration) and list every "
+                    "problem, each naming the file and the field. Exit 0 when the set is usable, 2 otherwise.")
+    c.add_argument("set", metavar="SET", help="the stimulus set folder (with manifest.json)")
+    c.add_argument("--quiet", action="store_true", help="no progress bar")
+    c.set_defaults(func=_check)
+
+
+def _synth(args: argparse.Namespace) -> int:
+    from stimuli.common import InputError
+    from stimuli.synthetic.flyover import make_synthetic_set
+
+    if args.workers is not None and args.workers < 1:
+        raise InputError(f"--workers: expected a positive number of processes, got {args.workers}")
+    start = time.monotonic()
+    out = make_synthetic_set(args.out_set, seed=args.seed, duration_s=args.duration_s,
+                             calibration=args.calibration, show_progress=True, workers=args.workers)
+    print(f"wrote {out} ({time.monotonic() - start:.0f} s); check it with: wisar check {out}")
+    return 0
+
+
+def _check(args: argparse.Namespace) -> int:
+    from stimuli.check import check_set
+
+    problems = check_set(args.set, show_progress=not args.quiet)
+    if problems:
+        for p in problems:
+            print(f"wisar check: {p}", file=sys.stderr)
+        print(f"wisar check: {args.set}: {len(problems)} problem{'s' if len(problems) != 1 else ''}; "
+              f"the set is not usable until they are fixed", file=sys.stderr)
+        return 2
+    print(f"{args.set}: usable")
+    return 0

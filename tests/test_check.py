@@ -1,0 +1,174 @@
+"""``wisar check``: a good set passes; each kind of broken set is reported naming the file and the field,
+and all problems come at once."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from stimuli.check import Problem, check_set
+from stimuli.video import VideoWriter
+from study.cli import main
+from synth_data import short_set
+
+
+@pytest.fixture()
+def good_set(tmp_path):
+    root = tmp_path / "set"
+    shutil.copytree(short_set(), root)
+    return root
+
+
+def _manifest(root):
+    return json.loads((root / "manifest.json").read_text())
+
+
+def _write_manifest(root, data):
+    (root / "manifest.json").write_text(json.dumps(data))
+
+
+def _entry(data, vid):
+    i = next(k for k, v in enumerate(data["videos"]) if v["id"] == vid)
+    return i, data["videos"][i]
+
+
+def _only(problems, *, file_end, field_part):
+    hits = [p for p in problems if p.file.endswith(file_end) and field_part in p.field]
+    assert hits, f"no problem on {file_end} / {field_part} in {[str(p) for p in problems]}"
+    return hits[0]
+
+
+def test_good_set_passes_and_cli_exits_0(good_set, capsys):
+    assert check_set(good_set) == []
+    assert main(["check", str(good_set), "--quiet"]) == 0
+    assert "usable" in capsys.readouterr().out
+
+
+def test_deleted_video_is_reported_with_its_manifest_field(good_set):
+    data = _manifest(good_set)
+    i, v = _entry(data, "v3")
+    (good_set / v["ir"]).unlink()
+    p = _only(check_set(good_set), file_end="manifest.json", field_part=f"videos[{i}] (v3).ir")
+    assert v["ir"] in p.message and "does not exist" in p.message
+
+
+def test_wrong_frame_count_names_the_video_and_frames(good_set):
+    data = _manifest(good_set)
+    i, v = _entry(data, "v2")
+    v["frames"] += 5
+    _write_manifest(good_set, data)
+    problems = check_set(good_set)
+    p = _only(problems, file_end=v["visible"], field_part=f"videos[{i}] (v2).frames")
+    assert f"declares {v['frames']} frames" in p.message and f"decodes {v['frames'] - 5}" in p.message
+    _only(problems, file_end=v["ir"], field_part="(v2).frames")
+
+
+def test_visible_and_ir_of_unequal_length_are_reported(good_set):
+    data = _manifest(good_set)
+    i, v = _entry(data, "t1")
+    (good_set / v["ir"]).unlink()
+    with VideoWriter(good_set / v["ir"], fps=30.0, size=(320, 240), is_color=False) as w:
+        for _ in range(40):
+            w.write(np.full((240, 320), 80, np.uint8))
+    problems = check_set(good_set)
+    p = _only(problems, file_end="manifest.json", field_part=f"videos[{i}] (t1).ir")
+    assert "equal frame counts" in p.message and "40" in p.message
+
+
+def test_duplicate_study_number_is_reported(good_set):
+    data = _manifest(good_set)
+    _, v = _entry(data, "v6")
+    v["number"] = 2
+    _write_manifest(good_set, data)
+    problems = check_set(good_set)
+    dup = _only(problems, file_end="manifest.json", field_part="videos")
+    assert any("[2]" in p.message and "unique" in p.message for p in problems), [str(p) for p in problems]
+    assert any("6" in p.message and "missing" in p.message for p in problems)
+    assert isinstance(dup, Problem)
+
+
+def test_target_outside_the_image_names_the_csv_and_the_box_columns(good_set):
+    data = _manifest(good_set)
+    _, v = _entry(data, "v1")
+    path = good_set / v["targets"]
+    df = pd.read_csv(path)
+    df.loc[3, "x"] = 630.0  # 630 + w > 640
+    df.to_csv(path, index=False)
+    p = _only(check_set(good_set), file_end=v["targets"], field_part="x, y, w, h")
+    assert "640x480" in p.message and "row 5" in p.message
+
+
+def test_target_beyond_the_last_frame_is_reported(good_set):
+    data = _manifest(good_set)
+    _, v = _entry(data, "v7")
+    path = good_set / v["targets"]
+    df = pd.read_csv(path)
+    df.loc[0, "frame"] = v["frames"] + 10
+    df.to_csv(path, index=False)
+    p = _only(check_set(good_set), file_end=v["targets"], field_part="frame")
+    assert f"0 to {v['frames'] - 1}" in p.message
+
+
+def test_bad_calibration_is_reported_with_its_field(good_set):
+    cal = json.loads((good_set / "calibration.json").read_text())
+    cal["W_ir_to_visible"] = [[1, 0, 0], [0, 1, 0], [0, 0, 0]]  # singular
+    (good_set / "calibration.json").write_text(json.dumps(cal))
+    p = _only(check_set(good_set), file_end="calibration.json", field_part="W_ir_to_visible")
+    assert "invertible" in p.message
+
+
+def test_calibration_size_mismatch_names_every_video_file(good_set):
+    cal = json.loads((good_set / "calibration.json").read_text())
+    cal["ir"]["image_size"] = [640, 512]
+    (good_set / "calibration.json").write_text(json.dumps(cal))
+    problems = check_set(good_set)
+    ir_files = {p.file for p in problems if "640x512" in p.message}
+    assert len(ir_files) == 10  # every IR video, each named
+    assert all(f.endswith("_ir.mp4") for f in ir_files)
+    assert all("320x240" in p.message for p in problems)
+
+
+def test_missing_calibration_and_undecodable_video(good_set):
+    data = _manifest(good_set)
+    i, v = _entry(data, "v8")
+    (good_set / "calibration.json").unlink()
+    (good_set / v["visible"]).write_bytes(b"not a video at all" * 100)
+    problems = check_set(good_set)
+    _only(problems, file_end="manifest.json", field_part="calibration")
+    p = _only(problems, file_end=v["visible"], field_part=f"videos[{i}] (v8).visible")
+    assert "cannot open" in p.message or "decodes no frame" in p.message
+
+
+def test_all_problems_are_reported_at_once_and_cli_exits_2(good_set, capsys):
+    data = _manifest(good_set)
+    _, v3 = _entry(data, "v3")
+    (good_set / v3["visible"]).unlink()                    # a deleted file
+    _entry(data, "v2")[1]["frames"] = 999                   # a wrong frame count
+    _entry(data, "v6")[1]["number"] = 2                     # a duplicate number
+    data["videos"] = [v for v in data["videos"] if v["role"] == "study"]  # no training video
+    _write_manifest(good_set, data)
+    path = good_set / _entry(data, "v1")[1]["targets"]
+    df = pd.read_csv(path)
+    df.loc[0, "y"] = -5.0                                   # a box outside the image
+    df.to_csv(path, index=False)
+    cal = json.loads((good_set / "calibration.json").read_text())
+    cal["visible"]["image_size"] = [800, 600]               # a size mismatch
+    (good_set / "calibration.json").write_text(json.dumps(cal))
+    problems = check_set(good_set)
+    text = "\n".join(str(p) for p in problems)
+    for needle in ("does not exist", "999", "unique", "training", "inside the", "800x600"):
+        assert needle in text, needle
+    assert main(["check", str(good_set), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == len(problems) + 1  # one line per problem and a summary
+    assert all(line.startswith("wisar check: ") for line in err)
+
+
+def test_problem_prints_as_one_line_with_file_and_field():
+    p = Problem("SET/manifest.json", "videos[0] (v1).fps", "must be a positive number, got 0")
+    assert str(p) == "SET/manifest.json: field 'videos[0] (v1).fps' must be a positive number, got 0"
+    assert "\n" not in str(p)
