@@ -109,6 +109,7 @@ class DetectionParams:
     distraction_prob: float
     distraction_hot_factor: float
     distractor_max_view_s: float
+    distractor_kinds: tuple[str, ...] = ("circle",)
     variant_logit: tuple[tuple[str, float], ...] = ()
 
     def base_logit(self, where: str) -> float:
@@ -294,6 +295,10 @@ def _coerce(section: str, name: str, kind: Any, value: Any, path: Path) -> Any:
     if name in ("explain_texts", "comments"):
         if not isinstance(value, list) or not value or not all(isinstance(v, str) for v in value):
             raise InputError(f"{where} must be a non-empty list of strings, got {value!r}")
+        return tuple(value)
+    if name == "distractor_kinds":
+        if not isinstance(value, list) or not all(v in ("person", "circle") for v in value):
+            raise InputError(f"{where} must be a list of target kinds (\"person\", \"circle\"), got {value!r}")
         return tuple(value)
     if name == "variant_logit":
         return tuple((str(k), _coerce(section, f"{name}.{k}", float, v, path)) for k, v in sorted(value.items()))
@@ -504,20 +509,22 @@ def target_table(targets: pd.DataFrame, *, fps: float) -> pd.DataFrame:
     return table[cols].reset_index(drop=True)
 
 
-def distracted(table: pd.DataFrame, *, distractor_max_view_s: float) -> np.ndarray:
+def distracted(table: pd.DataFrame, *, distractor_max_view_s: float,
+               distractor_kinds: tuple[str, ...] = ("person", "circle")) -> np.ndarray:
     """Which targets are distracted: another target *appears briefly* while they are in view.
 
-    Target A is distracted when some other target B enters view (its first
-    frame) after A's first frame and no later than A's last frame, and B is in
-    view for at most ``distractor_max_view_s`` seconds (a sudden, brief
-    appearance draws the eye, as the red circle of the thesis' Fig. 3.4).
-    Shape (n_targets,), bool.
+    Target A is distracted when some other target B of a kind in
+    ``distractor_kinds`` enters view (its first frame) after A's first frame
+    and no later than A's last frame, and B is in view for at most
+    ``distractor_max_view_s`` seconds (a sudden, brief appearance draws the
+    eye, as the red circle of the thesis' Fig. 3.4). Shape (n_targets,), bool.
     """
     if len(table) == 0:
         return np.zeros(0, bool)
     first = table["first_frame"].to_numpy()
     last = table["last_frame"].to_numpy()
-    brief = table["view_s"].to_numpy(float) <= distractor_max_view_s
+    brief = ((table["view_s"].to_numpy(float) <= distractor_max_view_s)
+             & table["kind"].isin(distractor_kinds).to_numpy())
     enters_during = (first[None, :] > first[:, None]) & (first[None, :] <= last[:, None])
     return (enters_during & brief[None, :]).any(axis=1)
 
@@ -551,7 +558,8 @@ def detection_probabilities(table: pd.DataFrame, *, display: str, task: str,
     view_s = np.maximum(table["view_s"].to_numpy(float), 1e-6)
     p_time = _logistic(d.view_slope_per_log * np.log(view_s / d.half_view_s))
     hot = np.isin(where, ("ir", "both"))
-    p_distract = np.where(distracted(table, distractor_max_view_s=d.distractor_max_view_s),
+    p_distract = np.where(distracted(table, distractor_max_view_s=d.distractor_max_view_s,
+                                     distractor_kinds=d.distractor_kinds),
                           d.distraction_prob * np.where(hot, d.distraction_hot_factor, 1.0), 0.0)
     return p_notice * p_time * (1.0 - p_distract)
 

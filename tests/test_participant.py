@@ -116,6 +116,18 @@ def test_target_table_times_sizes_and_distraction():
     assert not flags["q"] and not flags["r"] and not flags["s"]
 
 
+def test_only_the_configured_kinds_distract_and_by_default_only_red_circles():
+    # a brief person (Fig. 3.3's) appears while a circle is in view, a brief circle while a person is
+    df = targets_csv([("c", "circle", "visible", 1.0, 3.0, 12), ("q", "person", "ir", 2.0, 2.0 / 3.0, 9),
+                      ("p", "person", "visible", 10.0, 3.0, 12), ("b", "circle", "both", 11.0, 1.0, 12)])
+    t = target_table(df, fps=30.0)
+    both = dict(zip(t["target_id"], distracted(t, distractor_max_view_s=1.5, distractor_kinds=("person", "circle"))))
+    assert both["c"] and both["p"]
+    only_circles = dict(zip(t["target_id"], distracted(t, distractor_max_view_s=1.5, distractor_kinds=("circle",))))
+    assert not only_circles["c"] and only_circles["p"]
+    assert load_params().detection.distractor_kinds == ("circle",)
+
+
 # --------------------------------------------------------------------------- detection
 
 def expected_p(params, where, display, task, view_s, size_px, distracted=False):
