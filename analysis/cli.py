@@ -3,19 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 
+from stimuli.cli_args import seconds
 
 
-def _grace(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected seconds (a number >= 0), got {text!r}") from None
-    if not math.isfinite(value) or value < 0:
-        raise argparse.ArgumentTypeError(f"expected seconds (a number >= 0), got {text!r}")
-    return value
+
 
 
 def register(subparsers) -> None:
@@ -33,7 +26,7 @@ def register(subparsers) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created; its files are replaced)")
     p.add_argument("--include-incomplete", action="store_true",
                    help="also score sessions whose status is not 'completed' (their finished trials)")
-    p.add_argument("--grace-s", type=_grace, default=1.0, metavar="S",
+    p.add_argument("--grace-s", type=seconds, default=1.0, metavar="S",
                    help="a press still hits a target that left view less than S seconds earlier (default 1.0)")
     p.add_argument("--ddf", choices=("satterthwaite", "kenward-roger"), default="satterthwaite",
                    help="denominator degrees of freedom of the F tests (default satterthwaite)")

@@ -194,7 +194,7 @@ def _demo(args: argparse.Namespace) -> int:
 
 def register(subparsers) -> None:
     """Add ``demo``."""
-    from study.simulate_cli import _non_negative_int
+    from stimuli.cli_args import non_negative_int
 
     p = subparsers.add_parser(
         "demo", help="the whole study end to end on synthetic data, in one folder (about 3 minutes)",
@@ -212,7 +212,7 @@ def register(subparsers) -> None:
     p.add_argument("--runs", type=int, default=DEFAULT_RUNS, metavar="N",
                    help=f"simulated participants (default {DEFAULT_RUNS}, as in the thesis)")
     p.add_argument("--jobs", type=int, default=2, metavar="N", help="parallel processes (default 2)")
-    p.add_argument("--seed", type=_non_negative_int, default=0, metavar="S", help="seed of everything (default 0)")
+    p.add_argument("--seed", type=non_negative_int, default=0, metavar="S", help="seed of everything (default 0)")
     p.add_argument("--rig-pairs", type=int, default=DEFAULT_RIG_PAIRS, metavar="N",
                    help=f"rig image pairs to calibrate from (default {DEFAULT_RIG_PAIRS})")
     p.add_argument("--params", metavar="FILE", default=None, help="participant parameters (TOML; default: the defaults)")

@@ -7,6 +7,7 @@ import json
 import sys
 from pathlib import Path
 
+from stimuli.cli_args import window_size
 from stimuli.common import InputError
 
 
@@ -32,7 +33,7 @@ def register(subparsers) -> None:
     r.add_argument("--set", metavar="SET", help="stimulus set folder (checked with 'wisar check' first)")
     r.add_argument("--sessions", default="sessions", metavar="DIR", help="folder of session folders (default: sessions)")
     r.add_argument("--fullscreen", action="store_true", help="use the whole screen (do this for participants)")
-    r.add_argument("--window", default="1280x720", metavar="WxH", help="window size when not fullscreen (1280x720)")
+    r.add_argument("--window", type=window_size, default="1280x720", metavar="WxH", help="window size when not fullscreen (1280x720)")
     r.add_argument("--audio", choices=("auto", "sounddevice", "none"), default="auto",
                    help="tone output: auto/sounddevice need PortAudio and a device; none = no sound "
                         "(pilot runs; recorded in session.json)")
@@ -54,17 +55,6 @@ def register(subparsers) -> None:
                         "timing, then play the two tones")
     r.add_argument("--check-seconds", type=float, default=5.0, metavar="S", help="length of the --check video (5 s)")
     r.set_defaults(func=_run)
-
-
-def _window(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-        if w < 160 or h < 120:
-            raise ValueError
-        return w, h
-    except ValueError:
-        raise InputError(f"--window: expected WIDTHxHEIGHT in pixels (at least 160x120), e.g. 1280x720, "
-                         f"got {text!r}") from None
 
 
 def _schedule(args: argparse.Namespace) -> int:
@@ -89,7 +79,7 @@ def _run(args: argparse.Namespace) -> int:
     from study.session import SessionConfig, run_session
 
     config = SessionConfig(run=args.run, set_path=Path(args.set), sessions_dir=Path(args.sessions),
-                           fullscreen=args.fullscreen, window_size=_window(args.window), audio=args.audio,
+                           fullscreen=args.fullscreen, window_size=args.window, audio=args.audio,
                            clock=args.clock, resume=args.resume,
                            screenshots_dir=Path(args.screenshots) if args.screenshots else None,
                            agent=args.agent, seed=args.seed, virtual_real_s_per_s=args.virtual_real_s_per_s,
@@ -107,7 +97,7 @@ def _rig_check(args: argparse.Namespace) -> int:
     from study.presentation import rig_check
 
     report = rig_check(set_path=Path(args.set) if args.set else None, fullscreen=args.fullscreen,
-                       window_size=_window(args.window), audio=args.audio, seconds=args.check_seconds)
+                       window_size=args.window, audio=args.audio, seconds=args.check_seconds)
     json.dump(report, sys.stdout, indent=2)
     sys.stdout.write("\n")
     return 0 if report["ok"] else 1

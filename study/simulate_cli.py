@@ -24,6 +24,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from stimuli.cli_args import non_negative_int, positive_int, window_size
 from stimuli.common import InputError
 
 
@@ -54,37 +55,6 @@ def parse_runs(text: str) -> list[int]:
     if len(set(runs)) != len(runs):
         raise InputError(f"--runs: {text!r} names a run twice; each run is one participant")
     return runs
-
-
-def _window(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in str(text).lower().split("x"))
-        if w < 160 or h < 120:
-            raise ValueError
-        return w, h
-    except ValueError:
-        raise InputError(f"--window: expected WIDTHxHEIGHT in pixels (at least 160x120), e.g. 640x480, "
-                         f"got {text!r}") from None
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
-    return value
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}")
-    return value
 
 
 # --------------------------------------------------------------------------- simulate
@@ -233,7 +203,7 @@ def _simulate(args: argparse.Namespace) -> int:
     runs = parse_runs(args.runs)
     t0 = time.monotonic()
     results = simulate_sessions(runs, args.set, args.sessions, seed=args.seed, params_path=args.params,
-                                jobs=args.jobs, window_size=_window(args.window), show_progress=True)
+                                jobs=args.jobs, window_size=args.window, show_progress=True)
     failed = [r for r in results if not r[2] == "completed"]
     done = len(results) - len(failed)
     print(f"wisar simulate: {done} of {len(results)} sessions completed in {time.monotonic() - t0:.1f} s "
@@ -417,10 +387,10 @@ def register(subparsers) -> None:
     s.add_argument("--sessions", required=True, metavar="DIR", help="folder that receives the run-NNNN folders")
     s.add_argument("--params", metavar="FILE", default=None,
                    help="participant parameters (TOML; keys of study/participant_params.toml; default: those)")
-    s.add_argument("--jobs", type=_positive_int, default=2, metavar="N", help="parallel processes (default 2)")
-    s.add_argument("--seed", type=_non_negative_int, default=0, metavar="S",
+    s.add_argument("--jobs", type=positive_int, default=2, metavar="N", help="parallel processes (default 2)")
+    s.add_argument("--seed", type=non_negative_int, default=0, metavar="S",
                    help="seed of the participant model (default 0); a session is a function of (seed, run)")
-    s.add_argument("--window", default="640x480", metavar="WxH",
+    s.add_argument("--window", type=window_size, default="640x480", metavar="WxH",
                    help="size of the (dummy) display window (default 640x480: the visible video unscaled, "
                         "the fastest)")
     s.set_defaults(func=_simulate)
@@ -434,14 +404,14 @@ def register(subparsers) -> None:
                     "the simulated participant plays the runner with), not played through the runner and "
                     "scored from events.csv, and no video is decoded. Without --set it uses a stand-in for "
                     "the thesis' eight videos (15 targets) of --duration-s seconds.")
-    p.add_argument("--runs", type=_positive_int, required=True, metavar="N", help="participants per study")
-    p.add_argument("--reps", type=_positive_int, default=200, metavar="K", help="simulated studies (default 200)")
+    p.add_argument("--runs", type=positive_int, required=True, metavar="N", help="participants per study")
+    p.add_argument("--reps", type=positive_int, default=200, metavar="K", help="simulated studies (default 200)")
     p.add_argument("--params", metavar="FILE", default=None, help="participant parameters (TOML; default: the defaults)")
     p.add_argument("--set", metavar="SET", default=None,
                    help="use this stimulus set's study videos and schedules (targets, lengths, tones)")
     p.add_argument("--duration-s", type=float, default=60.0, metavar="D",
                    help="video length without --set (default 60)")
     p.add_argument("--alpha", type=float, default=0.05, help="significance level (default 0.05)")
-    p.add_argument("--seed", type=_non_negative_int, default=0, metavar="S", help="participant model seed (default 0)")
+    p.add_argument("--seed", type=non_negative_int, default=0, metavar="S", help="participant model seed (default 0)")
     p.add_argument("--out", metavar="CSV", default=None, help="also write the per-replication p values here")
     p.set_defaults(func=_power)

@@ -43,3 +43,26 @@ def test_bad_input_exits_2_with_one_line_naming_the_file(tmp_path, capsys):
 def test_the_console_entry_point_runs_as_a_module():
     out = subprocess.run([sys.executable, "-m", "study.cli", "--version"], capture_output=True, text=True)
     assert out.returncode == 0 and out.stdout.startswith("wisar-fusion ")
+
+
+def test_shared_option_types_accept_good_values_and_name_bad_ones():
+    import argparse
+
+    from stimuli.cli_args import non_negative_int, positive_int, seconds, window_size
+
+    assert positive_int("3") == 3 and non_negative_int("0") == 0
+    assert seconds("1.5") == 1.5 and window_size("640x480") == (640, 480)
+    for parse, bad, message in ((positive_int, "0", ">= 1"), (positive_int, "x", ">= 1"),
+                                (non_negative_int, "-1", ">= 0"), (seconds, "nan", "seconds"),
+                                (seconds, "-2", "seconds"), (window_size, "100x100", "at least 160x120"),
+                                (window_size, "big", "WIDTHxHEIGHT")):
+        with pytest.raises(argparse.ArgumentTypeError, match=message):
+            parse(bad)
+
+
+def test_a_bad_window_size_exits_2_with_one_line(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["run", "--run", "1", "--set", "s", "--window", "10x10"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--window" in err[0] and "at least 160x120" in err[0]
