@@ -66,3 +66,17 @@ def test_a_bad_window_size_exits_2_with_one_line(capsys):
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--window" in err[0] and "at least 160x120" in err[0]
+
+
+def test_output_piped_into_a_reader_that_stops_early_ends_without_a_traceback():
+    # `wisar schedule ... | head -2`: the reader closes the pipe while wisar is still writing. The
+    # command here prints 1 MB, far more than a pipe buffer, so the write must fail with EPIPE.
+    code = ("import sys, study.cli, study.run_cli\n"
+            "study.run_cli._schedule = lambda args: [print('x' * 999) for _ in range(1000)]\n"
+            "sys.exit(study.cli.main(['schedule', '--run', '1', '--set', 'unused']))\n")
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, bufsize=0)
+    assert proc.stdout.read(10) == b"x" * 10
+    proc.stdout.close()
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 1
+    assert "Traceback" not in err and "BrokenPipe" not in err
