@@ -55,8 +55,10 @@ frame counts hot IR pixels in each box (an integral image of the thresholded
 raw IR frame). Only the hot tiles are remapped and blended, stacked into
 one image so that each step is one OpenCV call (the cv2.remap of a pixel does
 not depend on where it sits, so the result is the full remap's); the rest of
-the frame is a plain copy, or untouched when fusing in place. When most
-tiles are hot, one full-frame pass is cheaper and is used instead.
+the frame is a plain copy, or untouched when fusing in place. The tiles'
+visible pixels are gathered and scattered as whole tile rows (one numpy
+take/put of opaque tw-pixel items). When most tiles are hot, one full-frame
+pass is cheaper and is used instead.
 ``benchmarks/fusion.py`` measures it; OpenCV's thread count
 (``cv2.setNumThreads``) is process-wide and left to the caller.
 """
@@ -85,6 +87,11 @@ _OUTSIDE = np.float32(-1000.0)
 _BAND_PIXELS = 65536
 #: Pixels of stacked hot tiles processed at once.
 _STACK_PIXELS = 131072
+#: Stacked tiles of up to this many pixels are remapped on one thread, as one-row images of at most
+#: _REMAP_ROW_PIXELS (cv2.remap needs fewer than SHRT_MAX columns); larger stacks as one image that
+#: OpenCV may split between threads.
+_SERIAL_REMAP_PIXELS = 65536
+_REMAP_ROW_PIXELS = 32000
 #: Most tiles stacked into one image (cv2.remap needs fewer than SHRT_MAX rows).
 _MAX_STACK_ROWS = 32000
 
@@ -354,6 +361,14 @@ def _same_or_separate(out: np.ndarray, visible: np.ndarray) -> np.ndarray:
                      "or a separate array")
 
 
+def _tile_grid(frame: np.ndarray, g: "_Geometry") -> np.ndarray:
+    """A (nty, th, ntx, tw, 3) view of the whole tiles of a (H, W, 3) frame: tile (ty, tx) is [ty, :, tx]."""
+    (tw, th), (ntx, nty) = g.tile, g.tiles
+    s0, s1, s2 = frame.strides
+    return np.lib.stride_tricks.as_strided(frame, shape=(nty, th, ntx, tw, 3),
+                                           strides=(th * s0, s0, tw * s1, s1, s2))
+
+
 def _prepare_out(out: np.ndarray | None, like: np.ndarray) -> np.ndarray:
     if out is None:
         return np.empty_like(like)
@@ -524,7 +539,9 @@ class _Geometry:
     tile: tuple[int, int]      # (tw, th): tile width and height, visible pixels
     tiles: tuple[int, int]     # (ntx, nty): whole tiles across and down, from the top-left corner
     tile_map_x: np.ndarray     # (ntx * nty, th * tw) float32: map_x cut into tiles, row-major tile order
-    tile_map_y: np.ndarray
+    tile_map_y: np.ndarray     # (CV_32FC1 maps: cv2.remap is ~15 % slower on one interleaved CV_32FC2 map)
+    tile_rows: np.ndarray      # (ntx * nty, th) intp: index of each pixel row of each tile in the frame seen as
+                               # a 1-D array of tile rows (items of tw pixels; H * ntx of them, row-major)
     strips: tuple[tuple[int, int, int, int], ...]  # (x0, y0, x1, y1) of the right/bottom remainder
     box_index: np.ndarray      # (4, n_tiles + n_strips): flat (h+1)(w+1) integral-image indices of
                                # the IR box each tile (then each strip) reads from
@@ -535,7 +552,8 @@ class _Scratch:
     """Per-pipeline work buffers, so a frame allocates little.
 
     ``ir``, ``mask``, ``colour``, ``packed`` are frame-sized (or views into
-    frame-sized buffers); ``tile_mx``/``tile_my`` hold stacked tile maps.
+    frame-sized buffers); ``tile_mx``/``tile_my`` hold stacked tile maps, ``tile_idx``
+    their pixel rows' indices and ``tile_vis`` their visible pixels.
     """
 
     def __init__(self, vis_size: tuple[int, int], tile: tuple[int, int] = (1, 1), n_tiles: int = 0) -> None:
@@ -545,9 +563,11 @@ class _Scratch:
         self.colour = np.empty((H, W, 3), np.uint8)
         self.packed = np.empty((H, W), np.int32)
         tw, th = tile
-        rows = min(n_tiles, _MAX_STACK_ROWS)
+        rows = n_tiles  # tiles stacked at most per chunk
         self.tile_mx = np.empty((rows, th * tw), np.float32)
         self.tile_my = np.empty((rows, th * tw), np.float32)
+        self.tile_idx = np.empty((rows, th), np.intp)
+        self.tile_vis = np.empty((rows, th * tw, 3), np.uint8)
         self.stacked = _Stack(np.empty((rows, th * tw), np.uint8), np.empty((rows, th * tw), np.uint8),
                               np.empty((rows, th * tw, 3), np.uint8), np.empty((rows, th * tw), np.int32))
 
@@ -636,10 +656,14 @@ def _build_geometry(cal: Calibration, undistort_visible: bool, tile_ir_px: tuple
         boxes.append((b0, b1))
     (x0, x1), (y0, y1) = boxes
     stride = w + 1
+    # Pixel row r of tile (ty, tx) is frame row ty * th + r, columns tx * tw .. (tx + 1) * tw.
+    tile_rows = ((np.arange(nty)[:, None, None] * th + np.arange(th)) * ntx
+                 + np.arange(ntx)[None, :, None]).reshape(nty * ntx, th).astype(np.intp)
     box_index = np.stack([y0 * stride + x0, y0 * stride + x1, y1 * stride + x0, y1 * stride + x1]).astype(np.intp)
     return _Geometry(vis_size=(W, H), ir_size=(w, h), undistort_visible=undistort_visible, map_x=map_x, map_y=map_y,
                      vis_map_x=vmx, vis_map_y=vmy, ir_undist_x=imx, ir_undist_y=imy, tile=(tw, th),
-                     tiles=(ntx, nty), tile_map_x=cut(map_x), tile_map_y=cut(map_y), strips=tuple(strips),
+                     tiles=(ntx, nty), tile_map_x=cut(map_x), tile_map_y=cut(map_y), tile_rows=tile_rows,
+                     strips=tuple(strips),
                      box_index=box_index, calibration=cal)
 
 
@@ -692,9 +716,12 @@ class FramePipeline:
     def _init_runtime(self) -> None:
         self._table = _packed_table(self._hue_deg)
         g = self._geo
-        self._scratch = _Scratch(g.vis_size, g.tile, g.tiles[0] * g.tiles[1])
         # tiles stacked per chunk: about _STACK_PIXELS pixels, so intermediates stay in cache
         self._stack_tiles = max(1, min(_MAX_STACK_ROWS, _STACK_PIXELS // (g.tile[0] * g.tile[1])))
+        self._scratch = _Scratch(g.vis_size, g.tile, min(g.tiles[0] * g.tiles[1], self._stack_tiles))
+        w, h = g.ir_size
+        self._ir_hot = np.empty((h, w), np.uint8)            # per frame: the thresholded raw IR frame
+        self._ir_hot_sum = np.empty((h + 1, w + 1), np.int32)  # and its integral image
         self._checker_masks: dict[int, np.ndarray] = {}
 
     def replace(self, *, threshold: ThresholdSpec | None = None, alpha: float | None = None,
@@ -827,15 +854,38 @@ class FramePipeline:
         g = self._geo
         if t >= 255:
             return np.empty(0, np.intp), []
-        hot = cv2.compare(ir, t, cv2.CMP_GT)
+        hot = cv2.compare(ir, t, cv2.CMP_GT, dst=self._ir_hot)
         if not cv2.countNonZero(hot):
             return np.empty(0, np.intp), []
-        corners = cv2.integral(hot, sdepth=cv2.CV_32S).ravel().take(g.box_index)  # (4, n) a b c d
-        hot_boxes = np.flatnonzero(corners[3] - corners[1] - corners[2] + corners[0])
+        hot_sum = cv2.integral(hot, sum=self._ir_hot_sum, sdepth=cv2.CV_32S)
+        a, b, c, d = hot_sum.ravel().take(g.box_index)  # (n,) each
+        # the box sum d - b - c + a is non-zero where d - b != c - a (one subtraction fewer)
+        hot_boxes = np.flatnonzero(np.not_equal(d - b, c - a))
         n_tiles = g.tiles[0] * g.tiles[1]
         split = int(np.searchsorted(hot_boxes, n_tiles))
         strips = [g.strips[i - n_tiles] for i in hot_boxes[split:].tolist()]
         return hot_boxes[:split], strips
+
+    def _remap_tiles(self, ir: np.ndarray, chunk: np.ndarray, sc: _Scratch) -> np.ndarray:
+        """The aligned IR of the tiles ``chunk`` (k,), stacked: (k, th * tw) uint8, a view of scratch."""
+        g = self._geo
+        k = int(chunk.size)
+        mx = g.tile_map_x.take(chunk, axis=0, out=sc.tile_mx[:k])
+        my = g.tile_map_y.take(chunk, axis=0, out=sc.tile_my[:k])
+        dst = sc.stacked.ir[:k]
+        if k * mx.shape[1] > _SERIAL_REMAP_PIXELS:
+            return cv2.remap(ir, mx, my, cv2.INTER_LINEAR, dst=dst, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        # A small remap: cv2.remap of a pixel does not depend on the image's shape, so the stacked tiles
+        # are remapped as images of one row (at most _REMAP_ROW_PIXELS wide, as cv2.remap needs fewer than
+        # SHRT_MAX columns). OpenCV splits a remap between threads by rows, and for a remap this small the
+        # hand-off to a second thread costs more than it saves (fused 640x480, 5 % hot, was ~10 % slower
+        # with 2 threads than with 1); one row is also a little faster on one thread than 128-pixel rows.
+        per = max(1, _REMAP_ROW_PIXELS // mx.shape[1])
+        for i in range(0, k, per):
+            j = min(k, i + per)
+            cv2.remap(ir, mx[i:j].reshape(1, -1), my[i:j].reshape(1, -1), cv2.INTER_LINEAR,
+                      dst=dst[i:j].reshape(1, -1), borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        return dst
 
     def fused(self, visible: np.ndarray, ir_raw: np.ndarray, *, out: np.ndarray | None = None) -> np.ndarray:
         """Eq. 2.6 on the visible frame and the raw IR frame, aligned by the calibration.
@@ -890,31 +940,46 @@ class FramePipeline:
                     cv2.addWeighted(src_b, 1.0 - self._alpha, o, self._alpha, 0.0, dst=out_b)
                     cv2.copyTo(src_b, cv2.compare(ir_v, t, cv2.CMP_LE, dst=band.mask), out_b)
             return out
-        base = self._base(visible, out)
+        step = self._stack_tiles
+        # The tiles are read from the frame as shown. When they fit in one chunk (640x480) and the frame is
+        # shown as recorded, they are read from `visible` and the output copy is made after the blend, just
+        # before the scatter into it, which then finds the output in the cache (~5 % faster); with several
+        # chunks (4K) copying first measured ~3 % faster.
+        base = None if n and n <= step and not g.undistort_visible else self._base(visible, out)
+        src = visible if base is None else base
         if n:
-            if base.flags.c_contiguous and (ntx * tw, nty * th) == g.vis_size:
-                grid = base.reshape(nty, th, ntx, tw, 3)  # a view
-            else:
-                s0, s1, s2 = base.strides
-                grid = np.lib.stride_tricks.as_strided(base, shape=(nty, th, ntx, tw, 3),
-                                                       strides=(th * s0, s0, tw * s1, s1, s2))
             # The hot tiles stacked as the rows of one (n, th * tw) image, so
             # each step is one OpenCV call however many tiles are hot (in
-            # chunks: cv2.remap takes fewer than 32767 rows).
-            step = self._stack_tiles
+            # chunks of about _STACK_PIXELS, so the intermediates stay in cache).
+            rows_view = src.flags.c_contiguous and ntx * tw == g.vis_size[0]
+            if rows_view:
+                # The frame seen as a 1-D array of tile rows (tw pixels each, one opaque item): a 1-D
+                # take/put gathers and scatters the tiles' pixel rows about twice as fast as numpy's
+                # 2-index fancy indexing grid[ty, :, tx] (OpenCV has no call for either).
+                row_item = np.dtype((np.void, 3 * tw))
+                src_items = src.reshape(-1).view(row_item)
             for start in range(0, n, step):
                 chunk = tiles[start:start + step]
                 k = int(chunk.size)
-                mx = g.tile_map_x.take(chunk, axis=0, out=sc.tile_mx[:k])
-                my = g.tile_map_y.take(chunk, axis=0, out=sc.tile_my[:k])
-                stack = sc.stack(k)
-                ir_v = cv2.remap(ir, mx, my, cv2.INTER_LINEAR, dst=stack.ir,
-                                 borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-                ty, tx = np.divmod(chunk, ntx)
-                vis = grid[ty, :, tx]                     # (k, th, tw, 3), a copy
-                flat = vis.reshape(k, th * tw, 3)
-                if _blend(flat, ir_v, t, self._alpha, self._table, flat, stack):
-                    grid[ty, :, tx] = vis
+                ir_v = self._remap_tiles(ir, chunk, sc)
+                flat = sc.tile_vis[:k]                                  # (k, th * tw, 3)
+                if rows_view:
+                    rows = g.tile_rows.take(chunk, axis=0, out=sc.tile_idx[:k]).reshape(-1)
+                    src_items.take(rows, out=flat.reshape(-1).view(row_item))
+                else:
+                    ty, tx = np.divmod(chunk, ntx)
+                    flat.reshape(k, th, tw, 3)[...] = _tile_grid(src, g)[ty, :, tx]
+                if not _blend(flat, ir_v, t, self._alpha, self._table, flat, sc.stack(k)):
+                    continue
+                if base is None:
+                    base = self._base(visible, out)
+                if rows_view and base.flags.c_contiguous:
+                    base.reshape(-1).view(row_item).put(rows, flat.reshape(-1).view(row_item))
+                else:
+                    ty, tx = np.divmod(chunk, ntx)
+                    _tile_grid(base, g)[ty, :, tx] = flat.reshape(k, th, tw, 3)
+        if base is None:
+            base = self._base(visible, out)
         for x0, y0, x1, y1 in strips:
             view = sc.view(y0, y1, x0, x1)
             ir_v = cv2.remap(ir, g.map_x[y0:y1, x0:x1], g.map_y[y0:y1, x0:x1], cv2.INTER_LINEAR, dst=view.ir,

@@ -281,3 +281,32 @@ def test_out_that_is_a_view_of_the_visible_frame_fuses_in_place(pipeline):
     with pytest.raises(ValueError, match="overlaps visible only in part"):
         big = np.zeros((481, 640, 3), np.uint8)
         pipeline.fused(big[:480], ir, out=big[1:])
+
+
+def test_strided_frames_and_outputs_fuse_exactly(pipeline):
+    # Frames that are views into larger buffers (not C-contiguous) take the
+    # strided gather/scatter path; the result must still be fuse() of the aligned IR.
+    rng = np.random.default_rng(21)
+    ir = random_ir(rng, (320, 240), "blobs")
+    big_vis = rng.integers(0, 256, (480, 700, 3), dtype=np.uint8)
+    vis = big_vis[:, 30:670]
+    assert not vis.flags.c_contiguous
+    expected = fuse(np.ascontiguousarray(vis), pipeline.aligned_ir(ir))
+    assert np.array_equal(pipeline.fused(vis, ir), expected)
+    big_out = np.zeros((480, 700, 3), np.uint8)
+    out = big_out[:, 50:690]
+    assert pipeline.fused(np.ascontiguousarray(vis), ir, out=out) is out
+    assert np.array_equal(out, expected)
+    assert not big_out[:, :50].any() and not big_out[:, 690:].any()
+
+
+def test_stacked_tiles_remapped_in_several_pieces_stay_exact(monkeypatch):
+    import stimuli.fusion as fusion
+
+    monkeypatch.setattr(fusion, "_REMAP_ROW_PIXELS", 1000)   # a few tiles per cv2.remap call
+    p = FramePipeline(calibration_of(DEFAULT_MOUNT))
+    rng = np.random.default_rng(22)
+    vis = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    ir = random_ir(rng, (320, 240), "blobs")
+    assert p.hot_region(ir).mean() > 1000 / (640 * 480)   # more than one piece
+    assert np.array_equal(p.fused(vis, ir), fuse(vis, p.aligned_ir(ir)))
