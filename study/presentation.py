@@ -412,7 +412,7 @@ def rig_check(*, set_path=None, fullscreen: bool = False, window_size: tuple[int
     """
     from study.agents import KeyboardSource
     from study.clock import RealClock
-    from study.display import Display, scale_to_window
+    from study.display import Display
     from study.forms import TextScreen
 
     clock = clock or RealClock()
@@ -423,17 +423,19 @@ def rig_check(*, set_path=None, fullscreen: bool = False, window_size: tuple[int
             from stimuli.fusion import Flicker, FramePipeline
             from stimuli.stimulus_set import load_set
 
+            from study.session import SessionConfig, frame_composer
+
             sset = load_set(set_path)
             video = sset.study_videos[0] if sset.study_videos else sset.videos[0]
-            pipe = FramePipeline(load_calibration(sset.calibration), threshold=150, alpha=0.5, hue_deg=300.0)
-            flick = Flicker(0.5, 0.5)
-            from study.session import flicker_on
-
+            study = SessionConfig(run=0, set_path=Path(set_path))  # the combined display a session shows
+            pipe = FramePipeline(load_calibration(sset.calibration), threshold=study.threshold,
+                                 alpha=study.alpha, hue_deg=study.hue_deg)
             fps = video.fps
             n = min(video.frames, int(round(seconds * fps)))
-            size = display.size
-            frames = FrameSource(video.visible, video.ir, n_frames=n, compose=lambda i, v, ir: scale_to_window(
-                pipe.fused(v, ir) if flicker_on(flick, i / fps) else v, size))
+            frames = FrameSource(video.visible, video.ir, n_frames=n,
+                                 compose=frame_composer("combined", pipe,
+                                                        Flicker(study.flicker_on_s, study.flicker_off_s),
+                                                        fps=fps, size=display.size))
             source_name = f"{video.id} (combined)"
         else:
             fps = 30.0

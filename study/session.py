@@ -379,17 +379,7 @@ class _Runner:
         return self._targets[video.id]
 
     def _composer(self, display_mode: str, fps: float) -> Callable:
-        pipeline, flicker, size = self._pipeline, self._flicker, self.display.size
-        from study.display import scale_to_window
-
-        if display_mode == "side_by_side":
-            def compose(i, vis, ir):
-                return scale_to_window(pipeline.side_by_side(vis, ir), size)
-        else:
-            def compose(i, vis, ir):
-                frame = pipeline.fused(vis, ir) if flicker_on(flicker, i / fps) else vis
-                return scale_to_window(frame, size)
-        return compose
+        return frame_composer(display_mode, self._pipeline, self._flicker, fps=fps, size=self.display.size)
 
     def trial(self, phase: str, spec: dict, *, trial_no: int, pass_no: int | None) -> None:
         key = (phase, str(trial_no), "" if pass_no is None else str(pass_no))
@@ -525,6 +515,26 @@ class _Runner:
 def flicker_on(flicker, t_s: float) -> bool:
     """Whether ``stimuli.fusion.Flicker`` shows the overlay on the frame shown at video time ``t_s``."""
     return bool(flicker.shows_overlay(t_s))
+
+
+def frame_composer(display_mode: str, pipeline, flicker, *, fps: float, size: tuple[int, int]) -> Callable:
+    """The function that turns decoded frame ``i`` (visible, raw IR) into the window image.
+
+    ``side_by_side``: visible left, IR right (Fig. 3.1); ``combined``: the fused
+    frame while ``flicker`` shows the overlay, the visible frame otherwise
+    (Sec. 2.3.2). Both scaled to ``size`` (width, height) keeping aspect. Used
+    by the session's trials and by the rig check, so both show the same thing.
+    """
+    from study.display import scale_to_window
+
+    if display_mode == "side_by_side":
+        def compose(i, vis, ir):
+            return scale_to_window(pipeline.side_by_side(vis, ir), size)
+    else:
+        def compose(i, vis, ir):
+            frame = pipeline.fused(vis, ir) if flicker_on(flicker, i / fps) else vis
+            return scale_to_window(frame, size)
+    return compose
 
 
 def example_images(stimulus_set, pipeline, *, margin: float = 1.5, min_px: int = 64) -> list[tuple[str, np.ndarray]]:

@@ -353,3 +353,36 @@ def test_example_images_crop_each_target_kind_and_show_its_heat_overlay(stim):
         hues = np.array([colorsys.rgb_to_hsv(*px)[0] * 360 for px in zip(r, g, b)])
         # changed pixels are blended toward the 300 degree (magenta) overlay: their hue moves there
         assert np.median(np.abs(((hues - 300) + 180) % 360 - 180)) < 60
+
+
+def test_rig_check_with_a_set_plays_its_first_study_video_in_the_sessions_combined_display(stim, capsys):
+    from study.cli import main
+
+    code = main(["run", "--check", "--set", str(stim), "--audio", "none", "--check-seconds", "0.5",
+                 "--window", "320x240"])
+    report = json.loads(capsys.readouterr().out)
+    assert code == (0 if report["ok"] else 1)
+    assert report["frames_shown"] + report["frames_dropped"] == 15
+    assert report["source"] == f"{load_set(stim).study_videos[0].id} (combined)"
+
+
+def test_frame_composer_flickers_the_fused_frame_and_scales_both_modes(stim):
+    import numpy as np
+
+    from stimuli.calibration.format import load_calibration
+    from stimuli.fusion import Flicker, FramePipeline
+    from stimuli.video import iter_frames
+    from study.display import scale_to_window
+    from study.session import frame_composer
+
+    sset = load_set(stim)
+    video = sset.study_videos[0]
+    pipe = FramePipeline(load_calibration(sset.calibration))
+    vis = next(iter_frames(video.visible))
+    ir = np.full(pipe.ir_size[::-1], 255, np.uint8)  # all hot, so fused and plain frames differ
+    assert not np.array_equal(pipe.fused(vis, ir), vis)
+    compose = frame_composer("combined", pipe, Flicker(0.5, 0.5), fps=30.0, size=(320, 240))
+    np.testing.assert_array_equal(compose(0, vis, ir), scale_to_window(pipe.fused(vis, ir), (320, 240)))
+    np.testing.assert_array_equal(compose(20, vis, ir), scale_to_window(vis, (320, 240)))  # 0.67 s: overlay off
+    side = frame_composer("side_by_side", pipe, Flicker(0.5, 0.5), fps=30.0, size=(320, 240))
+    np.testing.assert_array_equal(side(0, vis, ir), scale_to_window(pipe.side_by_side(vis, ir), (320, 240)))
