@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from stimuli.cli_args import seconds
-from stimuli.outputs import cli_errors
+from wisar_common.argtypes import seconds
+from wisar_common.outputs import cli_errors
 
 
 def register(subparsers) -> None:
@@ -65,8 +65,8 @@ def run_analyze(args: argparse.Namespace) -> int:
     from analysis.report import DDF_CHOICES, fusion_settings_note, write_outputs
     from analysis.scoring import ScoringConfig, score_study
     from analysis.tables import p_text
-    from stimuli.common import InputError
-    from stimuli.outputs import staged_dir
+    from wisar_common.errors import InputError
+    from wisar_common.outputs import staged_dir
     from stimuli.stimulus_set import load_set
 
     if args.ddf not in DDF_CHOICES:

@@ -33,7 +33,7 @@ import pandas as pd
 
 from analysis import plots, tables as T
 from analysis.scoring import ScoringConfig, ScoringResult, score_study
-from stimuli.common import InputError
+from wisar_common.errors import InputError
 
 DDF_CHOICES = ("satterthwaite", "kenward-roger")
 
@@ -271,7 +271,7 @@ def write_outputs(scoring: ScoringResult, out: str | Path, *, ddf: str = "satter
 
 def _build_report(scoring, models, thesis, per_video, per_target, detection, balance, figs, notes, *,
                   set_name, grace_s, missed_below, fusion_note="") -> _Report:
-    from stimuli import __version__
+    from wisar_common import __version__
 
     rep = _Report()
     s = scoring.sessions

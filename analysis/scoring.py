@@ -101,7 +101,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from stimuli.common import InputError, read_versioned_json
+from wisar_common.errors import InputError
+from wisar_common.inputs import read_versioned_json
 from stimuli.stimulus_set import StimulusSet, load_targets
 from study import formats as F
 
@@ -673,7 +674,8 @@ def score_study(sessions_dir: str | Path, study_set: StimulusSet, *,
         Naming the file: a session of another set, a missing file or
         column, a malformed value.
     """
-    from stimuli.common import progress, sha256_file
+    from wisar_common.progress import progress
+    from wisar_common.inputs import sha256_file
 
     folders = find_sessions(sessions_dir)
     if not study_set.calibration.is_file():

@@ -46,7 +46,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from stimuli.calibration.format import Calibration, CameraCalibration  # noqa: E402
+from wisar_common.formats.calibration import Calibration, CameraCalibration  # noqa: E402
 from stimuli.fusion import FramePipeline  # noqa: E402
 from stimuli.synthetic.mount import DEFAULT_MOUNT  # noqa: E402
 

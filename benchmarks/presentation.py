@@ -61,7 +61,7 @@ def make_video(work: Path, duration_s: float) -> tuple[Path, Path, float, int, P
     vis_out, ir_out = work / f"bench_{duration_s:g}s_visible.mp4", work / f"bench_{duration_s:g}s_ir.mp4"
     cal = work / "calibration.json"
     if not cal.exists():
-        from stimuli.calibration.format import save_calibration
+        from wisar_common.formats.calibration import save_calibration
         from stimuli.synthetic.flyover import calibration_from_mount
 
         save_calibration(calibration_from_mount(), cal)  # the true mount of the synthetic videos
@@ -96,7 +96,7 @@ def make_big_video(work: Path, duration_s: float) -> tuple[Path, Path, float, in
     """
     import cv2
 
-    from stimuli.calibration.format import CameraCalibration, load_calibration, save_calibration
+    from wisar_common.formats.calibration import CameraCalibration, load_calibration, save_calibration
     from stimuli.video import VideoWriter, iter_frames
 
     vis, ir, fps, n, cal = make_video(work, duration_s)
@@ -143,7 +143,7 @@ class _KeyPoster(threading.Thread):
 
 
 def run_ours(display, vis: Path, ir: Path, fps: float, n: int, cal: Path) -> dict:
-    from stimuli.calibration.format import load_calibration
+    from wisar_common.formats.calibration import load_calibration
     from stimuli.fusion import Flicker, FramePipeline
     from study.agents import KeyboardSource
     from study.clock import RealClock
@@ -178,7 +178,7 @@ def run_baseline(display, vis: Path, ir: Path, fps: float, n: int, cal: Path) ->
     """Naive loop: decode+fuse, draw, flip, ``time.sleep(1/fps)``; keys read once per frame."""
     import cv2
 
-    from stimuli.calibration.format import load_calibration
+    from wisar_common.formats.calibration import load_calibration
     from stimuli.fusion import Flicker, FramePipeline
     from study.clock import RealClock
     from study.display import scale_to_window
@@ -278,7 +278,7 @@ def run_floor(display, frames: list, fps: float, n: int) -> dict:
 
 def run_runner_real(display, vis: Path, ir: Path, fps: float, n: int, cal: Path, *, keyboard: str) -> dict:
     """The session's own combined display (fit to the video area) in the real window, keys from xdotool."""
-    from stimuli.calibration.format import load_calibration
+    from wisar_common.formats.calibration import load_calibration
     from stimuli.fusion import Flicker, FramePipeline
     from study.clock import RealClock
     from study.presentation import FrameSource, flip_stats, play_video

@@ -47,7 +47,7 @@ def main(argv=None) -> int:
 
     from analysis.cli import main_table
     from analysis.report import analyze_study
-    from stimuli.calibration.format import save_calibration
+    from wisar_common.formats.calibration import save_calibration
     from stimuli.synthetic.flyover import calibration_from_mount, make_synthetic_set
     from study.simulate_cli import estimate_power, simulate_sessions
 

@@ -16,7 +16,7 @@ wrong in one run. The checks:
    image; a target keeps one kind, variant and ``detectable_in``; a target
    has at most one row per frame.
 4. The calibration is present and valid
-   (:func:`stimuli.calibration.format.load_calibration`: W invertible, a
+   (:func:`wisar_common.formats.calibration.load_calibration`: W invertible, a
    proper rotation, camera matrices), and its image sizes equal the sizes of
    the visible and IR videos. Every bad field of the calibration and every
    bad value of a targets CSV is listed (``stimuli.set_checks``), not only
@@ -56,7 +56,8 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from stimuli.common import InputError, progress
+from wisar_common.errors import InputError
+from wisar_common.progress import progress
 
 #: fps may differ from the manifest's by this much (containers store fps as a rational).
 FPS_TOLERANCE = 0.01
@@ -233,7 +234,7 @@ def check_set(root: str | Path, *, show_progress: bool = False,
             problems.append(Problem(str(mpath), "calibration", f"names {cal_rel!r}, which does not exist in {root}; "
                                     f"put the mount's calibration.json there (wisar calibrate RIG_DIR --out ...)"))
         else:
-            from stimuli.calibration.format import load_calibration
+            from wisar_common.formats.calibration import load_calibration
             try:
                 cal = load_calibration(cal_path)
             except InputError as exc:

@@ -99,7 +99,7 @@ from typing import TYPE_CHECKING, Union
 import cv2
 import numpy as np
 
-from stimuli.calibration.format import Calibration
+from wisar_common.formats.calibration import Calibration
 
 if TYPE_CHECKING:  # only for annotations: stimuli.ir_input imports this module
     from stimuli.ir_input import IrInput
@@ -810,7 +810,7 @@ class _Stack:
 
 def _build_geometry(cal: Calibration, undistort_visible: bool, tile_ir_px: tuple[int, int] = (8, 4)) -> _Geometry:
     if not isinstance(cal, Calibration):
-        raise ValueError(f"calibration must be a stimuli.calibration.format.Calibration "
+        raise ValueError(f"calibration must be a wisar_common.formats.calibration.Calibration "
                          f"(load one with load_calibration), got {type(cal).__name__}")
     W, H = (int(v) for v in cal.visible.image_size)
     w, h = (int(v) for v in cal.ir.image_size)
@@ -896,7 +896,7 @@ class FramePipeline:
 
     Parameters
     ----------
-    calibration : stimuli.calibration.format.Calibration
+    calibration : wisar_common.formats.calibration.Calibration
         The mount. Frames must have its image sizes (visible (W, H) =
         ``calibration.visible.image_size``, IR ``calibration.ir.image_size``).
     threshold : int or str

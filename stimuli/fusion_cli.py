@@ -22,7 +22,7 @@ import sys
 import time
 from pathlib import Path
 
-from stimuli.common import InputError
+from wisar_common.errors import InputError
 
 MODES = ("fused", "side_by_side", "checkerboard")
 
@@ -55,7 +55,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="checkerboard squares across the width (default 8)")
     p.add_argument("--undistort", action="store_true",
                    help="show the visible frame undistorted too (default: as recorded)")
-    from stimuli.outputs import cli_errors
+    from wisar_common.outputs import cli_errors
 
     p.set_defaults(func=cli_errors(run_fuse))
 
@@ -155,9 +155,9 @@ def _sources(args: argparse.Namespace) -> tuple[Path, Path, Path, object]:
 def run_fuse(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from stimuli.calibration.format import load_calibration
+    from wisar_common.formats.calibration import load_calibration
     from stimuli.check import frame_count_problem, size_problem
-    from stimuli.common import progress
+    from wisar_common.progress import progress
     from stimuli.fusion import THESIS_FUSION, FramePipeline
     from stimuli.ir_input import IrInput, check_frame_folder, ir_source_info, iter_ir_frames, palette_problem
     from stimuli.video import FOURCC_BY_SUFFIX, VideoWriter, iter_frames, video_info
@@ -182,7 +182,7 @@ def run_fuse(args: argparse.Namespace) -> int:
                          f"use one of {', '.join(FOURCC_BY_SUFFIX)}")
     if not out_path.parent.is_dir():
         raise InputError(f"--out {out_path}: folder {out_path.parent} does not exist; create it first")
-    from stimuli.outputs import check_folder, refuse_inputs
+    from wisar_common.outputs import check_folder, refuse_inputs
 
     inputs = [vis_path, ir_path, cal_path, *getattr(args, "_set_files", [])]
     refuse_inputs(out_path, inputs)  # before any work: never write over the videos being read
@@ -233,7 +233,7 @@ def run_fuse(args: argparse.Namespace) -> int:
     else:
         size = (W, H)
 
-    from stimuli.outputs import atomic_file
+    from wisar_common.outputs import atomic_file
 
     source = ("the set's" if from_set else "thesis values") + (", with options" if overrides else "")
     used = f"{settings.describe()} ({source}); IR: {ir_input.describe()}"

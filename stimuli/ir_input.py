@@ -48,7 +48,7 @@ from typing import Iterator
 import cv2
 import numpy as np
 
-from stimuli.common import InputError
+from wisar_common.errors import InputError
 
 #: Channel spread (max - min of B, G, R) above which a pixel counts as coloured, grey levels.
 PALETTE_SPREAD = 16

@@ -3,7 +3,7 @@
 Used by ``stimuli.check.check_set`` (``wisar check``):
 
 - :func:`calibration_problems`: every bad field of a ``calibration.json``, not
-  only the first (``stimuli.calibration.format.validate_calibration_dict``
+  only the first (``wisar_common.formats.calibration.validate_calibration_dict``
   stops at the first one, which is right for loading but makes a researcher
   fix a file one field per run).
 - :func:`duplicate_target_ids`: a target id used in two videos' targets.
@@ -14,7 +14,7 @@ from __future__ import annotations
 import copy
 import re
 
-from stimuli.common import InputError
+from wisar_common.errors import InputError
 
 #: A calibration that passes validation; each field is checked on its own by putting it into a copy of this.
 _GOOD_CAMERA = {"image_size": [640, 480], "K": [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
@@ -31,7 +31,7 @@ def calibration_problems(data: dict, *, source: str) -> list[tuple[str, str]]:
     its own with the project's validator, inside a copy of a known-good
     calibration, so one bad field does not hide another.
     """
-    from stimuli.calibration.format import validate_calibration_dict
+    from wisar_common.formats.calibration import validate_calibration_dict
 
     def run(probe: dict) -> str:
         try:

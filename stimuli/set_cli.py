@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from stimuli.outputs import cli_errors
+from wisar_common.outputs import cli_errors
 
 
 def register(subparsers) -> None:
@@ -43,12 +43,12 @@ def register(subparsers) -> None:
 
 
 def _synth(args: argparse.Namespace) -> int:
-    from stimuli.common import InputError
+    from wisar_common.errors import InputError
     from stimuli.synthetic.flyover import make_synthetic_set
 
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers: expected a positive number of processes, got {args.workers}")
-    from stimuli.outputs import staged_dir
+    from wisar_common.outputs import staged_dir
     from stimuli.set_identity import record_identity
     from stimuli.stimulus_set import load_set
 
@@ -97,7 +97,7 @@ def _check(args: argparse.Namespace) -> int:
 
 def _warnings(root) -> list[str]:
     """Things that are allowed but probably a mistake (the set stays usable)."""
-    from stimuli.common import InputError
+    from wisar_common.errors import InputError
     from stimuli.set_checks import duplicate_target_ids
     from stimuli.stimulus_set import load_set
 

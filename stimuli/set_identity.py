@@ -28,7 +28,8 @@ import json
 import os
 from pathlib import Path
 
-from stimuli.common import sha256_file, write_json_atomic
+from wisar_common.inputs import sha256_file
+from wisar_common.outputs import write_json_atomic
 
 CACHE_NAME = ".wisar-content.json"
 CACHE_FORMAT = "wisar-set-content/1"

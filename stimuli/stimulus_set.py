@@ -55,7 +55,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from stimuli.common import InputError, read_versioned_json, sha256_file
+from wisar_common.errors import InputError
+from wisar_common.inputs import read_versioned_json, sha256_file
 from stimuli.set_identity import path_problem
 
 FORMAT = "wisar-stimuli/2"

@@ -51,7 +51,7 @@ from typing import Iterable, Iterator
 import cv2
 import numpy as np
 
-from stimuli.common import InputError
+from wisar_common.errors import InputError
 
 SYNC_FORMAT = "wisar-sync/1"
 
@@ -269,7 +269,7 @@ def motion_signal(frames: Iterable[np.ndarray], *, fps: float, analysis_width_px
 def motion_signal_of_file(path: str | Path, *, analysis_width_px: int = 200,
                           show_progress: bool = False) -> MotionSignal:
     """:func:`motion_signal` of a video file (its container's fps)."""
-    from stimuli.common import progress
+    from wisar_common.progress import progress
     from stimuli.video import iter_frames, video_info
 
     info = video_info(path)
@@ -597,7 +597,8 @@ def cut_pair(visible_path: str | Path, ir_path: str | Path, *, offset_s: float, 
     """
     import os
 
-    from stimuli.common import fsync_dir, progress
+    from wisar_common.outputs import fsync_dir
+    from wisar_common.progress import progress
     from stimuli.video import VideoWriter, video_info
 
     visible_path, ir_path = Path(visible_path), Path(ir_path)

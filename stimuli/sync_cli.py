@@ -10,7 +10,7 @@ import math
 import sys
 from pathlib import Path
 
-from stimuli.cli_args import seconds
+from wisar_common.argtypes import seconds
 
 
 def _finite(text: str) -> float:
@@ -107,7 +107,8 @@ def _print_result(r, visible: str, ir: str) -> None:
 
 
 def _sync(args: argparse.Namespace) -> int:
-    from stimuli.common import InputError, write_json_atomic
+    from wisar_common.errors import InputError
+    from wisar_common.outputs import write_json_atomic
     from stimuli.sync import SyncConfig, plot_correlation, sync_files
 
     if args.cut:
@@ -141,7 +142,7 @@ def _do_cut(args: argparse.Namespace, *, offset_s: float, ir_fps: float | None) 
 
 
 def _cut(args: argparse.Namespace) -> int:
-    from stimuli.common import read_versioned_json
+    from wisar_common.inputs import read_versioned_json
     from stimuli.sync import SYNC_FORMAT
 
     offset, ir_fps = args.offset_s, args.ir_fps

@@ -26,7 +26,7 @@ import os
 import cv2
 import numpy as np
 
-from stimuli.common import InputError
+from wisar_common.errors import InputError
 
 FOURCC_BY_SUFFIX = {".mp4": "mp4v", ".mkv": "FFV1", ".avi": "MJPG"}
 

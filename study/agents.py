@@ -195,7 +195,7 @@ class OracleAgent:
 
 def make_agent(name: str, *, run: int, seed: int | None = None):
     """The agent for ``--agent``: None for ``human``, :class:`OracleAgent`, or ``study.participant.ModelAgent``."""
-    from stimuli.common import InputError
+    from wisar_common.errors import InputError
 
     if name == "human":
         return None

@@ -45,7 +45,8 @@ from typing import Iterator
 import cv2
 import numpy as np
 
-from stimuli.common import InputError, fsync_dir
+from wisar_common.errors import InputError
+from wisar_common.outputs import fsync_dir
 
 Box = tuple[float, float, float, float]  # x, y, w, h in visible-frame pixels; (x, y) the top-left corner
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import argparse
 
-from stimuli.cli_args import window_size
+from wisar_common.argtypes import window_size
 
 
 def register(subparsers) -> None:
@@ -42,8 +42,8 @@ def open_annotation(set_dir, video_id: str, *, threshold: int | str | None = Non
         If the set, the video or the calibration cannot be read, or an existing targets CSV is malformed
         (it is then left untouched).
     """
-    from stimuli.calibration.format import load_calibration
-    from stimuli.common import InputError
+    from wisar_common.formats.calibration import load_calibration
+    from wisar_common.errors import InputError
     from stimuli.fusion import FramePipeline
     from stimuli.stimulus_set import load_set
     from study.annotate import AnnotateConfig, Annotation, PairSource

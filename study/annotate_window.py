@@ -20,7 +20,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from stimuli.common import InputError
+from wisar_common.errors import InputError
 from study.annotate import VARIANT_PRESETS, AnnotateConfig, Annotation, PairSource, Target, propose_ir, track_target
 
 HELP = (

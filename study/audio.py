@@ -68,7 +68,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from stimuli.common import InputError
+from wisar_common.errors import InputError
 from study.formats import PITCHES
 from study.schedule import ToneConfig
 

@@ -107,6 +107,6 @@ def make_clock(kind: str, *, offset_s: float = 0.0, virtual_real_s_per_s: float 
         return RealClock(offset_s=offset_s)
     if kind == "virtual":
         return VirtualClock(offset_s=offset_s, real_s_per_s=virtual_real_s_per_s)
-    from stimuli.common import InputError
+    from wisar_common.errors import InputError
 
     raise InputError(f"clock must be 'real' or 'virtual', got {kind!r}")

@@ -37,7 +37,9 @@ import threading
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
-from stimuli.common import InputError, read_versioned_json, write_json_atomic
+from wisar_common.errors import InputError
+from wisar_common.inputs import read_versioned_json
+from wisar_common.outputs import write_json_atomic
 from study.formats import SESSION_FORMAT
 
 
@@ -62,10 +64,10 @@ def create_session_dir(sessions_dir: str | os.PathLike, run: int) -> Path:
         raise InputError(f"{path}: run {run} already has a session folder; continue it with --resume, "
                          f"or choose another --run number (data are never overwritten)") from None
     except OSError as exc:
-        from stimuli.outputs import os_error
+        from wisar_common.outputs import os_error
 
         raise os_error(exc, path, doing="create") from None
-    from stimuli.common import fsync_dir
+    from wisar_common.outputs import fsync_dir
 
     fsync_dir(sessions_dir)
     return path
@@ -80,7 +82,7 @@ def check_sessions_dir(sessions_dir: str | os.PathLike, *, create: bool = True) 
         If ``sessions_dir`` (or a folder above it) is a file, or the folder
         cannot be created or written (read-only, full, permission).
     """
-    from stimuli.outputs import check_folder, os_error
+    from wisar_common.outputs import check_folder, os_error
 
     sessions_dir = Path(sessions_dir)
     if sessions_dir.exists() and not sessions_dir.is_dir():

@@ -22,7 +22,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from stimuli.common import InputError
+from wisar_common.errors import InputError
 from study.forms import FormView, KeyInput
 
 BACKGROUND = (20, 20, 20)
@@ -414,7 +414,7 @@ class Display:
         self._shots.add(name)
         safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", name)
         path = self.screenshots_dir / f"{safe}.png"
-        from stimuli.outputs import atomic_file
+        from wisar_common.outputs import atomic_file
 
         with atomic_file(path, option="--screenshots") as tmp:  # never half a PNG, even on a full disk
             self._pg.image.save(self.surface, str(tmp))

@@ -54,7 +54,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from stimuli.common import InputError
+from wisar_common.errors import InputError
 from study.agent_api import FormAnswer, FormItem, KeyPress, PostVideoAnswers, TrialContext
 
 #: The documented default parameters (shipped with the package).

@@ -34,7 +34,7 @@ from typing import Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from stimuli.common import InputError
+from wisar_common.errors import InputError
 
 #: Seed stream of the power replications (apart from the agent's streams in study.participant).
 STREAM_POWER = 7
@@ -231,7 +231,7 @@ def _reml_display_test(trials: pd.DataFrame, y: np.ndarray) -> tuple[float, floa
 # --------------------------------------------------------------------------- engines
 
 def _run_local(chunks, jobs: int, show_progress: bool, desc: str) -> list[dict]:
-    from stimuli.common import progress
+    from wisar_common.progress import progress
 
     if jobs <= 1 or len(chunks) <= 1:
         it = map(run_chunk, chunks)
@@ -277,7 +277,7 @@ def connect_scheduler(address: str, *, timeout_s: float = 5.0):
 def _run_dask(chunks, address, show_progress: bool, desc: str) -> list[dict]:
     from distributed import as_completed
 
-    from stimuli.common import progress
+    from wisar_common.progress import progress
 
     client = address if hasattr(address, "submit") else connect_scheduler(str(address))
     try:

@@ -50,7 +50,7 @@ from typing import Callable, Mapping, Protocol, Sequence
 import cv2
 import numpy as np
 
-from stimuli.common import InputError
+from wisar_common.errors import InputError
 from study.formats import CIRCLE_KEYS, PERSON_KEYS
 from study.forms import ABORT_KEY, CONFIRMATIONS, KeyInput
 
@@ -647,7 +647,7 @@ def rig_check(*, set_path=None, fullscreen: bool = False, window_size: tuple[int
     display = Display(size=window_size, fullscreen=fullscreen, screen_size=screen_size)
     try:
         if set_path is not None:
-            from stimuli.calibration.format import load_calibration
+            from wisar_common.formats.calibration import load_calibration
             from stimuli.fusion import Flicker, FramePipeline
             from stimuli.stimulus_set import load_set
 

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from stimuli.common import InputError
+from wisar_common.errors import InputError
 from study.forms import KeyInput
 
 #: Seconds: how late the queue's own stamp may be (measured, see the module docstring; rounded up).

@@ -7,9 +7,9 @@ import json
 import sys
 from pathlib import Path
 
-from stimuli.cli_args import seconds, window_size
-from stimuli.common import InputError
-from stimuli.outputs import cli_errors
+from wisar_common.argtypes import seconds, window_size
+from wisar_common.errors import InputError
+from wisar_common.outputs import cli_errors
 
 
 def register(subparsers) -> None:

@@ -53,7 +53,9 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from stimuli.common import InputError, read_versioned_json, write_json_atomic
+from wisar_common.errors import InputError
+from wisar_common.inputs import read_versioned_json
+from wisar_common.outputs import write_json_atomic
 from study.formats import DISPLAY_CODES, DISPLAYS, PITCHES, SCHEDULE_FORMAT, TASK_CODES, TASKS
 
 #: Table 3.1 of the thesis, ``TABLE_3_1[row][number - 1]``: row = run mod 4,

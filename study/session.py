@@ -53,8 +53,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from stimuli import __version__
-from stimuli.common import InputError
+from wisar_common import __version__
+from wisar_common.errors import InputError
 from study import forms
 from study.agent_api import FormItem, TrialContext
 from study.datalog import CsvLog, SessionFile, SessionLock, create_session_dir, read_rows, session_dir_name
@@ -224,7 +224,7 @@ class _Runner:
     def prepare(self) -> None:
         """Every check that can fail on bad input, before any participant screen."""
         cfg = self.config
-        from stimuli.calibration.format import load_calibration
+        from wisar_common.formats.calibration import load_calibration
         from study.clock import make_clock
         from study.schedule import ToneConfig, load_schedule, make_schedule
 
@@ -894,13 +894,13 @@ def _set_content(sset) -> dict:
 
 def _disk_stop(runner: "_Runner", exc: OSError, *, started: bool = True) -> InputError:
     """The one line for a session stopped by a failing disk, saying what was kept and how to go on."""
-    from stimuli.outputs import os_error
+    from wisar_common.outputs import os_error
 
     where = getattr(exc, "filename", None) or runner.folder
     cfg = runner.config
     if runner.session is None or runner.folder is None or not runner.folder.is_dir():
         return os_error(exc, where)
-    from stimuli.outputs import errno_text
+    from wisar_common.outputs import errno_text
 
     import errno
 

@@ -27,8 +27,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from stimuli.cli_args import non_negative_int, positive_int, window_size
-from stimuli.common import InputError
+from wisar_common.argtypes import non_negative_int, positive_int, window_size
+from wisar_common.errors import InputError
 
 
 # --------------------------------------------------------------------------- argument parsing
@@ -157,7 +157,7 @@ def simulate_sessions(runs, set_path, sessions_dir, *, seed: int = 0, params_pat
     """
     import multiprocessing as mp
 
-    from stimuli.common import progress
+    from wisar_common.progress import progress
     from stimuli.stimulus_set import load_set
     from study.datalog import session_dir_name
     from study.participant import load_params
@@ -301,7 +301,7 @@ def estimate_power(*, runs: int, reps: int, params_path=None, set_path=None, dur
 
     from analysis.mixed import fit_mixed
     from analysis.tables import FACTORS, FIXED
-    from stimuli.common import progress
+    from wisar_common.progress import progress
     from study.participant import (ProfileSet, VideoProfile, load_params, schedule_trials, simulate_trials,
                                    thesis_like_videos)
 
@@ -456,7 +456,7 @@ def register(subparsers) -> None:
     s.add_argument("--window", type=window_size, default="640x480", metavar="WxH",
                    help="size of the (dummy) display window (default 640x480: the visible video unscaled, "
                         "the fastest)")
-    from stimuli.outputs import cli_errors
+    from wisar_common.outputs import cli_errors
 
     s.set_defaults(func=cli_errors(_simulate))
 

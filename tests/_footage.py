@@ -201,12 +201,12 @@ def write_video(path, frames, *, fps: float, size: tuple[int, int], colour: bool
 
 
 def mount_calibration(vis: Camera, ir: Camera, *, f_ir: float = 500.0):
-    """The :class:`stimuli.calibration.format.Calibration` of two renderer cameras (no distortion).
+    """The :class:`wisar_common.formats.calibration.Calibration` of two renderer cameras (no distortion).
 
     Visible pixel offsets from the centre are ``(ir.scale / vis.scale) R(mount) (p_ir - c_ir)``: a pinhole
     pair turned about the optical axis, ``W = K_vis R K_ir^-1`` with ``f_vis = f_ir ir.scale / vis.scale``.
     """
-    from stimuli.calibration.format import Calibration, CameraCalibration
+    from wisar_common.formats.calibration import Calibration, CameraCalibration
 
     def K(f, size):
         return np.array([[f, 0, (size[0] - 1) / 2], [0, f, (size[1] - 1) / 2], [0, 0, 1.0]])
@@ -228,7 +228,7 @@ def write_footage_set(root, fly: Flyover, vis: Camera, ir: Camera, *, frames: in
     import json
     from pathlib import Path
 
-    from stimuli.calibration.format import save_calibration
+    from wisar_common.formats.calibration import save_calibration
     from stimuli.stimulus_set import TARGET_COLUMNS
 
     root = Path(root)

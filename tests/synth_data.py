@@ -20,7 +20,7 @@ SHORT_SEED = 7
 @functools.lru_cache(maxsize=None)
 def short_set() -> Path:
     """Path of a 10-video x 3 s synthetic set (read-only: copy it before breaking it)."""
-    from stimuli.calibration.format import save_calibration
+    from wisar_common.formats.calibration import save_calibration
     from stimuli.synthetic.flyover import calibration_from_mount, make_synthetic_set
 
     base = Path(tempfile.mkdtemp(prefix="wisar-test-set-"))

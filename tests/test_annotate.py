@@ -259,11 +259,11 @@ def test_a_malformed_existing_csv_is_refused_and_left_as_it_was(smooth_set, tmp_
     shutil.copytree(root, bad)
     text = "target_id,kind,variant,detectable_in,frame,x,y,w,h\np1,dog,x,ir,1,1,1,1,1\n"
     (bad / "targets/v1_targets.csv").write_text(text)
-    res = subprocess.run([sys.executable, "-m", "study.cli", "annotate", str(bad), "v1"], capture_output=True,
+    res = subprocess.run([sys.executable, "-m", "wisar.cli", "annotate", str(bad), "v1"], capture_output=True,
                          text=True, timeout=120, env={**__import__("os").environ, "SDL_VIDEODRIVER": "dummy"})
     assert res.returncode == 2 and "column 'kind'" in res.stderr and len(res.stderr.strip().splitlines()) == 1
     assert (bad / "targets/v1_targets.csv").read_text() == text
-    res = subprocess.run([sys.executable, "-m", "study.cli", "annotate", str(bad), "v9"], capture_output=True,
+    res = subprocess.run([sys.executable, "-m", "wisar.cli", "annotate", str(bad), "v9"], capture_output=True,
                          text=True, timeout=120)
     assert res.returncode == 2 and "no video with id 'v9'" in res.stderr
 
@@ -305,7 +305,7 @@ def test_the_ir_proposal_uses_the_sets_fusion_threshold(smooth_set, tmp_path):
     import json
     import shutil
 
-    from stimuli.common import InputError
+    from wisar_common.errors import InputError
     from stimuli.fusion import THESIS_FUSION
     from study.annotate import Target, propose_ir
 

@@ -48,7 +48,7 @@ def test_boxes_drawn_with_the_mouse_in_a_real_window_end_up_in_the_csv(tmp_path,
                   [GroundTarget("p1", (450, 620), (15, 9))])
     root = write_footage_set(tmp_path / "s", fly, VIS, IR, frames=150)
     env = {**os.environ, "DISPLAY": xvfb, "SDL_VIDEODRIVER": "x11"}
-    app = subprocess.Popen([sys.executable, "-m", "study.cli", "annotate", str(root), "v1", "--size", "1280x720"],
+    app = subprocess.Popen([sys.executable, "-m", "wisar.cli", "annotate", str(root), "v1", "--size", "1280x720"],
                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         wid = ""

@@ -19,7 +19,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from stimuli.common import InputError
+from wisar_common.errors import InputError
 from study.audio import NullSink, SoundDeviceSink, ToneMixer, open_sink, play_test_tone, tone_shapes
 from study.schedule import ToneConfig
 
@@ -371,7 +371,7 @@ _NO_DEVICE = textwrap.dedent(r"""
     import sounddevice as sd
     if len(sd.query_devices()) and any(d["max_output_channels"] > 0 for d in sd.query_devices()):
         print("HAS-DEVICES"); sys.exit(0)
-    from stimuli.common import InputError
+    from wisar_common.errors import InputError
     from study.audio import open_sink
     try:
         open_sink("auto", now=lambda: 0.0)

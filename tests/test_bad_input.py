@@ -76,7 +76,7 @@ class Case:
 
 
 def wisar(*args, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "study.cli", *map(str, args)], env=headless_env(),
+    return subprocess.run([sys.executable, "-m", "wisar.cli", *map(str, args)], env=headless_env(),
                           capture_output=True, text=True, timeout=timeout)
 
 

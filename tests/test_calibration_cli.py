@@ -4,7 +4,7 @@ import shutil
 
 import pytest
 
-from study.cli import main
+from wisar.cli import main
 from tests._rigsets import rendered_set
 
 

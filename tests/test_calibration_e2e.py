@@ -6,11 +6,12 @@ import cv2
 import numpy as np
 import pytest
 
-from stimuli.calibration import CalibrationOptions, calibrate_folder, load_calibration
+from stimuli.calibration.pipeline import CalibrationOptions, calibrate_folder
+from wisar_common.formats.calibration import load_calibration
 from stimuli.calibration.extract import GridNotFound, detect_grid
 from stimuli.calibration.homography import rotation_angle_deg
 from stimuli.calibration.refine import refine_grid
-from study.cli import main
+from wisar.cli import main
 from tests._rigsets import rendered_set
 
 

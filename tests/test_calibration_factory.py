@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 
 from stimuli.calibration.factory import calibration_from_similarity, fit_points
-from stimuli.calibration.format import load_calibration
-from stimuli.common import InputError
+from wisar_common.formats.calibration import load_calibration
+from wisar_common.errors import InputError
 from stimuli.fusion import FramePipeline
 
 TRUE_W = np.array([[1.98, 0.03, 12.0], [-0.02, 2.01, -7.5], [1.0e-5, -2.0e-5, 1.0]])
@@ -28,7 +28,7 @@ TRUE_W = np.array([[1.98, 0.03, 12.0], [-0.02, 2.01, -7.5], [1.0e-5, -2.0e-5, 1.
 
 def wisar(*args) -> subprocess.CompletedProcess:
     env = dict(os.environ, SDL_VIDEODRIVER="dummy", SDL_AUDIODRIVER="dummy")
-    return subprocess.run([sys.executable, "-m", "study.cli", *map(str, args)], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "wisar.cli", *map(str, args)], capture_output=True, text=True,
                           env=env, timeout=120)
 
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from stimuli.calibration import calibrate_folder
+from stimuli.calibration.pipeline import calibrate_folder
 from stimuli.calibration.homography import rotation_angle_deg
 from tests._rigsets import rendered_set
 from tests.test_calibration_e2e import _w_error_px

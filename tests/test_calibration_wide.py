@@ -6,12 +6,12 @@ import cv2
 import numpy as np
 import pytest
 
-from stimuli.calibration import CalibrationOptions, calibrate_folder
+from stimuli.calibration.pipeline import CalibrationOptions, calibrate_folder
 from stimuli.calibration.extract import ExtractOptions, GridNotFound, detect_grid, wire_weights, to_grey
 from stimuli.calibration.homography import rotation_angle_deg
 from stimuli.calibration.iterative import refine_in_rig_plane
 from stimuli.calibration.refine import RefineOptions
-from stimuli.common import InputError
+from wisar_common.errors import InputError
 from stimuli.synthetic.mount import MOUNT_PRESETS, mount_preset
 from stimuli.synthetic.rig import PoseRange, RenderOptions, render_rig_set
 from tests._rigsets import unseen_set
@@ -213,7 +213,7 @@ def test_wires_running_far_past_the_outer_crossings_still_give_the_grid(tmp_path
     (["--wire-profile", "flat", "--ir-agc", "90,10"], "ir_agc_percentiles must be 0 <= low < high <= 100"),
 ])
 def test_rig_render_refuses_bad_render_options_with_one_line_and_exit_2(tmp_path, capsys, args, match):
-    from study.cli import main
+    from wisar.cli import main
 
     code = main(["rig", "render", str(tmp_path / "out"), "--pairs", "1"] + args)
     err = [line for line in capsys.readouterr().err.strip().splitlines() if "error" in line]
@@ -224,7 +224,7 @@ def test_rig_render_refuses_bad_render_options_with_one_line_and_exit_2(tmp_path
 def test_rig_render_cli_writes_a_wide_lens_corner_set_with_its_options(tmp_path, capsys):
     import json
 
-    from study.cli import main
+    from wisar.cli import main
 
     out = tmp_path / "wide"
     code = main(["rig", "render", str(out), "--pairs", "1", "--mount", "widest", "--rows", "5", "--cols", "6",

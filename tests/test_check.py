@@ -12,7 +12,7 @@ import pytest
 
 from stimuli.check import Problem, check_set
 from stimuli.video import VideoWriter
-from study.cli import main
+from wisar.cli import main
 from synth_data import short_set
 
 

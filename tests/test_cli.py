@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-from study.cli import build_parser, main
+from wisar.cli import build_parser, main
 
 COMMANDS = [["rig", "render"], ["calibrate"], ["synth"], ["check"], ["fuse"], ["schedule"], ["run"],
             ["simulate"], ["power"], ["analyze"], ["demo"]]
@@ -42,14 +42,14 @@ def test_bad_input_exits_2_with_one_line_naming_the_file(tmp_path, capsys):
 
 
 def test_the_console_entry_point_runs_as_a_module():
-    out = subprocess.run([sys.executable, "-m", "study.cli", "--version"], capture_output=True, text=True)
+    out = subprocess.run([sys.executable, "-m", "wisar.cli", "--version"], capture_output=True, text=True)
     assert out.returncode == 0 and out.stdout.startswith("wisar-fusion ")
 
 
 def test_shared_option_types_accept_good_values_and_name_bad_ones():
     import argparse
 
-    from stimuli.cli_args import non_negative_int, positive_int, seconds, window_size
+    from wisar_common.argtypes import non_negative_int, positive_int, seconds, window_size
 
     assert positive_int("3") == 3 and non_negative_int("0") == 0
     assert seconds("1.5") == 1.5 and window_size("640x480") == (640, 480)
@@ -72,9 +72,9 @@ def test_a_bad_window_size_exits_2_with_one_line(capsys):
 def test_output_piped_into_a_reader_that_stops_early_ends_without_a_traceback():
     # `wisar schedule ... | head -2`: the reader closes the pipe while wisar is still writing. The
     # command here prints 1 MB, far more than a pipe buffer, so the write must fail with EPIPE.
-    code = ("import sys, study.cli, study.run_cli\n"
+    code = ("import sys, wisar.cli, study.run_cli\n"
             "study.run_cli._schedule = lambda args: [print('x' * 999) for _ in range(1000)]\n"
-            "sys.exit(study.cli.main(['schedule', '--run', '1', '--set', 'unused']))\n")
+            "sys.exit(wisar.cli.main(['schedule', '--run', '1', '--set', 'unused']))\n")
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, bufsize=0)
     assert proc.stdout.read(10) == b"x" * 10
     proc.stdout.close()

@@ -7,7 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from stimuli.common import InputError, progress, read_versioned_json, sha256_file, write_json_atomic
+from wisar_common.errors import InputError
+from wisar_common.progress import progress
+from wisar_common.inputs import read_versioned_json, sha256_file
+from wisar_common.outputs import write_json_atomic
 
 
 def test_atomic_json_round_trips_numpy_values_and_leaves_no_temp_file(tmp_path):

@@ -10,7 +10,7 @@ import textwrap
 
 import pytest
 
-from stimuli.common import InputError
+from wisar_common.errors import InputError
 from study.datalog import CsvLog, SessionFile, SessionLock, create_session_dir, read_rows
 
 

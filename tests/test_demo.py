@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from stimuli.calibration.format import load_calibration
+from wisar_common.formats.calibration import load_calibration
 from stimuli.synthetic.mount import DEFAULT_MOUNT
 from test_simulate_support import REDUCED_RIG_PAIRS, REDUCED_RUNS, reduced_demo, wisar
 

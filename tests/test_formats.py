@@ -6,9 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from stimuli.calibration.format import (Calibration, CameraCalibration, calibration_from_dict,
-                                        load_calibration, save_calibration)
-from stimuli.common import InputError
+from wisar_common.formats.calibration import (Calibration, CameraCalibration, calibration_from_dict, load_calibration, save_calibration)
+from wisar_common.errors import InputError
 from stimuli.stimulus_set import TARGET_COLUMNS, load_set, load_targets, parse_manifest
 from stimuli.synthetic.mount import DEFAULT_MOUNT, rotation_from_euler_deg
 

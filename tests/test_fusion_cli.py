@@ -6,10 +6,10 @@ import cv2
 import numpy as np
 import pytest
 
-from stimuli.calibration.format import Calibration, CameraCalibration, save_calibration
+from wisar_common.formats.calibration import Calibration, CameraCalibration, save_calibration
 from stimuli.fusion import Flicker, FramePipeline
 from stimuli.video import VideoWriter, iter_frames
-from study.cli import main
+from wisar.cli import main
 
 FPS = 10.0
 

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from stimuli.calibration.format import Calibration, CameraCalibration
+from wisar_common.formats.calibration import Calibration, CameraCalibration
 from stimuli.fusion import FramePipeline, _distort_normalized, fuse
 from stimuli.synthetic.mount import DEFAULT_MOUNT, Mount, Camera
 

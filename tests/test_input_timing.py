@@ -306,7 +306,7 @@ def test_analysis_leaves_out_a_trial_that_failed_the_timing_limits_unless_told(s
 
 def test_an_aborted_session_exits_3_and_a_completed_one_0(stim, tmp_path, monkeypatch, capsys):
     import study.session as S
-    from study.cli import main
+    from wisar.cli import main
 
     def fake(status):
         def run_session(config, agent=None):
@@ -330,7 +330,7 @@ def test_bad_screen_size_keyboard_or_minimum_time_exit_2_with_one_line(stim, tmp
 
     from test_runner_support import headless_env
 
-    p = subprocess.run([sys.executable, "-m", "study.cli", "run", "--run", "1", "--set", str(stim), "--sessions",
+    p = subprocess.run([sys.executable, "-m", "wisar.cli", "run", "--run", "1", "--set", str(stim), "--sessions",
                         str(tmp_path), "--agent", "oracle", "--clock", "virtual", "--audio", "none", *bad],
                        capture_output=True, text=True, env=headless_env(), timeout=120)
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
@@ -338,7 +338,7 @@ def test_bad_screen_size_keyboard_or_minimum_time_exit_2_with_one_line(stim, tmp
 
 
 def test_a_headless_fullscreen_window_takes_the_screen_size(stim, tmp_path):
-    from study.cli import main
+    from wisar.cli import main
 
     shots = tmp_path / "shots"
     code = main(["run", "--run", "2", "--set", str(stim), "--sessions", str(tmp_path / "s"), "--agent", "oracle",
@@ -357,7 +357,7 @@ def test_a_headless_fullscreen_window_takes_the_screen_size(stim, tmp_path):
 
 
 def test_the_confirmation_sits_right_under_the_video_in_both_display_methods_and_covers_none_of_it(stim):
-    from stimuli.calibration.format import load_calibration
+    from wisar_common.formats.calibration import load_calibration
     from stimuli.fusion import Flicker, FramePipeline
     from stimuli.stimulus_set import load_set
     from study.display import Display
@@ -451,7 +451,7 @@ def test_a_decoder_behind_skips_composing_the_frames_the_player_has_dropped(stim
 def test_example_labels_come_from_the_sets_own_descriptions_then_the_variant_then_the_kind(stim, tmp_path):
     import shutil
 
-    from stimuli.common import InputError
+    from wisar_common.errors import InputError
     from stimuli.stimulus_set import load_set
     from study.session import target_descriptions, target_label
 
@@ -488,7 +488,7 @@ def test_psychtoolbox_key_codes_become_the_key_names_the_forms_use():
 
 
 def test_an_unusable_keyboard_source_is_one_clear_error_and_auto_falls_back_to_sdl():
-    from stimuli.common import InputError
+    from wisar_common.errors import InputError
     from study.display import Display
     from study.ptb_keyboard import open_keyboard
 
@@ -504,7 +504,7 @@ def test_an_unusable_keyboard_source_is_one_clear_error_and_auto_falls_back_to_s
 
 
 def test_the_rig_check_names_each_failed_limit_and_by_how_much(capsys):
-    from study.cli import main
+    from wisar.cli import main
     from study.presentation import rig_failures
 
     stats = {"frames_dropped": 3, "interval_sd_ms": 2.31, "late_max_ms": 80.0}

@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 
 from stimuli.calibration.factory import calibration_from_similarity
-from stimuli.calibration.format import save_calibration
-from stimuli.common import InputError
+from wisar_common.formats.calibration import save_calibration
+from wisar_common.errors import InputError
 from stimuli.fusion import FramePipeline
 from stimuli.ir_input import (IrGain, IrInput, LinearCelsius, frame_files, ir_source_info, iter_ir_frames,
                               palette_problem)
@@ -42,7 +42,7 @@ def write_folder(folder: Path, frames, suffix=".png", start=0) -> Path:
 
 def wisar(*args, cwd=None) -> subprocess.CompletedProcess:
     env = dict(os.environ, SDL_VIDEODRIVER="dummy", SDL_AUDIODRIVER="dummy")
-    return subprocess.run([sys.executable, "-m", "study.cli", *map(str, args)], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "wisar.cli", *map(str, args)], capture_output=True, text=True,
                           env=env, cwd=cwd, timeout=300)
 
 

@@ -1,4 +1,4 @@
-"""The shared output helper (stimuli/outputs.py), the set identity, and write failures injected in-process.
+"""The shared output helper (wisar_common/outputs.py), the set identity, and write failures injected in-process.
 
 The oracle for "same file" is the file system itself: hard links and
 symlinks made with ``os.link`` / ``os.symlink``; for the errno texts, the
@@ -15,8 +15,9 @@ from pathlib import Path
 
 import pytest
 
-from stimuli.common import InputError, write_json_atomic
-from stimuli.outputs import atomic_file, os_error, refuse_inputs, same_file, staged_dir
+from wisar_common.errors import InputError
+from wisar_common.outputs import write_json_atomic
+from wisar_common.outputs import atomic_file, os_error, refuse_inputs, same_file, staged_dir
 from study.datalog import CsvLog, clear_failed_start, run_folder_state
 
 

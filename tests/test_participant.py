@@ -19,7 +19,7 @@ import pytest
 from scipy import stats
 from scipy.special import expit
 
-from stimuli.common import InputError
+from wisar_common.errors import InputError
 from study.agent_api import FormItem, TrialContext
 from study.forms import FOLLOWUP as FOLLOWUP_ITEMS, PRE_TRAINING as PRE_TRAINING_ITEMS
 from study.participant import (AVERAGE_SUBJECT, ModelAgent, ProfileSet, draw_subject, false_alarm_presses,

@@ -15,7 +15,7 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from stimuli.common import InputError
+from wisar_common.errors import InputError
 from study.participant import (ProfileSet, draw_study, load_params, schedule_trials, simulate_trials,
                                study_design, thesis_like_videos)
 from study.power import apply_effects, parse_effects, parse_study_sizes, power_curve, write_outputs

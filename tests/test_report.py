@@ -18,7 +18,7 @@ import pytest
 from analysis import tables as T
 from analysis.report import write_outputs
 from analysis.scoring import DETECTION_COLUMNS, PRESS_COLUMNS, SESSION_COLUMNS, ScoringResult
-from study.cli import main
+from wisar.cli import main
 from test_scoring import make_session, make_set
 from test_tables import model_fit, synthetic_study
 

@@ -202,12 +202,12 @@ def test_abort_key_ends_the_session_as_aborted_and_keeps_the_data(stim, tmp_path
 
 
 def _cli(args, env=None):
-    return subprocess.run([sys.executable, "-m", "study.cli", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "wisar.cli", *args], capture_output=True, text=True,
                           env=env or headless_env(), timeout=120)
 
 
 def test_bad_inputs_exit_2_before_any_screen(stim, tmp_path):
-    from study.cli import main
+    from wisar.cli import main
 
     sessions = tmp_path / "sessions"
     base = ["run", "--run", "3", "--sessions", str(sessions), "--agent", "oracle", "--clock", "virtual",
@@ -231,7 +231,7 @@ def test_bad_inputs_exit_2_before_any_screen(stim, tmp_path):
 
 
 def test_a_second_run_with_the_same_number_refuses(stim, tmp_path, oracle_session):
-    from stimuli.common import InputError
+    from wisar_common.errors import InputError
 
     folder, _ = oracle_session
     before = (folder / "events.csv").read_bytes()
@@ -243,7 +243,7 @@ def test_a_second_run_with_the_same_number_refuses(stim, tmp_path, oracle_sessio
 
 
 def test_schedule_command_prints_the_runs_schedule(stim, capsys):
-    from study.cli import main
+    from wisar.cli import main
 
     assert main(["schedule", "--run", "11", "--set", str(stim)]) == 0
     printed = json.loads(capsys.readouterr().out)
@@ -322,7 +322,7 @@ def test_keyboard_events_become_the_key_names_the_forms_use():
 
 
 def test_rig_check_reports_the_measured_frame_timing(capsys):
-    from study.cli import main
+    from wisar.cli import main
 
     code = main(["run", "--check", "--audio", "none", "--check-seconds", "0.5", "--window", "320x240"])
     report = json.loads(capsys.readouterr().out)
@@ -337,7 +337,7 @@ def test_example_images_crop_each_target_kind_and_show_its_heat_overlay(stim):
 
     import numpy as np
 
-    from stimuli.calibration.format import load_calibration
+    from wisar_common.formats.calibration import load_calibration
     from stimuli.fusion import FramePipeline
     from study.session import example_images
 
@@ -358,7 +358,7 @@ def test_example_images_crop_each_target_kind_and_show_its_heat_overlay(stim):
 
 
 def test_rig_check_with_a_set_plays_its_first_study_video_in_the_sessions_combined_display(stim, capsys):
-    from study.cli import main
+    from wisar.cli import main
 
     code = main(["run", "--check", "--set", str(stim), "--audio", "none", "--check-seconds", "0.5",
                  "--window", "320x240"])
@@ -371,7 +371,7 @@ def test_rig_check_with_a_set_plays_its_first_study_video_in_the_sessions_combin
 def test_frame_composer_flickers_the_fused_frame_and_scales_both_modes(stim):
     import numpy as np
 
-    from stimuli.calibration.format import load_calibration
+    from wisar_common.formats.calibration import load_calibration
     from stimuli.fusion import Flicker, FramePipeline
     from stimuli.video import iter_frames
     from study.display import scale_to_window

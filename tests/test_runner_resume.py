@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from stimuli.common import InputError
+from wisar_common.errors import InputError
 from study.agents import OracleAgent
 from study.session import SessionConfig, run_session
 from test_runner_support import headless_env, rows, short_set
@@ -32,7 +32,7 @@ def _study_trial_events(text, trial):
 def test_sigkill_in_the_middle_of_a_trial_then_resume_keeps_every_row_and_completes(stim, tmp_path):
     sessions = tmp_path / "sessions"
     folder = sessions / "run-0009"
-    cmd = [sys.executable, "-m", "study.cli", "run", "--run", "9", "--set", str(stim), "--sessions", str(sessions),
+    cmd = [sys.executable, "-m", "wisar.cli", "run", "--run", "9", "--set", str(stim), "--sessions", str(sessions),
            "--agent", "oracle", "--clock", "virtual", "--audio", "none", "--window", "320x240"]
     proc = subprocess.Popen(cmd + ["--virtual-real-s-per-s", "0.25"], env=headless_env(),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)

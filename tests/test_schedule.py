@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stimuli.common import InputError
+from wisar_common.errors import InputError
 from stimuli.stimulus_set import load_set
 from study.formats import DISPLAY_CODES, TASK_CODES
 from study.schedule import (TABLE_3_1, ToneConfig, load_schedule, make_schedule, make_tones, tone_limits,

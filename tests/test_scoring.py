@@ -17,10 +17,11 @@ import pandas as pd
 import pytest
 
 from analysis.scoring import ScoringConfig, miscounted_tones, score_presses, score_study
-from stimuli.common import InputError, sha256_file
+from wisar_common.errors import InputError
+from wisar_common.inputs import sha256_file
 from stimuli.stimulus_set import TARGET_COLUMNS, load_set
 from study import formats as F
-from study.cli import main
+from wisar.cli import main
 
 FPS = 10.0
 FRAMES = 200
@@ -389,7 +390,7 @@ def test_include_incomplete_and_kenward_roger_options_reach_the_report(study, tm
 
 def _tiny_real_set(root: Path) -> Path:
     """A stimulus set with real (tiny, 3 s, 10 fps) videos and the true mount calibration, that the runner plays."""
-    from stimuli.calibration.format import Calibration, CameraCalibration, save_calibration
+    from wisar_common.formats.calibration import Calibration, CameraCalibration, save_calibration
     from stimuli.synthetic.mount import DEFAULT_MOUNT
     from stimuli.video import VideoWriter
 

@@ -19,8 +19,8 @@ import pandas as pd
 import pytest
 
 from stimuli.calibration.factory import calibration_from_similarity
-from stimuli.calibration.format import load_calibration, save_calibration
-from stimuli.common import InputError
+from wisar_common.formats.calibration import load_calibration, save_calibration
+from wisar_common.errors import InputError
 from stimuli.fusion import THESIS_FUSION, FramePipeline, FusionSettings
 from stimuli.stimulus_set import load_set, parse_manifest
 from stimuli.video import VideoWriter, iter_frames
@@ -31,7 +31,7 @@ SIZE = (64, 48)
 
 def wisar(*args) -> subprocess.CompletedProcess:
     env = dict(os.environ, SDL_VIDEODRIVER="dummy", SDL_AUDIODRIVER="dummy")
-    return subprocess.run([sys.executable, "-m", "study.cli", *map(str, args)], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "wisar.cli", *map(str, args)], capture_output=True, text=True,
                           env=env, timeout=300)
 
 

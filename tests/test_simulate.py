@@ -15,7 +15,7 @@ import pandas as pd
 import pytest
 
 from analysis.scoring import score_study
-from stimuli.common import InputError
+from wisar_common.errors import InputError
 from stimuli.stimulus_set import load_set, load_targets
 from study.agent_api import TrialContext
 from study.formats import EVENT_COLUMNS, QUESTIONNAIRE_COLUMNS, RESPONSE_COLUMNS

@@ -39,7 +39,7 @@ def headless_env() -> dict:
 
 
 def wisar(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "study.cli", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "wisar.cli", *args], capture_output=True, text=True,
                           env=headless_env(), timeout=timeout)
 
 

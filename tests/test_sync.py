@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from _footage import Camera, Flyover, Path2D, make_texture, write_video
-from stimuli.common import InputError
+from wisar_common.errors import InputError
 from stimuli.sync import SyncConfig, cut_indices, estimate_offset, motion_signal
 
 
@@ -85,7 +85,7 @@ def test_cut_indices_pick_the_frames_taken_nearest_each_output_frame():
 
 
 def _wisar(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "study.cli", *map(str, args)], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "wisar.cli", *map(str, args)], capture_output=True, text=True,
                           cwd=cwd, timeout=300)
 
 

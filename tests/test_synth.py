@@ -222,7 +222,7 @@ def test_decoded_ir_keeps_targets_on_their_side_of_the_threshold(set_root, all_t
 
 
 def test_synth_refuses_a_non_empty_folder_and_a_bad_duration(tmp_path):
-    from stimuli.common import InputError
+    from wisar_common.errors import InputError
 
     (tmp_path / "x").mkdir()
     (tmp_path / "x" / "keep.txt").write_text("mine")
@@ -230,7 +230,7 @@ def test_synth_refuses_a_non_empty_folder_and_a_bad_duration(tmp_path):
         make_synthetic_set(tmp_path / "x", duration_s=3, show_progress=False)
     with pytest.raises(InputError, match="duration"):
         make_synthetic_set(tmp_path / "y", duration_s=1.0, show_progress=False)
-    from study.cli import main
+    from wisar.cli import main
     assert main(["synth", str(tmp_path / "z"), "--duration-s", "0.5"]) == 2
 
 
@@ -238,7 +238,7 @@ def test_synth_refuses_a_non_empty_folder_and_a_bad_duration(tmp_path):
 def test_set_without_calibration_argument_is_calibrated_from_rendered_rig_images(tmp_path):
     """calibration=None renders rig images of the same mount and calibrates them; the resulting W maps
     IR pixels onto the visible pixels the true mount gives (within half a visible pixel)."""
-    from stimuli.calibration.format import load_calibration
+    from wisar_common.formats.calibration import load_calibration
     from stimuli.check import check_set
 
     root = make_synthetic_set(tmp_path / "set", seed=2, duration_s=3, show_progress=False, workers=1,

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from stimuli.common import InputError
+from wisar_common.errors import InputError
 from stimuli.video import VideoWriter, count_frames, iter_frames, video_info
 
 

@@ -189,7 +189,7 @@ def test_a_whole_session_typed_from_outside_loses_no_key_and_no_screen_is_skippe
     sessions = tmp_path / "sessions"
     min_s = 0.3
     env = dict(os.environ, DISPLAY=xvfb, SDL_VIDEODRIVER="x11", SDL_AUDIODRIVER="dummy", PYGAME_HIDE_SUPPORT_PROMPT="1")
-    child = subprocess.Popen([sys.executable, "-m", "study.cli", "run", "--run", "1", "--set", str(stim),
+    child = subprocess.Popen([sys.executable, "-m", "wisar.cli", "run", "--run", "1", "--set", str(stim),
                               "--sessions", str(sessions), "--fullscreen", "--audio", "none",
                               "--min-screen-s", str(min_s)], env=env, stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)

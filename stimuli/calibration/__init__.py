@@ -1,6 +1,6 @@
-"""Calibration of the visible + IR camera mount from heated-wire rig images (thesis 2.3.1, 3.1-3.3)."""
+"""Calibration of the visible + IR camera mount from heated-wire rig images (thesis 2.3.1, 3.1-3.3).
 
-from stimuli.calibration.format import (CameraCalibration, Calibration, load_calibration,  # noqa: F401
-                                        save_calibration)
-from stimuli.calibration.pipeline import (CalibrationOptions, CalibrationResult, PairResult,  # noqa: F401,E402
-                                          calibrate_folder)
+The calibration.json format lives in :mod:`wisar_common.formats.calibration`; the pipeline in
+:mod:`stimuli.calibration.pipeline`. Nothing is imported here, so that listing the commands
+(``wisar --help``) does not load OpenCV.
+"""

@@ -1,4 +1,4 @@
-"""``wisar rig render`` and ``wisar calibrate`` (registered by ``study.cli``)."""
+"""``wisar rig render`` and ``wisar calibrate`` (registered by ``wisar.cli``)."""
 
 from __future__ import annotations
 
@@ -6,8 +6,9 @@ import argparse
 import contextlib
 from pathlib import Path
 
-from stimuli.common import InputError
-from stimuli.outputs import atomic_file, check_folder, cli_errors, staged_dir
+from wisar_common.argtypes import lazy_choice
+from wisar_common.errors import InputError
+from wisar_common.outputs import atomic_file, check_folder, cli_errors, staged_dir
 
 
 def register(subparsers) -> None:
@@ -62,15 +63,12 @@ def _rig_geometry_options(p: argparse.ArgumentParser) -> None:
 
 
 def _render_options(p: argparse.ArgumentParser) -> None:
-    from stimuli.synthetic.mount import MOUNT_PRESETS
-    from stimuli.synthetic.rig import WIRE_PROFILES
-
-    p.add_argument("--mount", choices=tuple(MOUNT_PRESETS), default="default",
+    p.add_argument("--mount", type=lazy_choice("stimuli.synthetic.mount", "MOUNT_PRESETS"), default="default",
                    help="true cameras: default (the synthetic sets' mount), a, b (wide lens, f 0.7 x width) "
                         "or widest (f 0.65 x width, k1 -0.40); see docs/calibration.md")
     p.add_argument("--supersample", metavar="V,IR", default="4,6",
                    help="sub-pixels per pixel side, visible,IR (default 4,6)")
-    p.add_argument("--wire-profile", choices=WIRE_PROFILES, default="flat",
+    p.add_argument("--wire-profile", type=lazy_choice("stimuli.synthetic.rig", "WIRE_PROFILES"), default="flat",
                    help="across-wire intensity: flat band, round cylinder or gaussian (default flat)")
     p.add_argument("--noise-scale", type=float, default=1.0, help="multiplies the sensor noise (default 1)")
     p.add_argument("--visible-gain", type=float, default=1.0, help="visible contrast about the mean (default 1)")
@@ -120,7 +118,7 @@ def _render(args) -> int:
 
 def _calibrate(args) -> int:
     from stimuli.calibration.factory_cli import run_factory
-    from stimuli.calibration.format import save_calibration
+    from wisar_common.formats.calibration import save_calibration
     from stimuli.calibration.pipeline import CalibrationOptions, calibrate_folder
 
     if args.from_points is not None or args.from_similarity is not None:
@@ -137,7 +135,7 @@ def _calibrate(args) -> int:
     check_folder(out.parent, option="--out", what="calibration")  # before the calibration, not after it
     rig_dir = Path(args.rig_dir)
     inputs = sorted(rig_dir.iterdir()) if rig_dir.is_dir() else []
-    from stimuli.outputs import refuse_inputs
+    from wisar_common.outputs import refuse_inputs
 
     refuse_inputs(out, inputs)
     if args.report:

@@ -36,8 +36,9 @@ import cv2
 import numpy as np
 import pandas as pd
 
-from stimuli.calibration.format import Calibration, CameraCalibration
-from stimuli.common import InputError, sha256_file
+from wisar_common.formats.calibration import Calibration, CameraCalibration
+from wisar_common.errors import InputError
+from wisar_common.inputs import sha256_file
 
 POINT_COLUMNS = ("visible_x", "visible_y", "ir_x", "ir_y")
 #: Default RANSAC inlier distance, visible pixels.

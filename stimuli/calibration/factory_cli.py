@@ -6,7 +6,7 @@ import argparse
 import math
 from pathlib import Path
 
-from stimuli.common import InputError
+from wisar_common.errors import InputError
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -45,7 +45,7 @@ def add_factory_options(p: argparse.ArgumentParser) -> None:
 def run_factory(args: argparse.Namespace) -> int:
     """Write calibration.json from --from-points or --from-similarity; nothing is written on bad input."""
     from stimuli.calibration.factory import calibration_from_points, calibration_from_similarity
-    from stimuli.calibration.format import save_calibration
+    from wisar_common.formats.calibration import save_calibration
 
     if args.from_points is not None and args.from_similarity is not None:
         raise InputError("give --from-points or --from-similarity, not both")

@@ -17,14 +17,15 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from stimuli import __version__
+from wisar_common import __version__
 from stimuli.calibration.extract import ExtractOptions, GridNotFound, detect_grid
-from stimuli.calibration.format import Calibration, CameraCalibration
+from wisar_common.formats.calibration import Calibration, CameraCalibration
 from stimuli.calibration.homography import (decompose_homography, rotation_angle_deg, rotation_mean,
                                             select_solution)
 from stimuli.calibration.iterative import IterativeOptions, refine_in_rig_plane
 from stimuli.calibration.refine import RefineOptions, refine_grid
-from stimuli.common import InputError, progress
+from wisar_common.errors import InputError
+from wisar_common.progress import progress
 
 IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".bmp", ".jpg", ".jpeg")
 _PAIR_RE = re.compile(r"^(?P<name>.+)_(?P<cam>visible|ir)$", re.IGNORECASE)

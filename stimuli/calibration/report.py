@@ -28,7 +28,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from stimuli.common import progress
+from wisar_common.progress import progress
 
 
 def _bgr(img: np.ndarray) -> np.ndarray:

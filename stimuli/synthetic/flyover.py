@@ -46,7 +46,9 @@ import cv2
 import numpy as np
 import pandas as pd
 
-from stimuli.common import InputError, progress, write_json_atomic
+from wisar_common.errors import InputError
+from wisar_common.progress import progress
+from wisar_common.outputs import write_json_atomic
 from stimuli.stimulus_set import FORMAT as STIMULI_FORMAT, TARGET_COLUMNS
 from stimuli.synthetic.mount import DEFAULT_MOUNT, Camera, Mount, rotation_from_euler_deg
 from stimuli.synthetic.sensors import (GroundProjector, IRSensor, IRSensorConfig, VisibleSensor,
@@ -537,13 +539,13 @@ def render_video_files(plan: VideoPlan, out_dir: str | Path, *, seed: int, durat
 
 
 def calibration_from_mount(mount: Mount = DEFAULT_MOUNT):
-    """The mount's *true* parameters as a :class:`~stimuli.calibration.format.Calibration`.
+    """The mount's *true* parameters as a :class:`~wisar_common.formats.calibration.Calibration`.
 
     For tests and quick demos that pass ``calibration=`` to
     :func:`make_synthetic_set`; a real set's calibration comes from rig
     images (``wisar calibrate``).
     """
-    from stimuli.calibration.format import Calibration, CameraCalibration
+    from wisar_common.formats.calibration import Calibration, CameraCalibration
 
     def cam(c: Camera) -> CameraCalibration:
         return CameraCalibration(image_size=tuple(c.image_size), K=c.K.copy(), dist=c.dist.copy(), rms_px=0.0)
@@ -555,7 +557,8 @@ def calibration_from_mount(mount: Mount = DEFAULT_MOUNT):
 
 def _make_calibration(out_path: str, seed: int, pairs: int = 12) -> str:
     """Calibrate the synthetic mount the honest way: render rig images, run the calibration on them."""
-    from stimuli.calibration import calibrate_folder, save_calibration
+    from stimuli.calibration.pipeline import calibrate_folder
+    from wisar_common.formats.calibration import save_calibration
     from stimuli.synthetic.rig import render_rig_set
 
     with tempfile.TemporaryDirectory(prefix="wisar-rig-") as tmp:
@@ -614,7 +617,7 @@ def make_synthetic_set(out_dir: str | Path, *, seed: int = 0, duration_s: float 
     InputError
         If ``out_dir`` is not empty, ``duration_s`` is out of range, or ``calibration`` is not a valid file.
     """
-    from stimuli.calibration.format import load_calibration
+    from wisar_common.formats.calibration import load_calibration
 
     out = Path(out_dir)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):

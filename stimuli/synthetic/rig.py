@@ -45,7 +45,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from stimuli.common import InputError, progress, write_json_atomic
+from wisar_common.errors import InputError
+from wisar_common.progress import progress
+from wisar_common.outputs import write_json_atomic
 from stimuli.synthetic.mount import DEFAULT_MOUNT, Camera, Mount, rotation_from_euler_deg
 
 TRUTH_FORMAT = "wisar-rig-truth/1"

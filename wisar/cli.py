@@ -18,8 +18,8 @@ import importlib
 import os
 import sys
 
-from stimuli import __version__
-from stimuli.common import InputError
+from wisar_common import __version__
+from wisar_common.errors import InputError
 
 #: Modules that register sub-commands, in the order of the data flow.
 COMMAND_MODULES = (
@@ -31,7 +31,7 @@ COMMAND_MODULES = (
     "study.annotate_cli",        # annotate
     "study.simulate_cli",        # simulate (and power)
     "analysis.cli",              # analyze
-    "study.demo",                # demo
+    "wisar.demo",                # demo
 )
 
 

@@ -52,3 +52,23 @@ def window_size(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT in pixels (at least 160x120), e.g. 1280x720, "
                                          f"got {text!r}")
     return w, h
+
+
+def lazy_choice(module: str, attribute: str) -> Callable[[str], str]:
+    """A type accepting a key of the mapping (or an item of the sequence) ``module.attribute``.
+
+    Like argparse's ``choices``, but the module is imported only when a value is parsed, so
+    building the command line (``wisar --help``) does not load what that module imports
+    (OpenCV, for the renderer's presets). The help text should list the names.
+    """
+
+    def parse(text: str) -> str:
+        import importlib
+
+        names = tuple(getattr(importlib.import_module(module), attribute))
+        if text not in names:
+            raise argparse.ArgumentTypeError(f"expected one of {', '.join(names)}, got {text!r}")
+        return text
+
+    parse.__name__ = attribute.lower()
+    return parse

@@ -23,7 +23,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from stimuli.common import InputError
+from wisar_common.errors import InputError
 
 #: Defaults chosen so the demo finishes within 3 minutes on a 2-core machine (docs/simulation.md).
 DEFAULT_OUT = "wisar-demo"
@@ -109,7 +109,7 @@ def run_demo(opt: DemoOptions, *, log=print) -> DemoResult:
     from analysis.cli import main_table
     from analysis.report import analyze_study
     from stimuli.calibration.pipeline import calibrate_folder
-    from stimuli.calibration.format import save_calibration
+    from wisar_common.formats.calibration import save_calibration
     from stimuli.check import check_set
     from stimuli.synthetic.flyover import make_synthetic_set
     from stimuli.synthetic.rig import render_rig_set
@@ -196,7 +196,7 @@ def _demo(args: argparse.Namespace) -> int:
 
 def register(subparsers) -> None:
     """Add ``demo``."""
-    from stimuli.cli_args import non_negative_int
+    from wisar_common.argtypes import non_negative_int
 
     p = subparsers.add_parser(
         "demo", help="the whole study end to end on synthetic data, in one folder (about 3 minutes)",
@@ -218,6 +218,6 @@ def register(subparsers) -> None:
     p.add_argument("--rig-pairs", type=int, default=DEFAULT_RIG_PAIRS, metavar="N",
                    help=f"rig image pairs to calibrate from (default {DEFAULT_RIG_PAIRS})")
     p.add_argument("--params", metavar="FILE", default=None, help="participant parameters (TOML; default: the defaults)")
-    from stimuli.outputs import cli_errors
+    from wisar_common.outputs import cli_errors
 
     p.set_defaults(func=cli_errors(_demo))

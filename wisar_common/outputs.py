@@ -15,7 +15,7 @@ Three promises, the same for every writing command (``rig render``,
    half-filled or empty new folder.
 3. **A failing disk is bad input, not a crash.** :func:`os_error` turns an
    ``OSError`` (read-only file system, disk full, not a folder, permission
-   denied, ...) into an :class:`~stimuli.common.InputError` whose one line
+   denied, ...) into an :class:`~wisar_common.errors.InputError` whose one line
    names the path, what happened and what to do; :func:`cli_errors` wraps a
    command so that every such error ends in exit status 2 with that line.
 """
@@ -24,14 +24,15 @@ from __future__ import annotations
 
 import errno
 import functools
+import json
 import os
 import shutil
 import uuid
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable, Iterable, Iterator
+from typing import Any, Callable, Iterable, Iterator
 
-from stimuli.common import InputError, fsync_dir
+from wisar_common.errors import InputError
 
 #: errno -> (what happened, what to do)
 _ERRNO_TEXT = {
@@ -332,3 +333,56 @@ def staged_dir(path: str | os.PathLike, *, inputs: Iterable[str | os.PathLike | 
         if isinstance(exc, OSError):
             raise os_error(exc, path, doing="write") from None
         raise
+
+
+def write_json_atomic(path: str | os.PathLike, data: Any) -> None:
+    """Write ``data`` as JSON so that a crash leaves the old or the new file.
+
+    Writes a temporary file beside ``path``, flushes and fsyncs it, renames it
+    over ``path`` and fsyncs the folder. On any error the temporary file is
+    removed and the error is raised (``wisar_common.outputs`` turns it into a
+    one-line message).
+    """
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        with open(tmp, "w", encoding="utf-8") as fh:
+            json.dump(data, fh, indent=2, sort_keys=False, default=_json_default)
+            fh.write("\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        # a full disk or a crash of the dump must not leave the temporary file behind
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    fsync_dir(path.parent)
+
+
+def fsync_dir(folder: str | os.PathLike) -> None:
+    """fsync a folder so a rename or a new file in it is durable (POSIX only)."""
+    try:
+        fd = os.open(str(folder), os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _json_default(obj: Any) -> Any:
+    import numpy as np
+
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"cannot write {type(obj).__name__} to JSON")

@@ -25,7 +25,9 @@ from typing import Any
 
 import numpy as np
 
-from stimuli.common import InputError, read_versioned_json, write_json_atomic
+from wisar_common.errors import InputError
+from wisar_common.inputs import read_versioned_json
+from wisar_common.outputs import write_json_atomic
 
 FORMAT = "wisar-calibration/1"
 
