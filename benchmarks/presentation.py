@@ -246,9 +246,13 @@ class _XdoPoster(threading.Thread):
 
 
 def run_floor(display, frames: list, fps: float, n: int) -> dict:
-    """The bare loop: prepared pygame Surfaces, blit + flip at ``start + i / fps``; nothing else."""
+    """The bare loop: prepared pygame Surfaces, blit + flip at ``start + i / fps``; nothing else.
+
+    It waits with the runner's own wait (``study.presentation.wait_for``, polling nothing), so the two
+    differ only in what the runner does besides waiting and presenting.
+    """
     from study.clock import RealClock
-    from study.presentation import PlaybackResult, flip_stats
+    from study.presentation import PlaybackResult, flip_stats, wait_for
 
     clock = RealClock()
     surf = display.surface
@@ -268,7 +272,7 @@ def run_floor(display, frames: list, fps: float, n: int) -> dict:
             if i >= n:
                 break
         surf.blit(frames[i % len(frames)], (0, 0))
-        clock.sleep_until(res.start_s + i / fps)
+        wait_for(clock, res.start_s + i / fps, poll=lambda now: True)
         display.flip()
         res.flips.append((i, clock.now()))
         res.frames_shown += 1
@@ -276,8 +280,71 @@ def run_floor(display, frames: list, fps: float, n: int) -> dict:
     return flip_stats(res, fps=fps)
 
 
-def run_runner_real(display, vis: Path, ir: Path, fps: float, n: int, cal: Path, *, keyboard: str) -> dict:
-    """The session's own combined display (fit to the video area) in the real window, keys from xdotool."""
+def _old_wait_for(clock, target_s, *, poll, poll_interval_s=0.0005, next_due_s=lambda: None) -> bool:
+    """The runner's wait before this benchmark's round of fixes: every 0.5 ms poll step went through
+    ``clock.sleep_until``, which spins its last 0.2 ms (for comparison only)."""
+    while True:
+        now = clock.now()
+        if now >= target_s:
+            return True
+        if not poll(now):
+            return False
+        clock.sleep_until(min(target_s, now + poll_interval_s))
+
+
+_COMPOSED: dict = {}
+
+
+def _composed_frames(display, vis: Path, ir: Path, fps: float, cal: Path, count: int = 60) -> list:
+    """The first ``count`` frames as the runner composes them (combined, fit to the video area), cached."""
+    import cv2
+
+    from stimuli.calibration.format import load_calibration
+    from stimuli.fusion import Flicker, FramePipeline
+    from stimuli.video import iter_frames
+    from study.session import frame_composer
+
+    if vis not in _COMPOSED:
+        pipe = FramePipeline(load_calibration(cal), threshold=150, alpha=0.5, hue_deg=300.0)
+        compose = frame_composer("combined", pipe, Flicker(0.5, 0.5), fps=fps, size=display.video_area,
+                                 fit_only=True)
+        out = []
+        for i, (v, r) in enumerate(zip(iter_frames(vis), iter_frames(ir))):
+            if i >= count:
+                break
+            out.append(compose(i, v, cv2.cvtColor(r, cv2.COLOR_BGR2GRAY) if r.ndim == 3 else r))
+        _COMPOSED[vis] = out
+    return _COMPOSED[vis]
+
+
+class _PreparedFrames:
+    """A FrameSource stand-in serving composed frames from memory (the presentation loop without workers)."""
+
+    def __init__(self, frames: list, n: int) -> None:
+        self._frames, self._n = frames, n
+
+    def get(self, index: int):
+        return self._frames[index % len(self._frames)] if index < self._n else None
+
+    def ready(self) -> bool:
+        return True
+
+    def filled(self) -> bool:
+        return True
+
+    def skip_to(self, index: int) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def run_runner_real(display, vis: Path, ir: Path, fps: float, n: int, cal: Path, *, keyboard: str,
+                    source_options: dict | None = None) -> dict:
+    """The session's own combined display (fit to the video area) in the real window, keys from xdotool.
+
+    ``source_options`` go to :class:`study.presentation.FrameSource` (a variant: ``worker_nice``, ``ahead``).
+    """
     from stimuli.calibration.format import load_calibration
     from stimuli.fusion import Flicker, FramePipeline
     from study.clock import RealClock
@@ -285,9 +352,18 @@ def run_runner_real(display, vis: Path, ir: Path, fps: float, n: int, cal: Path,
     from study.ptb_keyboard import open_keyboard
     from study.session import frame_composer
 
-    pipe = FramePipeline(load_calibration(cal), threshold=150, alpha=0.5, hue_deg=300.0)
-    frames = FrameSource(vis, ir, n_frames=n, compose=frame_composer(
-        "combined", pipe, Flicker(0.5, 0.5), fps=fps, size=display.video_area, fit_only=True))
+    options = dict(source_options or {})
+    import study.presentation as presentation
+
+    real_wait = presentation.wait_for
+    if options.pop("oldwait", 0):  # the wait this loop had before: clock.sleep_until (and its spin) at every poll
+        presentation.wait_for = _old_wait_for
+    if options.pop("prepared", 0):  # the runner's loop alone: composed frames ready in memory, no worker threads
+        frames = _PreparedFrames(_composed_frames(display, vis, ir, fps, cal), n)
+    else:
+        pipe = FramePipeline(load_calibration(cal), threshold=150, alpha=0.5, hue_deg=300.0)
+        frames = FrameSource(vis, ir, n_frames=n, compose=frame_composer(
+            "combined", pipe, Flicker(0.5, 0.5), fps=fps, size=display.video_area, fit_only=True), **options)
     clock = RealClock()
     source = open_keyboard(keyboard, display, clock)
     work: list[float] = []
@@ -313,6 +389,7 @@ def run_runner_real(display, vis: Path, ir: Path, fps: float, n: int, cal: Path,
         res = play_video(display=display, clock=clock, keys=source, frames=frames, fps=fps, n_frames=n,
                          log=rows.append)
     finally:
+        presentation.wait_for = real_wait
         frames.close()
         display.draw_frame = real_draw
         getattr(source, "close", lambda: None)()
@@ -336,6 +413,15 @@ def run_runner_real(display, vis: Path, ir: Path, fps: float, n: int, cal: Path,
     return out
 
 
+def _variant_options(text: str) -> dict:
+    """``"worker_nice=0,ahead=24"`` -> FrameSource keyword options (integers)."""
+    out = {}
+    for part in filter(None, text.split(",")):
+        key, _, value = part.partition("=")
+        out[key.strip()] = int(value)
+    return out
+
+
 def main_real(args) -> int:
     import pygame
 
@@ -350,15 +436,19 @@ def main_real(args) -> int:
             break
         img = scale_to_window(f, display.size)
         prepared.append(pygame.image.frombuffer(img.tobytes(), display.size, "BGR").convert())
-    results = {"floor": [], "runner": []}
+    variants = {("runner" if len(args.variant) <= 1 else f"runner[{v}]"): _variant_options(v)
+                for v in (args.variant or [""])}
+    results = {"floor": [], **{name: [] for name in variants}}
     loads = []
     try:
         for k in range(args.runs):
             loads.append(open("/proc/loadavg").read().split()[0])
             results["floor"].append(run_floor(display, prepared, fps, n))
             print("floor", k + 1, json.dumps(results["floor"][-1]), file=sys.stderr)
-            results["runner"].append(run_runner_real(display, vis, ir, fps, n, cal, keyboard=args.keyboard))
-            print("runner", k + 1, json.dumps(results["runner"][-1]), file=sys.stderr)
+            for name, options in variants.items():
+                results[name].append(run_runner_real(display, vis, ir, fps, n, cal, keyboard=args.keyboard,
+                                                     source_options=options))
+                print(name, k + 1, json.dumps(results[name][-1]), file=sys.stderr)
     finally:
         display.close()
     summary = {"video": {"frames": n, "fps": fps, "window": list(display.size), "driver": display.driver,
@@ -367,8 +457,10 @@ def main_real(args) -> int:
     for name, rs in results.items():
         summary[name] = {key: (statistics.median(r[key] for r in rs) if isinstance(rs[0][key], (int, float))
                                else rs[0][key]) for key in rs[0]}
-    f, r = summary["floor"], summary["runner"]
-    summary["ratio_runner_over_floor"] = {k: r[k] / max(f[k], 1e-9) for k in ("interval_sd_ms", "late_median_ms")}
+    f = summary["floor"]
+    for name in variants:
+        r = summary[name]
+        summary[f"ratio_{name}_over_floor"] = {k: r[k] / max(f[k], 1e-9) for k in ("interval_sd_ms", "late_median_ms")}
     print(json.dumps(summary, indent=2))
     return 0
 
@@ -383,6 +475,9 @@ def main() -> int:
     ap.add_argument("--real-window", action="store_true", help="fullscreen on $DISPLAY; the bare-loop floor beside")
     ap.add_argument("--keyboard", default="sdl", choices=("sdl", "ptb"), help="with --real-window")
     ap.add_argument("--big", action="store_true", help="with --real-window: a 1920x1080 + 640x512 pair")
+    ap.add_argument("--variant", action="append", default=[],
+                    help="with --real-window: FrameSource options of one runner variant, e.g. worker_nice=0,ahead=24; "
+                         "repeat to measure several variants beside the one floor in each run")
     args = ap.parse_args()
     if args.real_window:
         return main_real(args)

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import bisect
 import math
+import os
 import queue
 import sys
 import threading
@@ -75,11 +76,18 @@ class FrameSource:
         Frames decoded ahead of the one shown.
     grey_ir : bool
         Convert IR frames to (H, W) grey before ``compose``.
+    worker_nice : int
+        On Linux, each worker thread raises its own nice value by this much
+        (``os.setpriority`` on its thread id), so that when the cores are
+        busy the scheduler gives the CPU to the presenting thread (and the X
+        server) first. 0 leaves the priority alone; elsewhere it is ignored.
+        :attr:`worker_nice_applied` holds, per worker thread name, the nice
+        value the thread ended up with (None where not applied).
     """
 
     def __init__(self, visible_path: str | Path, ir_path: str | Path, *,
                  compose: Callable[[int, np.ndarray, np.ndarray], np.ndarray], n_frames: int,
-                 ahead: int = 12, grey_ir: bool = True) -> None:
+                 ahead: int = 12, grey_ir: bool = True, worker_nice: int = 10) -> None:
         self._paths = (Path(visible_path), Path(ir_path))
         for p in self._paths:
             if not (p.is_file() or (p == self._paths[1] and p.is_dir())):  # IR may be a folder of frames
@@ -94,6 +102,8 @@ class FrameSource:
         self._next = 0
         self._want = 0  # the lowest frame the player still wants: frames below it are skipped, not composed
         self.skipped = 0
+        self._worker_nice = int(worker_nice)
+        self.worker_nice_applied: dict[str, int | None] = {}
         # two threads: decoding (OpenCV releases the GIL) and composing (fusion, scaling) overlap on two cores
         self._raw: queue.Queue = queue.Queue(maxsize=3)
         self._thread = threading.Thread(target=self._run, name="decode", daemon=True)
@@ -111,7 +121,22 @@ class FrameSource:
                 continue
         return False
 
+    def _lower_priority(self) -> None:
+        """Raise this (worker) thread's nice value by ``worker_nice`` (Linux: nice is per thread)."""
+        name = threading.current_thread().name
+        self.worker_nice_applied[name] = None
+        if self._worker_nice <= 0 or not sys.platform.startswith("linux"):
+            return
+        tid = threading.get_native_id()
+        try:
+            now = os.getpriority(os.PRIO_PROCESS, tid)
+            os.setpriority(os.PRIO_PROCESS, tid, min(19, now + self._worker_nice))
+            self.worker_nice_applied[name] = os.getpriority(os.PRIO_PROCESS, tid)
+        except OSError:  # not allowed here (a sandbox): the thread keeps its priority
+            pass
+
     def _run_compose(self) -> None:
+        self._lower_priority()
         try:
             while not self._stop.is_set():
                 try:
@@ -134,6 +159,7 @@ class FrameSource:
     def _run(self) -> None:
         from stimuli.ir_input import iter_ir_frames
 
+        self._lower_priority()
         caps = [cv2.VideoCapture(str(self._paths[0]))]
         ir_frames = iter_ir_frames(self._paths[1])  # 8-bit video, 16-bit video or a folder of frames, as recorded
         try:
@@ -210,6 +236,55 @@ class FrameSource:
                     break
         self._thread.join(timeout=2.0)
         self._composer.join(timeout=2.0)
+
+
+def wait_for(clock, target_s: float, *, poll: Callable[[float], bool], poll_interval_s: float = 0.0005,
+             next_due_s: Callable[[], float | None] = lambda: None) -> bool:
+    """Wait until session time ``target_s``, calling ``poll(now)`` about every ``poll_interval_s`` meanwhile.
+
+    The presentation loop's one wait (the benchmark's bare loop uses it too,
+    so the two are compared on the same waiting). Between polls the thread
+    sleeps in ``time.sleep``; only the last step, when the target is less
+    than one poll interval away, goes through ``clock.sleep_until`` and so
+    spins its last fraction of a millisecond (:class:`study.clock.RealClock`
+    ``spin_s``) for a precise wake-up. Spinning at every poll instead (as
+    this loop once did) held the GIL and a core for 40 % of every wait: on a
+    loaded machine that is CPU the decoding threads and the X server lack.
+    A virtual clock jumps straight to the target or to ``next_due_s()``
+    (the next scripted key press), whichever is first.
+
+    Parameters
+    ----------
+    clock : study.clock.Clock
+    target_s : float
+        Session seconds.
+    poll : callable(now_s) -> bool
+        Reads the input; returning False stops the wait (e.g. the abort key).
+    poll_interval_s : float
+        Seconds between polls on a real clock.
+    next_due_s : callable() -> float or None
+
+    Returns
+    -------
+    bool
+        True when ``target_s`` was reached, False when ``poll`` stopped the wait.
+    """
+    virtual = getattr(clock, "name", "") == "virtual"
+    while True:
+        now = clock.now()
+        if now >= target_s:
+            return True
+        if not poll(now):
+            return False
+        due = next_due_s()
+        if virtual:
+            clock.sleep_until(due if due is not None and now < due < target_s else target_s)
+        elif due is not None and now < due < min(target_s, now + poll_interval_s):
+            clock.sleep_until(due)
+        elif target_s - now <= poll_interval_s:
+            clock.sleep_until(target_s)  # the last step: sleep, then spin to the target
+        else:
+            time.sleep(poll_interval_s)
 
 
 class InputSource(Protocol):
@@ -388,23 +463,15 @@ def _play_video(*, display, clock, keys: InputSource, frames: FrameSource, fps: 
                 confirm_until = k.t_s + confirmation_s
 
     def wait_until(target: float) -> None:
-        while not res.aborted:
-            now = clock.now()
-            if now >= target:
-                # tones up to now are logged before the flip (rows stay in time
-                # order); keys due exactly at a flip are read after it: frame i
-                # is on screen during [start + i / fps, start + (i + 1) / fps)
-                handle_tones()
-                return
+        def poll(now: float) -> bool:
             handle_input(now)
-            if res.aborted:
-                return
-            # a virtual clock jumps to the next flip or scripted key; a real one polls every poll_interval_s
-            step = target if virtual else min(target, now + poll_interval_s)
-            due = keys.next_due_s()
-            if due is not None and now < due < step:
-                step = due
-            clock.sleep_until(step)
+            return not res.aborted
+
+        if wait_for(clock, target, poll=poll, poll_interval_s=poll_interval_s, next_due_s=keys.next_due_s):
+            # tones up to now are logged before the flip (rows stay in time
+            # order); keys due exactly at a flip are read after it: frame i
+            # is on screen during [start + i / fps, start + (i + 1) / fps)
+            handle_tones()
 
     # pre-roll: let the decoder and the composer get their lead before the video's clock starts
     filled = None if virtual else getattr(frames, "filled", None)
