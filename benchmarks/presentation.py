@@ -245,6 +245,24 @@ class _XdoPoster(threading.Thread):
         xdo.wait()
 
 
+def _time_flips(display) -> list:
+    """Wrap ``display.flip`` (an instance attribute; ``del display.flip`` undoes it): durations in ms."""
+    real = type(display).flip.__get__(display)
+    out: list[float] = []
+
+    def flip():
+        t0 = time.perf_counter()
+        real()
+        out.append(1e3 * (time.perf_counter() - t0))
+
+    display.flip = flip
+    return out
+
+
+def _flip_call_stats(flip_ms: list) -> dict:
+    return {"flip_call_ms_median": statistics.median(flip_ms), "flip_call_ms_p90": float(np.percentile(flip_ms, 90))}
+
+
 def run_floor(display, frames: list, fps: float, n: int) -> dict:
     """The bare loop: prepared pygame Surfaces, blit + flip at ``start + i / fps``; nothing else.
 
@@ -257,6 +275,7 @@ def run_floor(display, frames: list, fps: float, n: int) -> dict:
     clock = RealClock()
     surf = display.surface
     res = PlaybackResult()
+    flip_ms = _time_flips(display)
     surf.blit(frames[0], (0, 0))
     display.flip()
     res.start_s = clock.now()
@@ -277,7 +296,10 @@ def run_floor(display, frames: list, fps: float, n: int) -> dict:
         res.flips.append((i, clock.now()))
         res.frames_shown += 1
         i += 1
-    return flip_stats(res, fps=fps)
+    del display.flip
+    out = flip_stats(res, fps=fps)
+    out.update(_flip_call_stats(flip_ms))
+    return out
 
 
 def _old_wait_for(clock, target_s, *, poll, poll_interval_s=0.0005, next_due_s=lambda: None) -> bool:
@@ -380,7 +402,19 @@ def run_runner_real(display, vis: Path, ir: Path, fps: float, n: int, cal: Path,
         work.append(-(time.perf_counter() - t0))  # negative: a fetch, added to the next draw below
         return f
 
+    behind = [0, 0.0]  # passes that found no frame ready, and the time from the first such pass to the fetch
+    real_ready = getattr(frames, "ready", None)
+
+    def ready():
+        r = real_ready()
+        if not r:
+            behind[0] += 1
+        return r
+
+    if real_ready is not None:
+        frames.ready = ready
     display.draw_frame, frames.get = draw, get
+    flip_ms = _time_flips(display)
     source.poll(clock.now())
     poster = _XdoPoster(duration_s=n / fps)
     rows: list[dict] = []
@@ -392,6 +426,7 @@ def run_runner_real(display, vis: Path, ir: Path, fps: float, n: int, cal: Path,
         presentation.wait_for = real_wait
         frames.close()
         display.draw_frame = real_draw
+        del display.flip
         getattr(source, "close", lambda: None)()
     poster.join()
     per_frame, pending = [], 0.0
@@ -409,7 +444,8 @@ def run_runner_real(display, vis: Path, ir: Path, fps: float, n: int, cal: Path,
                key_error_median_ms=statistics.median(err) if err else float("nan"),
                key_error_p99_ms=float(np.percentile(err, 99)) if err else float("nan"),
                main_thread_ms_median=statistics.median(per_frame[1:]),
-               main_thread_ms_p99=float(np.percentile(per_frame[1:], 99)))
+               main_thread_ms_p99=float(np.percentile(per_frame[1:], 99)),
+               decoder_behind_polls=behind[0], skipped_unseen=getattr(frames, "skipped", 0), **_flip_call_stats(flip_ms))
     return out
 
 

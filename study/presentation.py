@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import bisect
 import math
-import os
 import queue
 import sys
 import threading
@@ -76,18 +75,11 @@ class FrameSource:
         Frames decoded ahead of the one shown.
     grey_ir : bool
         Convert IR frames to (H, W) grey before ``compose``.
-    worker_nice : int
-        On Linux, each worker thread raises its own nice value by this much
-        (``os.setpriority`` on its thread id), so that when the cores are
-        busy the scheduler gives the CPU to the presenting thread (and the X
-        server) first. 0 leaves the priority alone; elsewhere it is ignored.
-        :attr:`worker_nice_applied` holds, per worker thread name, the nice
-        value the thread ended up with (None where not applied).
     """
 
     def __init__(self, visible_path: str | Path, ir_path: str | Path, *,
                  compose: Callable[[int, np.ndarray, np.ndarray], np.ndarray], n_frames: int,
-                 ahead: int = 12, grey_ir: bool = True, worker_nice: int = 10) -> None:
+                 ahead: int = 12, grey_ir: bool = True) -> None:
         self._paths = (Path(visible_path), Path(ir_path))
         for p in self._paths:
             if not (p.is_file() or (p == self._paths[1] and p.is_dir())):  # IR may be a folder of frames
@@ -102,8 +94,6 @@ class FrameSource:
         self._next = 0
         self._want = 0  # the lowest frame the player still wants: frames below it are skipped, not composed
         self.skipped = 0
-        self._worker_nice = int(worker_nice)
-        self.worker_nice_applied: dict[str, int | None] = {}
         # two threads: decoding (OpenCV releases the GIL) and composing (fusion, scaling) overlap on two cores
         self._raw: queue.Queue = queue.Queue(maxsize=3)
         self._thread = threading.Thread(target=self._run, name="decode", daemon=True)
@@ -121,22 +111,7 @@ class FrameSource:
                 continue
         return False
 
-    def _lower_priority(self) -> None:
-        """Raise this (worker) thread's nice value by ``worker_nice`` (Linux: nice is per thread)."""
-        name = threading.current_thread().name
-        self.worker_nice_applied[name] = None
-        if self._worker_nice <= 0 or not sys.platform.startswith("linux"):
-            return
-        tid = threading.get_native_id()
-        try:
-            now = os.getpriority(os.PRIO_PROCESS, tid)
-            os.setpriority(os.PRIO_PROCESS, tid, min(19, now + self._worker_nice))
-            self.worker_nice_applied[name] = os.getpriority(os.PRIO_PROCESS, tid)
-        except OSError:  # not allowed here (a sandbox): the thread keeps its priority
-            pass
-
     def _run_compose(self) -> None:
-        self._lower_priority()
         try:
             while not self._stop.is_set():
                 try:
@@ -159,7 +134,6 @@ class FrameSource:
     def _run(self) -> None:
         from stimuli.ir_input import iter_ir_frames
 
-        self._lower_priority()
         caps = [cv2.VideoCapture(str(self._paths[0]))]
         ir_frames = iter_ir_frames(self._paths[1])  # 8-bit video, 16-bit video or a folder of frames, as recorded
         try:
@@ -283,8 +257,8 @@ def wait_for(clock, target_s: float, *, poll: Callable[[float], bool], poll_inte
             clock.sleep_until(due)
         elif target_s - now <= poll_interval_s:
             clock.sleep_until(target_s)  # the last step: sleep, then spin to the target
-        else:
-            time.sleep(poll_interval_s)
+        else:  # not past the start of the last step: a late wake-up there still leaves the spin to the target
+            time.sleep(min(poll_interval_s, target_s - now - poll_interval_s))
 
 
 class InputSource(Protocol):

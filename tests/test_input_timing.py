@@ -565,3 +565,39 @@ def test_resize_frame_halves_exactly_like_opencv_area_and_stays_close_to_it_at_o
         ours = resize_frame(frame, size).astype(int)
         ref = cv2.resize(frame, size, interpolation=cv2.INTER_AREA if size[0] < 1280 else cv2.INTER_LINEAR)
         assert ours.shape == ref.shape and np.abs(ours - ref.astype(int)).mean() < 2.0
+
+
+def test_the_wait_sleeps_between_input_polls_and_spins_only_on_its_last_step():
+    """Spinning (RealClock.sleep_until's last 0.2 ms) at every 0.5 ms poll held the GIL and a core for 40 % of
+    each wait; now only the final step to the target goes through the clock, the polls in between sleep."""
+    from study.presentation import wait_for
+
+    class CountingClock(RealClock):
+        def __init__(self):
+            super().__init__()
+            self.waits: list[float] = []
+
+        def sleep_until(self, t_s):
+            self.waits.append(t_s)
+            super().sleep_until(t_s)
+
+    clock = CountingClock()
+    polls: list[float] = []
+    target = clock.now() + 0.03
+    assert wait_for(clock, target, poll=lambda now: polls.append(now) or True, poll_interval_s=0.0005)
+    assert clock.now() >= target
+    # at most one spin-ended step, at the target (none if a sleep woke past it); the old loop made ~60 of them
+    assert clock.waits in ([], [target])
+    assert len(polls) >= 2 and all(p < target for p in polls)
+    assert all(b > a for a, b in zip(polls, polls[1:]))
+    # a poll that says stop (the abort key) ends the wait at once, before the target
+    stop_clock = CountingClock()
+    far = stop_clock.now() + 10.0
+    assert not wait_for(stop_clock, far, poll=lambda now: False)
+    assert stop_clock.now() < far and stop_clock.waits == []
+    # a virtual clock jumps to the next scripted key press, then to the target, without sleeping
+    v = VirtualClock()
+    seen: list[float] = []
+    dues = iter([0.25, None])
+    assert wait_for(v, 1.0, poll=lambda now: seen.append(now) or True, next_due_s=lambda: next(dues, None))
+    assert seen == [0.0, 0.25] and v.now() == 1.0
