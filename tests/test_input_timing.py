@@ -601,3 +601,88 @@ def test_the_wait_sleeps_between_input_polls_and_spins_only_on_its_last_step():
     dues = iter([0.25, None])
     assert wait_for(v, 1.0, poll=lambda now: seen.append(now) or True, next_due_s=lambda: next(dues, None))
     assert seen == [0.0, 0.25] and v.now() == 1.0
+
+
+def test_the_frame_process_delivers_the_thread_paths_frames_bit_for_bit_and_composes_outside_this_process(stim):
+    """worker="process": decoding and composing in a forked child, frames back through shared memory."""
+    import cv2
+
+    from stimuli.calibration.format import load_calibration
+    from stimuli.fusion import Flicker, FramePipeline
+    from stimuli.stimulus_set import load_set
+    from study.presentation import FrameSource
+    from study.session import frame_composer
+
+    sset = load_set(stim)
+    v = sset.study_videos[0]
+    calls: list[int] = []
+
+    def make(worker):
+        pipe = FramePipeline(load_calibration(sset.calibration), threshold=150, alpha=0.5, hue_deg=300.0)
+        compose = frame_composer("combined", pipe, Flicker(0.5, 0.5), fps=v.fps, size=(320, 216), fit_only=True)
+
+        def counted(i, vis, ir):
+            calls.append(i)
+            return compose(i, vis, ir)
+        return FrameSource(v.visible, v.ir, compose=counted, n_frames=v.frames, ahead=3, worker=worker)
+
+    wanted = [0, 1, 2, 3, 10, 11, 20, 40, v.frames - 1, v.frames]
+    got = {}
+    for worker in ("thread", "process"):
+        calls.clear()
+        src = make(worker)
+        try:
+            got[worker] = [None if f is None else f.copy() for f in (src.get(i) for i in wanted)]
+        finally:
+            src.close()
+        if worker == "process":
+            assert calls == []  # nothing was composed in this process
+        else:
+            assert calls
+    for i, a, b in zip(wanted, got["thread"], got["process"]):
+        assert (a is None) == (b is None) == (i >= v.frames), i
+        if a is not None:
+            assert a.dtype == b.dtype == np.uint8 and a.shape == b.shape and np.array_equal(a, b), i
+    # outside oracle: frame 10 decoded here with OpenCV and composed by a fresh composer gives the same pixels
+    # (threshold 150 is fixed, so the composer's state does not depend on the frames before)
+    caps = [cv2.VideoCapture(str(p)) for p in (v.visible, v.ir)]
+    for c in caps:
+        c.set(cv2.CAP_PROP_POS_FRAMES, 10)
+    vis, ir = (c.read()[1] for c in caps)
+    for c in caps:
+        c.release()
+    pipe = FramePipeline(load_calibration(sset.calibration), threshold=150, alpha=0.5, hue_deg=300.0)
+    want10 = frame_composer("combined", pipe, Flicker(0.5, 0.5), fps=v.fps, size=(320, 216),
+                            fit_only=True)(10, vis, cv2.cvtColor(ir, cv2.COLOR_BGR2GRAY))
+    assert np.array_equal(got["process"][wanted.index(10)], want10)
+
+
+def test_an_error_in_the_frame_process_reaches_the_player_and_a_process_source_plays_a_video():
+    from study.agents import KeyboardSource
+    from study.display import Display
+    from study.presentation import FrameSource, play_video
+
+    v = __import__("stimuli.stimulus_set", fromlist=["load_set"]).load_set(short_set()).study_videos[0]
+
+    def broken(i, vis, ir):
+        if i == 5:
+            raise ValueError("compose failed on frame 5")
+        return vis
+
+    src = FrameSource(v.visible, v.ir, compose=broken, n_frames=v.frames, ahead=2, worker="process")
+    try:
+        assert src.get(4) is not None
+        with pytest.raises(ValueError, match="compose failed on frame 5"):
+            src.get(5)
+    finally:
+        src.close()
+    display = Display(size=WINDOW)
+    n = 20
+    src = FrameSource(v.visible, v.ir, compose=lambda i, vis, ir: vis, n_frames=n, ahead=4, worker="process")
+    try:
+        res = play_video(display=display, clock=RealClock(), keys=KeyboardSource(display), frames=src,
+                         fps=v.fps, n_frames=n, log=lambda row: None)
+    finally:
+        src.close()
+        display.close()
+    assert not res.aborted and res.frames_shown + res.frames_dropped == n and res.flips[-1][0] == n - 1
