@@ -219,20 +219,23 @@ class _XdoPoster(threading.Thread):
     """Sends 'z' through one ``xdotool -`` about every ``every_s``: perf_counter before sending, and after the
     X server has it (the answer of the next command, ``getmouselocation``, a round trip)."""
 
-    def __init__(self, *, duration_s: float, every_s: float = 0.37) -> None:
+    def __init__(self, *, duration_s: float, every_s: float = 0.37, started: threading.Event | None = None) -> None:
         super().__init__(daemon=True)
         self.duration_s, self.every_s = duration_s, every_s
+        self.started = started  # sending begins when this is set (the video's first flip), so no key hits the pre-roll
         self.sent: list[tuple[float, float]] = []
 
     def run(self) -> None:
         import subprocess
 
         rng = np.random.default_rng(0)
-        t_end = time.perf_counter() + self.duration_s
         xdo = subprocess.Popen(["xdotool", "-"], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)
         xdo.stdin.write("getmouselocation\n")
         xdo.stdin.flush()
         xdo.stdout.readline()
+        if self.started is not None:
+            self.started.wait(timeout=5.0)
+        t_end = time.perf_counter() + self.duration_s
         time.sleep(0.5)
         while time.perf_counter() < t_end - 0.5:
             before = time.perf_counter()
@@ -416,12 +419,13 @@ def run_runner_real(display, vis: Path, ir: Path, fps: float, n: int, cal: Path,
     display.draw_frame, frames.get = draw, get
     flip_ms = _time_flips(display)
     source.poll(clock.now())
-    poster = _XdoPoster(duration_s=n / fps)
+    started = threading.Event()
+    poster = _XdoPoster(duration_s=n / fps, started=started)
     rows: list[dict] = []
     poster.start()
     try:
         res = play_video(display=display, clock=clock, keys=source, frames=frames, fps=fps, n_frames=n,
-                         log=rows.append)
+                         log=rows.append, on_start=lambda t: started.set())
     finally:
         presentation.wait_for = real_wait
         frames.close()
@@ -441,6 +445,7 @@ def run_runner_real(display, vis: Path, ir: Path, fps: float, n: int, cal: Path,
     err = [1e3 * (r["t_s"] + origin - b) for r, (b, _) in zip(keys, poster.sent)]
     out = flip_stats(res, fps=fps)
     out.update(keyboard=getattr(source, "keyboard", keyboard), keys_sent=len(poster.sent), keys_logged=len(keys),
+               keys_discarded=sum(r["event"] == "key_discarded" for r in rows),
                key_error_median_ms=statistics.median(err) if err else float("nan"),
                key_error_p99_ms=float(np.percentile(err, 99)) if err else float("nan"),
                main_thread_ms_median=statistics.median(per_frame[1:]),
