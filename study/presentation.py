@@ -75,31 +75,15 @@ class FrameSource:
         Frames decoded ahead of the one shown.
     grey_ir : bool
         Convert IR frames to (H, W) grey before ``compose``.
-    worker : {"thread", "process"}
-        ``"thread"``: the two threads run in this process. ``"process"``
-        (POSIX): they run in a forked child process (:class:`_FrameProcess`)
-        and the composed frames come back through shared memory, so this
-        process's GIL is never held by decoding or composing: the presenting
-        thread only receives a slot number and blits. A frame returned by
-        :meth:`get` is then a view into shared memory, valid until the next
-        :meth:`get` (the presentation loop has drawn it by then).
     """
 
     def __init__(self, visible_path: str | Path, ir_path: str | Path, *,
                  compose: Callable[[int, np.ndarray, np.ndarray], np.ndarray], n_frames: int,
-                 ahead: int = 12, grey_ir: bool = True, worker: str = "thread") -> None:
+                 ahead: int = 12, grey_ir: bool = True) -> None:
         self._paths = (Path(visible_path), Path(ir_path))
         for p in self._paths:
             if not (p.is_file() or (p == self._paths[1] and p.is_dir())):  # IR may be a folder of frames
                 raise InputError(f"{p}: video file not found; run 'wisar check' on the stimulus set")
-        if worker not in ("thread", "process"):
-            raise InputError(f"worker must be 'thread' or 'process', got {worker!r}")
-        self._proc: _FrameProcess | None = None
-        if worker == "process":
-            self.ahead = max(2, int(ahead))
-            self._proc = _FrameProcess(lambda: FrameSource(visible_path, ir_path, compose=compose, n_frames=n_frames,
-                                                           ahead=2, grey_ir=grey_ir), ahead=self.ahead)
-            return
         self._compose = compose
         self._n = int(n_frames)
         self._grey_ir = grey_ir
@@ -185,28 +169,8 @@ class FrameSource:
             ir_frames.close()
             self._put(_END, self._raw)
 
-    @property
-    def error(self) -> BaseException | None:
-        """The exception that stopped decoding or composing (raised by :meth:`get`), or None."""
-        return self._proc.error if self._proc is not None else self._error
-
-    @error.setter
-    def error(self, value: BaseException | None) -> None:
-        self._error = value
-
-    @property
-    def skipped(self) -> int:
-        """Frames read but not composed because the player had already dropped them."""
-        return self._proc.skipped if self._proc is not None else self._skipped
-
-    @skipped.setter
-    def skipped(self, value: int) -> None:
-        self._skipped = value
-
     def get(self, index: int) -> np.ndarray | None:
         """Frame ``index`` (frames before it are discarded); None past the end of the video."""
-        if self._proc is not None:
-            return self._proc.get(index)
         self._want = max(self._want, int(index))
         while True:
             item = self._q.get()
@@ -222,14 +186,10 @@ class FrameSource:
 
     def skip_to(self, index: int) -> None:
         """Tell the decoder that frames before ``index`` will not be shown (it skips composing them)."""
-        if self._proc is not None:
-            return self._proc.skip_to(index)
         self._want = max(self._want, int(index))
 
     def ready(self) -> bool:
         """True when a decoded frame (or the end) is waiting, so :meth:`get` will not block."""
-        if self._proc is not None:
-            return self._proc.ready()
         return not self._q.empty()
 
     def filled(self) -> bool:
@@ -238,13 +198,9 @@ class FrameSource:
         The player waits for this before the first flip (its pre-roll), so a
         video starts with :attr:`ahead` frames of lead instead of one.
         """
-        if self._proc is not None:
-            return self._proc.filled()
         return self._q.full() or not (self._thread.is_alive() and self._composer.is_alive())
 
     def close(self) -> None:
-        if self._proc is not None:
-            return self._proc.close()
         self._stop.set()
         for q in (self._q, self._raw):
             while True:
@@ -254,200 +210,6 @@ class FrameSource:
                     break
         self._thread.join(timeout=2.0)
         self._composer.join(timeout=2.0)
-
-
-class _FrameProcess:
-    """A thread-backed :class:`FrameSource` in a forked child process; frames come back through shared memory.
-
-    The child composes into one of ``ahead`` slots of a shared-memory block
-    (made by this process when the child reports the first frame's shape)
-    and sends ``("frame", index, slot)`` through a pipe; this process hands
-    the slot's array out and gives the slot back at the next :meth:`get`.
-    Frames the player has dropped (:meth:`skip_to`, a shared integer the
-    child reads) are skipped in the child as in the thread path. Fork is
-    used because the compose function is a closure (not picklable); the
-    child touches neither pygame nor the keyboard and leaves by ``os._exit``
-    (multiprocessing's fork), so the window's X connection is not closed.
-    Memory: ``ahead`` frames of the composed size (640x480 fitted into a
-    1920x1080 window's video area: 1296x972x3 bytes, 3.8 MB, 45 MB for 12).
-    """
-
-    def __init__(self, make_source: Callable[[], FrameSource], *, ahead: int) -> None:
-        import multiprocessing as mp
-        from collections import deque
-
-        from multiprocessing import resource_tracker
-
-        ctx = mp.get_context("fork")
-        # one resource tracker for both processes (the child inherits it), so the block this process unlinks at
-        # close is not reported as leaked by a tracker the child would otherwise start for itself
-        resource_tracker.ensure_running()
-        self.ahead = int(ahead)
-        self._conn, child_conn = ctx.Pipe(duplex=True)
-        self._want = ctx.RawValue("q", 0)
-        self._proc = ctx.Process(target=_frame_process_main, args=(child_conn, make_source, self._want, self.ahead),
-                                 name="wisar-frames", daemon=True)
-        self._proc.start()
-        child_conn.close()
-        self._pending: deque = deque()  # (index, slot) received and not handed out yet
-        self._held: int | None = None  # the slot of the frame last handed out
-        self._shm = None
-        self._slots: list[np.ndarray] = []
-        self._ended = False
-        self.error: BaseException | None = None
-        self.skipped = 0
-
-    def _handle(self, msg) -> None:
-        from multiprocessing import shared_memory
-
-        kind = msg[0]
-        if kind == "frame":
-            self._pending.append((msg[1], msg[2]))
-        elif kind == "shape":
-            shape, dtype = tuple(msg[1]), np.dtype(msg[2])
-            nbytes = int(np.prod(shape)) * dtype.itemsize
-            self._shm = shared_memory.SharedMemory(create=True, size=max(1, nbytes * self.ahead))
-            self._slots = [np.ndarray(shape, dtype, buffer=self._shm.buf, offset=k * nbytes) for k in range(self.ahead)]
-            self._conn.send(("shm", self._shm.name))
-        elif kind == "end":
-            self._ended = True
-            self.skipped, self.error = msg[1], msg[2]
-
-    def _pump(self) -> None:
-        """Read every message already in the pipe (never blocks)."""
-        try:
-            while not self._ended and self._conn.poll():
-                self._handle(self._conn.recv())
-        except (EOFError, OSError):
-            self._lost()
-
-    def _lost(self) -> None:
-        if not self._ended:
-            self._ended = True
-            self.error = self.error or RuntimeError(
-                f"the frame process ended unexpectedly (exit code {self._proc.exitcode}); run 'wisar check' on "
-                f"the stimulus set, or use the thread worker")
-
-    def _release(self) -> None:
-        if self._held is not None:
-            try:
-                self._conn.send(("free", self._held))
-            except (BrokenPipeError, OSError):
-                pass
-            self._held = None
-
-    def get(self, index: int) -> np.ndarray | None:
-        self.skip_to(index)
-        self._release()
-        while True:
-            while not self._pending and not self._ended:
-                try:
-                    self._handle(self._conn.recv())
-                except (EOFError, OSError):
-                    self._lost()
-            if not self._pending:
-                if self.error is not None:
-                    raise self.error
-                return None
-            i, k = self._pending.popleft()
-            if i >= index:
-                self._held = k
-                return self._slots[k]
-            self._held = k
-            self._release()
-
-    def skip_to(self, index: int) -> None:
-        if index > self._want.value:
-            self._want.value = int(index)
-
-    def ready(self) -> bool:
-        self._pump()
-        return bool(self._pending) or self._ended
-
-    def filled(self) -> bool:
-        self._pump()
-        return len(self._pending) + (self._held is not None) >= self.ahead or self._ended \
-            or not self._proc.is_alive()
-
-    def close(self) -> None:
-        try:
-            self._conn.send(("stop",))
-        except (BrokenPipeError, OSError):
-            pass
-        self._proc.join(timeout=1.0)
-        if self._proc.is_alive():
-            self._proc.terminate()  # blocked in a decode: nothing of ours needs cleaning up in the child
-            self._proc.join(timeout=2.0)
-        self._conn.close()
-        if self._shm is not None:
-            self._slots = []
-            self._shm.close()
-            try:
-                self._shm.unlink()
-            except FileNotFoundError:
-                pass
-            self._shm = None
-
-
-def _frame_process_main(conn, make_source, want, ahead: int) -> None:
-    """The child of :class:`_FrameProcess`: compose frames into free shared-memory slots until the end or "stop"."""
-    from multiprocessing import shared_memory
-
-    src = shm = None
-    slots: list[np.ndarray] = []
-    free = list(range(ahead))
-
-    def handle(msg) -> bool:
-        if msg[0] == "free":
-            free.append(msg[1])
-            return True
-        return msg[0] != "stop"
-
-    try:
-        src = make_source()
-        i = 0
-        while True:
-            src.skip_to(want.value)
-            frame = src.get(max(i, want.value))
-            if frame is None:
-                break
-            index = src._next - 1
-            if shm is None:
-                conn.send(("shape", frame.shape, frame.dtype.str))
-                msg = conn.recv()
-                if msg[0] != "shm":
-                    return
-                shm = shared_memory.SharedMemory(name=msg[1])
-                slots = [np.ndarray(frame.shape, frame.dtype, buffer=shm.buf, offset=k * frame.nbytes)
-                         for k in range(ahead)]
-            if frame.shape != slots[0].shape or frame.dtype != slots[0].dtype:
-                raise ValueError(f"frame {index} is {frame.shape} {frame.dtype} but the first frame was "
-                                 f"{slots[0].shape} {slots[0].dtype}: the compose function must keep one size per video")
-            while conn.poll():
-                if not handle(conn.recv()):
-                    return
-            while not free:
-                if not handle(conn.recv()):
-                    return
-            k = free.pop(0)
-            np.copyto(slots[k], frame)
-            conn.send(("frame", index, k))
-            i = index + 1
-        conn.send(("end", src.skipped, None))
-    except (EOFError, BrokenPipeError):
-        return  # the player closed the source
-    except BaseException as exc:  # handed to the player's get()
-        try:
-            conn.send(("end", src.skipped if src is not None else 0, exc))
-        except Exception:
-            conn.send(("end", 0, RuntimeError(f"frame process: {exc!r}")))
-    finally:
-        if src is not None:
-            src.close()
-        slots.clear()
-        if shm is not None:
-            shm.close()
-        conn.close()
 
 
 def wait_for(clock, target_s: float, *, poll: Callable[[float], bool], poll_interval_s: float = 0.0005,
