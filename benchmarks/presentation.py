@@ -26,6 +26,19 @@ the SDL source and, with ``--keyboard ptb``, the psychtoolbox queue::
 
     DISPLAY=:91 python benchmarks/presentation.py --real-window --duration-s 10 --runs 3 [--keyboard ptb]
 
+The floor waits with the runner's own ``study.presentation.wait_for``, so
+the two differ only in what the runner does besides waiting and presenting.
+Each result also gives the present call's duration (``flip_call_ms_*``) and,
+for the runner, how often the loop found no composed frame ready
+(``decoder_behind_polls``), which tells a slow X server from slow workers.
+``--variant OPTS`` (repeatable) measures several runner variants beside one
+floor per run: FrameSource options (``ahead=36``), ``prepared=1`` (the
+runner's loop on composed frames from memory, no worker threads) or
+``oldwait=1`` (the wait as it was before: a 0.2 ms spin at every poll)::
+
+    DISPLAY=:91 python benchmarks/presentation.py --real-window --duration-s 10 --runs 3 --keyboard ptb \
+        --variant ahead=12 --variant oldwait=1
+
 The 60 s video pair is made once (in --work, default /tmp/wisar-bench-presentation)
 by rendering one synthetic flyover of 10 s (``stimuli.synthetic.flyover``)
 and writing it 6 times over, so decoding and fusion costs are those of
