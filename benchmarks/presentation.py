@@ -34,7 +34,8 @@ for the runner, how often the loop found no composed frame ready
 ``--variant OPTS`` (repeatable) measures several runner variants beside one
 floor per run: FrameSource options (``ahead=36``), ``prepared=1`` (the
 runner's loop on composed frames from memory, no worker threads) or
-``oldwait=1`` (the wait as it was before: a 0.2 ms spin at every poll)::
+``oldwait=1`` (the wait as it was before: a 0.2 ms spin at every poll) or ``batch=1``
+(the worker threads under ``SCHED_BATCH``)::
 
     DISPLAY=:91 python benchmarks/presentation.py --real-window --duration-s 10 --runs 3 --keyboard ptb \
         --variant ahead=12 --variant oldwait=1
@@ -400,8 +401,20 @@ def run_runner_real(display, vis: Path, ir: Path, fps: float, n: int, cal: Path,
         frames = _PreparedFrames(_composed_frames(display, vis, ir, fps, cal), n)
     else:
         pipe = FramePipeline(load_calibration(cal), threshold=150, alpha=0.5, hue_deg=300.0)
-        frames = FrameSource(vis, ir, n_frames=n, compose=frame_composer(
-            "combined", pipe, Flicker(0.5, 0.5), fps=fps, size=display.video_area, fit_only=True), **options)
+        batch = options.pop("batch", 0)
+        real_runs = FrameSource._run, FrameSource._run_compose
+        if batch:  # trial: the worker threads under SCHED_BATCH (no wake-up preemption; same weight, so no inversion)
+            def batched(run):
+                def wrapper(self):
+                    os.sched_setscheduler(threading.get_native_id(), os.SCHED_BATCH, os.sched_param(0))
+                    return run(self)
+                return wrapper
+            FrameSource._run, FrameSource._run_compose = batched(real_runs[0]), batched(real_runs[1])
+        try:
+            frames = FrameSource(vis, ir, n_frames=n, compose=frame_composer(
+                "combined", pipe, Flicker(0.5, 0.5), fps=fps, size=display.video_area, fit_only=True), **options)
+        finally:
+            FrameSource._run, FrameSource._run_compose = real_runs
     clock = RealClock()
     source = open_keyboard(keyboard, display, clock)
     work: list[float] = []
@@ -532,7 +545,8 @@ def main() -> int:
     ap.add_argument("--big", action="store_true", help="with --real-window: a 1920x1080 + 640x512 pair")
     ap.add_argument("--variant", action="append", default=[],
                     help="with --real-window: FrameSource options of one runner variant, e.g. worker=process,ahead=24 "
-                         "(or prepared=1: composed frames from memory, no workers; oldwait=1: the old spinning wait); "
+                         "(or prepared=1: composed frames from memory, no workers; oldwait=1: the old spinning wait; "
+                         "batch=1: worker threads under SCHED_BATCH); "
                          "repeat to measure several variants beside the one floor in each run")
     args = ap.parse_args()
     if args.real_window:
