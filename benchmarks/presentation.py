@@ -481,7 +481,7 @@ def run_runner_real(display, vis: Path, ir: Path, fps: float, n: int, cal: Path,
 
 
 def _variant_options(text: str) -> dict:
-    """``"worker=process,ahead=24"`` -> FrameSource keyword options (integers where they are digits)."""
+    """``"ahead=24,batch=1"`` -> FrameSource (and benchmark) options (integers where they are digits)."""
     out = {}
     for part in filter(None, text.split(",")):
         key, _, value = part.partition("=")
@@ -544,7 +544,7 @@ def main() -> int:
     ap.add_argument("--keyboard", default="sdl", choices=("sdl", "ptb"), help="with --real-window")
     ap.add_argument("--big", action="store_true", help="with --real-window: a 1920x1080 + 640x512 pair")
     ap.add_argument("--variant", action="append", default=[],
-                    help="with --real-window: FrameSource options of one runner variant, e.g. worker=process,ahead=24 "
+                    help="with --real-window: FrameSource options of one runner variant, e.g. ahead=24 "
                          "(or prepared=1: composed frames from memory, no workers; oldwait=1: the old spinning wait; "
                          "batch=1: worker threads under SCHED_BATCH); "
                          "repeat to measure several variants beside the one floor in each run")
