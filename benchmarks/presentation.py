@@ -26,6 +26,20 @@ the SDL source and, with ``--keyboard ptb``, the psychtoolbox queue::
 
     DISPLAY=:91 python benchmarks/presentation.py --real-window --duration-s 10 --runs 3 [--keyboard ptb]
 
+The floor waits with the runner's own ``study.presentation.wait_for``, so
+the two differ only in what the runner does besides waiting and presenting.
+Each result also gives the present call's duration (``flip_call_ms_*``) and,
+for the runner, how often the loop found no composed frame ready
+(``decoder_behind_polls``), which tells a slow X server from slow workers.
+``--variant OPTS`` (repeatable) measures several runner variants beside one
+floor per run: FrameSource options (``ahead=36``), ``prepared=1`` (the
+runner's loop on composed frames from memory, no worker threads) or
+``oldwait=1`` (the wait as it was before: a 0.2 ms spin at every poll) or ``batch=1``
+(the worker threads under ``SCHED_BATCH``)::
+
+    DISPLAY=:91 python benchmarks/presentation.py --real-window --duration-s 10 --runs 3 --keyboard ptb \
+        --variant ahead=12 --variant oldwait=1
+
 The 60 s video pair is made once (in --work, default /tmp/wisar-bench-presentation)
 by rendering one synthetic flyover of 10 s (``stimuli.synthetic.flyover``)
 and writing it 6 times over, so decoding and fusion costs are those of
@@ -219,20 +233,23 @@ class _XdoPoster(threading.Thread):
     """Sends 'z' through one ``xdotool -`` about every ``every_s``: perf_counter before sending, and after the
     X server has it (the answer of the next command, ``getmouselocation``, a round trip)."""
 
-    def __init__(self, *, duration_s: float, every_s: float = 0.37) -> None:
+    def __init__(self, *, duration_s: float, every_s: float = 0.37, started: threading.Event | None = None) -> None:
         super().__init__(daemon=True)
         self.duration_s, self.every_s = duration_s, every_s
+        self.started = started  # sending begins when this is set (the video's first flip), so no key hits the pre-roll
         self.sent: list[tuple[float, float]] = []
 
     def run(self) -> None:
         import subprocess
 
         rng = np.random.default_rng(0)
-        t_end = time.perf_counter() + self.duration_s
         xdo = subprocess.Popen(["xdotool", "-"], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)
         xdo.stdin.write("getmouselocation\n")
         xdo.stdin.flush()
         xdo.stdout.readline()
+        if self.started is not None:
+            self.started.wait(timeout=5.0)
+        t_end = time.perf_counter() + self.duration_s
         time.sleep(0.5)
         while time.perf_counter() < t_end - 0.5:
             before = time.perf_counter()
@@ -245,14 +262,37 @@ class _XdoPoster(threading.Thread):
         xdo.wait()
 
 
+def _time_flips(display) -> list:
+    """Wrap ``display.flip`` (an instance attribute; ``del display.flip`` undoes it): durations in ms."""
+    real = type(display).flip.__get__(display)
+    out: list[float] = []
+
+    def flip():
+        t0 = time.perf_counter()
+        real()
+        out.append(1e3 * (time.perf_counter() - t0))
+
+    display.flip = flip
+    return out
+
+
+def _flip_call_stats(flip_ms: list) -> dict:
+    return {"flip_call_ms_median": statistics.median(flip_ms), "flip_call_ms_p90": float(np.percentile(flip_ms, 90))}
+
+
 def run_floor(display, frames: list, fps: float, n: int) -> dict:
-    """The bare loop: prepared pygame Surfaces, blit + flip at ``start + i / fps``; nothing else."""
+    """The bare loop: prepared pygame Surfaces, blit + flip at ``start + i / fps``; nothing else.
+
+    It waits with the runner's own wait (``study.presentation.wait_for``, polling nothing), so the two
+    differ only in what the runner does besides waiting and presenting.
+    """
     from study.clock import RealClock
-    from study.presentation import PlaybackResult, flip_stats
+    from study.presentation import PlaybackResult, flip_stats, wait_for
 
     clock = RealClock()
     surf = display.surface
     res = PlaybackResult()
+    flip_ms = _time_flips(display)
     surf.blit(frames[0], (0, 0))
     display.flip()
     res.start_s = clock.now()
@@ -268,16 +308,82 @@ def run_floor(display, frames: list, fps: float, n: int) -> dict:
             if i >= n:
                 break
         surf.blit(frames[i % len(frames)], (0, 0))
-        clock.sleep_until(res.start_s + i / fps)
+        wait_for(clock, res.start_s + i / fps, poll=lambda now: True)
         display.flip()
         res.flips.append((i, clock.now()))
         res.frames_shown += 1
         i += 1
-    return flip_stats(res, fps=fps)
+    del display.flip
+    out = flip_stats(res, fps=fps)
+    out.update(_flip_call_stats(flip_ms))
+    return out
 
 
-def run_runner_real(display, vis: Path, ir: Path, fps: float, n: int, cal: Path, *, keyboard: str) -> dict:
-    """The session's own combined display (fit to the video area) in the real window, keys from xdotool."""
+def _old_wait_for(clock, target_s, *, poll, poll_interval_s=0.0005, next_due_s=lambda: None) -> bool:
+    """The runner's wait before this benchmark's round of fixes: every 0.5 ms poll step went through
+    ``clock.sleep_until``, which spins its last 0.2 ms (for comparison only)."""
+    while True:
+        now = clock.now()
+        if now >= target_s:
+            return True
+        if not poll(now):
+            return False
+        clock.sleep_until(min(target_s, now + poll_interval_s))
+
+
+_COMPOSED: dict = {}
+
+
+def _composed_frames(display, vis: Path, ir: Path, fps: float, cal: Path, count: int = 60) -> list:
+    """The first ``count`` frames as the runner composes them (combined, fit to the video area), cached."""
+    import cv2
+
+    from wisar_common.formats.calibration import load_calibration
+    from stimuli.fusion import Flicker, FramePipeline
+    from stimuli.video import iter_frames
+    from study.session import frame_composer
+
+    if vis not in _COMPOSED:
+        pipe = FramePipeline(load_calibration(cal), threshold=150, alpha=0.5, hue_deg=300.0)
+        compose = frame_composer("combined", pipe, Flicker(0.5, 0.5), fps=fps, size=display.video_area,
+                                 fit_only=True)
+        out = []
+        for i, (v, r) in enumerate(zip(iter_frames(vis), iter_frames(ir))):
+            if i >= count:
+                break
+            out.append(compose(i, v, cv2.cvtColor(r, cv2.COLOR_BGR2GRAY) if r.ndim == 3 else r))
+        _COMPOSED[vis] = out
+    return _COMPOSED[vis]
+
+
+class _PreparedFrames:
+    """A FrameSource stand-in serving composed frames from memory (the presentation loop without workers)."""
+
+    def __init__(self, frames: list, n: int) -> None:
+        self._frames, self._n = frames, n
+
+    def get(self, index: int):
+        return self._frames[index % len(self._frames)] if index < self._n else None
+
+    def ready(self) -> bool:
+        return True
+
+    def filled(self) -> bool:
+        return True
+
+    def skip_to(self, index: int) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def run_runner_real(display, vis: Path, ir: Path, fps: float, n: int, cal: Path, *, keyboard: str,
+                    source_options: dict | None = None) -> dict:
+    """The session's own combined display (fit to the video area) in the real window, keys from xdotool.
+
+    ``source_options`` go to :class:`study.presentation.FrameSource` (a variant: ``worker_nice``, ``ahead``).
+    """
     from wisar_common.formats.calibration import load_calibration
     from stimuli.fusion import Flicker, FramePipeline
     from study.clock import RealClock
@@ -285,9 +391,30 @@ def run_runner_real(display, vis: Path, ir: Path, fps: float, n: int, cal: Path,
     from study.ptb_keyboard import open_keyboard
     from study.session import frame_composer
 
-    pipe = FramePipeline(load_calibration(cal), threshold=150, alpha=0.5, hue_deg=300.0)
-    frames = FrameSource(vis, ir, n_frames=n, compose=frame_composer(
-        "combined", pipe, Flicker(0.5, 0.5), fps=fps, size=display.video_area, fit_only=True))
+    options = dict(source_options or {})
+    import study.presentation as presentation
+
+    real_wait = presentation.wait_for
+    if options.pop("oldwait", 0):  # the wait this loop had before: clock.sleep_until (and its spin) at every poll
+        presentation.wait_for = _old_wait_for
+    if options.pop("prepared", 0):  # the runner's loop alone: composed frames ready in memory, no worker threads
+        frames = _PreparedFrames(_composed_frames(display, vis, ir, fps, cal), n)
+    else:
+        pipe = FramePipeline(load_calibration(cal), threshold=150, alpha=0.5, hue_deg=300.0)
+        batch = options.pop("batch", 0)
+        real_runs = FrameSource._run, FrameSource._run_compose
+        if batch:  # trial: the worker threads under SCHED_BATCH (no wake-up preemption; same weight, so no inversion)
+            def batched(run):
+                def wrapper(self):
+                    os.sched_setscheduler(threading.get_native_id(), os.SCHED_BATCH, os.sched_param(0))
+                    return run(self)
+                return wrapper
+            FrameSource._run, FrameSource._run_compose = batched(real_runs[0]), batched(real_runs[1])
+        try:
+            frames = FrameSource(vis, ir, n_frames=n, compose=frame_composer(
+                "combined", pipe, Flicker(0.5, 0.5), fps=fps, size=display.video_area, fit_only=True), **options)
+        finally:
+            FrameSource._run, FrameSource._run_compose = real_runs
     clock = RealClock()
     source = open_keyboard(keyboard, display, clock)
     work: list[float] = []
@@ -304,17 +431,32 @@ def run_runner_real(display, vis: Path, ir: Path, fps: float, n: int, cal: Path,
         work.append(-(time.perf_counter() - t0))  # negative: a fetch, added to the next draw below
         return f
 
+    behind = [0, 0.0]  # passes that found no frame ready, and the time from the first such pass to the fetch
+    real_ready = getattr(frames, "ready", None)
+
+    def ready():
+        r = real_ready()
+        if not r:
+            behind[0] += 1
+        return r
+
+    if real_ready is not None:
+        frames.ready = ready
     display.draw_frame, frames.get = draw, get
+    flip_ms = _time_flips(display)
     source.poll(clock.now())
-    poster = _XdoPoster(duration_s=n / fps)
+    started = threading.Event()
+    poster = _XdoPoster(duration_s=n / fps, started=started)
     rows: list[dict] = []
     poster.start()
     try:
         res = play_video(display=display, clock=clock, keys=source, frames=frames, fps=fps, n_frames=n,
-                         log=rows.append)
+                         log=rows.append, on_start=lambda t: started.set())
     finally:
+        presentation.wait_for = real_wait
         frames.close()
         display.draw_frame = real_draw
+        del display.flip
         getattr(source, "close", lambda: None)()
     poster.join()
     per_frame, pending = [], 0.0
@@ -329,10 +471,22 @@ def run_runner_real(display, vis: Path, ir: Path, fps: float, n: int, cal: Path,
     err = [1e3 * (r["t_s"] + origin - b) for r, (b, _) in zip(keys, poster.sent)]
     out = flip_stats(res, fps=fps)
     out.update(keyboard=getattr(source, "keyboard", keyboard), keys_sent=len(poster.sent), keys_logged=len(keys),
+               keys_discarded=sum(r["event"] == "key_discarded" for r in rows),
                key_error_median_ms=statistics.median(err) if err else float("nan"),
                key_error_p99_ms=float(np.percentile(err, 99)) if err else float("nan"),
                main_thread_ms_median=statistics.median(per_frame[1:]),
-               main_thread_ms_p99=float(np.percentile(per_frame[1:], 99)))
+               main_thread_ms_p99=float(np.percentile(per_frame[1:], 99)),
+               decoder_behind_polls=behind[0], skipped_unseen=getattr(frames, "skipped", 0), **_flip_call_stats(flip_ms))
+    return out
+
+
+def _variant_options(text: str) -> dict:
+    """``"ahead=24,batch=1"`` -> FrameSource (and benchmark) options (integers where they are digits)."""
+    out = {}
+    for part in filter(None, text.split(",")):
+        key, _, value = part.partition("=")
+        value = value.strip()
+        out[key.strip()] = int(value) if value.lstrip("-").isdigit() else value
     return out
 
 
@@ -350,15 +504,19 @@ def main_real(args) -> int:
             break
         img = scale_to_window(f, display.size)
         prepared.append(pygame.image.frombuffer(img.tobytes(), display.size, "BGR").convert())
-    results = {"floor": [], "runner": []}
+    variants = {("runner" if len(args.variant) <= 1 else f"runner[{v}]"): _variant_options(v)
+                for v in (args.variant or [""])}
+    results = {"floor": [], **{name: [] for name in variants}}
     loads = []
     try:
         for k in range(args.runs):
             loads.append(open("/proc/loadavg").read().split()[0])
             results["floor"].append(run_floor(display, prepared, fps, n))
             print("floor", k + 1, json.dumps(results["floor"][-1]), file=sys.stderr)
-            results["runner"].append(run_runner_real(display, vis, ir, fps, n, cal, keyboard=args.keyboard))
-            print("runner", k + 1, json.dumps(results["runner"][-1]), file=sys.stderr)
+            for name, options in variants.items():
+                results[name].append(run_runner_real(display, vis, ir, fps, n, cal, keyboard=args.keyboard,
+                                                     source_options=options))
+                print(name, k + 1, json.dumps(results[name][-1]), file=sys.stderr)
     finally:
         display.close()
     summary = {"video": {"frames": n, "fps": fps, "window": list(display.size), "driver": display.driver,
@@ -367,8 +525,10 @@ def main_real(args) -> int:
     for name, rs in results.items():
         summary[name] = {key: (statistics.median(r[key] for r in rs) if isinstance(rs[0][key], (int, float))
                                else rs[0][key]) for key in rs[0]}
-    f, r = summary["floor"], summary["runner"]
-    summary["ratio_runner_over_floor"] = {k: r[k] / max(f[k], 1e-9) for k in ("interval_sd_ms", "late_median_ms")}
+    f = summary["floor"]
+    for name in variants:
+        r = summary[name]
+        summary[f"ratio_{name}_over_floor"] = {k: r[k] / max(f[k], 1e-9) for k in ("interval_sd_ms", "late_median_ms")}
     print(json.dumps(summary, indent=2))
     return 0
 
@@ -383,6 +543,11 @@ def main() -> int:
     ap.add_argument("--real-window", action="store_true", help="fullscreen on $DISPLAY; the bare-loop floor beside")
     ap.add_argument("--keyboard", default="sdl", choices=("sdl", "ptb"), help="with --real-window")
     ap.add_argument("--big", action="store_true", help="with --real-window: a 1920x1080 + 640x512 pair")
+    ap.add_argument("--variant", action="append", default=[],
+                    help="with --real-window: FrameSource options of one runner variant, e.g. ahead=24 "
+                         "(or prepared=1: composed frames from memory, no workers; oldwait=1: the old spinning wait; "
+                         "batch=1: worker threads under SCHED_BATCH); "
+                         "repeat to measure several variants beside the one floor in each run")
     args = ap.parse_args()
     if args.real_window:
         return main_real(args)
