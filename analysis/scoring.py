@@ -102,6 +102,7 @@ import numpy as np
 import pandas as pd
 
 from wisar_common.errors import InputError
+from wisar_common.formats.schedule import DISPLAYS, SCHEDULE_FORMAT, TASKS
 from wisar_common.inputs import read_versioned_json
 from stimuli.stimulus_set import StimulusSet, load_targets
 from study import formats as F
@@ -372,7 +373,7 @@ def miscounted_tones(task: str, *, presented_high: int, presented_low: int,
         return float(abs(reported_high - presented_high))
     if task == "two_tone":
         return float(abs(reported_high - presented_high) + abs(reported_low - presented_low))
-    raise InputError(f"task: expected one of {F.TASKS}, got {task!r}")
+    raise InputError(f"task: expected one of {TASKS}, got {task!r}")
 
 
 # --------------------------------------------------------------------------- reading session files
@@ -504,10 +505,10 @@ def _schedule_trials(path: Path, schedule: dict, study_set: StimulusSet) -> list
         if t["video_id"] not in ids:
             raise InputError(f"{where}: video_id {t['video_id']!r} is not a study video of the set "
                              f"{study_set.root} ({', '.join(sorted(ids))}); was this session run on another set?")
-        if t["display"] not in F.DISPLAYS:
-            raise InputError(f"{where}: display must be one of {F.DISPLAYS}, got {t['display']!r}")
-        if t["task"] not in F.TASKS:
-            raise InputError(f"{where}: task must be one of {F.TASKS}, got {t['task']!r}")
+        if t["display"] not in DISPLAYS:
+            raise InputError(f"{where}: display must be one of {DISPLAYS}, got {t['display']!r}")
+        if t["task"] not in TASKS:
+            raise InputError(f"{where}: task must be one of {TASKS}, got {t['task']!r}")
         number = t.get("number", study_set.video(t["video_id"]).number)
         out.append({"position": int(t["position"]), "video": t["video_id"], "number": int(number),
                     "display": t["display"], "task": t["task"]})
@@ -675,13 +676,12 @@ def score_study(sessions_dir: str | Path, study_set: StimulusSet, *,
         column, a malformed value.
     """
     from wisar_common.progress import progress
-    from wisar_common.inputs import sha256_file
 
     folders = find_sessions(sessions_dir)
     if not study_set.calibration.is_file():
         raise InputError(f"{study_set.calibration}: calibration file of the set not found "
                          f"(manifest {study_set.manifest_path})")
-    hashes = {"manifest_sha256": study_set.manifest_sha256(), "calibration_sha256": sha256_file(study_set.calibration)}
+    hashes = {"manifest_sha256": study_set.manifest_sha256(), "calibration_sha256": study_set.calibration_sha256()}
     tracks = {v.id: target_tracks(load_targets(v.targets)) for v in study_set.study_videos}
     notes: list[str] = []
     sessions, trial_rows, dets, presses, quests, sched = [], [], [], [], [], []
@@ -719,7 +719,7 @@ def score_study(sessions_dir: str | Path, study_set: StimulusSet, *,
             n_scored = 0
             if used:
                 schedule_path = folder / "schedule.json"
-                schedule = read_versioned_json(schedule_path, F.SCHEDULE_FORMAT)
+                schedule = read_versioned_json(schedule_path, SCHEDULE_FORMAT)
                 run = int(schedule.get("run", run))
                 own_notes: list[str] = []
                 rows, d, p = _score_session(folder, schedule_path, schedule, session, study_set, tracks, config,

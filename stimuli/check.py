@@ -34,8 +34,9 @@ wrong in one run. The checks:
    (:func:`stimuli.ir_input.palette_problem`).
 8. Whatever ``wisar run`` will require of each video beyond the set's own
    format, passed in as ``video_checks`` (``wisar check`` and ``wisar run``
-   pass the tone task's minimum duration, ``study.schedule.tone_task_problem``,
-   the same definition the schedule applies), so a set that passes
+   pass the tone task's minimum duration,
+   ``wisar_common.formats.schedule.tone_task_problem``, the same definition
+   the schedule applies), so a set that passes
    ``wisar check`` is not refused by ``wisar run``.
 
 The frame-size and frame-count rules are the functions :func:`size_problem`

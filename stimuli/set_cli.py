@@ -73,7 +73,7 @@ def _synth(args: argparse.Namespace) -> int:
 def _check(args: argparse.Namespace) -> int:
     from stimuli.check import check_set
 
-    from study.schedule import tone_task_problem  # what 'wisar run' will require of each video
+    from wisar_common.formats.schedule import tone_task_problem  # what 'wisar run' will require of each video
 
     if args.record:
         from stimuli.set_identity import CACHE_NAME, record_identity

@@ -69,8 +69,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 import numpy as np
 
 from wisar_common.errors import InputError
-from study.formats import PITCHES
-from study.schedule import ToneConfig
+from wisar_common.formats.schedule import PITCHES, ToneConfig
 
 #: How to install PortAudio, shown when ``import sounddevice`` fails with OSError.
 PORTAUDIO_HELP = ("install PortAudio: 'sudo apt-get install libportaudio2' on Debian/Ubuntu, "
@@ -118,7 +117,7 @@ class ToneShape:
 
 
 def tone_shapes(config: ToneConfig = ToneConfig()) -> dict[str, ToneShape]:
-    """The ``high`` and ``low`` tone of a :class:`~study.schedule.ToneConfig`."""
+    """The ``high`` and ``low`` tone of a :class:`~wisar_common.formats.schedule.ToneConfig`."""
     return {pitch: ToneShape(frequency_hz=config.high_hz if pitch == "high" else config.low_hz,
                              duration_s=config.tone_duration_s, ramp_s=config.ramp_s, level=config.level)
             for pitch in PITCHES}

@@ -5,17 +5,7 @@ and ``analysis.scoring`` reads them: this module is the one place their
 columns are named.
 """
 
-SCHEDULE_FORMAT = "wisar-schedule/1"
 SESSION_FORMAT = "wisar-session/1"
-
-#: Display methods (Table 3.1 'S' and 'C').
-DISPLAYS = ("side_by_side", "combined")
-#: Secondary tasks (Table 3.1 'H' = two tones, 'L' = one tone).
-TASKS = ("two_tone", "one_tone")
-DISPLAY_CODES = {"S": "side_by_side", "C": "combined"}
-TASK_CODES = {"H": "two_tone", "L": "one_tone"}
-#: Tone pitches; the one-tone task plays only "high".
-PITCHES = ("high", "low")
 
 #: Keys that mark a target (Appendix A): 'z' person, 'x' or '/' red circle.
 PERSON_KEYS = ("z",)

@@ -1091,7 +1091,8 @@ class ProfileSet:
 
 def schedule_trials(stimulus_set, *, tone_config=None) -> Callable[[int], list[dict]]:
     """``schedule(run)`` for :func:`simulate_trials`: the study trials of ``study.schedule.make_schedule``."""
-    from study.schedule import ToneConfig, make_schedule
+    from wisar_common.formats.schedule import ToneConfig
+    from study.schedule import make_schedule
 
     config = ToneConfig() if tone_config is None else tone_config
 

@@ -183,7 +183,7 @@ def _check_stimulus_set(set_path: Path, *, run_check: bool, show_progress: bool 
     if run_check:
         from stimuli.check import check_set
 
-        from study.schedule import tone_task_problem
+        from wisar_common.formats.schedule import tone_task_problem
 
         problems = check_set(sset.root, show_progress=show_progress, video_checks=(tone_task_problem,))
         if problems:
@@ -226,7 +226,8 @@ class _Runner:
         cfg = self.config
         from wisar_common.formats.calibration import load_calibration
         from study.clock import make_clock
-        from study.schedule import ToneConfig, load_schedule, make_schedule
+        from wisar_common.formats.schedule import ToneConfig, load_schedule
+        from study.schedule import make_schedule
 
         if not isinstance(cfg.run, int) or isinstance(cfg.run, bool) or cfg.run < 0:
             raise InputError(f"--run: expected a run number >= 0, got {cfg.run!r}")
@@ -314,7 +315,7 @@ class _Runner:
     def open_data(self) -> None:
         """Create (or reopen) the session folder and its files; the last step before the first screen."""
         cfg = self.config
-        from study.schedule import write_schedule
+        from wisar_common.formats.schedule import write_schedule
 
         if not self.resume:
             if self.folder.exists():  # a failed start (no session.json, no data): _decide_resume said so

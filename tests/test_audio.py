@@ -21,7 +21,7 @@ import pytest
 
 from wisar_common.errors import InputError
 from study.audio import NullSink, SoundDeviceSink, ToneMixer, open_sink, play_test_tone, tone_shapes
-from study.schedule import ToneConfig
+from wisar_common.formats.schedule import ToneConfig
 
 RATE = 48000
 REPO = Path(__file__).resolve().parents[1]

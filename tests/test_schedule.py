@@ -11,9 +11,9 @@ import pytest
 
 from wisar_common.errors import InputError
 from stimuli.stimulus_set import load_set
-from study.formats import DISPLAY_CODES, TASK_CODES
-from study.schedule import (TABLE_3_1, ToneConfig, load_schedule, make_schedule, make_tones, tone_limits,
-                            training_pass, write_schedule)
+from wisar_common.formats.schedule import (DISPLAY_CODES, TASK_CODES, ToneConfig, load_schedule, tone_limits,
+                                           write_schedule)
+from study.schedule import TABLE_3_1, make_schedule, make_tones, training_pass
 
 # Table 3.1 as printed in the thesis (spec/thesis.txt, section 3.4), copied verbatim.
 THESIS_TABLE_3_1 = """\

@@ -18,6 +18,7 @@ import pytest
 
 from analysis.scoring import ScoringConfig, miscounted_tones, score_presses, score_study
 from wisar_common.errors import InputError
+from wisar_common.formats.schedule import DISPLAY_CODES, SCHEDULE_FORMAT, TASK_CODES
 from wisar_common.inputs import sha256_file
 from stimuli.stimulus_set import TARGET_COLUMNS, load_set
 from study import formats as F
@@ -90,10 +91,10 @@ def make_session(sessions: Path, set_root: Path, run: int, *, order=None, status
     for pos, number in enumerate(order, start=1):
         code = TABLE_3_1[row][number - 1]
         sched_trials.append({"position": pos, "video_id": f"v{number}", "number": number, "code": code,
-                             "display": F.DISPLAY_CODES[code[0]], "task": F.TASK_CODES[code[1]], "tones": []})
+                             "display": DISPLAY_CODES[code[0]], "task": TASK_CODES[code[1]], "tones": []})
     manifest_sha = sha256_file(set_root / "manifest.json")
     (folder / "schedule.json").write_text(json.dumps({
-        "format": F.SCHEDULE_FORMAT, "run": run, "seed": run, "table_row": row,
+        "format": SCHEDULE_FORMAT, "run": run, "seed": run, "table_row": row,
         "set": {"name": "test-set", "manifest_sha256": manifest_sha}, "tone_config": {},
         "training": [{"index": 1, "video_id": "t1", "display": "combined", "task": "two_tone", "tones": []}],
         "trials": sched_trials}))

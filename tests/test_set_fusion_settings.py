@@ -142,7 +142,7 @@ def test_wisar_check_refuses_videos_too_short_for_the_tone_task_as_wisar_run_doe
     res = wisar("check", root, "--quiet")
     assert res.returncode == 2
     assert "too short for the tone task" in res.stderr and "videos[0] (t1).frames" in res.stderr
-    from study.schedule import tone_task_problem
+    from wisar_common.formats.schedule import tone_task_problem
 
     assert tone_task_problem("t1", 1.2) is not None and tone_task_problem("t1", 3.0) is None
     res = wisar("run", "--run", "1", "--set", root, "--agent", "oracle", "--clock", "virtual", "--audio", "none",
