@@ -12,7 +12,7 @@ Every sub-folder ``run-NNNN`` of the sessions folder is a session. Its
 analysis: ``set.manifest_sha256`` must equal the SHA-256 of the set's
 ``manifest.json``, ``set.calibration_sha256`` that of its calibration file,
 and (sessions that record it) ``set.content.files`` the SHA-256 of every
-file of the set (``stimuli.set_identity``), because targets or videos of
+file of the set (``stimuli.stimulus_set.identity``), because targets or videos of
 another set would score the presses against the wrong ground truth. Only
 sessions whose ``status`` is ``completed`` are scored, unless
 ``include_incomplete`` is set; the others are listed with their status in
@@ -104,7 +104,7 @@ import pandas as pd
 from wisar_common.errors import InputError
 from wisar_common.formats.schedule import DISPLAYS, SCHEDULE_FORMAT, TASKS
 from wisar_common.inputs import read_versioned_json
-from stimuli.stimulus_set import StimulusSet, load_targets
+from stimuli.stimulus_set import StimulusSet, diff_files, load_targets, set_identity
 from study import formats as F
 
 #: One row per run x study trial (``trials.csv``).
@@ -696,8 +696,6 @@ def score_study(sessions_dir: str | Path, study_set: StimulusSet, *,
             status, agent = session.get("status"), session.get("agent", "")
             _check_same_set(session_path, session, study_set, hashes)
             if isinstance(session.get("set"), dict) and isinstance(session["set"].get("content"), dict):
-                from stimuli.set_identity import diff_files, set_identity
-
                 identity = identity or set_identity(study_set)
                 recorded = session["set"]["content"].get("files") or {}
                 # only files present here are compared: the analysis needs the targets, not the videos

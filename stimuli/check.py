@@ -19,12 +19,12 @@ wrong in one run. The checks:
    (:func:`wisar_common.formats.calibration.load_calibration`: W invertible, a
    proper rotation, camera matrices), and its image sizes equal the sizes of
    the visible and IR videos. Every bad field of the calibration and every
-   bad value of a targets CSV is listed (``stimuli.set_checks``), not only
+   bad value of a targets CSV is listed (``stimuli.stimulus_set.checks``), not only
    the first.
-5. Every manifest path stays inside the set (``stimuli.set_identity.path_problem``);
+5. Every manifest path stays inside the set (``stimuli.stimulus_set.path_problem``);
    a path leading out is reported and never read.
 6. When nothing else is wrong: the content of every file equals the set's
-   recorded identity (``stimuli.set_identity.verify_recorded``), naming each
+   recorded identity (``stimuli.stimulus_set.verify_recorded``), naming each
    file that changed.
 7. The version 2 fields (``fusion``, ``ir_input``) are valid; a
    temperature threshold has a radiometric ``ir_input``; the IR frames have
@@ -59,6 +59,8 @@ import numpy as np
 
 from wisar_common.errors import InputError
 from wisar_common.progress import progress
+from stimuli.stimulus_set import (CACHE_NAME, calibration_problems, load_set, load_targets, parse_manifest,
+                                  path_problem, targets_value_problems, verify_recorded)
 
 #: fps may differ from the manifest's by this much (containers store fps as a rational).
 FPS_TOLERANCE = 0.01
@@ -207,8 +209,6 @@ def check_set(root: str | Path, *, show_progress: bool = False,
     list of Problem
         ``str(problem)`` is one line naming the file and the field.
     """
-    from stimuli.stimulus_set import parse_manifest
-
     root = Path(root)
     mpath = root / "manifest.json"
     try:
@@ -364,9 +364,6 @@ def check_set(root: str | Path, *, show_progress: bool = False,
 
     # -- against the set's recorded content ---------------------------------------------------
     if not problems:
-        from stimuli.set_identity import CACHE_NAME, verify_recorded
-        from stimuli.stimulus_set import load_set
-
         for msg in verify_recorded(load_set(root)):
             problems.append(Problem(str(root / CACHE_NAME), "content", f"{msg} since the set's content was "
                                     f"recorded; restore the file, or if the change is intended run "
@@ -376,15 +373,11 @@ def check_set(root: str | Path, *, show_progress: bool = False,
 
 
 def _outside(root: Path, rel: str) -> bool:
-    from stimuli.set_identity import path_problem
-
     return bool(path_problem(root, rel))
 
 
 def _calibration_fields(path: Path) -> list[tuple[str, str]]:
     import json
-
-    from stimuli.set_checks import calibration_problems
 
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
@@ -397,13 +390,9 @@ def _calibration_fields(path: Path) -> list[tuple[str, str]]:
 
 def _check_targets(path: Path, *, label: str, n_frames: int | None, size: tuple[int, int] | None) -> list[Problem]:
     """Problems of one targets CSV: format, frame range, boxes inside the image, per-target consistency."""
-    from stimuli.stimulus_set import load_targets
-
     try:
         df = load_targets(path)
     except InputError as exc:
-        from stimuli.set_checks import targets_value_problems
-
         every = targets_value_problems(path)  # every bad value, not only the first
         if every:
             return [Problem(str(path), col, msg) for col, msg in every]

@@ -49,8 +49,7 @@ def _synth(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers: expected a positive number of processes, got {args.workers}")
     from wisar_common.outputs import staged_dir
-    from stimuli.set_identity import record_identity
-    from stimuli.stimulus_set import load_set
+    from stimuli.stimulus_set import load_set, record_identity
 
     start = time.monotonic()
     out = Path(args.out_set)
@@ -76,8 +75,7 @@ def _check(args: argparse.Namespace) -> int:
     from wisar_common.formats.schedule import tone_task_problem  # what 'wisar run' will require of each video
 
     if args.record:
-        from stimuli.set_identity import CACHE_NAME, record_identity
-        from stimuli.stimulus_set import load_set
+        from stimuli.stimulus_set import CACHE_NAME, load_set, record_identity
 
         recorded = record_identity(load_set(args.set))
         print(f"wisar check: recorded the content of {len(recorded['files'])} files as the identity of "
@@ -98,8 +96,7 @@ def _check(args: argparse.Namespace) -> int:
 def _warnings(root) -> list[str]:
     """Things that are allowed but probably a mistake (the set stays usable)."""
     from wisar_common.errors import InputError
-    from stimuli.set_checks import duplicate_target_ids
-    from stimuli.stimulus_set import load_set
+    from stimuli.stimulus_set import duplicate_target_ids, load_set
 
     try:
         sset = load_set(root)

@@ -55,6 +55,7 @@ import numpy as np
 import pandas as pd
 
 from wisar_common.errors import InputError
+from stimuli.stimulus_set import DETECTABLE_IN
 from study.agent_api import FormAnswer, FormItem, KeyPress, PostVideoAnswers, TrialContext
 
 #: The documented default parameters (shipped with the package).
@@ -69,7 +70,6 @@ STREAM_TRAINING = 5
 STREAM_TONES = 6
 
 PHASE_CODES = {"training": 1, "study": 2}
-DETECTABLE_IN = ("visible", "ir", "both")
 
 
 # --------------------------------------------------------------------------- parameters

@@ -254,7 +254,7 @@ class _Runner:
             if want != self.sset.manifest_sha256():
                 raise InputError(f"{self.sset.manifest_path}: this is not the stimulus set run {cfg.run} started "
                                  f"with (manifest sha256 differs from schedule.json); resume with the same --set")
-            from stimuli.set_identity import compare_identity
+            from stimuli.stimulus_set import compare_identity
 
             changed = compare_identity(self.session.data.get("set", {}).get("content"), self.sset)
             if changed:
@@ -888,7 +888,7 @@ def _rebuilt_session(folder: Path, run: int) -> SessionFile:
 
 
 def _set_content(sset) -> dict:
-    from stimuli.set_identity import set_identity
+    from stimuli.stimulus_set import set_identity
 
     return set_identity(sset)
 

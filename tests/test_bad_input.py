@@ -102,8 +102,7 @@ def _video(path: Path, *, frames: int, fps: float, size: tuple[int, int]) -> Pat
 
 @pytest.fixture(scope="module")
 def ws(tmp_path_factory):
-    from stimuli.set_identity import record_identity
-    from stimuli.stimulus_set import load_set
+    from stimuli.stimulus_set import load_set, record_identity
     from stimuli.synthetic.rig import render_rig_set
     from study.agents import OracleAgent
     from study.session import SessionConfig, run_session
@@ -391,8 +390,7 @@ def test_resume_against_a_set_with_the_same_manifest_but_other_targets_is_refuse
         t.write_text("\n".join(lines[:-1]) + "\n")  # one row fewer; manifest.json untouched
 
     other = _broken_set(ws, tmp_path, edit)
-    from stimuli.set_identity import record_identity
-    from stimuli.stimulus_set import load_set
+    from stimuli.stimulus_set import load_set, record_identity
 
     record_identity(load_set(other))  # a set of its own, checked and recorded: only the session can tell
     assert (other / "manifest.json").read_bytes() == (ws.set / "manifest.json").read_bytes()

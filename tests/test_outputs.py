@@ -205,8 +205,7 @@ def test_a_write_failure_mid_session_stops_it_interrupted_and_resume_completes(s
 
 
 def test_set_identity_is_cached_by_size_and_mtime_and_sees_a_changed_video(stim, tmp_path, monkeypatch):
-    from stimuli import set_identity as si
-    from stimuli.stimulus_set import load_set
+    from stimuli.stimulus_set import identity as si, load_set
 
     s = tmp_path / "set"
     shutil.copytree(stim, s)
@@ -249,7 +248,7 @@ def test_set_identity_covers_each_frame_of_an_ir_frame_folder(tmp_path):
     """A 16-bit IR folder is content frame by frame: one changed frame is named, not the folder."""
     from types import SimpleNamespace
 
-    from stimuli.set_identity import compare_identity, set_files, set_identity
+    from stimuli.stimulus_set import compare_identity, set_files, set_identity
 
     root = tmp_path / "set"
     (root / "v1_ir").mkdir(parents=True)

@@ -1,4 +1,4 @@
-"""Stimulus sets: paired visible + IR videos with target ground truth (format ``wisar-stimuli/2``).
+"""The manifest and the targets tables of a stimulus set (format ``wisar-stimuli/2``).
 
 A stimulus set is a folder::
 
@@ -35,6 +35,9 @@ Version 2 (``"format": "wisar-stimuli/2"``) adds two optional fields:
   is then the manifest's).
 
 Version 1 sets still read, with the thesis' fusion settings and 8-bit IR.
+``wisar synth`` also writes ``"synthetic": {"seed", "duration_s", "truth":
+"truth.json"}`` (how the set was made); no reader interprets it, and a
+manifest may carry other fields of its own, which are ignored.
 
 ``role`` is ``study`` or ``training``; study videos carry ``number`` 1-8, the
 column of Table 3.1 (training videos: ``null``). The targets CSV has one row
@@ -49,6 +52,7 @@ decode, frame counts match, targets fit the frames, calibration fits).
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -57,7 +61,7 @@ import pandas as pd
 
 from wisar_common.errors import InputError
 from wisar_common.inputs import read_versioned_json, sha256_file
-from stimuli.set_identity import path_problem
+from stimuli.stimulus_set.identity import path_problem
 
 FORMAT = "wisar-stimuli/2"
 #: The first version (no "fusion" or "ir_input"); still read, with the thesis' settings.
@@ -104,12 +108,14 @@ class StimulusSet:
 
     def fusion_settings(self):
         """The set's :class:`stimuli.fusion.FusionSettings` (the thesis values when the manifest has none)."""
+        # here, not at the top: stimuli.fusion and stimuli.ir_input load OpenCV; importing this package does not
         from stimuli.fusion import THESIS_FUSION
 
         return self.fusion if self.fusion is not None else THESIS_FUSION
 
     def ir_input_settings(self):
         """The set's :class:`stimuli.ir_input.IrInput` (8-bit grey when the manifest has none)."""
+        # here, not at the top: stimuli.fusion and stimuli.ir_input load OpenCV; importing this package does not
         from stimuli.ir_input import IrInput
 
         return self.ir_input if self.ir_input is not None else IrInput()
@@ -220,8 +226,6 @@ def parse_manifest(root: str | Path) -> tuple[dict, list[str]]:
 
 def _declared_format(mpath: Path) -> object:
     """The manifest's "format" value, or None if it cannot be read (read_versioned_json then says why)."""
-    import json
-
     try:
         return json.loads(mpath.read_text(encoding="utf-8")).get("format")
     except (OSError, ValueError, AttributeError):
@@ -230,6 +234,7 @@ def _declared_format(mpath: Path) -> object:
 
 def _v2_problems(data: dict, mpath: Path) -> list[str]:
     """Problems of the version 2 fields "fusion" and "ir_input" (one line each)."""
+    # here, not at the top: stimuli.fusion and stimuli.ir_input load OpenCV; importing this package does not
     from stimuli.fusion import FusionSettings
     from stimuli.ir_input import IrInput
 
@@ -268,6 +273,7 @@ def load_set(root: str | Path) -> StimulusSet:
         VideoEntry(id=v["id"], role=v["role"], number=v.get("number"), visible=root / v["visible"],
                    ir=root / v["ir"], fps=float(v["fps"]), frames=int(v["frames"]), targets=root / v["targets"])
         for v in data["videos"])
+    # here, not at the top: stimuli.fusion and stimuli.ir_input load OpenCV; importing this package does not
     from stimuli.fusion import FusionSettings
     from stimuli.ir_input import IrInput
 

@@ -7,6 +7,8 @@ Used by ``stimuli.check.check_set`` (``wisar check``):
   stops at the first one, which is right for loading but makes a researcher
   fix a file one field per run).
 - :func:`duplicate_target_ids`: a target id used in two videos' targets.
+- :func:`targets_value_problems`: every bad value of a targets CSV, one line
+  per column naming all bad rows.
 """
 
 from __future__ import annotations
@@ -14,7 +16,11 @@ from __future__ import annotations
 import copy
 import re
 
+import pandas as pd
+
 from wisar_common.errors import InputError
+from wisar_common.formats.calibration import validate_calibration_dict
+from stimuli.stimulus_set.manifest import DETECTABLE_IN, TARGET_COLUMNS, TARGET_KINDS, load_targets
 
 #: A calibration that passes validation; each field is checked on its own by putting it into a copy of this.
 _GOOD_CAMERA = {"image_size": [640, 480], "K": [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
@@ -31,8 +37,6 @@ def calibration_problems(data: dict, *, source: str) -> list[tuple[str, str]]:
     its own with the project's validator, inside a copy of a known-good
     calibration, so one bad field does not hide another.
     """
-    from wisar_common.formats.calibration import validate_calibration_dict
-
     def run(probe: dict) -> str:
         try:
             validate_calibration_dict(probe, source=source)
@@ -87,8 +91,6 @@ def duplicate_target_ids(videos) -> list[str]:
     videos : iterable of (video id, targets path)
         Videos whose targets files exist.
     """
-    from stimuli.stimulus_set import load_targets
-
     seen: dict[str, list[str]] = {}
     for vid, path in videos:
         try:
@@ -104,15 +106,11 @@ def duplicate_target_ids(videos) -> list[str]:
 def targets_value_problems(path) -> list[tuple[str, str]]:
     """Every bad value of a targets CSV as ``(column, message)``, one per column, naming all bad rows.
 
-    ``stimuli.stimulus_set.load_targets`` stops at the first bad value (right
+    :func:`~stimuli.stimulus_set.manifest.load_targets` stops at the first bad value (right
     for loading); ``wisar check`` lists them all. Returns [] when the file
     cannot be read as a CSV with the target columns (``load_targets``'s own
     message says why).
     """
-    import pandas as pd
-
-    from stimuli.stimulus_set import DETECTABLE_IN, TARGET_COLUMNS, TARGET_KINDS
-
     try:
         df = pd.read_csv(path, dtype=str, keep_default_na=False)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, OSError):

@@ -11,7 +11,14 @@ and modification time (``st_mtime_ns``) each hash was computed for; a file
 whose size and mtime still match is not read again. The same file keeps the
 *recorded* identity of the set (written by ``wisar synth``, or by the first
 ``wisar check`` of a set made by hand, or by ``wisar check --record``):
-``wisar check`` reports every file whose content differs from it.
+``wisar check`` reports every file whose content differs from it. Its fields::
+
+    {"format": "wisar-set-content/1",
+     "files": {relative path: {"sha256": hex, "size": bytes, "mtime_ns": int}, ...},
+     "recorded": {"sha256": combined hex, "files": {relative path: hex}} or null}
+
+A cache that cannot be read or is of another format is ignored (the hashes
+are computed again).
 
 Sessions record :func:`set_identity` in ``session.json`` (``set.content``);
 a resume and the analysis compare it with the set they are given
