@@ -1,4 +1,5 @@
-"""Schedules: Table 3.1 counterbalancing, training passes and tone times (thesis 3.4)."""
+"""Schedules: Table 3.1 counterbalancing, training passes and tone times (thesis 3.4), and the
+schedule.json format (wisar_common.formats.schedule)."""
 
 import itertools
 import json
