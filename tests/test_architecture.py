@@ -41,3 +41,31 @@ def test_every_command_help_loads_no_heavy_library():
     n, loaded = (res.stdout.split("\n") + [""])[:2]
     assert int(n) >= 10
     assert loaded == ""
+
+
+def _imported_packages(package: str) -> dict[str, set[str]]:
+    """For each module of ``package`` (path relative to the repository), the top-level names it imports."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    out = {}
+    for path in sorted((root / package).rglob("*.py")):
+        names = set()
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Import):
+                names |= {a.name.split(".")[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names.add(node.module.split(".")[0])
+        out[str(path.relative_to(root))] = names
+    return out
+
+
+def test_the_shared_layer_and_stage_1_import_nothing_above_them():
+    # wisar_common imports nothing of ours; stimuli imports only wisar_common (at module top or in a function)
+    ours = {"wisar_common", "stimuli", "study", "analysis", "wisar"}
+    for package, allowed in (("wisar_common", {"wisar_common"}), ("stimuli", {"wisar_common", "stimuli"})):
+        modules = _imported_packages(package)
+        assert len(modules) >= 5
+        above = {m: sorted((names & ours) - allowed) for m, names in modules.items() if (names & ours) - allowed}
+        assert above == {}, f"{package} imports packages above it"
