@@ -283,7 +283,7 @@ def run_runner_real(display, vis: Path, ir: Path, fps: float, n: int, cal: Path,
     from study.clock import RealClock
     from study.presentation import FrameSource, flip_stats, play_video
     from study.ptb_keyboard import open_keyboard
-    from study.session import frame_composer
+    from study.composer import frame_composer
 
     pipe = FramePipeline(load_calibration(cal), threshold=150, alpha=0.5, hue_deg=300.0)
     frames = FrameSource(vis, ir, n_frames=n, compose=frame_composer(

@@ -1,18 +1,17 @@
 """What a program that plays the participant must answer (the oracle, the simulated participant).
 
-The session runner asks an :class:`Agent` for its decisions and turns them
+The session runner asks an agent (:class:`study.interfaces.Agent`) for its decisions and turns them
 into input events (key presses typed into the real forms, key presses posted
 at video times), so an agent's session goes through the same state machine,
 presentation loop and data files as a person's. A human participant has no
 agent: the keyboard is the input source.
 
-Times in a :class:`KeyPlan` are seconds from the first frame of the video.
+Times in a :class:`KeyPress` are seconds from the first frame of the video.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol, Sequence
 
 import pandas as pd
 
@@ -110,20 +109,3 @@ class PostVideoAnswers:
     low_tones_reported: int | None
     tone_confidence: int
 
-
-class Agent(Protocol):
-    """A program playing the participant. ``name`` is logged in session.json (``oracle``, ``model``)."""
-
-    name: str
-
-    def answer_form(self, item: FormItem) -> FormAnswer:
-        """Answer one questionnaire item (consent is an item with the option "I agree")."""
-
-    def plan_video(self, trial: TrialContext) -> Sequence[KeyPress]:
-        """The key presses to make during this trial's video."""
-
-    def post_video(self, trial: TrialContext, tones_presented: dict[str, int]) -> PostVideoAnswers:
-        """Answers after the video; ``tones_presented`` counts the tones actually played per pitch."""
-
-    def repeat_training(self, passes_done: int) -> bool:
-        """Whether to go through the training section once more."""

@@ -11,8 +11,9 @@
 - :class:`OracleAgent`: presses the right key 0.5 s after each target enters
   view and answers with the truth, so scoring can be tested end to end.
 
-Both sources have the same hooks, so the session state machine does not
-know which one it drives; the keyboard's hooks do nothing.
+Both sources are :class:`study.interfaces.InputSource`\ s (the same hooks),
+so the session state machine does not know which one it drives; the
+keyboard's hooks do nothing.
 """
 
 from __future__ import annotations
@@ -20,8 +21,9 @@ from __future__ import annotations
 import collections
 from typing import Sequence
 
-
-from study.agent_api import Agent, FormAnswer, FormItem, KeyPress, PostVideoAnswers, TrialContext
+from wisar_common.errors import InputError
+from study.agent_api import FormAnswer, FormItem, KeyPress, PostVideoAnswers, TrialContext
+from study.interfaces import Agent, Display
 from study.forms import ABORT_KEY, CONTINUE_KEYS, REPEAT_TRAINING, KeyInput, keys_for_choice, keys_for_number
 
 
@@ -36,7 +38,7 @@ class KeyboardSource:
     name = "human"
     keyboard = "sdl"
 
-    def __init__(self, display) -> None:
+    def __init__(self, display: Display) -> None:
         self._display = display
         self._last_poll_s: float | None = None
 
@@ -49,6 +51,12 @@ class KeyboardSource:
 
     def next_due_s(self) -> float | None:
         return None
+
+    def hold_until(self, t_s: float) -> None:
+        """Nothing to hold: a person's early presses are discarded by the runner instead."""
+
+    def close(self) -> None:
+        """Nothing to release: the display owns SDL's event queue."""
 
     # hooks: a person reads the screen
     def on_text_screen(self, name: str) -> None: ...
@@ -74,7 +82,9 @@ class ScriptedSource:
         responsive) but only the experimenter's abort and "quit" pass through.
     """
 
-    def __init__(self, agent: Agent, *, display=None) -> None:
+    keyboard = "script"
+
+    def __init__(self, agent: Agent, *, display: Display | None = None) -> None:
         self.agent = agent
         self.name = getattr(agent, "name", type(agent).__name__)
         self._display = display
@@ -109,6 +119,9 @@ class ScriptedSource:
     def stuck(self) -> bool:
         """True when the agent has typed everything it meant to and the screen is still waiting."""
         return not self._typed and not self._timed
+
+    def close(self) -> None:
+        """Nothing to release (the display is closed by the runner)."""
 
     # ---- hooks
     def on_text_screen(self, name: str) -> None:
@@ -193,10 +206,8 @@ class OracleAgent:
         return False
 
 
-def make_agent(name: str, *, run: int, seed: int | None = None):
+def make_agent(name: str, *, run: int, seed: int | None = None) -> Agent | None:
     """The agent for ``--agent``: None for ``human``, :class:`OracleAgent`, or ``study.participant.ModelAgent``."""
-    from wisar_common.errors import InputError
-
     if name == "human":
         return None
     if name == "oracle":

@@ -1,7 +1,7 @@
 """The session clock: one monotonic clock of session seconds, real or virtual.
 
 Every time the runner logs (``t_s`` in events.csv, responses.csv,
-questionnaire.csv) comes from one :class:`Clock`. The runner never calls
+questionnaire.csv) comes from one clock (:class:`study.interfaces.Clock`). The runner never calls
 ``time`` itself: it asks the clock for ``now()`` and waits with
 ``sleep_until(t_s)``. Swapping the clock is what lets a program play a whole
 session faster than real time.
@@ -18,19 +18,8 @@ session faster than real time.
 from __future__ import annotations
 
 import time
-from typing import Protocol
 
-
-class Clock(Protocol):
-    """What the runner needs from a clock. Times are session seconds."""
-
-    name: str
-
-    def now(self) -> float:
-        """Session seconds now."""
-
-    def sleep_until(self, t_s: float) -> None:
-        """Return at (or as soon as possible after) session time ``t_s``; at once if it has passed."""
+from wisar_common.errors import InputError
 
 
 class RealClock:
@@ -107,6 +96,4 @@ def make_clock(kind: str, *, offset_s: float = 0.0, virtual_real_s_per_s: float 
         return RealClock(offset_s=offset_s)
     if kind == "virtual":
         return VirtualClock(offset_s=offset_s, real_s_per_s=virtual_real_s_per_s)
-    from wisar_common.errors import InputError
-
     raise InputError(f"clock must be 'real' or 'virtual', got {kind!r}")

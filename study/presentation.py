@@ -1,6 +1,6 @@
 """Showing one video: frame pacing, background decoding, drops, flips, key presses, tone onsets.
 
-Timing model (all times from one :class:`study.clock.Clock`, session seconds):
+Timing model (all times from one :class:`study.interfaces.Clock`, session seconds):
 
 - The first frame is flipped as soon as it is decoded; the time after that
   flip is the video's start ``start_s``, and ``video_t_s`` of anything is its
@@ -45,14 +45,16 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Mapping, Protocol, Sequence
+from typing import Callable, Mapping, Sequence
 
 import cv2
 import numpy as np
 
 from wisar_common.errors import InputError
+from stimuli.ir_input import iter_ir_frames
 from study.formats import CIRCLE_KEYS, PERSON_KEYS
 from study.forms import ABORT_KEY, CONFIRMATIONS, KeyInput
+from study.interfaces import Clock, Display, Frames, KeySource, ToneSink
 
 #: The study's marking keys: only these are ``key`` rows during a video.
 MARKING_KEYS = tuple(PERSON_KEYS) + tuple(CIRCLE_KEYS)
@@ -132,8 +134,6 @@ class FrameSource:
             self._put(_END)
 
     def _run(self) -> None:
-        from stimuli.ir_input import iter_ir_frames
-
         caps = [cv2.VideoCapture(str(self._paths[0]))]
         ir_frames = iter_ir_frames(self._paths[1])  # 8-bit video, 16-bit video or a folder of frames, as recorded
         try:
@@ -212,21 +212,6 @@ class FrameSource:
         self._composer.join(timeout=2.0)
 
 
-class InputSource(Protocol):
-    """Where key presses come from (``study.agents``: the keyboard, or a scripted agent)."""
-
-    def poll(self, now_s: float) -> list[KeyInput]:
-        """Key presses that have happened by ``now_s``, stamped ``now_s``."""
-
-    def next_due_s(self) -> float | None:
-        """Session time of the next scripted key press, or None if not known in advance."""
-
-
-class ToneSink(Protocol):
-    def schedule_trial(self, tones, video_start_s: float) -> None: ...
-    def poll_onsets(self) -> list: ...
-
-
 @dataclass
 class PlaybackResult:
     """What happened while one video was shown.
@@ -282,7 +267,7 @@ def key_detail(k: KeyInput) -> str:
         f"uncertainty_s=inf source={k.source or 'unknown'}"
 
 
-def _play_video(*, display, clock, keys: InputSource, frames: FrameSource, fps: float, n_frames: int,
+def _play_video(*, display: Display, clock: Clock, keys: KeySource, frames: Frames, fps: float, n_frames: int,
                log: Callable[[dict], None], sink: ToneSink | None = None, tones: Sequence[Mapping] = (),
                confirmations: Mapping[str, str] = CONFIRMATIONS, confirmation_s: float = 1.0,
                poll_interval_s: float = 0.0005, limits: "TimingLimits | None" = None,
@@ -294,18 +279,18 @@ def _play_video(*, display, clock, keys: InputSource, frames: FrameSource, fps: 
 
     Parameters
     ----------
-    display : study.display.Display
-    clock : study.clock.Clock
-    keys : InputSource
-    frames : FrameSource
-        Yields BGR frames: window-sized, or fitted to ``display.video_area``
+    display : study.interfaces.Display
+    clock : study.interfaces.Clock
+    keys : study.interfaces.KeySource
+    frames : study.interfaces.Frames
+        A :class:`FrameSource` (or the rig check's test pattern); yields BGR frames: window-sized, or fitted to ``display.video_area``
         (``study.display.fit_frame``; the confirmation then goes under them).
     fps : float
     n_frames : int
     log : callable(dict)
         Receives one dict per event with ``t_s, event, frame, video_t_s,
         key, detail`` (the caller adds phase/trial/... and writes events.csv).
-    sink : audio sink or None
+    sink : study.interfaces.ToneSink or None
         ``schedule_trial(tones, video_start_s)`` is called right after the
         first flip; its ``poll_onsets()`` are logged as ``tone_onset``.
     tones : sequence of {"onset_s", "pitch"}
@@ -570,144 +555,3 @@ def flip_stats(result: PlaybackResult, *, fps: float) -> dict:
             "interval_max_ms": float(iv.max()) if iv.size else float("nan"),
             "late_median_ms": float(np.median(late)), "late_p99_ms": float(np.percentile(late, 99)),
             "late_max_ms": float(late.max())}
-
-
-class PatternFrames:
-    """A moving test pattern in place of a :class:`FrameSource` (the rig check without a stimulus set)."""
-
-    def __init__(self, window_size: tuple[int, int], *, n_frames: int) -> None:
-        self._size = window_size
-        self._n = n_frames
-
-    def get(self, index: int) -> np.ndarray | None:
-        if index >= self._n:
-            return None
-        w, h = self._size
-        img = np.full((h, w, 3), 40, np.uint8)
-        x = int((index * 8) % w)
-        img[:, max(0, x - 20):x + 20] = 230  # a bar sweeping right: judder is easy to see
-        cv2.putText(img, f"frame {index}", (20, h // 2), cv2.FONT_HERSHEY_SIMPLEX, 1.5, (255, 255, 255), 2)
-        return img
-
-    def close(self) -> None:
-        pass
-
-
-#: Rig check limits (docs/study.md, "Timing"): no dropped frame, flip-interval SD at most 1 ms.
-RIG_MAX_DROPPED = 0
-RIG_MAX_INTERVAL_SD_MS = 1.0
-
-
-def rig_failures(stats: dict, tone: dict | None, *, fps: float) -> list[str]:
-    """One sentence per rig-check limit that failed, naming the limit and by how much it was missed."""
-    failed = []
-    if stats["frames_dropped"] > RIG_MAX_DROPPED:
-        failed.append(f"dropped frames: {stats['frames_dropped']} > limit {RIG_MAX_DROPPED} "
-                      f"(by {stats['frames_dropped'] - RIG_MAX_DROPPED})")
-    sd = stats["interval_sd_ms"]
-    if not (sd <= RIG_MAX_INTERVAL_SD_MS):
-        failed.append(f"flip interval SD: {sd:.2f} ms > limit {RIG_MAX_INTERVAL_SD_MS:g} ms "
-                      f"(by {sd - RIG_MAX_INTERVAL_SD_MS:.2f} ms)" if math.isfinite(sd) else
-                      "flip interval SD: not measurable (fewer than 3 frames shown)")
-    late_limit = TimingLimits().max_late_periods * 1e3 / fps
-    if stats["late_max_ms"] > late_limit:
-        failed.append(f"max lateness: {stats['late_max_ms']:.1f} ms > limit {late_limit:.1f} ms "
-                      f"(by {stats['late_max_ms'] - late_limit:.1f} ms)")
-    if tone is not None and tone.get("missing"):
-        failed.append(f"tones: {tone['missing']} did not play")
-    return failed
-
-
-def rig_check(*, set_path=None, fullscreen: bool = False, window_size: tuple[int, int] = (1280, 720),
-              audio: str = "auto", seconds: float = 5.0, clock=None,
-              screen_size: tuple[int, int] = (1920, 1080)) -> dict:
-    """The pre-session rig check (``wisar run --check``).
-
-    Shows ``seconds`` of video at its frame rate on this display (the first
-    study video of ``set_path`` in the combined display, or a test pattern
-    at 30 fps), measures the flip timing, shows the numbers on screen, then
-    plays the high and the low tone through the session's audio path.
-
-    Returns
-    -------
-    dict
-        :func:`flip_stats` fields, ``display`` (driver, size), ``audio`` (the
-        :func:`study.audio.play_test_tone` report, or None for ``none``), and
-        ``failed`` (one sentence per failed limit: which limit, the measured
-        value, by how much; also on screen), ``limits`` and ``ok`` (nothing
-        failed: no dropped frame, flip-interval SD <= 1 ms, no frame more
-        than 2 periods late, every tone played).
-    """
-    from study.agents import KeyboardSource
-    from study.clock import RealClock
-    from study.display import Display
-    from study.forms import TextScreen
-
-    clock = clock or RealClock()
-    display = Display(size=window_size, fullscreen=fullscreen, screen_size=screen_size)
-    try:
-        if set_path is not None:
-            from wisar_common.formats.calibration import load_calibration
-            from stimuli.fusion import Flicker, FramePipeline
-            from stimuli.stimulus_set import load_set
-
-            from study.session import SessionConfig, frame_composer
-
-            sset = load_set(set_path)
-            video = sset.study_videos[0] if sset.study_videos else sset.videos[0]
-            study = SessionConfig(run=0, set_path=Path(set_path)).fusion_settings(sset)  # what a session shows
-            pipe = FramePipeline(load_calibration(sset.calibration), threshold=study.threshold,
-                                 alpha=study.alpha, hue_deg=study.hue_deg, ir_input=sset.ir_input_settings())
-            fps = video.fps
-            n = min(video.frames, int(round(seconds * fps)))
-            frames = FrameSource(video.visible, video.ir, n_frames=n,
-                                 compose=frame_composer("combined", pipe,
-                                                        Flicker(study.flicker_on_s, study.flicker_off_s),
-                                                        fps=fps, size=display.video_area, fit_only=True))
-            source_name = f"{video.id} (combined)"
-        else:
-            fps = 30.0
-            n = int(round(seconds * fps))
-            frames = PatternFrames(display.size, n_frames=n)
-            source_name = "test pattern"
-        keys = KeyboardSource(display)
-        try:
-            res = play_video(display=display, clock=clock, keys=keys, frames=frames, fps=fps, n_frames=n,
-                             log=lambda row: None)
-        finally:
-            frames.close()
-        stats = flip_stats(res, fps=fps)
-        stats.update({"source": source_name, "display": {"driver": display.driver, "size": list(display.size)}})
-        tone = None
-        if audio != "none":
-            from study.audio import play_test_tone
-
-            tone = play_test_tone(audio, now=clock.now)
-        stats["audio"] = tone
-        failed = rig_failures(stats, tone, fps=fps)
-        stats["failed"] = failed
-        stats["limits"] = {"max_frames_dropped": RIG_MAX_DROPPED, "max_interval_sd_ms": RIG_MAX_INTERVAL_SD_MS,
-                           "max_late_ms": TimingLimits().max_late_periods * 1e3 / fps}
-        stats["ok"] = not failed
-        lines = (f"Video: {source_name}, {stats['frames_shown']} frames at {fps:g} fps, "
-                 f"{stats['frames_dropped']} dropped.",
-                 f"Flip interval: mean {stats['interval_mean_ms']:.2f} ms, SD {stats['interval_sd_ms']:.3f} ms, "
-                 f"max {stats['interval_max_ms']:.2f} ms.",
-                 "Tones: " + ("none (--audio none)" if tone is None else
-                              ", ".join(f"{t['pitch']} {t['frequency_hz']:g} Hz played" for t in tone["tones"])
-                              + (f"; MISSING {tone['missing']}" if tone["missing"] else "")),
-                 f"Lateness: median {stats['late_median_ms']:.2f} ms, max {stats['late_max_ms']:.2f} ms.") + \
-            (("RIG OK",) if stats["ok"] else
-             tuple(f"FAILED: {f}" for f in failed) + ("RIG NOT OK: see docs/study.md, 'Timing'",))
-        screen = TextScreen("rig_check", "Rig check", lines, hint="Press the space bar to close.")
-        display.draw_form(screen.view())
-        import time as _time
-
-        deadline = _time.monotonic() + 30.0
-        while _time.monotonic() < deadline and not any(screen.handle(k) for k in keys.poll(clock.now())):
-            _time.sleep(0.01)
-            if display.driver == "dummy":
-                break
-        return stats
-    finally:
-        display.close()

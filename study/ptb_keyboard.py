@@ -37,7 +37,10 @@ from __future__ import annotations
 from typing import Any
 
 from wisar_common.errors import InputError
+from study.agent_api import FormItem, TrialContext
+from study.agents import KeyboardSource
 from study.forms import KeyInput
+from study.interfaces import Clock, Display, InputSource
 
 #: Seconds: how late the queue's own stamp may be (measured, see the module docstring; rounded up).
 EVENT_UNCERTAINTY_S = 0.005
@@ -103,7 +106,7 @@ class PtbKeyboardSource:
     name = "human"
     keyboard = "ptb"
 
-    def __init__(self, display, clock) -> None:
+    def __init__(self, display: Display, clock: Clock) -> None:
         if getattr(clock, "name", "") != "real":
             raise InputError("--keyboard ptb needs the real clock (its time stamps are wall-clock times)")
         try:
@@ -176,6 +179,9 @@ class PtbKeyboardSource:
     def next_due_s(self) -> float | None:
         return None
 
+    def hold_until(self, t_s: float) -> None:
+        """Nothing to hold: a person's early presses are discarded by the runner instead."""
+
     def close(self) -> None:
         for kb in self._queues:
             try:
@@ -187,12 +193,12 @@ class PtbKeyboardSource:
 
     # hooks: a person reads the screen
     def on_text_screen(self, name: str) -> None: ...
-    def on_form_item(self, item) -> None: ...
+    def on_form_item(self, item: FormItem) -> None: ...
     def on_repeat_offer(self, passes_done: int) -> None: ...
-    def on_video(self, trial) -> None: ...
+    def on_video(self, trial: TrialContext) -> None: ...
     def on_video_start(self, start_s: float) -> None: ...
     def on_video_end(self) -> None: ...
-    def on_post_video(self, trial, tones_presented) -> None: ...
+    def on_post_video(self, trial: TrialContext, tones_presented: dict[str, int]) -> None: ...
     def on_number(self, field: str) -> None: ...
     def stuck(self) -> bool:
         return False
@@ -201,15 +207,13 @@ class PtbKeyboardSource:
 KEYBOARDS = ("auto", "sdl", "ptb")
 
 
-def open_keyboard(kind: str, display, clock):
+def open_keyboard(kind: str, display: Display, clock: Clock) -> InputSource:
     """The participant's keyboard source for ``--keyboard``.
 
     ``sdl``: :class:`study.agents.KeyboardSource`; ``ptb``:
     :class:`PtbKeyboardSource` (an error if it cannot open); ``auto``: ``ptb``
     on a real X11 window with the real clock when it opens, else ``sdl``.
     """
-    from study.agents import KeyboardSource
-
     if kind not in KEYBOARDS:
         raise InputError(f"--keyboard must be one of {', '.join(KEYBOARDS)}, got {kind!r}")
     if kind == "sdl":

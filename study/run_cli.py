@@ -131,7 +131,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _rig_check(args: argparse.Namespace) -> int:
-    from study.presentation import rig_check
+    from study.rig_check import rig_check
 
     report = rig_check(set_path=Path(args.set) if args.set else None, fullscreen=args.fullscreen,
                        window_size=args.window, audio=args.audio, seconds=args.check_seconds,

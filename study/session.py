@@ -43,22 +43,43 @@ from __future__ import annotations
 
 import collections
 import datetime as _dt
+import errno
+import json
 import os
 import signal
 import socket
+import sys
 import threading
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Callable
 
+import cv2
 import numpy as np
 
 from wisar_common import __version__
 from wisar_common.errors import InputError
-from study import forms
+from wisar_common.formats.calibration import load_calibration
+from wisar_common.outputs import errno_text, os_error
+from stimuli.check import check_set
+from stimuli.fusion import Flicker, FramePipeline, FusionSettings
+from stimuli.ir_input import iter_ir_frames
+from stimuli.set_identity import compare_identity, set_identity
+from stimuli.stimulus_set import StimulusSet, load_set, load_targets
+from study import forms, interfaces
 from study.agent_api import FormItem, TrialContext
-from study.datalog import CsvLog, SessionFile, SessionLock, create_session_dir, read_rows, session_dir_name
+from study.agents import ScriptedSource
+from study.forms import KeyInput
+from study.audio import open_sink
+from study.clock import make_clock
+from study.composer import combined_settings, frame_composer
+from study.datalog import (CsvLog, DiskReserve, SessionFile, SessionLock, check_sessions_dir, clear_failed_start,
+                           create_session_dir, read_rows, run_folder_state, session_dir_name, session_json_damaged)
+from study.display import Display
 from study.formats import EVENT_COLUMNS, QUESTIONNAIRE_COLUMNS, RESPONSE_COLUMNS, STATUSES
+from study.presentation import FrameSource, TimingLimits, key_detail, play_video
+from study.ptb_keyboard import open_keyboard
+from study.schedule import ToneConfig, load_schedule, make_schedule, tone_task_problem, training_pass, write_schedule
 
 ABORT_KEYS = (forms.ABORT_KEY, "quit")
 
@@ -147,10 +168,13 @@ class SessionConfig:
     max_dropped_fraction: float = 0.01
     max_late_periods: float = 2.0
 
-    def fusion_settings(self, stimulus_set):
-        """The combined display's :class:`stimuli.fusion.FusionSettings`: the set's, with this config's overrides."""
-        return stimulus_set.fusion_settings().replace(threshold=self.threshold, alpha=self.alpha, hue_deg=self.hue_deg,
-                                                      flicker_on_s=self.flicker_on_s, flicker_off_s=self.flicker_off_s)
+    def fusion_settings(self, stimulus_set: StimulusSet) -> FusionSettings:
+        """The combined display's :class:`stimuli.fusion.FusionSettings`: the set's, with this config's overrides.
+
+        (:func:`study.composer.combined_settings`, which the rig check uses too.)
+        """
+        return combined_settings(stimulus_set, threshold=self.threshold, alpha=self.alpha, hue_deg=self.hue_deg,
+                                 flicker_on_s=self.flicker_on_s, flicker_off_s=self.flicker_off_s)
 
     def snapshot(self) -> dict:
         d = asdict(self)
@@ -176,15 +200,9 @@ def _int_or_none(s: str) -> int | None:
         return None
 
 
-def _check_stimulus_set(set_path: Path, *, run_check: bool, show_progress: bool = False):
-    from stimuli.stimulus_set import load_set
-
+def _check_stimulus_set(set_path: Path, *, run_check: bool, show_progress: bool = False) -> StimulusSet:
     sset = load_set(set_path)
     if run_check:
-        from stimuli.check import check_set
-
-        from study.schedule import tone_task_problem
-
         problems = check_set(sset.root, show_progress=show_progress, video_checks=(tone_task_problem,))
         if problems:
             more = f" (and {len(problems) - 3} more)" if len(problems) > 3 else ""
@@ -202,12 +220,14 @@ def _check_stimulus_set(set_path: Path, *, run_check: bool, show_progress: bool 
 class _Runner:
     """One session in progress (internal; use :func:`run_session`)."""
 
-    def __init__(self, config: SessionConfig, *, agent=None) -> None:
+    def __init__(self, config: SessionConfig, *, agent: interfaces.Agent | None = None) -> None:
         self.config = config
         self.agent = agent
-        self.sset = None
-        self.display = None
-        self.sink = None
+        self.sset: StimulusSet | None = None
+        self.display: interfaces.Display | None = None
+        self.sink: interfaces.ToneSink | None = None
+        self.source: interfaces.InputSource  # set by prepare()
+        self.clock: interfaces.Clock  # set by prepare()
         self.lock = None
         self.logs: dict[str, CsvLog] = {}
         self.reserve = None
@@ -224,10 +244,6 @@ class _Runner:
     def prepare(self) -> None:
         """Every check that can fail on bad input, before any participant screen."""
         cfg = self.config
-        from wisar_common.formats.calibration import load_calibration
-        from study.clock import make_clock
-        from study.schedule import ToneConfig, load_schedule, make_schedule
-
         if not isinstance(cfg.run, int) or isinstance(cfg.run, bool) or cfg.run < 0:
             raise InputError(f"--run: expected a run number >= 0, got {cfg.run!r}")
         self.sset = _check_stimulus_set(Path(cfg.set_path), run_check=cfg.check_set,
@@ -239,8 +255,6 @@ class _Runner:
         self.resume = _decide_resume(self.folder, cfg)
         if self.resume:
             self.lock = SessionLock(self.folder)
-            from study.datalog import session_json_damaged
-
             if not (self.folder / "session.json").is_file() or session_json_damaged(self.folder / "session.json"):
                 self.session = _rebuilt_session(self.folder, cfg.run)
             else:
@@ -253,8 +267,6 @@ class _Runner:
             if want != self.sset.manifest_sha256():
                 raise InputError(f"{self.sset.manifest_path}: this is not the stimulus set run {cfg.run} started "
                                  f"with (manifest sha256 differs from schedule.json); resume with the same --set")
-            from stimuli.set_identity import compare_identity
-
             changed = compare_identity(self.session.data.get("set", {}).get("content"), self.sset)
             if changed:
                 raise InputError(f"{self.sset.root}: this is not the stimulus set run {cfg.run} started with: "
@@ -274,35 +286,23 @@ class _Runner:
             if (self.folder / "session.json").is_file():
                 raise InputError(f"{self.folder}: run {cfg.run} already has a session folder; continue it with "
                                  f"--resume, or choose another --run number (data are never overwritten)")
-            from study.datalog import check_sessions_dir
-
             check_sessions_dir(cfg.sessions_dir, create=False)
             self.schedule = make_schedule(cfg.run, self.sset, seed=cfg.seed)
         self.clock = make_clock(cfg.clock, offset_s=offset_s, virtual_real_s_per_s=cfg.virtual_real_s_per_s)
-        from study.audio import open_sink
-
         self.sink = open_sink(cfg.audio, now=self.clock.now, config=ToneConfig.from_dict(self.schedule["tone_config"]),
                               device=cfg.audio_device)
         self.sink.start()
         self._make_pipeline()
-        from study.display import Display
-
         self.display = Display(size=cfg.window_size, fullscreen=cfg.fullscreen, screenshots_dir=cfg.screenshots_dir,
                                screen_size=cfg.screen_size)
         if self.agent is None:
-            from study.ptb_keyboard import open_keyboard
-
             self.source = open_keyboard(cfg.keyboard, self.display, self.clock)
             self.agent_name = "human"
         else:
-            from study.agents import ScriptedSource
-
             self.source = ScriptedSource(self.agent, display=self.display)
             self.agent_name = str(getattr(self.agent, "name", cfg.agent))
 
     def _make_pipeline(self) -> None:
-        from stimuli.fusion import Flicker, FramePipeline
-
         try:
             self.fusion = self.config.fusion_settings(self.sset)
             self._pipeline = FramePipeline(self.calibration, threshold=self.fusion.threshold, alpha=self.fusion.alpha,
@@ -314,13 +314,9 @@ class _Runner:
     def open_data(self) -> None:
         """Create (or reopen) the session folder and its files; the last step before the first screen."""
         cfg = self.config
-        from study.schedule import write_schedule
-
         if not self.resume:
             if self.folder.exists():  # a failed start (no session.json, no data): _decide_resume said so
                 self.lock = SessionLock(self.folder)
-                from study.datalog import clear_failed_start
-
                 clear_failed_start(self.folder)
                 self.lock.release()
                 os.rmdir(self.folder)
@@ -361,8 +357,6 @@ class _Runner:
             d["ended_at"] = None
         self._timing = list(d["timing"])
         self.session.save()
-        from study.datalog import DiskReserve
-
         self.reserve = DiskReserve(self.folder)  # freed on a full disk, so session.json can still say so
         self.event("session_resume" if self.resume else "session_start", phase="",
                    detail=f"previous_status={previous}" if self.resume else f"agent={self.agent_name}")
@@ -376,8 +370,6 @@ class _Runner:
     def progress(self, **where: Any) -> None:
         self.session.update(progress=where)
         if self.config.show_progress:
-            import sys
-
             print(f"wisar run: run {self.config.run} at " + ", ".join(f"{k} {v}" for k, v in where.items()
                                                                     if v is not None), file=sys.stderr, flush=True)
 
@@ -385,9 +377,7 @@ class _Runner:
         self.event("screen", phase=phase, detail=name, **fields)
 
     # ------------------------------------------------------------------ screens
-    def _discard(self, k, phase: str, screen: str, why: str, **fields: Any) -> None:
-        from study.presentation import key_detail
-
+    def _discard(self, k: KeyInput, phase: str, screen: str, why: str, **fields: Any) -> None:
         self.event("key_discarded", phase=phase, key=k.key, **dict(fields, t_s=k.t_s),
                    detail=f"{screen}: {why}; {key_detail(k)}")
 
@@ -414,7 +404,7 @@ class _Runner:
             hold(ready)
         return onset, ready
 
-    def _screen_key(self, k, phase: str, name: str, onset: float, ready: float, advance_keys, **fields) -> bool:
+    def _screen_key(self, k: KeyInput, phase: str, name: str, onset: float, ready: float, advance_keys, **fields) -> bool:
         """False (and a ``key_discarded`` row) for a press that must not act on the screen."""
         if k.key in ABORT_KEYS:
             raise SessionAborted()
@@ -504,8 +494,6 @@ class _Runner:
     # ------------------------------------------------------------------ trials
     def _targets_for(self, video) -> Any:
         if video.id not in self._targets:
-            from stimuli.stimulus_set import load_targets
-
             self._targets[video.id] = load_targets(video.targets)
         return self._targets[video.id]
 
@@ -517,8 +505,6 @@ class _Runner:
         key = (phase, str(trial_no), "" if pass_no is None else str(pass_no))
         if key in self.responded:
             return
-        from study.presentation import FrameSource, TimingLimits, play_video
-
         video = self.sset.video(spec["video_id"])
         attempt = self.attempts.get(key, 0) + 1
         base = {"phase": phase, "trial": trial_no, "pass": pass_no, "attempt": attempt, "video_id": video.id}
@@ -579,8 +565,6 @@ class _Runner:
         self.responded.add(key)
 
     def training(self) -> None:
-        from study.schedule import training_pass
-
         if any(k[0] == "study" for k in list(self.attempts) + list(self.responded)):
             return  # the study had begun: training is over
         repeats: list = self.session.data.setdefault("training_repeats", [])
@@ -654,8 +638,6 @@ class _Runner:
             if errors:
                 raise errors[0]
             if self.config.show_progress:
-                import sys
-
                 print(timing_summary(self._timing, limits=(self.config.max_dropped_fraction,
                                                            self.config.max_late_periods)),
                       file=sys.stderr, flush=True)
@@ -691,50 +673,7 @@ def timing_summary(timing: list[dict], *, limits: tuple[float, float]) -> str:
     return "\n".join(lines)
 
 
-def flicker_on(flicker, t_s: float) -> bool:
-    """Whether ``stimuli.fusion.Flicker`` shows the overlay on the frame shown at video time ``t_s``."""
-    return bool(flicker.shows_overlay(t_s))
-
-
-def frame_composer(display_mode: str, pipeline, flicker, *, fps: float, size: tuple[int, int],
-                   fit_only: bool = False) -> Callable:
-    """The function that turns decoded frame ``i`` (visible, raw IR) into the window image.
-
-    ``side_by_side``: visible left, IR right (Fig. 3.1); ``combined``: the fused
-    frame while ``flicker`` shows the overlay, the visible frame otherwise
-    (Sec. 2.3.2). Both scaled to ``size`` (width, height) keeping aspect. Used
-    by the session's trials and by the rig check, so both show the same thing.
-
-    With ``fit_only`` the frame is scaled to fit ``size`` without black
-    padding (:func:`study.display.fit_frame`; the display centres it and puts
-    the confirmation text under it), and side-by-side panes get a grey
-    divider (1/160 of the width, at least 4 px) between them.
-    """
-    from study.display import fit_frame, scale_to_window, with_divider
-
-    if hasattr(pipeline, "reset"):
-        pipeline.reset()  # a new video: the scene threshold's window of past frames starts empty
-    if display_mode == "side_by_side" and fit_only:
-        gap = max(4, size[0] // 160)
-
-        def compose(i, vis, ir):
-            both = pipeline.side_by_side(vis, ir)
-            fitted = fit_frame(both, (size[0] - gap, size[1]))
-            split = int(round(vis.shape[1] * fitted.shape[1] / both.shape[1]))
-            return with_divider(fitted, split, width_px=gap)
-    elif display_mode == "side_by_side":
-        def compose(i, vis, ir):
-            return scale_to_window(pipeline.side_by_side(vis, ir), size)
-    else:
-        fit = fit_frame if fit_only else scale_to_window
-
-        def compose(i, vis, ir):
-            frame = pipeline.fused(vis, ir) if flicker_on(flicker, i / fps) else vis
-            return fit(frame, size)
-    return compose
-
-
-def target_descriptions(stimulus_set) -> dict[str, str]:
+def target_descriptions(stimulus_set: StimulusSet) -> dict[str, str]:
     """The set's own example-screen labels: manifest.json ``target_descriptions`` {variant: text} (optional).
 
     Raises
@@ -742,8 +681,6 @@ def target_descriptions(stimulus_set) -> dict[str, str]:
     InputError
         If the field is there but not an object of strings.
     """
-    import json
-
     try:
         manifest = json.loads(Path(stimulus_set.manifest_path).read_text(encoding="utf-8"))
     except (OSError, ValueError):
@@ -757,7 +694,7 @@ def target_descriptions(stimulus_set) -> dict[str, str]:
     return dict(d)
 
 
-def example_images(stimulus_set, pipeline, *, margin: float = 1.5, min_px: int = 64,
+def example_images(stimulus_set: StimulusSet, pipeline: FramePipeline, *, margin: float = 1.5, min_px: int = 64,
                    descriptions: dict[str, str] | None = None) -> list[tuple[str, np.ndarray]]:
     """Crops of one person and one red circle from the set's videos: visible and combined view.
 
@@ -773,10 +710,6 @@ def example_images(stimulus_set, pipeline, *, margin: float = 1.5, min_px: int =
     list of (label, image)
         BGR uint8 crops (H, W, 3); empty for a kind that no video contains.
     """
-    import cv2
-
-    from stimuli.stimulus_set import load_targets
-
     labels = {"person": "a person lying down", "circle": "a red circle"}  # a kind whose variant is unknown
     out: list[tuple[str, np.ndarray]] = []
     groups = [list(stimulus_set.training_videos), list(stimulus_set.study_videos)]
@@ -798,8 +731,6 @@ def example_images(stimulus_set, pipeline, *, margin: float = 1.5, min_px: int =
         if best is None:
             continue
         _, v, row = best
-        from stimuli.ir_input import iter_ir_frames
-
         cap = cv2.VideoCapture(str(v.visible))
         cap.set(cv2.CAP_PROP_POS_FRAMES, int(row["frame"]))
         ok, vis = cap.read()
@@ -848,10 +779,6 @@ def _decide_resume(folder: Path, cfg: SessionConfig) -> bool:
     (``resumable``: session.json is rebuilt from schedule.json and the
     session resumed, with or without ``--resume``). Either is said on stderr.
     """
-    import sys
-
-    from study.datalog import run_folder_state
-
     state = run_folder_state(folder)
     if state == "absent":
         if cfg.resume:
@@ -874,8 +801,6 @@ def _rebuilt_session(folder: Path, run: int) -> SessionFile:
 
     A damaged session.json is kept beside it as ``session.json.damaged`` (never deleted).
     """
-    from study.datalog import session_json_damaged
-
     if session_json_damaged(folder / "session.json"):
         os.replace(folder / "session.json", folder / "session.json.damaged")
     sf = SessionFile(folder / "session.json", {
@@ -886,24 +811,16 @@ def _rebuilt_session(folder: Path, run: int) -> SessionFile:
     return sf
 
 
-def _set_content(sset) -> dict:
-    from stimuli.set_identity import set_identity
-
+def _set_content(sset: StimulusSet) -> dict:
     return set_identity(sset)
 
 
 def _disk_stop(runner: "_Runner", exc: OSError, *, started: bool = True) -> InputError:
     """The one line for a session stopped by a failing disk, saying what was kept and how to go on."""
-    from wisar_common.outputs import os_error
-
     where = getattr(exc, "filename", None) or runner.folder
     cfg = runner.config
     if runner.session is None or runner.folder is None or not runner.folder.is_dir():
         return os_error(exc, where)
-    from wisar_common.outputs import errno_text
-
-    import errno
-
     what, todo = errno_text(exc)
     fix = "free some space on that disk" if exc.errno in (errno.ENOSPC, errno.EDQUOT) else f"fix the disk ({todo})"
     status = runner.session.data.get("status")
@@ -921,13 +838,13 @@ def _disk_stop(runner: "_Runner", exc: OSError, *, started: bool = True) -> Inpu
                       f"{cfg.sessions_dir}{opts} --resume'")
 
 
-def run_session(config: SessionConfig, *, agent=None) -> Path:
+def run_session(config: SessionConfig, *, agent: interfaces.Agent | None = None) -> Path:
     """Run (or resume) one session and return its folder ``sessions_dir/run-NNNN``.
 
     Parameters
     ----------
     config : SessionConfig
-    agent : study.agent_api.Agent or None
+    agent : study.interfaces.Agent or None
         None: a person at the keyboard. Otherwise the agent plays the
         participant through the real forms and presentation loop.
 

@@ -35,7 +35,8 @@ def _play_with_slow_flips(flip_s: float, key_video_s=(1.0, 2.0, 3.0), n=120, fps
 
     from study.agents import KeyboardSource
     from study.display import Display
-    from study.presentation import PatternFrames, play_video
+    from study.presentation import play_video
+    from study.rig_check import PatternFrames
 
     display = Display(size=WINDOW)
     clock = RealClock()
@@ -361,7 +362,7 @@ def test_the_confirmation_sits_right_under_the_video_in_both_display_methods_and
     from stimuli.fusion import Flicker, FramePipeline
     from stimuli.stimulus_set import load_set
     from study.display import Display
-    from study.session import frame_composer
+    from study.composer import frame_composer
 
     import cv2
 
@@ -505,7 +506,7 @@ def test_an_unusable_keyboard_source_is_one_clear_error_and_auto_falls_back_to_s
 
 def test_the_rig_check_names_each_failed_limit_and_by_how_much(capsys):
     from wisar.cli import main
-    from study.presentation import rig_failures
+    from study.rig_check import rig_failures
 
     stats = {"frames_dropped": 3, "interval_sd_ms": 2.31, "late_max_ms": 80.0}
     failed = rig_failures(stats, {"missing": ["low"]}, fps=30.0)
@@ -521,7 +522,8 @@ def test_the_rig_check_names_each_failed_limit_and_by_how_much(capsys):
 def test_a_video_waits_for_its_decoding_lead_before_the_first_flip_and_discards_keys_meanwhile():
     """A frame source that is slow to warm up (a loaded machine) delays the start instead of dropping frames."""
     from study.display import Display
-    from study.presentation import PatternFrames, play_video
+    from study.presentation import play_video
+    from study.rig_check import PatternFrames
 
     class WarmingUp(PatternFrames):
         """Frames come 20 ms apart until 12 are ready (threads starting under load), then as fast as asked."""

@@ -255,7 +255,7 @@ class _SlowSource:
     """Test pattern frames; fetching frame ``slow_at`` takes ``delay_frames`` frame periods of session time."""
 
     def __init__(self, clock, *, fps, slow_at, delay_frames, n):
-        from study.presentation import PatternFrames
+        from study.rig_check import PatternFrames
 
         self.pattern = PatternFrames(WINDOW, n_frames=n)
         self.clock, self.fps, self.slow_at, self.delay = clock, fps, slow_at, delay_frames
@@ -375,7 +375,7 @@ def test_frame_composer_flickers_the_fused_frame_and_scales_both_modes(stim):
     from stimuli.fusion import Flicker, FramePipeline
     from stimuli.video import iter_frames
     from study.display import scale_to_window
-    from study.session import frame_composer
+    from study.composer import frame_composer
 
     sset = load_set(stim)
     video = sset.study_videos[0]

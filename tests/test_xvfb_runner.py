@@ -43,7 +43,8 @@ CHILD = r"""
 import json, os, sys, time
 from study.clock import RealClock
 from study.display import Display
-from study.presentation import PatternFrames, play_video
+from study.presentation import play_video
+from study.rig_check import PatternFrames
 from study.ptb_keyboard import open_keyboard
 
 keyboard, slow_s, n = sys.argv[1], float(sys.argv[2]), int(sys.argv[3])
