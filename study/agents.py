@@ -11,9 +11,9 @@
 - :class:`OracleAgent`: presses the right key 0.5 s after each target enters
   view and answers with the truth, so scoring can be tested end to end.
 
-Both sources are :class:`study.interfaces.InputSource`\ s (the same hooks),
-so the session state machine does not know which one it drives; the
-keyboard's hooks do nothing.
+Both sources implement :class:`study.interfaces.InputSource` (the same
+hooks), so the session state machine does not know which one it drives;
+the keyboard's hooks do nothing.
 """
 
 from __future__ import annotations

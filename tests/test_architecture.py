@@ -41,3 +41,121 @@ def test_every_command_help_loads_no_heavy_library():
     n, loaded = (res.stdout.split("\n") + [""])[:2]
     assert int(n) >= 10
     assert loaded == ""
+
+
+# ---------------------------------------------------------------- import graph
+
+import ast  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("wisar_common", "stimuli", "study", "analysis", "wisar")
+
+
+def _modules() -> dict[str, tuple[Path, bool]]:
+    """Dotted module name -> (file, is a package's __init__) for every module of our packages."""
+    out = {}
+    for pkg in PACKAGES:
+        for path in (ROOT / pkg).rglob("*.py"):
+            parts = list(path.relative_to(ROOT).with_suffix("").parts)
+            is_pkg = parts[-1] == "__init__"
+            out[".".join(parts[:-1] if is_pkg else parts)] = (path, is_pkg)
+    return out
+
+
+def _type_checking_only(tree: ast.AST) -> set[int]:
+    """ids of the import nodes under ``if TYPE_CHECKING:`` (never executed: annotations only)."""
+    skip = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and ast.unparse(node.test) in ("TYPE_CHECKING", "typing.TYPE_CHECKING"):
+            skip |= {id(n) for stmt in node.body for n in ast.walk(stmt)}
+    return skip
+
+
+def import_graph() -> dict[str, set[str]]:
+    """Module -> the modules of ours it imports anywhere in it: at the top, in functions, in classes.
+
+    ``from a.b import c`` counts as importing ``a.b.c`` when that is a module, else ``a.b``; a name
+    that is not one of our modules resolves to its nearest enclosing one of ours.
+    """
+    mods = _modules()
+
+    def ours(name: str) -> str | None:
+        while name and name not in mods:
+            name = name.rpartition(".")[0]
+        return name or None
+
+    graph = {}
+    for mod, (path, is_pkg) in mods.items():
+        tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
+        skip = _type_checking_only(tree)
+        deps = set()
+        for node in ast.walk(tree):
+            if id(node) in skip:
+                continue
+            if isinstance(node, ast.Import):
+                deps |= {ours(a.name) for a in node.names}
+            elif isinstance(node, ast.ImportFrom):
+                if node.level:  # relative: from the module's package, one level up per extra dot
+                    base = mod.split(".") if is_pkg else mod.split(".")[:-1]
+                    base = base[:len(base) - (node.level - 1)]
+                    source = ".".join(base + ([node.module] if node.module else []))
+                else:
+                    source = node.module
+                for a in node.names:
+                    full = f"{source}.{a.name}"
+                    deps.add(full if full in mods else ours(source))
+        graph[mod] = {d for d in deps if d is not None and d != mod}
+    return graph
+
+
+def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components with more than one module (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    cycles = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                cycles.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return cycles
+
+
+def test_no_import_cycles_among_our_modules_counting_imports_inside_functions():
+    graph = import_graph()
+    assert len(graph) > 50
+    assert "study.session" in graph["study.run_cli"]  # imported inside the command's function: counted
+    assert "study.session" not in graph["study.rig_check"]  # the rig check's defaults: study.composer
+    assert import_cycles(graph) == []
+
+
+def test_the_cycle_finder_finds_a_cycle_through_a_function_level_import():
+    # the shape issue 15 removed: presentation imported session inside rig_check, session presentation
+    graph = import_graph()
+    assert "study.presentation" in graph["study.session"]
+    graph["study.presentation"] = graph["study.presentation"] | {"study.session"}
+    assert import_cycles(graph) == [["study.presentation", "study.session"]]
+    assert import_cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
