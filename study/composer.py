@@ -43,8 +43,12 @@ def flicker_on(flicker: Flicker, t_s: float) -> bool:
     return bool(flicker.shows_overlay(t_s))
 
 
+#: What :func:`frame_composer` returns: (frame index, visible BGR, raw IR) -> the window image.
+Compose = Callable[[int, np.ndarray, np.ndarray], np.ndarray]
+
+
 def frame_composer(display_mode: str, pipeline: FramePipeline, flicker: Flicker, *, fps: float,
-                   size: tuple[int, int], fit_only: bool = False) -> Callable[[int, np.ndarray, np.ndarray], np.ndarray]:
+                   size: tuple[int, int], fit_only: bool = False) -> Compose:
     """The function that turns decoded frame ``i`` (visible, raw IR) into the window image.
 
     ``side_by_side``: visible left, IR right (Fig. 3.1); ``combined``: the fused

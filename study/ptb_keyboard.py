@@ -110,7 +110,7 @@ class PtbKeyboardSource:
         if getattr(clock, "name", "") != "real":
             raise InputError("--keyboard ptb needs the real clock (its time stamps are wall-clock times)")
         try:
-            from psychtoolbox import GetSecs, hid
+            from psychtoolbox import GetSecs, hid  # optional (the keyboard extra): imported only when asked for
         except Exception as exc:  # ImportError, or its native library failing to load
             raise InputError(f"--keyboard ptb: psychtoolbox is not usable here ({exc}); install it with "
                              f"'pip install psychtoolbox' or use --keyboard sdl") from None

@@ -69,7 +69,6 @@ from stimuli.stimulus_set import StimulusSet, load_set, load_targets
 from study import forms, interfaces
 from study.agent_api import FormItem, TrialContext
 from study.agents import ScriptedSource
-from study.forms import KeyInput
 from study.audio import open_sink
 from study.clock import make_clock
 from study.composer import combined_settings, frame_composer
@@ -77,6 +76,7 @@ from study.datalog import (CsvLog, DiskReserve, SessionFile, SessionLock, check_
                            create_session_dir, read_rows, run_folder_state, session_dir_name, session_json_damaged)
 from study.display import Display
 from study.formats import EVENT_COLUMNS, QUESTIONNAIRE_COLUMNS, RESPONSE_COLUMNS, STATUSES
+from study.forms import KeyInput
 from study.presentation import FrameSource, TimingLimits, key_detail, play_video
 from study.ptb_keyboard import open_keyboard
 from study.schedule import ToneConfig, load_schedule, make_schedule, tone_task_problem, training_pass, write_schedule
@@ -404,7 +404,8 @@ class _Runner:
             hold(ready)
         return onset, ready
 
-    def _screen_key(self, k: KeyInput, phase: str, name: str, onset: float, ready: float, advance_keys, **fields) -> bool:
+    def _screen_key(self, k: KeyInput, phase: str, name: str, onset: float, ready: float, advance_keys,
+                    **fields) -> bool:
         """False (and a ``key_discarded`` row) for a press that must not act on the screen."""
         if k.key in ABORT_KEYS:
             raise SessionAborted()
