@@ -2,7 +2,7 @@
 
 - :class:`KeyboardSource`: a person at the keyboard (pygame events through
   ``study.display.Display.poll_keys``).
-- :class:`ScriptedSource`: plays an :class:`study.agent_api.Agent` through
+- :class:`ScriptedSource`: plays an :class:`study.interfaces.Agent` through
   the real runner. The runner tells the source what is on screen
   (``on_*`` hooks); the source asks the agent and turns the answer into key
   presses that the real form handlers and presentation loop consume: a

@@ -30,8 +30,8 @@ Pieces
 :func:`play_test_tone`
     The pre-session rig check (``wisar run --check``).
 
-The sink interface (both sinks)
--------------------------------
+The sink interface (both sinks; declared as :class:`study.interfaces.ToneSink`)
+-------------------------------------------------------------------------------
 
 ``name`` (``"sounddevice"`` or ``"none"``, recorded as session.json
 ``audio``); ``start()`` (before the first participant screen; raises

@@ -94,7 +94,7 @@ class PtbKeyboardSource:
     ----------
     display : study.display.Display
         Its SDL events are still read (window close -> ``"quit"``).
-    clock : study.clock.Clock
+    clock : study.interfaces.Clock
         The session clock; must be real time.
 
     Raises

@@ -153,7 +153,7 @@ def test_no_import_cycles_among_our_modules_counting_imports_inside_functions():
 
 
 def test_the_cycle_finder_finds_a_cycle_through_a_function_level_import():
-    # the shape issue 15 removed: presentation imported session inside rig_check, session presentation
+    # the cycle this test is for: the rig check in presentation.py imported session inside a function
     graph = import_graph()
     assert "study.presentation" in graph["study.session"]
     graph["study.presentation"] = graph["study.presentation"] | {"study.session"}

@@ -25,7 +25,7 @@ from study.rig_check import PatternFrames
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: Where the simulation's agent lives (it moves to wisar/simulation/ in issue 15): the first that has it.
+#: Where the simulation's agent may live (study/ or the wisar.simulation package): the first that has it.
 MODEL_AGENT_MODULES = ("wisar.simulation.agent", "wisar.simulation.model_agent", "wisar.simulation",
                        "study.participant")
 
