@@ -389,7 +389,7 @@ def run_runner_real(display, vis: Path, ir: Path, fps: float, n: int, cal: Path,
     from study.clock import RealClock
     from study.presentation import FrameSource, flip_stats, play_video
     from study.ptb_keyboard import open_keyboard
-    from study.session import frame_composer
+    from study.composer import frame_composer
 
     options = dict(source_options or {})
     import study.presentation as presentation
