@@ -25,8 +25,9 @@ has ``used`` False and ``reason`` ``"skipped: <the message, with what to
 do>"``. The analysis stops (exit 2) only when no session can be used, or at
 the first such session with ``ScoringConfig.strict`` (``--strict``).
 
-A row of responses.csv with fewer fields than the header (a write cut off by
-a power loss or a full disk) is not scored: a note names the file, line and
+A torn row (``wisar_common.formats.session.read_table``: fewer or more fields
+than the header, a write cut off by a power loss) is left out of every file.
+A torn row of responses.csv is not scored: a note names the file, line and
 trial, the trial's answer columns stay empty, and the session's ``reason``
 says how many torn rows it has.
 
@@ -42,7 +43,7 @@ are ignored.
 Key presses
 -----------
 The presses scored are the study-phase ``key`` events of the scored attempt
-whose key is a marking key (``study.formats.PERSON_KEYS``: ``z``;
+whose key is a marking key (``wisar_common.formats.session.PERSON_KEYS``: ``z``;
 ``CIRCLE_KEYS``: ``x`` or ``/``; compared case-insensitively) and that were
 made while the video played: ``t_s`` between the attempt's ``video_start``
 and ``video_end``. Other keys are ignored. The time of a press is the frame
@@ -102,9 +103,10 @@ import numpy as np
 import pandas as pd
 
 from wisar_common.errors import InputError
+from wisar_common.formats import session as F
 from wisar_common.inputs import read_versioned_json
 from stimuli.stimulus_set import StimulusSet, load_targets
-from study import formats as F
+from study.formats import DISPLAYS, SCHEDULE_FORMAT, TASKS
 
 #: One row per run x study trial (``trials.csv``).
 TRIAL_COLUMNS = (
@@ -181,7 +183,7 @@ class ScoringResult:
         Columns :data:`PRESS_COLUMNS`, one row per scored press.
     questionnaire : DataFrame
         ``questionnaire.csv`` of the used sessions, stacked
-        (``study.formats.QUESTIONNAIRE_COLUMNS``).
+        (``wisar_common.formats.session.QUESTIONNAIRE_COLUMNS``).
     schedule : DataFrame
         The study trials of the used sessions' schedules: ``run, position,
         video, number, display, task`` (for the balance check).
@@ -372,79 +374,10 @@ def miscounted_tones(task: str, *, presented_high: int, presented_low: int,
         return float(abs(reported_high - presented_high))
     if task == "two_tone":
         return float(abs(reported_high - presented_high) + abs(reported_low - presented_low))
-    raise InputError(f"task: expected one of {F.TASKS}, got {task!r}")
+    raise InputError(f"task: expected one of {TASKS}, got {task!r}")
 
 
 # --------------------------------------------------------------------------- reading session files
-
-
-def _read_csv(path: Path, columns: tuple[str, ...], numeric: tuple[str, ...],
-              torn: list[dict] | None = None) -> pd.DataFrame:
-    """Read a session CSV, check its columns; ``numeric`` columns as float (empty -> NaN), others as str.
-
-    A row with fewer fields than the header can only be a row torn by a power
-    loss (the runner writes each row in one write): it is dropped, as
-    ``study.datalog.read_rows`` does. Such a row lacks its last field, which
-    pandas then reads as NaN: in a text column (``detail``) a present empty
-    field reads as "", and a numeric last column (``t_s``) is never empty in a
-    whole row. Rows with too many fields are skipped.
-    """
-    if not path.is_file():
-        raise InputError(f"{path}: file not found; a session folder written by 'wisar run' has it "
-                         "(copy the whole run folder, or move the incomplete folder out of SESSIONS)")
-    try:
-        header = pd.read_csv(path, nrows=0).columns.tolist()
-    except pd.errors.EmptyDataError:
-        raise InputError(f"{path}: empty file; expected a header row with columns {list(columns)}") from None
-    except (pd.errors.ParserError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: not a readable CSV ({exc})") from None
-    missing = [c for c in columns if c not in header]
-    if missing:
-        raise InputError(f"{path}: missing columns {missing}; expected the columns {list(columns)} "
-                         "(docs/formats.md)")
-    text_cols = [c for c in header if c not in numeric]
-    try:
-        # Fast path: typed parse; only "" is missing, so a text field such as "NA" stays text.
-        df = pd.read_csv(path, dtype={**{c: float for c in numeric}, **{c: str for c in text_cols}},
-                         keep_default_na=False, na_values={c: [""] for c in numeric}, on_bad_lines="skip")
-    except (ValueError, pd.errors.ParserError, UnicodeDecodeError):
-        df = None  # a bad value: the slow path below finds and names it
-    if df is None:
-        try:
-            df = pd.read_csv(path, dtype=str, keep_default_na=False, on_bad_lines="skip")
-        except (pd.errors.ParserError, UnicodeDecodeError) as exc:
-            raise InputError(f"{path}: not a readable CSV ({exc})") from None
-        for col in numeric:
-            raw = df[col].astype(str).str.strip()
-            num = pd.to_numeric(raw, errors="coerce")
-            bad = raw.ne("") & num.isna()
-            if bad.any():
-                r = int(np.flatnonzero(bad.to_numpy())[0])
-                raise InputError(f"{path}: row {r + 2}, column '{col}': expected a number or empty, "
-                                 f"got {df[col].iloc[r]!r}")
-            df[col] = num.astype(float)
-    cut = df[header[-1]].isna().to_numpy()
-    if torn is not None and cut.any():
-        for r in np.flatnonzero(cut):
-            row = df.iloc[int(r)]
-            fields = int(sum(1 for c in header if not (isinstance(row[c], float) and math.isnan(row[c]))))
-            torn.append({"line": int(r) + 2, "fields": fields, "of": len(header),
-                         "trial": row.get("trial"), "phase": row.get("phase")})
-    return df[~cut].reset_index(drop=True)
-
-
-def _events(path: Path) -> pd.DataFrame:
-    return _read_csv(path, F.EVENT_COLUMNS, ("t_s", "trial", "pass", "attempt", "frame", "video_t_s"))
-
-
-def _responses(path: Path, torn: list[dict] | None = None) -> pd.DataFrame:
-    return _read_csv(path, F.RESPONSE_COLUMNS,
-                     ("run", "trial", "pass", "attempt", "number", "missed_reported", "marked_all_confidence",
-                      "high_tones_reported", "low_tones_reported", "tone_confidence", "t_s"), torn=torn)
-
-
-def _questionnaire(path: Path) -> pd.DataFrame:
-    return _read_csv(path, F.QUESTIONNAIRE_COLUMNS, ("run", "t_s"))
 
 
 def find_sessions(sessions_dir: str | Path) -> list[Path]:
@@ -504,10 +437,10 @@ def _schedule_trials(path: Path, schedule: dict, study_set: StimulusSet) -> list
         if t["video_id"] not in ids:
             raise InputError(f"{where}: video_id {t['video_id']!r} is not a study video of the set "
                              f"{study_set.root} ({', '.join(sorted(ids))}); was this session run on another set?")
-        if t["display"] not in F.DISPLAYS:
-            raise InputError(f"{where}: display must be one of {F.DISPLAYS}, got {t['display']!r}")
-        if t["task"] not in F.TASKS:
-            raise InputError(f"{where}: task must be one of {F.TASKS}, got {t['task']!r}")
+        if t["display"] not in DISPLAYS:
+            raise InputError(f"{where}: display must be one of {DISPLAYS}, got {t['display']!r}")
+        if t["task"] not in TASKS:
+            raise InputError(f"{where}: task must be one of {TASKS}, got {t['task']!r}")
         number = t.get("number", study_set.video(t["video_id"]).number)
         out.append({"position": int(t["position"]), "video": t["video_id"], "number": int(number),
                     "display": t["display"], "task": t["task"]})
@@ -535,7 +468,7 @@ def _score_session(folder: Path, schedule_path: Path, schedule: dict, session: d
     per-trial DataFrame filtering, because events.csv has a row per frame flip)."""
     trials = _schedule_trials(schedule_path, schedule, study_set)
     run = int(schedule.get("run", session.get("run")))
-    ev = _events(folder / "events.csv")
+    ev = F.read_table(folder / F.EVENTS_CSV.filename, F.EVENTS_CSV).rows
     ev = ev[(ev["phase"] == "study").to_numpy()]
     event = ev["event"].to_numpy(dtype=object)
     trial_no = ev["trial"].to_numpy(dtype=float)
@@ -550,15 +483,16 @@ def _score_session(folder: Path, schedule_path: Path, schedule: dict, session: d
     is_mark = (event == "key") & np.isin(key_col, list(KIND_OF_KEY))
     is_tone = event == "tone_onset"
 
-    torn: list[dict] = []
-    resp = _responses(folder / "responses.csv", torn)
+    responses = F.read_table(folder / F.RESPONSES_CSV.filename, F.RESPONSES_CSV)
+    resp = responses.rows
     torn_trials = set()
-    for t in torn:  # a row cut off by a power loss or a full disk: reported, never scored as blank answers
-        where = (f"study trial {int(t['trial'])}" if t.get("phase") == "study" and t.get("trial") == t.get("trial")
-                 and t.get("trial") is not None else "a row")
-        if t.get("phase") == "study" and t.get("trial") == t.get("trial") and t.get("trial") is not None:
-            torn_trials.add(int(t["trial"]))
-        notes.append(f"run {run}: {folder.name}/responses.csv line {t['line']} is torn ({t['fields']} of {t['of']} "
+    for t in responses.torn:  # a row cut off by a power loss or a full disk: reported, never scored as blank answers
+        trial = t.number("trial")
+        where = "a row"
+        if t.values.get("phase") == "study" and trial is not None:
+            where = f"study trial {int(trial)}"
+            torn_trials.add(int(trial))
+        notes.append(f"run {run}: {folder.name}/responses.csv line {t.line} is torn ({t.fields} of {t.of} "
                      f"fields: the write was cut off, e.g. by a power loss or a full disk); the answers of "
                      f"{where} are not scored (left empty, not counted as blank answers)")
     resp = resp[(resp["phase"] == "study").to_numpy()]
@@ -692,7 +626,7 @@ def score_study(sessions_dir: str | Path, study_set: StimulusSet, *,
         status, agent = "", ""
         try:
             session_path = _session_path(folder, run)
-            session = read_versioned_json(session_path, F.SESSION_FORMAT)
+            session = read_versioned_json(session_path, F.SESSION_FORMAT)  # status checked after the set
             status, agent = session.get("status"), session.get("agent", "")
             _check_same_set(session_path, session, study_set, hashes)
             if isinstance(session.get("set"), dict) and isinstance(session["set"].get("content"), dict):
@@ -711,20 +645,19 @@ def score_study(sessions_dir: str | Path, study_set: StimulusSet, *,
                     raise InputError(f"{session_path}: the stimuli this session showed differ from the set "
                                      f"{study_set.root}: {'; '.join(changed)}; analyse it with the set it was run "
                                      f"on, or move it out of the sessions folder")
-            if status not in F.STATUSES:
-                raise InputError(f"{session_path}: field 'status' must be one of {F.STATUSES}, got {status!r}")
+            F.validate_session(session, session_path)
             run = int(session.get("run", run))
             used = status == "completed" or config.include_incomplete
             reason = "" if used else f"status {status} (use --include-incomplete to score it)"
             n_scored = 0
             if used:
                 schedule_path = folder / "schedule.json"
-                schedule = read_versioned_json(schedule_path, F.SCHEDULE_FORMAT)
+                schedule = read_versioned_json(schedule_path, SCHEDULE_FORMAT)
                 run = int(schedule.get("run", run))
                 own_notes: list[str] = []
                 rows, d, p = _score_session(folder, schedule_path, schedule, session, study_set, tracks, config,
                                             own_notes)
-                q = _questionnaire(folder / "questionnaire.csv")
+                q = F.read_table(folder / F.QUESTIONNAIRE_CSV.filename, F.QUESTIONNAIRE_CSV).rows
                 q["run"] = float(run)
                 sch = [{"run": run, **t} for t in _schedule_trials(schedule_path, schedule, study_set)]
                 # all of the session read: only now is any of it added

@@ -24,7 +24,7 @@ class FormItem:
     Attributes
     ----------
     form : str
-        ``consent``, ``pre_training`` or ``followup`` (see ``study.formats.FORMS``).
+        ``consent``, ``pre_training`` or ``followup`` (see ``wisar_common.formats.session.FORMS``).
     item : str
         Item id as logged ("1", "2", ...).
     question : str

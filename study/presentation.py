@@ -51,7 +51,7 @@ import cv2
 import numpy as np
 
 from wisar_common.errors import InputError
-from study.formats import CIRCLE_KEYS, PERSON_KEYS
+from wisar_common.formats.session import CIRCLE_KEYS, PERSON_KEYS
 from study.forms import ABORT_KEY, CONFIRMATIONS, KeyInput
 
 #: The study's marking keys: only these are ``key`` rows during a video.

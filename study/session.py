@@ -57,8 +57,9 @@ from wisar_common import __version__
 from wisar_common.errors import InputError
 from study import forms
 from study.agent_api import FormItem, TrialContext
-from study.datalog import CsvLog, SessionFile, SessionLock, create_session_dir, read_rows, session_dir_name
-from study.formats import EVENT_COLUMNS, QUESTIONNAIRE_COLUMNS, RESPONSE_COLUMNS, STATUSES
+from wisar_common.formats.session import (CSV_FILES, STATUSES, CsvLog, ResumeState, SessionFile, run_folder_state,
+                                          session_dir_name, session_json_damaged, trial_key)
+from study.datalog import DiskReserve, SessionLock, check_sessions_dir, clear_failed_start, create_session_dir
 
 ABORT_KEYS = (forms.ABORT_KEY, "quit")
 
@@ -169,13 +170,6 @@ def _now_iso() -> str:
     return _dt.datetime.now(_dt.timezone.utc).astimezone().isoformat(timespec="seconds")
 
 
-def _int_or_none(s: str) -> int | None:
-    try:
-        return int(float(s))
-    except (TypeError, ValueError):
-        return None
-
-
 def _check_stimulus_set(set_path: Path, *, run_check: bool, show_progress: bool = False):
     from stimuli.stimulus_set import load_set
 
@@ -215,6 +209,7 @@ class _Runner:
         self.folder: Path | None = None
         self._pipeline = None
         self._targets: dict[str, Any] = {}
+        self.done = ResumeState()  # what a resumed session found done (wisar_common.formats.session)
         self.answered: set[tuple[str, str]] = set()
         self.responded: set[tuple[str, str, str]] = set()
         self.attempts: dict[tuple[str, str, str], int] = {}
@@ -239,8 +234,6 @@ class _Runner:
         self.resume = _decide_resume(self.folder, cfg)
         if self.resume:
             self.lock = SessionLock(self.folder)
-            from study.datalog import session_json_damaged
-
             if not (self.folder / "session.json").is_file() or session_json_damaged(self.folder / "session.json"):
                 self.session = _rebuilt_session(self.folder, cfg.run)
             else:
@@ -259,23 +252,15 @@ class _Runner:
             if changed:
                 raise InputError(f"{self.sset.root}: this is not the stimulus set run {cfg.run} started with: "
                                  f"{changed}; resume with the set the session began on")
-            events = read_rows(self.folder / "events.csv")
-            times = [float(r["t_s"]) for r in events if r.get("t_s")]
-            offset_s = (max(times) + 1e-3) if times else 0.0
-            for r in events:
-                if r["event"] == "video_start":
-                    key = (r["phase"], r["trial"], r["pass"])
-                    self.attempts[key] = max(self.attempts.get(key, 0), _int_or_none(r["attempt"]) or 1)
-            for r in read_rows(self.folder / "responses.csv"):
-                self.responded.add((r["phase"], r["trial"], r["pass"]))
-            for r in read_rows(self.folder / "questionnaire.csv"):
-                self.answered.add((r["form"], r["item"]))
+            self.done = ResumeState.from_folder(self.folder, self.session.data)
+            offset_s = self.done.clock_offset_s
+            self.attempts = dict(self.done.attempts)
+            self.responded = set(self.done.responded)
+            self.answered = set(self.done.answered)
         else:
             if (self.folder / "session.json").is_file():
                 raise InputError(f"{self.folder}: run {cfg.run} already has a session folder; continue it with "
                                  f"--resume, or choose another --run number (data are never overwritten)")
-            from study.datalog import check_sessions_dir
-
             check_sessions_dir(cfg.sessions_dir, create=False)
             self.schedule = make_schedule(cfg.run, self.sset, seed=cfg.seed)
         self.clock = make_clock(cfg.clock, offset_s=offset_s, virtual_real_s_per_s=cfg.virtual_real_s_per_s)
@@ -319,8 +304,6 @@ class _Runner:
         if not self.resume:
             if self.folder.exists():  # a failed start (no session.json, no data): _decide_resume said so
                 self.lock = SessionLock(self.folder)
-                from study.datalog import clear_failed_start
-
                 clear_failed_start(self.folder)
                 self.lock.release()
                 os.rmdir(self.folder)
@@ -331,9 +314,7 @@ class _Runner:
                 "run": cfg.run, "status": "running", "software_version": __version__,
                 "started_at": _now_iso(), "ended_at": None})
             self.session.save()  # at once: from here on the folder is a session that --resume can continue
-        self.logs = {"events": CsvLog(self.folder / "events.csv", EVENT_COLUMNS, fsync="background"),
-                     "responses": CsvLog(self.folder / "responses.csv", RESPONSE_COLUMNS),
-                     "questionnaire": CsvLog(self.folder / "questionnaire.csv", QUESTIONNAIRE_COLUMNS)}
+        self.logs = {name: CsvLog.open(self.folder, fmt) for name, fmt in CSV_FILES.items()}
         d = self.session.data
         previous = d.get("status")
         if not self.resume:
@@ -361,8 +342,6 @@ class _Runner:
             d["ended_at"] = None
         self._timing = list(d["timing"])
         self.session.save()
-        from study.datalog import DiskReserve
-
         self.reserve = DiskReserve(self.folder)  # freed on a full disk, so session.json can still say so
         self.event("session_resume" if self.resume else "session_start", phase="",
                    detail=f"previous_status={previous}" if self.resume else f"agent={self.agent_name}")
@@ -514,7 +493,7 @@ class _Runner:
                               fit_only=True)
 
     def trial(self, phase: str, spec: dict, *, trial_no: int, pass_no: int | None) -> None:
-        key = (phase, str(trial_no), "" if pass_no is None else str(pass_no))
+        key = trial_key(phase, trial_no, pass_no)
         if key in self.responded:
             return
         from study.presentation import FrameSource, TimingLimits, play_video
@@ -581,9 +560,9 @@ class _Runner:
     def training(self) -> None:
         from study.schedule import training_pass
 
-        if any(k[0] == "study" for k in list(self.attempts) + list(self.responded)):
+        if self.done.study_begun:
             return  # the study had begun: training is over
-        repeats: list = self.session.data.setdefault("training_repeats", [])
+        repeats = list(self.done.training_repeats)  # the answers of passes before a resume
         pass_no = 1
         while True:
             specs = self.schedule["training"] if pass_no == 1 else training_pass(self.schedule, pass_no, self.sset)
@@ -619,7 +598,7 @@ class _Runner:
                 n = n + 1 if forward else n - 1
         for item in pre:
             self.form_item(item)
-        if not any(k[0] in ("training", "study") for k in self.attempts):
+        if not self.done.trials_begun:
             self.examples()
         self.training()
         for spec in self.schedule["trials"]:
@@ -850,8 +829,6 @@ def _decide_resume(folder: Path, cfg: SessionConfig) -> bool:
     """
     import sys
 
-    from study.datalog import run_folder_state
-
     state = run_folder_state(folder)
     if state == "absent":
         if cfg.resume:
@@ -874,8 +851,6 @@ def _rebuilt_session(folder: Path, run: int) -> SessionFile:
 
     A damaged session.json is kept beside it as ``session.json.damaged`` (never deleted).
     """
-    from study.datalog import session_json_damaged
-
     if session_json_damaged(folder / "session.json"):
         os.replace(folder / "session.json", folder / "session.json.damaged")
     sf = SessionFile(folder / "session.json", {

@@ -159,7 +159,7 @@ def simulate_sessions(runs, set_path, sessions_dir, *, seed: int = 0, params_pat
 
     from wisar_common.progress import progress
     from stimuli.stimulus_set import load_set
-    from study.datalog import session_dir_name
+    from wisar_common.formats.session import session_dir_name
     from study.participant import load_params
 
     runs = list(runs)

@@ -11,7 +11,8 @@ import textwrap
 import pytest
 
 from wisar_common.errors import InputError
-from study.datalog import CsvLog, SessionFile, SessionLock, create_session_dir, read_rows
+from study.datalog import SessionLock, create_session_dir
+from wisar_common.formats.session import CsvLog, SessionFile, read_rows
 
 
 def test_session_folder_is_created_exclusively(tmp_path):
@@ -62,7 +63,7 @@ def test_a_torn_last_row_is_skipped_by_the_reader_and_new_rows_start_on_a_new_li
 
 WRITER = textwrap.dedent("""
     import sys
-    from study.datalog import CsvLog
+    from wisar_common.formats.session import CsvLog
     log = CsvLog(sys.argv[1], ("i", "payload"), fsync=sys.argv[2])
     i = 0
     while True:

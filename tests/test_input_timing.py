@@ -263,7 +263,7 @@ def stim():
 
 def test_responses_and_session_json_carry_each_trials_timing(stim, tmp_path):
     from study.agents import OracleAgent
-    from study.formats import RESPONSE_COLUMNS
+    from wisar_common.formats.session import RESPONSE_COLUMNS
     from study.session import SessionConfig, run_session
 
     folder = run_session(SessionConfig(run=4, set_path=stim, sessions_dir=tmp_path, audio="none", clock="virtual",
@@ -285,8 +285,7 @@ def test_analysis_leaves_out_a_trial_that_failed_the_timing_limits_unless_told(s
     from analysis.scoring import ScoringConfig, score_study
     from stimuli.stimulus_set import load_set
     from study.agents import OracleAgent
-    from study.datalog import CsvLog
-    from study.formats import EVENT_COLUMNS
+    from wisar_common.formats.session import EVENT_COLUMNS, CsvLog
     from study.session import SessionConfig, run_session
 
     folder = run_session(SessionConfig(run=5, set_path=stim, sessions_dir=tmp_path / "s", audio="none",

@@ -18,7 +18,8 @@ import pytest
 from wisar_common.errors import InputError
 from wisar_common.outputs import write_json_atomic
 from wisar_common.outputs import atomic_file, os_error, refuse_inputs, same_file, staged_dir
-from study.datalog import CsvLog, clear_failed_start, run_folder_state
+from study.datalog import clear_failed_start
+from wisar_common.formats.session import CsvLog, run_folder_state
 
 
 def test_same_file_sees_hard_links_and_symlinks_but_not_copies(tmp_path):
@@ -114,7 +115,7 @@ def test_write_json_atomic_on_a_failing_disk_leaves_the_old_file_and_no_temporar
 
 
 def test_csvlog_cuts_a_row_that_went_out_only_in_part(tmp_path, monkeypatch):
-    import study.datalog as dl
+    import wisar_common.formats.session as dl
 
     log = CsvLog(tmp_path / "r.csv", ("a", "b"))
     log.write({"a": 1, "b": 2})

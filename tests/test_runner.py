@@ -20,7 +20,7 @@ from stimuli.stimulus_set import load_set, load_targets
 from study.agents import OracleAgent, ScriptedSource
 from study.agent_api import KeyPress
 from study.clock import VirtualClock
-from study.formats import EVENT_COLUMNS, QUESTIONNAIRE_COLUMNS, RESPONSE_COLUMNS
+from wisar_common.formats.session import EVENT_COLUMNS, QUESTIONNAIRE_COLUMNS, RESPONSE_COLUMNS
 from study.schedule import make_schedule
 from study.session import SessionConfig, run_session
 from test_runner_support import header, headless_env, rows, short_set

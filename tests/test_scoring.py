@@ -20,6 +20,7 @@ from analysis.scoring import ScoringConfig, miscounted_tones, score_presses, sco
 from wisar_common.errors import InputError
 from wisar_common.inputs import sha256_file
 from stimuli.stimulus_set import TARGET_COLUMNS, load_set
+from wisar_common.formats import session as S
 from study import formats as F
 from wisar.cli import main
 
@@ -98,7 +99,7 @@ def make_session(sessions: Path, set_root: Path, run: int, *, order=None, status
         "training": [{"index": 1, "video_id": "t1", "display": "combined", "task": "two_tone", "tones": []}],
         "trials": sched_trials}))
     (folder / "session.json").write_text(json.dumps({
-        "format": F.SESSION_FORMAT, "run": run, "status": status, "software_version": "0.1.0",
+        "format": S.SESSION_FORMAT, "run": run, "status": status, "software_version": "0.1.0",
         "started_at": "2026-12-13T19:00:00Z", "ended_at": "2026-12-13T19:30:00Z", "agent": "oracle",
         "clock": "virtual", "audio": "none", "config": {},
         "set": {"name": "test-set", "path": str(set_root), "manifest_sha256": manifest_sha,
@@ -158,8 +159,8 @@ def make_session(sessions: Path, set_root: Path, run: int, *, order=None, status
                    "event": "key", "key": "x"})
         t += 5.0
     ev.append({"t_s": t, "event": "session_end", "phase": "thanks"})
-    _write_csv(folder / "events.csv", F.EVENT_COLUMNS, ev)
-    _write_csv(folder / "responses.csv", F.RESPONSE_COLUMNS, resp)
+    _write_csv(folder / "events.csv", S.EVENT_COLUMNS, ev)
+    _write_csv(folder / "responses.csv", S.RESPONSE_COLUMNS, resp)
     followup = followup or {"1": "No", "2": "Combined was easiest", "3": "Combined was easiest",
                             "4": "Combined was preferred", "5": ""}
     q = [{"run": run, "form": "consent", "item": "1", "answer": "I agree", "text": "", "t_s": 0.5}]
@@ -167,7 +168,7 @@ def make_session(sessions: Path, set_root: Path, run: int, *, order=None, status
           for i, a in enumerate(["No", "Average", "Novice", "Novice", "Never heard of any of it before this user "
                                  "study.", "I know nobody else's preferences."], start=1)]
     q += [{"run": run, "form": "followup", "item": k, "answer": v, "text": "", "t_s": t} for k, v in followup.items()]
-    _write_csv(folder / "questionnaire.csv", F.QUESTIONNAIRE_COLUMNS, q)
+    _write_csv(folder / "questionnaire.csv", S.QUESTIONNAIRE_COLUMNS, q)
     return folder
 
 

@@ -18,7 +18,7 @@ from analysis.scoring import score_study
 from wisar_common.errors import InputError
 from stimuli.stimulus_set import load_set, load_targets
 from study.agent_api import TrialContext
-from study.formats import EVENT_COLUMNS, QUESTIONNAIRE_COLUMNS, RESPONSE_COLUMNS
+from wisar_common.formats.session import EVENT_COLUMNS, QUESTIONNAIRE_COLUMNS, RESPONSE_COLUMNS
 from study.participant import ModelAgent, load_params
 from study.simulate_cli import estimate_power, parse_runs, simulate_sessions
 from test_simulate_support import REDUCED_RUNS, reduced_demo, wisar
