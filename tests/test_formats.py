@@ -1,6 +1,8 @@
-"""The contracts between stages: calibration.json, manifest.json, targets CSV, and the mount truth."""
+"""The contracts between stages: calibration.json, manifest.json, targets CSV, the mount truth, the session folder."""
 
 import json
+import re
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -8,6 +10,9 @@ import pytest
 
 from wisar_common.formats.calibration import (Calibration, CameraCalibration, calibration_from_dict, load_calibration, save_calibration)
 from wisar_common.errors import InputError
+from wisar_common.formats.session import (CSV_FILES, EVENT_COLUMNS, EVENTS_CSV, OPTIONAL_SESSION_FIELDS,
+                                          RESPONSE_COLUMNS, RESPONSES_CSV, SESSION_FIELDS, CsvLog, ResumeState,
+                                          read_rows, read_table, trial_key)
 from stimuli.stimulus_set import TARGET_COLUMNS, load_set, load_targets, parse_manifest
 from stimuli.synthetic.mount import DEFAULT_MOUNT, rotation_from_euler_deg
 
@@ -125,3 +130,133 @@ def test_targets_csv_is_parsed_and_bad_values_name_row_and_column(tmp_path):
     short.write_text("target_id,kind\nP1,person\n")
     with pytest.raises(InputError, match="missing columns"):
         load_targets(short)
+
+
+# --------------------------------------------------------------------------- the session folder
+
+
+def test_the_reader_leaves_out_torn_rows_and_names_their_lines_for_the_runner_and_the_analysis(tmp_path):
+    # Oracle: the file written by hand; a torn row is one whose field count differs from the header's.
+    path = tmp_path / "responses.csv"
+    cols = ",".join(RESPONSE_COLUMNS)
+    whole = "1,study,{t},,1,v{t},{t},combined,two_tone,0,1,3,2,1,100,0,2.5,1,{t}.5"
+    path.write_text("\n".join([
+        cols,
+        whole.format(t=1),
+        whole.format(t=2).rsplit(",", 3)[0],           # line 3: cut off by a power loss (16 of 19 fields)
+        whole.format(t=3),
+        whole.format(t=4) + ",extra",                   # line 5: one field too many
+        '1,study,5,,1,"v\n5",5,combined,two_tone,0,1,3,2,1,100,0,2.5,1,5.5',  # lines 6-7: whole, a quoted newline
+        "",                                             # a blank line is no row
+        whole.format(t=6)[:7],                          # line 9: "1,study", a torn last row, no newline
+    ]))
+    table = read_table(path, RESPONSES_CSV)
+    assert table.rows["trial"].tolist() == [1.0, 3.0, 5.0]
+    assert table.rows["t_s"].tolist() == [1.5, 3.5, 5.5] and table.rows["pass"].isna().all()
+    assert table.rows["video_id"].tolist() == ["v1", "v3", "v\n5"]
+    assert [(t.line, t.fields, t.of) for t in table.torn] == [(3, 16, 19), (5, 20, 19), (9, 2, 19)]
+    assert table.torn[0].number("trial") == 2.0 and table.torn[0].values["phase"] == "study"
+    assert table.torn[2].number("trial") is None  # "1,study,6"[:7] == "1,study": no trial field
+    # the runner's view of the same file: dicts of text, torn lines reported the same way
+    lines: list[int] = []
+    assert [r["trial"] for r in read_rows(path, torn=lines)] == ["1", "3", "5"] and lines == [3, 5, 9]
+
+
+def test_the_reader_names_a_bad_number_a_missing_column_and_a_missing_file(tmp_path):
+    path = tmp_path / "events.csv"
+    path.write_text(",".join(EVENT_COLUMNS) + "\n1.0,key,study,1,,1,v1,fifteen,1.5,z,\n")
+    with pytest.raises(InputError, match=r"events.csv: row 2, column 'frame': expected a number or empty, "
+                                         r"got 'fifteen'"):
+        read_table(path, EVENTS_CSV)
+    path.write_text("t_s,event\n1.0,key\n")
+    with pytest.raises(InputError, match=r"missing columns \['phase'"):
+        read_table(path, EVENTS_CSV)
+    with pytest.raises(InputError, match="file not found"):
+        read_table(tmp_path / "none.csv", EVENTS_CSV)
+    assert read_table(tmp_path / "none.csv", EVENTS_CSV, required=False).rows.empty
+
+
+def test_the_resume_state_of_a_folder_is_what_its_rows_say_is_done(tmp_path):
+    # Oracle: the rows below, written through the runner's writer, and what each one means.
+    logs = {name: CsvLog.open(tmp_path, fmt) for name, fmt in CSV_FILES.items()}
+    logs["questionnaire"].write({"run": 2, "form": "consent", "item": "1", "answer": "I agree", "t_s": 3.0})
+    logs["questionnaire"].write({"run": 2, "form": "pre_training", "item": "1", "answer": "Yes", "t_s": 5.0})
+    ev = logs["events"]
+    ev.write({"t_s": 10.0, "event": "video_start", "phase": "training", "trial": 1, "pass": 1, "attempt": 1})
+    ev.write({"t_s": 20.0, "event": "video_start", "phase": "training", "trial": 2, "pass": 1})  # no attempt: 1
+    ev.write({"t_s": 30.0, "event": "video_start", "phase": "study", "trial": 1, "attempt": 1})
+    ev.write({"t_s": 40.0, "event": "video_start", "phase": "study", "trial": 1, "attempt": 2})
+    ev.write({"t_s": 42.25, "event": "flip", "phase": "study", "trial": 1, "attempt": 2, "frame": 5})
+    logs["responses"].write({"run": 2, "phase": "training", "trial": 1, "pass": 1, "attempt": 1, "t_s": 15.0})
+    for log in logs.values():
+        log.close()
+    with open(tmp_path / "responses.csv", "a") as fh:
+        fh.write("2,training,2,1,1,t2")  # torn: training trial 2 is not done
+    state = ResumeState.from_folder(tmp_path, {"status": "interrupted", "training_repeats": [True, False]})
+    assert state.answered == {("consent", "1"), ("pre_training", "1")}
+    assert state.responded == {("training", "1", "1")}
+    assert dict(state.attempts) == {("training", "1", "1"): 1, ("training", "2", "1"): 1, ("study", "1", ""): 2}
+    assert trial_key("study", 1, None) in state.attempts and trial_key("training", 2, 1) not in state.responded
+    assert state.training_repeats == (True, False) and state.previous_status == "interrupted"
+    assert state.clock_offset_s == pytest.approx(42.251)
+    assert state.study_begun and state.trials_begun and [t.line for t in state.torn] == [3]
+    empty = ResumeState.from_folder(tmp_path / "nothing", {})
+    assert (empty.clock_offset_s, empty.attempts, empty.study_begun, empty.trials_begun) == (0.0, {}, False, False)
+
+
+def _documented_fields(text: str) -> set[str]:
+    """The field names of the session.json table of docs/formats.md (``a``, ``a.b``, ``a[].b``)."""
+    section = text[text.index("### session.json"):text.index("### The CSV files")]
+    names = set()
+    for line in section.splitlines():
+        if line.startswith("| `"):
+            names.update(re.findall(r"`([a-z_]+(?:\[\])?(?:\.[a-z_0-9]+)*)`", line.split(" | ")[0]))
+    return names
+
+
+def _fields_of(data: dict, documented: set[str]) -> set[str]:
+    """``data``'s keys, and the keys of each object or list of objects that the docs break down."""
+    out = set(data)
+    for key, value in data.items():
+        for sub, prefix in ((value, key), ):
+            if isinstance(sub, list) and f"{prefix}[]" in {d.split(".")[0] for d in documented}:
+                for entry in sub:
+                    out |= {f"{prefix}[].{k}" for k in entry}
+            elif isinstance(sub, dict) and any(d.startswith(prefix + ".") for d in documented):
+                out |= {f"{prefix}.{k}" for k in sub}
+    return out
+
+
+def test_docs_list_every_session_json_field_that_a_resumed_session_writes(tmp_path):
+    from study.agents import OracleAgent
+    from study.session import SessionConfig, _rebuilt_session, run_session
+    from test_runner_support import short_set
+
+    class Interrupted(OracleAgent):
+        def answer_form(self, item):
+            if item.form == "pre_training" and item.item == "2":
+                raise KeyboardInterrupt
+            return super().answer_form(item)
+
+    cfg = SessionConfig(run=3, set_path=short_set(), sessions_dir=tmp_path / "s", audio="none", clock="virtual",
+                        window_size=(320, 240), check_set=False)
+    with pytest.raises(KeyboardInterrupt):
+        run_session(cfg, agent=Interrupted())
+    folder = run_session(SessionConfig(**{**cfg.__dict__, "resume": True}), agent=OracleAgent())
+    written = json.loads((folder / "session.json").read_text())
+    assert written["status"] == "completed" and len(written["resumes"]) == 1 and written["timing"]
+    documented = _documented_fields((Path(__file__).parents[1] / "docs" / "formats.md").read_text())
+    assert set(written) == set(SESSION_FIELDS)
+    rebuilt = _rebuilt_session(tmp_path, 3).data  # the file a lost session.json is rebuilt as
+    assert set(rebuilt) - set(SESSION_FIELDS) == set(OPTIONAL_SESSION_FIELDS)
+    actual = _fields_of(written, documented) | _fields_of(rebuilt, documented)
+    assert actual == documented, (f"written, not in docs/formats.md: {sorted(actual - documented)}; "
+                                  f"in docs/formats.md, not written: {sorted(documented - actual)}")
+
+
+def test_docs_list_the_columns_of_each_session_csv_in_order():
+    text = (Path(__file__).parents[1] / "docs" / "formats.md").read_text()
+    for fmt in CSV_FILES.values():
+        m = re.search(rf"### {re.escape(fmt.filename)}\s+Columns: `([^`]*)`", text)
+        assert m, f"docs/formats.md has no 'Columns:' line for {fmt.filename}"
+        assert tuple(c.strip() for c in m.group(1).replace("\n", " ").split(",")) == fmt.columns
