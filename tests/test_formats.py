@@ -6,6 +6,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pandas as pd
 import pytest
 
 from wisar_common.formats.calibration import (Calibration, CameraCalibration, calibration_from_dict, load_calibration, save_calibration)
@@ -157,6 +158,14 @@ def test_the_reader_leaves_out_torn_rows_and_names_their_lines_for_the_runner_an
     assert [(t.line, t.fields, t.of) for t in table.torn] == [(3, 16, 19), (5, 20, 19), (9, 2, 19)]
     assert table.torn[0].number("trial") == 2.0 and table.torn[0].values["phase"] == "study"
     assert table.torn[2].number("trial") is None  # "1,study,6"[:7] == "1,study": no trial field
+    # a file of whole rows (read by pandas' parser) and the same file with a torn row (read row by row)
+    # give the same table
+    whole_only = tmp_path / "whole.csv"
+    whole_only.write_text("\n".join([cols] + [whole.format(t=t) for t in (1, 3)]) + "\n")
+    torn_too = tmp_path / "torn.csv"
+    torn_too.write_text(whole_only.read_text() + whole.format(t=2)[:20])
+    pd.testing.assert_frame_equal(read_table(whole_only, RESPONSES_CSV).rows, read_table(torn_too, RESPONSES_CSV).rows)
+    assert read_table(torn_too, RESPONSES_CSV).torn[0].line == 4
     # the runner's view of the same file: dicts of text, torn lines reported the same way
     lines: list[int] = []
     assert [r["trial"] for r in read_rows(path, torn=lines)] == ["1", "3", "5"] and lines == [3, 5, 9]

@@ -365,22 +365,63 @@ def read_table(path: str | os.PathLike, fmt: CsvFormat | None = None, *, require
         if required:
             raise InputError(f"{path}: file not found; a session folder written by 'wisar run' has it "
                              "(copy the whole run folder, or move the incomplete folder out of SESSIONS)")
-        return SessionTable(pd.DataFrame(columns=list(columns), dtype=str))
+        return _empty(fmt)
     header = _read_header(path)
     if not header:
         if required:
             raise InputError(f"{path}: empty file; expected a header row with columns {list(columns)}")
-        return SessionTable(pd.DataFrame(columns=list(columns), dtype=str))
+        return _empty(fmt)
     missing = [c for c in columns if c not in header]
     if missing:
         raise InputError(f"{path}: missing columns {missing}; expected the columns {list(columns)} "
                          "(docs/formats.md)")
     numeric = [c for c in (fmt.numeric if fmt is not None else ()) if c in header]
+    dtypes = {c: (float if c in numeric else str) for c in header}
+    if _all_rows_whole(path, len(header)):
+        try:
+            # Every row has the header's field count (checked exactly above): pandas' C parser reads
+            # the table as the csv module would, several times faster (events.csv has a row per flip).
+            rows = pd.read_csv(path, dtype=dtypes, keep_default_na=False, na_values={c: [""] for c in numeric},
+                               index_col=False)
+            return SessionTable(rows)
+        except (ValueError, UnicodeDecodeError):
+            pass  # a malformed number (or text): the exact reader below names it
+    return _read_exact(path, header, numeric, dtypes)
+
+
+def _empty(fmt: CsvFormat | None) -> SessionTable:
+    columns = list(fmt.columns) if fmt is not None else []
+    return SessionTable(pd.DataFrame({c: pd.Series(dtype=float if c in fmt.numeric else str) for c in columns}
+                                     if fmt is not None else {}, columns=columns))
+
+
+def _all_rows_whole(path: Path, n_fields: int) -> bool:
+    """Whether every non-blank line of ``path`` has exactly ``n_fields`` comma-separated fields.
+
+    Only for a file without quote characters, where a comma always separates
+    fields and a newline always ends a row: then this count is exact. A file
+    with quotes returns False, so :func:`_read_exact` (the csv module) decides.
+    """
+    data = path.read_bytes()
+    if b'"' in data:
+        return False
+    buf = np.frombuffer(data, dtype=np.uint8)
+    ends = np.flatnonzero(buf == ord("\n"))
+    if not data.endswith(b"\n"):
+        ends = np.append(ends, buf.size)
+    starts = np.concatenate(([0], ends[:-1] + 1))
+    commas = np.flatnonzero(buf == ord(","))
+    fields = np.searchsorted(commas, ends) - np.searchsorted(commas, starts) + 1
+    blank = ends == starts
+    return bool(np.all(fields[~blank] == n_fields))
+
+
+def _read_exact(path: Path, header: list[str], numeric: list[str], dtypes: dict) -> SessionTable:
+    """The reader's rule on any file, with the csv module: whole rows in the table, torn rows listed."""
     # Hand-written (csv module) rather than pandas.read_csv: pandas reads a
     # missing text field as "" (the same as an empty one) and drops extra
     # fields or shifts a row into the index, so it cannot tell a torn row
-    # from a whole one. csv.reader gives each row's exact fields; the columns
-    # are then handed to pandas in one piece.
+    # from a whole one; csv.reader gives each row's exact fields.
     rows: list[list[str]] = []
     lines: list[int] = []
     torn: list[TornRow] = []
@@ -398,29 +439,22 @@ def read_table(path: str | os.PathLike, fmt: CsvFormat | None = None, *, require
     except (UnicodeDecodeError, csv.Error) as exc:
         raise InputError(f"{path}: not a readable CSV ({exc})") from None
     cols = list(zip(*rows)) if rows else [()] * n
-    data: dict[str, Any] = {}
-    for name, values in zip(header, cols):
-        if name in numeric:
-            data[name] = _numbers(path, name, values, lines)
-        else:
-            data[name] = np.array(values, dtype=object)
-    return SessionTable(pd.DataFrame(data, columns=header), tuple(torn))
+    data = {name: (_numbers(path, name, values, lines) if name in numeric else list(values))
+            for name, values in zip(header, cols)}
+    return SessionTable(pd.DataFrame(data, columns=header).astype(dtypes), tuple(torn))
 
 
 def _numbers(path: Path, column: str, values: tuple[str, ...], lines: list[int]) -> np.ndarray:
     """A column of text fields as float64 (empty or blank -> NaN), naming the first field that is no number."""
-    try:
-        # float() of every field: the fast path (a whole session has a few thousand rows per column)
-        return np.array([float(v) if v.strip() else math.nan for v in values], dtype=np.float64)
-    except ValueError:
-        pass
-    for v, line in zip(values, lines):
-        try:
-            if v.strip():
-                float(v)
-        except ValueError:
-            raise InputError(f"{path}: row {line}, column '{column}': expected a number or empty, got {v!r}") from None
-    raise AssertionError("unreachable")  # pragma: no cover
+    out = np.full(len(values), np.nan)
+    for i, (v, line) in enumerate(zip(values, lines)):
+        if v.strip():
+            try:
+                out[i] = float(v)
+            except ValueError:
+                raise InputError(f"{path}: row {line}, column '{column}': expected a number or empty, "
+                                 f"got {v!r}") from None
+    return out
 
 
 def read_rows(path: str | os.PathLike, *, torn: list[int] | None = None) -> list[dict[str, str]]:
