@@ -84,7 +84,7 @@ FORMS = ("consent", "pre_training", "followup")
 RUN_FILES = (".lock", ".reserve", "schedule.json", "session.json", "events.csv", "responses.csv", "questionnaire.csv")
 
 #: Top-level fields of session.json that every session's file has once its first screen was shown
-#: (``docs/formats.md`` documents each; ``tests/test_datalog.py`` compares the two).
+#: (``docs/formats.md`` documents each; ``tests/test_formats.py`` compares the two).
 SESSION_FIELDS = ("format", "run", "status", "software_version", "started_at", "ended_at", "config", "agent",
                   "clock", "audio", "fusion", "ir_input", "ir_input_description", "set", "audio_details",
                   "display", "keyboard", "pid", "host", "resumes", "training_repeats", "progress", "timing")
