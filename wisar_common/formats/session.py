@@ -103,14 +103,19 @@ class CsvFormat:
         The header, in order.
     numeric : tuple of str
         Columns read as float (an empty field is NaN); the others are text.
+    fsync : {"inline", "background"}
+        How :meth:`CsvLog.open` fsyncs its rows (background for events.csv,
+        which gets a row per frame flip).
     """
 
     filename: str
     columns: tuple[str, ...]
     numeric: tuple[str, ...]
+    fsync: str = "inline"
 
 
-EVENTS_CSV = CsvFormat("events.csv", EVENT_COLUMNS, ("t_s", "trial", "pass", "attempt", "frame", "video_t_s"))
+EVENTS_CSV = CsvFormat("events.csv", EVENT_COLUMNS, ("t_s", "trial", "pass", "attempt", "frame", "video_t_s"),
+                       fsync="background")
 RESPONSES_CSV = CsvFormat("responses.csv", RESPONSE_COLUMNS,
                           ("run", "trial", "pass", "attempt", "number", "missed_reported", "marked_all_confidence",
                            "high_tones_reported", "low_tones_reported", "tone_confidence", "t_s"))
@@ -191,9 +196,8 @@ class CsvLog:
 
     @classmethod
     def open(cls, folder: str | os.PathLike, fmt: CsvFormat) -> "CsvLog":
-        """The session CSV ``fmt`` of ``folder``: events.csv fsynced in the background, the others inline."""
-        return cls(Path(folder) / fmt.filename, fmt.columns,
-                   fsync="background" if fmt.filename == EVENTS_CSV.filename else "inline")
+        """The session CSV ``fmt`` of ``folder`` (appended to if it exists), fsynced as ``fmt.fsync`` says."""
+        return cls(Path(folder) / fmt.filename, fmt.columns, fsync=fmt.fsync)
 
     @staticmethod
     def _line(values: Iterable[Any]) -> str:
@@ -287,7 +291,7 @@ class TornRow:
     line : int
         Line of the file where the row ends (the header is line 1).
     values : dict
-        The fields it has, by column (the first ``len(values)`` columns of the header).
+        The fields it has, by column (those beyond the header's are not kept).
     of : int
         Number of columns of the header.
     fields : int
