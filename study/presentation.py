@@ -52,7 +52,7 @@ import numpy as np
 
 from wisar_common.errors import InputError
 from stimuli.ir_input import iter_ir_frames
-from study.formats import CIRCLE_KEYS, PERSON_KEYS
+from wisar_common.formats.session import CIRCLE_KEYS, PERSON_KEYS
 from study.forms import ABORT_KEY, CONFIRMATIONS, KeyInput
 from study.interfaces import Clock, Display, Frames, KeySource, ToneSink
 

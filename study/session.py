@@ -61,6 +61,8 @@ from wisar_common import __version__
 from wisar_common.errors import InputError
 from wisar_common.formats.calibration import load_calibration
 from wisar_common.formats.schedule import ToneConfig, load_schedule, tone_task_problem, write_schedule
+from wisar_common.formats.session import (CSV_FILES, STATUSES, CsvLog, ResumeState, SessionFile, run_folder_state,
+                                          session_dir_name, session_json_damaged, trial_key)
 from wisar_common.outputs import errno_text, os_error
 from stimuli.check import check_set
 from stimuli.fusion import Flicker, FramePipeline, FusionSettings
@@ -72,10 +74,8 @@ from study.agents import ScriptedSource
 from study.audio import open_sink
 from study.clock import make_clock
 from study.composer import combined_settings, frame_composer
-from study.datalog import (CsvLog, DiskReserve, SessionFile, SessionLock, check_sessions_dir, clear_failed_start,
-                           create_session_dir, read_rows, run_folder_state, session_dir_name, session_json_damaged)
+from study.datalog import DiskReserve, SessionLock, check_sessions_dir, clear_failed_start, create_session_dir
 from study.display import Display
-from study.formats import EVENT_COLUMNS, QUESTIONNAIRE_COLUMNS, RESPONSE_COLUMNS, STATUSES
 from study.forms import KeyInput
 from study.presentation import FrameSource, TimingLimits, key_detail, play_video
 from study.ptb_keyboard import open_keyboard
@@ -193,13 +193,6 @@ def _now_iso() -> str:
     return _dt.datetime.now(_dt.timezone.utc).astimezone().isoformat(timespec="seconds")
 
 
-def _int_or_none(s: str) -> int | None:
-    try:
-        return int(float(s))
-    except (TypeError, ValueError):
-        return None
-
-
 def _check_stimulus_set(set_path: Path, *, run_check: bool, show_progress: bool = False) -> StimulusSet:
     sset = load_set(set_path)
     if run_check:
@@ -235,6 +228,7 @@ class _Runner:
         self.folder: Path | None = None
         self._pipeline = None
         self._targets: dict[str, Any] = {}
+        self.done = ResumeState()  # what a resumed session found done (wisar_common.formats.session)
         self.answered: set[tuple[str, str]] = set()
         self.responded: set[tuple[str, str, str]] = set()
         self.attempts: dict[tuple[str, str, str], int] = {}
@@ -271,17 +265,11 @@ class _Runner:
             if changed:
                 raise InputError(f"{self.sset.root}: this is not the stimulus set run {cfg.run} started with: "
                                  f"{changed}; resume with the set the session began on")
-            events = read_rows(self.folder / "events.csv")
-            times = [float(r["t_s"]) for r in events if r.get("t_s")]
-            offset_s = (max(times) + 1e-3) if times else 0.0
-            for r in events:
-                if r["event"] == "video_start":
-                    key = (r["phase"], r["trial"], r["pass"])
-                    self.attempts[key] = max(self.attempts.get(key, 0), _int_or_none(r["attempt"]) or 1)
-            for r in read_rows(self.folder / "responses.csv"):
-                self.responded.add((r["phase"], r["trial"], r["pass"]))
-            for r in read_rows(self.folder / "questionnaire.csv"):
-                self.answered.add((r["form"], r["item"]))
+            self.done = ResumeState.from_folder(self.folder, self.session.data)
+            offset_s = self.done.clock_offset_s
+            self.attempts = dict(self.done.attempts)
+            self.responded = set(self.done.responded)
+            self.answered = set(self.done.answered)
         else:
             if (self.folder / "session.json").is_file():
                 raise InputError(f"{self.folder}: run {cfg.run} already has a session folder; continue it with "
@@ -327,9 +315,7 @@ class _Runner:
                 "run": cfg.run, "status": "running", "software_version": __version__,
                 "started_at": _now_iso(), "ended_at": None})
             self.session.save()  # at once: from here on the folder is a session that --resume can continue
-        self.logs = {"events": CsvLog(self.folder / "events.csv", EVENT_COLUMNS, fsync="background"),
-                     "responses": CsvLog(self.folder / "responses.csv", RESPONSE_COLUMNS),
-                     "questionnaire": CsvLog(self.folder / "questionnaire.csv", QUESTIONNAIRE_COLUMNS)}
+        self.logs = {name: CsvLog.open(self.folder, fmt) for name, fmt in CSV_FILES.items()}
         d = self.session.data
         previous = d.get("status")
         if not self.resume:
@@ -503,7 +489,7 @@ class _Runner:
                               fit_only=True)
 
     def trial(self, phase: str, spec: dict, *, trial_no: int, pass_no: int | None) -> None:
-        key = (phase, str(trial_no), "" if pass_no is None else str(pass_no))
+        key = trial_key(phase, trial_no, pass_no)
         if key in self.responded:
             return
         video = self.sset.video(spec["video_id"])
@@ -566,9 +552,9 @@ class _Runner:
         self.responded.add(key)
 
     def training(self) -> None:
-        if any(k[0] == "study" for k in list(self.attempts) + list(self.responded)):
+        if self.done.study_begun:
             return  # the study had begun: training is over
-        repeats: list = self.session.data.setdefault("training_repeats", [])
+        repeats = list(self.done.training_repeats)  # the answers of passes before a resume
         pass_no = 1
         while True:
             specs = self.schedule["training"] if pass_no == 1 else training_pass(self.schedule, pass_no, self.sset)
@@ -604,7 +590,7 @@ class _Runner:
                 n = n + 1 if forward else n - 1
         for item in pre:
             self.form_item(item)
-        if not any(k[0] in ("training", "study") for k in self.attempts):
+        if not self.done.trials_begun:
             self.examples()
         self.training()
         for spec in self.schedule["trials"]:
