@@ -243,3 +243,78 @@ def test_rig_plane_refinement_of_an_image_without_wires_converges_nowhere():
                                     np.array([-0.3, -0.2, 1.5]), rows=5, cols=6, spacing_m=0.1,
                                     refine=RefineOptions())
     assert pts.shape == (5, 6, 2) and not conv.any()
+
+
+def _plane_wire_pixels(rows, cols, spacing_m, scale, offsets_h_px, offsets_v_px, sigma_px=0.8):
+    """Pixels (a 1-px grid on the rig plane) of wires y = i s + p_i(x), x = j s + q_j(y) with Gaussian
+    weights; the polynomials' coefficients are given in pixels (per power of x / span - 0.5)."""
+    span_u, span_v = (cols - 1) * spacing_m, (rows - 1) * spacing_m
+
+    def p(i, X):
+        return i * spacing_m + sum(c * (X / span_u - 0.5) ** d for d, c in enumerate(offsets_h_px[i])) / scale
+
+    def q(j, Y):
+        return j * spacing_m + sum(c * (Y / span_v - 0.5) ** d for d, c in enumerate(offsets_v_px[j])) / scale
+
+    ys, xs = np.mgrid[-0.5 * spacing_m:span_v + 0.5 * spacing_m:1 / scale,
+                      -0.5 * spacing_m:span_u + 0.5 * spacing_m:1 / scale]
+    X, Y = xs.ravel(), ys.ravel()
+    w = (sum(np.exp(-((Y - p(i, X)) * scale) ** 2 / (2 * sigma_px ** 2)) for i in range(rows))
+         + sum(np.exp(-((X - q(j, Y)) * scale) ** 2 / (2 * sigma_px ** 2)) for j in range(cols)))
+    keep = w > 1e-4
+    pool = [(np.flatnonzero(keep), X[keep], Y[keep], w[keep], np.full(int(keep.sum()), scale))]
+    jj, ii = np.meshgrid(np.arange(cols), np.arange(rows))
+    cx, cy = jj * spacing_m + 0.0, ii * spacing_m + 0.0
+    for _ in range(50):  # the true crossings, by fixed-point steps
+        cy = np.array([[p(i, cx[i, j]) for j in range(cols)] for i in range(rows)])
+        cx = np.array([[q(j, cy[i, j]) for j in range(cols)] for i in range(rows)])
+    return pool, np.stack([jj * spacing_m, ii * spacing_m], axis=-1).astype(float), np.stack([cx, cy], axis=-1)
+
+
+@pytest.mark.parametrize("degree", [1, 2])
+def test_whole_wire_fit_finds_the_crossings_of_straight_and_bent_wires_from_a_start_pixels_off(degree):
+    from stimuli.calibration.iterative import _whole_wire_crossings
+
+    rows, cols, s, k = 4, 5, 0.1, 300.0  # 300 image pixels per metre on the rig
+    rng = np.random.default_rng(5)
+    oh, ov = rng.uniform(-2, 2, (rows, degree + 1)), rng.uniform(-2, 2, (cols, degree + 1))
+    pool, start, true = _plane_wire_pixels(rows, cols, s, k, oh, ov)
+    assert np.linalg.norm(start - true, axis=2).max() * k > 2.0
+    got = _whole_wire_crossings(pool, start, np.ones((rows, cols), bool), rows=rows, cols=cols, spacing_m=s,
+                                band_px=3.0, degree=degree, max_iter=30, tol_px=1e-6)
+    # measured 0.034 px (straight) and 0.025 px (bent): the E step's share of the pixels where two
+    # tilted wires overlap, as in the thesis' per-crossing E-M
+    assert np.linalg.norm(got - true, axis=2).max() * k < 0.05
+
+
+@pytest.fixture(scope="module")
+def mount_a_set(tmp_path_factory):
+    # benchmarks/calibration.py --mount a, seed 0 (the same render settings)
+    return unseen_set(tmp_path_factory, mount="a", pairs=16, seed=0, noise_scale=1.4, visible_gain=0.8)
+
+
+def _ir_pose(truth, p):
+    R, t = np.array(p["rig_to_visible"]["R"]), np.array(p["rig_to_visible"]["t_m"])
+    Rm, tm = np.array(truth["mount"]["R_ir_to_visible"]), np.array(truth["mount"]["t_ir_to_visible_m"])
+    return cv2.Rodrigues(Rm.T @ R)[0].ravel(), Rm.T @ (t - tm)
+
+
+def test_whole_wires_place_the_ir_crossings_closer_to_the_truth_than_windows_round_each_crossing(mount_a_set):
+    from stimuli.calibration.iterative import IterativeOptions
+
+    folder, truth = mount_a_set
+    m = truth["mount"]["ir"]
+    K, dist = np.array(m["K"]), np.array(m["dist"])
+    err = {0: [], 1: []}
+    for p in truth["pairs"][:4]:
+        weights = wire_weights(to_grey(cv2.imread(str(folder / f"{p['name']}_ir.png"))), "bright")
+        rvec, tvec = _ir_pose(truth, p)
+        for degree in err:
+            pts, conv = refine_in_rig_plane(weights, K, dist, rvec, tvec, rows=7, cols=9, spacing_m=0.1,
+                                            refine=RefineOptions(band_px=1.75), capture=False,
+                                            opts=IterativeOptions(wire_degree=degree))
+            assert conv.mean() > 0.9
+            err[degree].append(np.linalg.norm(pts - np.array(p["points_ir"]).reshape(7, 9, 2), axis=2)[conv])
+    rms = {d: float(np.sqrt(np.mean(np.concatenate(e) ** 2))) for d, e in err.items()}
+    # through the true model: the whole wires average the noise of a whole wire's pixels
+    assert rms[1] < 0.8 * rms[0] and rms[1] < 0.08, rms  # measured 0.069 and 0.107 px

@@ -67,6 +67,9 @@ class IterativeOptions:
     max_window_px: float = 40.0
     capture_band_factor: float = 2.0
     capture_reach_px: float = 4.0
+    wire_degree: int = 0
+    final_wire_degree: int = 0
+    final_wire_cameras: tuple = ("ir",)
 
 
 def _neighbour_distances(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -139,6 +142,82 @@ def _em_axis_crossing(u: np.ndarray, v: np.ndarray, w: np.ndarray, start: np.nda
         if moved < tol_px:
             return np.array([cx, cy]), True
     return np.array([cx, cy]), False
+
+
+def _whole_wire_crossings(pool, found, conv, *, rows, cols, spacing_m, band_px, degree, max_iter, tol_px):
+    """The thesis' E-M weighted regression on the pixels of whole wires, on the rig plane.
+
+    E: every pixel (each once, from the windows whose crossing converged) within ``band_px``
+    (image pixels, through the local scale) of the nearest horizontal or vertical wire estimate
+    goes to the nearer of the two; M: each wire is the weighted least-squares fit of its pixels,
+    Y = i s + p_i(X) for horizontal wire i and X = j s + q_j(Y) for vertical wire j, with p and q
+    polynomials of ``degree`` (1: the straight line of Eq. 3.2/3.3 in the formulation whose slope
+    is the best determined, as on the rig plane the wires run along the axes). The crossings are
+    the intersections of the fitted wires. Starts from the per-crossing estimates ``found``.
+
+    Parameters
+    ----------
+    pool : list of tuple
+        Per converged window: pixel keys (N,) int, rig-plane X, Y (N,) metres, weights (N,),
+        local image scale (N,) pixels per metre.
+    found : ndarray, shape (rows, cols, 2)
+        Per-crossing estimates on the rig plane, metres.
+    conv : ndarray of bool, shape (rows, cols)
+
+    Returns
+    -------
+    ndarray, shape (rows, cols, 2)
+        Crossings on the rig plane, metres (``found`` where not ``conv``).
+    """
+    keys = np.concatenate([q[0] for q in pool])
+    _, first = np.unique(keys, return_index=True)  # a pixel in two windows counts once
+    X, Y, w, k = (np.concatenate([q[n] for q in pool])[first] for n in (1, 2, 3, 4))
+    span_u, span_v = max(cols - 1, 1) * spacing_m, max(rows - 1, 1) * spacing_m
+    nd = degree + 1
+    fams = []  # per family: (wire index per pixel, offset from the wire's nominal line, powers, weighted powers, count)
+    for along, across, span, n_w in ((X, Y, span_u, rows), (Y, X, span_v, cols)):
+        idx = np.clip(np.rint(across / spacing_m), 0, n_w - 1).astype(np.intp)
+        powers = (along / span - 0.5)[None, :] ** np.arange(2 * degree + 1)[:, None]  # (2 deg + 1, N)
+        fams.append((idx, across - idx * spacing_m, powers, w * powers, n_w))
+    # start: each wire through its per-crossing estimates (a lower degree when it has few of them)
+    coef = [np.zeros((rows, nd)), np.zeros((cols, nd))]
+    for m in range(rows):
+        ok = conv[m]
+        d = min(degree, int(ok.sum()) - 1)
+        if d >= 0:
+            coef[0][m, :d + 1] = np.polyfit(found[m, ok, 0] / span_u - 0.5, found[m, ok, 1] - m * spacing_m, d)[::-1]
+    for m in range(cols):
+        ok = conv[:, m]
+        d = min(degree, int(ok.sum()) - 1)
+        if d >= 0:
+            coef[1][m, :d + 1] = np.polyfit(found[ok, m, 1] / span_v - 0.5, found[ok, m, 0] - m * spacing_m, d)[::-1]
+    jj, ii = np.meshgrid(np.arange(cols), np.arange(rows))
+    pairs_pq = np.add.outer(np.arange(nd), np.arange(nd))
+    cross = found.copy()
+    for _ in range(max_iter):
+        res = [(off - np.einsum("dn,nd->n", pw[:nd], c[idx])) * k for (idx, off, pw, _, _), c in zip(fams, coef)]
+        sel = [(np.abs(res[0]) <= band_px) & (np.abs(res[0]) < np.abs(res[1])),
+               (np.abs(res[1]) <= band_px) & (np.abs(res[1]) < np.abs(res[0]))]
+        for (idx, off, pw, wpw, n_w), c, s in zip(fams, coef, sel):
+            # every wire's weighted least squares at once, by its normal equations (a bincount per
+            # moment rather than a solver call per wire: this runs some 10^3 times a calibration)
+            i_s = idx[s]
+            mom = np.stack([np.bincount(i_s, weights=q[s], minlength=n_w) for q in wpw], axis=1)
+            rhs = np.stack([np.bincount(i_s, weights=q[s] * off[s], minlength=n_w) for q in wpw[:nd]], axis=1)
+            enough = np.bincount(i_s, minlength=n_w) > 4 * nd
+            if enough.any():
+                c[enough] = np.linalg.solve(mom[enough][:, pairs_pq], rhs[enough][..., None])[..., 0]
+        # crossings: X = j s + q_j(Y), Y = i s + p_i(X), by fixed-point steps (the slopes are small)
+        cx, cy = cross[..., 0], cross[..., 1]
+        for _ in range(4):
+            cy = ii * spacing_m + np.sum((cx / span_u - 0.5)[..., None] ** np.arange(nd) * coef[0][ii], axis=-1)
+            cx = jj * spacing_m + np.sum((cy / span_v - 0.5)[..., None] ** np.arange(nd) * coef[1][jj], axis=-1)
+        new = np.stack([cx, cy], axis=-1)
+        moved = float(np.abs(new - cross).max()) * float(np.median(k))
+        cross = new
+        if moved < tol_px:
+            break
+    return np.where(conv[..., None], cross, found)
 
 
 def refine_in_rig_plane(weights: np.ndarray, K: np.ndarray, dist: np.ndarray, rvec: np.ndarray, tvec: np.ndarray,
@@ -222,6 +301,7 @@ def refine_in_rig_plane(weights: np.ndarray, K: np.ndarray, dist: np.ndarray, rv
     conv = np.zeros((rows, cols), dtype=bool)
     found = np.zeros((rows, cols, 2))
     offset = 0
+    pool = []  # per converged window: (pixel keys, X, Y, weight, scale), for the whole-wire fit
     for k, n in enumerate(counts):
         i, j = divmod(k, cols)
         seg = slice(offset, offset + n)
@@ -234,6 +314,8 @@ def refine_in_rig_plane(weights: np.ndarray, K: np.ndarray, dist: np.ndarray, rv
         v = (plane[seg, 1] - i * spacing_m) * scale
         keep = (np.abs(u) <= 0.8 * mean_d[i, j]) & (np.abs(v) <= 0.8 * mean_d[i, j])
         u, v, wk = u[keep], v[keep], wv[keep]
+        keys = (allpts[seg, 0, 1] * w_img + allpts[seg, 0, 0])[keep]
+        XY = plane[seg][keep]
         c, ok = np.zeros(2), True
         if capture:
             c, ok = _em_axis_crossing(u, v, wk, c, band_px=refine.band_px * opts.capture_band_factor,
@@ -244,6 +326,11 @@ def refine_in_rig_plane(weights: np.ndarray, K: np.ndarray, dist: np.ndarray, rv
         if ok:
             found[i, j] = (j * spacing_m + c[0] / scale, i * spacing_m + c[1] / scale)
             conv[i, j] = True
+            pool.append((keys, XY[:, 0], XY[:, 1], wk, np.full(len(wk), scale)))
+    if opts.wire_degree > 0 and not capture and conv.any():
+        found = _whole_wire_crossings(pool, found, conv, rows=rows, cols=cols, spacing_m=spacing_m,
+                                      band_px=refine.band_px, degree=opts.wire_degree, max_iter=refine.max_iter,
+                                      tol_px=refine.tol_px)
     if conv.any():
         obj = np.concatenate([found[conv], np.zeros((int(conv.sum()), 1))], axis=1).reshape(-1, 1, 3)
         out[conv] = cv2.projectPoints(obj, rvec, tvec, K, dist)[0].reshape(-1, 2)

@@ -523,16 +523,20 @@ def _iterate_control_points(pairs, obj, sizes, rows, cols, spacing_m, rig_dir, o
     """Fronto-parallel refinement rounds (``stimuli.calibration.iterative``) until the crossings
     move less than ``options.iterative.tol_px`` (RMS); returns the number of rounds."""
     it = options.iterative
-    for rnd in range(1, it.max_rounds + 1):
+    rnd, final = 0, False
+    while True:
+        rnd += 1
         moved = []
         used = _require_pairs(pairs, rows, cols, rig_dir)
+        fin = replace(it, wire_degree=it.final_wire_degree)
         for p in (progress(used, desc=f"refining on the rig plane, round {rnd}") if show_progress else used):
             for cam, ropts in (("visible", options.refine_visible), ("ir", options.refine_ir)):
                 _, K, dist, _ = cams[cam]
                 rvec, tvec = p.poses[cam]
                 old = getattr(p, f"refined_{cam}")
                 new, conv = refine_in_rig_plane(p.weights[cam], K, dist, rvec, tvec, rows=rows, cols=cols,
-                                                spacing_m=spacing_m, refine=ropts, opts=it, capture=rnd == 1)
+                                                spacing_m=spacing_m, refine=ropts, capture=rnd == 1,
+                                                opts=fin if final and cam in it.final_wire_cameras else it)
                 moved.append(np.linalg.norm(new - old, axis=2)[conv])
                 setattr(p, f"refined_{cam}", np.where(conv[..., None], new, old))
                 setattr(p, f"valid_{cam}", conv.copy())
@@ -543,10 +547,13 @@ def _iterate_control_points(pairs, obj, sizes, rows, cols, spacing_m, rig_dir, o
                                 f"fronto-parallel view (wires too faint or blurred)")
         models = {cam: "k1k2k3" if cams[cam][3] else "k1k2" for cam in ("visible", "ir")}
         cams.update(_fit_cameras(pairs, obj, sizes, rows, cols, rig_dir, options, models=models))
-        step = np.concatenate(moved) if moved else np.zeros(1)
-        if float(np.sqrt(np.mean(step ** 2))) < it.tol_px:
+        if final:
             return rnd
-    return it.max_rounds
+        step = np.concatenate(moved) if moved else np.zeros(1)
+        if float(np.sqrt(np.mean(step ** 2))) < it.tol_px or rnd >= it.max_rounds:
+            if it.final_wire_degree <= 0:
+                return rnd
+            final = True
 
 
 def _leave_out_by_residual(pairs, obj, sizes, rows, cols, rig_dir, options: CalibrationOptions, cams: dict) -> dict:
