@@ -4,7 +4,7 @@ Usage::
 
     python benchmarks/calibration.py [--pairs 20] [--seeds 0,1,2] [--runs 3] [--work DIR]
     python benchmarks/calibration.py --acceptance [--pairs 10] [--seeds 0,1,2] [--work DIR]
-    python benchmarks/calibration.py --mount b --pairs 16 [--seeds 0,1,2] [--runs 1]
+    python benchmarks/calibration.py --mount b --pairs 16 [--seeds 0,1,2] [--runs 1] [--wire-degree 0]
 
 ``--mount a|b|widest`` renders with that mount preset (issue 12's Mount A and B, the widest
 lens) *and* with render settings away from the defaults (supersampling, wire profile, noise,
@@ -28,6 +28,7 @@ import statistics
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -113,7 +114,12 @@ def main(argv=None) -> int:
     ap.add_argument("--work", default=None, help="folder for the rendered sets (default: a temporary folder)")
     ap.add_argument("--mount", choices=tuple(UNSEEN), default="default",
                     help="mount preset with its unseen-rig render settings (default: the default mount and renderer)")
+    ap.add_argument("--wire-degree", type=int, default=None,
+                    help="IterativeOptions.wire_degree for the calibration (0: windows round each crossing; "
+                         "default: the pipeline's default)")
     args = ap.parse_args(argv)
+    options = CalibrationOptions() if args.wire_degree is None else CalibrationOptions(
+        iterative=replace(CalibrationOptions().iterative, wire_degree=args.wire_degree))
     work = Path(args.work or tempfile.mkdtemp(prefix="wisar-bench-"))
     if args.acceptance:
         acceptance(work, args.pairs, [int(s) for s in args.seeds.split(",")])
@@ -134,7 +140,8 @@ def main(argv=None) -> int:
             t_base.append(time.perf_counter() - t0)
             c_base.append(time.process_time() - c0)
             t0, c0 = time.perf_counter(), time.process_time()
-            result = calibrate_folder(folder, rows=rows, cols=cols, spacing_m=spacing, show_progress=False)
+            result = calibrate_folder(folder, rows=rows, cols=cols, spacing_m=spacing, show_progress=False,
+                                      options=options)
             t_full.append(time.perf_counter() - t0)
             c_full.append(time.process_time() - c0)
         try:

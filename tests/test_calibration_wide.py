@@ -318,3 +318,22 @@ def test_whole_wires_place_the_ir_crossings_closer_to_the_truth_than_windows_rou
     rms = {d: float(np.sqrt(np.mean(np.concatenate(e) ** 2))) for d, e in err.items()}
     # through the true model: the whole wires average the noise of a whole wire's pixels
     assert rms[1] < 0.8 * rms[0] and rms[1] < 0.08, rms  # measured 0.069 and 0.107 px
+
+
+@pytest.mark.slow
+def test_mount_a_ir_crossings_meet_the_target_with_whole_wires(mount_a_set):
+    folder, truth = mount_a_set
+    result = calibrate_folder(folder, rows=7, cols=9, spacing_m=0.1, show_progress=False)
+    cal, m = result.calibration, truth["mount"]
+    assert cal.extra["wire_degree"] == 3 and sum(p.used for p in result.pairs) >= 15
+    for cam, c, limit in (("visible", cal.visible, 0.05), ("ir", cal.ir, 0.1)):
+        K = np.array(m[cam]["K"])
+        assert np.abs(np.diag(c.K)[:2] / np.diag(K)[:2] - 1).max() < 0.002, cam
+        assert np.abs(c.K[:2, 2] - K[:2, 2]).max() < 1.0, cam
+        err = np.concatenate([np.linalg.norm(getattr(p, f"refined_{cam}") - np.array(tp[f"points_{cam}"]).reshape(7, 9, 2),
+                                             axis=2)[getattr(p, f"valid_{cam}")]
+                              for p, tp in zip(result.pairs, truth["pairs"]) if p.used])
+        # IR: 0.105 px with the per-crossing windows alone (wire_degree=0) on this set
+        assert np.sqrt(np.mean(err ** 2)) <= limit, cam
+    W_err = _w_error_px(cal.W_ir_to_visible, np.array(m["W_ir_to_visible"]), size=tuple(m["ir"]["image_size"]))
+    assert W_err.max() <= 0.3

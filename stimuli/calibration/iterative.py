@@ -59,6 +59,23 @@ class IterativeOptions:
     capture_reach_px : float
         In that first pass, pixels farther than the band plus this from the predicted wires are
         not mapped at all (the later rounds allow 1.5 px: the model is then hundredths off).
+    wire_degree : int
+        After the first round, each crossing is where two *whole* wires meet: the thesis' E-M
+        (assign each pixel within the band to the nearer wire, weighted regression per wire) runs
+        over the pixels of every window along a wire at once, each wire a polynomial of this degree
+        on the rig plane (``_whole_wire_crossings``). A wire then averages some 10 times the
+        pixels of one window, which is what the noise-limited IR crossings need (Mount A's IR
+        crossings 0.105 -> 0.091 px RMS; through the true model 0.107 -> 0.069 px with degree 1).
+        Degree 3 rather than 1: a straight line locks in the current model's distortion (a wire
+        that the model maps onto a slightly bent curve is forced straight, so the recalibration
+        sees no curvature to correct), which left the IR principal point and the mount rotation
+        worse on Mount A; a cubic keeps the bend a k1 error makes and still averages the noise.
+        0: the per-crossing windows only.
+    final_wire_degree : int
+        When > 0, one more round after convergence with whole wires of this degree, for the
+        cameras in ``final_wire_cameras`` (measured with 1: the crossings' RMS drops but the
+        rotation and W get worse, for the reason above; kept for such measurements).
+    final_wire_cameras : tuple of str
     """
 
     max_rounds: int = 6
@@ -67,7 +84,7 @@ class IterativeOptions:
     max_window_px: float = 40.0
     capture_band_factor: float = 2.0
     capture_reach_px: float = 4.0
-    wire_degree: int = 0
+    wire_degree: int = 3
     final_wire_degree: int = 0
     final_wire_cameras: tuple = ("ir",)
 

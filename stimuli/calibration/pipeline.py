@@ -422,6 +422,7 @@ def calibrate_folder(rig_dir, *, rows: int = 7, cols: int = 9, spacing_m: float 
     extra = {"rotation_deg": float(rotation_angle_deg(R_mean)), "rotation_spread_deg": spread,
              "mount_method": options.mount_method, "software": f"wisar-fusion {__version__}",
              "points_method": options.points_method, "control_point_rounds": rounds,
+             "wire_degree": options.iterative.wire_degree if options.points_method == "iterative" else 0,
              "k3_visible": bool(cams["visible"][3]), "k3_ir": bool(cams["ir"][3]),
              "pairs_left_out_by_residual": int(sum(p.left_out_by_residual for p in pairs))}
     R_mount = R_mean
