@@ -322,8 +322,11 @@ def test_whole_wires_place_the_ir_crossings_closer_to_the_truth_than_windows_rou
 
 @pytest.mark.slow
 def test_mount_a_ir_crossings_meet_the_target_with_whole_wires(mount_a_set):
+    from stimuli.calibration.iterative import IterativeOptions
+
     folder, truth = mount_a_set
-    result = calibrate_folder(folder, rows=7, cols=9, spacing_m=0.1, show_progress=False)
+    result = calibrate_folder(folder, rows=7, cols=9, spacing_m=0.1, show_progress=False,
+                              options=CalibrationOptions(iterative=IterativeOptions(wire_degree=3)))
     cal, m = result.calibration, truth["mount"]
     assert cal.extra["wire_degree"] == 3 and sum(p.used for p in result.pairs) >= 15
     for cam, c, limit in (("visible", cal.visible, 0.05), ("ir", cal.ir, 0.1)):

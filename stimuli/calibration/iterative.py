@@ -70,7 +70,11 @@ class IterativeOptions:
         that the model maps onto a slightly bent curve is forced straight, so the recalibration
         sees no curvature to correct), which left the IR principal point and the mount rotation
         worse on Mount A; a cubic keeps the bend a k1 error makes and still averages the noise.
-        0: the per-crossing windows only.
+        0 (default): the per-crossing windows only. Not on by default: a cubic along a whole wire
+        also smooths away a local bend that no lens makes (the rippled image of
+        ``test_a_pair_whose_crossings_disagree_with_the_lens_model_is_left_out_with_the_reason``
+        then shows 0.072 px RMS, under the 0.1 px floor of the residual rule, and is kept); the
+        pairs would have to be judged by the per-window crossings first.
     final_wire_degree : int
         When > 0, one more round after convergence with whole wires of this degree, for the
         cameras in ``final_wire_cameras`` (measured with 1: the crossings' RMS drops but the
@@ -84,7 +88,7 @@ class IterativeOptions:
     max_window_px: float = 40.0
     capture_band_factor: float = 2.0
     capture_reach_px: float = 4.0
-    wire_degree: int = 3
+    wire_degree: int = 0
     final_wire_degree: int = 0
     final_wire_cameras: tuple = ("ir",)
 

@@ -522,7 +522,8 @@ def _fit_cameras(pairs, obj, sizes, rows, cols, rig_dir, options: CalibrationOpt
 def _iterate_control_points(pairs, obj, sizes, rows, cols, spacing_m, rig_dir, options: CalibrationOptions,
                             cams: dict, *, show_progress: bool = False) -> int:
     """Fronto-parallel refinement rounds (``stimuli.calibration.iterative``) until the crossings
-    move less than ``options.iterative.tol_px`` (RMS); returns the number of rounds."""
+    move less than ``options.iterative.tol_px`` (RMS), then one round with whole wires of
+    ``final_wire_degree`` when that is > 0; returns the number of rounds."""
     it = options.iterative
     rnd, final = 0, False
     while True:
