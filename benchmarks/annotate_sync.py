@@ -3,7 +3,7 @@
     SDL_VIDEODRIVER=dummy python benchmarks/annotate_sync.py [--runs 3]
 
 sync: for the fps pairs 30/30, 30/9 and 25/30, a 60 s rendered pair
-(visible 640x480 mp4, IR 320x240 FFV1; tests/_footage.py) is written, then
+(visible 640x480 mp4, IR 320x240 FFV1; tests/helpers/footage.py) is written, then
 timed: ``sync_files`` (decode + phase correlation of every frame of both +
 the correlation), against the baseline of only decoding both files
 (``count_frames``, which grabs every frame) in the same run.
@@ -33,12 +33,12 @@ from pathlib import Path
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from _footage import Camera, Flyover, Path2D, make_texture, write_video  # noqa: E402
+from tests.helpers.footage import Camera, Flyover, Path2D, make_texture, write_video  # noqa: E402
 
 
 def load() -> str:

@@ -1,8 +1,69 @@
-"""Headless test setup: SDL's dummy video and audio drivers, no real devices."""
+"""Headless test setup (SDL's dummy video and audio drivers, no real devices) and the shared generated data.
+
+Every generated data set the test modules share is a session-scoped fixture
+here, made on first use through the one :class:`tests.helpers.cache.DataCache`
+(under pytest's temporary folder). They are shared: copy a folder before
+changing it.
+"""
 
 import os
+
+import pytest
+
+from tests.helpers.cache import DataCache
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+@pytest.fixture(scope="session")
+def data_cache(tmp_path_factory) -> DataCache:
+    return DataCache(tmp_path_factory)
+
+
+@pytest.fixture(scope="session")
+def short_synth_set(data_cache):
+    """Folder of the 10-video x 3 s synthetic set with the true calibration (tests/helpers/synth.py)."""
+    from tests.helpers.synth import SHORT_DURATION_S, SHORT_SEED, make_short_set
+
+    return data_cache.get("synth-set", make_short_set, seed=SHORT_SEED, duration_s=SHORT_DURATION_S)
+
+
+@pytest.fixture(scope="session")
+def reduced_demo(data_cache):
+    """The reduced ``wisar demo`` run (tests/helpers/demo.py): a DemoRun with its folder and output."""
+    from tests.helpers.demo import REDUCED_DURATION_S, REDUCED_RIG_PAIRS, REDUCED_RUNS, run_reduced_demo
+
+    return data_cache.get("demo", run_reduced_demo, runs=REDUCED_RUNS, duration_s=REDUCED_DURATION_S,
+                          rig_pairs=REDUCED_RIG_PAIRS)
+
+
+@pytest.fixture(scope="session")
+def rig_set(data_cache):
+    """``rig_set(pairs=, seed=, rows=7, cols=9, spacing_m=0.1, distance_m=None)``: (folder, truth) of a
+    rendered rig set (tests/helpers/rigsets.py ``render_set``)."""
+    from tests.helpers.rigsets import render_set
+
+    def get(*, pairs, seed, rows=7, cols=9, spacing_m=0.1, distance_m=None):
+        params = dict(pairs=pairs, seed=seed, rows=rows, cols=cols, spacing_m=spacing_m, distance_m=distance_m)
+        return data_cache.get(f"rig_{rows}x{cols}_s{seed}", lambda out: render_set(out, **params), **params)
+
+    return get
+
+
+@pytest.fixture(scope="session")
+def unseen_rig_set(data_cache):
+    """``unseen_rig_set(mount=, pairs=, seed=, ..., **render)``: (folder, truth) of a rig set rendered unlike
+    the defaults (tests/helpers/rigsets.py ``render_unseen_set``)."""
+    from tests.helpers.rigsets import render_unseen_set
+
+    def get(*, mount, pairs, seed, rows=7, cols=9, spacing_m=0.1, distance_m=(1.0, 2.2), corner_frac=0.4,
+            **render):
+        params = dict(mount=mount, pairs=pairs, seed=seed, rows=rows, cols=cols, spacing_m=spacing_m,
+                      distance_m=distance_m, corner_frac=corner_frac, render=tuple(sorted(render.items())))
+        return data_cache.get(f"rig_{mount}_{rows}x{cols}_s{seed}", lambda out: render_unseen_set(out, **params),
+                              **params)
+
+    return get

@@ -1,6 +1,6 @@
 """wisar annotate driven by scripted mouse and key events (SDL dummy driver), checked against rendered truth.
 
-The footage is tests/_footage.py's flyover: the true box of every target in
+The footage is tests/helpers/footage.py's flyover: the true box of every target in
 every frame is known, so the CSV the tool writes from boxes drawn on 5 key
 frames per target is compared with the truth on every frame.
 """
@@ -16,7 +16,7 @@ import pytest
 
 pygame = pytest.importorskip("pygame")
 
-from _footage import Camera, Flyover, GroundTarget, Path2D, make_texture, write_footage_set  # noqa: E402
+from tests.helpers.footage import Camera, Flyover, GroundTarget, Path2D, make_texture, write_footage_set  # noqa: E402
 from stimuli.check import check_set  # noqa: E402
 from study.annotate import Annotation, _key_frames  # noqa: E402
 from study.annotate_cli import open_annotation  # noqa: E402

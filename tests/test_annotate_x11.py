@@ -20,8 +20,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from _footage import Camera, Flyover, GroundTarget, Path2D, make_texture, write_footage_set
-from _xvfb import xvfb_display
+from tests.helpers.footage import Camera, Flyover, GroundTarget, Path2D, make_texture, write_footage_set
+from tests.helpers.xvfb import xvfb_display
 
 pytestmark = pytest.mark.skipif(not (shutil.which("Xvfb") and shutil.which("xdotool")),
                                 reason="needs Xvfb and xdotool (.ci/run installs them)")

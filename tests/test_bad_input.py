@@ -29,7 +29,7 @@ from typing import Callable
 import numpy as np
 import pytest
 
-from test_runner_support import headless_env, short_set
+from tests.helpers.env import headless_env
 
 def _probe_mount() -> bool:
     """Whether this process may mount a tmpfs (root with CAP_SYS_ADMIN, as in CI): tried once, for real."""
@@ -101,7 +101,7 @@ def _video(path: Path, *, frames: int, fps: float, size: tuple[int, int]) -> Pat
 
 
 @pytest.fixture(scope="module")
-def ws(tmp_path_factory):
+def ws(tmp_path_factory, short_synth_set):
     from stimuli.set_identity import record_identity
     from stimuli.stimulus_set import load_set
     from stimuli.synthetic.rig import render_rig_set
@@ -110,7 +110,7 @@ def ws(tmp_path_factory):
 
     root = tmp_path_factory.mktemp("bad-input")
     sset = root / "set"
-    shutil.copytree(short_set(), sset)
+    shutil.copytree(short_synth_set, sset)
     record_identity(load_set(sset))
     sessions = root / "sessions"
     run_session(SessionConfig(run=1, set_path=sset, sessions_dir=sessions, audio="none", clock="virtual",
@@ -429,7 +429,7 @@ def test_a_run_folder_that_lost_its_session_json_is_resumed(ws, tmp_path):
 
 @pytest.mark.skipif(not CAN_MOUNT, reason="needs root to mount a small tmpfs")
 def test_a_full_disk_stops_the_session_as_interrupted_and_resume_completes_once_there_is_room(ws, tmp_path):
-    from test_runner_support import rows
+    from tests.helpers.files import rows
 
     disk = tmp_path / "disk"
     _mount_tmpfs(disk, size="64k")  # room to start; full during training

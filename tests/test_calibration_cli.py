@@ -5,12 +5,11 @@ import shutil
 import pytest
 
 from wisar.cli import main
-from tests._rigsets import rendered_set
 
 
 @pytest.fixture(scope="module")
-def rig(tmp_path_factory):
-    return rendered_set(tmp_path_factory, pairs=8, seed=21)[0]
+def rig(rig_set):
+    return rig_set(pairs=8, seed=21)[0]
 
 
 def _copy_pairs(src, dst, names):

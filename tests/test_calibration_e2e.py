@@ -12,12 +12,12 @@ from stimuli.calibration.extract import GridNotFound, detect_grid
 from stimuli.calibration.homography import rotation_angle_deg
 from stimuli.calibration.refine import refine_grid
 from wisar.cli import main
-from tests._rigsets import rendered_set
+from tests.helpers.calibration import w_error_px
 
 
 @pytest.fixture(scope="module")
-def calibrated(tmp_path_factory):
-    folder, truth = rendered_set(tmp_path_factory, pairs=8, seed=21)
+def calibrated(tmp_path_factory, rig_set):
+    folder, truth = rig_set(pairs=8, seed=21)
     out = tmp_path_factory.mktemp("cal") / "calibration.json"
     report = out.parent / "report"
     code = main(["calibrate", str(folder), "--out", str(out), "--report", str(report)])
@@ -68,19 +68,12 @@ def test_mount_rotation_within_a_tenth_of_a_degree(calibrated):
     assert rotation_angle_deg(cal.R_ir_to_visible @ R_true.T) < 0.1
 
 
-def _w_error_px(W, W_true):
-    xs, ys = np.meshgrid(np.linspace(0, 319, 17), np.linspace(0, 239, 13))
-    P = np.stack([xs.ravel(), ys.ravel(), np.ones(xs.size)])
-    a, b = W @ P, W_true @ P
-    return np.linalg.norm(a[:2] / a[2] - b[:2] / b[2], axis=0)
-
-
 def test_W_maps_the_whole_ir_image_close_to_the_true_W(calibrated):
     # The target is 0.5 visible px with a full set (20 pairs: about 0.1-0.3 px, see the
     # benchmark); this set has only 8 pairs, where about 0.6 px is reached.
     _, truth, out, _, _ = calibrated
     cal = load_calibration(out)
-    err = _w_error_px(cal.W_ir_to_visible, np.array(truth["mount"]["W_ir_to_visible"]))
+    err = w_error_px(cal.W_ir_to_visible, np.array(truth["mount"]["W_ir_to_visible"]))
     assert err.max() < 1.0
     assert np.median(err) < 0.5
 
@@ -94,7 +87,7 @@ def test_thesis_mount_method_agrees_with_the_refined_one(calibrated):
     assert rotation_angle_deg(thesis.calibration.R_ir_to_visible @ refined.R_ir_to_visible.T) < 0.2
     assert thesis.calibration.extra["mount_method"] == "thesis"
     # the decomposition mean alone leaves W a few px off at the IR image border with 8 pairs
-    assert _w_error_px(thesis.calibration.W_ir_to_visible, np.array(truth["mount"]["W_ir_to_visible"])).max() < 3.0
+    assert w_error_px(thesis.calibration.W_ir_to_visible, np.array(truth["mount"]["W_ir_to_visible"])).max() < 3.0
 
 
 def test_calibration_json_lists_every_pair_and_the_summary_the_rotation(calibrated):
@@ -129,10 +122,9 @@ def test_excluded_pair_is_listed_as_rejected(calibrated):
     (5, 8, 0.1, None, 32),
     (7, 9, 0.1, (2.2, 3.0), 33),     # far rig: about 12 px between IR wires
 ])
-def test_at_least_95_percent_of_images_are_detected_across_sizes_and_poses(tmp_path_factory, rows, cols,
+def test_at_least_95_percent_of_images_are_detected_across_sizes_and_poses(rig_set, rows, cols,
                                                                            spacing_m, distance_m, seed):
-    folder, truth = rendered_set(tmp_path_factory, pairs=4, seed=seed, rows=rows, cols=cols,
-                                 spacing_m=spacing_m, distance_m=distance_m)
+    folder, truth = rig_set(pairs=4, seed=seed, rows=rows, cols=cols, spacing_m=spacing_m, distance_m=distance_m)
     ok = 0
     total = 0
     for p in truth["pairs"]:

@@ -5,21 +5,20 @@ import pytest
 
 from stimuli.calibration.pipeline import calibrate_folder
 from stimuli.calibration.homography import rotation_angle_deg
-from tests._rigsets import rendered_set
-from tests.test_calibration_e2e import _w_error_px
+from tests.helpers.calibration import w_error_px
 
 pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
-def full(tmp_path_factory):
-    folder, truth = rendered_set(tmp_path_factory, pairs=20, seed=5)
+def full(rig_set):
+    folder, truth = rig_set(pairs=20, seed=5)
     return truth, calibrate_folder(folder, show_progress=False)
 
 
 def test_W_maps_the_whole_ir_image_within_half_a_visible_pixel_of_the_true_W(full):
     truth, result = full
-    err = _w_error_px(result.calibration.W_ir_to_visible, np.array(truth["mount"]["W_ir_to_visible"]))
+    err = w_error_px(result.calibration.W_ir_to_visible, np.array(truth["mount"]["W_ir_to_visible"]))
     assert err.max() <= 0.5
 
 

@@ -14,14 +14,7 @@ from stimuli.calibration.refine import RefineOptions
 from wisar_common.errors import InputError
 from stimuli.synthetic.mount import MOUNT_PRESETS, mount_preset
 from stimuli.synthetic.rig import PoseRange, RenderOptions, render_rig_set
-from tests._rigsets import unseen_set
-
-
-def _w_error_px(W, W_true, size):
-    xs, ys = np.meshgrid(np.linspace(0, size[0] - 1, 17), np.linspace(0, size[1] - 1, 13))
-    P = np.stack([xs.ravel(), ys.ravel(), np.ones(xs.size)])
-    a, b = W @ P, W_true @ P
-    return np.linalg.norm(a[:2] / a[2] - b[:2] / b[2], axis=0)
+from tests.helpers.calibration import w_error_px
 
 
 def test_presets_have_the_issue_mounts_and_a_lens_of_f_0_65_width_and_k1_minus_0_4():
@@ -77,9 +70,9 @@ def test_wire_profiles_put_the_same_wires_in_the_same_place_with_different_shape
 
 
 @pytest.fixture(scope="module")
-def wide_set(tmp_path_factory):
-    return unseen_set(tmp_path_factory, mount="b", pairs=16, seed=1, rows=8, cols=6, spacing_m=0.07,
-                      distance_m=(0.5, 1.1), corner_frac=0.5, wire_profile="gaussian")
+def wide_set(unseen_rig_set):
+    return unseen_rig_set(mount="b", pairs=16, seed=1, rows=8, cols=6, spacing_m=0.07,
+                          distance_m=(0.5, 1.1), corner_frac=0.5, wire_profile="gaussian")
 
 
 def _crossings_error(det, truth_pair, cam, rows, cols):
@@ -143,7 +136,7 @@ def test_wide_lens_mount_b_meets_the_targets(wide_set):
         assert np.sqrt(np.mean(err ** 2)) <= limit, cam
     # the issue's targets (measured on this set: rotation 0.026 deg, W 0.25 px)
     assert rotation_angle_deg(cal.R_ir_to_visible @ np.array(m["R_ir_to_visible"]).T) < 0.05
-    W_err = _w_error_px(cal.W_ir_to_visible, np.array(m["W_ir_to_visible"]), size=tuple(m["ir"]["image_size"]))
+    W_err = w_error_px(cal.W_ir_to_visible, np.array(m["W_ir_to_visible"]), size=tuple(m["ir"]["image_size"]))
     assert W_err.max() <= 0.3
 
 

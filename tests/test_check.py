@@ -13,13 +13,12 @@ import pytest
 from stimuli.check import Problem, check_set
 from stimuli.video import VideoWriter
 from wisar.cli import main
-from synth_data import short_set
 
 
 @pytest.fixture()
-def good_set(tmp_path):
+def good_set(tmp_path, short_synth_set):
     root = tmp_path / "set"
-    shutil.copytree(short_set(), root)
+    shutil.copytree(short_synth_set, root)
     return root
 
 

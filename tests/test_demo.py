@@ -16,12 +16,13 @@ import pytest
 
 from wisar_common.formats.calibration import load_calibration
 from stimuli.synthetic.mount import DEFAULT_MOUNT
-from test_simulate_support import REDUCED_RIG_PAIRS, REDUCED_RUNS, reduced_demo, wisar
+from tests.helpers.demo import REDUCED_RIG_PAIRS, REDUCED_RUNS
+from tests.helpers.env import wisar
 
 
 @pytest.fixture(scope="module")
-def demo():
-    run = reduced_demo()
+def demo(reduced_demo):
+    run = reduced_demo
     assert run.returncode == 0, run.stderr[-3000:]
     return run
 

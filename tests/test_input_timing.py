@@ -18,7 +18,7 @@ import pytest
 
 from study.clock import RealClock, VirtualClock
 from study.forms import KeyInput
-from test_runner_support import rows, short_set
+from tests.helpers.files import rows
 
 WINDOW = (320, 240)
 
@@ -257,8 +257,8 @@ def test_instruction_pages_can_be_paged_back_with_backspace():
 
 
 @pytest.fixture(scope="module")
-def stim():
-    return short_set()
+def stim(short_synth_set):
+    return short_synth_set
 
 
 def test_responses_and_session_json_carry_each_trials_timing(stim, tmp_path):
@@ -328,7 +328,7 @@ def test_bad_screen_size_keyboard_or_minimum_time_exit_2_with_one_line(stim, tmp
     import subprocess
     import sys
 
-    from test_runner_support import headless_env
+    from tests.helpers.env import headless_env
 
     p = subprocess.run([sys.executable, "-m", "wisar.cli", "run", "--run", "1", "--set", str(stim), "--sessions",
                         str(tmp_path), "--agent", "oracle", "--clock", "virtual", "--audio", "none", *bad],

@@ -159,17 +159,15 @@ def test_run_folder_states_and_clearing_a_failed_start(tmp_path):
 
 
 @pytest.fixture(scope="module")
-def stim():
-    from test_runner_support import short_set
-
-    return short_set()
+def stim(short_synth_set):
+    return short_synth_set
 
 
 def test_a_write_failure_mid_session_stops_it_interrupted_and_resume_completes(stim, tmp_path, monkeypatch):
     """No root needed: the questionnaire log fails with ENOSPC at its 4th row, as a full disk would."""
     from study.agents import OracleAgent
     from study.session import SessionConfig, run_session
-    from test_runner_support import rows
+    from tests.helpers.files import rows
 
     cfg = SessionConfig(run=3, set_path=stim, sessions_dir=tmp_path / "s", audio="none", clock="virtual",
                         window_size=(320, 240), check_set=False)

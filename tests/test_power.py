@@ -19,7 +19,7 @@ from wisar_common.errors import InputError
 from study.participant import (ProfileSet, draw_study, load_params, schedule_trials, simulate_trials,
                                study_design, thesis_like_videos)
 from study.power import apply_effects, parse_effects, parse_study_sizes, power_curve, write_outputs
-from test_simulate_support import wisar
+from tests.helpers.env import wisar
 
 RUNS = range(1, 9)
 COMPARED = ("false_positives", "miscounted_tones", "hits", "missed_reported", "marked_all_confidence",

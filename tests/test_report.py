@@ -2,7 +2,7 @@
 
 The report's numbers are checked against a separate call of the model fit on
 the same trials (not against the report's own tables), and the whole command
-is run on 32 hand-made session folders (tests/test_scoring.py's writer, which
+is run on 32 hand-made session folders (tests/helpers/sessions.py's writer, which
 follows docs/formats.md).
 """
 
@@ -19,8 +19,8 @@ from analysis import tables as T
 from analysis.report import write_outputs
 from analysis.scoring import DETECTION_COLUMNS, PRESS_COLUMNS, SESSION_COLUMNS, ScoringResult
 from wisar.cli import main
-from test_scoring import make_session, make_set
-from test_tables import model_fit, synthetic_study
+from tests.helpers.sessions import make_session, make_set
+from tests.helpers.study_tables import model_fit, synthetic_study
 
 EXPECTED_FILES = ("trials.csv", "detections.csv", "presses.csv", "sessions.csv", "targets.csv", "anova.csv",
                   "lsmeans.csv", "report.md", "report.html", "figures/lsmeans.png",

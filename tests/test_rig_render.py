@@ -8,12 +8,11 @@ import pytest
 
 from stimuli.synthetic.mount import DEFAULT_MOUNT, Camera
 from stimuli.synthetic.rig import RigGeometry, _ray_map, render_rig_set, wire_coverage
-from tests._rigsets import rendered_set
 
 
 @pytest.fixture(scope="module")
-def small_set(tmp_path_factory):
-    return rendered_set(tmp_path_factory, pairs=8, seed=21)
+def small_set(rig_set):
+    return rig_set(pairs=8, seed=21)
 
 
 def test_truth_json_has_the_format_mount_and_every_crossing(small_set):

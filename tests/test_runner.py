@@ -23,14 +23,15 @@ from study.clock import VirtualClock
 from study.formats import EVENT_COLUMNS, QUESTIONNAIRE_COLUMNS, RESPONSE_COLUMNS
 from study.schedule import make_schedule
 from study.session import SessionConfig, run_session
-from test_runner_support import header, headless_env, rows, short_set
+from tests.helpers.env import headless_env
+from tests.helpers.files import header, rows
 
 WINDOW = (320, 240)
 
 
 @pytest.fixture(scope="module")
-def stim(tmp_path_factory):
-    return short_set(tmp_path_factory)
+def stim(short_synth_set):
+    return short_synth_set
 
 
 def config(stim, sessions, run, **kw):

@@ -14,12 +14,13 @@ import pytest
 from wisar_common.errors import InputError
 from study.agents import OracleAgent
 from study.session import SessionConfig, run_session
-from test_runner_support import headless_env, rows, short_set
+from tests.helpers.env import headless_env
+from tests.helpers.files import rows
 
 
 @pytest.fixture(scope="module")
-def stim(tmp_path_factory):
-    return short_set(tmp_path_factory)
+def stim(short_synth_set):
+    return short_synth_set
 
 
 def _study_trial_events(text, trial):

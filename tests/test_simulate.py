@@ -1,6 +1,6 @@
 """``wisar simulate`` and ``wisar power``.
 
-The simulated sessions are those of the reduced demo (tests/test_simulate_support.py).
+The simulated sessions are those of the reduced demo (tests/helpers/demo.py).
 Outside oracle: the analysis' scorer (``analysis.scoring.score_study``) reads
 the session folders and must find exactly what the participant model meant
 to do (its hits, false alarms and answers), which proves the presses went
@@ -21,12 +21,13 @@ from study.agent_api import TrialContext
 from study.formats import EVENT_COLUMNS, QUESTIONNAIRE_COLUMNS, RESPONSE_COLUMNS
 from study.participant import ModelAgent, load_params
 from study.simulate_cli import estimate_power, parse_runs, simulate_sessions
-from test_simulate_support import REDUCED_RUNS, reduced_demo, wisar
+from tests.helpers.demo import REDUCED_RUNS
+from tests.helpers.env import wisar
 
 
 @pytest.fixture(scope="module")
-def demo():
-    run = reduced_demo()
+def demo(reduced_demo):
+    run = reduced_demo
     assert run.returncode == 0, run.stderr[-3000:]
     return run
 

@@ -1,6 +1,6 @@
 """wisar sync / wisar cut: offsets and frame rates recovered from rendered flyovers with known truth.
 
-The oracle is the renderer (tests/_footage.py): each camera's frame k is the
+The oracle is the renderer (tests/helpers/footage.py): each camera's frame k is the
 ground seen at a known true time, so the true offset (visible-clock time of
 the IR's first frame) is the difference of the two start times.
 """
@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 import pytest
 
-from _footage import Camera, Flyover, Path2D, make_texture, write_video
+from tests.helpers.footage import Camera, Flyover, Path2D, make_texture, write_video
 from wisar_common.errors import InputError
 from stimuli.sync import SyncConfig, cut_indices, estimate_offset, motion_signal
 

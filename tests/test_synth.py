@@ -16,14 +16,14 @@ from stimuli.synthetic.mount import DEFAULT_MOUNT
 from stimuli.synthetic.sensors import GroundProjector, IRSensor
 from stimuli.synthetic.terrain import VARIANTS
 from stimuli.video import count_frames, iter_frames
-from synth_data import SHORT_DURATION_S, SHORT_SEED, short_set
+from tests.helpers.synth import SHORT_DURATION_S, SHORT_SEED
 
 PLAN = {p.video_id: p for p in DEFAULT_PLANS}
 
 
 @pytest.fixture(scope="module")
-def set_root():
-    return short_set()
+def set_root(short_synth_set):
+    return short_synth_set
 
 
 @pytest.fixture(scope="module")

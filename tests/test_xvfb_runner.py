@@ -34,7 +34,7 @@ import time
 
 import numpy as np
 import pytest
-from _xvfb import xvfb_display
+from tests.helpers.xvfb import xvfb_display
 
 pytestmark = pytest.mark.skipif(not (shutil.which("Xvfb") and shutil.which("xdotool")),
                                 reason="needs Xvfb and xdotool (.ci/run installs them)")
@@ -176,16 +176,16 @@ def _rows_so_far(path):
     return list(csv.DictReader(text.splitlines()))
 
 
-def test_a_whole_session_typed_from_outside_loses_no_key_and_no_screen_is_skipped(xvfb, tmp_path):
+def test_a_whole_session_typed_from_outside_loses_no_key_and_no_screen_is_skipped(xvfb, tmp_path, short_synth_set):
     """`wisar run` as a participant would use it, in a fullscreen X11 window, every key from xdotool.
 
     Each screen is answered ``min_screen_s`` + 0.1 s after its ``screen`` row appears; on top of that the
     keys of the issue's reports are typed: three quick spaces on the first instructions page, a double
     Enter on the last question after each video, Ctrl alone and 'z'/'x' presses during each video.
     """
-    from test_runner_support import rows, short_set
+    from tests.helpers.files import rows
 
-    stim = short_set()
+    stim = short_synth_set
     sessions = tmp_path / "sessions"
     min_s = 0.3
     env = dict(os.environ, DISPLAY=xvfb, SDL_VIDEODRIVER="x11", SDL_AUDIODRIVER="dummy", PYGAME_HIDE_SUPPORT_PROMPT="1")

@@ -1,30 +1,25 @@
-"""One short synthetic set shared by tests/test_synth*.py and tests/test_check.py (made once per test process).
+"""The short synthetic stimulus set the runner, synthetic-set and check tests share.
 
 It is made with ``calibration=`` the true mount (so it does not depend on the
 calibration stage) and 3 s videos, the shortest the generator allows, which
-is enough for every target of the default set to appear.
+is enough for every target of the default set to appear. 8 study + 2 training
+videos. The ``short_synth_set`` fixture (tests/conftest.py) makes it once per
+test session; it is shared, so copy it before breaking it.
 """
 
 from __future__ import annotations
 
-import atexit
-import functools
-import shutil
-import tempfile
 from pathlib import Path
 
 SHORT_DURATION_S = 3.0
 SHORT_SEED = 7
 
 
-@functools.lru_cache(maxsize=None)
-def short_set() -> Path:
-    """Path of a 10-video x 3 s synthetic set (read-only: copy it before breaking it)."""
+def make_short_set(base: Path) -> Path:
+    """Write the true calibration and the 10-video x 3 s set under ``base``; return the set's folder."""
     from wisar_common.formats.calibration import save_calibration
     from stimuli.synthetic.flyover import calibration_from_mount, make_synthetic_set
 
-    base = Path(tempfile.mkdtemp(prefix="wisar-test-set-"))
-    atexit.register(shutil.rmtree, base, True)
     cal = base / "true_calibration.json"
     save_calibration(calibration_from_mount(), cal)
     return make_synthetic_set(base / "set", seed=SHORT_SEED, duration_s=SHORT_DURATION_S, calibration=cal,

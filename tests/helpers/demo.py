@@ -1,0 +1,34 @@
+"""The reduced demo the demo and simulate tests share: ``wisar demo --runs 4 --duration-s 3 --rig-pairs 6``.
+
+Run as a subprocess (the real command line, headless). Its simulated sessions
+are what the simulate tests inspect, so the whole chain (rig -> calibrate ->
+synth -> check -> simulate -> analyze) runs once per test session (the
+``reduced_demo`` fixture, tests/conftest.py).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from tests.helpers.env import wisar
+
+REDUCED_RUNS = 4
+REDUCED_DURATION_S = 3.0
+REDUCED_RIG_PAIRS = 6
+
+
+@dataclass(frozen=True)
+class DemoRun:
+    out: Path
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+def run_reduced_demo(base: Path) -> DemoRun:
+    """Run the reduced demo into ``base/demo``; its exit status and output."""
+    out = base / "demo"
+    proc = wisar("demo", "--out", str(out), "--runs", str(REDUCED_RUNS), "--duration-s", str(REDUCED_DURATION_S),
+                 "--rig-pairs", str(REDUCED_RIG_PAIRS))
+    return DemoRun(out=out, returncode=proc.returncode, stdout=proc.stdout, stderr=proc.stderr)

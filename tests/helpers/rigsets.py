@@ -1,0 +1,36 @@
+"""Rendered rig sets of the calibration tests (made once per test session by the ``rig_set`` and
+``unseen_rig_set`` fixtures, tests/conftest.py)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+#: Render options of an "unseen" set, away from the renderer's defaults (``RenderOptions``).
+UNSEEN_RENDER = dict(supersample_visible=3, supersample_ir=5, wire_profile="round", noise_scale=1.3,
+                     visible_gain=0.85, ir_agc_percentiles=(0.5, 99.5), wire_extension_frac=0.9)
+
+
+def render_set(out: Path, *, pairs: int, seed: int, rows: int = 7, cols: int = 9, spacing_m: float = 0.1,
+               distance_m: tuple[float, float] | None = None) -> tuple[Path, dict]:
+    """Render a rig set into ``out``; returns (folder, truth dict)."""
+    from stimuli.synthetic.rig import PoseRange, render_rig_set
+
+    poses = PoseRange() if distance_m is None else PoseRange(distance_m=distance_m)
+    truth = render_rig_set(out, pairs=pairs, seed=seed, rows=rows, cols=cols, spacing_m=spacing_m, poses=poses)
+    return out, truth
+
+
+def render_unseen_set(out: Path, *, mount: str, pairs: int, seed: int, rows: int = 7, cols: int = 9,
+                      spacing_m: float = 0.1, distance_m: tuple[float, float] = (1.0, 2.2),
+                      corner_frac: float = 0.4, render: tuple = ()) -> tuple[Path, dict]:
+    """A rig set the calibration was not tuned on: a mount preset (``mount_preset``), rigs pushed
+    into the corners, and supersampling, wire profile, noise, gain and wire length away from the
+    renderer's defaults (``render``: (name, value) pairs overriding :data:`UNSEEN_RENDER`)."""
+    from stimuli.synthetic.mount import mount_preset
+    from stimuli.synthetic.rig import PoseRange, RenderOptions, render_rig_set
+
+    opts = {**UNSEEN_RENDER, **dict(render)}
+    truth = render_rig_set(out, pairs=pairs, seed=seed, mount=mount_preset(mount), rows=rows, cols=cols,
+                           spacing_m=spacing_m, render=RenderOptions(**opts),
+                           poses=PoseRange(distance_m=distance_m, corner_frac=corner_frac))
+    return out, truth
