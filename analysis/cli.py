@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from wisar_common.argtypes import seconds
+from wisar_common.argtypes import lazy_choice, seconds
 from wisar_common.outputs import cli_errors
 
 
@@ -33,8 +33,9 @@ def register(subparsers) -> None:
                         "frames; left out by default, each with a note)")
     p.add_argument("--grace-s", type=seconds, default=1.0, metavar="S",
                    help="a press still hits a target that left view less than S seconds earlier (default 1.0)")
-    p.add_argument("--ddf", choices=("satterthwaite", "kenward-roger"), default="satterthwaite",
-                   help="denominator degrees of freedom of the F tests (default satterthwaite)")
+    p.add_argument("--ddf", type=lazy_choice("analysis.ddf", "DDF_METHODS"), default="satterthwaite",
+                   metavar="METHOD",
+                   help="denominator degrees of freedom of the F tests: satterthwaite (default) or kenward-roger")
     p.set_defaults(func=cli_errors(run_analyze))
 
 
@@ -62,15 +63,12 @@ def main_table(outputs) -> str:
 def run_analyze(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from analysis.report import DDF_CHOICES, fusion_settings_note, write_outputs
+    from analysis.report import fusion_settings_note, write_outputs
     from analysis.scoring import ScoringConfig, score_study
     from analysis.tables import p_text
-    from wisar_common.errors import InputError
     from wisar_common.outputs import staged_dir
     from stimuli.stimulus_set import load_set
 
-    if args.ddf not in DDF_CHOICES:
-        raise InputError(f"--ddf: expected one of {DDF_CHOICES}, got {args.ddf!r}")
     study_set = load_set(args.set_root)
     out = Path(args.out)
     # the outputs are written beside --out and moved in when all are done: a failure leaves the old report

@@ -47,12 +47,16 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
+    "DDF_METHODS",
     "satterthwaite_df",
     "satterthwaite_ftest",
     "fstat_ddf",
     "kenward_roger_vcov",
     "kenward_roger_ftest",
 ]
+
+#: The denominator-df methods, as the ``ddf=`` arguments and ``wisar analyze --ddf`` name them.
+DDF_METHODS = ("satterthwaite", "kenward-roger")
 
 
 def satterthwaite_df(l_vec, *, phi, jac, vcov_varpar):

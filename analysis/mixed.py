@@ -71,7 +71,6 @@ from analysis import ddf as _ddf
 
 __all__ = ["fit_mixed", "MixedFit", "parse_fixed"]
 
-_DDF_METHODS = ("satterthwaite", "kenward-roger")
 _ADJUST_METHODS = ("tukey", "none", "bonferroni", "holm")
 
 
@@ -618,8 +617,8 @@ class MixedFit:
 
     # ----------------------------------------------------------------- contrasts
     def _check_ddf(self, ddf):
-        if ddf not in _DDF_METHODS:
-            raise ValueError(f"ddf: expected one of {_DDF_METHODS}, got {ddf!r}")
+        if ddf not in _ddf.DDF_METHODS:
+            raise ValueError(f"ddf: expected one of {_ddf.DDF_METHODS}, got {ddf!r}")
 
     def _contrast_rows(self, l_mat, ddf):
         """estimate, se, df for each row of ``l_mat`` (shape (k, p))."""

@@ -32,10 +32,10 @@ import numpy as np
 import pandas as pd
 
 from analysis import plots, tables as T
+from analysis.ddf import DDF_METHODS
 from analysis.scoring import ScoringConfig, ScoringResult, score_study
 from wisar_common.errors import InputError
 
-DDF_CHOICES = ("satterthwaite", "kenward-roger")
 
 
 @dataclass(frozen=True)
@@ -207,8 +207,8 @@ def write_outputs(scoring: ScoringResult, out: str | Path, *, ddf: str = "satter
     -------
     AnalysisOutputs
     """
-    if ddf not in DDF_CHOICES:
-        raise InputError(f"--ddf: expected one of {DDF_CHOICES}, got {ddf!r}")
+    if ddf not in DDF_METHODS:
+        raise InputError(f"--ddf: expected one of {DDF_METHODS}, got {ddf!r}")
     out = Path(out)
     fig_dir = out / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
@@ -407,8 +407,8 @@ def analyze_study(sessions_dir: str | Path, set_root: str | Path, out: str | Pat
     """
     from stimuli.stimulus_set import load_set
 
-    if ddf not in DDF_CHOICES:
-        raise InputError(f"--ddf: expected one of {DDF_CHOICES}, got {ddf!r}")
+    if ddf not in DDF_METHODS:
+        raise InputError(f"--ddf: expected one of {DDF_METHODS}, got {ddf!r}")
     study_set = load_set(set_root)
     scoring = score_study(sessions_dir, study_set, show_progress=show_progress,
                           config=ScoringConfig(grace_s=grace_s, include_incomplete=include_incomplete,

@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from wisar_common.argtypes import seconds, window_size
+from wisar_common.argtypes import non_negative_int, seconds, window_size
 from wisar_common.errors import InputError
 from wisar_common.outputs import cli_errors
 
@@ -18,9 +18,9 @@ def register(subparsers) -> None:
         description="Print the schedule.json content of run N for stimulus set SET: the Table 3.1 row "
                     "(N mod 4), the random video order, display and tone task of each study trial, the "
                     "first training pass and every tone time. The same run always gives the same schedule.")
-    p.add_argument("--run", type=int, required=True, metavar="N", help="run (participant) number, >= 0")
+    p.add_argument("--run", type=non_negative_int, required=True, metavar="N", help="run (participant) number, >= 0")
     p.add_argument("--set", required=True, metavar="SET", help="stimulus set folder (manifest.json)")
-    p.add_argument("--seed", type=int, default=None, help="schedule seed (default: the run number)")
+    p.add_argument("--seed", type=non_negative_int, default=None, help="schedule seed (default: the run number)")
     p.set_defaults(func=_schedule)
 
     r = subparsers.add_parser(
@@ -31,7 +31,7 @@ def register(subparsers) -> None:
                     "questionnaire.csv), every row written to disk at once. The experimenter's abort key is "
                     "Ctrl+Shift+Q. After a crash, run the same command with --resume. Exit status: 0 completed, "
                     "3 aborted by the experimenter, 130 interrupted (Ctrl+C; resume it), 2 bad input.")
-    r.add_argument("--run", type=int, metavar="N", help="run (participant) number, >= 0")
+    r.add_argument("--run", type=non_negative_int, metavar="N", help="run (participant) number, >= 0")
     r.add_argument("--set", metavar="SET", help="stimulus set folder (checked with 'wisar check' first)")
     r.add_argument("--sessions", default="sessions", metavar="DIR", help="folder of session folders (default: sessions)")
     r.add_argument("--fullscreen", action="store_true", help="use the whole screen (do this for participants)")
@@ -51,11 +51,12 @@ def register(subparsers) -> None:
                    help="with --clock virtual: real seconds slept per virtual second (0 = full speed; "
                         "tests use e.g. 0.3 to have time to interrupt a video)")
     r.add_argument("--screenshots", metavar="DIR", help="save a PNG of every distinct screen in DIR")
-    r.add_argument("--seed", type=int, default=None, help="schedule seed for a new session (default: the run number)")
+    r.add_argument("--seed", type=non_negative_int, default=None,
+                   help="schedule seed for a new session (default: the run number)")
     r.add_argument("--check", action="store_true",
                    help="pre-session rig check: show a video at its frame rate and report the measured frame "
                         "timing, then play the two tones")
-    r.add_argument("--check-seconds", type=float, default=5.0, metavar="S", help="length of the --check video (5 s)")
+    r.add_argument("--check-seconds", type=seconds, default=5.0, metavar="S", help="length of the --check video (5 s)")
     r.add_argument("--keyboard", type=_keyboard, default="auto", metavar="SOURCE",
                    help="the participant's keyboard: ptb (psychtoolbox keyboard queue: each press time-stamped "
                         "when it happens), sdl (SDL's event queue: stamped when read, with the time since the "

@@ -69,8 +69,8 @@ def test_mount_rotation_within_a_tenth_of_a_degree(calibrated):
 
 
 def test_W_maps_the_whole_ir_image_close_to_the_true_W(calibrated):
-    # The target is 0.5 visible px with a full set (20 pairs: about 0.1-0.3 px, see the
-    # benchmark); this set has only 8 pairs, where about 0.6 px is reached.
+    # With a full set (20 pairs) W is within 0.5 visible px (about 0.1-0.3 px, see the benchmark and
+    # test_calibration_full_set.py); this set has only 8 pairs, where about 0.6 px is reached.
     _, truth, out, _, _ = calibrated
     cal = load_calibration(out)
     err = w_error_px(cal.W_ir_to_visible, np.array(truth["mount"]["W_ir_to_visible"]))

@@ -1,4 +1,5 @@
-"""The issue's accuracy targets on a full rig set (20 pairs, as `wisar rig render` writes by default)."""
+"""Calibration accuracy on a full rig set (20 pairs, as `wisar rig render` writes by default): W within half
+a visible pixel, the intrinsics and the mount rotation close to the truth."""
 
 import numpy as np
 import pytest

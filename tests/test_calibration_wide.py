@@ -1,4 +1,4 @@
-"""Calibration on wide-angle lenses and rigs rendered unlike the defaults (issue 12): the mount
+"""Calibration on wide-angle lenses and rigs rendered unlike the defaults: the mount
 presets, curved-wire grid detection, the rig-plane refinement, pairs left out by their residual,
 and the targets on Mount B. Oracles: the renderer's truth.json and OpenCV's projection."""
 
@@ -17,7 +17,7 @@ from stimuli.synthetic.rig import PoseRange, RenderOptions, render_rig_set
 from tests.helpers.calibration import w_error_px
 
 
-def test_presets_have_the_issue_mounts_and_a_lens_of_f_0_65_width_and_k1_minus_0_4():
+def test_presets_have_mounts_a_and_b_and_a_lens_of_f_0_65_width_and_k1_minus_0_4():
     a, b, widest = mount_preset("a"), mount_preset("b"), mount_preset("widest")
     assert a.visible.image_size == (640, 480) and a.visible.K[0, 0] == 700 and a.visible.dist[0] == -0.22
     assert a.ir.image_size == (320, 240) and a.ir.K[0, 0] == 382 and a.ir.dist[0] == -0.31
@@ -134,7 +134,8 @@ def test_wide_lens_mount_b_meets_the_targets(wide_set):
                                              axis=2)[getattr(p, f"valid_{cam}")]
                               for p, tp in zip(result.pairs, truth["pairs"]) if p.used])
         assert np.sqrt(np.mean(err ** 2)) <= limit, cam
-    # the issue's targets (measured on this set: rotation 0.026 deg, W 0.25 px)
+    # the accuracy on Mount B: rotation within 0.05 deg, W within 0.3 px (measured on this set: 0.026 deg,
+    # 0.25 px)
     assert rotation_angle_deg(cal.R_ir_to_visible @ np.array(m["R_ir_to_visible"]).T) < 0.05
     W_err = w_error_px(cal.W_ir_to_visible, np.array(m["W_ir_to_visible"]), size=tuple(m["ir"]["image_size"]))
     assert W_err.max() <= 0.3

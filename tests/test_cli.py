@@ -9,7 +9,7 @@ from wisar.cli import build_parser, main
 
 COMMANDS = [["rig", "render"], ["calibrate"], ["synth"], ["check"], ["fuse"], ["schedule"], ["run"],
             ["simulate"], ["power"], ["analyze"], ["demo"]]
-COMMANDS += [["sync"], ["cut"], ["annotate"]]  # issue 14: real footage
+COMMANDS += [["sync"], ["cut"], ["annotate"]]  # the real-footage commands
 
 
 def test_every_command_of_the_design_is_registered():
@@ -59,6 +59,38 @@ def test_shared_option_types_accept_good_values_and_name_bad_ones():
                                 (window_size, "big", "WIDTHxHEIGHT")):
         with pytest.raises(argparse.ArgumentTypeError, match=message):
             parse(bad)
+
+
+def test_number_types_accept_finite_numbers_in_range_and_name_bad_ones():
+    import argparse
+
+    from wisar_common.argtypes import finite_number, non_negative_number, positive_number
+
+    assert positive_number("0.25") == 0.25 and non_negative_number("0") == 0.0 and finite_number("-3") == -3.0
+    for parse, bad, message in ((positive_number, "0", "expected a number > 0, got '0'"),
+                                (positive_number, "inf", "expected a number > 0, got 'inf'"),
+                                (non_negative_number, "-0.5", "expected a number >= 0, got '-0.5'"),
+                                (non_negative_number, "lots", "expected a number >= 0, got 'lots'"),
+                                (finite_number, "nan", "expected a finite number, got 'nan'")):
+        with pytest.raises(argparse.ArgumentTypeError) as exc:
+            parse(bad)
+        assert str(exc.value) == message
+
+
+@pytest.mark.parametrize("argv, option, expected", [
+    (["rig", "render", "out", "--spacing-m", "0"], "--spacing-m", "a number > 0"),
+    (["rig", "render", "out", "--noise-scale", "-1"], "--noise-scale", "a number >= 0"),
+    (["rig", "render", "out", "--pairs", "0"], "--pairs", "a whole number >= 1"),
+    (["schedule", "--run", "-1", "--set", "s"], "--run", "a whole number >= 0"),
+    (["demo", "--jobs", "x"], "--jobs", "a whole number >= 1"),
+    (["analyze", "s", "--set", "x", "--out", "o", "--ddf", "bogus"], "--ddf", "one of satterthwaite, kenward-roger"),
+])
+def test_a_bad_number_option_exits_2_with_one_line_naming_it(capsys, argv, option, expected):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"argument {option}: expected {expected}, got" in err[0]
 
 
 def test_a_bad_window_size_exits_2_with_one_line(capsys):

@@ -1,4 +1,4 @@
-"""Input never waits on drawing, screen-onset hygiene, timing accounting, exit codes (issue 10), headless.
+"""Input never waits on drawing, screen-onset hygiene, timing accounting, exit codes, headless.
 
 Outside oracles: the times at which a second thread posted each key into
 SDL's queue (``time.perf_counter`` read just before posting), the frame

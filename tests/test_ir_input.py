@@ -1,6 +1,6 @@
 """IR input as cameras give it: 16-bit folders and FFV1 gray16 video, the gain, counts -> degrees C,
-palette refusal, and the bad-input cases of the issue from a subprocess (exit 2, one line naming the
-file and the fix, nothing written).
+palette refusal, and bad IR input from a subprocess (exit 2, one line naming the file and the fix,
+nothing written).
 
 Outside oracles: numpy for the gain formula and np.polyfit for the linear fit, OpenCV's own
 cv2.applyColorMap for palette frames, the real frames of tests/data/thermal.

@@ -3,7 +3,7 @@
 Every expected number comes from tests/data/r_golden/golden_<name>.json, made by
 ``Rscript tests/data/r_golden/make_golden.R`` (R 4.2.2) from the CSV files next
 to it; the R call that produced each table is stored in the JSON (``r_code``).
-Tolerance: relative 1e-4 (the brief), on estimates, SEs, variances, F, df, p.
+Tolerance: relative 1e-4, on estimates, SEs, variances, F, df, p.
 """
 
 import json
@@ -31,7 +31,7 @@ CASES = {
     "ergoStool": "ergoStool.csv",  # nlme::ergoStool
     "sleepstudy": "sleepstudy.csv",  # lme4::sleepstudy
     "boundary": "boundary.csv",  # singular fit: subject variance 0
-    "study_singular_detection_rate": "study_singular.csv",  # the study's model at a singular fit (issue 16)
+    "study_singular_detection_rate": "study_singular.csv",  # the study's model at a singular fit (the demo's detection rate)
 }
 DDFS = ["satterthwaite", "kenward-roger"]
 
@@ -295,7 +295,7 @@ def test_lsmeans_df_at_a_singular_fit_match_emmeans_to_1e8(name):
     # so its derivative is 0 and the subject variance drops out; the LS means then have the residual df
     # N - p like the F tests. emmeans' *default* (lmer.df = "kenward-roger") uses pbkrtest's expected
     # information in the variances, where the subject variance does not drop out: on the demo's
-    # detection rate that is the 109.89 of issue 16 (our kenward-roger LS means give it too).
+    # detection rate that is 109.89 (our kenward-roger LS means give it too).
     golden, fit = _fit(name)
     assert fit.theta == 0.0 and golden["variance_components"]["subject"] < 1e-12
     n_fe = len(golden["fixed_effects"])

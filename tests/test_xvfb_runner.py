@@ -180,7 +180,7 @@ def test_a_whole_session_typed_from_outside_loses_no_key_and_no_screen_is_skippe
     """`wisar run` as a participant would use it, in a fullscreen X11 window, every key from xdotool.
 
     Each screen is answered ``min_screen_s`` + 0.1 s after its ``screen`` row appears; on top of that the
-    keys of the issue's reports are typed: three quick spaces on the first instructions page, a double
+    keys that are easy to lose or mistake are typed: three quick spaces on the first instructions page, a double
     Enter on the last question after each video, Ctrl alone and 'z'/'x' presses during each video.
     """
     from tests.helpers.files import rows

@@ -196,7 +196,7 @@ def _demo(args: argparse.Namespace) -> int:
 
 def register(subparsers) -> None:
     """Add ``demo``."""
-    from wisar_common.argtypes import non_negative_int
+    from wisar_common.argtypes import non_negative_int, positive_int, seconds
 
     p = subparsers.add_parser(
         "demo", help="the whole study end to end on synthetic data, in one folder (about 3 minutes)",
@@ -209,13 +209,13 @@ def register(subparsers) -> None:
                     "the thesis' effects are clearer with longer videos (e.g. --duration-s 30). "
                     "See docs/simulation.md.")
     p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR", help=f"new or empty output folder (default ./{DEFAULT_OUT})")
-    p.add_argument("--duration-s", type=float, default=DEFAULT_DURATION_S, metavar="D",
+    p.add_argument("--duration-s", type=seconds, default=DEFAULT_DURATION_S, metavar="D",
                    help=f"length of every video, seconds, >= 3 (default {DEFAULT_DURATION_S:g})")
-    p.add_argument("--runs", type=int, default=DEFAULT_RUNS, metavar="N",
+    p.add_argument("--runs", type=positive_int, default=DEFAULT_RUNS, metavar="N",
                    help=f"simulated participants (default {DEFAULT_RUNS}, as in the thesis)")
-    p.add_argument("--jobs", type=int, default=2, metavar="N", help="parallel processes (default 2)")
+    p.add_argument("--jobs", type=positive_int, default=2, metavar="N", help="parallel processes (default 2)")
     p.add_argument("--seed", type=non_negative_int, default=0, metavar="S", help="seed of everything (default 0)")
-    p.add_argument("--rig-pairs", type=int, default=DEFAULT_RIG_PAIRS, metavar="N",
+    p.add_argument("--rig-pairs", type=positive_int, default=DEFAULT_RIG_PAIRS, metavar="N",
                    help=f"rig image pairs to calibrate from (default {DEFAULT_RIG_PAIRS})")
     p.add_argument("--params", metavar="FILE", default=None, help="participant parameters (TOML; default: the defaults)")
     from wisar_common.outputs import cli_errors

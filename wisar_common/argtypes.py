@@ -42,6 +42,28 @@ def seconds(text: str) -> float:
     return value
 
 
+def _number(expected: str, accept: Callable[[float], bool]) -> Callable[[str], float]:
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not (math.isfinite(value) and accept(value)):
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}")
+        return value
+
+    parse.__name__ = expected
+    return parse
+
+
+#: A finite number (no nan / inf); range checks with their own message come after parsing.
+finite_number = _number("a finite number", lambda v: True)
+#: A finite number > 0 (a length, a gain).
+positive_number = _number("a number > 0", lambda v: v > 0)
+#: A finite number >= 0 (a scale that may switch something off).
+non_negative_number = _number("a number >= 0", lambda v: v >= 0)
+
+
 def window_size(text: str) -> tuple[int, int]:
     """A window size ``WIDTHxHEIGHT`` in pixels, at least 160x120."""
     try:

@@ -6,7 +6,8 @@ import argparse
 import contextlib
 from pathlib import Path
 
-from wisar_common.argtypes import lazy_choice
+from wisar_common.argtypes import (finite_number, lazy_choice, non_negative_int, non_negative_number, positive_int,
+                                   positive_number)
 from wisar_common.errors import InputError
 from wisar_common.outputs import atomic_file, check_folder, cli_errors, staged_dir
 
@@ -21,8 +22,8 @@ def register(subparsers) -> None:
         description="Render <name>_visible.png + <name>_ir.png pairs of the rig, seen by the synthetic "
                     "visible + IR mount, and truth.json with the true cameras, mount and crossings.")
     render.add_argument("out", metavar="OUT", help="output folder (created)")
-    render.add_argument("--pairs", type=int, default=20, help="number of image pairs (default 20)")
-    render.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    render.add_argument("--pairs", type=positive_int, default=20, help="number of image pairs (default 20)")
+    render.add_argument("--seed", type=non_negative_int, default=0, help="random seed (default 0)")
     _rig_geometry_options(render)
     _render_options(render)
     render.set_defaults(func=cli_errors(_render))
@@ -57,9 +58,9 @@ def register(subparsers) -> None:
 
 
 def _rig_geometry_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--rows", type=int, default=7, help="horizontal wires of the rig (default 7)")
-    p.add_argument("--cols", type=int, default=9, help="vertical wires of the rig (default 9)")
-    p.add_argument("--spacing-m", type=float, default=0.1, help="wire spacing in metres (default 0.1)")
+    p.add_argument("--rows", type=positive_int, default=7, help="horizontal wires of the rig (default 7)")
+    p.add_argument("--cols", type=positive_int, default=9, help="vertical wires of the rig (default 9)")
+    p.add_argument("--spacing-m", type=positive_number, default=0.1, help="wire spacing in metres (default 0.1)")
 
 
 def _render_options(p: argparse.ArgumentParser) -> None:
@@ -70,13 +71,15 @@ def _render_options(p: argparse.ArgumentParser) -> None:
                    help="sub-pixels per pixel side, visible,IR (default 4,6)")
     p.add_argument("--wire-profile", type=lazy_choice("stimuli.synthetic.rig", "WIRE_PROFILES"), default="flat",
                    help="across-wire intensity: flat band, round cylinder or gaussian (default flat)")
-    p.add_argument("--noise-scale", type=float, default=1.0, help="multiplies the sensor noise (default 1)")
-    p.add_argument("--visible-gain", type=float, default=1.0, help="visible contrast about the mean (default 1)")
+    p.add_argument("--noise-scale", type=non_negative_number, default=1.0,
+                   help="multiplies the sensor noise (default 1)")
+    p.add_argument("--visible-gain", type=positive_number, default=1.0,
+                   help="visible contrast about the mean (default 1)")
     p.add_argument("--ir-agc", metavar="LO,HI", default="1,99.9",
                    help="percentiles the IR automatic gain stretches (default 1,99.9)")
-    p.add_argument("--wire-extension", type=float, default=0.5,
+    p.add_argument("--wire-extension", type=non_negative_number, default=0.5,
                    help="how far the wires run past the outer crossings, in spacings (default 0.5)")
-    p.add_argument("--corner-frac", type=float, default=0.0,
+    p.add_argument("--corner-frac", type=finite_number, default=0.0,
                    help="share of pairs with the rig pushed into an image corner (default 0)")
     p.add_argument("--distance-m", metavar="MIN,MAX", default="1.0,2.2",
                    help="rig distance range, metres (default 1.0,2.2)")

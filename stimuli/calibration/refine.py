@@ -35,6 +35,21 @@ from dataclasses import dataclass
 import numpy as np
 
 
+def _weighted_moments(x: np.ndarray, y: np.ndarray, w: np.ndarray):
+    """Weighted means and centred second moments: (xm, ym, sxx, sxy, syy)."""
+    sw = w.sum()
+    xm, ym = (w @ x) / sw, (w @ y) / sw
+    dx, dy = x - xm, y - ym
+    wdx = w * dx
+    return xm, ym, wdx @ dx, wdx @ dy, (w * dy) @ dy
+
+
+def _regression(s_cross: float, s_in: float, mean_in: float, mean_out: float):
+    """Slope and intercept of out = beta in + eps from the weighted moments."""
+    beta = s_cross / s_in
+    return beta, mean_out - beta * mean_in
+
+
 def regress_y_on_x(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[float, float]:
     """Weighted regression y = beta_y x + eps_y (Eq. 3.2).
 
@@ -47,10 +62,9 @@ def regress_y_on_x(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[float, 
     -------
     beta_y, eps_y : float
     """
-    sw = w.sum()
-    xm, ym = (w * x).sum() / sw, (w * y).sum() / sw
-    beta = float((w * (x - xm) * (y - ym)).sum() / (w * (x - xm) ** 2).sum())
-    return beta, float(ym - beta * xm)
+    xm, ym, sxx, sxy, _ = _weighted_moments(x, y, w)
+    beta, eps = _regression(sxy, sxx, xm, ym)
+    return float(beta), float(eps)
 
 
 def regress_x_on_y(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[float, float]:
@@ -60,31 +74,30 @@ def regress_x_on_y(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[float, 
     -------
     beta_x, eps_x : float
     """
-    sw = w.sum()
-    xm, ym = (w * x).sum() / sw, (w * y).sum() / sw
-    beta = float((w * (x - xm) * (y - ym)).sum() / (w * (y - ym) ** 2).sum())
-    return beta, float(xm - beta * ym)
+    xm, ym, _, sxy, syy = _weighted_moments(x, y, w)
+    beta, eps = _regression(sxy, syy, ym, xm)
+    return float(beta), float(eps)
 
 
 def fit_line(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> np.ndarray:
     """Weighted line fit choosing the formulation of Eq. 3.1 by the pixels' spread.
+
+    The regression of y on x (:func:`regress_y_on_x`, Eq. 3.2) when the pixels spread more along x,
+    else of x on y (:func:`regress_x_on_y`, Eq. 3.3); the moments are computed once for the choice
+    and the fit.
 
     Returns
     -------
     ndarray, shape (3,)
         (a, b, c) with a x + b y = c and a^2 + b^2 = 1.
     """
-    sw = w.sum()
-    xm, ym = (w @ x) / sw, (w @ y) / sw
-    dx, dy = x - xm, y - ym
-    wdx = w * dx
-    sxx, sxy, syy = wdx @ dx, wdx @ dy, (w * dy) @ dy
+    xm, ym, sxx, sxy, syy = _weighted_moments(x, y, w)
     if sxx >= syy:
-        beta = sxy / sxx                      # Eq. 3.2: y = beta x + eps
-        line = np.array([-beta, 1.0, ym - beta * xm])
+        beta, eps = _regression(sxy, sxx, xm, ym)     # Eq. 3.2: y = beta x + eps
+        line = np.array([-beta, 1.0, eps])
     else:
-        beta = sxy / syy                      # Eq. 3.3: x = beta y + eps
-        line = np.array([1.0, -beta, xm - beta * ym])
+        beta, eps = _regression(sxy, syy, ym, xm)     # Eq. 3.3: x = beta y + eps
+        line = np.array([1.0, -beta, eps])
     return line / np.hypot(line[0], line[1])
 
 
