@@ -3,7 +3,8 @@
 Every generated data set the test modules share is a session-scoped fixture
 here, made on first use through the one :class:`tests.helpers.cache.DataCache`
 (under pytest's temporary folder). They are shared: copy a folder before
-changing it.
+changing it. Tests that use the expensive ones are marked ``slow``
+(:data:`SLOW_DATA`).
 """
 
 import os
@@ -16,6 +17,17 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+#: Shared data that take many seconds to make: every test using one of them (directly or through another
+#: fixture) is marked ``slow``, so the fast suite (``pytest -m "not slow"``) never makes them.
+SLOW_DATA = ("short_synth_set", "reduced_demo", "unseen_rig_set")
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if any(name in item.fixturenames for name in SLOW_DATA):
+            item.add_marker(pytest.mark.slow)
 
 
 @pytest.fixture(scope="session")

@@ -92,6 +92,7 @@ def _mark(win, fly, target, truth, keys=5, kind_circle=False, visible=True):
     return picks
 
 
+@pytest.mark.slow
 def test_two_targets_on_5_key_frames_give_boxes_within_3_px_of_the_truth_and_check_passes(smooth_set):
     root, fly = smooth_set
     problems = check_set(root)
@@ -130,6 +131,7 @@ def test_two_targets_on_5_key_frames_give_boxes_within_3_px_of_the_truth_and_che
     assert check_set(root) == []
 
 
+@pytest.mark.slow
 def test_tracker_fill_follows_a_wobbling_flight_where_linear_interpolation_cannot(tmp_path):
     fly = Flyover(make_texture(seed=4), Path2D(wobble_px=8, wobble_deg=1.0, seed=4), TARGETS[:1])
     root = write_footage_set(tmp_path / "s", fly, VIS, IR, frames=600)
@@ -187,6 +189,7 @@ def test_key_frame_reduction_reproduces_rows_within_half_a_pixel():
     assert np.abs(interp - boxes).max() <= 0.5 and keep[0] == 0 and keep[-1] == 299
 
 
+@pytest.mark.slow
 def test_undo_enter_leave_delete_and_quit_keys(smooth_set, tmp_path):
     root, fly = smooth_set
     win, source = _open(root)
@@ -232,6 +235,7 @@ def test_undo_enter_leave_delete_and_quit_keys(smooth_set, tmp_path):
     assert not list((root / "targets").glob(".v1_targets.csv.tmp*"))
 
 
+@pytest.mark.slow
 def test_closing_the_window_saves_the_work(smooth_set, tmp_path):
     import shutil
 
@@ -251,6 +255,7 @@ def test_closing_the_window_saves_the_work(smooth_set, tmp_path):
     assert df[["frame", "x", "y", "w", "h"]].round().values.tolist() == [[300, 200, 150, 16, 10]]
 
 
+@pytest.mark.slow
 def test_a_malformed_existing_csv_is_refused_and_left_as_it_was(smooth_set, tmp_path):
     root, _ = smooth_set
     bad = tmp_path / "s"
@@ -276,6 +281,7 @@ def test_layout_maps_window_and_image_pixels_both_ways():
     assert x + w <= 1280 - 330 and y + h <= 720 - 44
 
 
+@pytest.mark.slow
 def test_pair_source_gives_the_same_frame_after_a_seek_as_in_sequence(smooth_set):
     from stimuli.video import iter_frames
     from study.annotate import PairSource
@@ -300,6 +306,7 @@ def test_pair_source_gives_the_same_frame_after_a_seek_as_in_sequence(smooth_set
         src.close()
 
 
+@pytest.mark.slow
 def test_the_ir_proposal_uses_the_sets_fusion_threshold(smooth_set, tmp_path):
     """A set whose manifest sets fusion.threshold is proposed hot or not at that threshold, not at 150."""
     import json

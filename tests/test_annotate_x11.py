@@ -23,8 +23,9 @@ import pytest
 from tests.helpers.footage import Camera, Flyover, GroundTarget, Path2D, make_texture, write_footage_set
 from tests.helpers.xvfb import xvfb_display
 
-pytestmark = pytest.mark.skipif(not (shutil.which("Xvfb") and shutil.which("xdotool")),
-                                reason="needs Xvfb and xdotool (.ci/run installs them)")
+pytestmark = [pytest.mark.skipif(not (shutil.which("Xvfb") and shutil.which("xdotool")),
+                                 reason="needs Xvfb and xdotool (.ci/run installs them)"),
+              pytest.mark.slow]  # real windows driven from outside: seconds per test
 
 VIS = Camera((640, 480), 1.0, 0.0, fps=30)
 IR = Camera((320, 240), 2.2, 3.0, fps=30, ir=True)

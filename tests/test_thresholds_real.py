@@ -82,7 +82,8 @@ def test_scene_threshold_paints_the_baboons_and_under_5_percent_of_the_aerial_fr
 
 
 def test_fixed_and_otsu_thresholds_paint_the_ground_of_an_auto_gained_frame():
-    """On frames no one here made, the fixed 150 and Otsu paint the ground of auto-gained IR: they mean nothing there."""
+    """On frames no one here made, the fixed 150 and Otsu paint the ground of auto-gained IR: they mean
+    nothing there."""
     duo = gained(raw("duo_pro_r_raw.png"), 0, 100)   # a featureless 21-23 C scene, min-max gained
     assert painted(duo, 150).mean() > 0.5            # measured 69 %
     assert painted(duo, "otsu").mean() > 0.5         # 64 %

@@ -36,8 +36,9 @@ import numpy as np
 import pytest
 from tests.helpers.xvfb import xvfb_display
 
-pytestmark = pytest.mark.skipif(not (shutil.which("Xvfb") and shutil.which("xdotool")),
-                                reason="needs Xvfb and xdotool (.ci/run installs them)")
+pytestmark = [pytest.mark.skipif(not (shutil.which("Xvfb") and shutil.which("xdotool")),
+                                 reason="needs Xvfb and xdotool (.ci/run installs them)"),
+              pytest.mark.slow]  # real windows driven from outside: seconds per test
 
 CHILD = r"""
 import json, os, sys, time
