@@ -21,7 +21,7 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 #: Shared data that take many seconds to make: every test using one of them (directly or through another
 #: fixture) is marked ``slow``, so the fast suite (``pytest -m "not slow"``) never makes them.
-SLOW_DATA = ("short_synth_set", "reduced_demo", "unseen_rig_set")
+SLOW_DATA = ("short_synth_set", "reduced_demo", "rig_set", "unseen_rig_set")
 
 
 def pytest_collection_modifyitems(config, items):

@@ -53,6 +53,7 @@ def test_closed_form_equals_the_reml_fit_and_lmertest_on_the_balanced_golden_stu
         assert got["p"] == pytest.approx(row["p"], rel=1e-6)
 
 
+@pytest.mark.slow
 def test_closed_form_equals_the_reml_fit_at_the_boundary_and_inside_for_simulated_studies():
     from study.participant import load_params, study_design, thesis_like_videos, schedule_trials, ProfileSet
     from study.participant import draw_study

@@ -79,6 +79,7 @@ def test_rig_render_rejects_a_too_small_rig_spec(tmp_path, capsys):
     assert code == 2 and "--rows" in err[0]
 
 
+@pytest.mark.slow
 def test_rig_render_writes_pairs_and_truth(tmp_path, capsys):
     code = main(["rig", "render", str(tmp_path / "r"), "--pairs", "1", "--seed", "3"])
     assert code == 0

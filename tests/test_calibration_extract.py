@@ -77,6 +77,7 @@ def test_wrong_wire_count_is_refused_with_the_count_found():
     assert info.value.found == (7, 9)
 
 
+@pytest.mark.slow
 def test_image_without_a_rig_is_refused():
     rng = np.random.default_rng(0)
     img = np.clip(rng.normal(120, 3, (240, 320)), 0, 255).astype(np.uint8)

@@ -79,6 +79,7 @@ def test_similarity_calibration_maps_pixels_as_documented():
     assert cal.extra["made_by"]["method"] == "similarity"
 
 
+@pytest.mark.slow
 def test_wisar_calibrate_from_points_writes_a_calibration_recording_how(tmp_path):
     ir, vis = true_pairs(12, seed=3)
     vis[5] += (30, 30)
@@ -95,6 +96,7 @@ def test_wisar_calibrate_from_points_writes_a_calibration_recording_how(tmp_path
     assert cal.visible.image_size == (1280, 1024) and cal.ir.image_size == (640, 512)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", ["three_pairs", "collinear", "three_of_four_collinear", "scale_zero",
                                   "scale_negative", "missing_sizes"])
 def test_bad_calibration_input_exits_2_with_one_line_and_writes_nothing(tmp_path, case):

@@ -39,6 +39,7 @@ def test_render_options_refuse_bad_values_naming_the_field(bad, match):
         RenderOptions(**bad)
 
 
+@pytest.mark.slow
 def test_corner_poses_put_the_rig_against_an_image_corner(tmp_path):
     truth = render_rig_set(tmp_path, pairs=3, seed=4, mount=mount_preset("widest"), rows=5, cols=6,
                            spacing_m=0.08, poses=PoseRange(distance_m=(0.6, 1.2), corner_frac=1.0),

@@ -22,6 +22,8 @@ from wisar.cli import main
 from tests.helpers.sessions import make_session, make_set
 from tests.helpers.study_tables import model_fit, synthetic_study
 
+pytestmark = pytest.mark.slow  # the 32-session report and the analyze command: seconds each
+
 EXPECTED_FILES = ("trials.csv", "detections.csv", "presses.csv", "sessions.csv", "targets.csv", "anova.csv",
                   "lsmeans.csv", "report.md", "report.html", "figures/lsmeans.png",
                   "figures/detection_per_video.png", "figures/detection_per_target.png", "figures/followup.png")

@@ -218,6 +218,7 @@ def test_torn_last_row_is_ignored_and_a_bad_number_is_named(study, tmp_path, cap
     assert "run-0000/events.csv: row" in err and "column 'frame': expected a number or empty, got 'fifteen'" in err
 
 
+@pytest.mark.slow
 def test_include_incomplete_and_kenward_roger_options_reach_the_report(study, tmp_path, capsys):
     set_root, sessions = study
     rng = np.random.default_rng(1)

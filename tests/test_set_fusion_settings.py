@@ -116,6 +116,7 @@ def test_session_config_overrides_the_sets_settings(tmp_path):
 
 # ---------------------------------------------------------------------- wisar fuse
 
+@pytest.mark.slow
 def test_wisar_fuse_uses_the_sets_threshold_and_flicker(tmp_path):
     root, vis, ir = make_set(tmp_path / "s", fusion={"threshold": 100, "alpha": 0.7, "hue_deg": 120,
                                                       "flicker_on_s": 0.2, "flicker_off_s": 0.2})
@@ -137,6 +138,7 @@ def test_wisar_fuse_uses_the_sets_threshold_and_flicker(tmp_path):
 
 # -------------------------------------------------------- wisar check = wisar run
 
+@pytest.mark.slow
 def test_wisar_check_refuses_videos_too_short_for_the_tone_task_as_wisar_run_does(tmp_path):
     root, _, _ = make_set(tmp_path / "s", n_frames=12, study=True)  # 1.2 s videos
     res = wisar("check", root, "--quiet")
@@ -151,6 +153,7 @@ def test_wisar_check_refuses_videos_too_short_for_the_tone_task_as_wisar_run_doe
     assert not (tmp_path / "sessions").exists() or not any((tmp_path / "sessions").iterdir())
 
 
+@pytest.mark.slow
 def test_wisar_run_refuses_a_bad_threshold_option_in_one_line(tmp_path):
     root, _, _ = make_set(tmp_path / "s", n_frames=40, study=True)
     res = wisar("run", "--run", "1", "--set", root, "--threshold", "hot", "--sessions", tmp_path / "sessions")
@@ -193,6 +196,7 @@ def test_video_writer_refuses_an_odd_size_or_pads_it_and_says_so(tmp_path):
 
 # ----------------------------------------------- a session on 16-bit IR frames
 
+@pytest.mark.slow
 def test_a_session_runs_on_a_16_bit_frame_folder_set_and_records_its_settings(tmp_path):
     """The study shows 16-bit IR through the set's gain, with the set's threshold; session.json says so."""
     from study.agents import OracleAgent
@@ -235,6 +239,7 @@ def cv2_imwrite(path: Path, img: np.ndarray) -> bool:
     return bool(cv2.imwrite(str(path), img))
 
 
+@pytest.mark.slow
 def test_wisar_fuse_pads_an_odd_output_size_and_says_so(tmp_path):
     """Side by side of a 64x48 visible and a 63x48 IR frame is 127x48: stored as 128x48, padded in black.
 

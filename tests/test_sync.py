@@ -32,6 +32,7 @@ def _pair(fv, fi, offset_s, *, ir_true_fps=None, vis_start=12.0):
     return vis, ir
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fv, fi, offset_s", [(30, 30, 7.3), (30, 30, -10.0), (30, 9, -9.6), (30, 9, 10.0),
                                               (25, 30, 3.05), (25, 30, -0.41)])
 def test_sync_finds_the_offset_within_one_frame_for_60_s_recordings(flyover, fv, fi, offset_s):
@@ -50,6 +51,7 @@ def test_sync_finds_the_offset_within_one_frame_for_60_s_recordings(flyover, fv,
           f"correlation {elapsed:.2f} s")
 
 
+@pytest.mark.slow
 def test_sync_measures_a_clock_that_runs_1000_ppm_fast(flyover):
     # the IR camera's container says 9 fps, its frames really come at 9.009 fps on the visible clock
     vis, ir = _pair(30, 9, 2.0, ir_true_fps=9.009)
@@ -61,6 +63,7 @@ def test_sync_measures_a_clock_that_runs_1000_ppm_fast(flyover):
     assert abs(float(r.ir_time_to_visible(539)) - (2.0 + 539 / 9.009)) < 1 / 30
 
 
+@pytest.mark.slow
 def test_sync_refuses_a_camera_that_does_not_move():
     still = Flyover(make_texture(shape=(900, 1400), seed=2), Path2D(speed_px_s=0.0, wobble_px=0.0, wobble_deg=0.0,
                                                                      start=(700, 450)))
@@ -69,6 +72,7 @@ def test_sync_refuses_a_camera_that_does_not_move():
         estimate_offset(motion_signal(still.frames(vis, 600), fps=30), motion_signal(still.frames(ir, 180), fps=9))
 
 
+@pytest.mark.slow
 def test_sync_refuses_recordings_of_two_different_flights(flyover):
     other = Flyover(make_texture(seed=5), Path2D(seed=9))
     vis, ir = _pair(30, 9, 0.0)
@@ -100,6 +104,7 @@ def recordings(tmp_path_factory, flyover):
     return d, vis, ir
 
 
+@pytest.mark.slow
 def test_wisar_sync_then_cut_writes_an_aligned_pair_with_equal_frames_and_fps(recordings):
     d, vis, ir = recordings
     res = _wisar("sync", d / "raw_visible.mp4", d / "raw_ir.mkv", "--json", d / "sync.json", "--plot", d / "c.png")
@@ -129,6 +134,7 @@ def test_wisar_sync_then_cut_writes_an_aligned_pair_with_equal_frames_and_fps(re
     assert not list(d.glob(".*part*"))
 
 
+@pytest.mark.slow
 def test_wisar_sync_cut_in_one_step_and_refusals_exit_2_with_one_line(recordings, tmp_path):
     d, _, _ = recordings
     res = _wisar("sync", d / "raw_visible.mp4", d / "raw_ir.mkv", "--cut", "--start-s", "5", "--length-s", "4",
@@ -160,6 +166,7 @@ def test_wisar_sync_cut_in_one_step_and_refusals_exit_2_with_one_line(recordings
     assert not (tmp_path / "g.mkv").exists() and not list(tmp_path.glob(".*part*"))
 
 
+@pytest.mark.slow
 def test_wisar_sync_refuses_a_static_pair_with_one_line(tmp_path):
     still = Flyover(make_texture(shape=(900, 1400), seed=2), Path2D(speed_px_s=0.0, wobble_px=0.0, wobble_deg=0.0,
                                                                      start=(700, 450)))
