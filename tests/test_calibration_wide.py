@@ -58,6 +58,7 @@ def test_corner_poses_put_the_rig_against_an_image_corner(tmp_path):
     assert truth["poses"]["corner_frac"] == 1.0 and truth["render"]["supersample_ir"] == 2
 
 
+@pytest.mark.slow
 def test_wire_profiles_put_the_same_wires_in_the_same_place_with_different_shapes(tmp_path):
     images = {}
     for prof in ("flat", "round", "gaussian"):
@@ -188,6 +189,7 @@ def test_the_fast_line_fit_is_the_thesis_regression_of_refine_fit_line():
         np.testing.assert_allclose(got * np.sign(got @ ref), ref, atol=1e-12)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("extension", [1.2, 2.0])
 def test_wires_running_far_past_the_outer_crossings_still_give_the_grid(tmp_path, extension):
     truth = render_rig_set(tmp_path, pairs=3, seed=11, mount=mount_preset("a"),
@@ -216,6 +218,7 @@ def test_rig_render_refuses_bad_render_options_with_one_line_and_exit_2(tmp_path
     assert not (tmp_path / "out" / "truth.json").exists()
 
 
+@pytest.mark.slow
 def test_rig_render_cli_writes_a_wide_lens_corner_set_with_its_options(tmp_path, capsys):
     import json
 

@@ -79,6 +79,7 @@ def test_demo_prints_the_report_path_and_the_display_ls_means_of_the_analysis(de
     assert (trials.groupby(["display", "task"]).size() == REDUCED_RUNS * 2).all()
 
 
+@pytest.mark.slow
 def test_demo_refuses_a_non_empty_folder_with_one_line(tmp_path):
     (tmp_path / "keep.txt").write_text("data")
     proc = wisar("demo", "--out", str(tmp_path), "--runs", "4", "--duration-s", "3", timeout=60)
@@ -88,6 +89,7 @@ def test_demo_refuses_a_non_empty_folder_with_one_line(tmp_path):
     assert (tmp_path / "keep.txt").read_text() == "data" and len(list(tmp_path.iterdir())) == 1
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("args, word", [(["--duration-s", "1"], "--duration-s"), (["--runs", "1"], "--runs")])
 def test_demo_bad_options_exit_2_naming_the_option(tmp_path, args, word):
     proc = wisar("demo", "--out", str(tmp_path / "new"), *args, timeout=60)

@@ -72,6 +72,7 @@ def _play_with_slow_flips(flip_s: float, key_video_s=(1.0, 2.0, 3.0), n=120, fps
     return res, log, posted, left
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("flip_s", [0.040, 0.020])
 def test_keys_during_a_video_are_all_logged_within_their_bound_even_when_flips_are_slower_than_a_frame(flip_s):
     res, log, posted, left = _play_with_slow_flips(flip_s)

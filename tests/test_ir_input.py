@@ -166,6 +166,7 @@ def test_grey_ir_through_a_lossy_mp4_is_not_taken_for_a_palette(tmp_path):
 
 # ------------------------------------------------------- the pipeline, 16-bit
 
+@pytest.mark.slow
 def test_pipeline_fuses_16_bit_counts_like_their_8_bit_gain():
     counts = duo()
     ir_input = IrInput(bits=16, gain=IrGain("fixed", counts=(2650, 2730)))
@@ -209,6 +210,7 @@ def _pair_set(tmp_path: Path, ir_frames, *, ir_input=None, fmt="wisar-stimuli/2"
 GAIN16 = {"bits": 16, "gain": {"mode": "auto", "percentiles": [1, 99]}}
 
 
+@pytest.mark.slow
 def test_wisar_fuse_writes_a_fused_video_from_a_16_bit_folder(tmp_path):
     base = duo()
     root = _pair_set(tmp_path, [base] * 6, ir_input=GAIN16)
@@ -220,6 +222,7 @@ def test_wisar_fuse_writes_a_fused_video_from_a_16_bit_folder(tmp_path):
     assert got.shape == (512, 640, 3)
 
 
+@pytest.mark.slow
 def test_wisar_fuse_refuses_a_folder_with_a_gap_and_writes_nothing(tmp_path):
     base = duo()
     root = _pair_set(tmp_path, [base] * 5, ir_input=GAIN16)
@@ -230,6 +233,7 @@ def test_wisar_fuse_refuses_a_folder_with_a_gap_and_writes_nothing(tmp_path):
     assert not out.exists() and not any(p.name.startswith(".fused") for p in tmp_path.iterdir())
 
 
+@pytest.mark.slow
 def test_wisar_fuse_refuses_a_folder_of_mixed_sizes_and_writes_nothing(tmp_path):
     base = duo()
     frames = [base] * 5 + [cv2.resize(base, (320, 256))]
@@ -240,6 +244,7 @@ def test_wisar_fuse_refuses_a_folder_of_mixed_sizes_and_writes_nothing(tmp_path)
     assert not out.exists() and not any(p.name.startswith(".fused") for p in tmp_path.iterdir())
 
 
+@pytest.mark.slow
 def test_wisar_fuse_and_check_refuse_palette_ir_with_a_how_to_line(tmp_path):
     grey = cv2.resize(cv2.imread(str(DATA / "baboons_aerial.jpg"), cv2.IMREAD_GRAYSCALE), (640, 512))
     coloured = cv2.applyColorMap(grey, cv2.COLORMAP_INFERNO)
@@ -260,6 +265,7 @@ def test_wisar_fuse_and_check_refuse_palette_ir_with_a_how_to_line(tmp_path):
     assert res.returncode == 2 and "palette" in res.stderr and "ir_palette.mkv" in res.stderr
 
 
+@pytest.mark.slow
 def test_wisar_check_passes_a_16_bit_set_and_flags_a_wrong_bit_depth(tmp_path):
     base = duo()
     root = _pair_set(tmp_path, [base] * 6, ir_input=GAIN16)

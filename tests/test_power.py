@@ -76,6 +76,7 @@ def _same_distribution_p(a, b):
     return worst
 
 
+@pytest.mark.slow
 def test_vectorised_draws_have_the_distribution_of_the_agents_model(inputs):
     params = load_params()
     agent = _agent_path(params, inputs, seeds=range(60))  # 60 studies x 8 runs x 8 trials
@@ -96,6 +97,7 @@ def test_vectorised_draws_have_the_distribution_of_the_agents_model(inputs):
     assert _same_distribution_p(agent, moved) < 0.05
 
 
+@pytest.mark.slow
 def test_the_curve_is_the_same_for_a_seed_whatever_the_process_count_and_chunking():
     kw = dict(reps=12, seed=3, duration_s=20.0, show_progress=False, responses=("false_positives", "hits"))
     one = power_curve([8, 12], jobs=1, chunk_reps=5, **kw)
@@ -106,6 +108,7 @@ def test_the_curve_is_the_same_for_a_seed_whatever_the_process_count_and_chunkin
     assert not np.allclose(other.per_rep["p"], one.per_rep["p"], equal_nan=True)
 
 
+@pytest.mark.slow
 def test_a_dask_cluster_gives_the_same_curve_as_local_processes():
     distributed = pytest.importorskip("distributed", reason="dask.distributed is the optional extra "
                                                              "wisar-fusion[cluster]; not installed")
@@ -118,6 +121,7 @@ def test_a_dask_cluster_gives_the_same_curve_as_local_processes():
     assert remote.settings["engine"] == "dask"
 
 
+@pytest.mark.slow
 def test_power_cli_runs_on_a_dask_scheduler_by_address(tmp_path):
     distributed = pytest.importorskip("distributed", reason="dask.distributed is the optional extra "
                                                              "wisar-fusion[cluster]; not installed")
@@ -132,6 +136,7 @@ def test_power_cli_runs_on_a_dask_scheduler_by_address(tmp_path):
     np.testing.assert_allclose(remote["p"], local.per_rep["p"], rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_a_large_effect_is_found_and_a_null_effect_keeps_the_error_rate_near_alpha():
     big = power_curve([16], reps=30, effects={"false_positives": 4.0, "miscounted_tones": 4.0}, duration_s=60.0,
                       show_progress=False)
@@ -180,6 +185,7 @@ def test_study_sizes_ranges_lists_and_refusals():
             parse_study_sizes(bad)
 
 
+@pytest.mark.slow
 def test_outputs_are_csv_png_and_an_html_page_showing_the_plot(tmp_path):
     curve = power_curve([8, 12], reps=6, duration_s=20.0, show_progress=False)
     paths = write_outputs(curve, tmp_path / "out")
@@ -193,6 +199,7 @@ def test_outputs_are_csv_png_and_an_html_page_showing_the_plot(tmp_path):
     assert not list((tmp_path / "out").glob("*.part*"))
 
 
+@pytest.mark.slow
 def test_power_cli_writes_the_curve_and_names_the_smallest_n(tmp_path):
     out = tmp_path / "pw"
     proc = wisar("power", "--runs", "8-12:4", "--reps", "8", "--duration-s", "20", "--jobs", "1",
@@ -212,6 +219,7 @@ def test_power_cli_writes_the_curve_and_names_the_smallest_n(tmp_path):
     (["--runs", "8", "--target", "1.5"], "--target"),
     (["--runs", "8", "--scheduler", "tcp://127.0.0.1:9"], "--scheduler"),
 ])
+@pytest.mark.slow
 def test_power_cli_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, args, word):
     out = tmp_path / "pw"
     proc = wisar("power", *args, "--reps", "2", "--out", str(out), timeout=120)

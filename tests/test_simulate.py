@@ -126,6 +126,7 @@ def test_parse_runs_ranges_and_lists():
 
 # --------------------------------------------------------------------------- power (fast path)
 
+@pytest.mark.slow
 def test_power_finds_a_large_display_effect_and_not_a_null_one(tmp_path):
     strong = tmp_path / "strong.toml"
     strong.write_text("[false_alarms]\nper_min_side_by_side = 8.0\nper_min_combined = 1.0\ntrial_cv = 0.0\n"
@@ -143,6 +144,7 @@ def test_power_finds_a_large_display_effect_and_not_a_null_one(tmp_path):
     assert res0.per_rep["p"].between(0, 1).all()
 
 
+@pytest.mark.slow
 def test_power_cli_prints_its_table_and_says_it_is_the_fast_path(tmp_path):
     proc = wisar("power", "--runs", "4", "--reps", "2", "--jobs", "1", "--out", str(tmp_path / "pw"), timeout=120)
     assert proc.returncode == 0, proc.stderr
