@@ -42,6 +42,7 @@ def _mixer(channels=2):
 
 # -- ToneMixer ----------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_rendering_in_blocks_of_any_size_equals_rendering_all_at_once():
     m = _mixer()
     length = m.tone_length("high")
@@ -315,6 +316,7 @@ def null_device_run(tmp_path_factory):
     return result, arrays
 
 
+@pytest.mark.slow
 def test_real_callback_plays_every_scheduled_tone_once_in_order(null_device_run):
     result, _ = null_device_run
     assert result["describe"]["sink"] == "sounddevice" and result["describe"]["sample_rate_hz"] == 48000
@@ -322,6 +324,7 @@ def test_real_callback_plays_every_scheduled_tone_once_in_order(null_device_run)
     assert [h["scheduled_session_s"] for h in result["history"]] == [t for _, t in result["scheduled"]]
 
 
+@pytest.mark.slow
 def test_real_callback_output_is_the_mixer_output_at_the_logged_sample_positions(null_device_run):
     result, arrays = null_device_run
     ref = _mixer()
@@ -344,6 +347,7 @@ def test_real_callback_output_is_the_mixer_output_at_the_logged_sample_positions
         assert _peak_hz(seg, RATE) == pytest.approx(hz, abs=0.5)
 
 
+@pytest.mark.slow
 def test_real_onsets_are_logged_at_their_block_dac_time_mapped_to_the_session_clock(null_device_run):
     result, _ = null_device_run
     # The measured offset agrees with an independent measurement made after the run.
@@ -359,6 +363,7 @@ def test_real_onsets_are_logged_at_their_block_dac_time_mapped_to_the_session_cl
     assert logged == sorted(logged)
 
 
+@pytest.mark.slow
 def test_rig_check_plays_both_pitches_through_the_device(null_device_run):
     check = null_device_run[0]["check"]
     assert check["sink"] == "sounddevice" and check["missing"] == []
@@ -381,6 +386,7 @@ _NO_DEVICE = textwrap.dedent(r"""
 """)
 
 
+@pytest.mark.slow
 def test_no_output_device_is_reported_with_what_portaudio_lists(tmp_path):
     _portaudio_or_skip()
     proc = subprocess.run([sys.executable, "-c", _NO_DEVICE], env=_null_alsa_env(tmp_path, asoundrc=False),

@@ -80,6 +80,7 @@ def test_decoder_reads_back_the_declared_frame_count(set_root):
     assert count_frames(v.visible) == v.frames == count_frames(v.ir) == round(SHORT_DURATION_S * FPS)
 
 
+@pytest.mark.slow
 def test_same_seed_gives_the_same_video_and_another_seed_does_not():
     plan = PLAN["v2"]
     a = FlyoverScene.build(plan, seed=11, duration_s=3)
@@ -102,6 +103,7 @@ def _map_visible_to_ir(points_vis: np.ndarray, cal) -> np.ndarray:
     return img.reshape(-1, 2)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("video_id", ["t1", "t2"])  # together: all five variants
 def test_boxes_hold_the_targets_and_ir_heat_matches_hot_and_cold(video_id):
     """On frames rendered with and without the targets: each row's box holds every pixel the target
