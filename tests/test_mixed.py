@@ -139,7 +139,9 @@ def _pair_cases():
     for name in CASES:
         golden = json.loads((GOLDEN / f"golden_{name}.json").read_text())
         for spec in golden["pairs"] or {}:
-            out.extend((name, spec, ddf) for ddf in DDFS)
+            # Tukey over the 8 videos' 28 pairs takes about half a second a case: full suite only
+            out.extend(pytest.param(name, spec, ddf, marks=pytest.mark.slow) if spec == "video" else (name, spec, ddf)
+                       for ddf in DDFS)
     return out
 
 

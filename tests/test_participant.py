@@ -165,6 +165,7 @@ def test_detection_rate_matches_parameters_per_visibility_and_display(params, wh
         assert within(rate, p, math.sqrt(p * (1 - p)), n * copies), (where, display, name, rate, p)
 
 
+@pytest.mark.slow
 def test_distracted_cold_person_and_short_view_are_the_regular_misses(params):
     # thesis 3.5: the person in view 2/3 s and the cold person with a red circle appearing are missed
     specs = [("short", "person", "both", 1.0, 2.0 / 3.0, 16), ("cold", "person", "visible", 4.0, 6.0, 16),
@@ -230,6 +231,7 @@ def test_false_alarm_rate_per_minute_and_display_ratio(params):
     assert per_min["combined"] < per_min["side_by_side"]
 
 
+@pytest.mark.slow
 def test_false_alarm_counts_are_over_dispersed_as_set(params):
     table = target_table(targets_csv([("a", "person", "both", 10.0, 3.0, 16)]), fps=30.0)
     counts = np.array([len(false_alarm_presses(table, display="side_by_side", task="one_tone", duration_s=60.0,
@@ -243,6 +245,7 @@ def test_false_alarm_counts_are_over_dispersed_as_set(params):
 
 # --------------------------------------------------------------------------- tones
 
+@pytest.mark.slow
 def test_tone_errors_rise_with_two_tone_task_and_side_by_side(params):
     n = 2000
     presented = {"high": 4, "low": 3}
@@ -305,6 +308,7 @@ def test_agent_is_deterministic_from_seed_and_run(params):
     assert all(o != a1.subject for o in others)
 
 
+@pytest.mark.slow
 def test_post_video_answers_are_in_range_and_follow_the_trial(params):
     # a person in view 0.7 s: missed about half the time
     df = targets_csv([("a", "person", "both", 2.0, 0.7, 16)])
@@ -324,6 +328,7 @@ def test_post_video_answers_are_in_range_and_follow_the_trial(params):
     assert t.pvalue < 1e-3
 
 
+@pytest.mark.slow
 def test_questionnaire_answers_follow_table_3_4_and_item_4_copies_item_2(params):
     item2, item4 = FOLLOWUP_ITEMS[1], FOLLOWUP_ITEMS[3]
     n = 3000
@@ -376,6 +381,7 @@ def test_subject_effects_have_the_set_spread(params):
 
 # --------------------------------------------------------------------------- a whole simulated study
 
+@pytest.mark.slow
 def test_simulated_study_resembles_the_thesis(params):
     videos = thesis_like_videos()
     df = simulate_trials(params, runs=range(200), seed=0, videos=videos, schedule=schedule_trials(ProfileSet(videos)))

@@ -152,6 +152,7 @@ def test_a_large_effect_is_found_and_a_null_effect_keeps_the_error_rate_near_alp
     assert null.table["closed_form"].sum() == null.table["tested"].sum()  # the balanced design's closed form
 
 
+@pytest.mark.slow
 def test_smallest_n_is_the_first_size_whose_power_reaches_the_target():
     curve = power_curve([4, 8, 16], reps=20, effects={"false_positives": 2.5}, responses=("false_positives",),
                         target=0.5, show_progress=False)
@@ -229,6 +230,7 @@ def test_power_cli_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, 
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_power_cli_on_a_full_disk_exits_2_with_one_line_and_leaves_no_part_file(tmp_path):
     out = tmp_path / "pw"
     out.mkdir()
@@ -240,6 +242,7 @@ def test_power_cli_on_a_full_disk_exits_2_with_one_line_and_leaves_no_part_file(
     assert not list(out.glob("*.part*")) and not (out / "power_curve.csv").exists()
 
 
+@pytest.mark.slow
 def test_power_cli_refuses_an_out_folder_it_cannot_make(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("x")

@@ -89,6 +89,7 @@ def test_area_sampling_conserves_the_wire_area():
     assert cov.max() <= 1.0 and cov.min() >= 0.0
 
 
+@pytest.mark.slow
 def test_same_seed_gives_the_same_images(tmp_path):
     a = render_rig_set(tmp_path / "a", pairs=1, seed=5)
     b = render_rig_set(tmp_path / "b", pairs=1, seed=5)
