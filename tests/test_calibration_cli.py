@@ -5,12 +5,11 @@ import shutil
 import pytest
 
 from wisar.cli import main
-from tests._rigsets import rendered_set
 
 
 @pytest.fixture(scope="module")
-def rig(tmp_path_factory):
-    return rendered_set(tmp_path_factory, pairs=8, seed=21)[0]
+def rig(rig_set):
+    return rig_set(pairs=8, seed=21)[0]
 
 
 def _copy_pairs(src, dst, names):
@@ -80,6 +79,7 @@ def test_rig_render_rejects_a_too_small_rig_spec(tmp_path, capsys):
     assert code == 2 and "--rows" in err[0]
 
 
+@pytest.mark.slow
 def test_rig_render_writes_pairs_and_truth(tmp_path, capsys):
     code = main(["rig", "render", str(tmp_path / "r"), "--pairs", "1", "--seed", "3"])
     assert code == 0

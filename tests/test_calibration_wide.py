@@ -1,4 +1,4 @@
-"""Calibration on wide-angle lenses and rigs rendered unlike the defaults (issue 12): the mount
+"""Calibration on wide-angle lenses and rigs rendered unlike the defaults: the mount
 presets, curved-wire grid detection, the rig-plane refinement, pairs left out by their residual,
 and the targets on Mount B. Oracles: the renderer's truth.json and OpenCV's projection."""
 
@@ -14,17 +14,10 @@ from stimuli.calibration.refine import RefineOptions
 from wisar_common.errors import InputError
 from stimuli.synthetic.mount import MOUNT_PRESETS, mount_preset
 from stimuli.synthetic.rig import PoseRange, RenderOptions, render_rig_set
-from tests._rigsets import unseen_set
+from tests.helpers.calibration import w_error_px
 
 
-def _w_error_px(W, W_true, size):
-    xs, ys = np.meshgrid(np.linspace(0, size[0] - 1, 17), np.linspace(0, size[1] - 1, 13))
-    P = np.stack([xs.ravel(), ys.ravel(), np.ones(xs.size)])
-    a, b = W @ P, W_true @ P
-    return np.linalg.norm(a[:2] / a[2] - b[:2] / b[2], axis=0)
-
-
-def test_presets_have_the_issue_mounts_and_a_lens_of_f_0_65_width_and_k1_minus_0_4():
+def test_presets_have_mounts_a_and_b_and_a_lens_of_f_0_65_width_and_k1_minus_0_4():
     a, b, widest = mount_preset("a"), mount_preset("b"), mount_preset("widest")
     assert a.visible.image_size == (640, 480) and a.visible.K[0, 0] == 700 and a.visible.dist[0] == -0.22
     assert a.ir.image_size == (320, 240) and a.ir.K[0, 0] == 382 and a.ir.dist[0] == -0.31
@@ -46,6 +39,7 @@ def test_render_options_refuse_bad_values_naming_the_field(bad, match):
         RenderOptions(**bad)
 
 
+@pytest.mark.slow
 def test_corner_poses_put_the_rig_against_an_image_corner(tmp_path):
     truth = render_rig_set(tmp_path, pairs=3, seed=4, mount=mount_preset("widest"), rows=5, cols=6,
                            spacing_m=0.08, poses=PoseRange(distance_m=(0.6, 1.2), corner_frac=1.0),
@@ -64,6 +58,7 @@ def test_corner_poses_put_the_rig_against_an_image_corner(tmp_path):
     assert truth["poses"]["corner_frac"] == 1.0 and truth["render"]["supersample_ir"] == 2
 
 
+@pytest.mark.slow
 def test_wire_profiles_put_the_same_wires_in_the_same_place_with_different_shapes(tmp_path):
     images = {}
     for prof in ("flat", "round", "gaussian"):
@@ -77,9 +72,9 @@ def test_wire_profiles_put_the_same_wires_in_the_same_place_with_different_shape
 
 
 @pytest.fixture(scope="module")
-def wide_set(tmp_path_factory):
-    return unseen_set(tmp_path_factory, mount="b", pairs=16, seed=1, rows=8, cols=6, spacing_m=0.07,
-                      distance_m=(0.5, 1.1), corner_frac=0.5, wire_profile="gaussian")
+def wide_set(unseen_rig_set):
+    return unseen_rig_set(mount="b", pairs=16, seed=1, rows=8, cols=6, spacing_m=0.07,
+                          distance_m=(0.5, 1.1), corner_frac=0.5, wire_profile="gaussian")
 
 
 def _crossings_error(det, truth_pair, cam, rows, cols):
@@ -141,9 +136,10 @@ def test_wide_lens_mount_b_meets_the_targets(wide_set):
                                              axis=2)[getattr(p, f"valid_{cam}")]
                               for p, tp in zip(result.pairs, truth["pairs"]) if p.used])
         assert np.sqrt(np.mean(err ** 2)) <= limit, cam
-    # the issue's targets (measured on this set: rotation 0.026 deg, W 0.25 px)
+    # the accuracy on Mount B: rotation within 0.05 deg, W within 0.3 px (measured on this set: 0.026 deg,
+    # 0.25 px)
     assert rotation_angle_deg(cal.R_ir_to_visible @ np.array(m["R_ir_to_visible"]).T) < 0.05
-    W_err = _w_error_px(cal.W_ir_to_visible, np.array(m["W_ir_to_visible"]), size=tuple(m["ir"]["image_size"]))
+    W_err = w_error_px(cal.W_ir_to_visible, np.array(m["W_ir_to_visible"]), size=tuple(m["ir"]["image_size"]))
     assert W_err.max() <= 0.3
 
 
@@ -193,6 +189,7 @@ def test_the_fast_line_fit_is_the_thesis_regression_of_refine_fit_line():
         np.testing.assert_allclose(got * np.sign(got @ ref), ref, atol=1e-12)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("extension", [1.2, 2.0])
 def test_wires_running_far_past_the_outer_crossings_still_give_the_grid(tmp_path, extension):
     truth = render_rig_set(tmp_path, pairs=3, seed=11, mount=mount_preset("a"),
@@ -221,6 +218,7 @@ def test_rig_render_refuses_bad_render_options_with_one_line_and_exit_2(tmp_path
     assert not (tmp_path / "out" / "truth.json").exists()
 
 
+@pytest.mark.slow
 def test_rig_render_cli_writes_a_wide_lens_corner_set_with_its_options(tmp_path, capsys):
     import json
 
@@ -288,9 +286,9 @@ def test_whole_wire_fit_finds_the_crossings_of_straight_and_bent_wires_from_a_st
 
 
 @pytest.fixture(scope="module")
-def mount_a_set(tmp_path_factory):
+def mount_a_set(unseen_rig_set):
     # benchmarks/calibration.py --mount a, seed 0 (the same render settings)
-    return unseen_set(tmp_path_factory, mount="a", pairs=16, seed=0, noise_scale=1.4, visible_gain=0.8)
+    return unseen_rig_set(mount="a", pairs=16, seed=0, noise_scale=1.4, visible_gain=0.8)
 
 
 def _ir_pose(truth, p):
@@ -338,5 +336,5 @@ def test_mount_a_ir_crossings_meet_the_target_with_whole_wires(mount_a_set):
                               for p, tp in zip(result.pairs, truth["pairs"]) if p.used])
         # IR: 0.105 px with the per-crossing windows alone (wire_degree=0) on this set
         assert np.sqrt(np.mean(err ** 2)) <= limit, cam
-    W_err = _w_error_px(cal.W_ir_to_visible, np.array(m["W_ir_to_visible"]), size=tuple(m["ir"]["image_size"]))
+    W_err = w_error_px(cal.W_ir_to_visible, np.array(m["W_ir_to_visible"]), size=tuple(m["ir"]["image_size"]))
     assert W_err.max() <= 0.3

@@ -236,10 +236,9 @@ def _fields_of(data: dict, documented: set[str]) -> set[str]:
     return out
 
 
-def test_docs_list_every_session_json_field_that_a_resumed_session_writes(tmp_path):
+def test_docs_list_every_session_json_field_that_a_resumed_session_writes(tmp_path, short_synth_set):
     from study.agents import OracleAgent
     from study.session import SessionConfig, _rebuilt_session, run_session
-    from test_runner_support import short_set
 
     class Interrupted(OracleAgent):
         def answer_form(self, item):
@@ -247,7 +246,7 @@ def test_docs_list_every_session_json_field_that_a_resumed_session_writes(tmp_pa
                 raise KeyboardInterrupt
             return super().answer_form(item)
 
-    cfg = SessionConfig(run=3, set_path=short_set(), sessions_dir=tmp_path / "s", audio="none", clock="virtual",
+    cfg = SessionConfig(run=3, set_path=short_synth_set, sessions_dir=tmp_path / "s", audio="none", clock="virtual",
                         window_size=(320, 240), check_set=False)
     with pytest.raises(KeyboardInterrupt):
         run_session(cfg, agent=Interrupted())

@@ -11,14 +11,13 @@ import pytest
 from wisar_common.formats.schedule import (SCHEDULE_KEYS, SET_KEYS, TONE_KEYS, TRAINING_KEYS, TRIAL_KEYS,
                                            ToneConfig, load_schedule, write_schedule)
 from stimuli.stimulus_set import TARGET_COLUMNS, load_set
-from synth_data import short_set
 
 FORMATS_MD = Path(__file__).resolve().parents[1] / "docs" / "formats.md"
 
 
 @pytest.fixture(scope="module")
-def set_root():
-    return short_set()
+def set_root(short_synth_set):
+    return short_synth_set
 
 
 def _section(heading: str) -> str:

@@ -1,4 +1,4 @@
-"""Input never waits on drawing, screen-onset hygiene, timing accounting, exit codes (issue 10), headless.
+"""Input never waits on drawing, screen-onset hygiene, timing accounting, exit codes, headless.
 
 Outside oracles: the times at which a second thread posted each key into
 SDL's queue (``time.perf_counter`` read just before posting), the frame
@@ -18,7 +18,7 @@ import pytest
 
 from study.clock import RealClock, VirtualClock
 from study.forms import KeyInput
-from test_runner_support import rows, short_set
+from tests.helpers.files import rows
 
 WINDOW = (320, 240)
 
@@ -73,6 +73,7 @@ def _play_with_slow_flips(flip_s: float, key_video_s=(1.0, 2.0, 3.0), n=120, fps
     return res, log, posted, left
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("flip_s", [0.040, 0.020])
 def test_keys_during_a_video_are_all_logged_within_their_bound_even_when_flips_are_slower_than_a_frame(flip_s):
     res, log, posted, left = _play_with_slow_flips(flip_s)
@@ -258,8 +259,8 @@ def test_instruction_pages_can_be_paged_back_with_backspace():
 
 
 @pytest.fixture(scope="module")
-def stim():
-    return short_set()
+def stim(short_synth_set):
+    return short_synth_set
 
 
 def test_responses_and_session_json_carry_each_trials_timing(stim, tmp_path):
@@ -328,7 +329,7 @@ def test_bad_screen_size_keyboard_or_minimum_time_exit_2_with_one_line(stim, tmp
     import subprocess
     import sys
 
-    from test_runner_support import headless_env
+    from tests.helpers.env import headless_env
 
     p = subprocess.run([sys.executable, "-m", "wisar.cli", "run", "--run", "1", "--set", str(stim), "--sessions",
                         str(tmp_path), "--agent", "oracle", "--clock", "virtual", "--audio", "none", *bad],

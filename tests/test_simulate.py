@@ -1,6 +1,6 @@
 """``wisar simulate`` and ``wisar power``.
 
-The simulated sessions are those of the reduced demo (tests/test_simulate_support.py).
+The simulated sessions are those of the reduced demo (tests/helpers/demo.py).
 Outside oracle: the analysis' scorer (``analysis.scoring.score_study``) reads
 the session folders and must find exactly what the participant model meant
 to do (its hits, false alarms and answers), which proves the presses went
@@ -21,12 +21,13 @@ from study.agent_api import TrialContext
 from wisar_common.formats.session import EVENT_COLUMNS, QUESTIONNAIRE_COLUMNS, RESPONSE_COLUMNS
 from study.participant import ModelAgent, load_params
 from study.simulate_cli import estimate_power, parse_runs, simulate_sessions
-from test_simulate_support import REDUCED_RUNS, reduced_demo, wisar
+from tests.helpers.demo import REDUCED_RUNS
+from tests.helpers.env import wisar
 
 
 @pytest.fixture(scope="module")
-def demo():
-    run = reduced_demo()
+def demo(reduced_demo):
+    run = reduced_demo
     assert run.returncode == 0, run.stderr[-3000:]
     return run
 
@@ -125,6 +126,7 @@ def test_parse_runs_ranges_and_lists():
 
 # --------------------------------------------------------------------------- power (fast path)
 
+@pytest.mark.slow
 def test_power_finds_a_large_display_effect_and_not_a_null_one(tmp_path):
     strong = tmp_path / "strong.toml"
     strong.write_text("[false_alarms]\nper_min_side_by_side = 8.0\nper_min_combined = 1.0\ntrial_cv = 0.0\n"
@@ -142,6 +144,7 @@ def test_power_finds_a_large_display_effect_and_not_a_null_one(tmp_path):
     assert res0.per_rep["p"].between(0, 1).all()
 
 
+@pytest.mark.slow
 def test_power_cli_prints_its_table_and_says_it_is_the_fast_path(tmp_path):
     proc = wisar("power", "--runs", "4", "--reps", "2", "--jobs", "1", "--out", str(tmp_path / "pw"), timeout=120)
     assert proc.returncode == 0, proc.stderr
