@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from wisar_common.formats.calibration import Calibration, CameraCalibration
-from stimuli.fusion import FramePipeline, _distort_normalized, fuse
+from stimuli.fusion import FramePipeline, fuse
+from stimuli.fusion.geometry import _distort_normalized
 from stimuli.synthetic.mount import DEFAULT_MOUNT, Mount, Camera
 
 
@@ -244,9 +245,9 @@ def test_numpy_distortion_model_is_opencvs():
 
 
 def test_many_hot_tiles_are_processed_in_chunks_exactly(monkeypatch):
-    import stimuli.fusion as fusion
+    import stimuli.fusion.tiles as tiles
 
-    monkeypatch.setattr(fusion, "_MAX_STACK_ROWS", 7)   # cv2.remap's row limit, made small
+    monkeypatch.setattr(tiles, "_MAX_STACK_ROWS", 7)   # cv2.remap's row limit, made small
     p = FramePipeline(calibration_of(DEFAULT_MOUNT))
     rng = np.random.default_rng(19)
     vis = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
@@ -301,9 +302,9 @@ def test_strided_frames_and_outputs_fuse_exactly(pipeline):
 
 
 def test_stacked_tiles_remapped_in_several_pieces_stay_exact(monkeypatch):
-    import stimuli.fusion as fusion
+    import stimuli.fusion.tiles as tiles
 
-    monkeypatch.setattr(fusion, "_REMAP_ROW_PIXELS", 1000)   # a few tiles per cv2.remap call
+    monkeypatch.setattr(tiles, "_REMAP_ROW_PIXELS", 1000)   # a few tiles per cv2.remap call
     p = FramePipeline(calibration_of(DEFAULT_MOUNT))
     rng = np.random.default_rng(22)
     vis = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
