@@ -47,12 +47,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from wisar_common.formats.calibration import Calibration, CameraCalibration  # noqa: E402
-from stimuli.fusion import FramePipeline  # noqa: E402
+from stimuli.fusion import THESIS_FUSION, FramePipeline  # noqa: E402
 from stimuli.synthetic.mount import DEFAULT_MOUNT  # noqa: E402
 
-THRESHOLD = 150
-ALPHA = 0.5
-HUE_DEG = 300.0
+THRESHOLD = THESIS_FUSION.threshold
+ALPHA = THESIS_FUSION.alpha
+HUE_DEG = THESIS_FUSION.hue_deg
 
 
 def thesis_calibration() -> Calibration:

@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 from wisar_common.errors import InputError
+from stimuli.fusion.settings import THESIS_FUSION  # standard library only: the help texts name the thesis values
 
 MODES = ("fused", "side_by_side", "checkerboard")
 
@@ -46,8 +47,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--mode", choices=MODES, default="fused",
                    help="fused: heat overlay on the visible frame (default); side_by_side: visible left, "
                         "IR right (Fig. 3.1); checkerboard: alternating squares of both, to judge alignment")
-    add_fusion_options(p, default_note="the set's manifest 'fusion', or without a set the thesis values "
-                                       "(150, 0.5, 300) with the overlay always on")
+    t = THESIS_FUSION
+    add_fusion_options(p, default_note=f"the set's manifest 'fusion', or without a set the thesis values "
+                                       f"({t.threshold}, {t.alpha:g}, {t.hue_deg:g}) with the overlay always on")
     p.add_argument("--ir-gain", metavar="auto|LO,HI",
                    help="without a set, for 16-bit IR: 'auto' (per-frame 1st-99th percentile, the default) or "
                         "fixed raw counts LO,HI shown as black and white")
@@ -61,17 +63,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def add_fusion_options(p: argparse.ArgumentParser, *, default_note: str) -> None:
-    """The options that override a set's fusion settings (``wisar fuse`` and ``wisar run``)."""
+    """The options that override a set's fusion settings (``wisar fuse`` and ``wisar run``).
+
+    Every default is None: the setting is the set's (or the thesis value, :data:`THESIS_FUSION`) unless given.
+    """
+    t = THESIS_FUSION
     p.add_argument("--threshold", default=None, metavar="T",
-                   help="when an IR pixel is hot: a grey level 0-255 (thesis: 150), 'otsu', a percentile 'pNN' "
-                        "(e.g. p99; saturated pixels stay hot), 'scene[:K[:N]]' (median + K robust SDs over N "
+                   help=f"when an IR pixel is hot: a grey level 0-255 (thesis: {t.threshold}), 'otsu', a percentile "
+                        "'pNN' (e.g. p99; saturated pixels stay hot), 'scene[:K[:N]]' (median + K robust SDs over N "
                         "frames, e.g. scene:4:15) or a temperature 'NNC' for radiometric IR (e.g. 30C); "
                         f"default: {default_note}")
-    p.add_argument("--alpha", default=None, metavar="A", help="overlay opacity 0-1 (thesis: 0.5)")
-    p.add_argument("--hue", default=None, metavar="DEG", help="overlay hue in degrees 0-360 (thesis: 300, magenta)")
+    p.add_argument("--alpha", default=None, metavar="A", help=f"overlay opacity 0-1 (thesis: {t.alpha:g})")
+    p.add_argument("--hue", default=None, metavar="DEG",
+                   help=f"overlay hue in degrees 0-360 (thesis: {t.hue_deg:g}, magenta)")
     p.add_argument("--flicker", default=None, metavar="ON_S,OFF_S",
                    help="overlay on for ON_S seconds and off for OFF_S seconds, repeating (starts on at the "
-                        "first frame; thesis: 0.5,0.5); 'off' for always on")
+                        f"first frame; thesis: {t.flicker_on_s:g},{t.flicker_off_s:g}); 'off' for always on")
 
 
 def fusion_overrides(args: argparse.Namespace) -> dict:
@@ -91,9 +98,11 @@ def fusion_overrides(args: argparse.Namespace) -> dict:
         except ValueError as exc:
             raise InputError(f"--threshold: {exc}") from None
     if args.alpha is not None:
-        out["alpha"] = _number(args.alpha, "--alpha", 0.0, 1.0, "an opacity between 0 and 1 (e.g. 0.5)")
+        out["alpha"] = _number(args.alpha, "--alpha", 0.0, 1.0,
+                               f"an opacity between 0 and 1 (e.g. {THESIS_FUSION.alpha:g})")
     if args.hue is not None:
-        out["hue_deg"] = _number(args.hue, "--hue", 0.0, 360.0, "a hue in degrees between 0 and 360 (e.g. 300)")
+        out["hue_deg"] = _number(args.hue, "--hue", 0.0, 360.0,
+                                 f"a hue in degrees between 0 and 360 (e.g. {THESIS_FUSION.hue_deg:g})")
     if args.flicker is not None:
         if args.flicker.strip().lower() in ("off", "none"):
             out["flicker_on_s"], out["flicker_off_s"] = 1.0, 0.0
@@ -158,7 +167,7 @@ def run_fuse(args: argparse.Namespace) -> int:
     from wisar_common.formats.calibration import load_calibration
     from stimuli.check import frame_count_problem, size_problem
     from wisar_common.progress import progress
-    from stimuli.fusion import THESIS_FUSION, FramePipeline
+    from stimuli.fusion import FramePipeline
     from stimuli.ir_input import IrInput, check_frame_folder, ir_source_info, iter_ir_frames, palette_problem
     from stimuli.video import FOURCC_BY_SUFFIX, VideoWriter, iter_frames, video_info
 

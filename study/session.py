@@ -11,8 +11,8 @@ offer to repeat it, as often as wanted -> 6. the 8 study trials of
 8. thank-you.
 
 A trial: a screen saying whether one or two tones will play (space to
-start), the video (side-by-side, or combined: fused with threshold 150,
-opacity 50 % and flicker), then the post-video questions (objects not
+start), the video (side-by-side, or combined: fused and flickering with the
+set's settings, by default ``stimuli.fusion.THESIS_FUSION``), then the post-video questions (objects not
 marked, confidence, tone counts, confidence; digits + Enter).
 
 Data (``docs/formats.md``): the folder ``run-NNNN`` is created exclusively;
@@ -92,7 +92,7 @@ class SessionConfig:
     flicker_on_s, flicker_off_s : float
         Overlay on / off durations of the combined display, seconds.
         These five are None by default: the stimulus set's ``fusion`` settings
-        (the thesis' 150, 0.5, 300, 0.5 s, 0.5 s for a set without them,
+        (the thesis values for a set without them,
         ``stimuli.fusion.THESIS_FUSION``); a value overrides the set's. The
         settings in force are recorded in session.json ``fusion``.
     confirmation_s : float
