@@ -159,6 +159,8 @@ class _HotTileFuser:
         checks). Returns the frame: ``out``, or a new array when ``out`` is None.
         """
         tiles, strips = self.hot_tiles(ir, t)
+        if not tiles.size and not strips:  # nothing hot: the frame as shown
+            return _shown(self.geo, visible, out)
         ntx, nty = self.geo.tiles
         if tiles.size > _FULL_FRAME_FRACTION * ntx * nty:
             return self._fused_full_frame(visible, ir, t, out)
@@ -208,7 +210,7 @@ class _HotTileFuser:
         # is faster (benchmarks/HISTORY.md).
         base = None if n and n <= step and not g.undistort_visible else _shown(g, visible, out)
         src = visible if base is None else base
-        by_rows = src.flags.c_contiguous and g.tiles[0] * g.tile[0] == g.vis_size[0]
+        by_rows = n > 0 and src.flags.c_contiguous and g.tiles[0] * g.tile[0] == g.vis_size[0]
         for start in range(0, n, step):
             chunk = tiles[start:start + step]
             k = int(chunk.size)
