@@ -1,9 +1,9 @@
 """Benchmark (not CI): one simulated + tested study, old path vs new path, and the whole power curve.
 
-Old path (the reference, ``study.simulate_cli.estimate_power``'s loop): the
-agent's per-trial model functions (``study.participant.simulate_trials``) and
+Old path (the reference, ``wisar.simulation.driver.estimate_power``'s loop): the
+agent's per-trial model functions (``wisar.simulation.fast.simulate_trials``) and
 the REML fit (``analysis.mixed.fit_mixed``) of both default responses.
-New path (``wisar power``): ``study.participant.draw_study`` (whole study at
+New path (``wisar power``): ``wisar.simulation.fast.draw_study`` (whole study at
 once) and the closed-form test (``analysis.balanced``), both responses.
 
 Both are timed in the same run, one core (``OMP_NUM_THREADS=1`` etc. are set
@@ -15,7 +15,7 @@ Usage::
     python benchmarks/power_speed.py [--runs 32] [--repeat 7] [--curve] [--jobs 2]
 
 ``--curve`` also times ``wisar power --runs 8-64:4 --reps 1000`` (15 sizes x
-1000 studies) through :func:`study.power.power_curve` with ``--jobs``.
+1000 studies) through :func:`wisar.simulation.power.power_curve` with ``--jobs``.
 """
 
 from __future__ import annotations
@@ -49,9 +49,10 @@ def main(argv=None) -> int:
 
     from analysis.balanced import balanced_tests
     from analysis.mixed import fit_mixed
-    from study.participant import (ProfileSet, draw_study, load_params, schedule_trials, simulate_trials,
-                                   study_design, thesis_like_videos)
-    from study.power import power_curve
+    from wisar.simulation.fast import draw_study, simulate_trials, study_design
+    from wisar.simulation.params import load_params
+    from wisar.simulation.power import power_curve
+    from wisar.simulation.profiles import ProfileSet, schedule_trials, thesis_like_videos
 
     fixed, factors = "display * task + video + position", ["display", "task", "video", "position"]
     responses = ("false_positives", "miscounted_tones")
@@ -88,7 +89,7 @@ def main(argv=None) -> int:
     print(f"  old path (simulate_trials + fit_mixed): median {mo * 1e3:.1f} ms of {args.repeat}")
     print(f"  new path (draw_study + closed form):     median {mn * 1e3:.2f} ms of {args.repeat} x 20")
     print(f"  ratio old / new: {mo / mn:.0f}x   (load average during the runs: {', '.join(loads)})")
-    print(f"  design set-up once per N (study_design + balanced_tests): ", end="")
+    print("  design set-up once per N (study_design + balanced_tests): ", end="")
     t0 = time.perf_counter()
     d2 = study_design(params, runs=runs, videos=videos, schedule=schedule)
     balanced_tests(d2.trials, fixed, "run", factors=factors)

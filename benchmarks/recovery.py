@@ -49,7 +49,7 @@ def main(argv=None) -> int:
     from analysis.report import analyze_study
     from wisar_common.formats.calibration import save_calibration
     from stimuli.synthetic.flyover import calibration_from_mount, make_synthetic_set
-    from study.simulate_cli import estimate_power, simulate_sessions
+    from wisar.simulation.driver import estimate_power, simulate_sessions
 
     base = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="wisar-recovery-"))
     base.mkdir(parents=True, exist_ok=True)

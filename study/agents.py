@@ -22,6 +22,7 @@ from typing import Sequence
 
 
 from study.agent_api import Agent, FormAnswer, FormItem, KeyPress, PostVideoAnswers, TrialContext
+from study.agent_registry import agent_factory
 from study.forms import ABORT_KEY, CONTINUE_KEYS, REPEAT_TRAINING, KeyInput, keys_for_choice, keys_for_number
 
 
@@ -194,18 +195,19 @@ class OracleAgent:
 
 
 def make_agent(name: str, *, run: int, seed: int | None = None):
-    """The agent for ``--agent``: None for ``human``, :class:`OracleAgent`, or ``study.participant.ModelAgent``."""
+    """The agent for ``--agent``: None for ``human``, :class:`OracleAgent`, or one registered in
+    :mod:`study.agent_registry` (``model``: the simulated participant, which ``wisar.simulation`` registers)."""
     from wisar_common.errors import InputError
 
     if name == "human":
         return None
     if name == "oracle":
         return OracleAgent()
+    factory = agent_factory(name)
+    if factory is not None:
+        return factory(run=run, seed=0 if seed is None else seed)
     if name == "model":
-        try:
-            from study.participant import make_model_agent
-        except ImportError as exc:
-            raise InputError(f"--agent model needs study.participant, which is not available ({exc}); "
-                             f"use --agent oracle or human") from None
-        return make_model_agent(run=run, seed=0 if seed is None else seed)
+        raise InputError("--agent model needs the simulated participant (wisar.simulation), which the wisar "
+                         "command line registers when it starts; run it as 'wisar run ...', or use --agent "
+                         "oracle or human")
     raise InputError(f"--agent must be human, oracle or model, got {name!r}")

@@ -41,3 +41,20 @@ def test_every_command_help_loads_no_heavy_library():
     n, loaded = (res.stdout.split("\n") + [""])[:2]
     assert int(n) >= 10
     assert loaded == ""
+
+
+def test_the_lab_and_the_analysis_never_import_the_application_above_them():
+    # wisar (the command line, the demo, the simulation) sits on top: study and analysis may not import it,
+    # not even inside a function (the simulated participant reaches the runner through study.agent_registry)
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    offenders = []
+    for package in ("study", "analysis"):
+        for path in sorted((root / package).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+                names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                         else [node.module or ""] if isinstance(node, ast.ImportFrom) and not node.level else [])
+                offenders += [f"{path.relative_to(root)}: {n}" for n in names if n == "wisar" or n.startswith("wisar.")]
+    assert offenders == []

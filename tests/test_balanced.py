@@ -54,8 +54,9 @@ def test_closed_form_equals_the_reml_fit_and_lmertest_on_the_balanced_golden_stu
 
 
 def test_closed_form_equals_the_reml_fit_at_the_boundary_and_inside_for_simulated_studies():
-    from study.participant import load_params, study_design, thesis_like_videos, schedule_trials, ProfileSet
-    from study.participant import draw_study
+    from wisar.simulation.fast import draw_study, study_design
+    from wisar.simulation.params import load_params
+    from wisar.simulation.profiles import ProfileSet, schedule_trials, thesis_like_videos
 
     videos = thesis_like_videos(duration_s=60.0)
     design = study_design(load_params(), runs=range(1, 13), videos=videos, schedule=schedule_trials(ProfileSet(videos)))

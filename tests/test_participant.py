@@ -22,9 +22,13 @@ from scipy.special import expit
 from wisar_common.errors import InputError
 from study.agent_api import FormItem, TrialContext
 from study.forms import FOLLOWUP as FOLLOWUP_ITEMS, PRE_TRAINING as PRE_TRAINING_ITEMS
-from study.participant import (AVERAGE_SUBJECT, ModelAgent, ProfileSet, draw_subject, false_alarm_presses,
-                               distracted, load_params, plan_trial, rng_for, schedule_trials, simulate_trials,
-                               target_table, thesis_like_videos, tone_reports, answer_item)
+from wisar.simulation.agent import ModelAgent
+from wisar.simulation.fast import simulate_trials
+from wisar.simulation.model import (AVERAGE_SUBJECT, answer_item, distracted, draw_subject, false_alarm_presses,
+                                    plan_trial, target_table, tone_reports)
+from wisar.simulation.params import load_params
+from wisar.simulation.profiles import ProfileSet, schedule_trials, thesis_like_videos
+from wisar.simulation.streams import rng_for
 
 COLUMNS = ["target_id", "kind", "variant", "detectable_in", "frame", "x", "y", "w", "h"]
 
@@ -401,3 +405,128 @@ def test_a_video_without_targets_gets_only_false_alarms(params):
     assert plan.n_detected == 0 and plan.n_missed == 0
     assert len(plan.presses) == len(plan.false_alarm_s)
     assert all(0 < kp.video_t_s < 120.0 for kp in plan.presses)
+
+
+# --------------------------------------------------------------------------- the parameter file documents every parameter
+
+def test_every_parameter_is_a_key_of_the_shipped_file_and_every_key_a_parameter():
+    import tomllib
+
+    from wisar.simulation.params import DEFAULT_PARAMS_PATH, ParticipantParams
+
+    with open(DEFAULT_PARAMS_PATH, "rb") as fh:
+        shipped = tomllib.load(fh)
+    sections = {f.name: f for f in dataclasses.fields(ParticipantParams)}
+    assert set(shipped) == set(sections)
+    loaded = load_params()
+    for name in sections:
+        fields = {f.name for f in dataclasses.fields(getattr(loaded, name))}
+        assert set(shipped[name]) == fields, name
+
+
+def _toml(tmp_path, text):
+    f = tmp_path / "p.toml"
+    f.write_text(text)
+    return load_params(f)
+
+
+def test_circle_key_share_is_read_from_the_file(tmp_path, params):
+    runs = range(2000)
+    keys = [draw_subject(params, seed=3, run=r).circle_key for r in runs]
+    share = keys.count("x") / len(keys)
+    p = params.subject.circle_key_x_prob
+    assert set(keys) == {"x", "/"} and within(share, p, math.sqrt(p * (1 - p)), len(keys))
+    always_slash = _toml(tmp_path, "[subject]\ncircle_key_x_prob = 0.0\n")
+    assert {draw_subject(always_slash, seed=3, run=r).circle_key for r in runs} == {"/"}
+    # the agent presses the circles with that key
+    table = target_table(targets_csv([("c", "circle", "both", 5.0, 3.0, 16)]), fps=30.0)
+    subject = draw_subject(always_slash, seed=3, run=1)
+    plan = plan_trial(table, display="combined", task="one_tone", duration_s=20.0, subject=subject,
+                      params=always_slash, rng=rng_for(1, 1, 1))
+    circle_keys = [kp.key for kp in plan.presses if kp.key != "z"]
+    assert plan.n_detected == 1 and circle_keys and set(circle_keys) == {"/"}
+    with pytest.raises(InputError, match="circle_key_x_prob"):
+        _toml(tmp_path, "[subject]\ncircle_key_x_prob = 1.5\n")
+
+
+def test_min_press_window_is_read_from_the_file_by_the_agent_and_the_fast_path(tmp_path, params):
+    from wisar.simulation.fast import study_design
+    from wisar.simulation.profiles import VideoProfile
+
+    # enters 1.5 s before the end of a 20-s video, in view 1 s: its press window is 1.45 s
+    # (until 0.05 s before the end)
+    df = targets_csv([("p", "person", "both", 18.5, 1.0, 16)])
+    table = target_table(df, fps=30.0)
+    strict = _toml(tmp_path, "[reaction]\nmin_press_window_s = 2.0\n")
+    detected = {}
+    for name, prm in (("default", params), ("strict", strict)):
+        detected[name] = sum(plan_trial(table, display="combined", task="one_tone", duration_s=20.0,
+                                        subject=AVERAGE_SUBJECT, params=prm, rng=rng_for(2, i, 1)).n_detected
+                             for i in range(50))
+    # P(detect) about 0.75 (mostly P(enough time) for 1 s in view): about 37 of 50, SD 3
+    assert detected["default"] > 25 and detected["strict"] == 0
+    videos = [VideoProfile(f"v{n}", n, 20.0, 30.0, df) for n in range(1, 9)]
+    schedule = schedule_trials(ProfileSet(videos))
+    assert study_design(params, runs=[1], videos=videos, schedule=schedule).pair_pressable.all()
+    assert not study_design(strict, runs=[1], videos=videos, schedule=schedule).pair_pressable.any()
+
+
+def test_false_alarm_edge_is_read_from_the_file(tmp_path, params):
+    table = target_table(targets_csv([]), fps=30.0)
+    noisy = "[false_alarms]\nper_min_combined = 30.0\ntrial_cv = 0.0\n"
+    wide = _toml(tmp_path, noisy)
+    narrow = _toml(tmp_path, noisy + "edge_s = 5.0\n")
+    times = {}
+    for name, prm in (("wide", wide), ("narrow", narrow)):
+        times[name] = np.concatenate([false_alarm_presses(table, display="combined", task="one_tone", duration_s=20.0,
+                                                          subject=AVERAGE_SUBJECT, params=prm,
+                                                          rng=rng_for(5, i, 1))[0] for i in range(40)])
+    assert times["wide"].min() >= params.false_alarms.edge_s and times["wide"].min() < 1.0
+    assert times["wide"].max() <= 20.0 - params.false_alarms.edge_s and times["wide"].max() > 19.0
+    assert times["narrow"].min() >= 5.0 and times["narrow"].max() <= 15.0
+
+
+# --------------------------------------------------------------------------- schedules of profiles
+
+def test_a_profile_set_has_a_real_identity_of_its_videos_and_targets():
+    import hashlib
+
+    from wisar.simulation.profiles import SchedulableSet
+    from study.schedule import make_schedule
+
+    videos = thesis_like_videos(duration_s=20.0)
+    a, b = ProfileSet(videos), ProfileSet(thesis_like_videos(duration_s=20.0))
+    assert isinstance(a, SchedulableSet)
+    assert a.manifest_sha256() == b.manifest_sha256() == hashlib.sha256(a.manifest_text().encode()).hexdigest()
+    moved = [dataclasses.replace(v, targets=v.targets.assign(x=v.targets["x"] + (v.number == 3)))
+             for v in videos]
+    assert ProfileSet(moved).manifest_sha256() != a.manifest_sha256()
+    assert ProfileSet(thesis_like_videos(duration_s=21.0)).manifest_sha256() != a.manifest_sha256()
+    sched = make_schedule(5, a)
+    assert sched["set"] == {"name": "profile", "manifest_sha256": a.manifest_sha256()}
+    # the identity is not part of any seed: the trials are those of any set with these videos
+    assert sched["trials"] == make_schedule(5, ProfileSet(moved))["trials"]
+
+
+def test_a_loaded_stimulus_set_is_a_schedulable_set(tmp_path):
+    import json
+
+    from stimuli.stimulus_set import load_set
+    from wisar.simulation.profiles import SchedulableSet
+
+    videos = [{"id": f"v{n}", "role": "study", "number": n, "visible": f"v{n}_vis.mp4", "ir": f"v{n}_ir.mp4",
+               "fps": 30.0, "frames": 600, "targets": f"v{n}.csv"} for n in range(1, 9)]
+    videos.append({"id": "t1", "role": "training", "number": None, "visible": "t1_vis.mp4", "ir": "t1_ir.mp4",
+                   "fps": 30.0, "frames": 300, "targets": "t1.csv"})
+    (tmp_path / "manifest.json").write_text(json.dumps({"format": "wisar-stimuli/1", "name": "s",
+                                                        "calibration": "calibration.json", "videos": videos}))
+    assert isinstance(load_set(tmp_path), SchedulableSet)
+
+
+def test_the_lab_builds_the_model_agent_that_the_simulation_registered(params):
+    from study.agents import make_agent
+    from wisar.cli import build_parser
+
+    build_parser()  # the wisar command line registers --agent model
+    agent = make_agent("model", run=3, seed=1)
+    assert isinstance(agent, ModelAgent) and agent.subject == ModelAgent(params, run=3, seed=1).subject

@@ -1,6 +1,6 @@
 """``wisar power``: the vectorised fast path, the power curve, its engines and its command line.
 
-Oracles: the agent's own model path (``study.participant.simulate_trials``, which
+Oracles: the agent's own model path (``wisar.simulation.fast.simulate_trials``, which
 tests/test_simulate.py proves draw for draw equal to what the runner records)
 for the distribution of the vectorised draws; binomial error rates under a null
 effect; the same seed on 1 process, 2 processes and a Dask LocalCluster.
@@ -16,9 +16,10 @@ import pytest
 from scipy import stats
 
 from wisar_common.errors import InputError
-from study.participant import (ProfileSet, draw_study, load_params, schedule_trials, simulate_trials,
-                               study_design, thesis_like_videos)
-from study.power import apply_effects, parse_effects, parse_study_sizes, power_curve, write_outputs
+from wisar.simulation.fast import draw_study, simulate_trials, study_design
+from wisar.simulation.params import load_params
+from wisar.simulation.power import apply_effects, parse_effects, parse_study_sizes, power_curve, write_outputs
+from wisar.simulation.profiles import ProfileSet, schedule_trials, thesis_like_videos
 from test_simulate_support import wisar
 
 RUNS = range(1, 9)

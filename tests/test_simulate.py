@@ -19,8 +19,10 @@ from wisar_common.errors import InputError
 from stimuli.stimulus_set import load_set, load_targets
 from study.agent_api import TrialContext
 from study.formats import EVENT_COLUMNS, QUESTIONNAIRE_COLUMNS, RESPONSE_COLUMNS
-from study.participant import ModelAgent, load_params
-from study.simulate_cli import estimate_power, parse_runs, simulate_sessions
+from wisar.simulation.agent import ModelAgent
+from wisar.simulation.cli import parse_runs
+from wisar.simulation.driver import estimate_power, simulate_sessions
+from wisar.simulation.params import load_params
 from test_simulate_support import REDUCED_RUNS, reduced_demo, wisar
 
 
@@ -155,7 +157,8 @@ def test_power_cli_prints_its_table_and_says_it_is_the_fast_path(tmp_path):
 def test_the_fast_path_draws_the_same_trials_as_the_runner(demo):
     # wisar power's fast path (no runner, no pixels) must be the same model with the same seeds:
     # on the demo's set and participants it gives exactly the scored hits, false positives and tone errors
-    from study.participant import VideoProfile, schedule_trials, simulate_trials
+    from wisar.simulation.fast import simulate_trials
+    from wisar.simulation.profiles import VideoProfile, schedule_trials
 
     sset = load_set(demo.out / "set")
     scored = score_study(demo.out / "sessions", sset).trials
@@ -171,8 +174,9 @@ def test_the_fast_path_draws_the_same_trials_as_the_runner(demo):
 
 def test_the_power_curves_design_of_a_set_is_the_agents_trials(demo):
     # the vectorised fast path flattens the same schedules, targets and presented tones as simulate_trials
-    from study.participant import VideoProfile, schedule_trials, simulate_trials, study_design
-    from study.power import power_curve
+    from wisar.simulation.fast import simulate_trials, study_design
+    from wisar.simulation.power import power_curve
+    from wisar.simulation.profiles import VideoProfile, schedule_trials
 
     sset = load_set(demo.out / "set")
     videos = [VideoProfile(v.id, v.number, v.duration_s, v.fps, load_targets(v.targets)) for v in sset.study_videos]

@@ -29,7 +29,7 @@ COMMAND_MODULES = (
     "stimuli.fusion_cli",        # fuse
     "study.run_cli",             # schedule, run
     "study.annotate_cli",        # annotate
-    "study.simulate_cli",        # simulate (and power)
+    "wisar.simulation.cli",      # simulate (and power)
     "analysis.cli",              # analyze
     "wisar.demo",                # demo
 )

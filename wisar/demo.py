@@ -113,8 +113,8 @@ def run_demo(opt: DemoOptions, *, log=print) -> DemoResult:
     from stimuli.check import check_set
     from stimuli.synthetic.flyover import make_synthetic_set
     from stimuli.synthetic.rig import render_rig_set
-    from study.participant import load_params
-    from study.simulate_cli import simulate_sessions
+    from wisar.simulation.driver import simulate_sessions
+    from wisar.simulation.params import load_params
 
     _check_options(opt)
     load_params(opt.params)  # refuse bad parameters before any work

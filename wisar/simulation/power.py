@@ -1,7 +1,7 @@
 """Power curves: how often a study of N participants finds the display effect, for a range of N.
 
 ``wisar power --runs 8-64:4`` simulates ``--reps`` studies for every N with
-the vectorised fast path (:func:`study.participant.draw_study`: the
+the vectorised fast path (:func:`wisar.simulation.fast.draw_study`: the
 participant model of ``wisar simulate``, drawn for whole studies at once, no
 runner and no pixels) and tests each with the analysis' model,
 ``response ~ display * task + video + position + (1 | run)``: the Type III F
@@ -25,19 +25,30 @@ video order and tones); each replication draws new participants for them.
 from __future__ import annotations
 
 import dataclasses
+import html
+import json
 import math
+import multiprocessing as mp
+import os
 import time
+import warnings
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
 import pandas as pd
+from scipy import stats
 
+from analysis.balanced import BalancedTests, balanced_tests
+from analysis.mixed import fit_mixed
 from wisar_common.errors import InputError
-
-#: Seed stream of the power replications (apart from the agent's streams in study.participant).
-STREAM_POWER = 7
+from wisar_common.progress import progress
+from wisar.simulation.fast import FAST_RESPONSES, StudyDesign, draw_study, study_design
+from wisar.simulation.params import ParticipantParams, load_params
+from wisar.simulation.profiles import study_inputs
+from wisar.simulation.streams import STREAM_POWER
 
 #: The responses of the thesis' Tables 2.1 and 2.2 (the default curves).
 DEFAULT_RESPONSES = ("false_positives", "miscounted_tones")
@@ -132,7 +143,7 @@ def parse_effects(items: Sequence[str] | None) -> dict[str, float]:
     return out
 
 
-def apply_effects(params, effects: Mapping[str, float]):
+def apply_effects(params: ParticipantParams, effects: Mapping[str, float]) -> ParticipantParams:
     """Participant parameters with the display effects of ``effects`` (see :data:`EFFECT_PARAMETERS`).
 
     ``false_positives=R``: the side-by-side false-alarm rate is R times the
@@ -160,8 +171,8 @@ def apply_effects(params, effects: Mapping[str, float]):
 class PowerChunk:
     """Replications ``start .. stop - 1`` of study size ``design.n_runs`` (what a worker needs; picklable)."""
 
-    design: object  # study.participant.StudyDesign
-    tests: object  # analysis.balanced.BalancedTests or None
+    design: StudyDesign
+    tests: BalancedTests | None
     responses: tuple[str, ...]
     seed: int
     start: int
@@ -184,8 +195,6 @@ def run_chunk(chunk: PowerChunk) -> dict:
         ``closed_form`` (bool: the closed-form test was used, else the REML
         fit). ``p`` is NaN for a response that is constant in a study.
     """
-    from study.participant import draw_study
-
     design = chunk.design
     reps = chunk.stop - chunk.start
     k = len(chunk.responses)
@@ -213,10 +222,6 @@ def run_chunk(chunk: PowerChunk) -> dict:
 
 def _reml_display_test(trials: pd.DataFrame, y: np.ndarray) -> tuple[float, float, float]:
     """p, F, df of the display term from the REML fit (the general path)."""
-    import warnings
-
-    from analysis.mixed import fit_mixed
-
     data = trials.assign(__y=y)
     try:
         with warnings.catch_warnings():
@@ -231,16 +236,11 @@ def _reml_display_test(trials: pd.DataFrame, y: np.ndarray) -> tuple[float, floa
 # --------------------------------------------------------------------------- engines
 
 def _run_local(chunks, jobs: int, show_progress: bool, desc: str) -> list[dict]:
-    from wisar_common.progress import progress
-
     if jobs <= 1 or len(chunks) <= 1:
         it = map(run_chunk, chunks)
         if show_progress:
             it = progress(it, total=len(chunks), desc=desc)
         return list(it)
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
     results = []
     with ProcessPoolExecutor(max_workers=int(jobs), mp_context=mp.get_context("spawn")) as pool:
         futures = [pool.submit(run_chunk, c) for c in chunks]
@@ -275,14 +275,12 @@ def connect_scheduler(address: str, *, timeout_s: float = 5.0):
 
 
 def _run_dask(chunks, address, show_progress: bool, desc: str) -> list[dict]:
-    from distributed import as_completed
-
-    from wisar_common.progress import progress
+    from distributed import as_completed as dask_completed  # the optional extra wisar-fusion[cluster]
 
     client = address if hasattr(address, "submit") else connect_scheduler(str(address))
     try:
         futures = client.map(run_chunk, chunks, pure=False)
-        it = as_completed(futures)
+        it = dask_completed(futures)
         if show_progress:
             it = progress(it, total=len(futures), desc=desc)
         return [f.result() for f in it]
@@ -323,8 +321,6 @@ class PowerCurve:
 
 def wilson_interval(k: np.ndarray, n: np.ndarray, *, level: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
     """Wilson score interval of a binomial proportion ``k / n`` (arrays; NaN where n = 0)."""
-    from scipy import stats
-
     z = stats.norm.ppf(0.5 + level / 2)
     k, n = np.asarray(k, float), np.asarray(n, float)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -334,21 +330,6 @@ def wilson_interval(k: np.ndarray, n: np.ndarray, *, level: float = 0.95) -> tup
     lo = np.where(k == 0, 0.0, np.clip(centre - half, 0, 1))  # exact ends (no rounding residue)
     hi = np.where(k == n, 1.0, np.clip(centre + half, 0, 1))
     return lo, hi
-
-
-def study_inputs(*, set_path=None, duration_s: float = 60.0):
-    """``(videos, schedule)`` for the fast path: a stimulus set's study videos, or the thesis-like stand-in."""
-    from study.participant import ProfileSet, VideoProfile, schedule_trials, thesis_like_videos
-
-    if set_path is not None:
-        from stimuli.stimulus_set import load_set, load_targets
-
-        sset = load_set(set_path)
-        videos = [VideoProfile(v.id, v.number, v.duration_s, v.fps, load_targets(v.targets))
-                  for v in sset.study_videos]
-        return videos, schedule_trials(sset)
-    videos = thesis_like_videos(duration_s=duration_s)
-    return videos, schedule_trials(ProfileSet(videos))
 
 
 def power_curve(sizes: Sequence[int], *, reps: int = 1000, params=None, params_path=None, set_path=None,
@@ -368,12 +349,12 @@ def power_curve(sizes: Sequence[int], *, reps: int = 1000, params=None, params_p
         Overrides ``params_path``.
     params_path, set_path, duration_s
         Participant parameters (TOML; None = defaults), stimulus set (None =
-        :func:`study.participant.thesis_like_videos` of ``duration_s`` s).
+        :func:`wisar.simulation.profiles.thesis_like_videos` of ``duration_s`` s).
     effects : mapping, optional
         ``{response: ratio}``, see :func:`apply_effects`; None/empty = the
         parameters' (the thesis') effects.
     responses : sequence of str
-        Columns of :data:`study.participant.FAST_RESPONSES` to test.
+        Columns of :data:`wisar.simulation.fast.FAST_RESPONSES` to test.
     alpha, target : float
         Significance level; the power the smallest N must reach.
     seed, first_run : int
@@ -385,9 +366,6 @@ def power_curve(sizes: Sequence[int], *, reps: int = 1000, params=None, params_p
         Replications per unit of work (default: about 4 units per worker).
     show_progress : bool
     """
-    from analysis.balanced import balanced_tests
-    from study.participant import FAST_RESPONSES, load_params, study_design
-
     sizes = [int(n) for n in sizes]
     if not sizes or min(sizes) < 2:
         raise InputError(f"--runs: study sizes must be >= 2, got {sizes}")
@@ -475,10 +453,7 @@ def write_outputs(curve: PowerCurve, out_dir) -> dict[str, Path]:
     Files are written under a temporary name and renamed, so an interrupted
     run leaves no half-written file.
     """
-    import html
-    import json
-    import os
-
+    # matplotlib only here: the worker processes of the curve, which import this module, never plot
     import matplotlib
 
     matplotlib.use("Agg")
@@ -496,7 +471,7 @@ def write_outputs(curve: PowerCurve, out_dir) -> dict[str, Path]:
         os.replace(tmp, final)
 
     try:
-        return _write_all(curve, out, paths, replace, plt, html, json, os)
+        return _write_all(curve, out, paths, replace, plt)
     except OSError as exc:
         for part in out.glob("*.part*"):
             part.unlink(missing_ok=True)
@@ -504,7 +479,7 @@ def write_outputs(curve: PowerCurve, out_dir) -> dict[str, Path]:
                          f"free some space or choose another folder") from None
 
 
-def _write_all(curve, out, paths, replace, plt, html, json, os):
+def _write_all(curve, out, paths, replace, plt):
 
     tmp = paths["csv"].with_suffix(".csv.part")
     curve.table.to_csv(tmp, index=False)

@@ -1,0 +1,228 @@
+"""``wisar simulate`` (simulated sessions through the real runner) and ``wisar power`` (fast path, no
+pixels): argument parsing only, the work is in :mod:`wisar.simulation.driver` and
+:mod:`wisar.simulation.power`.
+
+``wisar simulate --runs A-B --set SET --sessions DIR`` runs one session per run number with the
+simulated participant through the real session runner, in parallel worker processes
+(:func:`wisar.simulation.driver.simulate_sessions`). ``wisar power --runs 8-64:4`` draws a power
+curve (:func:`wisar.simulation.power.power_curve`): for each study size, how often a simulated
+study finds the display effect, from whole studies drawn from the participant model, not played
+through the runner.
+
+:func:`register` also registers the simulated participant as ``wisar run --agent model``
+(:mod:`study.agent_registry`). Like every module ``wisar --help`` imports, this one imports only
+argparse and the shared layer at the top; the library is imported inside each command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+from wisar_common.argtypes import non_negative_int, positive_int, window_size
+from wisar_common.errors import InputError
+from wisar_common.outputs import cli_errors
+from study.agent_registry import register_agent
+
+
+# --------------------------------------------------------------------------- argument parsing
+
+def parse_runs(text: str) -> list[int]:
+    """Run numbers from ``"A-B"`` (inclusive), ``"N"`` or a comma list of those (``"1-4,9"``).
+
+    Raises
+    ------
+    InputError
+        Naming the part that is not a run number or range.
+    """
+    runs: list[int] = []
+    for part in str(text).split(","):
+        part = part.strip()
+        try:
+            if "-" in part:
+                a, b = (int(x) for x in part.split("-", 1))
+            else:
+                a = b = int(part)
+        except ValueError:
+            raise InputError(f"--runs: expected run numbers like 1-32, 5 or 1-4,9, got {text!r} "
+                             f"(the part {part!r} is not a number or range)") from None
+        if a < 0 or b < a:
+            raise InputError(f"--runs: a range A-B needs 0 <= A <= B, got {part!r}")
+        runs.extend(range(a, b + 1))
+    if len(set(runs)) != len(runs):
+        raise InputError(f"--runs: {text!r} names a run twice; each run is one participant")
+    return runs
+
+
+class _JobsAction(argparse.Action):
+    """Store --jobs and remember that it was given (it cannot be combined with --scheduler)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, values)
+        namespace.jobs_given = True
+
+
+# --------------------------------------------------------------------------- the commands
+
+def _model_agent(*, run: int, seed: int):
+    """``wisar run --agent model``: the simulated participant with the default parameters."""
+    from wisar.simulation.agent import make_model_agent
+
+    return make_model_agent(run=run, seed=seed)
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    from wisar.simulation.driver import simulate_sessions
+
+    runs = parse_runs(args.runs)
+    t0 = time.monotonic()
+    results = simulate_sessions(runs, args.set, args.sessions, seed=args.seed, params_path=args.params,
+                                jobs=args.jobs, window_size=args.window, show_progress=True)
+    failed = [r for r in results if not r[2] == "completed"]
+    done = len(results) - len(failed)
+    print(f"wisar simulate: {done} of {len(results)} sessions completed in {time.monotonic() - t0:.1f} s "
+          f"-> {args.sessions}")
+    for run, folder, status in failed:
+        print(f"  run {run}: {status} {folder}".rstrip(), file=sys.stderr)
+    if failed:
+        print(f"wisar simulate: {len(failed)} sessions did not complete; a folder left 'running' can be "
+              f"continued with 'wisar run --run N --set {args.set} --sessions {args.sessions} --agent model "
+              f"--clock virtual --audio none --resume'", file=sys.stderr)
+        return 1
+    print(f"Analyse them with: wisar analyze {args.sessions} --set {args.set} --out REPORT_DIR")
+    return 0
+
+
+def _power(args: argparse.Namespace) -> int:
+    from wisar.simulation.fast import FAST_RESPONSES
+    from wisar.simulation.power import (DEFAULT_RESPONSES, connect_scheduler, parse_effects, parse_study_sizes,
+                                        power_curve, write_outputs)
+
+    sizes = parse_study_sizes(args.runs, allow_unbalanced=args.allow_unbalanced)
+    effects = parse_effects(args.effect)
+    if not 0 < args.alpha < 1:
+        raise InputError(f"--alpha: expected a significance level between 0 and 1, got {args.alpha}")
+    if not 0 < args.target < 1:
+        raise InputError(f"--target: expected a power between 0 and 1 (e.g. 0.8), got {args.target}")
+    if not (math.isfinite(args.duration_s) and args.duration_s > 0):
+        raise InputError(f"--duration-s: expected a video length in seconds > 0, got {args.duration_s}")
+    if args.scheduler and args.jobs_given:
+        raise InputError("--jobs and --scheduler: give one (--jobs runs local processes, --scheduler a Dask cluster)")
+    responses = tuple(args.response) if args.response else DEFAULT_RESPONSES
+    unknown = [r for r in responses if r not in FAST_RESPONSES]
+    if unknown:
+        raise InputError(f"--response: {unknown[0]!r} is not a simulated response; expected one of "
+                         f"{', '.join(FAST_RESPONSES)}")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out: {out} exists and is not a folder; give a folder for the CSV, PNG and HTML")
+    scheduler = None
+    if args.scheduler:
+        scheduler = connect_scheduler(args.scheduler)  # refuse an unreachable scheduler before any work
+    try:
+        out.mkdir(parents=True, exist_ok=True)  # refuse an impossible --out before the simulation
+    except OSError as exc:
+        if scheduler is not None:
+            scheduler.close()
+        raise InputError(f"--out: cannot make the folder {out} ({exc.strerror or exc}); choose another") from None
+    try:
+        curve = power_curve(sizes, reps=args.reps, params_path=args.params, set_path=args.set,
+                            duration_s=args.duration_s, effects=effects, responses=responses, alpha=args.alpha,
+                            target=args.target, seed=args.seed, first_run=args.first_run, jobs=args.jobs,
+                            scheduler=scheduler, show_progress=True)
+    finally:
+        if scheduler is not None:
+            scheduler.close()
+    paths = write_outputs(curve, out)
+    s = curve.settings
+    effect_text = (", ".join(f"{k} x{v:g}" for k, v in effects.items()) if effects
+                   else "the thesis' (parameter defaults)")
+    print(f"Power of the display test at p < {s['alpha']:g}: {s['reps']} simulated studies per N, "
+          f"effects {effect_text} (fast path: model draws, no runner, no pixels; {s['engine']}, "
+          f"{s['elapsed_s']:.1f} s)")
+    print(f"{'N':>4}  {'response':<22}{'power':>7}  {'95 % interval':<16}{'combined':>9}{'side-by-side':>14}"
+          f"{'ratio':>7}")
+    for r in curve.table.itertuples():
+        print(f"{r.n_runs:>4}  {r.response:<22}{r.power:>7.3f}  [{r.ci_low:.3f}, {r.ci_high:.3f}]  "
+              f"{r.mean_combined:>9.3f}{r.mean_side_by_side:>14.3f}{r.ratio:>7.3f}"
+              + ("" if r.tested == r.reps else f"  ({r.reps - r.tested} not tested: constant response)"))
+    for r in curve.smallest.itertuples():
+        if math.isnan(r.n_runs):
+            print(f"{r.response}: no N in {sizes[0]}-{sizes[-1]} reaches power {r.target:g}")
+        else:
+            print(f"{r.response}: smallest N reaching power {r.target:g}: {int(r.n_runs)}"
+                  + ("" if math.isnan(r.n_runs_ci) else f" ({int(r.n_runs_ci)} with the interval above it)"))
+    print(f"Curve: {paths['csv']}  plot: {paths['png']}  page: {paths['html']}")
+    return 0
+
+
+# --------------------------------------------------------------------------- registration
+
+def register(subparsers) -> None:
+    """Add ``simulate`` and ``power``, and the simulated participant as ``wisar run --agent model``."""
+    register_agent("model", _model_agent)
+    s = subparsers.add_parser(
+        "simulate", help="run simulated participants through the real session runner",
+        description="Run one session per run number with the simulated participant (wisar/simulation/, "
+                    "parameters in wisar/simulation/participant_params.toml or --params) through the real runner -- "
+                    "'wisar run --agent model --clock virtual --audio none' with the dummy video driver -- in "
+                    "parallel processes. Each SESSIONS/run-NNNN folder has the same files as a person's "
+                    "session. The set is checked once first. See docs/simulation.md.")
+    s.add_argument("--runs", required=True, metavar="A-B", help="run numbers, e.g. 1-32 (or 5, or 1-4,9)")
+    s.add_argument("--set", required=True, metavar="SET", help="stimulus set folder (manifest.json)")
+    s.add_argument("--sessions", required=True, metavar="DIR", help="folder that receives the run-NNNN folders")
+    s.add_argument("--params", metavar="FILE", default=None,
+                   help="participant parameters (TOML; keys of wisar/simulation/participant_params.toml; "
+                        "default: those)")
+    s.add_argument("--jobs", type=positive_int, default=2, metavar="N", help="parallel processes (default 2)")
+    s.add_argument("--seed", type=non_negative_int, default=0, metavar="S",
+                   help="seed of the participant model (default 0); a session is a function of (seed, run)")
+    s.add_argument("--window", type=window_size, default="640x480", metavar="WxH",
+                   help="size of the (dummy) display window (default 640x480: the visible video unscaled, "
+                        "the fastest)")
+    s.set_defaults(func=cli_errors(_simulate))
+
+    p = subparsers.add_parser(
+        "power", help="power curve: how often studies of N participants find the display effect (fast path)",
+        description="Power curve of the display effect: for each study size N of --runs, simulate --reps "
+                    "studies and count how often the mixed-model ANOVA (display * task + video + position, run "
+                    "random) finds the display effect at p < ALPHA, per response (default false positives and "
+                    "miscounted tones), with a 95 % Monte Carlo interval; writes OUT/power_curve.csv, .png and "
+                    ".html and prints the smallest N reaching --target. FAST PATH: the trial outcomes are drawn "
+                    "from the participant model of 'wisar simulate' for whole studies at once, not played "
+                    "through the runner, and no video is decoded. Without --set it uses a stand-in for the "
+                    "thesis' eight videos (15 targets) of --duration-s seconds. See docs/simulation.md.")
+    p.add_argument("--runs", required=True, metavar="SIZES",
+                   help="study sizes: A-B:STEP (e.g. 8-64:4), A-B (step 4), N, or a list 8,16,32")
+    p.add_argument("--reps", type=positive_int, default=1000, metavar="K",
+                   help="simulated studies per size (default 1000)")
+    p.add_argument("--target", type=float, default=0.8, metavar="POWER",
+                   help="power the smallest N must reach (default 0.8)")
+    p.add_argument("--effect", action="append", metavar="RESPONSE=RATIO", default=None,
+                   help="display effect as the ratio side-by-side / combined of the mean, for false_positives "
+                        "or miscounted_tones (repeatable; default: the thesis' effects in the parameters)")
+    p.add_argument("--response", action="append", metavar="NAME", default=None,
+                   help="response to test (repeatable; default false_positives and miscounted_tones; also hits, "
+                        "misses, detection_rate, missed_reported, marked_all_confidence, tone_confidence)")
+    p.add_argument("--params", metavar="FILE", default=None, help="participant parameters (TOML; default: the defaults)")
+    p.add_argument("--set", metavar="SET", default=None,
+                   help="use this stimulus set's study videos and schedules (targets, lengths, tones)")
+    p.add_argument("--duration-s", type=float, default=60.0, metavar="D",
+                   help="video length without --set (default 60)")
+    p.add_argument("--alpha", type=float, default=0.05, help="significance level (default 0.05)")
+    p.add_argument("--seed", type=non_negative_int, default=0, metavar="S", help="seed (default 0)")
+    p.add_argument("--first-run", type=non_negative_int, default=1, metavar="R",
+                   help="run number of the first participant (default 1: a study of N uses runs 1..N)")
+    p.add_argument("--allow-unbalanced", action="store_true",
+                   help="allow study sizes that are not multiples of 4 (Table 3.1 rows used unequally)")
+    p.add_argument("--jobs", type=positive_int, default=2, metavar="N", action=_JobsAction,
+                   help="local worker processes (default 2)")
+    p.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="run on a Dask cluster (e.g. tcp://host:8786; needs pip install 'wisar-fusion[cluster]')")
+    p.add_argument("--out", metavar="DIR", default="wisar-power",
+                   help="folder for power_curve.csv/.png/.html and power_per_rep.csv (default ./wisar-power)")
+    p.set_defaults(jobs_given=False)
+    p.set_defaults(func=_power)
