@@ -212,6 +212,55 @@ class FrameSource:
         self._composer.join(timeout=2.0)
 
 
+def wait_for(clock, target_s: float, *, poll: Callable[[float], bool], poll_interval_s: float = 0.0005,
+             next_due_s: Callable[[], float | None] = lambda: None) -> bool:
+    """Wait until session time ``target_s``, calling ``poll(now)`` about every ``poll_interval_s`` meanwhile.
+
+    The presentation loop's one wait (the benchmark's bare loop uses it too,
+    so the two are compared on the same waiting). Between polls the thread
+    sleeps in ``time.sleep``; only the last step, when the target is less
+    than one poll interval away, goes through ``clock.sleep_until`` and so
+    spins its last fraction of a millisecond (:class:`study.clock.RealClock`
+    ``spin_s``) for a precise wake-up. Spinning at every poll instead (as
+    this loop once did) held the GIL and a core for 40 % of every wait: on a
+    loaded machine that is CPU the decoding threads and the X server lack.
+    A virtual clock jumps straight to the target or to ``next_due_s()``
+    (the next scripted key press), whichever is first.
+
+    Parameters
+    ----------
+    clock : study.clock.Clock
+    target_s : float
+        Session seconds.
+    poll : callable(now_s) -> bool
+        Reads the input; returning False stops the wait (e.g. the abort key).
+    poll_interval_s : float
+        Seconds between polls on a real clock.
+    next_due_s : callable() -> float or None
+
+    Returns
+    -------
+    bool
+        True when ``target_s`` was reached, False when ``poll`` stopped the wait.
+    """
+    virtual = getattr(clock, "name", "") == "virtual"
+    while True:
+        now = clock.now()
+        if now >= target_s:
+            return True
+        if not poll(now):
+            return False
+        due = next_due_s()
+        if virtual:
+            clock.sleep_until(due if due is not None and now < due < target_s else target_s)
+        elif due is not None and now < due < min(target_s, now + poll_interval_s):
+            clock.sleep_until(due)
+        elif target_s - now <= poll_interval_s:
+            clock.sleep_until(target_s)  # the last step: sleep, then spin to the target
+        else:  # not past the start of the last step: a late wake-up there still leaves the spin to the target
+            time.sleep(min(poll_interval_s, target_s - now - poll_interval_s))
+
+
 class InputSource(Protocol):
     """Where key presses come from (``study.agents``: the keyboard, or a scripted agent)."""
 
@@ -388,23 +437,15 @@ def _play_video(*, display, clock, keys: InputSource, frames: FrameSource, fps: 
                 confirm_until = k.t_s + confirmation_s
 
     def wait_until(target: float) -> None:
-        while not res.aborted:
-            now = clock.now()
-            if now >= target:
-                # tones up to now are logged before the flip (rows stay in time
-                # order); keys due exactly at a flip are read after it: frame i
-                # is on screen during [start + i / fps, start + (i + 1) / fps)
-                handle_tones()
-                return
+        def poll(now: float) -> bool:
             handle_input(now)
-            if res.aborted:
-                return
-            # a virtual clock jumps to the next flip or scripted key; a real one polls every poll_interval_s
-            step = target if virtual else min(target, now + poll_interval_s)
-            due = keys.next_due_s()
-            if due is not None and now < due < step:
-                step = due
-            clock.sleep_until(step)
+            return not res.aborted
+
+        if wait_for(clock, target, poll=poll, poll_interval_s=poll_interval_s, next_due_s=keys.next_due_s):
+            # tones up to now are logged before the flip (rows stay in time
+            # order); keys due exactly at a flip are read after it: frame i
+            # is on screen during [start + i / fps, start + (i + 1) / fps)
+            handle_tones()
 
     # pre-roll: let the decoder and the composer get their lead before the video's clock starts
     filled = None if virtual else getattr(frames, "filled", None)

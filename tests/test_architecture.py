@@ -43,18 +43,39 @@ def test_every_command_help_loads_no_heavy_library():
     assert loaded == ""
 
 
-def test_the_lab_and_the_analysis_never_import_the_application_above_them():
-    # wisar (the command line, the demo, the simulation) sits on top: study and analysis may not import it,
-    # not even inside a function (the simulated participant reaches the runner through study.agent_registry)
+def _imported_packages(package: str) -> dict[str, set[str]]:
+    """For each module of ``package`` (path relative to the repository), the top-level names it imports."""
     import ast
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[1]
-    offenders = []
+    out = {}
+    for path in sorted((root / package).rglob("*.py")):
+        names = set()
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Import):
+                names |= {a.name.split(".")[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names.add(node.module.split(".")[0])
+        out[str(path.relative_to(root))] = names
+    return out
+
+
+def test_the_shared_layer_and_stage_1_import_nothing_above_them():
+    # wisar_common imports nothing of ours; stimuli imports only wisar_common (at module top or in a function)
+    ours = {"wisar_common", "stimuli", "study", "analysis", "wisar"}
+    for package, allowed in (("wisar_common", {"wisar_common"}), ("stimuli", {"wisar_common", "stimuli"})):
+        modules = _imported_packages(package)
+        assert len(modules) >= 5
+        above = {m: sorted((names & ours) - allowed) for m, names in modules.items() if (names & ours) - allowed}
+        assert above == {}, f"{package} imports packages above it"
+
+
+def test_the_lab_and_the_analysis_never_import_the_application_above_them():
+    # wisar (the command line, the demo, the simulation) sits on top: study and analysis may not import it,
+    # not even inside a function (the simulated participant reaches the runner through study.agent_registry)
     for package in ("study", "analysis"):
-        for path in sorted((root / package).rglob("*.py")):
-            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-                names = ([a.name for a in node.names] if isinstance(node, ast.Import)
-                         else [node.module or ""] if isinstance(node, ast.ImportFrom) and not node.level else [])
-                offenders += [f"{path.relative_to(root)}: {n}" for n in names if n == "wisar" or n.startswith("wisar.")]
-    assert offenders == []
+        modules = _imported_packages(package)
+        assert len(modules) >= 5
+        above = sorted(m for m, names in modules.items() if "wisar" in names)
+        assert above == [], f"{package} imports the application package wisar"

@@ -20,8 +20,9 @@ from typing import Callable, Protocol, Sequence, runtime_checkable
 
 import pandas as pd
 
+from wisar_common.formats.schedule import ToneConfig
 from stimuli.stimulus_set import StimulusSet, load_set, load_targets
-from study.schedule import ToneConfig, make_schedule
+from study.schedule import make_schedule
 
 
 @dataclass(frozen=True)
