@@ -19,7 +19,7 @@ the keyboard's hooks do nothing.
 from __future__ import annotations
 
 import collections
-from typing import Sequence
+from typing import Callable, Mapping, Sequence
 
 from wisar_common.errors import InputError
 from study.agent_api import FormAnswer, FormItem, KeyPress, PostVideoAnswers, TrialContext
@@ -206,17 +206,27 @@ class OracleAgent:
         return False
 
 
-def make_agent(name: str, *, run: int, seed: int | None = None) -> Agent | None:
-    """The agent for ``--agent``: None for ``human``, :class:`OracleAgent`, or ``study.participant.ModelAgent``."""
+def make_agent(name: str, *, run: int, seed: int | None = None,
+               factories: Mapping[str, Callable[..., Agent]] | None = None) -> Agent | None:
+    """The agent for ``wisar run --agent NAME``.
+
+    Parameters
+    ----------
+    name : str
+        ``human`` (None: a person at the keyboard), ``oracle`` (:class:`OracleAgent`), or a key of
+        ``factories``.
+    run, seed : int
+        Passed to a factory as ``factory(run=run, seed=seed)`` (seed 0 when None).
+    factories : mapping of str to callable, optional
+        Agents of the layers above the lab, handed in by the application (``wisar.cli`` gives
+        ``model``: the simulated participant of ``wisar.simulation``).
+    """
     if name == "human":
         return None
     if name == "oracle":
         return OracleAgent()
-    if name == "model":
-        try:
-            from study.participant import make_model_agent
-        except ImportError as exc:
-            raise InputError(f"--agent model needs study.participant, which is not available ({exc}); "
-                             f"use --agent oracle or human") from None
-        return make_model_agent(run=run, seed=0 if seed is None else seed)
-    raise InputError(f"--agent must be human, oracle or model, got {name!r}")
+    factory = (factories or {}).get(name)
+    if factory is not None:
+        return factory(run=run, seed=0 if seed is None else seed)
+    known = ", ".join(("human", "oracle", *(factories or {})))
+    raise InputError(f"--agent must be one of {known}, got {name!r}")

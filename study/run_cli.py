@@ -6,13 +6,25 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING, Callable, Mapping
 
 from wisar_common.argtypes import non_negative_int, seconds, window_size
 from wisar_common.errors import InputError
 from wisar_common.outputs import cli_errors
 
+if TYPE_CHECKING:  # annotations only: the command line loads nothing heavy when it is built
+    from study.interfaces import Agent
 
-def register(subparsers) -> None:
+
+def register(subparsers, *, agents: Mapping[str, Callable[..., Agent]] | None = None) -> None:
+    """Add ``schedule`` and ``run``.
+
+    ``agents`` maps more ``--agent`` names to factories ``f(*, run, seed)`` of an agent, beyond the
+    lab's own (``human``, ``oracle``): programs that live above the lab, such as the simulated
+    participant (``model``), are handed in by the application (``wisar.cli``), so the lab never
+    imports them.
+    """
+    agents = dict(agents or {})
     p = subparsers.add_parser(
         "schedule", help="print a run's schedule (Table 3.1 displays/tasks, video order, tones)",
         description="Print the schedule.json content of run N for stimulus set SET: the Table 3.1 row "
@@ -42,7 +54,7 @@ def register(subparsers) -> None:
     r.add_argument("--resume", action="store_true",
                    help="continue an interrupted session of this run (same schedule; an interrupted video "
                         "restarts from its beginning)")
-    r.add_argument("--agent", choices=("human", "oracle", "model"), default="human",
+    r.add_argument("--agent", choices=("human", "oracle", *agents), default="human",
                    help="who plays: a person (default), the oracle (presses the right key 0.5 s after each "
                         "target appears, answers the truth), or the simulated participant")
     r.add_argument("--clock", choices=("real", "virtual"), default="real",
@@ -69,7 +81,7 @@ def register(subparsers) -> None:
     from stimuli.fusion_cli import add_fusion_options
 
     add_fusion_options(r, default_note="the set's manifest 'fusion' (thesis values for a set without one)")
-    r.set_defaults(func=cli_errors(_run))
+    r.set_defaults(func=cli_errors(_run), agent_factories=agents)
 
 
 def _keyboard(text: str) -> str:
@@ -120,7 +132,7 @@ def _run(args: argparse.Namespace) -> int:
                            virtual_real_s_per_s=args.virtual_real_s_per_s or 0.0,
                            show_progress=True, keyboard=args.keyboard, screen_size=args.screen_size,
                            min_screen_s=args.min_screen_s)
-    agent = make_agent(args.agent, run=args.run, seed=args.seed)
+    agent = make_agent(args.agent, run=args.run, seed=args.seed, factories=args.agent_factories)
     print(f"wisar run: run {args.run}, set {args.set}, agent {args.agent}, clock {args.clock}, audio {args.audio}"
           f"{' (resume)' if args.resume else ''}", file=sys.stderr)
     folder = run_session(config, agent=agent)

@@ -1,7 +1,9 @@
-"""How the packages fit together: start-up cost of the command line."""
+"""How the packages fit together: the start-up cost of the command line, the layers, no import cycles."""
 
+import ast
 import subprocess
 import sys
+from pathlib import Path
 
 HEAVY = ("cv2", "pygame", "scipy", "numpy", "pandas", "statsmodels", "matplotlib", "sounddevice")
 
@@ -43,38 +45,7 @@ def test_every_command_help_loads_no_heavy_library():
     assert loaded == ""
 
 
-def _imported_packages(package: str) -> dict[str, set[str]]:
-    """For each module of ``package`` (path relative to the repository), the top-level names it imports."""
-    import ast
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parents[1]
-    out = {}
-    for path in sorted((root / package).rglob("*.py")):
-        names = set()
-        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-            if isinstance(node, ast.Import):
-                names |= {a.name.split(".")[0] for a in node.names}
-            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-                names.add(node.module.split(".")[0])
-        out[str(path.relative_to(root))] = names
-    return out
-
-
-def test_the_shared_layer_and_stage_1_import_nothing_above_them():
-    # wisar_common imports nothing of ours; stimuli imports only wisar_common (at module top or in a function)
-    ours = {"wisar_common", "stimuli", "study", "analysis", "wisar"}
-    for package, allowed in (("wisar_common", {"wisar_common"}), ("stimuli", {"wisar_common", "stimuli"})):
-        modules = _imported_packages(package)
-        assert len(modules) >= 5
-        above = {m: sorted((names & ours) - allowed) for m, names in modules.items() if (names & ours) - allowed}
-        assert above == {}, f"{package} imports packages above it"
-
-
 # ---------------------------------------------------------------- import graph
-
-import ast  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("wisar_common", "stimuli", "study", "analysis", "wisar")
@@ -187,3 +158,38 @@ def test_the_cycle_finder_finds_a_cycle_through_a_function_level_import():
     graph["study.presentation"] = graph["study.presentation"] | {"study.session"}
     assert import_cycles(graph) == [["study.presentation", "study.session"]]
     assert import_cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+# ---------------------------------------------------------------- the layers
+
+#: wisar_common (shared) < stimuli < study, analysis (side by side) < wisar (the application)
+LAYER = {"wisar_common": 0, "stimuli": 1, "study": 2, "analysis": 2, "wisar": 3}
+
+
+def layer_violations(graph: dict[str, set[str]]) -> list[str]:
+    """Every import of a package in a higher layer, or of a sibling in the same layer."""
+    wrong = []
+    for module, deps in graph.items():
+        here = module.split(".")[0]
+        for dep in deps:
+            there = dep.split(".")[0]
+            if LAYER[there] > LAYER[here] or (LAYER[there] == LAYER[here] and there != here):
+                wrong.append(f"{module} imports {dep}")
+    return sorted(wrong)
+
+
+def test_every_package_imports_only_the_layers_below_it_counting_imports_inside_functions():
+    graph = import_graph()
+    assert set(LAYER) == set(PACKAGES)
+    assert {m.split(".")[0] for m in graph} == set(LAYER)
+    assert layer_violations(graph) == []
+
+
+def test_the_layer_check_catches_an_upward_and_a_sideways_import():
+    graph = {"stimuli.video": {"study.session", "wisar_common.errors"},
+             "analysis.scoring": {"study.formats", "stimuli.stimulus_set"},
+             "study.agents": {"wisar.simulation.agent"},
+             "wisar.demo": {"analysis.report", "study.session", "stimuli.video"}}
+    assert layer_violations(graph) == ["analysis.scoring imports study.formats",
+                                       "stimuli.video imports study.session",
+                                       "study.agents imports wisar.simulation.agent"]

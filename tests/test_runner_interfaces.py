@@ -26,8 +26,6 @@ from study.rig_check import PatternFrames
 ROOT = Path(__file__).resolve().parents[1]
 
 #: Where the simulation's agent may live (study/ or the wisar.simulation package): the first that has it.
-MODEL_AGENT_MODULES = ("wisar.simulation.agent", "wisar.simulation.model_agent", "wisar.simulation",
-                       "study.participant")
 
 # typing's own machinery in a Protocol's namespace, not members the runner uses
 _NOT_MEMBERS = {"__init__", "__subclasshook__", "__class_getitem__", "__init_subclass__", "__protocol_attrs__",
@@ -123,14 +121,9 @@ def conformance_problems(obj, proto) -> list[str]:
 
 
 def _model_agent_class():
-    for module in MODEL_AGENT_MODULES:
-        try:
-            found = getattr(importlib.import_module(module), "ModelAgent", None)
-        except ImportError:
-            continue
-        if found is not None:
-            return found
-    raise AssertionError(f"ModelAgent is in none of {MODEL_AGENT_MODULES}; add its new home here")
+    from wisar.simulation.agent import ModelAgent
+
+    return ModelAgent
 
 
 @pytest.fixture(scope="module")

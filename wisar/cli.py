@@ -29,7 +29,7 @@ COMMAND_MODULES = (
     "stimuli.fusion_cli",        # fuse
     "study.run_cli",             # schedule, run
     "study.annotate_cli",        # annotate
-    "study.simulate_cli",        # simulate (and power)
+    "wisar.simulation.cli",      # simulate (and power)
     "analysis.cli",              # analyze
     "wisar.demo",                # demo
 )
@@ -48,8 +48,24 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"wisar-fusion {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name in COMMAND_MODULES:
-        importlib.import_module(name).register(sub)
+        module = importlib.import_module(name)
+        if name == "study.run_cli":
+            module.register(sub, agents=run_agents())
+        else:
+            module.register(sub)
     return parser
+
+
+def run_agents() -> dict:
+    """Programs above the lab that can play the participant in ``wisar run --agent NAME``.
+
+    The lab knows only its own agents (``human``, ``oracle``); the application hands it these, so
+    the lab never imports the layer above it. ``model``: the simulated participant
+    (:func:`wisar.simulation.cli.model_agent`, which loads the simulation only when called).
+    """
+    from wisar.simulation.cli import model_agent
+
+    return {"model": model_agent}
 
 
 def main(argv: list[str] | None = None) -> int:
