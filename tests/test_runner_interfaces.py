@@ -7,7 +7,6 @@ the runner's modules use on a device is declared in that device's Protocol.
 """
 
 import ast
-import importlib
 import inspect
 import typing
 from pathlib import Path
