@@ -1,6 +1,7 @@
 """How the packages fit together: the start-up cost of the command line, the layers, no import cycles."""
 
 import ast
+import functools
 import subprocess
 import sys
 from pathlib import Path
@@ -71,7 +72,8 @@ def _type_checking_only(tree: ast.AST) -> set[int]:
     return skip
 
 
-def import_graph() -> dict[str, set[str]]:
+@functools.lru_cache(maxsize=1)
+def _import_graph() -> dict[str, frozenset[str]]:
     """Module -> the modules of ours it imports anywhere in it: at the top, in functions, in classes.
 
     ``from a.b import c`` counts as importing ``a.b.c`` when that is a module, else ``a.b``; a name
@@ -104,8 +106,13 @@ def import_graph() -> dict[str, set[str]]:
                 for a in node.names:
                     full = f"{source}.{a.name}"
                     deps.add(full if full in mods else ours(source))
-        graph[mod] = {d for d in deps if d is not None and d != mod}
+        graph[mod] = frozenset(d for d in deps if d is not None and d != mod)
     return graph
+
+
+def import_graph() -> dict[str, set[str]]:
+    """A fresh copy of :func:`_import_graph` (parsed once per test run), free to change."""
+    return {mod: set(deps) for mod, deps in _import_graph().items()}
 
 
 def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:

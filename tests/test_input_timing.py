@@ -90,6 +90,7 @@ def test_keys_during_a_video_are_all_logged_within_their_bound_even_when_flips_a
         assert "source=sdl" in r["detail"]
 
 
+@pytest.mark.slow  # 4 s of real-clock playback
 def test_slow_flips_drop_frames_and_the_trial_is_marked_past_the_timing_limits():
     res, log, _, _ = _play_with_slow_flips(0.040, key_video_s=())
     assert res.frames_dropped > 0
