@@ -14,7 +14,7 @@ from stimuli.calibration.refine import RefineOptions
 from wisar_common.errors import InputError
 from stimuli.synthetic.mount import MOUNT_PRESETS, mount_preset
 from stimuli.synthetic.rig import PoseRange, RenderOptions, render_rig_set
-from tests.helpers.calibration import w_error_px
+from tests.helpers.calibration import assert_cameras_meet_the_targets, w_error_px
 
 
 def test_presets_have_mounts_a_and_b_and_a_lens_of_f_0_65_width_and_k1_minus_0_4():
@@ -128,14 +128,7 @@ def test_wide_lens_mount_b_meets_the_targets(wide_set):
     cal, m = result.calibration, truth["mount"]
     assert sum(p.used for p in result.pairs) >= 15
     assert cal.extra["points_method"] == "iterative" and cal.extra["control_point_rounds"] >= 2
-    for cam, c, limit in (("visible", cal.visible, 0.05), ("ir", cal.ir, 0.1)):
-        K = np.array(m[cam]["K"])
-        assert np.abs(np.diag(c.K)[:2] / np.diag(K)[:2] - 1).max() < 0.002, cam
-        assert np.abs(c.K[:2, 2] - K[:2, 2]).max() < 1.0, cam
-        err = np.concatenate([np.linalg.norm(getattr(p, f"refined_{cam}") - np.array(tp[f"points_{cam}"]).reshape(8, 6, 2),
-                                             axis=2)[getattr(p, f"valid_{cam}")]
-                              for p, tp in zip(result.pairs, truth["pairs"]) if p.used])
-        assert np.sqrt(np.mean(err ** 2)) <= limit, cam
+    assert_cameras_meet_the_targets(result, truth, rows=8, cols=6)
     # the accuracy on Mount B: rotation within 0.05 deg, W within 0.3 px (measured on this set: 0.026 deg,
     # 0.25 px)
     assert rotation_angle_deg(cal.R_ir_to_visible @ np.array(m["R_ir_to_visible"]).T) < 0.05
@@ -327,14 +320,7 @@ def test_mount_a_ir_crossings_meet_the_target_with_whole_wires(mount_a_set):
                               options=CalibrationOptions(iterative=IterativeOptions(wire_degree=3)))
     cal, m = result.calibration, truth["mount"]
     assert cal.extra["wire_degree"] == 3 and sum(p.used for p in result.pairs) >= 15
-    for cam, c, limit in (("visible", cal.visible, 0.05), ("ir", cal.ir, 0.1)):
-        K = np.array(m[cam]["K"])
-        assert np.abs(np.diag(c.K)[:2] / np.diag(K)[:2] - 1).max() < 0.002, cam
-        assert np.abs(c.K[:2, 2] - K[:2, 2]).max() < 1.0, cam
-        err = np.concatenate([np.linalg.norm(getattr(p, f"refined_{cam}") - np.array(tp[f"points_{cam}"]).reshape(7, 9, 2),
-                                             axis=2)[getattr(p, f"valid_{cam}")]
-                              for p, tp in zip(result.pairs, truth["pairs"]) if p.used])
-        # IR: 0.105 px with the per-crossing windows alone (wire_degree=0) on this set
-        assert np.sqrt(np.mean(err ** 2)) <= limit, cam
+    # IR: 0.105 px with the per-crossing windows alone (wire_degree=0) on this set
+    assert_cameras_meet_the_targets(result, truth, rows=7, cols=9)
     W_err = w_error_px(cal.W_ir_to_visible, np.array(m["W_ir_to_visible"]), size=tuple(m["ir"]["image_size"]))
     assert W_err.max() <= 0.3
