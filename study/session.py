@@ -331,7 +331,7 @@ class _Runner:
                   "audio_details": self.sink.describe(),
                   "display": {"driver": self.display.driver, "size": list(self.display.size),
                               "fullscreen": cfg.fullscreen},
-                  "keyboard": getattr(self.source, "keyboard", "script"),
+                  "keyboard": self.source.keyboard,
                   "pid": os.getpid(), "host": socket.gethostname()})
         d.setdefault("resumes", [])
         d.setdefault("training_repeats", [])
@@ -375,9 +375,7 @@ class _Runner:
         as ``key_discarded`` and never act on it. The ``screen`` row is written
         once the screen is on the display, with that time.
         """
-        hold = getattr(self.source, "hold_until", None)
-        if hold is not None:
-            hold(float("inf"))  # an agent's answer (typed in the screen's hook) waits for the screen to be drawn
+        self.source.hold_until(float("inf"))  # an agent's answer (typed in the screen's hook) waits for the screen
         for k in self.source.poll(self.clock.now()):
             if k.key in ABORT_KEYS:
                 raise SessionAborted()
@@ -386,8 +384,7 @@ class _Runner:
         onset = self.clock.now()
         self.event("screen", phase=phase, detail=name, **dict(fields, t_s=onset))  # when it was on screen
         ready = onset + max(0.0, float(self.config.min_screen_s))
-        if hold is not None:
-            hold(ready)
+        self.source.hold_until(ready)
         return onset, ready
 
     def _screen_key(self, k: KeyInput, phase: str, name: str, onset: float, ready: float, advance_keys,

@@ -159,6 +159,9 @@ class _StampedKeys:
         self.presses = [k for k in self.presses if k.t_s > now_s]
         return out
 
+    def hold_until(self, t_s):
+        pass
+
     def next_due_s(self):
         return self.presses[0].t_s if self.presses else None
 

@@ -61,6 +61,7 @@ import pandas as pd
 
 from wisar_common.errors import InputError
 from wisar_common.inputs import read_versioned_json, sha256_file
+from stimuli.fusion.settings import THESIS_FUSION, FusionSettings
 from stimuli.stimulus_set.identity import path_problem
 
 FORMAT = "wisar-stimuli/2"
@@ -108,14 +109,11 @@ class StimulusSet:
 
     def fusion_settings(self):
         """The set's :class:`stimuli.fusion.FusionSettings` (the thesis values when the manifest has none)."""
-        # here, not at the top: stimuli.fusion and stimuli.ir_input load OpenCV; importing this package does not
-        from stimuli.fusion import THESIS_FUSION
-
         return self.fusion if self.fusion is not None else THESIS_FUSION
 
     def ir_input_settings(self):
         """The set's :class:`stimuli.ir_input.IrInput` (8-bit grey when the manifest has none)."""
-        # here, not at the top: stimuli.fusion and stimuli.ir_input load OpenCV; importing this package does not
+        # here, not at the top: stimuli.ir_input loads OpenCV; importing this package does not
         from stimuli.ir_input import IrInput
 
         return self.ir_input if self.ir_input is not None else IrInput()
@@ -234,8 +232,7 @@ def _declared_format(mpath: Path) -> object:
 
 def _v2_problems(data: dict, mpath: Path) -> list[str]:
     """Problems of the version 2 fields "fusion" and "ir_input" (one line each)."""
-    # here, not at the top: stimuli.fusion and stimuli.ir_input load OpenCV; importing this package does not
-    from stimuli.fusion import FusionSettings
+    # here, not at the top: stimuli.ir_input loads OpenCV; importing this package does not
     from stimuli.ir_input import IrInput
 
     out = []
@@ -273,8 +270,7 @@ def load_set(root: str | Path) -> StimulusSet:
         VideoEntry(id=v["id"], role=v["role"], number=v.get("number"), visible=root / v["visible"],
                    ir=root / v["ir"], fps=float(v["fps"]), frames=int(v["frames"]), targets=root / v["targets"])
         for v in data["videos"])
-    # here, not at the top: stimuli.fusion and stimuli.ir_input load OpenCV; importing this package does not
-    from stimuli.fusion import FusionSettings
+    # here, not at the top: stimuli.ir_input loads OpenCV; importing this package does not
     from stimuli.ir_input import IrInput
 
     mpath = root / "manifest.json"
