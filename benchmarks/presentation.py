@@ -397,12 +397,24 @@ def run_runner_real(display, vis: Path, ir: Path, fps: float, n: int, cal: Path,
     real_wait = presentation.wait_for
     if options.pop("oldwait", 0):  # the wait this loop had before: clock.sleep_until (and its spin) at every poll
         presentation.wait_for = _old_wait_for
+    switch_us = options.pop("switch_us", 0)  # trial: the interpreter's GIL switch interval during the video
+    old_switch = sys.getswitchinterval()
+    if switch_us:
+        sys.setswitchinterval(switch_us * 1e-6)
     if options.pop("prepared", 0):  # the runner's loop alone: composed frames ready in memory, no worker threads
         frames = _PreparedFrames(_composed_frames(display, vis, ir, fps, cal), n)
     else:
         pipe = FramePipeline(load_calibration(cal), threshold=150, alpha=0.5, hue_deg=300.0)
         batch = options.pop("batch", 0)
+        pin = options.pop("pin", 0)
         real_runs = FrameSource._run, FrameSource._run_compose
+        if pin:  # trial: the worker threads on the last CPU only, the other(s) left to presenting and the X server
+            def pinned(run):
+                def wrapper(self):
+                    os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
+                    return run(self)
+                return wrapper
+            FrameSource._run, FrameSource._run_compose = pinned(real_runs[0]), pinned(real_runs[1])
         if batch:  # trial: the worker threads under SCHED_BATCH (no wake-up preemption; same weight, so no inversion)
             def batched(run):
                 def wrapper(self):
@@ -454,6 +466,7 @@ def run_runner_real(display, vis: Path, ir: Path, fps: float, n: int, cal: Path,
                          log=rows.append, on_start=lambda t: started.set())
     finally:
         presentation.wait_for = real_wait
+        sys.setswitchinterval(old_switch)
         frames.close()
         display.draw_frame = real_draw
         del display.flip

@@ -170,6 +170,12 @@ class Display:
                  screenshots_dir: str | os.PathLike | None = None, title: str = "wisar-fusion user study",
                  screen_size: tuple[int, int] = (1920, 1080)) -> None:
         os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+        # SDL 2 on X11 otherwise backs the window surface with a texture of an OpenGL renderer; without a
+        # GPU (Xvfb, Mesa's llvmpipe) that turns every flip into a texture upload, a software GL draw and
+        # a swap: measured 14-16 ms per 1920x1080 flip against 0.8-1.0 ms for the X11 shared-memory
+        # surface this selects, with the X server's own work the same (docs/study.md, "Timing"). A lab
+        # can still set SDL_FRAMEBUFFER_ACCELERATION itself (session.json records the value in force).
+        os.environ.setdefault("SDL_FRAMEBUFFER_ACCELERATION", "0")
         try:
             import pygame
         except ImportError as exc:  # pragma: no cover - pygame is a dependency
