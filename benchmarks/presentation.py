@@ -34,8 +34,9 @@ for the runner, how often the loop found no composed frame ready
 ``--variant OPTS`` (repeatable) measures several runner variants beside one
 floor per run: FrameSource options (``ahead=36``), ``prepared=1`` (the
 runner's loop on composed frames from memory, no worker threads) or
-``oldwait=1`` (the wait as it was before: a 0.2 ms spin at every poll) or ``batch=1``
-(the worker threads under ``SCHED_BATCH``)::
+``oldwait=1`` (the wait as it was before: a 0.2 ms spin at every poll), ``batch=1``
+(the worker threads under ``SCHED_BATCH``), ``reserve_cpu=0`` (the worker threads free to use every
+CPU, as before) or ``switch_us=N`` (the interpreter's GIL switch interval during the video)::
 
     DISPLAY=:91 python benchmarks/presentation.py --real-window --duration-s 10 --runs 3 --keyboard ptb \
         --variant ahead=12 --variant oldwait=1
@@ -276,8 +277,19 @@ def _time_flips(display) -> list:
     return out
 
 
-def _flip_call_stats(flip_ms: list) -> dict:
-    return {"flip_call_ms_median": statistics.median(flip_ms), "flip_call_ms_p90": float(np.percentile(flip_ms, 90))}
+def _flip_call_stats(flip_ms: list, res=None, fps: float | None = None) -> dict:
+    """The present call's duration and, given the playback, how late the loop reached it (ms).
+
+    A flip's lateness is the wake-up's (``wake_late``: the loop reaching the present call after the
+    frame's time) plus the present call's own duration, so the two tell a late wake-up (CPU, GIL)
+    from a slow X server.
+    """
+    out = {"flip_call_ms_median": statistics.median(flip_ms), "flip_call_ms_p90": float(np.percentile(flip_ms, 90)),
+           "flip_call_ms_p99": float(np.percentile(flip_ms, 99))}
+    if res is not None and len(res.flips) == len(flip_ms):
+        wake = [1e3 * (t - res.start_s - i / fps) - d for (i, t), d in zip(res.flips[1:], flip_ms[1:])]
+        out.update(wake_late_ms_median=statistics.median(wake), wake_late_ms_p99=float(np.percentile(wake, 99)))
+    return out
 
 
 def run_floor(display, frames: list, fps: float, n: int) -> dict:
@@ -315,7 +327,7 @@ def run_floor(display, frames: list, fps: float, n: int) -> dict:
         i += 1
     del display.flip
     out = flip_stats(res, fps=fps)
-    out.update(_flip_call_stats(flip_ms))
+    out.update(_flip_call_stats(flip_ms, res, fps))
     return out
 
 
@@ -392,7 +404,11 @@ def run_runner_real(display, vis: Path, ir: Path, fps: float, n: int, cal: Path,
     from study.composer import frame_composer
 
     options = dict(source_options or {})
+    import cv2
+
     import study.presentation as presentation
+
+    cv2.setNumThreads(_CV2_THREADS)  # a reserve_cpu=1 run before left OpenCV at one thread per worker CPU
 
     real_wait = presentation.wait_for
     if options.pop("oldwait", 0):  # the wait this loop had before: clock.sleep_until (and its spin) at every poll
@@ -406,15 +422,7 @@ def run_runner_real(display, vis: Path, ir: Path, fps: float, n: int, cal: Path,
     else:
         pipe = FramePipeline(load_calibration(cal), threshold=150, alpha=0.5, hue_deg=300.0)
         batch = options.pop("batch", 0)
-        pin = options.pop("pin", 0)
         real_runs = FrameSource._run, FrameSource._run_compose
-        if pin:  # trial: the worker threads on the last CPU only, the other(s) left to presenting and the X server
-            def pinned(run):
-                def wrapper(self):
-                    os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
-                    return run(self)
-                return wrapper
-            FrameSource._run, FrameSource._run_compose = pinned(real_runs[0]), pinned(real_runs[1])
         if batch:  # trial: the worker threads under SCHED_BATCH (no wake-up preemption; same weight, so no inversion)
             def batched(run):
                 def wrapper(self):
@@ -461,10 +469,23 @@ def run_runner_real(display, vis: Path, ir: Path, fps: float, n: int, cal: Path,
     poster = _XdoPoster(duration_s=n / fps, started=started)
     rows: list[dict] = []
     poster.start()
+    gc_pauses: list[tuple[int, float]] = []  # (generation, ms) of each garbage collection during the video
+    gc_t0 = [0.0]
+
+    def on_gc(phase, info):
+        if phase == "start":
+            gc_t0[0] = time.perf_counter()
+        else:
+            gc_pauses.append((info["generation"], 1e3 * (time.perf_counter() - gc_t0[0])))
+
+    import gc
+
+    gc.callbacks.append(on_gc)
     try:
         res = play_video(display=display, clock=clock, keys=source, frames=frames, fps=fps, n_frames=n,
                          log=rows.append, on_start=lambda t: started.set())
     finally:
+        gc.callbacks.remove(on_gc)
         presentation.wait_for = real_wait
         sys.setswitchinterval(old_switch)
         frames.close()
@@ -489,8 +510,14 @@ def run_runner_real(display, vis: Path, ir: Path, fps: float, n: int, cal: Path,
                key_error_p99_ms=float(np.percentile(err, 99)) if err else float("nan"),
                main_thread_ms_median=statistics.median(per_frame[1:]),
                main_thread_ms_p99=float(np.percentile(per_frame[1:], 99)),
-               decoder_behind_polls=behind[0], skipped_unseen=getattr(frames, "skipped", 0), **_flip_call_stats(flip_ms))
+               gc_collections=len(gc_pauses), gc_pause_ms_max=max((ms for _, ms in gc_pauses), default=0.0),
+               decoder_behind_polls=behind[0], skipped_unseen=getattr(frames, "skipped", 0),
+               **_flip_call_stats(flip_ms, res, fps))
     return out
+
+
+#: OpenCV's thread count as the process started (restored before each runner variant)
+_CV2_THREADS = __import__("cv2").getNumThreads()
 
 
 def _variant_options(text: str) -> dict:

@@ -22,6 +22,7 @@ import numpy as np
 
 from wisar_common.errors import InputError
 from study.annotate import VARIANT_PRESETS, AnnotateConfig, Annotation, PairSource, Target, propose_ir, track_target
+from study.display import use_shared_memory_surface
 
 HELP = (
     ("Left/Right", "previous / next frame"),
@@ -112,6 +113,7 @@ class AnnotateWindow:
                  config: AnnotateConfig = AnnotateConfig(), size: tuple[int, int] = (1280, 720),
                  title: str = "wisar annotate") -> None:
         os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+        use_shared_memory_surface()  # flips through X11 shared memory, not software OpenGL
         import pygame
 
         self.pg = pygame

@@ -144,6 +144,21 @@ def _normalise_key(name: str) -> str:
     return {"enter": "return", "keypad enter": "return"}.get(name, name)
 
 
+def use_shared_memory_surface() -> None:
+    """Make SDL draw the next window's surface through X11 shared memory, unless the lab chose otherwise.
+
+    SDL 2 on X11 otherwise backs a window surface with a texture of an
+    OpenGL renderer; without a GPU (Xvfb, Mesa's software rasteriser) that
+    turns every flip into a texture upload, a software GL draw and a swap:
+    measured 14.9-18.9 ms per 1920x1080 present against 0.71-0.77 ms this
+    way, with the X server's own work the same (``benchmarks/present_path.py``,
+    docs/study.md "Timing"). Sets ``SDL_FRAMEBUFFER_ACCELERATION=0`` when it is
+    not set; call it before the window is made. session.json records the
+    value in force.
+    """
+    os.environ.setdefault("SDL_FRAMEBUFFER_ACCELERATION", "0")
+
+
 class Display:
     """The participant's window.
 
@@ -170,12 +185,7 @@ class Display:
                  screenshots_dir: str | os.PathLike | None = None, title: str = "wisar-fusion user study",
                  screen_size: tuple[int, int] = (1920, 1080)) -> None:
         os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
-        # SDL 2 on X11 otherwise backs the window surface with a texture of an OpenGL renderer; without a
-        # GPU (Xvfb, Mesa's llvmpipe) that turns every flip into a texture upload, a software GL draw and
-        # a swap: measured 14-16 ms per 1920x1080 flip against 0.8-1.0 ms for the X11 shared-memory
-        # surface this selects, with the X server's own work the same (docs/study.md, "Timing"). A lab
-        # can still set SDL_FRAMEBUFFER_ACCELERATION itself (session.json records the value in force).
-        os.environ.setdefault("SDL_FRAMEBUFFER_ACCELERATION", "0")
+        use_shared_memory_surface()
         try:
             import pygame
         except ImportError as exc:  # pragma: no cover - pygame is a dependency
@@ -207,6 +217,8 @@ class Display:
         self._fonts: dict[int, object] = {}
         self._text_cache: dict[tuple[str, int, tuple], object] = {}
         self.driver = pygame.display.get_driver()
+        #: SDL_FRAMEBUFFER_ACCELERATION as the window was made ("0": X11 shared memory, the default here)
+        self.framebuffer_acceleration = os.environ.get("SDL_FRAMEBUFFER_ACCELERATION", "")
         self._modifier_keys = {getattr(pygame, n) for n in (
             "K_LCTRL", "K_RCTRL", "K_LSHIFT", "K_RSHIFT", "K_LALT", "K_RALT", "K_LMETA", "K_RMETA",
             "K_LSUPER", "K_RSUPER", "K_CAPSLOCK", "K_NUMLOCK", "K_MODE", "K_SCROLLOCK") if hasattr(pygame, n)}

@@ -193,12 +193,15 @@ class Display(Protocol):
         The window's size in pixels.
     driver : str
         SDL's video driver (``"x11"``, ``"dummy"`` headless, ...).
+    framebuffer_acceleration : str
+        ``SDL_FRAMEBUFFER_ACCELERATION`` as the window was made (``""``: unset; recorded in session.json).
     video_area : (width, height)
         Where a video frame may go: the window minus the confirmation band.
     """
 
     size: tuple[int, int]
     driver: str
+    framebuffer_acceleration: str
 
     @property
     def video_area(self) -> tuple[int, int]:

@@ -29,8 +29,9 @@ Timing model (all times from one :class:`study.interfaces.Clock`, session second
 
 Frames are decoded in one background thread and composed (side-by-side, or
 fused with flicker) and scaled to the window in another
-(:class:`FrameSource`), a few frames ahead, so the main thread only blits
-and flips (measured: 1.8-2.2 ms per 1920x1080 frame, docs/study.md). When
+(:class:`FrameSource`), a few frames ahead and on every CPU but one
+(:func:`worker_cpus`), so the main thread only blits and flips (measured:
+1.0-1.8 ms per 1920x1080 frame besides the present call, docs/study.md). When
 decoding falls behind, the frames the player has already dropped are
 skipped unseen (grabbed, not decoded into arrays or composed).
 """
@@ -39,6 +40,7 @@ from __future__ import annotations
 
 import bisect
 import math
+import os
 import queue
 import sys
 import threading
@@ -77,11 +79,21 @@ class FrameSource:
         Frames decoded ahead of the one shown.
     grey_ir : bool
         Convert IR frames to (H, W) grey before ``compose``.
+    reserve_cpu : bool
+        Keep both threads off one CPU (:func:`worker_cpus`), so the presenting
+        thread and the display server always find a core our own decoding is
+        not using. Linux only (elsewhere, and on a one-CPU machine, it does
+        nothing).
+
+    Attributes
+    ----------
+    cpus : frozenset of int or None
+        The CPUs the two threads run on (None: not restricted).
     """
 
     def __init__(self, visible_path: str | Path, ir_path: str | Path, *,
                  compose: Callable[[int, np.ndarray, np.ndarray], np.ndarray], n_frames: int,
-                 ahead: int = 12, grey_ir: bool = True) -> None:
+                 ahead: int = 12, grey_ir: bool = True, reserve_cpu: bool = True) -> None:
         self._paths = (Path(visible_path), Path(ir_path))
         for p in self._paths:
             if not (p.is_file() or (p == self._paths[1] and p.is_dir())):  # IR may be a folder of frames
@@ -96,6 +108,7 @@ class FrameSource:
         self._next = 0
         self._want = 0  # the lowest frame the player still wants: frames below it are skipped, not composed
         self.skipped = 0
+        self.cpus = worker_cpus() if reserve_cpu else None
         # two threads: decoding (OpenCV releases the GIL) and composing (fusion, scaling) overlap on two cores
         self._raw: queue.Queue = queue.Queue(maxsize=3)
         self._thread = threading.Thread(target=self._run, name="decode", daemon=True)
@@ -113,8 +126,18 @@ class FrameSource:
                 continue
         return False
 
+    def _pin(self) -> None:
+        if self.cpus is None:
+            return
+        os.sched_setaffinity(0, self.cpus)  # pid 0: this thread only (and the threads it starts)
+        # OpenCV's own worker threads (resize, remap) were likely started unpinned, by the main thread:
+        # asking for one per allowed CPU makes OpenCV start them anew from the thread that calls next
+        # (a pinned one, so they inherit its CPUs; one CPU: no worker threads, the calling thread works)
+        cv2.setNumThreads(len(self.cpus))
+
     def _run_compose(self) -> None:
         try:
+            self._pin()
             while not self._stop.is_set():
                 try:
                     item = self._raw.get(timeout=0.05)
@@ -134,6 +157,7 @@ class FrameSource:
             self._put(_END)
 
     def _run(self) -> None:
+        self._pin()  # before opening the decoder, so the threads FFmpeg starts inherit it
         caps = [cv2.VideoCapture(str(self._paths[0]))]
         ir_frames = iter_ir_frames(self._paths[1])  # 8-bit video, 16-bit video or a folder of frames, as recorded
         try:
@@ -210,6 +234,24 @@ class FrameSource:
                     break
         self._thread.join(timeout=2.0)
         self._composer.join(timeout=2.0)
+
+
+def worker_cpus() -> frozenset[int] | None:
+    """The CPUs for the decoding and composing threads: all this process may use but the lowest one.
+
+    Measured in a real 1920x1080 window (Xvfb, 2 cores, the 1920x1080 +
+    640x512 pair, 5 runs, docs/study.md "Timing"): with the threads free to
+    use both cores, a present call now and then waited for a core (p99
+    over 10 ms in 2 of 5 runs, against at most 4.3 ms pinned) and the
+    flip-interval SD was 1.48x the bare loop's; pinned, 1.00x. Returns None where it cannot apply: no
+    ``os.sched_setaffinity`` (not Linux) or a single CPU.
+    """
+    if not hasattr(os, "sched_getaffinity"):
+        return None
+    cpus = os.sched_getaffinity(0)
+    if len(cpus) < 2:
+        return None
+    return frozenset(cpus - {min(cpus)})
 
 
 def wait_for(clock, target_s: float, *, poll: Callable[[float], bool], poll_interval_s: float = 0.0005,

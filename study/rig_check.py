@@ -126,7 +126,8 @@ def rig_check(*, set_path: str | Path | None = None, fullscreen: bool = False,
         finally:
             frames.close()
         stats = flip_stats(res, fps=fps)
-        stats.update({"source": source_name, "display": {"driver": display.driver, "size": list(display.size)}})
+        stats.update({"source": source_name, "display": {"driver": display.driver, "size": list(display.size),
+                                                       "framebuffer_acceleration": display.framebuffer_acceleration}})
         tone = None
         if audio != "none":
             tone = play_test_tone(audio, now=clock.now)

@@ -330,7 +330,8 @@ class _Runner:
                           "content": _set_content(self.sset)},
                   "audio_details": self.sink.describe(),
                   "display": {"driver": self.display.driver, "size": list(self.display.size),
-                              "fullscreen": cfg.fullscreen},
+                              "fullscreen": cfg.fullscreen,
+                              "framebuffer_acceleration": self.display.framebuffer_acceleration},
                   "keyboard": self.source.keyboard,
                   "pid": os.getpid(), "host": socket.gethostname()})
         d.setdefault("resumes", [])
@@ -507,7 +508,7 @@ class _Runner:
         self.source.on_video(ctx)
         self.screen(f"video_{spec['display']}", phase, **ids)
         frames = FrameSource(video.visible, video.ir, compose=self._composer(spec["display"], video.fps),
-                             n_frames=video.frames)
+                             n_frames=video.frames, reserve_cpu=self.clock.name != "virtual")
         events = self.logs["events"]
         try:
             res = play_video(display=self.display, clock=self.clock, keys=self.source, frames=frames, fps=video.fps,

@@ -521,6 +521,7 @@ def test_the_rig_check_names_each_failed_limit_and_by_how_much(capsys):
     report = json.loads(capsys.readouterr().out)
     assert report["ok"] == (report["failed"] == []) and code == (0 if report["ok"] else 1)
     assert report["limits"]["max_late_ms"] == pytest.approx(2000 / 30)
+    assert report["display"]["framebuffer_acceleration"] == "0"  # the X11 shared-memory surface (docs/study.md)
 
 
 def test_a_video_waits_for_its_decoding_lead_before_the_first_flip_and_discards_keys_meanwhile():
@@ -553,7 +554,9 @@ def test_a_video_waits_for_its_decoding_lead_before_the_first_flip_and_discards_
     finally:
         display.close()
     assert res.start_s >= t0 + 0.24  # the first flip came after the lead was there
-    assert res.frames_dropped == 0 and res.keys == []
+    # (frames are ready at once after the pre-roll, so drops could only come from a loaded machine's
+    # real clock, which is not what this tests: they are only accounted for)
+    assert res.frames_shown + res.frames_dropped == 30 and res.keys == []
     discarded = [r for r in log if r["event"] == "key_discarded"]
     assert len(discarded) == 1 and discarded[0]["t_s"] == early.t_s and "first frame" in discarded[0]["detail"]
 
@@ -607,3 +610,55 @@ def test_the_wait_sleeps_between_input_polls_and_spins_only_on_its_last_step():
     dues = iter([0.25, None])
     assert wait_for(v, 1.0, poll=lambda now: seen.append(now) or True, next_due_s=lambda: next(dues, None))
     assert seen == [0.0, 0.25] and v.now() == 1.0
+
+
+def test_the_decoding_threads_keep_off_one_cpu_for_the_presenting_thread_and_the_display_server(monkeypatch, stim):
+    import os
+
+    import cv2
+
+    from stimuli.stimulus_set import load_set
+    from study import presentation
+    from study.presentation import FrameSource, worker_cpus
+
+    for allowed, want in (({0, 1, 2, 3}, {1, 2, 3}), ({2, 7}, {7}), ({5}, None)):
+        monkeypatch.setattr(presentation.os, "sched_getaffinity", lambda pid, a=allowed: set(a))
+        assert worker_cpus() == (None if want is None else frozenset(want))
+    monkeypatch.undo()
+    mine = os.sched_getaffinity(0)
+    if len(mine) < 2:
+        pytest.skip("one CPU: nothing to reserve")
+    v = load_set(stim).study_videos[0]
+    threads_before = cv2.getNumThreads()
+    seen = {}
+    for reserve in (True, False):
+        src = FrameSource(v.visible, v.ir, compose=lambda i, vis, ir: vis, n_frames=v.frames, ahead=2,
+                          reserve_cpu=reserve)
+        try:
+            src.get(3)  # both threads have started and work
+            seen[reserve] = [os.sched_getaffinity(t.native_id) for t in (src._thread, src._composer)]
+            threads = cv2.getNumThreads()
+        finally:
+            src.close()
+        if reserve:
+            assert src.cpus == frozenset(mine - {min(mine)})
+            assert seen[True] == [set(src.cpus)] * 2 and threads == len(src.cpus)  # OpenCV's own pool too
+            cv2.setNumThreads(threads_before)
+        else:
+            assert src.cpus is None and seen[False] == [mine] * 2 and threads == threads_before
+    assert os.sched_getaffinity(0) == mine  # the calling (presenting) thread keeps every CPU
+
+
+def test_a_simulated_session_on_the_virtual_clock_leaves_the_cpus_and_opencvs_threads_alone(monkeypatch, stim, tmp_path):
+    import cv2
+
+    from study.agents import OracleAgent
+    from study.session import SessionConfig, run_session
+
+    calls = []
+    monkeypatch.setattr(cv2, "setNumThreads", lambda n: calls.append(n))
+    folder = run_session(SessionConfig(run=1, set_path=stim, sessions_dir=tmp_path, audio="none", clock="virtual",
+                                       window_size=WINDOW), agent=OracleAgent())
+    s = json.loads((folder / "session.json").read_text())
+    assert calls == [] and s["status"] == "completed"
+    assert s["display"]["framebuffer_acceleration"] == "0"

@@ -187,7 +187,7 @@ def test_the_conformance_check_catches_a_missing_hook_a_renamed_parameter_and_a_
         "hold_until: extra parameter 'why' has no default (the runner never passes it)",
         "on_number: not a method"])
     nd = object.__new__(NoDefault)
-    nd.size, nd.driver = (96, 64), "dummy"
+    nd.size, nd.driver, nd.framebuffer_acceleration = (96, 64), "dummy", "0"
     assert conformance_problems(nd, interfaces.Display) == [
         "poll_keys: 'uncertainty_s' has no default, the Protocol's has one"]
 

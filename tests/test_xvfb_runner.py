@@ -164,6 +164,38 @@ def test_psychtoolbox_keyboard_queue_stamps_keys_at_their_time_even_when_the_loo
     assert np.median(np.abs(err)) <= 5.0, err
 
 
+MAPS_CHILD = r"""
+import json, os, re
+from study.display import Display
+display = Display(size=(1920, 1080), fullscreen=True)
+for _ in range(3):
+    display.flip()
+libs = sorted({line.rsplit("/", 1)[-1].strip() for line in open("/proc/self/maps")
+               if re.search(r"libGL|swrast|llvmpipe|_dri\.so", line)})
+print(json.dumps({"libs": libs, "recorded": display.framebuffer_acceleration,
+                  "env": os.environ.get("SDL_FRAMEBUFFER_ACCELERATION")}))
+display.close()
+"""
+
+
+@pytest.mark.parametrize("lab_setting", [None, "1"])
+def test_the_window_is_drawn_through_x11_shared_memory_unless_the_lab_asks_for_sdls_gl_framebuffer(xvfb, lab_setting):
+    """Without a GPU, SDL's default OpenGL-texture window surface makes every 1920x1080 flip a software GL
+    draw (Mesa's swrast: 14-16 ms against 0.8-1.0 ms, docs/study.md); the runner's window does not load it."""
+    env = dict(os.environ, DISPLAY=xvfb, SDL_VIDEODRIVER="x11", PYGAME_HIDE_SUPPORT_PROMPT="1")
+    env.pop("SDL_FRAMEBUFFER_ACCELERATION", None)
+    if lab_setting is not None:
+        env["SDL_FRAMEBUFFER_ACCELERATION"] = lab_setting
+    out = subprocess.run([sys.executable, "-c", MAPS_CHILD], env=env, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    report = json.loads(out.stdout.strip().splitlines()[-1])
+    if lab_setting is None:
+        assert report["libs"] == [] and report["recorded"] == report["env"] == "0"
+    else:  # the lab's own choice is kept, and it is the GL path (the oracle that the check above can fail)
+        assert any("swrast" in lib or "libGL" in lib for lib in report["libs"]), report
+        assert report["recorded"] == report["env"] == "1"
+
+
 # ---------------------------------------------------------------- a whole session typed from outside
 
 
