@@ -109,7 +109,8 @@ class FrameSource:
         self._want = 0  # the lowest frame the player still wants: frames below it are skipped, not composed
         self.skipped = 0
         self.cpus = worker_cpus() if reserve_cpu else None
-        # two threads: decoding (OpenCV releases the GIL) and composing (fusion, scaling) overlap on two cores
+        # two threads: decoding (OpenCV releases the GIL) and composing (fusion, scaling) overlap, on the
+        # CPUs in self.cpus (on a 2-CPU machine they share one: about 8 ms per 1920x1080 + 640x512 frame)
         self._raw: queue.Queue = queue.Queue(maxsize=3)
         self._thread = threading.Thread(target=self._run, name="decode", daemon=True)
         self._composer = threading.Thread(target=self._run_compose, name="compose", daemon=True)
