@@ -88,7 +88,7 @@ class IterativeOptions:
     max_window_px: float = 40.0
     capture_band_factor: float = 2.0
     capture_reach_px: float = 4.0
-    wire_degree: int = 0
+    wire_degree: int = 3
     final_wire_degree: int = 0
     final_wire_cameras: tuple = ("ir",)
 

@@ -387,11 +387,20 @@ def calibrate_folder(rig_dir, *, rows: int = 7, cols: int = 9, spacing_m: float 
     cams = _fit_cameras(pairs, obj, sizes, rows, cols, rig_dir, options,
                         reject=options.points_method != "iterative")
     rounds = 0
+    it = options.iterative
     if options.points_method == "iterative":
+        # the pairs are judged on the per-window crossings: a whole wire (a cubic over the rig) would
+        # smooth away a local bend that no lens makes and hide a bad pair from the residual rule
         rounds = _iterate_control_points(pairs, obj, sizes, rows, cols, spacing_m, rig_dir, options, cams,
+                                         it=replace(it, wire_degree=0, final_wire_degree=0), capture_first=True,
                                          show_progress=show_progress)
         cams = _fit_cameras(pairs, obj, sizes, rows, cols, rig_dir, options)
     cams = _leave_out_by_residual(pairs, obj, sizes, rows, cols, rig_dir, options, cams)
+    if options.points_method == "iterative" and it.wire_degree > 0:
+        # then the whole wires, on the pairs kept, from the converged windows' model
+        rounds += _iterate_control_points(pairs, obj, sizes, rows, cols, spacing_m, rig_dir, options, cams, it=it,
+                                          capture_first=False, show_progress=show_progress)
+        cams = _fit_cameras(pairs, obj, sizes, rows, cols, rig_dir, options)
     for p in pairs:
         p.weights.clear()
     used = _require_pairs(pairs, rows, cols, rig_dir)
@@ -521,11 +530,13 @@ def _fit_cameras(pairs, obj, sizes, rows, cols, rig_dir, options: CalibrationOpt
 
 
 def _iterate_control_points(pairs, obj, sizes, rows, cols, spacing_m, rig_dir, options: CalibrationOptions,
-                            cams: dict, *, show_progress: bool = False) -> int:
-    """Fronto-parallel refinement rounds (``stimuli.calibration.iterative``) until the crossings
-    move less than ``options.iterative.tol_px`` (RMS), then one round with whole wires of
-    ``final_wire_degree`` when that is > 0; returns the number of rounds."""
-    it = options.iterative
+                            cams: dict, *, it: IterativeOptions, capture_first: bool,
+                            show_progress: bool = False) -> int:
+    """Fronto-parallel refinement rounds (``stimuli.calibration.iterative``) with the options ``it``
+    (its ``wire_degree``: 0 windows round each crossing, > 0 whole wires) until the crossings move
+    less than ``it.tol_px`` (RMS), then one round with whole wires of ``it.final_wire_degree`` when
+    that is > 0; ``capture_first``: the first round starts with the wide capture band (the model
+    may still be pixels off). Returns the number of rounds."""
     rnd, final = 0, False
     while True:
         rnd += 1
@@ -538,7 +549,7 @@ def _iterate_control_points(pairs, obj, sizes, rows, cols, spacing_m, rig_dir, o
                 rvec, tvec = p.poses[cam]
                 old = getattr(p, f"refined_{cam}")
                 new, conv = refine_in_rig_plane(p.weights[cam], K, dist, rvec, tvec, rows=rows, cols=cols,
-                                                spacing_m=spacing_m, refine=ropts, capture=rnd == 1,
+                                                spacing_m=spacing_m, refine=ropts, capture=capture_first and rnd == 1,
                                                 opts=fin if final and cam in it.final_wire_cameras else it)
                 moved.append(np.linalg.norm(new - old, axis=2)[conv])
                 setattr(p, f"refined_{cam}", np.where(conv[..., None], new, old))
