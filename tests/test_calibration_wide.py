@@ -324,3 +324,39 @@ def test_mount_a_ir_crossings_meet_the_target_with_whole_wires(mount_a_set):
     assert_cameras_meet_the_targets(result, truth, rows=7, cols=9)
     W_err = w_error_px(cal.W_ir_to_visible, np.array(m["W_ir_to_visible"]), size=tuple(m["ir"]["image_size"]))
     assert W_err.max() <= 0.3
+
+
+def _striped_rig_image(columns, *, seed=4):
+    """A 240 x 320 IR-like rig image: a shaded background, bright Gaussian wires every 26 px (vertical ones
+    tilted 2 degrees, so a wire runs down nearly one column), pixel noise, plus ``columns`` (320,) added to
+    each column, grey levels."""
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[0:240, 0:320].astype(np.float64)
+    img = 40 + 0.05 * xx + 0.03 * yy + cv2.GaussianBlur(rng.normal(0, 40, (240, 320)), (0, 0), 15)
+    for x0 in np.arange(30, 300, 26):
+        img += 100 * np.exp(-((xx - x0 - np.tan(np.radians(2)) * (yy - 120)) ** 2) / (2 * 1.0 ** 2)) * (yy > 20) * (yy < 220)
+    for y0 in np.arange(30, 220, 26):
+        img += 100 * np.exp(-((yy - y0) ** 2) / (2 * 1.0 ** 2)) * (xx > 20) * (xx < 300)
+    return (img + rng.normal(0, 4, img.shape) + columns[None, :]).astype(np.float32)
+
+
+def _across_columns_high_pass(v):
+    """What of a column pattern (320,) moves a wire: the pattern minus its Gaussian smoothing over 3 columns."""
+    return (v - cv2.GaussianBlur(v.reshape(1, -1).astype(np.float64), (0, 0), sigmaX=3, sigmaY=1e-3).ravel())[10:-10]
+
+
+def test_column_offsets_of_an_ir_sensor_are_recovered_from_the_background_between_the_wires():
+    from stimuli.calibration.extract import remove_line_offsets
+
+    rng = np.random.default_rng(7)
+    columns = rng.normal(0, 3.5, 320)  # the renderer's column pattern at Mount A's noise, in grey levels
+    img = _striped_rig_image(columns)
+    est = np.median(img - remove_line_offsets(img, wire_weights(img, "bright"), axes=(0,)), axis=0)
+    # the oracle is the pattern that was added; what a wire feels of it (its change from column to column)
+    # is removed to a fifth (measured 0.57 of 2.95 grey levels; a smooth drift left over moves no wire)
+    truth = _across_columns_high_pass(columns)
+    assert _across_columns_high_pass(est - columns).std() < 0.25 * truth.std()
+    # an image without the pattern gets only the estimate's own noise (measured 0.55 grey levels)
+    clean = _striped_rig_image(np.zeros(320))
+    change = np.median(clean - remove_line_offsets(clean, wire_weights(clean, "bright"), axes=(0,)), axis=0)
+    assert _across_columns_high_pass(change).std() < 0.25 * truth.std()

@@ -28,6 +28,7 @@ set of points with x cos(theta) + y sin(theta) = rho.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import cv2
@@ -198,6 +199,62 @@ def wire_weights(grey: np.ndarray, polarity: str, *, wire_px: int = 4) -> np.nda
     k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * wire_px + 1, 2 * wire_px + 1))
     op = cv2.MORPH_TOPHAT if polarity == "bright" else cv2.MORPH_BLACKHAT
     return cv2.morphologyEx(grey, op, k)
+
+
+def remove_line_offsets(grey: np.ndarray, weights: np.ndarray, *, axes: tuple = (0, 1), scale_px: float = 3.0,
+                        wire_mads: float = 4.0, grow_px: int = 4, passes: int = 3) -> np.ndarray:
+    """The image without the fixed-pattern offset of each column (and row) of the sensor.
+
+    An IR (microbolometer) sensor adds a constant offset to every pixel of a column or row; along
+    a wire that runs with the columns those offsets do not average out, so they move the wire
+    (measured on rendered rigs: the IR principal point 0.6 px and the mount rotation 0.1 deg off).
+    Each line's offset is the median, over its background pixels, of the image minus its
+    smoothing across the lines (a Gaussian of ``scale_px`` along the other axis), so the scene's
+    own shading stays. The wires (``weights`` more than ``wire_mads`` robust SD (1.4826 MAD) above
+    their median, grown by ``grow_px``) are left out of the median and of the smoothing: a wire that runs along a column would be taken for
+    its offset.
+
+    Parameters
+    ----------
+    grey : ndarray, shape (H, W)
+        Float or 8-bit grey image.
+    weights : ndarray, shape (H, W)
+        Wire intensity above the background (``wire_weights``).
+    axes : tuple of int
+        0: column offsets (constant down a column), 1: row offsets.
+    passes : int
+        Estimates per axis, each on the image corrected by the ones before (the smoothing across
+        the lines averages the neighbouring lines' own offsets into each estimate; the next pass
+        removes what is left of them).
+
+    Returns
+    -------
+    ndarray, shape (H, W), float32
+    """
+    g = grey.astype(np.float32)
+    med = float(np.median(weights))
+    wire = (weights > med + wire_mads * 1.4826 * float(np.median(np.abs(weights - med)))).astype(np.uint8)
+    if grow_px > 0:
+        wire = cv2.dilate(wire, np.ones((2 * grow_px + 1, 2 * grow_px + 1), np.uint8))
+    background = wire == 0
+    for axis in [a for a in axes for _ in range(passes)]:
+        # smoothing across the lines: along x for column offsets (axis 0), along y for row offsets
+        sx, sy = (scale_px, 1e-3) if axis == 0 else (1e-3, scale_px)
+        ksize = (2 * int(np.ceil(3 * scale_px)) + 1, 1) if axis == 0 else (1, 2 * int(np.ceil(3 * scale_px)) + 1)
+        # the smoothing over the background pixels only (normalised convolution): a wire nearby
+        # would otherwise lift the smoothed level and bias every line beside it
+        bgf = background.astype(np.float32)
+        num = cv2.GaussianBlur(g * bgf, ksize, sigmaX=sx, sigmaY=sy)
+        den = cv2.GaussianBlur(bgf, ksize, sigmaX=sx, sigmaY=sy)
+        d = g - num / np.maximum(den, 1e-3)
+        masked = np.where(background & (den > 0.2), d, np.nan)
+        counts = np.isfinite(masked).sum(axis=axis)
+        with warnings.catch_warnings():  # a line without background pixels is handled below
+            warnings.simplefilter("ignore", RuntimeWarning)
+            off = np.nanmedian(masked, axis=axis)
+        off = np.where(counts >= 8, off, 0.0).astype(np.float32)  # too few background pixels: leave the line
+        g = g - (off[None, :] if axis == 0 else off[:, None])
+    return g
 
 
 def _hough(mask: np.ndarray, opts: ExtractOptions, min_votes: int) -> list[Line]:

@@ -18,7 +18,8 @@ import cv2
 import numpy as np
 
 from wisar_common import __version__
-from stimuli.calibration.extract import ExtractOptions, GridNotFound, detect_grid
+from stimuli.calibration.extract import (ExtractOptions, GridNotFound, detect_grid, remove_line_offsets, to_grey,
+                                        wire_weights)
 from wisar_common.formats.calibration import Calibration, CameraCalibration
 from stimuli.calibration.homography import (decompose_homography, rotation_angle_deg, rotation_mean,
                                             select_solution)
@@ -78,6 +79,12 @@ class CalibrationOptions:
     pair_rms_floor_px : float
         ... and above this absolute RMS, pixels (a pair 0.05 px off when the others are 0.02 px
         off does the calibration no harm).
+    ir_line_offsets : tuple of int
+        With the iterative points: the IR sensor's fixed-pattern offsets removed from the IR image
+        before its wire weights are taken (``extract.remove_line_offsets``; 0: columns, 1: rows;
+        ``()``: none). A column offset runs the length of a vertical wire, so the whole-wire fit
+        cannot average it out (on Mount A seed 1 it moved the IR principal point 0.25 px and the
+        mount rotation 0.04 deg).
     """
 
     extract: ExtractOptions = ExtractOptions()
@@ -93,6 +100,7 @@ class CalibrationOptions:
     pair_rms_mads: float = 6.0
     pair_rms_ratio: float = 2.0
     pair_rms_floor_px: float = 0.1
+    ir_line_offsets: tuple = (0,)
 
     @property
     def points_method(self) -> str:
@@ -309,6 +317,10 @@ def _detect_pair(p: PairResult, vis: np.ndarray, ir: np.ndarray, rows: int, cols
             setattr(p, f"refined_{cam}", det.points.copy())
             setattr(p, f"valid_{cam}", np.ones((rows, cols), dtype=bool))
             p.weights[cam] = det.weights
+            if cam == "ir" and opts.ir_line_offsets:
+                # the sensor's column offsets out of the weights the rig-plane E-M fits
+                flat = remove_line_offsets(to_grey(img), det.weights, axes=tuple(opts.ir_line_offsets))
+                p.weights[cam] = wire_weights(flat, pol)
             continue
         ref = refine_grid(det.weights, det.points, opts=ropts)
         setattr(p, f"refined_{cam}", ref.points)
