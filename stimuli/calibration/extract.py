@@ -201,6 +201,40 @@ def wire_weights(grey: np.ndarray, polarity: str, *, wire_px: int = 4) -> np.nda
     return cv2.morphologyEx(grey, op, k)
 
 
+def wire_weights_median(grey: np.ndarray, polarity: str, *, size_px: int = 9) -> np.ndarray:
+    """Wire intensity above the local background, the background being the median of a square window.
+
+    The top-hat of ``wire_weights`` takes the background from an opening (a minimum, then a
+    maximum, over a disk), which follows a linear shading but not a curved one: where a wire
+    crosses a warm patch of the scene (an IR background as bright as the wire), what the opening
+    leaves of the patch's curvature tilts the wire's profile and pulls the fitted wire towards a
+    pixel centre (measured on rendered IR rigs: crossings 0.07 px RMS off with no noise at all).
+    The median of a ``size_px`` square, in which a wire of a few pixels is a minority, is the
+    background under the wire with the curvature's error reduced (the IR crossings' RMS through the
+    true camera model 0.074 -> 0.057 px on the default mount's seed-1 set). Hand-written rather
+    than a morphology call: OpenCV has the median filter (``cv2.medianBlur``) but no weights from it.
+
+    Parameters
+    ----------
+    grey : ndarray, shape (H, W)
+        Grey image, float or 8-bit (grey levels 0-255; the median is taken of it rounded to 8 bits,
+        as ``cv2.medianBlur`` needs for windows over 5 px).
+    polarity : {"bright", "dark"}
+    size_px : int
+        Odd side of the median window, pixels (several wire widths, less than the wire spacing).
+
+    Returns
+    -------
+    ndarray, shape (H, W), float32
+        Non-negative weights.
+    """
+    if size_px < 3 or size_px % 2 == 0:
+        raise ValueError(f"size_px must be an odd number >= 3, got {size_px}")
+    g = grey.astype(np.float32)
+    bg = cv2.medianBlur(np.clip(np.round(g), 0, 255).astype(np.uint8), size_px).astype(np.float32)
+    return np.maximum(g - bg if polarity == "bright" else bg - g, 0.0)
+
+
 def remove_line_offsets(grey: np.ndarray, weights: np.ndarray, *, axes: tuple = (0, 1), scale_px: float = 3.0,
                         wire_mads: float = 4.0, grow_px: int = 4, passes: int = 3) -> np.ndarray:
     """The image without the fixed-pattern offset of each column (and row) of the sensor.

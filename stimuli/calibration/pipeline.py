@@ -19,7 +19,7 @@ import numpy as np
 
 from wisar_common import __version__
 from stimuli.calibration.extract import (ExtractOptions, GridNotFound, detect_grid, remove_line_offsets, to_grey,
-                                        wire_weights)
+                                        wire_weights, wire_weights_median)
 from wisar_common.formats.calibration import Calibration, CameraCalibration
 from stimuli.calibration.homography import (decompose_homography, rotation_angle_deg, rotation_mean,
                                             select_solution)
@@ -85,6 +85,10 @@ class CalibrationOptions:
         ``()``: none). A column offset runs the length of a vertical wire, so the whole-wire fit
         cannot average it out (on Mount A seed 1 it moved the IR principal point 0.25 px and the
         mount rotation 0.04 deg).
+    ir_background_px : int
+        With the iterative points: the IR wire weights are the image above the median of a square
+        of this many pixels (``extract.wire_weights_median``) rather than the top-hat (0), which
+        follows a curved warm background badly.
     """
 
     extract: ExtractOptions = ExtractOptions()
@@ -101,6 +105,7 @@ class CalibrationOptions:
     pair_rms_ratio: float = 2.0
     pair_rms_floor_px: float = 0.1
     ir_line_offsets: tuple = (0,)
+    ir_background_px: int = 9
 
     @property
     def points_method(self) -> str:
@@ -317,10 +322,14 @@ def _detect_pair(p: PairResult, vis: np.ndarray, ir: np.ndarray, rows: int, cols
             setattr(p, f"refined_{cam}", det.points.copy())
             setattr(p, f"valid_{cam}", np.ones((rows, cols), dtype=bool))
             p.weights[cam] = det.weights
-            if cam == "ir" and opts.ir_line_offsets:
-                # the sensor's column offsets out of the weights the rig-plane E-M fits
-                flat = remove_line_offsets(to_grey(img), det.weights, axes=tuple(opts.ir_line_offsets))
-                p.weights[cam] = wire_weights(flat, pol)
+            if cam == "ir" and (opts.ir_line_offsets or opts.ir_background_px):
+                # the weights the rig-plane E-M fits: without the sensor's column offsets, and above a
+                # median background
+                grey = to_grey(img)
+                if opts.ir_line_offsets:
+                    grey = remove_line_offsets(grey, det.weights, axes=tuple(opts.ir_line_offsets))
+                p.weights[cam] = (wire_weights_median(grey, pol, size_px=opts.ir_background_px)
+                                  if opts.ir_background_px else wire_weights(grey, pol))
             continue
         ref = refine_grid(det.weights, det.points, opts=ropts)
         setattr(p, f"refined_{cam}", ref.points)
