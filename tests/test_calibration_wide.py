@@ -360,3 +360,32 @@ def test_column_offsets_of_an_ir_sensor_are_recovered_from_the_background_betwee
     clean = _striped_rig_image(np.zeros(320))
     change = np.median(clean - remove_line_offsets(clean, wire_weights(clean, "bright"), axes=(0,)), axis=0)
     assert _across_columns_high_pass(change).std() < 0.25 * truth.std()
+
+
+def _centroid_errors_beside_a_warm_patch(weights_of):
+    """Error, px, of the weighted centroid across a horizontal wire (Gaussian, sigma 0.9 px, 15 grey levels) lying
+    6 px below the centre of a warm patch of the background (60 grey levels, sigma 10 px), 8-bit, at 11
+    sub-pixel positions of the wire; the centroid of ``weights_of(image)`` over the 5 rows round the wire."""
+    yy, xx = np.mgrid[0:64, 0:64].astype(float)
+    out = []
+    for y0 in np.linspace(30, 31, 11):
+        bg = 120 + 60 * np.exp(-((yy - (y0 - 6)) ** 2 + (xx - 32) ** 2) / (2 * 10.0 ** 2))
+        img = np.round(bg + 15 * np.exp(-(yy - y0) ** 2 / (2 * 0.9 ** 2))).astype(np.float32)
+        rows = np.arange(int(round(y0)) - 2, int(round(y0)) + 3)
+        col = weights_of(img)[rows][:, 24:40]
+        out.append(float((col * rows[:, None]).sum() / col.sum() - y0))
+    return np.array(out)
+
+
+def test_a_median_background_moves_a_faint_wire_beside_a_warm_patch_less_than_the_top_hat():
+    from stimuli.calibration.extract import wire_weights_median
+
+    top_hat = _centroid_errors_beside_a_warm_patch(lambda g: wire_weights(g, "bright"))
+    median = _centroid_errors_beside_a_warm_patch(lambda g: wire_weights_median(g, "bright"))
+    # the oracle is where the wire was drawn; the top-hat's opening leaves part of the patch's curvature under
+    # the wire and pulls it towards the patch (measured -0.11 px on average, -0.16 px at worst), the median
+    # much less (+0.035 px, 0.09 px at worst)
+    assert top_hat.mean() < -0.08
+    assert abs(median.mean()) < 0.5 * abs(top_hat.mean()) and np.abs(median).max() < 0.75 * np.abs(top_hat).max()
+    with pytest.raises(ValueError, match="odd number"):
+        wire_weights_median(np.zeros((8, 8), np.float32), "bright", size_px=8)

@@ -89,6 +89,8 @@ class CalibrationOptions:
         With the iterative points: the IR wire weights are the image above the median of a square
         of this many pixels (``extract.wire_weights_median``) rather than the top-hat (0), which
         follows a curved warm background badly.
+    visible_background_px : int
+        The same for the visible camera (0: the top-hat).
     """
 
     extract: ExtractOptions = ExtractOptions()
@@ -106,6 +108,7 @@ class CalibrationOptions:
     pair_rms_floor_px: float = 0.1
     ir_line_offsets: tuple = (0,)
     ir_background_px: int = 9
+    visible_background_px: int = 9
 
     @property
     def points_method(self) -> str:
@@ -322,14 +325,16 @@ def _detect_pair(p: PairResult, vis: np.ndarray, ir: np.ndarray, rows: int, cols
             setattr(p, f"refined_{cam}", det.points.copy())
             setattr(p, f"valid_{cam}", np.ones((rows, cols), dtype=bool))
             p.weights[cam] = det.weights
-            if cam == "ir" and (opts.ir_line_offsets or opts.ir_background_px):
+            offsets = opts.ir_line_offsets if cam == "ir" else ()
+            median_px = opts.ir_background_px if cam == "ir" else opts.visible_background_px
+            if offsets or median_px:
                 # the weights the rig-plane E-M fits: without the sensor's column offsets, and above a
                 # median background
                 grey = to_grey(img)
-                if opts.ir_line_offsets:
-                    grey = remove_line_offsets(grey, det.weights, axes=tuple(opts.ir_line_offsets))
-                p.weights[cam] = (wire_weights_median(grey, pol, size_px=opts.ir_background_px)
-                                  if opts.ir_background_px else wire_weights(grey, pol))
+                if offsets:
+                    grey = remove_line_offsets(grey, det.weights, axes=tuple(offsets))
+                p.weights[cam] = (wire_weights_median(grey, det.polarity, size_px=median_px)
+                                  if median_px else wire_weights(grey, det.polarity))
             continue
         ref = refine_grid(det.weights, det.points, opts=ropts)
         setattr(p, f"refined_{cam}", ref.points)
