@@ -60,7 +60,7 @@ class IterativeOptions:
         In that first pass, pixels farther than the band plus this from the predicted wires are
         not mapped at all (the later rounds allow 1.5 px: the model is then hundredths off).
     wire_degree : int
-        After the first round, each crossing is where two *whole* wires meet: the thesis' E-M
+        In the whole-wire rounds each crossing is where two *whole* wires meet: the thesis' E-M
         (assign each pixel within the band to the nearer wire, weighted regression per wire) runs
         over the pixels of every window along a wire at once, each wire a polynomial of this degree
         on the rig plane (``_whole_wire_crossings``). A wire then averages some 10 times the
@@ -70,11 +70,16 @@ class IterativeOptions:
         that the model maps onto a slightly bent curve is forced straight, so the recalibration
         sees no curvature to correct), which left the IR principal point and the mount rotation
         worse on Mount A; a cubic keeps the bend a k1 error makes and still averages the noise.
-        0 (default): the per-crossing windows only. Not on by default: a cubic along a whole wire
-        also smooths away a local bend that no lens makes (the rippled image of
+        3 (default); 0: the per-crossing windows only. ``calibrate_folder`` runs the window rounds
+        first, judges the pairs by their residual on those crossings, and only then the rounds with
+        whole wires, on the pairs kept: a cubic along a whole wire also smooths away a local bend
+        that no lens makes (the rippled image of
         ``test_a_pair_whose_crossings_disagree_with_the_lens_model_is_left_out_with_the_reason``
-        then shows 0.072 px RMS, under the 0.1 px floor of the residual rule, and is kept); the
-        pairs would have to be judged by the per-window crossings first.
+        shows 0.072 px RMS with whole wires, under the 0.1 px floor of the residual rule).
+    window_tol_px : float
+        When whole-wire rounds follow (``wire_degree`` > 0), the window rounds stop once the points
+        move less than this, pixels RMS: they only have to bring the model close enough to judge
+        the pairs and to start the whole wires, which then converge to ``tol_px`` on their own.
     final_wire_degree : int
         When > 0, one more round after convergence with whole wires of this degree, for the
         cameras in ``final_wire_cameras`` (measured with 1: the crossings' RMS drops but the
@@ -89,6 +94,7 @@ class IterativeOptions:
     capture_band_factor: float = 2.0
     capture_reach_px: float = 4.0
     wire_degree: int = 3
+    window_tol_px: float = 0.02
     final_wire_degree: int = 0
     final_wire_cameras: tuple = ("ir",)
 

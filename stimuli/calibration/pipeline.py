@@ -418,7 +418,9 @@ def calibrate_folder(rig_dir, *, rows: int = 7, cols: int = 9, spacing_m: float 
         # the pairs are judged on the per-window crossings: a whole wire (a cubic over the rig) would
         # smooth away a local bend that no lens makes and hide a bad pair from the residual rule
         rounds = _iterate_control_points(pairs, obj, sizes, rows, cols, spacing_m, rig_dir, options, cams,
-                                         it=replace(it, wire_degree=0, final_wire_degree=0), capture_first=True,
+                                         it=replace(it, wire_degree=0, final_wire_degree=0,
+                                                    tol_px=max(it.tol_px, it.window_tol_px) if it.wire_degree > 0
+                                                    else it.tol_px), capture_first=True,
                                          show_progress=show_progress)
         cams = _fit_cameras(pairs, obj, sizes, rows, cols, rig_dir, options)
     cams = _leave_out_by_residual(pairs, obj, sizes, rows, cols, rig_dir, options, cams)
