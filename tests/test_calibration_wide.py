@@ -149,6 +149,8 @@ def test_a_pair_whose_crossings_disagree_with_the_lens_model_is_left_out_with_th
     my = gy + 0.3 * np.sin(gx * 2 * np.pi / 120)
     cv2.imwrite(str(tmp_path / "pair03_visible.png"), cv2.remap(img, mx, my, cv2.INTER_CUBIC))
     result = calibrate_folder(tmp_path, rows=8, cols=6, spacing_m=0.07, show_progress=False)
+    # with the whole cubic wires of the default: the pairs are judged on the windows' crossings before them
+    assert result.calibration.extra["wire_degree"] == 3
     bent = next(p for p in result.pairs if p.name == "pair03")
     assert not bent.used and bent.left_out_by_residual, [(p.name, p.used, p.rms_visible_px) for p in result.pairs]
     assert "px RMS off the fitted lens model" in bent.reason and "calibration redone" in bent.reason
