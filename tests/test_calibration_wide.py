@@ -149,6 +149,8 @@ def test_a_pair_whose_crossings_disagree_with_the_lens_model_is_left_out_with_th
     my = gy + 0.3 * np.sin(gx * 2 * np.pi / 120)
     cv2.imwrite(str(tmp_path / "pair03_visible.png"), cv2.remap(img, mx, my, cv2.INTER_CUBIC))
     result = calibrate_folder(tmp_path, rows=8, cols=6, spacing_m=0.07, show_progress=False)
+    # with the whole cubic wires of the default: the pairs are judged on the windows' crossings before them
+    assert result.calibration.extra["wire_degree"] == 3
     bent = next(p for p in result.pairs if p.name == "pair03")
     assert not bent.used and bent.left_out_by_residual, [(p.name, p.used, p.rms_visible_px) for p in result.pairs]
     assert "px RMS off the fitted lens model" in bent.reason and "calibration redone" in bent.reason
@@ -324,3 +326,68 @@ def test_mount_a_ir_crossings_meet_the_target_with_whole_wires(mount_a_set):
     assert_cameras_meet_the_targets(result, truth, rows=7, cols=9)
     W_err = w_error_px(cal.W_ir_to_visible, np.array(m["W_ir_to_visible"]), size=tuple(m["ir"]["image_size"]))
     assert W_err.max() <= 0.3
+
+
+def _striped_rig_image(columns, *, seed=4):
+    """A 240 x 320 IR-like rig image: a shaded background, bright Gaussian wires every 26 px (vertical ones
+    tilted 2 degrees, so a wire runs down nearly one column), pixel noise, plus ``columns`` (320,) added to
+    each column, grey levels."""
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[0:240, 0:320].astype(np.float64)
+    img = 40 + 0.05 * xx + 0.03 * yy + cv2.GaussianBlur(rng.normal(0, 40, (240, 320)), (0, 0), 15)
+    for x0 in np.arange(30, 300, 26):
+        img += 100 * np.exp(-((xx - x0 - np.tan(np.radians(2)) * (yy - 120)) ** 2) / (2 * 1.0 ** 2)) * (yy > 20) * (yy < 220)
+    for y0 in np.arange(30, 220, 26):
+        img += 100 * np.exp(-((yy - y0) ** 2) / (2 * 1.0 ** 2)) * (xx > 20) * (xx < 300)
+    return (img + rng.normal(0, 4, img.shape) + columns[None, :]).astype(np.float32)
+
+
+def _across_columns_high_pass(v):
+    """What of a column pattern (320,) moves a wire: the pattern minus its Gaussian smoothing over 3 columns."""
+    return (v - cv2.GaussianBlur(v.reshape(1, -1).astype(np.float64), (0, 0), sigmaX=3, sigmaY=1e-3).ravel())[10:-10]
+
+
+def test_column_offsets_of_an_ir_sensor_are_recovered_from_the_background_between_the_wires():
+    from stimuli.calibration.extract import remove_line_offsets
+
+    rng = np.random.default_rng(7)
+    columns = rng.normal(0, 3.5, 320)  # the renderer's column pattern at Mount A's noise, in grey levels
+    img = _striped_rig_image(columns)
+    est = np.median(img - remove_line_offsets(img, wire_weights(img, "bright"), axes=(0,)), axis=0)
+    # the oracle is the pattern that was added; what a wire feels of it (its change from column to column)
+    # is removed to a fifth (measured 0.57 of 2.95 grey levels; a smooth drift left over moves no wire)
+    truth = _across_columns_high_pass(columns)
+    assert _across_columns_high_pass(est - columns).std() < 0.25 * truth.std()
+    # an image without the pattern gets only the estimate's own noise (measured 0.55 grey levels)
+    clean = _striped_rig_image(np.zeros(320))
+    change = np.median(clean - remove_line_offsets(clean, wire_weights(clean, "bright"), axes=(0,)), axis=0)
+    assert _across_columns_high_pass(change).std() < 0.25 * truth.std()
+
+
+def _centroid_errors_beside_a_warm_patch(weights_of):
+    """Error, px, of the weighted centroid across a horizontal wire (Gaussian, sigma 0.9 px, 15 grey levels) lying
+    6 px below the centre of a warm patch of the background (60 grey levels, sigma 10 px), 8-bit, at 11
+    sub-pixel positions of the wire; the centroid of ``weights_of(image)`` over the 5 rows round the wire."""
+    yy, xx = np.mgrid[0:64, 0:64].astype(float)
+    out = []
+    for y0 in np.linspace(30, 31, 11):
+        bg = 120 + 60 * np.exp(-((yy - (y0 - 6)) ** 2 + (xx - 32) ** 2) / (2 * 10.0 ** 2))
+        img = np.round(bg + 15 * np.exp(-(yy - y0) ** 2 / (2 * 0.9 ** 2))).astype(np.float32)
+        rows = np.arange(int(round(y0)) - 2, int(round(y0)) + 3)
+        col = weights_of(img)[rows][:, 24:40]
+        out.append(float((col * rows[:, None]).sum() / col.sum() - y0))
+    return np.array(out)
+
+
+def test_a_median_background_moves_a_faint_wire_beside_a_warm_patch_less_than_the_top_hat():
+    from stimuli.calibration.extract import wire_weights_median
+
+    top_hat = _centroid_errors_beside_a_warm_patch(lambda g: wire_weights(g, "bright"))
+    median = _centroid_errors_beside_a_warm_patch(lambda g: wire_weights_median(g, "bright"))
+    # the oracle is where the wire was drawn; the top-hat's opening leaves part of the patch's curvature under
+    # the wire and pulls it towards the patch (measured -0.11 px on average, -0.16 px at worst), the median
+    # much less (+0.035 px, 0.09 px at worst)
+    assert top_hat.mean() < -0.08
+    assert abs(median.mean()) < 0.5 * abs(top_hat.mean()) and np.abs(median).max() < 0.75 * np.abs(top_hat).max()
+    with pytest.raises(ValueError, match="odd number"):
+        wire_weights_median(np.zeros((8, 8), np.float32), "bright", size_px=8)

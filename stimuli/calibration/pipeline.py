@@ -18,7 +18,8 @@ import cv2
 import numpy as np
 
 from wisar_common import __version__
-from stimuli.calibration.extract import ExtractOptions, GridNotFound, detect_grid
+from stimuli.calibration.extract import (ExtractOptions, GridNotFound, detect_grid, remove_line_offsets, to_grey,
+                                        wire_weights, wire_weights_median)
 from wisar_common.formats.calibration import Calibration, CameraCalibration
 from stimuli.calibration.homography import (decompose_homography, rotation_angle_deg, rotation_mean,
                                             select_solution)
@@ -78,6 +79,18 @@ class CalibrationOptions:
     pair_rms_floor_px : float
         ... and above this absolute RMS, pixels (a pair 0.05 px off when the others are 0.02 px
         off does the calibration no harm).
+    ir_line_offsets : tuple of int
+        With the iterative points: the IR sensor's fixed-pattern offsets removed from the IR image
+        before its wire weights are taken (``extract.remove_line_offsets``; 0: columns, 1: rows;
+        ``()``: none). A column offset runs the length of a vertical wire, so the whole-wire fit
+        cannot average it out (on Mount A seed 1 it moved the IR principal point 0.25 px and the
+        mount rotation 0.04 deg).
+    ir_background_px : int
+        With the iterative points: the IR wire weights are the image above the median of a square
+        of this many pixels (``extract.wire_weights_median``) rather than the top-hat (0), which
+        follows a curved warm background badly.
+    visible_background_px : int
+        The same for the visible camera (0: the top-hat).
     """
 
     extract: ExtractOptions = ExtractOptions()
@@ -93,6 +106,9 @@ class CalibrationOptions:
     pair_rms_mads: float = 6.0
     pair_rms_ratio: float = 2.0
     pair_rms_floor_px: float = 0.1
+    ir_line_offsets: tuple = (0,)
+    ir_background_px: int = 9
+    visible_background_px: int = 9
 
     @property
     def points_method(self) -> str:
@@ -309,6 +325,16 @@ def _detect_pair(p: PairResult, vis: np.ndarray, ir: np.ndarray, rows: int, cols
             setattr(p, f"refined_{cam}", det.points.copy())
             setattr(p, f"valid_{cam}", np.ones((rows, cols), dtype=bool))
             p.weights[cam] = det.weights
+            offsets = opts.ir_line_offsets if cam == "ir" else ()
+            median_px = opts.ir_background_px if cam == "ir" else opts.visible_background_px
+            if offsets or median_px:
+                # the weights the rig-plane E-M fits: without the sensor's column offsets, and above a
+                # median background
+                grey = to_grey(img)
+                if offsets:
+                    grey = remove_line_offsets(grey, det.weights, axes=tuple(offsets))
+                p.weights[cam] = (wire_weights_median(grey, det.polarity, size_px=median_px)
+                                  if median_px else wire_weights(grey, det.polarity))
             continue
         ref = refine_grid(det.weights, det.points, opts=ropts)
         setattr(p, f"refined_{cam}", ref.points)
@@ -387,11 +413,22 @@ def calibrate_folder(rig_dir, *, rows: int = 7, cols: int = 9, spacing_m: float 
     cams = _fit_cameras(pairs, obj, sizes, rows, cols, rig_dir, options,
                         reject=options.points_method != "iterative")
     rounds = 0
+    it = options.iterative
     if options.points_method == "iterative":
+        # the pairs are judged on the per-window crossings: a whole wire (a cubic over the rig) would
+        # smooth away a local bend that no lens makes and hide a bad pair from the residual rule
         rounds = _iterate_control_points(pairs, obj, sizes, rows, cols, spacing_m, rig_dir, options, cams,
+                                         it=replace(it, wire_degree=0, final_wire_degree=0,
+                                                    tol_px=max(it.tol_px, it.window_tol_px) if it.wire_degree > 0
+                                                    else it.tol_px), capture_first=True,
                                          show_progress=show_progress)
         cams = _fit_cameras(pairs, obj, sizes, rows, cols, rig_dir, options)
     cams = _leave_out_by_residual(pairs, obj, sizes, rows, cols, rig_dir, options, cams)
+    if options.points_method == "iterative" and it.wire_degree > 0:
+        # then the whole wires, on the pairs kept, from the converged windows' model
+        rounds += _iterate_control_points(pairs, obj, sizes, rows, cols, spacing_m, rig_dir, options, cams, it=it,
+                                          capture_first=False, show_progress=show_progress)
+        cams = _fit_cameras(pairs, obj, sizes, rows, cols, rig_dir, options)
     for p in pairs:
         p.weights.clear()
     used = _require_pairs(pairs, rows, cols, rig_dir)
@@ -521,11 +558,13 @@ def _fit_cameras(pairs, obj, sizes, rows, cols, rig_dir, options: CalibrationOpt
 
 
 def _iterate_control_points(pairs, obj, sizes, rows, cols, spacing_m, rig_dir, options: CalibrationOptions,
-                            cams: dict, *, show_progress: bool = False) -> int:
-    """Fronto-parallel refinement rounds (``stimuli.calibration.iterative``) until the crossings
-    move less than ``options.iterative.tol_px`` (RMS), then one round with whole wires of
-    ``final_wire_degree`` when that is > 0; returns the number of rounds."""
-    it = options.iterative
+                            cams: dict, *, it: IterativeOptions, capture_first: bool,
+                            show_progress: bool = False) -> int:
+    """Fronto-parallel refinement rounds (``stimuli.calibration.iterative``) with the options ``it``
+    (its ``wire_degree``: 0 windows round each crossing, > 0 whole wires) until the crossings move
+    less than ``it.tol_px`` (RMS), then one round with whole wires of ``it.final_wire_degree`` when
+    that is > 0; ``capture_first``: the first round starts with the wide capture band (the model
+    may still be pixels off). Returns the number of rounds."""
     rnd, final = 0, False
     while True:
         rnd += 1
@@ -538,7 +577,7 @@ def _iterate_control_points(pairs, obj, sizes, rows, cols, spacing_m, rig_dir, o
                 rvec, tvec = p.poses[cam]
                 old = getattr(p, f"refined_{cam}")
                 new, conv = refine_in_rig_plane(p.weights[cam], K, dist, rvec, tvec, rows=rows, cols=cols,
-                                                spacing_m=spacing_m, refine=ropts, capture=rnd == 1,
+                                                spacing_m=spacing_m, refine=ropts, capture=capture_first and rnd == 1,
                                                 opts=fin if final and cam in it.final_wire_cameras else it)
                 moved.append(np.linalg.norm(new - old, axis=2)[conv])
                 setattr(p, f"refined_{cam}", np.where(conv[..., None], new, old))
