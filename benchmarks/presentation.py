@@ -292,11 +292,13 @@ def _flip_call_stats(flip_ms: list, res=None, fps: float | None = None) -> dict:
     return out
 
 
-def run_floor(display, frames: list, fps: float, n: int) -> dict:
+def run_floor(display, frames: list, fps: float, n: int, *, keys: bool = False) -> dict:
     """The bare loop: prepared pygame Surfaces, blit + flip at ``start + i / fps``; nothing else.
 
     It waits with the runner's own wait (``study.presentation.wait_for``, polling nothing), so the two
-    differ only in what the runner does besides waiting and presenting.
+    differ only in what the runner does besides waiting and presenting. With ``keys`` the same
+    ``xdotool`` key presses as the runner gets are sent to the window meanwhile (the X server and the
+    sending thread then do the same work as in the runner's run; the loop reads none of them).
     """
     from study.clock import RealClock
     from study.presentation import PlaybackResult, flip_stats, wait_for
@@ -305,9 +307,16 @@ def run_floor(display, frames: list, fps: float, n: int) -> dict:
     surf = display.surface
     res = PlaybackResult()
     flip_ms = _time_flips(display)
+    poster = None
+    if keys:
+        started = threading.Event()
+        poster = _XdoPoster(duration_s=n / fps, started=started)
+        poster.start()
     surf.blit(frames[0], (0, 0))
     display.flip()
     res.start_s = clock.now()
+    if poster is not None:
+        started.set()
     res.flips.append((0, res.start_s))
     res.frames_shown = 1
     i = 1
@@ -326,6 +335,9 @@ def run_floor(display, frames: list, fps: float, n: int) -> dict:
         res.frames_shown += 1
         i += 1
     del display.flip
+    if poster is not None:
+        poster.join()
+        display.poll_keys(clock.now())  # the presses the bare loop did not read
     out = flip_stats(res, fps=fps)
     out.update(_flip_call_stats(flip_ms, res, fps))
     return out
@@ -551,7 +563,7 @@ def main_real(args) -> int:
     try:
         for k in range(args.runs):
             loads.append(open("/proc/loadavg").read().split()[0])
-            results["floor"].append(run_floor(display, prepared, fps, n))
+            results["floor"].append(run_floor(display, prepared, fps, n, keys=args.floor_keys))
             print("floor", k + 1, json.dumps(results["floor"][-1]), file=sys.stderr)
             for name, options in variants.items():
                 results[name].append(run_runner_real(display, vis, ir, fps, n, cal, keyboard=args.keyboard,
@@ -583,6 +595,8 @@ def main() -> int:
     ap.add_argument("--real-window", action="store_true", help="fullscreen on $DISPLAY; the bare-loop floor beside")
     ap.add_argument("--keyboard", default="sdl", choices=("sdl", "ptb"), help="with --real-window")
     ap.add_argument("--big", action="store_true", help="with --real-window: a 1920x1080 + 640x512 pair")
+    ap.add_argument("--floor-keys", action="store_true",
+                    help="with --real-window: the floor's window gets the runner's xdotool key presses too")
     ap.add_argument("--variant", action="append", default=[],
                     help="with --real-window: FrameSource options of one runner variant, e.g. ahead=24 "
                          "(or prepared=1: composed frames from memory, no workers; oldwait=1: the old spinning wait; "
