@@ -391,3 +391,51 @@ def test_a_median_background_moves_a_faint_wire_beside_a_warm_patch_less_than_th
     assert abs(median.mean()) < 0.5 * abs(top_hat.mean()) and np.abs(median).max() < 0.75 * np.abs(top_hat).max()
     with pytest.raises(ValueError, match="odd number"):
         wire_weights_median(np.zeros((8, 8), np.float32), "bright", size_px=8)
+
+
+def _thin_ir_wires_refined_through_the_true_model(image_of):
+    """Refine the crossings of one widest-lens IR image of a rig 1.1 m away, drawn by ``image_of(rays, R, t,
+    rig, S, f_px)``, through the true camera model; the crossings' error against OpenCV's projection of
+    the rig, shape (rows * cols,), pixels."""
+    from stimuli.calibration.iterative import IterativeOptions
+    from stimuli.synthetic.rig import RigGeometry, _ray_map
+
+    cam = mount_preset("widest").ir
+    K, dist = np.asarray(cam.K, float), np.asarray(cam.dist, float)
+    rows, cols, s, d = 6, 8, 0.08, 1.1
+    rig = RigGeometry(rows=rows, cols=cols, spacing_m=s)
+    # tilted, and turned only 0.4 degrees in the image: the wires run close to the pixel columns and rows
+    R = cv2.Rodrigues(np.radians([8.0, -5.0, 0.4]))[0]
+    t = np.array([0.0, 0.0, d]) - R @ np.array([(cols - 1) * s / 2, (rows - 1) * s / 2, 0.0])
+    S = 8
+    weights = 100.0 * image_of(_ray_map(cam, S), R, t, rig, S, float(K[0, 0]) / d)
+    rvec = cv2.Rodrigues(R)[0].ravel()
+    pts, conv = refine_in_rig_plane(weights, K, dist, rvec, t, rows=rows, cols=cols, spacing_m=s,
+                                    refine=RefineOptions(band_px=1.75), opts=IterativeOptions(), capture=False)
+    grid = np.stack(list(np.meshgrid(np.arange(cols) * s, np.arange(rows) * s)) + [np.zeros((rows, cols))], -1)
+    true = cv2.projectPoints(grid.reshape(-1, 3), rvec, t, K, dist)[0].reshape(rows, cols, 2)
+    assert conv.all()
+    return np.linalg.norm(pts - true, axis=2).ravel()
+
+
+def test_thin_ir_wires_are_found_to_hundredths_when_the_image_holds_their_sub_pixel_position_not_when_averaged_first():
+    from stimuli.synthetic.rig import wire_coverage
+
+    def blur_then_pixels(rays, R, t, rig, S, px_per_m):
+        # a lens: a Gaussian of 0.9 px across the wire, then each pixel's sensor averages its sub-pixels
+        return wire_coverage(rays, R, t, rig, supersample=S, wire_width_m=2.3548 * 0.9 / px_per_m,
+                             profile="gaussian")
+
+    def pixels_then_blur(rays, R, t, rig, S, px_per_m):
+        # the renderer's order: a wire 0.55 px wide averaged into the pixels, the pixel image blurred after;
+        # where the wire lies inside one pixel, its place in that pixel is gone from the image
+        return cv2.GaussianBlur(wire_coverage(rays, R, t, rig, supersample=S, wire_width_m=0.55 / px_per_m,
+                                              profile="flat"), (0, 0), 0.85)
+
+    held = _thin_ir_wires_refined_through_the_true_model(blur_then_pixels)
+    locked = _thin_ir_wires_refined_through_the_true_model(pixels_then_blur)
+    rms = lambda e: float(np.sqrt(np.mean(e ** 2)))  # noqa: E731
+    # measured 0.049 px RMS (0.10 px at worst; 0.028 px with a 2.5 px band: the 1.75 px band cuts the
+    # blurred wire's tails unevenly), and 0.150 px RMS (0.31 px at worst) with the sub-pixel place gone
+    assert rms(held) < 0.07 and held.max() < 0.15
+    assert rms(locked) > 2 * rms(held) and locked.max() > 0.2
