@@ -22,7 +22,9 @@ presents prepared window-sized frames at the video's rate from one start
 time. For the runner it also reports the main thread's work per frame
 (fetching the ready frame and drawing it, i.e. everything but the present
 call and the wait), and key times against ``xdotool key`` send times for
-the SDL source and, with ``--keyboard ptb``, the psychtoolbox queue::
+the SDL source and, with ``--keyboard ptb``, the psychtoolbox queue. With
+``--floor-keys`` the floor's window gets the same key presses (the X server
+and the sending thread then do the same work in both)::
 
     DISPLAY=:91 python benchmarks/presentation.py --real-window --duration-s 10 --runs 3 [--keyboard ptb]
 
