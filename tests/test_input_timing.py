@@ -286,8 +286,6 @@ def test_responses_and_session_json_carry_each_trials_timing(stim, tmp_path):
 
 
 def test_analysis_leaves_out_a_trial_that_failed_the_timing_limits_unless_told(stim, tmp_path):
-    import shutil
-
     from analysis.scoring import ScoringConfig, score_study
     from stimuli.stimulus_set import load_set
     from study.agents import OracleAgent
