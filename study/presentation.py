@@ -130,7 +130,11 @@ class FrameSource:
     def _pin(self) -> None:
         if self.cpus is None:
             return
-        os.sched_setaffinity(0, self.cpus)  # pid 0: this thread only (and the threads it starts)
+        try:
+            os.sched_setaffinity(0, self.cpus)  # pid 0: this thread only (and the threads it starts)
+        except OSError:  # a sandbox that forbids it: run unrestricted rather than fail the trial
+            self.cpus = None
+            return
         # OpenCV's own worker threads (resize, remap) were likely started unpinned, by the main thread:
         # asking for one per allowed CPU makes OpenCV start them anew from the thread that calls next
         # (a pinned one, so they inherit its CPUs; one CPU: no worker threads, the calling thread works)
@@ -158,7 +162,12 @@ class FrameSource:
             self._put(_END)
 
     def _run(self) -> None:
-        self._pin()  # before opening the decoder, so the threads FFmpeg starts inherit it
+        try:
+            self._pin()  # before opening the decoder, so the threads FFmpeg starts inherit it
+        except BaseException as exc:  # handed to the main thread by get()
+            self.error = exc
+            self._put(_END, self._raw)
+            return
         caps = [cv2.VideoCapture(str(self._paths[0]))]
         ir_frames = iter_ir_frames(self._paths[1])  # 8-bit video, 16-bit video or a folder of frames, as recorded
         try:
@@ -244,8 +253,9 @@ def worker_cpus() -> frozenset[int] | None:
     640x512 pair, 5 runs, docs/study.md "Timing"): with the threads free to
     use both cores, a present call now and then waited for a core (p99
     over 10 ms in 2 of 5 runs, against at most 4.3 ms pinned) and the
-    flip-interval SD was 1.48x the bare loop's; pinned, 1.00x. Returns None where it cannot apply: no
-    ``os.sched_setaffinity`` (not Linux) or a single CPU.
+    flip-interval SD was 1.48x the bare loop's; pinned, 1.00x. Returns
+    None where it cannot apply: no ``os.sched_setaffinity`` (not Linux) or
+    a single CPU.
     """
     if not hasattr(os, "sched_getaffinity"):
         return None

@@ -660,3 +660,30 @@ def test_a_simulated_session_on_the_virtual_clock_leaves_the_cpus_and_opencvs_th
     s = json.loads((folder / "session.json").read_text())
     assert calls == [] and s["status"] == "completed"
     assert s["display"]["framebuffer_acceleration"] == "0"
+
+
+def test_a_sandbox_that_forbids_pinning_threads_still_decodes_the_video_unpinned(monkeypatch, stim):
+    from stimuli.stimulus_set import load_set
+    from study import presentation
+    from study.presentation import FrameSource
+
+    if presentation.worker_cpus() is None:
+        pytest.skip("one CPU or no affinity calls: nothing is pinned")
+
+    def forbidden(pid, cpus):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(presentation.os, "sched_setaffinity", forbidden)
+    v = load_set(stim).study_videos[0]
+    src = FrameSource(v.visible, v.ir, compose=lambda i, vis, ir: vis, n_frames=v.frames, ahead=2)
+    try:
+        frames = [src.get(i) for i in range(5)]
+    finally:
+        src.close()
+    import cv2
+
+    cap = cv2.VideoCapture(str(v.visible))
+    first = cap.read()[1]
+    cap.release()
+    assert all(f is not None for f in frames) and np.array_equal(frames[0], first) and src.error is None
+    assert src.cpus is None
