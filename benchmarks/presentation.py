@@ -52,6 +52,7 @@ real synthetic stimuli.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import statistics
@@ -66,6 +67,7 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
+import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 
@@ -408,7 +410,8 @@ def run_runner_real(display, vis: Path, ir: Path, fps: float, n: int, cal: Path,
                     source_options: dict | None = None) -> dict:
     """The session's own combined display (fit to the video area) in the real window, keys from xdotool.
 
-    ``source_options`` go to :class:`study.presentation.FrameSource` (a variant: ``worker_nice``, ``ahead``).
+    ``source_options`` go to :class:`study.presentation.FrameSource` (a variant: ``ahead``, ``reserve_cpu``),
+    except the benchmark's own ``oldwait``, ``prepared``, ``batch`` and ``switch_us`` (module docstring).
     """
     from wisar_common.formats.calibration import load_calibration
     from stimuli.fusion import Flicker, FramePipeline
@@ -418,8 +421,6 @@ def run_runner_real(display, vis: Path, ir: Path, fps: float, n: int, cal: Path,
     from study.composer import frame_composer
 
     options = dict(source_options or {})
-    import cv2
-
     import study.presentation as presentation
 
     cv2.setNumThreads(_CV2_THREADS)  # a reserve_cpu=1 run before left OpenCV at one thread per worker CPU
@@ -492,8 +493,6 @@ def run_runner_real(display, vis: Path, ir: Path, fps: float, n: int, cal: Path,
         else:
             gc_pauses.append((info["generation"], 1e3 * (time.perf_counter() - gc_t0[0])))
 
-    import gc
-
     gc.callbacks.append(on_gc)
     try:
         res = play_video(display=display, clock=clock, keys=source, frames=frames, fps=fps, n_frames=n,
@@ -531,7 +530,7 @@ def run_runner_real(display, vis: Path, ir: Path, fps: float, n: int, cal: Path,
 
 
 #: OpenCV's thread count as the process started (restored before each runner variant)
-_CV2_THREADS = __import__("cv2").getNumThreads()
+_CV2_THREADS = cv2.getNumThreads()
 
 
 def _variant_options(text: str) -> dict:

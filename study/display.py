@@ -159,6 +159,15 @@ def use_shared_memory_surface() -> None:
     os.environ.setdefault("SDL_FRAMEBUFFER_ACCELERATION", "0")
 
 
+def describe_display(display) -> dict:
+    """What session.json and the rig check's report record of a window (``study.interfaces.Display``).
+
+    Returns ``{"driver", "size": [w, h], "framebuffer_acceleration"}`` (docs/formats.md).
+    """
+    return {"driver": display.driver, "size": list(display.size),
+            "framebuffer_acceleration": display.framebuffer_acceleration}
+
+
 class Display:
     """The participant's window.
 

@@ -162,15 +162,11 @@ class FrameSource:
             self._put(_END)
 
     def _run(self) -> None:
+        caps, ir_frames = [], None
         try:
             self._pin()  # before opening the decoder, so the threads FFmpeg starts inherit it
-        except BaseException as exc:  # handed to the main thread by get()
-            self.error = exc
-            self._put(_END, self._raw)
-            return
-        caps = [cv2.VideoCapture(str(self._paths[0]))]
-        ir_frames = iter_ir_frames(self._paths[1])  # 8-bit video, 16-bit video or a folder of frames, as recorded
-        try:
+            caps.append(cv2.VideoCapture(str(self._paths[0])))
+            ir_frames = iter_ir_frames(self._paths[1])  # 8-bit video, 16-bit video or a folder of frames, as recorded
             for p, c in zip(self._paths, caps):
                 if not c.isOpened():
                     raise InputError(f"{p}: OpenCV cannot open this video")
@@ -200,7 +196,8 @@ class FrameSource:
         finally:
             for c in caps:
                 c.release()
-            ir_frames.close()
+            if ir_frames is not None:
+                ir_frames.close()
             self._put(_END, self._raw)
 
     def get(self, index: int) -> np.ndarray | None:

@@ -25,7 +25,7 @@ from study.agents import KeyboardSource
 from study.audio import play_test_tone
 from study.clock import RealClock
 from study.composer import combined_settings, frame_composer
-from study.display import Display
+from study.display import Display, describe_display
 from study.forms import TextScreen
 from study.interfaces import Clock
 from study.presentation import FrameSource, TimingLimits, flip_stats, play_video
@@ -126,8 +126,7 @@ def rig_check(*, set_path: str | Path | None = None, fullscreen: bool = False,
         finally:
             frames.close()
         stats = flip_stats(res, fps=fps)
-        stats.update({"source": source_name, "display": {"driver": display.driver, "size": list(display.size),
-                                                       "framebuffer_acceleration": display.framebuffer_acceleration}})
+        stats.update({"source": source_name, "display": describe_display(display)})
         tone = None
         if audio != "none":
             tone = play_test_tone(audio, now=clock.now)

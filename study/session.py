@@ -75,7 +75,7 @@ from study.audio import open_sink
 from study.clock import make_clock
 from study.composer import combined_settings, frame_composer
 from study.datalog import DiskReserve, SessionLock, check_sessions_dir, clear_failed_start, create_session_dir
-from study.display import Display
+from study.display import Display, describe_display
 from study.forms import KeyInput
 from study.presentation import FrameSource, TimingLimits, key_detail, play_video
 from study.ptb_keyboard import open_keyboard
@@ -329,9 +329,7 @@ class _Runner:
                           "calibration_sha256": self.sset.calibration_sha256(),
                           "content": _set_content(self.sset)},
                   "audio_details": self.sink.describe(),
-                  "display": {"driver": self.display.driver, "size": list(self.display.size),
-                              "fullscreen": cfg.fullscreen,
-                              "framebuffer_acceleration": self.display.framebuffer_acceleration},
+                  "display": dict(describe_display(self.display), fullscreen=cfg.fullscreen),
                   "keyboard": self.source.keyboard,
                   "pid": os.getpid(), "host": socket.gethostname()})
         d.setdefault("resumes", [])
