@@ -192,6 +192,15 @@ def main(argv=None) -> int:
               f"{r['visible_f_err_pct']:.3f} / {r['ir_f_err_pct']:.3f} | {r['visible_pp_err_px']:.2f} / "
               f"{r['ir_pp_err_px']:.2f} | {r['rotation_err_deg']:.3f} | {r['W_max_err_px']:.2f} | "
               f"{r['thesis_rotation_err_deg']:.3f} / {r['thesis_W_max_err_px']:.2f} |")
+    if len(rows_out) > 1:
+        # issue 12's targets, and how many seeds miss each
+        targets = {"visible_refined_rms_px": 0.05, "ir_refined_rms_px": 0.1, "visible_f_err_pct": 0.2,
+                   "ir_f_err_pct": 0.2, "visible_pp_err_px": 1.0, "ir_pp_err_px": 1.0, "rotation_err_deg": 0.05,
+                   "W_max_err_px": 0.3}
+        print(f"\nover {len(rows_out)} seeds: rotation error median {statistics.median(r['rotation_err_deg'] for r in rows_out):.3f}"
+              f" deg, W error median {statistics.median(r['W_max_err_px'] for r in rows_out):.2f} px; seeds missing a target: "
+              + ", ".join(f"{k} > {v:g}: {sum(r[k] > v for r in rows_out)}" for k, v in targets.items())
+              + f", fewer than 15/16 pairs used: {sum(r['used'] < 0.9375 * r['pairs'] for r in rows_out)}")
     return 0
 
 

@@ -2,6 +2,8 @@
 presets, curved-wire grid detection, the rig-plane refinement, pairs left out by their residual,
 and the targets on Mount B. Oracles: the renderer's truth.json and OpenCV's projection."""
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import pytest
@@ -63,12 +65,18 @@ def test_wire_profiles_put_the_same_wires_in_the_same_place_with_different_shape
     images = {}
     for prof in ("flat", "round", "gaussian"):
         render_rig_set(tmp_path / prof, pairs=1, seed=9, render=RenderOptions(wire_profile=prof, noise_scale=0.0))
-        images[prof] = cv2.imread(str(tmp_path / prof / "pair00_ir.png"), cv2.IMREAD_GRAYSCALE).astype(float)
-    assert np.abs(images["flat"] - images["round"]).max() > 5
-    assert np.abs(images["flat"] - images["gaussian"]).max() > 5
-    # same geometry: the bright wire pixels largely coincide
-    masks = {k: v > np.percentile(v, 95) for k, v in images.items()}
-    assert (masks["flat"] & masks["round"]).sum() > 0.7 * masks["flat"].sum()
+        images[prof] = {cam: cv2.imread(str(tmp_path / prof / f"pair00_{cam}.png"), cv2.IMREAD_GRAYSCALE).astype(float)
+                        for cam in ("visible", "ir")}
+    # the shapes differ (measured 25 and 13 grey levels at most in the visible image; in the IR image the
+    # optics' blur of 0.7-1 px, applied before the pixels integrate, hides most of the shape of a wire under
+    # a pixel wide: 20 and 5)
+    for cam, least in (("visible", 8), ("ir", 3)):
+        assert np.abs(images["flat"][cam] - images["round"][cam]).max() > least
+        assert np.abs(images["flat"][cam] - images["gaussian"][cam]).max() > least
+        # same geometry: the bright wire pixels largely coincide
+        masks = {k: v[cam] > np.percentile(v[cam], 95) for k, v in images.items()}
+        assert (masks["flat"] & masks["round"]).sum() > 0.7 * masks["flat"].sum()
+        assert (masks["flat"] & masks["gaussian"]).sum() > 0.7 * masks["flat"].sum()
 
 
 @pytest.fixture(scope="module")
@@ -422,12 +430,13 @@ def test_thin_ir_wires_are_found_to_hundredths_when_the_image_holds_their_sub_pi
     from stimuli.synthetic.rig import wire_coverage
 
     def blur_then_pixels(rays, R, t, rig, S, px_per_m):
-        # a lens: a Gaussian of 0.9 px across the wire, then each pixel's sensor averages its sub-pixels
-        return wire_coverage(rays, R, t, rig, supersample=S, wire_width_m=2.3548 * 0.9 / px_per_m,
-                             profile="gaussian")
+        # the renderer, as a lens: a wire 0.55 px wide blurred by the optics (0.85 px) at the sub-pixel
+        # resolution, then each pixel's sensor averages its sub-pixels
+        return wire_coverage(rays, R, t, rig, supersample=S, wire_width_m=0.55 / px_per_m, profile="flat",
+                             psf_sigma_px=0.85)
 
     def pixels_then_blur(rays, R, t, rig, S, px_per_m):
-        # the renderer's order: a wire 0.55 px wide averaged into the pixels, the pixel image blurred after;
+        # the renderer's order until now: the same wire averaged into the pixels, the pixel image blurred after;
         # where the wire lies inside one pixel, its place in that pixel is gone from the image
         return cv2.GaussianBlur(wire_coverage(rays, R, t, rig, supersample=S, wire_width_m=0.55 / px_per_m,
                                               profile="flat"), (0, 0), 0.85)
@@ -435,7 +444,51 @@ def test_thin_ir_wires_are_found_to_hundredths_when_the_image_holds_their_sub_pi
     held = _thin_ir_wires_refined_through_the_true_model(blur_then_pixels)
     locked = _thin_ir_wires_refined_through_the_true_model(pixels_then_blur)
     rms = lambda e: float(np.sqrt(np.mean(e ** 2)))  # noqa: E731
-    # measured 0.049 px RMS (0.10 px at worst; 0.028 px with a 2.5 px band: the 1.75 px band cuts the
-    # blurred wire's tails unevenly), and 0.150 px RMS (0.31 px at worst) with the sub-pixel place gone
+    # measured 0.053 px RMS (0.10 px at worst; the 1.75 px band cuts the blurred wire's tails unevenly), and
+    # 0.150 px RMS (0.31 px at worst) with the sub-pixel place gone
     assert rms(held) < 0.07 and held.max() < 0.15
     assert rms(locked) > 2 * rms(held) and locked.max() > 0.2
+
+
+@pytest.mark.slow
+def test_thin_wires_along_the_pixel_rows_refine_without_a_sub_pixel_bias_once_the_band_holds_the_wire_and_the_junctions_are_left_out():
+    """A fronto-parallel rig whose horizontal wires run exactly along the pixel rows, 0 to 0.45 px off the
+    pixel centres (the same offset at every crossing, so the error does not average out along a wire),
+    refined through the true, distortion-free model; the oracle is OpenCV's projection of the rig."""
+    from stimuli.calibration.iterative import IterativeOptions
+    from stimuli.synthetic.mount import Camera
+    from stimuli.synthetic.rig import RigGeometry, _ray_map, wire_coverage
+
+    rows, cols, s = 7, 9, 0.1
+    rig = RigGeometry(rows=rows, cols=cols, spacing_m=s)
+    grid = np.stack(list(np.meshgrid(np.arange(cols) * s, np.arange(rows) * s)) + [np.zeros((rows, cols))], -1)
+    defaults = IterativeOptions()
+    for cam_name, f, size, dist_m, width_m, psf, thesis_band, band in (
+            ("ir", 382.0, (320, 240), 1.91, 0.004, 0.85, 1.75, defaults.band_ir_px),
+            ("visible", 700.0, (640, 480), 1.75, 0.003, 0.45, 1.25, defaults.band_visible_px)):
+        K = np.array([[f, 0, size[0] / 2 - 0.5], [0, f, size[1] / 2 - 0.5], [0, 0, 1.0]])
+        rays = _ray_map(Camera(image_size=size, K=K, dist=np.zeros(5)), 6)
+        err = {"nearer line, thesis band": [], "nearer line, wider band": [], "default": []}
+        for phase in (0.0, 0.15, 0.3, 0.45):
+            t = np.array([(60 - K[0, 2]) * dist_m / f, (60 + phase - K[1, 2]) * dist_m / f, dist_m])
+            weights = 100 * wire_coverage(rays, np.eye(3), t, rig, supersample=6, wire_width_m=width_m,
+                                          psf_sigma_px=psf)
+            true = cv2.projectPoints(grid.reshape(-1, 3), np.zeros(3), t, K, np.zeros(5))[0].reshape(rows, cols, 2)
+            for name, b, exclude in (("nearer line, thesis band", thesis_band, False),
+                                     ("nearer line, wider band", band, False), ("default", band, True)):
+                pts, conv = refine_in_rig_plane(weights, K, np.zeros(5), np.zeros(3), t, rows=rows, cols=cols,
+                                                spacing_m=s, refine=RefineOptions(band_px=b), capture=False,
+                                                opts=replace(defaults, exclude_junctions=exclude))
+                assert conv.all()
+                err[name].append(float(np.sqrt(np.mean(np.sum((pts - true) ** 2, axis=2)))))
+        worst = {k: max(v) for k, v in err.items()}
+        if cam_name == "visible":
+            # measured 0.090 px RMS at worst with the thesis' 1.25 px band (0.3 px off a pixel centre: the band
+            # ends just short of the next pixel on one side), 0.010 px with the default band
+            assert worst["nearer line, thesis band"] > 0.06 and worst["default"] < 0.02, err
+        else:
+            # the IR wire is blurred wider: measured 0.049 / 0.062 / 0.031 px at worst and 0.032 / 0.040 /
+            # 0.011 px on average; the bright pixels of the crossing wire inside the band carry the error
+            assert np.mean(err["default"]) < 0.5 * min(np.mean(err["nearer line, thesis band"]),
+                                                        np.mean(err["nearer line, wider band"])), err
+            assert worst["default"] < 0.045, err

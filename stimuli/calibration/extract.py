@@ -442,7 +442,10 @@ def _check_crossings(pts: np.ndarray, ridge: np.ndarray, *, threshold: float) ->
         Crossings (x, y) in pixels.
     ridge : ndarray, (H, W)
         Ridge strength; a crossing is on a wire when the mask ``ridge > threshold``
-        (half the detection threshold) is set within 2 px of it.
+        (half the detection threshold) is set within 2 px of it. One crossing in 20 (at least
+        one) may miss it: where two faint wires cross, the ridge filter, which looks for one
+        line, answers weakly and the mask can leave a hole of 3 px around the junction
+        (measured on rendered IR rigs); a grid that is not the rig misses at many crossings.
     """
     h, w = ridge.shape
     if not np.all(np.isfinite(pts)) or np.any(pts[..., 0] < 0) or np.any(pts[..., 0] > w - 1) \
@@ -452,7 +455,7 @@ def _check_crossings(pts: np.ndarray, ridge: np.ndarray, *, threshold: float) ->
     xi = np.clip(np.round(pts[..., 0]).astype(int), 0, w - 1)
     yi = np.clip(np.round(pts[..., 1]).astype(int), 0, h - 1)
     off = int(np.count_nonzero(dil[yi, xi] == 0))
-    if off:
+    if off > max(1, pts.shape[0] * pts.shape[1] // 20):
         raise GridNotFound(f"{off} of {pts.shape[0] * pts.shape[1]} grid crossings are not on a wire: "
                            f"not the rig grid")
 
@@ -470,9 +473,10 @@ def _detect_curves(grey, ridge, thin, polarity, horiz, vert, *, rows, cols, opts
     xs, ys = xs.astype(np.float64), ys.astype(np.float64)
     families = []
     for seeds, expected, gap in ((horiz, rows, gaps[0]), (vert, cols, gaps[1])):
-        curves = [c for c in (follow_wire(ln, xs, ys, strength, tangent) for ln in seeds[:3 * expected + 6]) if c is not None]
+        curves = [c for c in (follow_wire(ln, xs, ys, strength, tangent) for ln in seeds[:3 * expected + 6])
+                  if c is not None]
         curves = merge_curves(curves, min_gap_px=gap)
-        families.append(curves)
+        families.append(_drop_crossing_curves(curves))
     horiz_c, vert_c = families
     n_h, n_v = _count_strong_support(horiz_c, rows), _count_strong_support(vert_c, cols)
     if n_h != rows or n_v != cols:
@@ -498,6 +502,33 @@ def _detect_curves(grey, ridge, thin, polarity, horiz, vert, *, rows, cols, opts
     _check_crossings(pts, ridge, threshold=0.5 * opts.threshold_frac * peak)
     return GridDetection(points=pts, horizontal=horiz_c, vertical=vert_c, polarity=polarity,
                          weights=wire_weights(grey, polarity))
+
+
+def _drop_crossing_curves(curves: list) -> list:
+    """The curves of one family without those that cross others of it where both have ridge support.
+
+    Wires of one direction never cross, so of two curves that do, one is not a wire: typically a
+    seed that ran diagonally from one wire onto its neighbour and collected both (it crosses the
+    curves of both). The curve that crosses the most others goes first (the weaker one on a tie),
+    until no two cross; only the stretch that both curves' ridge pixels cover is compared, so a
+    short curve of a faint wire is not judged where its polynomial extrapolates.
+    """
+    curves = list(curves)
+
+    def cross(a, b) -> bool:
+        lo, hi = max(a.s_range[0], b.s_range[0]), min(a.s_range[1], b.s_range[1])
+        if hi - lo < 4:
+            return False
+        d = a.position(np.linspace(lo, hi, 9)) - b.position(np.linspace(lo, hi, 9))
+        return bool(d.min() < 0 < d.max())
+
+    while len(curves) > 1:
+        counts = [sum(cross(c, q) for q in curves if q is not c) for c in curves]
+        worst = max(range(len(curves)), key=lambda k: (counts[k], -curves[k].support))
+        if counts[worst] == 0:
+            break
+        curves.pop(worst)
+    return curves
 
 
 def _count_strong_support(curves: list, expected: int) -> int:

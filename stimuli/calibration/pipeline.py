@@ -75,7 +75,9 @@ class CalibrationOptions:
         pairs by more than this many scaled MADs (1.4826 MAD, the robust standard deviation) ...
     pair_rms_ratio : float
         ... and is also more than this many times the median (so a set of uniformly good pairs
-        loses none to the rounding of a tiny MAD) ...
+        loses none to the rounding of a tiny MAD; 3 rather than 2: a faint, noisy IR image of a
+        distant rig on the widest lens refines 2.8 times the median off, 0.15 px, and keeping it
+        improved the mount rotation there, 0.046 -> 0.026 deg; a bent image measured 5 times) ...
     pair_rms_floor_px : float
         ... and above this absolute RMS, pixels (a pair 0.05 px off when the others are 0.02 px
         off does the calibration no harm).
@@ -104,7 +106,7 @@ class CalibrationOptions:
     k3_gain: float = 0.1
     iterative: IterativeOptions = IterativeOptions()
     pair_rms_mads: float = 6.0
-    pair_rms_ratio: float = 2.0
+    pair_rms_ratio: float = 3.0
     pair_rms_floor_px: float = 0.1
     ir_line_offsets: tuple = (0,)
     ir_background_px: int = 9
@@ -573,6 +575,8 @@ def _iterate_control_points(pairs, obj, sizes, rows, cols, spacing_m, rig_dir, o
         fin = replace(it, wire_degree=it.final_wire_degree)
         for p in (progress(used, desc=f"refining on the rig plane, round {rnd}") if show_progress else used):
             for cam, ropts in (("visible", options.refine_visible), ("ir", options.refine_ir)):
+                band = it.band_visible_px if cam == "visible" else it.band_ir_px
+                ropts = replace(ropts, band_px=band) if band > 0 else ropts
                 _, K, dist, _ = cams[cam]
                 rvec, tvec = p.poses[cam]
                 old = getattr(p, f"refined_{cam}")

@@ -127,11 +127,15 @@ def follow_wire(line, xs: np.ndarray, ys: np.ndarray, strength: np.ndarray, tang
         s, o, w = s_all[sel], o_all[sel], strength[sel]
         s0 = float(0.5 * (s.min() + s.max()))
         extent = float(s.max() - s.min())
-        deg = 1 if r == 0 or extent < 40 else min(max_degree, 1 + r)
+        # the degree rises by one per round up to max_degree (a short run stays straight); the loop
+        # ends early only once that degree is reached, so a wire whose straight fit already picks
+        # a stable set of pixels still gets its bend
+        full = 1 if extent < 40 else max_degree
+        deg = min(full, 1 + r)
         coeffs = np.polyfit(s - s0, o, deg, w=np.sqrt(w))
         new_sel = (np.abs(o_all - np.polyval(coeffs, s_all - s0)) <= band_px) & \
             along(np.polyval(np.polyder(coeffs), s_all - s0))
-        if np.array_equal(new_sel, sel) and deg == min(max_degree, 1 + r):
+        if np.array_equal(new_sel, sel) and deg == full:
             break
         sel = new_sel
     s, w = s_all[sel], strength[sel]

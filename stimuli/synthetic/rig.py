@@ -23,13 +23,19 @@ split into ``S x S`` sub-pixels; each sub-pixel centre is un-distorted through
 the camera's true lens model (OpenCV's iterative inverse, run to convergence),
 its ray is intersected with the rig plane, and the fraction of the sub-pixel's
 footprint on the plane covered by each wire (a band of the wire's width around
-its centre line) is computed analytically; the sub-pixels are then averaged
-down to the image pixel (area sampling). The visible camera then blurs a
-little, adds a textured, unevenly lit background and sensor noise, with wires
-darker or brighter than the background (chosen per pair). The IR camera sees
-warm wires on a smooth cooler background, blurs more, adds more noise and a
-faint column pattern, and applies an automatic gain (percentile stretch) as IR
-cameras do.
+its centre line) is computed analytically. As in a camera, the optics blur
+(a Gaussian point spread) comes before the sensor integrates: the sub-pixel
+coverage is blurred at the sub-pixel resolution and only then averaged down
+to the image pixel (area sampling), so the pixel values keep the sub-pixel
+position of a wire narrower than a pixel. Averaging first and blurring the
+pixel image afterwards would give the same pixels wherever such a wire sits
+inside its pixel ("pixel locking"), which no lens does. The visible camera
+blurs a little, and sees a textured, unevenly lit background and sensor
+noise, with wires darker or brighter than the background (chosen per pair).
+The IR camera sees warm wires on a smooth cooler background, blurs more, adds
+more noise and a faint column pattern, and applies an automatic gain
+(percentile stretch) as IR cameras do. The smooth backgrounds are blurred at
+the pixel resolution with the same point spread.
 
 Pixel coordinates are (x, y) = (column, row) with the origin at the centre of
 the top-left pixel. Rig point (i, j) (i: horizontal wire from the top, j:
@@ -214,8 +220,9 @@ def _profile_value(d: np.ndarray, footprint: np.ndarray, width: float, profile: 
 
 
 def wire_coverage(rays: np.ndarray, R_rig: np.ndarray, t_rig: np.ndarray, rig: RigGeometry,
-                  *, supersample: int, wire_width_m: float, profile: str = "flat") -> np.ndarray:
-    """Area fraction of every image pixel covered by the wires.
+                  *, supersample: int, wire_width_m: float, profile: str = "flat",
+                  psf_sigma_px: float = 0.0) -> np.ndarray:
+    """Area fraction of every image pixel covered by the wires, seen through the optics' blur.
 
     Parameters
     ----------
@@ -230,6 +237,9 @@ def wire_coverage(rays: np.ndarray, R_rig: np.ndarray, t_rig: np.ndarray, rig: R
         Width of each wire, metres.
     profile : {"flat", "round", "gaussian"}
         Across-wire intensity (see :class:`RenderOptions`).
+    psf_sigma_px : float
+        Standard deviation of the optics' Gaussian point spread, image pixels. It blurs the
+        sub-pixel coverage before the pixels integrate it (0: no blur).
 
     Returns
     -------
@@ -265,6 +275,8 @@ def wire_coverage(rays: np.ndarray, R_rig: np.ndarray, t_rig: np.ndarray, rig: R
     cov = cov_vertical + cov_horizontal - cov_vertical * cov_horizontal
     H, W = cov.shape
     S = supersample
+    if psf_sigma_px > 0:
+        cov = cv2.GaussianBlur(cov, (0, 0), psf_sigma_px * S, borderType=cv2.BORDER_REPLICATE)
     return cov.reshape(H // S, S, W // S, S).mean(axis=(1, 3)).astype(np.float32)
 
 
@@ -278,8 +290,9 @@ def _smooth_noise(rng: np.random.Generator, size: tuple[int, int], scale_px: flo
     return big / (big.std() + 1e-9)
 
 
-def _visible_image(rng: np.random.Generator, cov: np.ndarray, *, dark_wires: bool,
+def _visible_image(rng: np.random.Generator, cov: np.ndarray, *, dark_wires: bool, psf_sigma_px: float,
                    opts: RenderOptions = RenderOptions()) -> np.ndarray:
+    """Visible BGR image from the wires' blurred coverage ``cov`` (H, W) (see ``wire_coverage``)."""
     h, w = cov.shape
     # a photographer puts the rig in front of a background that contrasts with the wires
     base = rng.uniform(100, 165) if dark_wires else rng.uniform(70, 125)
@@ -289,8 +302,8 @@ def _visible_image(rng: np.random.Generator, cov: np.ndarray, *, dark_wires: boo
     light = 1.0 + rng.uniform(-0.2, 0.2) * gx + rng.uniform(-0.2, 0.2) * gy
     background = (base + texture) * light
     wire_level = rng.uniform(10, 40) if dark_wires else rng.uniform(220, 250)
-    sharp = background * (1 - cov) + wire_level * cov
-    optics = cv2.GaussianBlur(sharp.astype(np.float32), (0, 0), rng.uniform(0.35, 0.6))
+    background = cv2.GaussianBlur(background.astype(np.float32), (0, 0), psf_sigma_px)
+    optics = background * (1 - cov) + wire_level * cov
     tint = np.array([rng.uniform(0.9, 1.05), 1.0, rng.uniform(0.9, 1.1)], dtype=np.float32)  # B, G, R gains
     img = optics[..., None] * tint[None, None, :]
     if opts.visible_gain != 1.0:
@@ -299,12 +312,14 @@ def _visible_image(rng: np.random.Generator, cov: np.ndarray, *, dark_wires: boo
     return np.clip(np.round(img), 0, 255).astype(np.uint8)
 
 
-def _ir_image(rng: np.random.Generator, cov: np.ndarray, opts: RenderOptions = RenderOptions()) -> np.ndarray:
+def _ir_image(rng: np.random.Generator, cov: np.ndarray, *, psf_sigma_px: float,
+              opts: RenderOptions = RenderOptions()) -> np.ndarray:
+    """IR grey image from the wires' blurred coverage ``cov`` (h, w) (see ``wire_coverage``)."""
     h, w = cov.shape
     scene = 20.0 + 1.5 * _smooth_noise(rng, (w, h), 60) + 0.4 * _smooth_noise(rng, (w, h), 15)  # degrees C
     wire_temp = scene.mean() + rng.uniform(6, 12)
-    radiance = scene * (1 - cov) + wire_temp * cov
-    optics = cv2.GaussianBlur(radiance.astype(np.float32), (0, 0), rng.uniform(0.7, 1.0))
+    scene = cv2.GaussianBlur(scene.astype(np.float32), (0, 0), psf_sigma_px)
+    optics = scene * (1 - cov) + wire_temp * cov
     columns = rng.normal(0, 0.08, (1, w)).astype(np.float32)  # fixed-pattern column offsets
     noisy = optics + opts.noise_scale * (columns + rng.normal(0, rng.uniform(0.12, 0.22), (h, w)).astype(np.float32))
     lo, hi = np.percentile(noisy, list(opts.ir_agc_percentiles))  # automatic gain control
@@ -373,13 +388,16 @@ def render_pair(rng: np.random.Generator, mount: Mount, rig: RigGeometry, pose: 
                 opts: RenderOptions = RenderOptions()) -> tuple[np.ndarray, np.ndarray]:
     """Render one visible (H, W, 3) BGR and one IR (h, w) grey 8-bit image of the rig at ``pose``."""
     R, t = pose["R"], pose["t_m"]
+    sigma_vis, sigma_ir = rng.uniform(0.35, 0.6), rng.uniform(0.7, 1.0)  # the lenses' point spreads, pixels
     cov_vis = wire_coverage(rays_visible, R, t, rig, supersample=supersample_visible,
-                            wire_width_m=rig.wire_width_visible_m, profile=opts.wire_profile)
+                            wire_width_m=rig.wire_width_visible_m, profile=opts.wire_profile,
+                            psf_sigma_px=sigma_vis)
     R_ir = mount.R_ir_to_visible.T @ R
     t_ir = mount.R_ir_to_visible.T @ (t - mount.t_ir_to_visible_m)
     cov_ir = wire_coverage(rays_ir, R_ir, t_ir, rig, supersample=supersample_ir, wire_width_m=rig.wire_width_ir_m,
-                           profile=opts.wire_profile)
-    return _visible_image(rng, cov_vis, dark_wires=dark_wires, opts=opts), _ir_image(rng, cov_ir, opts)
+                           profile=opts.wire_profile, psf_sigma_px=sigma_ir)
+    return (_visible_image(rng, cov_vis, dark_wires=dark_wires, psf_sigma_px=sigma_vis, opts=opts),
+            _ir_image(rng, cov_ir, psf_sigma_px=sigma_ir, opts=opts))
 
 
 def render_rig_set(out_dir, *, pairs: int = 20, seed: int = 0, mount: Mount = DEFAULT_MOUNT, rows: int = 7,
