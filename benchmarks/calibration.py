@@ -197,8 +197,10 @@ def main(argv=None) -> int:
         targets = {"visible_refined_rms_px": 0.05, "ir_refined_rms_px": 0.1, "visible_f_err_pct": 0.2,
                    "ir_f_err_pct": 0.2, "visible_pp_err_px": 1.0, "ir_pp_err_px": 1.0, "rotation_err_deg": 0.05,
                    "W_max_err_px": 0.3}
-        print(f"\nover {len(rows_out)} seeds: rotation error median {statistics.median(r['rotation_err_deg'] for r in rows_out):.3f}"
-              f" deg, W error median {statistics.median(r['W_max_err_px'] for r in rows_out):.2f} px; seeds missing a target: "
+        rot = statistics.median(r["rotation_err_deg"] for r in rows_out)
+        w_err = statistics.median(r["W_max_err_px"] for r in rows_out)
+        print(f"\nover {len(rows_out)} seeds: rotation error median {rot:.3f} deg, W error median {w_err:.2f} px; "
+              "seeds missing a target: "
               + ", ".join(f"{k} > {v:g}: {sum(r[k] > v for r in rows_out)}" for k, v in targets.items())
               + f", fewer than 15/16 pairs used: {sum(r['used'] < 0.9375 * r['pairs'] for r in rows_out)}")
     return 0

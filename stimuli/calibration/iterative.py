@@ -198,8 +198,8 @@ def _whole_wire_crossings(pool, found, conv, *, rows, cols, spacing_m, band_px, 
     E: every pixel (each once, from the windows whose crossing converged) within ``band_px``
     (image pixels, through the local scale) of the nearest horizontal or vertical wire estimate
     goes to the nearer of the two (with ``exclude_junctions``: only when it is outside the band of
-    the other; a pixel within both bands is left out); M: each wire is the weighted least-squares fit of its pixels,
-    Y = i s + p_i(X) for horizontal wire i and X = j s + q_j(Y) for vertical wire j, with p and q
+    the other; a pixel within both bands is left out); M: each wire is the weighted least-squares
+    fit of its pixels, Y = i s + p_i(X) for horizontal wire i and X = j s + q_j(Y) for vertical wire j, with p and q
     polynomials of ``degree`` (1: the straight line of Eq. 3.2/3.3 in the formulation whose slope
     is the best determined, as on the rig plane the wires run along the axes). The crossings are
     the intersections of the fitted wires. Starts from the per-crossing estimates ``found``.
