@@ -519,7 +519,8 @@ def _drop_crossing_curves(curves: list) -> list:
         lo, hi = max(a.s_range[0], b.s_range[0]), min(a.s_range[1], b.s_range[1])
         if hi - lo < 4:
             return False
-        d = a.position(np.linspace(lo, hi, 9)) - b.position(np.linspace(lo, hi, 9))
+        ts = np.linspace(lo, hi, 9)
+        d = a.position(ts) - b.position(ts)
         return bool(d.min() < 0 < d.max())
 
     while len(curves) > 1:

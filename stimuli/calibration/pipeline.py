@@ -567,16 +567,18 @@ def _iterate_control_points(pairs, obj, sizes, rows, cols, spacing_m, rig_dir, o
     less than ``it.tol_px`` (RMS), then one round with whole wires of ``it.final_wire_degree`` when
     that is > 0; ``capture_first``: the first round starts with the wide capture band (the model
     may still be pixels off). Returns the number of rounds."""
+    # each camera's E-M options in these rounds: its own, with the rig-plane band when one is set
+    refine = {cam: replace(ropts, band_px=band) if band > 0 else ropts
+              for cam, ropts, band in (("visible", options.refine_visible, it.band_visible_px),
+                                       ("ir", options.refine_ir, it.band_ir_px))}
+    fin = replace(it, wire_degree=it.final_wire_degree)
     rnd, final = 0, False
     while True:
         rnd += 1
         moved = []
         used = _require_pairs(pairs, rows, cols, rig_dir)
-        fin = replace(it, wire_degree=it.final_wire_degree)
         for p in (progress(used, desc=f"refining on the rig plane, round {rnd}") if show_progress else used):
-            for cam, ropts in (("visible", options.refine_visible), ("ir", options.refine_ir)):
-                band = it.band_visible_px if cam == "visible" else it.band_ir_px
-                ropts = replace(ropts, band_px=band) if band > 0 else ropts
+            for cam, ropts in refine.items():
                 _, K, dist, _ = cams[cam]
                 rvec, tvec = p.poses[cam]
                 old = getattr(p, f"refined_{cam}")
