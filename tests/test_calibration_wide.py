@@ -192,6 +192,15 @@ def test_the_fast_line_fit_is_the_thesis_regression_of_refine_fit_line():
         np.testing.assert_allclose(got * np.sign(got @ ref), ref, atol=1e-12)
 
 
+def test_the_window_median_is_numpys_median_for_odd_even_and_tied_windows():
+    from stimuli.calibration.iterative import _median
+
+    rng = np.random.default_rng(5)
+    for shape in ((1, 1), (1, 2), (9, 9), (8, 9), (30, 31), (31, 31)):  # windows clipped at the border are even
+        for a in (rng.normal(size=shape), np.maximum(rng.normal(size=shape), 0), rng.integers(0, 4, shape) * 1.0):
+            assert _median(a) == float(np.median(a))
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("extension", [1.2, 2.0])
 def test_wires_running_far_past_the_outer_crossings_still_give_the_grid(tmp_path, extension):
@@ -492,3 +501,30 @@ def test_thin_wires_along_the_pixel_rows_refine_without_a_sub_pixel_bias_once_th
             assert np.mean(err["default"]) < 0.5 * min(np.mean(err["nearer line, thesis band"]),
                                                         np.mean(err["nearer line, wider band"])), err
             assert worst["default"] < 0.045, err
+
+
+def test_in_the_whole_wire_rounds_a_crossing_whose_window_holds_no_wire_is_not_taken_from_the_neighbouring_wires():
+    """The whole-wire rounds start from the model's prediction instead of a per-crossing E-M in each window;
+    a window must still hold pixels of both of its wires. Oracle: OpenCV's projection of the rig."""
+    from stimuli.synthetic.mount import Camera
+    from stimuli.synthetic.rig import RigGeometry, _ray_map, wire_coverage
+
+    rows, cols, s, f, dist_m = 7, 9, 0.1, 382.0, 1.91
+    K = np.array([[f, 0, 159.5], [0, f, 119.5], [0, 0, 1.0]])
+    t = np.array([(60.2 - K[0, 2]) * dist_m / f, (60.3 - K[1, 2]) * dist_m / f, dist_m])
+    weights = 100 * wire_coverage(_ray_map(Camera(image_size=(320, 240), K=K, dist=np.zeros(5)), 6), np.eye(3), t,
+                                  RigGeometry(rows=rows, cols=cols, spacing_m=s), supersample=6, wire_width_m=0.004,
+                                  psf_sigma_px=0.85)
+    grid = np.stack(list(np.meshgrid(np.arange(cols) * s, np.arange(rows) * s)) + [np.zeros((rows, cols))], -1)
+    true = cv2.projectPoints(grid.reshape(-1, 3), np.zeros(3), t, K, np.zeros(5))[0].reshape(rows, cols, 2)
+    x, y = np.rint(true[3, 4]).astype(int)
+    weights[y - 17:y + 18, x - 17:x + 18] = 0  # the wires around crossing (3, 4) burnt out: its window (16 px) is blank
+    pts, conv = refine_in_rig_plane(weights, K, np.zeros(5), np.zeros(3), t, rows=rows, cols=cols, spacing_m=s,
+                                    refine=RefineOptions(band_px=2.25), capture=False)
+    expected = np.ones((rows, cols), dtype=bool)
+    expected[3, 4] = False
+    assert np.array_equal(conv, expected)
+    err = np.linalg.norm(pts - true, axis=2)[conv]
+    # the other crossings, some with a blank stretch of their wires, as where no wire is blank (0.032 px: the
+    # sub-pixel bias of the pixel-rows test above at this offset)
+    assert err.max() < 0.045, err.max()

@@ -135,6 +135,18 @@ def _neighbour_distances(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return tot / cnt, low
 
 
+def _median(a: np.ndarray) -> float:
+    """``np.median`` of all of ``a`` by one ``np.partition``: the same value, without the wrapper's
+    overhead, which dominated for the few hundred pixels of a window (called some 10^4 times)."""
+    flat = a.ravel()
+    n = flat.size
+    h = n // 2
+    if n % 2:
+        return float(np.partition(flat, h)[h])
+    part = np.partition(flat, (h - 1, h))
+    return 0.5 * (float(part[h - 1]) + float(part[h]))
+
+
 def _fit_line_fast(u: np.ndarray, v: np.ndarray, w: np.ndarray) -> tuple[float, float, float]:
     """``refine.fit_line`` (Eq. 3.1-3.3, the formulation by the pixels' spread) in Python floats.
 
@@ -226,7 +238,13 @@ def _whole_wire_crossings(pool, found, conv, *, rows, cols, spacing_m, band_px, 
     fams = []  # per family: (wire index per pixel, offset from the wire's nominal line, powers, weighted powers, count)
     for along, across, span, n_w in ((X, Y, span_u, rows), (Y, X, span_v, cols)):
         idx = np.clip(np.rint(across / spacing_m), 0, n_w - 1).astype(np.intp)
-        powers = (along / span - 0.5)[None, :] ** np.arange(2 * degree + 1)[:, None]  # (2 deg + 1, N)
+        # (2 deg + 1, N) powers by repeated products: an array ** array goes through pow() per element,
+        # which was 40 % of this function's time
+        powers = np.empty((2 * degree + 1, len(along)))
+        powers[0] = 1.0
+        t = along / span - 0.5
+        for n in range(1, 2 * degree + 1):
+            powers[n] = powers[n - 1] * t
         fams.append((idx, across - idx * spacing_m, powers, w * powers, n_w))
     # start: each wire through its per-crossing estimates (a lower degree when it has few of them)
     coef = [np.zeros((rows, nd)), np.zeros((cols, nd))]
@@ -293,7 +311,13 @@ def refine_in_rig_plane(weights: np.ndarray, K: np.ndarray, dist: np.ndarray, rv
     opts : IterativeOptions
     capture : bool
         Run the wide-band capture pass first (needed while the model may be pixels off; the
-        later rounds start within hundredths of a pixel and skip it).
+        later rounds start within hundredths of a pixel and skip it). Without it and with
+        ``opts.wire_degree`` > 0 (the whole-wire rounds) no window runs its own E-M: the whole
+        wires start from the model's prediction, a window takes part when it holds four pixels
+        in the band of each of its predicted wires (what that E-M needs to start), and a crossing
+        converges when the whole wires put it inside its window (on the 28 benchmark sets: the
+        same pairs used, rotation errors within 0.004 deg and W within 0.023 px of those with a
+        per-window E-M first, medians unchanged; 8 % less time for 20 pairs).
 
     Returns
     -------
@@ -326,20 +350,21 @@ def refine_in_rig_plane(weights: np.ndarray, K: np.ndarray, dist: np.ndarray, rv
                 wts.append(np.empty(0))
                 continue
             patch = weights[y0:y1 + 1, x0:x1 + 1].astype(np.float64)
-            wv = patch - float(np.median(patch))  # the background level of the window is weight 0
+            wv = patch - _median(patch)  # the background level of the window is weight 0
             # only pixels with weight near the two predicted wires can enter the E-M: map only them.
             # The wires are taken as straight through the window here (a wide lens bends them by
             # a few tenths of a pixel over it), with ``reach`` pixels to spare.
-            yy, xx = np.mgrid[y0:y1 + 1, x0:x1 + 1]
-            dx, dy = xx - pred[i, j, 0], yy - pred[i, j, 1]
+            dx = np.arange(x0, x1 + 1) - pred[i, j, 0]  # (w,), broadcast against dy (h, 1)
+            dy = (np.arange(y0, y1 + 1) - pred[i, j, 1])[:, None]
             near = wv > 0
             d_h = pred[i, min(j + 1, cols - 1)] - pred[i, max(j - 1, 0)]
             d_v = pred[min(i + 1, rows - 1), j] - pred[max(i - 1, 0), j]
             on_h = np.abs(d_h[0] * dy - d_h[1] * dx) <= reach * np.hypot(*d_h)
             on_v = np.abs(d_v[0] * dy - d_v[1] * dx) <= reach * np.hypot(*d_v)
             near &= on_h | on_v
-            coords.append(np.stack([xx[near], yy[near]], axis=1).astype(np.float64))
-            wts.append(wv[near])
+            ys, xs = np.nonzero(near)
+            coords.append(np.stack([xs + x0, ys + y0], axis=1).astype(np.float64))
+            wts.append(wv[ys, xs])
     counts = [len(c) for c in coords]
     # OpenCV's iterative inverse; 20 rounds bring k1 = -0.4 at the image corner to 1e-8 of a pixel
     crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 20, 1e-10)
@@ -353,6 +378,7 @@ def refine_in_rig_plane(weights: np.ndarray, K: np.ndarray, dist: np.ndarray, rv
     conv = np.zeros((rows, cols), dtype=bool)
     found = np.zeros((rows, cols, 2))
     offset = 0
+    whole = opts.wire_degree > 0 and not capture
     pool = []  # per converged window: (pixel keys, X, Y, weight, scale), for the whole-wire fit
     for k, n in enumerate(counts):
         i, j = divmod(k, cols)
@@ -369,20 +395,32 @@ def refine_in_rig_plane(weights: np.ndarray, K: np.ndarray, dist: np.ndarray, rv
         keys = (allpts[seg, 0, 1] * w_img + allpts[seg, 0, 0])[keep]
         XY = plane[seg][keep]
         c, ok = np.zeros(2), True
-        if capture:
-            c, ok = _em_axis_crossing(u, v, wk, c, band_px=refine.band_px * opts.capture_band_factor,
-                                      half_px=half[i, j], max_iter=refine.max_iter, tol_px=refine.tol_px)
-        if ok:
-            c, ok = _em_axis_crossing(u, v, wk, c, band_px=refine.band_px, half_px=half[i, j],
-                                      max_iter=refine.max_iter, tol_px=refine.tol_px)
+        if whole:
+            # the whole wires start from the model's prediction (hundredths of a pixel off by now):
+            # a window only has to hold what the per-crossing E-M would need to start, four pixels
+            # in the band of each predicted wire; whether the crossing holds is judged on the
+            # whole wires' result below
+            da, db = np.abs(v), np.abs(u)
+            ok = (np.count_nonzero((da <= refine.band_px) & (da < db)) >= 4
+                  and np.count_nonzero((db <= refine.band_px) & (db < da)) >= 4)
+        else:
+            if capture:
+                c, ok = _em_axis_crossing(u, v, wk, c, band_px=refine.band_px * opts.capture_band_factor,
+                                          half_px=half[i, j], max_iter=refine.max_iter, tol_px=refine.tol_px)
+            if ok:
+                c, ok = _em_axis_crossing(u, v, wk, c, band_px=refine.band_px, half_px=half[i, j],
+                                          max_iter=refine.max_iter, tol_px=refine.tol_px)
         if ok:
             found[i, j] = (j * spacing_m + c[0] / scale, i * spacing_m + c[1] / scale)
             conv[i, j] = True
             pool.append((keys, XY[:, 0], XY[:, 1], wk, np.full(len(wk), scale)))
-    if opts.wire_degree > 0 and not capture and conv.any():
+    if whole and conv.any():
         found = _whole_wire_crossings(pool, found, conv, rows=rows, cols=cols, spacing_m=spacing_m,
                                       band_px=refine.band_px, degree=opts.wire_degree, max_iter=refine.max_iter,
                                       tol_px=refine.tol_px, exclude_junctions=opts.exclude_junctions)
+        # as the per-crossing E-M does: a crossing that left its window has not converged
+        moved = np.linalg.norm(found - grid[..., :2], axis=2) * mean_d / spacing_m
+        conv &= moved <= half
     if conv.any():
         obj = np.concatenate([found[conv], np.zeros((int(conv.sum()), 1))], axis=1).reshape(-1, 1, 3)
         out[conv] = cv2.projectPoints(obj, rvec, tvec, K, dist)[0].reshape(-1, 2)
