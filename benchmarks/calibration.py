@@ -17,7 +17,8 @@ time, beside a baseline measured in the same run: reading the images and the
 Hough-only grid detection (no refinement, no calibration). Then the accuracy
 table: crossings RMS (Hough-only and refined), focal lengths and principal
 points against the true cameras, the mount rotation error, and the error of W
-over the whole IR image, plus the share of pairs accepted.
+over the whole IR image (each beside the calibration's own standard error, the
+jackknife of ``mount_uncertainty``), plus the share of pairs accepted.
 """
 
 from __future__ import annotations
@@ -173,6 +174,9 @@ def main(argv=None) -> int:
         row["thesis_used"] = sum(p.used for p in thesis.pairs) if thesis is not None else 0
         row["left_out_by_residual"] = cal.extra.get("pairs_left_out_by_residual", 0)
         row["rounds"] = cal.extra.get("control_point_rounds", 0)
+        unc = cal.extra.get("mount_uncertainty", {})
+        row["rotation_se_deg"] = unc.get("rotation_se_deg", float("nan"))  # the calibration's own estimate
+        row["W_se_px"] = unc.get("W_se_px", float("nan"))
         row["thesis_rotation_err_deg"] = rotation_angle_deg(tc.R_ir_to_visible @ np.array(m["R_ir_to_visible"]).T)
         row["thesis_W_max_err_px"] = w_error_px(tc.W_ir_to_visible, np.array(m["W_ir_to_visible"]), tc.ir.image_size)
         for cam, c in (("visible", tc.visible), ("ir", tc.ir)):
@@ -182,7 +186,7 @@ def main(argv=None) -> int:
         print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()}), flush=True)
     print("\n| seed | used | calibrate wall s / CPU s (median) | hough-only wall s / CPU s | CPU ratio | "
           "vis RMS hough / refined px | IR RMS hough / refined px | f err % vis / IR | pp err px vis / IR | "
-          "rot err deg | W max err px | thesis-only rot err deg / W max err px |")
+          "rot err / se deg | W max err / se px | thesis-only rot err deg / W max err px |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows_out:
         print(f"| {r['seed']} | {r['used']}/{r['pairs']} | {r['calibrate_s']:.2f} / {r['calibrate_cpu_s']:.2f} | "
@@ -190,7 +194,8 @@ def main(argv=None) -> int:
               f"{r['calibrate_cpu_s'] / r['hough_only_cpu_s']:.1f} | {r['visible_hough_rms_px']:.3f} / "
               f"{r['visible_refined_rms_px']:.3f} | {r['ir_hough_rms_px']:.3f} / {r['ir_refined_rms_px']:.3f} | "
               f"{r['visible_f_err_pct']:.3f} / {r['ir_f_err_pct']:.3f} | {r['visible_pp_err_px']:.2f} / "
-              f"{r['ir_pp_err_px']:.2f} | {r['rotation_err_deg']:.3f} | {r['W_max_err_px']:.2f} | "
+              f"{r['ir_pp_err_px']:.2f} | {r['rotation_err_deg']:.3f} / {r['rotation_se_deg']:.3f} | "
+              f"{r['W_max_err_px']:.2f} / {r['W_se_px']:.2f} | "
               f"{r['thesis_rotation_err_deg']:.3f} / {r['thesis_W_max_err_px']:.2f} |")
     if len(rows_out) > 1:
         # issue 12's targets, and how many seeds miss each

@@ -101,6 +101,20 @@ def test_calibration_json_lists_every_pair_and_the_summary_the_rotation(calibrat
     assert "RMS" in text
 
 
+def test_calibration_json_and_the_summary_carry_the_mounts_uncertainty_and_the_truth_lies_within_it(calibrated):
+    folder, truth, out, _, result = calibrated
+    unc = json.loads(out.read_text())["mount_uncertainty"]
+    assert unc["pairs"] == 8 and unc["method"] == "jackknife over the pairs used"
+    assert load_calibration(out).extra["mount_uncertainty"] == unc
+    m = truth["mount"]
+    cal = result.calibration
+    rot_err = rotation_angle_deg(cal.R_ir_to_visible @ np.array(m["R_ir_to_visible"]).T)
+    w_err = w_error_px(cal.W_ir_to_visible, np.array(m["W_ir_to_visible"]), size=tuple(m["ir"]["image_size"])).max()
+    # the true mount within three standard errors (the oracle: the renderer's truth)
+    assert 0 < rot_err < 3 * unc["rotation_se_deg"] and 0 < w_err < 3 * unc["W_se_px"], (rot_err, w_err, unc)
+    assert f"mount rotation +/- {unc['rotation_se_deg']:.3f} deg" in result.summary()
+
+
 def test_report_has_grid_undistortion_and_checkerboard_figures(calibrated):
     _, truth, _, report, _ = calibrated
     for p in truth["pairs"]:
