@@ -28,6 +28,8 @@ set of points with x cos(theta) + y sin(theta) = rho.
 
 from __future__ import annotations
 
+import math
+
 import warnings
 from dataclasses import dataclass, field
 
@@ -89,7 +91,7 @@ class Line:
     @property
     def is_horizontal(self) -> bool:
         """True if the line runs within 45 degrees of the image x axis (normal near the y axis)."""
-        return abs(np.sin(self.theta)) >= abs(np.cos(self.theta))
+        return abs(math.sin(self.theta)) >= abs(math.cos(self.theta))  # math: called some 10^5 times
 
     def position(self, t: np.ndarray | float) -> np.ndarray:
         """y at x = t for a horizontal-ish line, x at y = t for a vertical-ish one."""

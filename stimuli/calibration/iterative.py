@@ -135,6 +135,14 @@ def _neighbour_distances(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return tot / cnt, low
 
 
+def _horner(coef: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """sum_d coef[..., d] t^d by Horner's rule (coefficients lowest power first), shape of ``t``."""
+    acc = coef[..., -1].copy()
+    for d in range(coef.shape[-1] - 2, -1, -1):
+        acc = acc * t + coef[..., d]
+    return acc
+
+
 def _median(a: np.ndarray) -> float:
     """``np.median`` of all of ``a`` by one ``np.partition``: the same value, without the wrapper's
     overhead, which dominated for the few hundred pixels of a window (called some 10^4 times)."""
@@ -279,9 +287,10 @@ def _whole_wire_crossings(pool, found, conv, *, rows, cols, spacing_m, band_px, 
                 c[enough] = np.linalg.solve(mom[enough][:, pairs_pq], rhs[enough][..., None])[..., 0]
         # crossings: X = j s + q_j(Y), Y = i s + p_i(X), by fixed-point steps (the slopes are small)
         cx, cy = cross[..., 0], cross[..., 1]
+        ch, cv = coef[0][ii], coef[1][jj]  # (rows, cols, nd): each crossing's two wires
         for _ in range(4):
-            cy = ii * spacing_m + np.sum((cx / span_u - 0.5)[..., None] ** np.arange(nd) * coef[0][ii], axis=-1)
-            cx = jj * spacing_m + np.sum((cy / span_v - 0.5)[..., None] ** np.arange(nd) * coef[1][jj], axis=-1)
+            cy = ii * spacing_m + _horner(ch, cx / span_u - 0.5)
+            cx = jj * spacing_m + _horner(cv, cy / span_v - 0.5)
         new = np.stack([cx, cy], axis=-1)
         moved = float(np.abs(new - cross).max()) * float(np.median(k))
         cross = new

@@ -187,10 +187,21 @@ def curve_crossing(h: WireCurve, v: WireCurve, start: np.ndarray, *, iterations:
     Fixed-point iteration x <- v(y), y <- h(x) from ``start``; it contracts because both
     slopes are below 1 in magnitude (wires within 45 degrees of their axis).
     """
+    # Horner's rule in Python floats, the same arithmetic as np.polyval (bit for bit) without its
+    # per-call overhead: this runs some 10^5 times per calibration on scalars
+    ch, cv = [float(c) for c in h.coeffs], [float(c) for c in v.coeffs]
+    h0, v0 = float(h.s0), float(v.s0)
+
+    def horner(coeffs, t):
+        acc = 0.0
+        for c in coeffs:
+            acc = acc * t + c
+        return acc
+
     x, y = float(start[0]), float(start[1])
     for _ in range(iterations):
-        x_new = float(v.position(y))
-        y_new = float(h.position(x_new))
+        x_new = horner(cv, y - v0)
+        y_new = horner(ch, x_new - h0)
         if abs(x_new - x) < 1e-6 and abs(y_new - y) < 1e-6:
             return np.array([x_new, y_new])
         x, y = x_new, y_new
