@@ -101,7 +101,8 @@ def _result(w_se_px, warn_px, pairs=16):
 
 def test_the_summary_gives_the_uncertainty_and_warns_with_the_pairs_that_would_bring_w_under_the_limit():
     text = _result(0.30, 0.15).summary()
-    assert "mount rotation +/- 0.034 deg, W +/- 0.30 px" in text and "IR principal point +/- 0.16 px" in text
+    assert ("uncertainty (jackknife over the 16 pairs used): mount rotation +/- 0.034 deg, W +/- 0.30 px" in text
+            and "IR principal point +/- 0.16 px" in text)
     # 16 x (0.30 / 0.15)^2 = 64 pairs
     assert "W is uncertain by more than 0.15 px: about 64 pairs would bring it there" in text
     quiet = _result(0.12, 0.15).summary()

@@ -29,7 +29,6 @@ set of points with x cos(theta) + y sin(theta) = rho.
 from __future__ import annotations
 
 import math
-
 import warnings
 from dataclasses import dataclass, field
 

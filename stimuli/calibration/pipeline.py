@@ -223,7 +223,8 @@ class CalibrationResult:
             lines.append("  (mount rotation: mean of the per-pair homography decompositions, thesis 2.3.1)")
         unc = cal.extra.get("mount_uncertainty")
         if unc:
-            lines.append(f"uncertainty ({unc['method']}, {unc['pairs']}): mount rotation +/- "
+            how = unc["method"].replace("the pairs", f"the {unc['pairs']} pairs")
+            lines.append(f"uncertainty ({how}): mount rotation +/- "
                          f"{unc['rotation_se_deg']:.3f} deg, W +/- {unc['W_se_px']:.2f} px at worst over the IR image"
                          + (f", IR principal point +/- {max(unc['ir_principal_point_se_px']):.2f} px"
                             if "ir_principal_point_se_px" in unc else ""))
@@ -568,8 +569,10 @@ def mount_uncertainty(used: list[PairResult], obj: np.ndarray, sizes: dict, R: n
 
     Measured against the Monte-Carlo spread of the joint fit over 30 draws of independent crossing
     noise (Mount A, 10 pairs): the rotation's standard error 1.05 times the spread, W's 1.44 times
-    (on the safe side). On 14 rendered Mount A sets (16 and 24 pairs), whose crossings' errors are
-    not independent, the rotation error was 0.3-2.8 standard errors (RMS 1.3).
+    (on the safe side). On the 28 rendered benchmark sets (``benchmarks/calibration.py``, four
+    mounts, seeds 0-6), whose crossings' errors are not independent, the error over its standard
+    error has an RMS of 0.92 (rotation) and 1.15 (W); on 14 Mount A sets (16 and 24 pairs) the
+    rotation error was 0.3-2.8 standard errors (RMS 1.3).
 
     Parameters
     ----------
@@ -612,7 +615,8 @@ def mount_uncertainty(used: list[PairResult], obj: np.ndarray, sizes: dict, R: n
         pps.append(K_ik[:2, 2])
 
     def se(samples: np.ndarray) -> np.ndarray:
-        # the jackknife standard error; samples (n, ...) -> the root of the summed variance over axis 1
+        # the jackknife standard error of samples (n, d, ...), the variance summed over the n
+        # leave-one-out fits and the d coordinates: (n, 3, 1) rotations -> (1,), (n, 2, P) points -> (P,)
         dev = samples - samples.mean(axis=0)
         return np.sqrt((n - 1) / n * np.sum(dev ** 2, axis=(0, 1)))
 
