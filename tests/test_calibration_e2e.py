@@ -115,6 +115,26 @@ def test_calibration_json_and_the_summary_carry_the_mounts_uncertainty_and_the_t
     assert f"mount rotation +/- {unc['rotation_se_deg']:.3f} deg" in result.summary()
 
 
+def test_with_three_pairs_the_summary_says_the_uncertainty_needs_four(calibrated):
+    folder = calibrated[0]
+    result = calibrate_folder(folder, exclude=("pair03", "pair04", "pair05", "pair06", "pair07"), show_progress=False)
+    assert result.calibration.extra["mount_uncertainty"] == {
+        "method": "not estimated: the jackknife needs 4 pairs or more", "pairs": 3}
+    assert "uncertainty: not estimated: the jackknife needs 4 pairs or more (3 used)" in result.summary()
+
+
+def test_a_leave_one_out_fit_that_opencv_refuses_leaves_the_calibration_standing(calibrated, monkeypatch):
+    import stimuli.calibration.pipeline as pipeline
+
+    def refuse(*args, **kwargs):
+        raise cv2.error("OpenCV(5.1.0) calibration.cpp:1: error: (-215:Assertion failed) ok in function 'f'")
+
+    monkeypatch.setattr(pipeline, "mount_uncertainty", refuse)
+    result = calibrate_folder(calibrated[0], show_progress=False)
+    assert sum(p.used for p in result.pairs) == 8
+    assert "uncertainty: not estimated: a leave-one-out fit failed (OpenCV(5.1.0)" in result.summary()
+
+
 def test_report_has_grid_undistortion_and_checkerboard_figures(calibrated):
     _, truth, _, report, _ = calibrated
     for p in truth["pairs"]:

@@ -222,7 +222,9 @@ class CalibrationResult:
         else:
             lines.append("  (mount rotation: mean of the per-pair homography decompositions, thesis 2.3.1)")
         unc = cal.extra.get("mount_uncertainty")
-        if unc:
+        if unc and "rotation_se_deg" not in unc:
+            lines.append(f"uncertainty: {unc['method']} ({unc['pairs']} used)")
+        elif unc:
             how = unc["method"].replace("the pairs", f"the {unc['pairs']} pairs")
             lines.append(f"uncertainty ({how}): mount rotation +/- "
                          f"{unc['rotation_se_deg']:.3f} deg, W +/- {unc['W_se_px']:.2f} px at worst over the IR image"
@@ -500,10 +502,19 @@ def calibrate_folder(rig_dir, *, rows: int = 7, cols: int = 9, spacing_m: float 
                       "baseline_m_at_rig": [float(v) for v in t_m]})
     W = K_v @ R_mount @ np.linalg.inv(K_i)
     W = W / W[2, 2]
-    if options.uncertainty and len(used) >= 4:
-        extra["mount_uncertainty"] = mount_uncertainty(
-            used, obj, sizes, R_mount, K_v, dist_v, K_i, dist_i, method=options.mount_method,
-            k3=bool(cams["visible"][3] or cams["ir"][3]))
+    if options.uncertainty:
+        if len(used) < 4:
+            extra["mount_uncertainty"] = {"method": "not estimated: the jackknife needs 4 pairs or more",
+                                          "pairs": len(used)}
+        else:
+            try:
+                extra["mount_uncertainty"] = mount_uncertainty(
+                    used, obj, sizes, R_mount, K_v, dist_v, K_i, dist_i, method=options.mount_method,
+                    k3=bool(cams["visible"][3] or cams["ir"][3]))
+            except cv2.error as exc:  # a leave-one-out fit OpenCV refuses; the calibration itself stands
+                first = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+                extra["mount_uncertainty"] = {"method": f"not estimated: a leave-one-out fit failed ({first})",
+                                              "pairs": len(used)}
     cal = Calibration(
         visible=CameraCalibration(image_size=sizes["visible"], K=K_v, dist=dist_v, rms_px=rms_v),
         ir=CameraCalibration(image_size=sizes["ir"], K=K_i, dist=dist_i, rms_px=rms_i),
