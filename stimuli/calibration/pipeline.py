@@ -512,8 +512,9 @@ def calibrate_folder(rig_dir, *, rows: int = 7, cols: int = 9, spacing_m: float 
                     used, obj, sizes, R_mount, K_v, dist_v, K_i, dist_i, method=options.mount_method,
                     k3=bool(cams["visible"][3] or cams["ir"][3]))
             except cv2.error as exc:  # a leave-one-out fit OpenCV refuses; the calibration itself stands
-                first = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
-                extra["mount_uncertainty"] = {"method": f"not estimated: a leave-one-out fit failed ({first})",
+                text = str(exc).strip()
+                last = text.splitlines()[-1] if text else type(exc).__name__
+                extra["mount_uncertainty"] = {"method": f"not estimated: a leave-one-out fit failed ({last})",
                                               "pairs": len(used)}
     cal = Calibration(
         visible=CameraCalibration(image_size=sizes["visible"], K=K_v, dist=dist_v, rms_px=rms_v),
