@@ -72,11 +72,11 @@ def _type_checking_only(tree: ast.AST) -> set[int]:
     return skip
 
 
-@functools.lru_cache(maxsize=1)
-def _import_graph() -> dict[str, frozenset[str]]:
+@functools.lru_cache(maxsize=2)
+def _import_graph(annotations: bool = False) -> dict[str, frozenset[str]]:
     """Module -> the modules of ours it imports anywhere in it: at the top, in functions, in classes.
 
-    ``from a.b import c`` counts as importing ``a.b.c`` when that is a module, else ``a.b``; a name
+    With ``annotations`` the imports under ``if TYPE_CHECKING:`` count too. ``from a.b import c`` counts as importing ``a.b.c`` when that is a module, else ``a.b``; a name
     that is not one of our modules resolves to its nearest enclosing one of ours.
     """
     mods = _modules()
@@ -89,7 +89,7 @@ def _import_graph() -> dict[str, frozenset[str]]:
     graph = {}
     for mod, (path, is_pkg) in mods.items():
         tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
-        skip = _type_checking_only(tree)
+        skip = set() if annotations else _type_checking_only(tree)
         deps = set()
         for node in ast.walk(tree):
             if id(node) in skip:
@@ -110,9 +110,9 @@ def _import_graph() -> dict[str, frozenset[str]]:
     return graph
 
 
-def import_graph() -> dict[str, set[str]]:
+def import_graph(*, annotations: bool = False) -> dict[str, set[str]]:
     """A fresh copy of :func:`_import_graph` (parsed once per test run), free to change."""
-    return {mod: set(deps) for mod, deps in _import_graph().items()}
+    return {mod: set(deps) for mod, deps in _import_graph(annotations).items()}
 
 
 def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
@@ -155,6 +155,15 @@ def test_no_import_cycles_among_our_modules_counting_imports_inside_functions():
     assert len(graph) > 50
     assert "study.session" in graph["study.run_cli"]  # imported inside the command's function: counted
     assert "study.session" not in graph["study.rig_check"]  # the rig check's defaults: study.composer
+    assert import_cycles(graph) == []
+
+
+def test_no_import_cycles_even_counting_imports_only_for_annotations():
+    # an import under `if TYPE_CHECKING:` never runs, but a cycle through one is still two modules that
+    # each need the other (stimuli.fusion.equations annotated with the tile accelerator's buffers did)
+    graph = import_graph(annotations=True)
+    assert "stimuli.ir_input" in graph["stimuli.fusion.pipeline"]  # its TYPE_CHECKING import is counted here
+    assert "stimuli.ir_input" not in import_graph()["stimuli.fusion.pipeline"]
     assert import_cycles(graph) == []
 
 

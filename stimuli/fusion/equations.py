@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from fractions import Fraction
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import cv2
 import numpy as np
@@ -34,8 +34,16 @@ import numpy as np
 from stimuli.fusion.settings import THESIS_FUSION, ThresholdSpec, _check_alpha, _check_hue, parse_threshold, \
     scene_parameters
 
-if TYPE_CHECKING:  # only for annotations
-    from stimuli.fusion.tiles import _Scratch
+
+class _BlendBuffers(Protocol):
+    """Work buffers :func:`_blend` may write into instead of allocating (``stimuli.fusion.tiles._Scratch``
+    is one): ``mask`` (h, w) uint8, ``packed`` (h, w) int32 and ``colour`` (h, w, 3) uint8, each the shape
+    of the block blended. A protocol, so this module needs nothing from the tile accelerator above it."""
+
+    mask: np.ndarray
+    packed: np.ndarray
+    colour: np.ndarray
+
 
 #: Robust standard deviation per unit of MAD for normal data (1 / Phi^-1(3/4)).
 MAD_TO_SIGMA = 1.4826
@@ -237,7 +245,7 @@ def _packed_table(hue_deg: float) -> np.ndarray:
     return table.view(np.int32).ravel()
 
 
-def _overlay_colours(ir: np.ndarray, packed_table: np.ndarray, scratch: "_Scratch | None" = None) -> np.ndarray:
+def _overlay_colours(ir: np.ndarray, packed_table: np.ndarray, scratch: "_BlendBuffers | None" = None) -> np.ndarray:
     """The overlay colour of every pixel of ``ir`` (h, w): (h, w, 3) uint8, threshold not applied."""
     h, w = ir.shape
     packed = cv2.LUT(ir, packed_table, dst=None if scratch is None else scratch.packed)
@@ -246,7 +254,7 @@ def _overlay_colours(ir: np.ndarray, packed_table: np.ndarray, scratch: "_Scratc
 
 
 def _blend(base: np.ndarray, ir: np.ndarray, t: int, alpha: float, packed_table: np.ndarray, out: np.ndarray,
-           scratch: "_Scratch | None" = None) -> bool:
+           scratch: "_BlendBuffers | None" = None) -> bool:
     """Eq. 2.6 on one block: write the fused pixels where ``ir > t`` into ``out``.
 
     ``base`` (h, w, 3), ``ir`` (h, w), ``out`` (h, w, 3) may be views into
