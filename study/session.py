@@ -63,6 +63,7 @@ from wisar_common.formats.calibration import load_calibration
 from wisar_common.formats.schedule import ToneConfig, load_schedule, tone_task_problem, write_schedule
 from wisar_common.formats.session import (CSV_FILES, STATUSES, CsvLog, ResumeState, SessionFile, run_folder_state,
                                           session_dir_name, session_json_damaged, trial_key)
+from wisar_common.inputs import sha256_file
 from wisar_common.outputs import errno_text, os_error
 from stimuli.check import check_set
 from stimuli.fusion import Flicker, FramePipeline, FusionSettings
@@ -77,6 +78,7 @@ from study.composer import combined_settings, frame_composer
 from study.datalog import DiskReserve, SessionLock, check_sessions_dir, clear_failed_start, create_session_dir
 from study.display import Display, describe_display
 from study.forms import KeyInput
+from study.frame_cache import FrameCache, UnseenFrames, UnseenVideoDisplay
 from study.presentation import FrameSource, TimingLimits, key_detail, play_video
 from study.ptb_keyboard import open_keyboard
 from study.schedule import make_schedule, training_pass
@@ -210,12 +212,21 @@ def _check_stimulus_set(set_path: Path, *, run_check: bool, show_progress: bool 
     return sset
 
 
+#: The pipeline of the last calibration this process ran a session on, by (calibration sha256, IR input):
+#: its maps take about 0.1-0.3 s to compute, which simulated sessions (many per process, one mount)
+#: would otherwise spend on each; a session takes ``replace`` of it (its own buffers, the shared maps).
+_PIPELINES: dict[tuple[str, str], FramePipeline] = {}
+
+
 class _Runner:
     """One session in progress (internal; use :func:`run_session`)."""
 
-    def __init__(self, config: SessionConfig, *, agent: interfaces.Agent | None = None) -> None:
+    def __init__(self, config: SessionConfig, *, agent: interfaces.Agent | None = None,
+                 frame_cache: FrameCache | None = None, draw_videos: bool = True) -> None:
         self.config = config
         self.agent = agent
+        self.frame_cache = frame_cache
+        self.draw_videos = draw_videos
         self.sset: StimulusSet | None = None
         self.display: interfaces.Display | None = None
         self.sink: interfaces.ToneSink | None = None
@@ -293,8 +304,15 @@ class _Runner:
     def _make_pipeline(self) -> None:
         try:
             self.fusion = self.config.fusion_settings(self.sset)
-            self._pipeline = FramePipeline(self.calibration, threshold=self.fusion.threshold, alpha=self.fusion.alpha,
-                                           hue_deg=self.fusion.hue_deg, ir_input=self.sset.ir_input_settings())
+            ir_input = self.sset.ir_input_settings()
+            key = (self._calibration_sha(), repr(ir_input))
+            base = _PIPELINES.get(key)
+            if base is None:
+                base = FramePipeline(self.calibration, ir_input=ir_input)
+                _PIPELINES.clear()  # one mount per process at a time: keep only the latest maps
+                _PIPELINES[key] = base
+            self._pipeline = base.replace(threshold=self.fusion.threshold, alpha=self.fusion.alpha,
+                                          hue_deg=self.fusion.hue_deg)
         except ValueError as exc:
             raise InputError(f"{self.sset.manifest_path}: the combined display cannot be made: {exc}") from None
         self._flicker = Flicker(self.fusion.flicker_on_s, self.fusion.flicker_off_s)
@@ -484,6 +502,44 @@ class _Runner:
         return frame_composer(display_mode, self._pipeline, self._flicker, fps=fps, size=self.display.video_area,
                               fit_only=True)
 
+    def _unseen(self) -> bool:
+        """Whether the videos go undrawn: ``draw_videos=False``, the virtual clock, SDL's dummy driver and no
+        screenshots (nobody and nothing can see them)."""
+        return (not self.draw_videos and self.clock.name == "virtual" and not self.config.screenshots_dir
+                and getattr(self.display, "driver", "") == "dummy")
+
+    def _calibration_sha(self) -> str:
+        if not hasattr(self, "_cal_sha"):
+            self._cal_sha = sha256_file(self.sset.calibration)
+        return self._cal_sha
+
+    def _frames(self, video, display_mode: str) -> interfaces.Frames:
+        """The trial's frames: composed now (:class:`FrameSource`), or from the shared frame cache.
+
+        The cache (``run_session(frame_cache=)``) serves only the virtual clock, where no frame is ever
+        dropped and so every trial of a video composes the same frames (:mod:`study.frame_cache`).
+        """
+        compose = self._composer(display_mode, video.fps)
+        if self._unseen():
+            # the composed frame's shape, from one blank pair of the calibration's sizes (nothing decoded)
+            (W, H), (w, h) = self._pipeline.visible_size, self._pipeline.ir_size
+            shape = compose(0, np.zeros((H, W, 3), np.uint8), np.zeros((h, w), np.uint8)).shape
+            return UnseenFrames(video.frames, shape)
+        if self.frame_cache is not None and self.clock.name == "virtual":
+            f = self.fusion
+            key = self.frame_cache.key(
+                visible=video.visible, ir=video.ir, n_frames=video.frames, display=display_mode, fps=video.fps,
+                area=tuple(self.display.video_area), fusion=(f.threshold, f.alpha, f.hue_deg, f.flicker_on_s,
+                                                             f.flicker_off_s),
+                calibration=self._calibration_sha(), ir_input=repr(self.sset.ir_input_settings()),
+                pipeline=repr((self._pipeline.threshold, self._pipeline.alpha, self._pipeline.hue_deg)))
+            cached = self.frame_cache.frames(key, visible=video.visible, ir=video.ir, n_frames=video.frames,
+                                             compose=compose)
+            if cached is not None:
+                return cached
+        return FrameSource(video.visible, video.ir, compose=compose, n_frames=video.frames,
+                           reserve_cpu=self.clock.name != "virtual")
+
     def trial(self, phase: str, spec: dict, *, trial_no: int, pass_no: int | None) -> None:
         key = trial_key(phase, trial_no, pass_no)
         if key in self.responded:
@@ -505,11 +561,11 @@ class _Runner:
         self.text_screen(f"announce_{spec['task']}", phase, title, paras, hint=forms.ANNOUNCE_HINT, **ids)
         self.source.on_video(ctx)
         self.screen(f"video_{spec['display']}", phase, **ids)
-        frames = FrameSource(video.visible, video.ir, compose=self._composer(spec["display"], video.fps),
-                             n_frames=video.frames, reserve_cpu=self.clock.name != "virtual")
+        frames = self._frames(video, spec["display"])
         events = self.logs["events"]
         try:
-            res = play_video(display=self.display, clock=self.clock, keys=self.source, frames=frames, fps=video.fps,
+            display = UnseenVideoDisplay(self.display) if self._unseen() else self.display
+            res = play_video(display=display, clock=self.clock, keys=self.source, frames=frames, fps=video.fps,
                              n_frames=video.frames, log=lambda row: events.write(dict(base, **row)), sink=self.sink,
                              tones=ctx.tones, confirmation_s=self.config.confirmation_s,
                              on_start=self.source.on_video_start, screenshot_name=f"video_{spec['display']}",
@@ -821,7 +877,8 @@ def _disk_stop(runner: "_Runner", exc: OSError, *, started: bool = True) -> Inpu
                       f"{cfg.sessions_dir}{opts} --resume'")
 
 
-def run_session(config: SessionConfig, *, agent: interfaces.Agent | None = None) -> Path:
+def run_session(config: SessionConfig, *, agent: interfaces.Agent | None = None,
+                frame_cache: FrameCache | None = None, draw_videos: bool = True) -> Path:
     """Run (or resume) one session and return its folder ``sessions_dir/run-NNNN``.
 
     Parameters
@@ -830,6 +887,20 @@ def run_session(config: SessionConfig, *, agent: interfaces.Agent | None = None)
     agent : study.interfaces.Agent or None
         None: a person at the keyboard. Otherwise the agent plays the
         participant through the real forms and presentation loop.
+    frame_cache : study.frame_cache.FrameCache or None
+        With the virtual clock, take each video's composed frames from this
+        cache (composed there by the first session that shows it) instead of
+        composing them in every session; the session's files are the same
+        either way. Not recorded in session.json (it changes no result).
+    draw_videos : bool
+        False: when nobody can see the videos (the virtual clock, SDL's dummy
+        video driver, no screenshots) their frames are neither decoded,
+        composed nor drawn: the presentation loop runs as always (its waits,
+        flips, key, tone and timing rows, on the virtual clock's times) with
+        one black frame and a display whose ``draw_frame`` and ``flip`` do
+        nothing during the video. The session's files are the same either
+        way; not recorded in session.json. Forms and text screens are drawn
+        as always.
 
     Returns
     -------
@@ -846,7 +917,7 @@ def run_session(config: SessionConfig, *, agent: interfaces.Agent | None = None)
     KeyboardInterrupt
         Ctrl+C or SIGTERM; the session is marked ``interrupted`` (resume it).
     """
-    runner = _Runner(config, agent=agent)
+    runner = _Runner(config, agent=agent, frame_cache=frame_cache, draw_videos=draw_videos)
     old_term = None
     if threading.current_thread() is threading.main_thread():
         def _term(signum, frame):

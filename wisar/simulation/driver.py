@@ -18,6 +18,7 @@ import json
 import math
 import multiprocessing as mp
 import os
+import tempfile
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
@@ -50,6 +51,8 @@ class SimulationJob:
     seed: int
     params_path: str | None
     window_size: tuple[int, int] = (640, 480)
+    frame_cache: str | None = None
+    draw_videos: bool = False
 
 
 #: Window of the simulated sessions' (dummy) display. At 640x480 the combined frame (the visible
@@ -77,6 +80,7 @@ def run_one(job: SimulationJob) -> tuple[int, str, str]:
     session.json's config).
     """
     # imported here, in the worker, after _worker_init has made the process headless
+    from study.frame_cache import FrameCache
     from study.session import SessionConfig, run_session
 
     try:
@@ -84,7 +88,8 @@ def run_one(job: SimulationJob) -> tuple[int, str, str]:
         config = SessionConfig(run=job.run, set_path=Path(job.set_path), sessions_dir=Path(job.sessions_dir),
                                audio="none", clock="virtual", agent="model", check_set=False,
                                window_size=tuple(job.window_size))
-        folder = run_session(config, agent=agent)
+        cache = None if job.frame_cache is None else FrameCache(job.frame_cache)
+        folder = run_session(config, agent=agent, frame_cache=cache, draw_videos=job.draw_videos)
         status = json.loads((folder / "session.json").read_text(encoding="utf-8"))["status"]
         return job.run, str(folder), status
     except InputError as exc:
@@ -95,7 +100,8 @@ def run_one(job: SimulationJob) -> tuple[int, str, str]:
 
 def simulate_sessions(runs, set_path, sessions_dir, *, seed: int = 0, params_path=None, jobs: int = 2,
                       window_size: tuple[int, int] = SIMULATION_WINDOW, show_progress: bool = True,
-                      check: bool = True) -> list[tuple[int, str, str]]:
+                      check: bool = True, draw_videos: bool = False,
+                      share_frames: bool = True) -> list[tuple[int, str, str]]:
     """Run simulated sessions in parallel processes.
 
     Parameters
@@ -117,6 +123,13 @@ def simulate_sessions(runs, set_path, sessions_dir, *, seed: int = 0, params_pat
     show_progress : bool
     check : bool
         Check the set with ``stimuli.check.check_set`` first (once, here).
+    draw_videos : bool
+        False (default): nobody sees the dummy display, so the sessions' video frames are neither
+        decoded, composed nor drawn (``study.session.run_session(draw_videos=False)``); the session
+        files are the same either way.
+    share_frames : bool
+        With ``draw_videos``: compose each video once for all the sessions (``study.frame_cache``,
+        in a temporary folder removed at the end) instead of once per trial; the files are the same.
 
     Returns
     -------
@@ -150,9 +163,18 @@ def simulate_sessions(runs, set_path, sessions_dir, *, seed: int = 0, params_pat
         raise InputError(f"{sessions_dir}: runs {shown} already have session folders; sessions are never "
                          f"overwritten: choose other --runs or another --sessions folder")
     check_sessions_dir(sessions_dir)  # a file, read-only or full disk: one line, exit 2
-    work = [SimulationJob(run=r, set_path=str(sset.root), sessions_dir=str(sessions_dir), seed=int(seed),
-                          params_path=None if params_path is None else str(params_path),
-                          window_size=tuple(window_size)) for r in runs]
+    with tempfile.TemporaryDirectory(prefix="wisar-frames-") as cache:
+        work = [SimulationJob(run=r, set_path=str(sset.root), sessions_dir=str(sessions_dir), seed=int(seed),
+                              params_path=None if params_path is None else str(params_path),
+                              window_size=tuple(window_size), draw_videos=bool(draw_videos),
+                              frame_cache=cache if share_frames and draw_videos else None)
+                for r in runs]
+        results = _run_jobs(work, jobs=jobs, show_progress=show_progress)
+    return [results[r] for r in runs]
+
+
+def _run_jobs(work: list[SimulationJob], *, jobs: int, show_progress: bool) -> dict[int, tuple[int, str, str]]:
+    """Run the jobs in ``jobs`` spawned worker processes; run -> (run, folder, status)."""
     results: dict[int, tuple[int, str, str]] = {}
     ctx = mp.get_context("spawn")  # a clean interpreter per worker: no inherited pygame/SDL state
     pool = ctx.Pool(processes=max(1, min(int(jobs), len(work))), initializer=_worker_init)
@@ -168,7 +190,7 @@ def simulate_sessions(runs, set_path, sessions_dir, *, seed: int = 0, params_pat
         raise
     finally:
         pool.join()
-    return [results[r] for r in runs]
+    return results
 
 
 @dataclass(frozen=True)
