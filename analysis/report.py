@@ -321,7 +321,9 @@ def _build_report(scoring, models, thesis, per_video, per_target, detection, bal
     if "lsmean" in pv:
         pv = pv.assign(**{"LS mean (SE)": [T.fmt_est(a, b) for a, b in zip(pv["lsmean"], pv["se"])]}).drop(
             columns=["lsmean", "se"])
-    rep.table(pv, "Detection per video (observed rates; LS mean (SE) of the per-trial detection rate)")
+    pv = pv.rename(columns={"target_showings": "target showings", "hits": "target showings detected"})
+    rep.table(pv, "Detection per video (trials: participants who watched it; target showings: targets x trials; "
+                  "observed rates of the target showings detected; LS mean (SE) of the per-trial detection rate)")
     rep.figure(figs["detection_per_video"], "Observed detection rate per video by display method.")
     missed = d["regularly_missed"]
     rep.p(f"Regularly missed targets (detected in fewer than {100 * missed_below:g} % of showings under each "

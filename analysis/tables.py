@@ -356,20 +356,24 @@ def detection_overall(trials: pd.DataFrame, detections: pd.DataFrame, per_target
 def detection_per_video(detections: pd.DataFrame, models: ModelSet | None = None) -> pd.DataFrame:
     """Observed detection rate per study video, overall and by display, with its LS mean.
 
-    Columns: ``video, number, targets`` (targets in the video), ``showings``
-    (runs that watched it), ``hits, rate, rate_combined, rate_side_by_side``
-    (observed proportions) and, when ``models`` has the detection-rate model,
+    Columns: ``video, number, targets`` (targets in the video), ``trials``
+    (runs that watched it), ``target_showings`` (targets x trials: the rows of
+    ``detections`` for the video), ``hits`` (target showings detected),
+    ``rate, rate_combined, rate_side_by_side`` (hits / target showings, overall
+    and by display) and, when ``models`` has the detection-rate model,
     ``lsmean, se`` (LS mean of the per-trial detection rate for the video).
     """
     rows = []
     for (video, number), g in detections.groupby(["video", "number"], sort=False):
         row = {"video": video, "number": int(number), "targets": g["target_id"].nunique(),
-               "showings": g["run"].nunique(), "hits": int(g["hit"].sum()), "rate": float(g["hit"].mean())}
+               "trials": g["run"].nunique(), "target_showings": len(g), "hits": int(g["hit"].sum()),
+               "rate": float(g["hit"].mean())}
         for disp in DISPLAY_ORDER:
             d = g[g["display"] == disp]
             row[f"rate_{disp}"] = float(d["hit"].mean()) if len(d) else float("nan")
         rows.append(row)
-    cols = ["video", "number", "targets", "showings", "hits", "rate", "rate_combined", "rate_side_by_side"]
+    cols = ["video", "number", "targets", "trials", "target_showings", "hits", "rate", "rate_combined",
+            "rate_side_by_side"]
     out = pd.DataFrame(rows, columns=cols).sort_values("number").reset_index(drop=True)
     if models is not None and "detection_rate" in models and "video" in models["detection_rate"].lsmeans:
         v = models["detection_rate"].lsmeans["video"].assign(video=lambda d: d["video"].astype(str))

@@ -106,6 +106,15 @@ def test_report_shows_thesis_tables_detection_questionnaires_balance_and_exclude
     d = outputs.detection
     assert f"{d['hits']} of {d['targets_shown']} target showings" in md
     assert T.p_text(d["video_p"]) in md
+    # the per-video table counts target showings (targets x trials): its detected never exceed them
+    header = next(line for line in md.splitlines() if "| target showings |" in line)
+    assert "| trials | target showings | target showings detected |" in header
+    cells = [c.strip() for c in header.strip("|").split("|")]
+    body = md.splitlines()[md.splitlines().index(header) + 2:][:8]
+    for line in body:
+        row = dict(zip(cells, (c.strip() for c in line.strip("|").split("|"))))
+        assert int(row["target showings"]) == int(row["targets"]) * int(row["trials"])
+        assert int(row["target showings detected"]) <= int(row["target showings"])
 
 
 # --------------------------------------------------------------------------- the command

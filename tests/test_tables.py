@@ -101,7 +101,14 @@ def test_regularly_missed_targets_are_those_missed_under_both_displays(study):
     rest = det[~(det["video"].isin(["v4", "v5"]) & (det["target_id"] == "P1"))]
     assert overall["rate_without_regularly_missed"] == pytest.approx(rest["hit"].mean())
     pv = T.detection_per_video(det)
-    assert pv["number"].tolist() == list(range(1, 9)) and (pv["showings"] == 32).all()
+    assert pv["number"].tolist() == list(range(1, 9)) and (pv["trials"] == 32).all()
+    # the counts are of target showings (targets x trials), so hits never exceed them (issue 29)
+    per_video = det.groupby("number")
+    np.testing.assert_array_equal(pv["target_showings"], per_video.size().sort_index().to_numpy())
+    np.testing.assert_array_equal(pv["target_showings"], pv["targets"] * pv["trials"])
+    np.testing.assert_array_equal(pv["hits"], per_video["hit"].sum().sort_index().to_numpy())
+    assert (pv["hits"] <= pv["target_showings"]).all()
+    np.testing.assert_allclose(pv["rate"], pv["hits"] / pv["target_showings"])
     np.testing.assert_allclose(pv["rate"], det.groupby("number")["hit"].mean().sort_index().to_numpy())
 
 
