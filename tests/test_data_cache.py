@@ -1,0 +1,65 @@
+"""The shared store of generated test data (tests/helpers/cache.py) under pytest-xdist: one maker per run.
+
+Two processes stand in for two xdist workers: each has its own :class:`DataCache` (its own test
+session) on the same run root, and both ask for the same item at once.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import time
+from pathlib import Path
+
+from tests.helpers.cache import DataCache, shared_root
+
+
+class _Factory:
+    """A stand-in for pytest's TempPathFactory of one xdist worker."""
+
+    def __init__(self, base: Path) -> None:
+        self.base = base
+
+    def getbasetemp(self) -> Path:
+        return self.base
+
+
+def _make(folder: Path) -> dict:
+    time.sleep(0.3)  # long enough that the other process asks while this one is making it
+    (folder / "made-by").write_text(str(os.getpid()))
+    return {"folder": folder, "pid": os.getpid()}
+
+
+def _worker(run_root: str, worker: str, queue) -> None:
+    os.environ["PYTEST_XDIST_WORKER"] = worker
+    cache = DataCache(_Factory(Path(run_root) / f"popen-{worker}"))
+    item = cache.get("item", _make, size=3)
+    queue.put((worker, item["pid"], str(item["folder"]), list(cache.made)))
+
+
+def test_two_workers_asking_at_once_make_an_item_once_and_both_get_it(tmp_path):
+    ctx = mp.get_context("fork")
+    queue = ctx.Queue()
+    procs = [ctx.Process(target=_worker, args=(str(tmp_path), w, queue)) for w in ("gw0", "gw1")]
+    for p in procs:
+        p.start()
+    got = [queue.get(timeout=30) for _ in procs]
+    for p in procs:
+        p.join(timeout=30)
+        assert p.exitcode == 0
+    makers = [w for w, _, _, made in got if made == ["item"]]
+    assert len(makers) == 1  # one worker made it, the other waited and loaded it
+    assert len({pid for _, pid, _, _ in got}) == 1 and len({folder for _, _, folder, _ in got}) == 1
+    folder = Path(got[0][2])
+    assert (folder / "made-by").read_text() == str(got[0][1])
+    assert folder.is_relative_to(tmp_path / "data-cache")  # the run's root, not a worker's own folder
+
+
+def test_other_parameters_are_another_item_and_a_repeat_request_is_not_made_again(tmp_path, monkeypatch):
+    monkeypatch.delenv("PYTEST_XDIST_WORKER", raising=False)
+    assert shared_root(_Factory(tmp_path)) == tmp_path  # no xdist: the session's own base folder
+    cache = DataCache(_Factory(tmp_path))
+    a = cache.get("item", lambda f: f, size=3)
+    b = cache.get("item", lambda f: f, size=4)
+    again = DataCache(_Factory(tmp_path)).get("item", lambda f: 1 / 0, size=3)  # loaded: the maker never runs
+    assert a != b and again == a and cache.made == ["item", "item"]
