@@ -79,7 +79,8 @@ def _simulate(args: argparse.Namespace) -> int:
     runs = parse_runs(args.runs)
     t0 = time.monotonic()
     results = simulate_sessions(runs, args.set, args.sessions, seed=args.seed, params_path=args.params,
-                                jobs=args.jobs, window_size=args.window, show_progress=True)
+                                jobs=args.jobs, window_size=args.window, show_progress=True,
+                                draw_videos=args.draw_videos)
     failed = [r for r in results if not r[2] == "completed"]
     done = len(results) - len(failed)
     print(f"wisar simulate: {done} of {len(results)} sessions completed in {time.monotonic() - t0:.1f} s "
@@ -181,6 +182,10 @@ def register(subparsers) -> None:
     s.add_argument("--window", type=window_size, default="640x480", metavar="WxH",
                    help="size of the (dummy) display window (default 640x480: the visible video unscaled, "
                         "the fastest)")
+    s.add_argument("--draw-videos", action="store_true",
+                   help="decode, compose and draw every video frame as a person's session does (each video "
+                        "composed once and shared between the sessions); by default nobody sees the dummy "
+                        "display, so the frames are skipped: the session files are the same either way")
     s.set_defaults(func=cli_errors(_simulate))
 
     p = subparsers.add_parser(
