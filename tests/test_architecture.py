@@ -72,12 +72,19 @@ def _type_checking_only(tree: ast.AST) -> set[int]:
     return skip
 
 
+@functools.lru_cache(maxsize=None)
+def _parsed(path: Path) -> ast.AST:
+    """A module's syntax tree, parsed once per test run (both import graphs read it)."""
+    return ast.parse(path.read_text(encoding="utf-8"), str(path))
+
+
 @functools.lru_cache(maxsize=2)
 def _import_graph(annotations: bool = False) -> dict[str, frozenset[str]]:
     """Module -> the modules of ours it imports anywhere in it: at the top, in functions, in classes.
 
-    With ``annotations`` the imports under ``if TYPE_CHECKING:`` count too. ``from a.b import c`` counts as importing ``a.b.c`` when that is a module, else ``a.b``; a name
-    that is not one of our modules resolves to its nearest enclosing one of ours.
+    With ``annotations`` the imports under ``if TYPE_CHECKING:`` count too. ``from a.b import c``
+    counts as importing ``a.b.c`` when that is a module, else ``a.b``; a name that is not one of our
+    modules resolves to its nearest enclosing one of ours.
     """
     mods = _modules()
 
@@ -88,7 +95,7 @@ def _import_graph(annotations: bool = False) -> dict[str, frozenset[str]]:
 
     graph = {}
     for mod, (path, is_pkg) in mods.items():
-        tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
+        tree = _parsed(path)
         skip = set() if annotations else _type_checking_only(tree)
         deps = set()
         for node in ast.walk(tree):
