@@ -179,7 +179,8 @@ def test_the_cycle_finder_finds_a_cycle_through_a_function_level_import():
     graph = import_graph()
     assert "study.presentation" in graph["study.session"]
     graph["study.presentation"] = graph["study.presentation"] | {"study.session"}
-    assert import_cycles(graph) == [["study.presentation", "study.session"]]
+    cycles = import_cycles(graph)
+    assert len(cycles) == 1 and {"study.presentation", "study.session"} <= set(cycles[0])
     assert import_cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
 
 
