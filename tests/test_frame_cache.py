@@ -51,18 +51,15 @@ def assert_same_session(a, b):
     assert ja == jb
 
 
-def test_session_files_are_the_same_with_videos_drawn_undrawn_or_from_the_frame_cache(short_synth_set, tmp_path):
+def test_session_files_are_the_same_with_videos_drawn_or_undrawn(short_synth_set, tmp_path):
+    # (the frame cache's sessions are compared with undrawn ones in the next test)
     drawn = _session(short_synth_set, tmp_path / "drawn", 3, draw_videos=True)  # every trial decoded + composed
     undrawn = _session(short_synth_set, tmp_path / "undrawn", 3, draw_videos=False)
-    cache = FrameCache(tmp_path / "frames")
-    cached = _session(short_synth_set, tmp_path / "cached", 3, draw_videos=True, frame_cache=cache)
     assert_same_session(drawn, undrawn)
-    assert_same_session(drawn, cached)
     ev, resp = pd.read_csv(undrawn / "events.csv"), pd.read_csv(undrawn / "responses.csv")
     # the loop ran frame by frame: one flip row per frame shown, none dropped
     assert (ev["event"] == "flip").sum() == resp["frames_shown"].sum() > 500 and resp["frames_dropped"].eq(0).all()
     assert (ev["event"] == "key").any()
-    assert cache.composed == len(list((tmp_path / "frames").glob("*.npy"))) > 0
 
 
 def test_the_study_and_its_ls_means_are_those_of_drawn_sessions(reduced_demo, tmp_path):
@@ -75,7 +72,7 @@ def test_the_study_and_its_ls_means_are_those_of_drawn_sessions(reduced_demo, tm
     results = simulate_sessions(runs, set_path, tmp_path / "drawn", seed=0, jobs=2, show_progress=False,
                                 check=False, draw_videos=True, share_frames=True)
     assert [r[2] for r in results] == ["completed"] * len(runs)
-    for r in runs:
+    for r in runs:  # drawn from the frame cache (composed once, by the worker that showed a video first)
         assert_same_session(undrawn / f"run-{r:04d}", tmp_path / "drawn" / f"run-{r:04d}")
     analyze_study(tmp_path / "drawn", set_path, tmp_path / "report", show_progress=False)
     for name in ("lsmeans.csv", "anova.csv", "trials.csv"):
