@@ -218,6 +218,21 @@ def _check_stimulus_set(set_path: Path, *, run_check: bool, show_progress: bool 
 _PIPELINES: dict[tuple[str, str], FramePipeline] = {}
 
 
+#: Targets CSVs this process has read, by (path, size, modification time): simulated sessions (many per
+#: process, one set) would otherwise read and check each file again in every session (about 14 per
+#: session, 10-25 ms each). Each caller gets its own copy.
+_TARGET_TABLES: dict[tuple, Any] = {}
+
+
+def _read_targets(path: Path):
+    """``load_targets(path)``, read once per process while the file is unchanged (a copy each call)."""
+    st = Path(path).stat()
+    key = (str(Path(path).resolve()), st.st_size, st.st_mtime_ns)
+    if key not in _TARGET_TABLES:
+        _TARGET_TABLES[key] = load_targets(path)
+    return _TARGET_TABLES[key].copy()
+
+
 class _Runner:
     """One session in progress (internal; use :func:`run_session`)."""
 
@@ -495,7 +510,7 @@ class _Runner:
     # ------------------------------------------------------------------ trials
     def _targets_for(self, video) -> Any:
         if video.id not in self._targets:
-            self._targets[video.id] = load_targets(video.targets)
+            self._targets[video.id] = _read_targets(video.targets)
         return self._targets[video.id]
 
     def _composer(self, display_mode: str, fps: float) -> Callable:
@@ -756,7 +771,7 @@ def example_images(stimulus_set: StimulusSet, pipeline: FramePipeline, *, margin
         best = None  # (score, video, row) over the training videos, else the study videos
         for videos in groups:
             for v in videos:
-                t = load_targets(v.targets)
+                t = _read_targets(v.targets)
                 t = t[t["kind"] == kind]
                 if t.empty:
                     continue

@@ -25,7 +25,7 @@ from pathlib import Path
 
 from wisar_common.errors import InputError
 
-#: Defaults chosen so the demo finishes within 3 minutes on a 2-core machine (docs/simulation.md).
+#: Defaults chosen so the demo finishes within a minute on a 2-core machine (docs/simulation.md).
 DEFAULT_OUT = "wisar-demo"
 DEFAULT_DURATION_S = 5.0
 DEFAULT_RUNS = 32
@@ -199,13 +199,13 @@ def register(subparsers) -> None:
     from wisar_common.argtypes import non_negative_int, positive_int, seconds
 
     p = subparsers.add_parser(
-        "demo", help="the whole study end to end on synthetic data, in one folder (about 3 minutes)",
+        "demo", help="the whole study end to end on synthetic data, in one folder (under a minute)",
         description="Render rig images of the synthetic camera mount and calibrate it; render the synthetic "
                     "winter flyover set (8 study + 2 training videos) with that calibration and check it; run "
                     f"{DEFAULT_RUNS} simulated participants through the real session runner; score and analyse "
                     "them. Everything goes under --out; prints where the report is and the display LS means of "
                     "false positives and miscounted tones with their p values. The videos are short "
-                    f"({DEFAULT_DURATION_S:g} s, --duration-s) so that it finishes in about 3 minutes on 2 cores; "
+                    f"({DEFAULT_DURATION_S:g} s, --duration-s) so that it finishes in under a minute on 2 cores; "
                     "the thesis' effects are clearer with longer videos (e.g. --duration-s 30). "
                     "See docs/simulation.md.")
     p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR", help=f"new or empty output folder (default ./{DEFAULT_OUT})")
