@@ -529,7 +529,8 @@ class _Runner:
         return self._cal_sha
 
     def _frames(self, video, display_mode: str) -> interfaces.Frames:
-        """The trial's frames: composed now (:class:`FrameSource`), or from the shared frame cache.
+        """The trial's frames: none when nobody sees them (:meth:`_unseen`: one black frame of the composed
+        size), from the shared frame cache, or composed now (:class:`FrameSource`).
 
         The cache (``run_session(frame_cache=)``) serves only the virtual clock, where no frame is ever
         dropped and so every trial of a video composes the same frames (:mod:`study.frame_cache`).
