@@ -104,7 +104,8 @@ import pandas as pd
 
 from wisar_common.errors import InputError
 from wisar_common.formats import session as F
-from wisar_common.formats.schedule import DISPLAYS, SCHEDULE_FORMAT, TASKS
+from wisar_common.formats.protocol import Protocol
+from wisar_common.formats.schedule import SCHEDULE_FORMAT, schedule_protocol
 from wisar_common.inputs import read_versioned_json
 from stimuli.stimulus_set import StimulusSet, diff_files, load_targets, set_identity
 
@@ -191,6 +192,9 @@ class ScoringResult:
         Columns :data:`SESSION_COLUMNS`: every session folder, used or not.
     notes : tuple of str
         Things the reader of the report should know (trials not scored, ...).
+    protocol : Protocol or None
+        The design the used sessions followed, read from their schedule.json (the preset
+        ``thesis2009`` for sessions from before protocols); None when no session was used.
     """
 
     trials: pd.DataFrame
@@ -200,6 +204,7 @@ class ScoringResult:
     schedule: pd.DataFrame
     sessions: pd.DataFrame
     notes: tuple[str, ...] = field(default_factory=tuple)
+    protocol: Protocol | None = None
 
 
 # --------------------------------------------------------------------------- core rules
@@ -364,17 +369,20 @@ def score_presses(presses: pd.DataFrame, targets: pd.DataFrame, *, fps: float,
 
 
 def miscounted_tones(task: str, *, presented_high: int, presented_low: int,
-                     reported_high: float, reported_low: float) -> float:
-    """Sum over the task's tone types of ``|reported - presented|``.
+                     reported_high: float, reported_low: float, protocol: Protocol | None = None) -> float:
+    """Sum over the task's tone pitches of ``|reported - presented|``.
 
-    The two-tone task counts high and low tones, the one-tone task high only.
-    Returns NaN when a needed report is missing.
+    The task's pitches are the protocol's (default ``thesis2009``: the two-tone task counts high
+    and low tones, the one-tone task high only); a task without tones miscounts none. Returns NaN
+    when a needed report is missing; an unknown task is an :class:`InputError` naming it.
     """
-    if task == "one_tone":
-        return float(abs(reported_high - presented_high))
-    if task == "two_tone":
-        return float(abs(reported_high - presented_high) + abs(reported_low - presented_low))
-    raise InputError(f"task: expected one of {TASKS}, got {task!r}")
+    if protocol is None:
+        from stimuli.fusion.modes import read_protocol  # the default design, only when none is given
+
+        protocol = read_protocol()
+    pitches = protocol.task(task).pitches
+    counts = {"high": (reported_high, presented_high), "low": (reported_low, presented_low)}
+    return float(sum(abs(counts[p][0] - counts[p][1]) for p in pitches))
 
 
 # --------------------------------------------------------------------------- reading session files
@@ -422,6 +430,7 @@ def _session_path(folder: Path, run: int) -> Path:
 
 
 def _schedule_trials(path: Path, schedule: dict, study_set: StimulusSet) -> list[dict]:
+    protocol = schedule_protocol(schedule, source=str(path))
     trials = schedule.get("trials")
     if not isinstance(trials, list) or not trials:
         raise InputError(f"{path}: field 'trials' must be a non-empty list of study trials")
@@ -437,10 +446,12 @@ def _schedule_trials(path: Path, schedule: dict, study_set: StimulusSet) -> list
         if t["video_id"] not in ids:
             raise InputError(f"{where}: video_id {t['video_id']!r} is not a study video of the set "
                              f"{study_set.root} ({', '.join(sorted(ids))}); was this session run on another set?")
-        if t["display"] not in DISPLAYS:
-            raise InputError(f"{where}: display must be one of {DISPLAYS}, got {t['display']!r}")
-        if t["task"] not in TASKS:
-            raise InputError(f"{where}: task must be one of {TASKS}, got {t['task']!r}")
+        if t["display"] not in protocol.display_keys:
+            raise InputError(f"{where}: display must be one of {list(protocol.display_keys)} (protocol "
+                             f"{protocol.name!r}), got {t['display']!r}")
+        if t["task"] not in protocol.task_keys:
+            raise InputError(f"{where}: task must be one of {list(protocol.task_keys)} (protocol "
+                             f"{protocol.name!r}), got {t['task']!r}")
         number = t.get("number", study_set.video(t["video_id"]).number)
         out.append({"position": int(t["position"]), "video": t["video_id"], "number": int(number),
                     "display": t["display"], "task": t["task"]})
@@ -467,6 +478,7 @@ def _score_session(folder: Path, schedule_path: Path, schedule: dict, session: d
     """Trial rows, detection rows and press rows of one session (plain dicts; numpy masks, not
     per-trial DataFrame filtering, because events.csv has a row per frame flip)."""
     trials = _schedule_trials(schedule_path, schedule, study_set)
+    protocol = schedule_protocol(schedule, source=str(schedule_path))
     run = int(schedule.get("run", session.get("run")))
     ev = F.read_table(folder / F.EVENTS_CSV.filename, F.EVENTS_CSV).rows
     ev = ev[(ev["phase"] == "study").to_numpy()]
@@ -547,7 +559,7 @@ def _score_session(folder: Path, schedule_path: Path, schedule: dict, session: d
             return float(answer[col]) if answer is not None else math.nan
 
         reported_high, reported_low = ans("high_tones_reported"), ans("low_tones_reported")
-        if t["task"] == "one_tone":
+        if "low" not in protocol.task(t["task"]).pitches:
             reported_low = math.nan
         n = {"person": 0, "circle": 0}
         h = {"person": 0, "circle": 0}
@@ -571,7 +583,7 @@ def _score_session(folder: Path, schedule_path: Path, schedule: dict, session: d
             "tones_reported_high": reported_high, "tones_reported_low": reported_low,
             "miscounted_tones": miscounted_tones(t["task"], presented_high=presented_high,
                                                  presented_low=presented_low, reported_high=reported_high,
-                                                 reported_low=reported_low),
+                                                 reported_low=reported_low, protocol=protocol),
             "marked_all_confidence": ans("marked_all_confidence"), "tone_confidence": ans("tone_confidence"),
             "missed_reported": ans("missed_reported"),
         })
@@ -620,6 +632,7 @@ def score_study(sessions_dir: str | Path, study_set: StimulusSet, *,
     sessions, trial_rows, dets, presses, quests, sched = [], [], [], [], [], []
     iterable = progress(folders, desc="scoring sessions") if show_progress else folders
     identity = None
+    protocols: dict[str, tuple[Protocol, list[int]]] = {}  # sha256 -> (protocol, runs)
     for folder in iterable:
         run = int(_RUN_FOLDER.match(folder.name).group(1))
         status, agent = "", ""
@@ -651,6 +664,7 @@ def score_study(sessions_dir: str | Path, study_set: StimulusSet, *,
                 schedule_path = folder / "schedule.json"
                 schedule = read_versioned_json(schedule_path, SCHEDULE_FORMAT)
                 run = int(schedule.get("run", run))
+                protocol = schedule_protocol(schedule, source=str(schedule_path))
                 own_notes: list[str] = []
                 rows, d, p = _score_session(folder, schedule_path, schedule, session, study_set, tracks, config,
                                             own_notes)
@@ -665,6 +679,7 @@ def score_study(sessions_dir: str | Path, study_set: StimulusSet, *,
                 quests.append(q)
                 sched += sch
                 notes += own_notes
+                protocols.setdefault(protocol.sha256, (protocol, []))[1].append(run)
                 torn = [n for n in own_notes if " is torn " in n]
                 if torn:
                     reason = f"{len(torn)} torn row(s) in responses.csv not scored"
@@ -680,6 +695,11 @@ def score_study(sessions_dir: str | Path, study_set: StimulusSet, *,
             shown = "; ".join(f"{s['folder']}: {s['reason'][9:]}" for s in skipped[:3])
             more = f" (and {len(skipped) - 3} more)" if len(skipped) > 3 else ""
             raise InputError(f"{Path(sessions_dir)}: no session can be used ({len(skipped)} skipped): {shown}{more}")
+    if len(protocols) > 1:
+        named = "; ".join(f"{p.name} (sha256 {sha[:12]}...): runs {', '.join(map(str, runs))}"
+                          for sha, (p, runs) in protocols.items())
+        raise InputError(f"{Path(sessions_dir)}: sessions of {len(protocols)} different protocols in one analysis: "
+                         f"{named}; analyse each protocol's sessions from their own folder")
     trials = pd.DataFrame(trial_rows, columns=list(TRIAL_COLUMNS))
     detections = pd.DataFrame(dets, columns=list(DETECTION_COLUMNS))
     press_df = pd.DataFrame(presses, columns=list(PRESS_COLUMNS))
@@ -690,4 +710,4 @@ def score_study(sessions_dir: str | Path, study_set: StimulusSet, *,
     schedule_df = pd.DataFrame(sched, columns=["run", "position", "video", "number", "display", "task"])
     return ScoringResult(trials=trials, detections=detections, presses=press_df, questionnaire=quest,
                          schedule=schedule_df, sessions=pd.DataFrame(sessions, columns=list(SESSION_COLUMNS)),
-                         notes=tuple(notes))
+                         notes=tuple(notes), protocol=next(iter(protocols.values()))[0] if protocols else None)

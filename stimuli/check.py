@@ -6,8 +6,9 @@ wrong in one run. The checks:
 
 1. ``manifest.json`` against the format ``wisar-stimuli/2`` (or ``/1``)
    (:func:`stimuli.stimulus_set.parse_manifest`): fields, ids, roles, study
-   numbers 1-8 unique, at least one training video; and all of 1-8 present
-   (the counterbalancing table has eight columns).
+   numbers unique, at least one training video; and exactly the numbers
+   1..N of the protocol's design present (``design.study_videos``: 8 in the
+   thesis preset, whose Table 3.1 has eight columns).
 2. Every file named is present; every video opens and decodes with OpenCV,
    its decoded frame count equals ``frames`` and its fps equals ``fps``; the
    visible and IR video of an entry have the same number of frames.
@@ -58,7 +59,9 @@ from typing import Callable, Sequence
 import numpy as np
 
 from wisar_common.errors import InputError
+from wisar_common.formats.protocol import Protocol
 from wisar_common.progress import progress
+from stimuli.fusion.modes import read_protocol
 from stimuli.stimulus_set import (CACHE_NAME, calibration_problems, load_set, load_targets, parse_manifest,
                                   path_problem, targets_value_problems, verify_recorded)
 
@@ -190,7 +193,7 @@ VideoCheck = Callable[[str, float], "str | None"]
 
 
 def check_set(root: str | Path, *, show_progress: bool = False,
-              video_checks: Sequence[VideoCheck] = ()) -> list[Problem]:
+              video_checks: Sequence[VideoCheck] = (), protocol: Protocol | None = None) -> list[Problem]:
     """Every problem of the stimulus set at ``root`` (empty when the set is usable).
 
     Parameters
@@ -203,6 +206,8 @@ def check_set(root: str | Path, *, show_progress: bool = False,
         Requirements of the stage that will use the set, each
         ``check(video_id, duration_s) -> str | None`` (the message of a
         problem). ``wisar check`` and ``wisar run`` pass the tone task's.
+    protocol : Protocol, optional
+        The design the set is for (its number of study videos); default the preset ``thesis2009``.
 
     Returns
     -------
@@ -220,11 +225,18 @@ def check_set(root: str | Path, *, show_progress: bool = False,
     problems = [_from_manifest_line(s, mpath) for s in lines]
     videos = data.get("videos") if isinstance(data.get("videos"), list) else []
 
+    protocol = protocol or read_protocol()
+    n_study = protocol.study_videos
     numbers = [v.get("number") for v in videos if isinstance(v, dict) and v.get("role") == "study"]
-    missing = [n for n in range(1, 9) if n not in numbers]
+    missing = [n for n in range(1, n_study + 1) if n not in numbers]
+    extra = sorted(n for n in numbers if isinstance(n, int) and n > n_study)
     if missing and videos:
-        problems.append(Problem(str(mpath), "videos", f"needs study videos numbered 1-8, one each (the columns "
-                                f"of Table 3.1); numbers {missing} are missing"))
+        problems.append(Problem(str(mpath), "videos", f"needs study videos numbered 1-{n_study}, one each (the "
+                                f"columns of protocol {protocol.name!r}'s design); numbers {missing} are missing"))
+    if extra:
+        problems.append(Problem(str(mpath), "videos", f"study videos numbered {extra}, but protocol "
+                                f"{protocol.name!r} has {n_study} study videos; renumber them or use a protocol "
+                                f"for {len(numbers)} videos (--protocol)"))
 
     # -- calibration ---------------------------------------------------------------------------
     cal = None

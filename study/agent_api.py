@@ -60,15 +60,15 @@ class TrialContext:
     phase : str
         ``training`` or ``study``.
     trial : int
-        Study position 1-8, or training trial index within its pass.
+        Study position 1..N, or training trial index within its pass.
     training_pass : int or None
     video_id : str
     number : int or None
-        Study number (Table 3.1 column), None for training videos.
+        Study number (the protocol's design column), None for training videos.
     display : str
-        ``side_by_side`` or ``combined``.
+        A display level of the protocol (``side_by_side`` or ``combined`` in the thesis).
     task : str
-        ``two_tone`` or ``one_tone``.
+        A task level of the protocol (``two_tone`` or ``one_tone`` in the thesis).
     fps : float
     frames : int
     targets : DataFrame
@@ -76,6 +76,9 @@ class TrialContext:
     tones : tuple of dict
         The scheduled tones ``{"onset_s": float, "pitch": "high" | "low"}``,
         onsets in seconds from the first frame.
+    questions : tuple of (str, int)
+        The protocol's own post-video questions, ``(key, max)``: the agent's
+        :class:`PostVideoAnswers` must answer each in ``extra``.
     """
 
     phase: str
@@ -89,6 +92,7 @@ class TrialContext:
     frames: int
     targets: pd.DataFrame
     tones: tuple[dict, ...]
+    questions: tuple[tuple[str, int], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -101,11 +105,17 @@ class KeyPress:
 
 @dataclass(frozen=True)
 class PostVideoAnswers:
-    """The post-video questions (confidences 0-4, 0 = most confident, as in Table 3.2)."""
+    """The post-video questions (confidences 0-4, 0 = most confident, as in Table 3.2).
+
+    ``extra`` holds the answers to the protocol's own post-video questions by key
+    (:attr:`TrialContext.questions`); the runner refuses an answer that is missing.
+    The tone fields are not asked for a task without tones.
+    """
 
     missed_reported: int
     marked_all_confidence: int
-    high_tones_reported: int
+    high_tones_reported: int | None
     low_tones_reported: int | None
-    tone_confidence: int
+    tone_confidence: int | None
+    extra: tuple[tuple[str, int], ...] = ()
 

@@ -151,7 +151,11 @@ class ScriptedSource:
     def on_number(self, field: str) -> None:
         if self._post is None:
             raise RuntimeError("on_number before on_post_video")
-        value = getattr(self._post, field)
+        extra = dict(self._post.extra)
+        if not hasattr(self._post, field) and field not in extra:
+            raise ValueError(f"agent {self.name}: post-video question {field!r} of the protocol has no answer "
+                             f"(PostVideoAnswers.extra)")
+        value = extra[field] if field in extra else getattr(self._post, field)
         if value is None:
             raise ValueError(f"agent {self.name}: post-video answer {field} is None but the form asks for it")
         self._typed.extend(keys_for_number(int(value)))
@@ -200,7 +204,7 @@ class OracleAgent:
                                 high_tones_reported=int(tones_presented.get("high", 0)),
                                 low_tones_reported=(int(tones_presented.get("low", 0))
                                                     if trial.task == "two_tone" else None),
-                                tone_confidence=0)
+                                tone_confidence=0, extra=tuple((key, 0) for key, _ in trial.questions))
 
     def repeat_training(self, passes_done: int) -> bool:
         return False

@@ -191,16 +191,33 @@ KEY_REMINDER = "Press 'z' when you see a Person, 'x' or '/' when you see a Red C
 CONFIRMATIONS = {"z": "Person marked", "x": "Red circle marked", "/": "Red circle marked"}
 
 
-def tone_announcement(task: str) -> tuple[str, tuple[str, ...]]:
-    """Title and paragraphs of the screen before a video (thesis Appendix A: one tone or two tones)."""
-    if task == "one_tone":
+#: The thesis' tasks by name, for callers that give no pitches (the protocol's task levels give them).
+_THESIS_PITCHES = {"one_tone": ("high",), "two_tone": ("high", "low")}
+
+
+def _pitches(task: str, pitches) -> tuple[str, ...]:
+    if pitches is not None:
+        return tuple(pitches)
+    if task not in _THESIS_PITCHES:
+        raise ValueError(f"task must be 'one_tone' or 'two_tone' (or give its pitches), got {task!r}")
+    return _THESIS_PITCHES[task]
+
+
+def tone_announcement(task: str, *, pitches=None) -> tuple[str, tuple[str, ...]]:
+    """Title and paragraphs of the screen before a video (thesis Appendix A: one tone or two tones).
+
+    ``pitches`` are the task level's (``wisar_common.formats.protocol.TaskLevel.pitches``): one
+    pitch is the one-tone text, two the two-tone text, none a video without tones.
+    """
+    n = len(_pitches(task, pitches))
+    if n == 0:
+        body = ("In the next video there are no tones to count.",)
+    elif n == 1:
         body = ("In the next video you will hear a single tone, repeated a number of times.",
                 "Count how many times the tone is played.")
-    elif task == "two_tone":
+    else:
         body = ("In the next video you will hear two different tones, a high pitch and a low pitch, each repeated "
                 "a number of times.", "Count how many times each of the two tones is played.")
-    else:
-        raise ValueError(f"task must be 'one_tone' or 'two_tone', got {task!r}")
     return "Next video", body + (KEY_REMINDER,)
 
 
@@ -210,21 +227,24 @@ ANNOUNCE_HINT = "Press the space bar when you are ready to start the video."
 BACK_KEYS = ("backspace", "left")
 
 
-def post_video_questions(task: str) -> tuple[tuple[str, str, int], ...]:
+def post_video_questions(task: str, *, pitches=None) -> tuple[tuple[str, str, int], ...]:
     """The post-video numeric questions: (field, question, maximum) in the order asked.
 
     ``field`` is the responses.csv column. Confidences are 0-4 with 0 the most
-    confident (Table 3.2).
+    confident (Table 3.2). ``pitches`` as in :func:`tone_announcement`: the tone
+    questions are asked for a task with tones only.
     """
+    n = len(_pitches(task, pitches))
     conf = "(0 = very confident, 4 = not confident at all)"
     qs = [("missed_reported", "How many objects do you feel you saw but did not mark?", 99),
           ("marked_all_confidence", f"How confident are you that you marked all of the objects in the video? {conf}", 4)]
-    if task == "two_tone":
+    if n == 2:
         qs += [("high_tones_reported", "How many times did you hear the HIGH pitch tone?", 999),
                ("low_tones_reported", "How many times did you hear the LOW pitch tone?", 999)]
-    else:
+    elif n == 1:
         qs += [("high_tones_reported", "How many times did you hear the tone?", 999)]
-    qs += [("tone_confidence", f"How confident are you that you counted all of the tones? {conf}", 4)]
+    if n:
+        qs += [("tone_confidence", f"How confident are you that you counted all of the tones? {conf}", 4)]
     return tuple(qs)
 
 

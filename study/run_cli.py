@@ -26,14 +26,17 @@ def register(subparsers, *, agents: Mapping[str, Callable[..., Agent]] | None = 
     """
     agents = dict(agents or {})
     p = subparsers.add_parser(
-        "schedule", help="print a run's schedule (Table 3.1 displays/tasks, video order, tones)",
-        description="Print the schedule.json content of run N for stimulus set SET: the Table 3.1 row "
-                    "(N mod 4), the random video order, display and tone task of each study trial, the "
-                    "first training pass and every tone time. The same run always gives the same schedule.")
+        "schedule", help="print a run's schedule (the protocol's displays/tasks, video order, tones)",
+        description="Print the schedule.json content of run N for stimulus set SET: the protocol's design row "
+                    "(N mod its block size; Table 3.1's row N mod 4 in the thesis preset), the random video "
+                    "order, display and tone task of each study trial, the first training pass and every tone "
+                    "time. The same run always gives the same schedule.")
     p.add_argument("--run", type=non_negative_int, required=True, metavar="N", help="run (participant) number, >= 0")
     p.add_argument("--set", required=True, metavar="SET", help="stimulus set folder (manifest.json)")
     p.add_argument("--seed", type=non_negative_int, default=None, help="schedule seed (default: the run number)")
-    p.set_defaults(func=_schedule)
+    p.add_argument("--protocol", metavar="FILE", help="the study's design (default: the preset thesis2009; "
+                                                      "docs/protocols.md)")
+    p.set_defaults(func=cli_errors(_schedule))
 
     r = subparsers.add_parser(
         "run", help="run one participant's session (or --check the rig)",
@@ -44,6 +47,11 @@ def register(subparsers, *, agents: Mapping[str, Callable[..., Agent]] | None = 
                     "Ctrl+Shift+Q. After a crash, run the same command with --resume. Exit status: 0 completed, "
                     "3 aborted by the experimenter, 130 interrupted (Ctrl+C; resume it), 2 bad input.")
     r.add_argument("--run", type=non_negative_int, metavar="N", help="run (participant) number, >= 0")
+    r.add_argument("--next", action="store_true",
+                   help="instead of --run: the lowest unused run number whose design row is short in SESSIONS "
+                        "(see 'wisar status'), so that drop-outs are replaced and the design stays balanced")
+    r.add_argument("--protocol", metavar="FILE",
+                   help="the study's design (default: the preset thesis2009; a --resume follows its schedule's)")
     r.add_argument("--set", metavar="SET", help="stimulus set folder (checked with 'wisar check' first)")
     r.add_argument("--sessions", default="sessions", metavar="DIR", help="folder of session folders (default: sessions)")
     r.add_argument("--fullscreen", action="store_true", help="use the whole screen (do this for participants)")
@@ -96,7 +104,9 @@ def _schedule(args: argparse.Namespace) -> int:
     from stimuli.stimulus_set import load_set
     from study.schedule import make_schedule
 
-    sched = make_schedule(args.run, load_set(args.set), seed=args.seed)
+    from stimuli.fusion.modes import read_protocol
+
+    sched = make_schedule(args.run, load_set(args.set), seed=args.seed, protocol=read_protocol(args.protocol))
     json.dump(sched, sys.stdout, indent=2)
     sys.stdout.write("\n")
     return 0
@@ -107,15 +117,22 @@ def _run(args: argparse.Namespace) -> int:
         raise InputError(f"--virtual-real-s-per-s {args.virtual_real_s_per_s:g} only applies with --clock virtual "
                          f"(the real clock always runs at real speed); drop it or add --clock virtual")
     if args.check:
-        extra = [opt for opt, given in (("--run", args.run is not None), ("--agent", args.agent != "human"),
+        extra = [opt for opt, given in (("--run", args.run is not None), ("--next", args.next),
+                                        ("--agent", args.agent != "human"),
                                         ("--resume", args.resume), ("--clock", args.clock != "real"))
                  if given]
         if extra:
             raise InputError(f"--check is the rig check alone and runs no session; drop {', '.join(extra)} (run the "
                              f"session with its own 'wisar run' command after the check)")
         return _rig_check(args)
+    if args.next:
+        if args.run is not None or args.resume:
+            raise InputError("--next picks the run number itself; drop --run / --resume (resume a run with "
+                             "--run N --resume)")
+        args.run = _next_run(args)
+        print(f"wisar run --next: run {args.run} restores the balance of {args.sessions}", file=sys.stderr)
     if args.run is None or args.set is None:
-        raise InputError("wisar run needs --run N and --set SET (or --check for the rig check)")
+        raise InputError("wisar run needs --run N (or --next) and --set SET (or --check for the rig check)")
     if args.clock == "virtual" and args.agent == "human":
         raise InputError("--clock virtual only makes sense with a program playing (--agent oracle or model); "
                          "a person needs --clock real")
@@ -131,7 +148,7 @@ def _run(args: argparse.Namespace) -> int:
                            agent=args.agent, seed=args.seed,
                            virtual_real_s_per_s=args.virtual_real_s_per_s or 0.0,
                            show_progress=True, keyboard=args.keyboard, screen_size=args.screen_size,
-                           min_screen_s=args.min_screen_s)
+                           min_screen_s=args.min_screen_s, protocol=args.protocol)
     agent = make_agent(args.agent, run=args.run, seed=args.seed, factories=args.agent_factories)
     print(f"wisar run: run {args.run}, set {args.set}, agent {args.agent}, clock {args.clock}, audio {args.audio}"
           f"{' (resume)' if args.resume else ''}", file=sys.stderr)
@@ -141,6 +158,13 @@ def _run(args: argparse.Namespace) -> int:
     from study.session import EXIT_ABORTED, EXIT_COMPLETED
 
     return EXIT_ABORTED if status == "aborted" else EXIT_COMPLETED
+
+
+def _next_run(args: argparse.Namespace) -> int:
+    from stimuli.fusion.modes import read_protocol
+    from study.status import next_run, study_status
+
+    return next_run(study_status(args.sessions, read_protocol(args.protocol), missing_ok=True))
 
 
 def _rig_check(args: argparse.Namespace) -> int:

@@ -1,23 +1,27 @@
-"""Study schedules: Table 3.1 counterbalancing, the training passes and the tone times (thesis 3.4).
+"""Study schedules: the protocol's counterbalancing, the training passes and the tone times (thesis 3.4).
 
-Everything here is a pure function of the run number, the seed and the
-stimulus set, in the manner of expyriment's counterbalancing: the same run
-gives the same schedule, and nothing is kept between calls.
+Everything here is a pure function of the run number, the seed, the
+protocol and the stimulus set, in the manner of expyriment's
+counterbalancing: the same run gives the same schedule, and nothing is kept
+between calls. The design comes from the protocol
+(:mod:`wisar_common.formats.protocol`; the thesis' study, the preset
+``thesis2009``, by default), which the schedule carries a copy of.
 
 How a run's schedule is made (``make_schedule``)
 ------------------------------------------------
 
-1. ``table_row = run % 4`` selects a row of :data:`TABLE_3_1` (thesis:
-   "taking n modulus 4 to find the row of the lookup table").
-2. Each study video's ``number`` (1-8) selects the column; the cell's code
-   gives its display (``S`` side-by-side, ``C`` combined) and its tone task
-   (``H`` two tones, ``L`` one tone).
-3. The order of the 8 videos is a random permutation drawn from the seed;
-   ``position`` 1-8 is the order of viewing. Because every row holds each
-   of SH, SL, CH, CL exactly twice and every column holds each of them once
-   in four consecutive rows, each participant sees each display x task
-   combination twice, and each video x display x task combination is seen
-   once in every four consecutive runs.
+1. ``table_row = run % block_size`` selects a row of the protocol's design
+   table (in ``thesis2009`` Table 3.1, block size 4: "taking n modulus 4 to
+   find the row of the lookup table").
+2. Each study video's ``number`` (1..N) selects the column; the cell's code
+   gives its display (a display level's code: ``S`` side-by-side, ``C``
+   combined in the thesis) and its task (``H`` two tones, ``L`` one tone).
+3. The order of the N videos is a random permutation drawn from the seed;
+   ``position`` 1..N is the order of viewing. In a balanced design (the
+   protocol's check) every row holds each cell equally often and every
+   column holds each cell equally often over a block: in the thesis each
+   participant sees each display x task combination twice, and each video x
+   display x task combination is seen once in every four consecutive runs.
 4. Each trial gets a random tone schedule (:func:`make_tones`).
 
 The seed defaults to the run number and is recorded in the schedule. Random
@@ -54,19 +58,10 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from stimuli.fusion.modes import read_protocol
 from wisar_common.errors import InputError
-from wisar_common.formats.schedule import (DISPLAY_CODES, DISPLAYS, SCHEDULE_FORMAT, TASK_CODES, TASKS, ToneConfig,
-                                           tone_limits)
-
-#: Table 3.1 of the thesis, ``TABLE_3_1[row][number - 1]``: row = run mod 4,
-#: column = the video's study number 1-8. First letter: display (``S``
-#: side-by-side, ``C`` combined); second: task (``H`` two tones, ``L`` one tone).
-TABLE_3_1: tuple[tuple[str, ...], ...] = (
-    ("SH", "SL", "CH", "CL", "SH", "SL", "CH", "CL"),
-    ("SL", "CH", "CL", "SH", "SL", "CH", "CL", "SH"),
-    ("CH", "CL", "SH", "SL", "CH", "CL", "SH", "SL"),
-    ("CL", "SH", "SL", "CH", "CL", "SH", "SL", "CH"),
-)
+from wisar_common.formats.protocol import Protocol
+from wisar_common.formats.schedule import SCHEDULE_FORMAT, ToneConfig, schedule_protocol, tone_limits
 
 #: SeedSequence stream keys: ``[seed, _STUDY_STREAM]`` and ``[seed, _TRAINING_STREAM, pass]``.
 _STUDY_STREAM = 0
@@ -74,7 +69,8 @@ _TRAINING_STREAM = 1
 
 
 def make_tones(duration_s: float, task: str, rng: np.random.Generator, *,
-               config: ToneConfig = ToneConfig(), video_id: str = "video") -> list[dict]:
+               config: ToneConfig = ToneConfig(), video_id: str = "video",
+               protocol: Protocol | None = None) -> list[dict]:
     """A random tone schedule for one trial.
 
     Parameters
@@ -82,12 +78,14 @@ def make_tones(duration_s: float, task: str, rng: np.random.Generator, *,
     duration_s : float
         The video's duration (frames / fps), seconds.
     task : str
-        ``two_tone`` or ``one_tone``.
+        A task level of ``protocol`` (``two_tone`` or ``one_tone`` in the thesis).
     rng : numpy.random.Generator
         Source of randomness (consumed).
     config : ToneConfig
     video_id : str
         For error messages.
+    protocol : Protocol, optional
+        Whose task levels say which pitches each task plays (default ``thesis2009``).
 
     Returns
     -------
@@ -96,19 +94,21 @@ def make_tones(duration_s: float, task: str, rng: np.random.Generator, *,
         seconds from the video's first frame. The count is uniform in the
         :func:`tone_limits` range; the onsets are uniform over all placements
         that keep the gap (n sorted uniform draws over the window shortened by
-        ``(n - 1) * gap``, the i-th shifted by ``i * gap``). One-tone: all
-        ``high``. Two-tone: each tone ``high`` or ``low`` with probability
-        1/2, conditioned on both pitches occurring.
+        ``(n - 1) * gap``, the i-th shifted by ``i * gap``). A task of one
+        pitch (one-tone): all that pitch. Two pitches (two-tone): each tone
+        ``high`` or ``low`` with probability 1/2, conditioned on both pitches
+        occurring. A task without pitches: no tones (and no draws).
     """
-    if task not in TASKS:
-        raise InputError(f"task: expected one of {TASKS}, got {task!r}")
+    pitch_set = (protocol or read_protocol()).task(task).pitches
+    if not pitch_set:
+        return []
     lim = tone_limits(duration_s, config, video_id=video_id)
     n = int(rng.integers(lim.count_min, lim.count_max + 1))
     slack = (lim.last_onset_s - lim.first_onset_s) - (n - 1) * lim.min_gap_s
     u = np.sort(rng.uniform(0.0, max(slack, 0.0), n))
     onsets = lim.first_onset_s + u + lim.min_gap_s * np.arange(n)
-    if task == "one_tone":
-        pitches = ["high"] * n
+    if len(pitch_set) == 1:
+        pitches = [pitch_set[0]] * n
     else:
         # Each tone high or low with equal chance, drawn again if all came out the same pitch.
         while True:
@@ -130,60 +130,63 @@ def _check_seed(seed: Any) -> int:
     return int(seed)
 
 
-def _decode(code: str) -> tuple[str, str]:
-    return DISPLAY_CODES[code[0]], TASK_CODES[code[1]]
-
-
 def make_schedule(run: int, stimulus_set, *, seed: int | None = None,
-                  tone_config: ToneConfig = ToneConfig()) -> dict:
+                  tone_config: ToneConfig | None = None, protocol: Protocol | None = None) -> dict:
     """The schedule of one run: ``schedule.json`` content (``wisar-schedule/1``,
     :mod:`wisar_common.formats.schedule`, docs/formats.md).
 
     Parameters
     ----------
     run : int
-        The run (participant) number, >= 0; Table 3.1 row = ``run % 4``.
+        The run (participant) number, >= 0; design row = ``run % protocol.block_size``.
     stimulus_set : stimuli.stimulus_set.StimulusSet
-        Must hold 8 study videos numbered 1-8 and at least one training video.
+        Must hold the protocol's study videos numbered 1..N and at least one training video.
     seed : int, optional
         Default: the run number. Recorded in the schedule.
-    tone_config : ToneConfig
+    tone_config : ToneConfig, optional
+        Default: the protocol's ``[tones]``.
+    protocol : Protocol, optional
+        The design (default: the preset ``thesis2009``). Copied into the schedule.
 
     Returns
     -------
     dict
         Keys ``format, run, seed, table_row, set {name, manifest_sha256},
-        tone_config, training, trials``; ``training`` is pass 1
-        (:func:`training_pass`), ``trials`` the 8 study trials in viewing
+        tone_config, training, trials, protocol``; ``training`` is pass 1
+        (:func:`training_pass`), ``trials`` the N study trials in viewing
         order, each ``{position, video_id, number, code, display, task,
-        tones}``.
+        tones}``; ``protocol`` is ``{name, sha256, text}``.
 
     Raises
     ------
     InputError
-        For a bad run number or seed, a set without study videos 1-8 or
+        For a bad run number or seed, a set without study videos 1..N or
         without training videos, or a video too short for the tones.
     """
+    protocol = protocol or read_protocol()
+    tone_config = protocol.tone_config if tone_config is None else tone_config
     run = _check_run(run)
     seed = run if seed is None else _check_seed(seed)
     study = stimulus_set.study_videos
     numbers = sorted(v.number for v in study)
-    if numbers != list(range(1, 9)):
-        raise InputError(f"{stimulus_set.manifest_path}: expected 8 study videos numbered 1-8 "
-                         f"(the columns of Table 3.1), got numbers {numbers}; fix the manifest's "
-                         "'number' fields")
+    n = protocol.study_videos
+    if numbers != list(range(1, n + 1)):
+        raise InputError(f"{stimulus_set.manifest_path}: expected {n} study videos numbered 1-{n} "
+                         f"(the columns of protocol {protocol.name!r}'s design), got numbers {numbers}; fix the "
+                         "manifest's 'number' fields or use a protocol for this set (--protocol)")
     if not stimulus_set.training_videos:
         raise InputError(f"{stimulus_set.manifest_path}: no training videos (role 'training'); "
                          "the training section needs at least one")
-    row = run % 4
+    row = protocol.row(run)
     rng = np.random.default_rng(np.random.SeedSequence([seed, _STUDY_STREAM]))
     order = rng.permutation(len(study))
     trials = []
     for position, idx in enumerate(order, start=1):
         video = study[int(idx)]
-        code = TABLE_3_1[row][video.number - 1]
-        display, task = _decode(code)
-        tones = make_tones(video.duration_s, task, rng, config=tone_config, video_id=video.id)
+        code = protocol.table[row][video.number - 1]
+        cell = protocol.cell(code)
+        display, task = cell.display, cell.task
+        tones = make_tones(video.duration_s, task, rng, config=tone_config, video_id=video.id, protocol=protocol)
         trials.append({"position": position, "video_id": video.id, "number": video.number, "code": code,
                        "display": display, "task": task, "tones": tones})
     schedule = {
@@ -195,29 +198,35 @@ def make_schedule(run: int, stimulus_set, *, seed: int | None = None,
         "tone_config": tone_config.to_dict(),
         "training": [],
         "trials": trials,
+        "protocol": protocol.to_record(),
     }
-    schedule["training"] = training_pass(schedule, 1, stimulus_set)
+    schedule["training"] = training_pass(schedule, 1, stimulus_set, protocol=protocol)
     return schedule
 
 
-def training_pass(schedule: Mapping[str, Any], pass_index: int, stimulus_set) -> list[dict]:
+def training_pass(schedule: Mapping[str, Any], pass_index: int, stimulus_set, *,
+                  protocol: Protocol | None = None) -> list[dict]:
     """Training pass ``pass_index`` (1, 2, ...) of a schedule, the same every time it is asked for.
 
-    Each pass shows every training video, both display methods and both tone
-    tasks once each (thesis 3.4), in random order: with two training videos
-    that is two trials, one per video, one with each display and one with
-    each task. With one training video it is shown twice; with more than two,
-    displays and tasks are spread as evenly as possible.
+    Each pass shows every training video, every display level and every task
+    level at least once (thesis 3.4: both display methods and both tone tasks),
+    in random order: ``n = max(training videos, display levels, task levels)``
+    trials, the videos repeated in turn to fill them, display ``i % levels``
+    and task ``i % levels`` each shuffled. In the thesis (two training videos,
+    two displays, two tasks) that is two trials, one per video, one with each
+    display and one with each task; one training video is shown twice.
 
     Parameters
     ----------
     schedule : dict
         A schedule from :func:`make_schedule` or
         :func:`wisar_common.formats.schedule.load_schedule`
-        (its ``seed`` and ``tone_config`` are used).
+        (its ``seed``, ``tone_config`` and ``protocol`` are used).
     pass_index : int
         1 for the first pass.
     stimulus_set : StimulusSet
+    protocol : Protocol, optional
+        The schedule's protocol, when the caller has it parsed already (default: read from the schedule).
 
     Returns
     -------
@@ -228,22 +237,24 @@ def training_pass(schedule: Mapping[str, Any], pass_index: int, stimulus_set) ->
         raise InputError(f"pass_index: expected a training pass number 1, 2, ..., got {pass_index!r}")
     seed = _check_seed(schedule.get("seed"))
     config = ToneConfig.from_dict(schedule.get("tone_config", {}))
+    protocol = protocol or schedule_protocol(schedule)
+    displays, tasks = protocol.display_keys, protocol.task_keys
     videos = list(stimulus_set.training_videos)
     if not videos:
         raise InputError(f"{stimulus_set.manifest_path}: no training videos (role 'training')")
     rng = np.random.default_rng(np.random.SeedSequence([seed, _TRAINING_STREAM, int(pass_index)]))
-    n = max(2, len(videos))
+    n = max(len(displays), len(tasks), len(videos))
     shown = [videos[int(i)] for i in rng.permutation(len(videos))]
     if len(shown) < n:
         shown = shown * n
         shown = shown[:n]
-    displays = [DISPLAYS[i % 2] for i in range(n)]
-    tasks = [TASKS[i % 2] for i in range(n)]
-    displays = [displays[int(i)] for i in rng.permutation(n)]
-    tasks = [tasks[int(i)] for i in rng.permutation(n)]
+    shown_displays = [displays[i % len(displays)] for i in range(n)]
+    shown_tasks = [tasks[i % len(tasks)] for i in range(n)]
+    shown_displays = [shown_displays[int(i)] for i in rng.permutation(n)]
+    shown_tasks = [shown_tasks[int(i)] for i in rng.permutation(n)]
     out = []
-    for index, (video, display, task) in enumerate(zip(shown, displays, tasks), start=1):
-        tones = make_tones(video.duration_s, task, rng, config=config, video_id=video.id)
+    for index, (video, display, task) in enumerate(zip(shown, shown_displays, shown_tasks), start=1):
+        tones = make_tones(video.duration_s, task, rng, config=config, video_id=video.id, protocol=protocol)
         out.append({"index": index, "video_id": video.id, "display": display, "task": task, "tones": tones})
     return out
 
@@ -251,13 +262,15 @@ def training_pass(schedule: Mapping[str, Any], pass_index: int, stimulus_set) ->
 def schedule_summary(schedule: Mapping[str, Any]) -> str:
     """A schedule as a short text table, for people (``wisar schedule`` can print it beside the JSON).
 
-    One header line (run, seed, Table 3.1 row, set), then one line per
+    One header line (run, seed, design row, protocol, set), then one line per
     training trial of pass 1 and per study trial: position, video, study
     number, code, display, task, the tone counts per pitch and the onsets in
     seconds from the video's first frame.
     """
     s = schedule
-    lines = [f"run {s['run']}  seed {s['seed']}  Table 3.1 row {s['table_row']}  set {s['set']['name']}"]
+    protocol = s.get("protocol", {}).get("name", "thesis2009")
+    lines = [f"run {s['run']}  seed {s['seed']}  design row {s['table_row']}  protocol {protocol}  "
+             f"set {s['set']['name']}"]
 
     def row(label: str, item: Mapping[str, Any]) -> str:
         tones = item["tones"]

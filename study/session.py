@@ -60,12 +60,14 @@ import numpy as np
 from wisar_common import __version__
 from wisar_common.errors import InputError
 from wisar_common.formats.calibration import load_calibration
-from wisar_common.formats.schedule import ToneConfig, load_schedule, tone_task_problem, write_schedule
-from wisar_common.formats.session import (CSV_FILES, STATUSES, CsvLog, ResumeState, SessionFile, run_folder_state,
+from wisar_common.formats.schedule import (ToneConfig, load_schedule, schedule_protocol, tone_task_problem,
+                                           write_schedule)
+from wisar_common.formats.session import (CSV_FILES, CSV_VERSION, STATUSES, responses_format, CsvLog, ResumeState, SessionFile, run_folder_state,
                                           session_dir_name, session_json_damaged, trial_key)
 from wisar_common.outputs import errno_text, os_error
 from stimuli.check import check_set
 from stimuli.fusion import Flicker, FramePipeline, FusionSettings
+from stimuli.fusion.modes import read_protocol
 from stimuli.ir_input import iter_ir_frames
 from stimuli.stimulus_set import StimulusSet, compare_identity, load_set, load_targets, set_identity
 from study import forms, interfaces
@@ -138,6 +140,9 @@ class SessionConfig:
     max_dropped_fraction, max_late_periods : float
         ``study.presentation.TimingLimits``: a trial with more dropped frames
         or a later frame is marked ``timing_ok = 0``.
+    protocol : str or None
+        The study's design: a protocol file or a preset name (``wisar_common.formats.protocol``);
+        None is the preset ``thesis2009``. A resumed session follows the copy in its schedule.json.
     """
 
     run: int
@@ -167,6 +172,7 @@ class SessionConfig:
     screen_size: tuple[int, int] = (1920, 1080)
     max_dropped_fraction: float = 0.01
     max_late_periods: float = 2.0
+    protocol: str | None = None
 
     def fusion_settings(self, stimulus_set: StimulusSet) -> FusionSettings:
         """The combined display's :class:`stimuli.fusion.FusionSettings`: the set's, with this config's overrides.
@@ -193,10 +199,13 @@ def _now_iso() -> str:
     return _dt.datetime.now(_dt.timezone.utc).astimezone().isoformat(timespec="seconds")
 
 
-def _check_stimulus_set(set_path: Path, *, run_check: bool, show_progress: bool = False) -> StimulusSet:
+def _check_stimulus_set(set_path: Path, *, run_check: bool, show_progress: bool = False,
+                        protocol=None) -> StimulusSet:
     sset = load_set(set_path)
     if run_check:
-        problems = check_set(sset.root, show_progress=show_progress, video_checks=(tone_task_problem,))
+        tones = protocol.tone_config if protocol is not None else ToneConfig()
+        problems = check_set(sset.root, show_progress=show_progress, protocol=protocol,
+                             video_checks=(lambda vid, dur: tone_task_problem(vid, dur, tones),))
         if problems:
             more = f" (and {len(problems) - 3} more)" if len(problems) > 3 else ""
             raise InputError(f"{sset.root}: the stimulus set fails 'wisar check': "
@@ -240,11 +249,12 @@ class _Runner:
         cfg = self.config
         if not isinstance(cfg.run, int) or isinstance(cfg.run, bool) or cfg.run < 0:
             raise InputError(f"--run: expected a run number >= 0, got {cfg.run!r}")
+        self.folder = Path(cfg.sessions_dir) / session_dir_name(cfg.run)
+        self.protocol = self._protocol()
         self.sset = _check_stimulus_set(Path(cfg.set_path), run_check=cfg.check_set,
-                                        show_progress=self.agent is None)
+                                        show_progress=self.agent is None, protocol=self.protocol)
         self.calibration = load_calibration(self.sset.calibration)
         self.target_descriptions = target_descriptions(self.sset)
-        self.folder = Path(cfg.sessions_dir) / session_dir_name(cfg.run)
         offset_s = 0.0
         self.resume = _decide_resume(self.folder, cfg)
         if self.resume:
@@ -275,7 +285,7 @@ class _Runner:
                 raise InputError(f"{self.folder}: run {cfg.run} already has a session folder; continue it with "
                                  f"--resume, or choose another --run number (data are never overwritten)")
             check_sessions_dir(cfg.sessions_dir, create=False)
-            self.schedule = make_schedule(cfg.run, self.sset, seed=cfg.seed)
+            self.schedule = make_schedule(cfg.run, self.sset, seed=cfg.seed, protocol=self.protocol)
         self.clock = make_clock(cfg.clock, offset_s=offset_s, virtual_real_s_per_s=cfg.virtual_real_s_per_s)
         self.sink = open_sink(cfg.audio, now=self.clock.now, config=ToneConfig.from_dict(self.schedule["tone_config"]),
                               device=cfg.audio_device)
@@ -290,14 +300,29 @@ class _Runner:
             self.source = ScriptedSource(self.agent, display=self.display)
             self.agent_name = str(getattr(self.agent, "name", cfg.agent))
 
+    def _protocol(self):
+        """The design: a resumed session's from its schedule.json, a new one's from ``--protocol``."""
+        schedule_path = self.folder / "schedule.json"
+        if self.config.resume and schedule_path.is_file():
+            return schedule_protocol(load_schedule(schedule_path), source=str(schedule_path))
+        return read_protocol(self.config.protocol)
+
     def _make_pipeline(self) -> None:
+        self.fusion, self._pipeline, self._flicker = self._level_pipeline(())
+        # a display level with fusion settings of its own gets its own pipeline (the others share the session's)
+        self._level_pipelines = {d.key: self._level_pipeline(d.fusion)[1:] for d in self.protocol.displays if d.fusion}
+
+    def _level_pipeline(self, level_fusion) -> tuple[FusionSettings, FramePipeline, Flicker]:
+        cfg = self.config
         try:
-            self.fusion = self.config.fusion_settings(self.sset)
-            self._pipeline = FramePipeline(self.calibration, threshold=self.fusion.threshold, alpha=self.fusion.alpha,
-                                           hue_deg=self.fusion.hue_deg, ir_input=self.sset.ir_input_settings())
+            fusion = combined_settings(self.sset, level_fusion=level_fusion, threshold=cfg.threshold, alpha=cfg.alpha,
+                                       hue_deg=cfg.hue_deg, flicker_on_s=cfg.flicker_on_s,
+                                       flicker_off_s=cfg.flicker_off_s)
+            pipeline = FramePipeline(self.calibration, threshold=fusion.threshold, alpha=fusion.alpha,
+                                     hue_deg=fusion.hue_deg, ir_input=self.sset.ir_input_settings())
         except ValueError as exc:
             raise InputError(f"{self.sset.manifest_path}: the combined display cannot be made: {exc}") from None
-        self._flicker = Flicker(self.fusion.flicker_on_s, self.fusion.flicker_off_s)
+        return fusion, pipeline, Flicker(fusion.flicker_on_s, fusion.flicker_off_s)
 
     def open_data(self) -> None:
         """Create (or reopen) the session folder and its files; the last step before the first screen."""
@@ -315,7 +340,8 @@ class _Runner:
                 "run": cfg.run, "status": "running", "software_version": __version__,
                 "started_at": _now_iso(), "ended_at": None})
             self.session.save()  # at once: from here on the folder is a session that --resume can continue
-        self.logs = {name: CsvLog.open(self.folder, fmt) for name, fmt in CSV_FILES.items()}
+        formats = dict(CSV_FILES, responses=responses_format(self.protocol.questions))
+        self.logs = {name: CsvLog.open(self.folder, fmt) for name, fmt in formats.items()}
         d = self.session.data
         previous = d.get("status")
         if not self.resume:
@@ -323,6 +349,7 @@ class _Runner:
         d.update({"run": cfg.run, "status": "running", "agent": self.agent_name, "clock": self.clock.name,
                   "audio": self.sink.name,
                   "fusion": self.fusion.to_dict(), "ir_input": self.sset.ir_input_settings().to_dict(),
+                  "protocol": self.protocol.to_record(), "csv_version": CSV_VERSION,
                   "ir_input_description": self.sset.ir_input_settings().describe(),
                   "set": {"name": self.sset.name, "path": str(self.sset.root),
                           "manifest_sha256": self.sset.manifest_sha256(),
@@ -480,9 +507,11 @@ class _Runner:
             self._targets[video.id] = load_targets(video.targets)
         return self._targets[video.id]
 
-    def _composer(self, display_mode: str, fps: float) -> Callable:
-        return frame_composer(display_mode, self._pipeline, self._flicker, fps=fps, size=self.display.video_area,
-                              fit_only=True)
+    def _composer(self, display: str, fps: float) -> Callable:
+        """The composer of display level ``display`` of the protocol (its mode, its pipeline)."""
+        level = self.protocol.display(display)
+        pipeline, flicker = self._level_pipelines.get(level.key, (self._pipeline, self._flicker))
+        return frame_composer(level.mode, pipeline, flicker, fps=fps, size=self.display.video_area, fit_only=True)
 
     def trial(self, phase: str, spec: dict, *, trial_no: int, pass_no: int | None) -> None:
         key = trial_key(phase, trial_no, pass_no)
@@ -500,8 +529,10 @@ class _Runner:
         ctx = TrialContext(phase=phase, trial=trial_no, training_pass=pass_no, video_id=video.id,
                            number=video.number, display=spec["display"], task=spec["task"], fps=video.fps,
                            frames=video.frames, targets=self._targets_for(video),
-                           tones=tuple(dict(t) for t in spec["tones"]))
-        title, paras = forms.tone_announcement(spec["task"])
+                           tones=tuple(dict(t) for t in spec["tones"]),
+                           questions=tuple((q.key, q.max) for q in self.protocol.questions))
+        pitches = self.protocol.task(spec["task"]).pitches
+        title, paras = forms.tone_announcement(spec["task"], pitches=pitches)
         self.text_screen(f"announce_{spec['task']}", phase, title, paras, hint=forms.ANNOUNCE_HINT, **ids)
         self.source.on_video(ctx)
         self.screen(f"video_{spec['display']}", phase, **ids)
@@ -533,12 +564,18 @@ class _Runner:
         presented = collections.Counter(p for p, _ in onsets)
         tones_presented = {"high": presented.get("high", 0), "low": presented.get("low", 0)}
         self.source.on_post_video(ctx, tones_presented)
-        answers: dict[str, int | None] = {"low_tones_reported": None}
-        for fld, question, max_value in forms.post_video_questions(spec["task"]):
+        answers: dict[str, int | None] = {"low_tones_reported": None, "high_tones_reported": None,
+                                          "tone_confidence": None}
+        for fld, question, max_value in forms.post_video_questions(spec["task"], pitches=pitches):
             q = forms.NumberQuestion(f"post_video:{fld}", question, max_value=max_value)
             self.source.on_number(fld)
             self._run_form(q, phase, **ids)
             answers[fld] = q.value
+        for extra in self.protocol.questions:  # the protocol's own post-video questions, after the thesis' ones
+            q = forms.NumberQuestion(f"post_video:{extra.key}", extra.text, max_value=extra.max)
+            self.source.on_number(extra.key)
+            self._run_form(q, phase, **ids)
+            answers[extra.key] = q.value
         self.logs["responses"].write(dict(
             run=self.config.run, phase=phase, trial=trial_no, attempt=attempt, video_id=video.id,
             number=video.number, display=spec["display"], task=spec["task"], t_s=self.clock.now(),
@@ -553,11 +590,14 @@ class _Runner:
         repeats = list(self.done.training_repeats)  # the answers of passes before a resume
         pass_no = 1
         while True:
-            specs = self.schedule["training"] if pass_no == 1 else training_pass(self.schedule, pass_no, self.sset)
+            specs = self.schedule["training"] if pass_no == 1 else training_pass(self.schedule, pass_no, self.sset,
+                                                                                 protocol=self.protocol)
             for spec in specs:
                 self.trial("training", spec, trial_no=int(spec["index"]), pass_no=pass_no)
             if len(repeats) >= pass_no:
                 again = bool(repeats[pass_no - 1])
+            elif not self.protocol.repeat_offer:
+                again = False  # the protocol offers no repeat (training.repeat_offer = false)
             else:
                 self.progress(phase="training", item="repeat", **{"pass": pass_no})
                 self.source.on_repeat_offer(pass_no)

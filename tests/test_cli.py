@@ -15,7 +15,7 @@ COMMANDS += [["sync"], ["cut"], ["annotate"]]  # the real-footage commands
 def test_every_command_of_the_design_is_registered():
     sub = next(a for a in build_parser()._actions if a.dest == "command")
     assert set(sub.choices) == {"rig", "calibrate", "synth", "check", "fuse", "schedule", "run", "simulate",
-                                "power", "analyze", "demo"} | {"sync", "cut", "annotate"}
+                                "power", "analyze", "demo"} | {"sync", "cut", "annotate"} | {"protocol", "status"}
 
 
 @pytest.mark.parametrize("command", COMMANDS, ids=lambda c: " ".join(c))

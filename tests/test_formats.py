@@ -98,13 +98,13 @@ def test_a_well_formed_manifest_loads_with_absolute_paths(tmp_path):
 
 def test_manifest_problems_are_all_listed_naming_the_field(tmp_path):
     bad = _video(1)
-    bad.update(number=9, fps=-1)
+    bad.update(number=0, fps=-1)
     dup = _video(2)
     dup["id"] = "v1"
     _write_set(tmp_path / "s", [bad, dup, _video(3)])
     _, problems = parse_manifest(tmp_path / "s")
     text = "\n".join(problems)
-    assert "videos[0] (v1).number' must be an integer 1-8" in text
+    assert "videos[0] (v1).number' must be a whole number >= 1" in text
     assert "videos[0] (v1).fps' must be a positive number" in text
     assert "videos[1].id' 'v1' is used twice" in text
     assert "at least one training video" in text

@@ -12,9 +12,15 @@ import pytest
 
 from wisar_common.errors import InputError
 from stimuli.stimulus_set import load_set
-from wisar_common.formats.schedule import (DISPLAY_CODES, TASK_CODES, ToneConfig, load_schedule, tone_limits,
-                                           write_schedule)
-from study.schedule import TABLE_3_1, make_schedule, make_tones, training_pass
+from stimuli.fusion.modes import read_protocol
+from wisar_common.formats.schedule import ToneConfig, load_schedule, tone_limits, write_schedule
+from study.schedule import make_schedule, make_tones, training_pass
+
+# The thesis preset's design (wisar_common/formats/protocols/thesis2009.toml), checked below against the thesis.
+THESIS2009 = read_protocol("thesis2009")
+TABLE_3_1 = THESIS2009.table
+DISPLAY_CODES = {d.code: d.key for d in THESIS2009.displays}
+TASK_CODES = {t.code: t.key for t in THESIS2009.tasks}
 
 # Table 3.1 as printed in the thesis (spec/thesis.txt, section 3.4), copied verbatim.
 THESIS_TABLE_3_1 = """\
@@ -277,7 +283,7 @@ def test_summary_lists_every_trial_with_its_code_and_tone_counts(stim_set):
 
     sch = make_schedule(6, stim_set)
     lines = schedule_summary(sch).splitlines()
-    assert lines[0] == "run 6  seed 6  Table 3.1 row 2  set test-set"
+    assert lines[0] == "run 6  seed 6  design row 2  protocol thesis2009  set test-set"
     assert len(lines) == 2 + len(sch["training"]) + 8
     for line, trial in zip(lines[-8:], sch["trials"]):
         n_high = sum(t["pitch"] == "high" for t in trial["tones"])

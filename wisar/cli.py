@@ -27,6 +27,7 @@ COMMAND_MODULES = (
     "stimuli.set_cli",           # synth, check
     "stimuli.sync_cli",          # sync, cut
     "stimuli.fusion_cli",        # fuse
+    "study.protocol_cli",        # protocol init/check/show, status
     "study.run_cli",             # schedule, run
     "study.annotate_cli",        # annotate
     "wisar.simulation.cli",      # simulate (and power)

@@ -39,7 +39,8 @@ Version 1 sets still read, with the thesis' fusion settings and 8-bit IR.
 "truth.json"}`` (how the set was made); no reader interprets it, and a
 manifest may carry other fields of its own, which are ignored.
 
-``role`` is ``study`` or ``training``; study videos carry ``number`` 1-8, the
+``role`` is ``study`` or ``training``; study videos carry ``number`` 1..N (N = the protocol's
+``design.study_videos``; 1-8 in the thesis preset), the
 column of Table 3.1 (training videos: ``null``). The targets CSV has one row
 per target per frame in view, with the columns :data:`TARGET_COLUMNS`:
 ``target_id, kind (person|circle), variant, detectable_in (visible|ir|both),
@@ -198,8 +199,9 @@ def parse_manifest(root: str | Path) -> tuple[dict, list[str]]:
         if role not in ROLES:
             bad(f"{where}.role", f"must be one of {ROLES}, got {role!r}")
         num = v.get("number")
-        if role == "study" and not (isinstance(num, int) and not isinstance(num, bool) and 1 <= num <= 8):
-            bad(f"{where}.number", f"must be an integer 1-8 for a study video (the Table 3.1 column), got {num!r}")
+        if role == "study" and not (isinstance(num, int) and not isinstance(num, bool) and num >= 1):
+            bad(f"{where}.number", f"must be a whole number >= 1 for a study video (its column of the protocol's "
+                "design: 1-8 in the thesis' Table 3.1), got {num!r}")
         if role == "training" and num is not None:
             bad(f"{where}.number", f"must be null for a training video, got {num!r}")
         for key in ("visible", "ir", "targets"):

@@ -16,11 +16,13 @@ import pandas as pd
 from wisar_common.inputs import sha256_file
 from stimuli.stimulus_set import TARGET_COLUMNS
 from wisar_common.formats import session as S
-from wisar_common.formats.schedule import DISPLAY_CODES, SCHEDULE_FORMAT, TASK_CODES
+from wisar_common.formats.schedule import SCHEDULE_FORMAT
 
 FPS = 10.0
 FRAMES = 200
 #: Table 3.1 (thesis), row = run % 4, column = video number - 1.
+DISPLAY_CODES = {"S": "side_by_side", "C": "combined"}
+TASK_CODES = {"H": "two_tone", "L": "one_tone"}
 TABLE_3_1 = (("SH", "SL", "CH", "CL", "SH", "SL", "CH", "CL"),
              ("SL", "CH", "CL", "SH", "SL", "CH", "CL", "SH"),
              ("CH", "CL", "SH", "SL", "CH", "CL", "SH", "SL"),

@@ -74,7 +74,7 @@ class ModelAgent:
         position = trial.trial if trial.phase == "study" else 1
         return post_video_answers(plan, tones, display=trial.display, task=trial.task, position=position,
                                   subject=self.subject, params=self.params,
-                                  rng=rng_for(self.seed, self.run, STREAM_POST, *key))
+                                  rng=rng_for(self.seed, self.run, STREAM_POST, *key), questions=trial.questions)
 
     def repeat_training(self, passes_done: int) -> bool:
         return passes_done < self.subject.training_passes

@@ -491,12 +491,16 @@ def _rating(latent: float) -> int:
 
 def post_video_answers(plan: TrialPlan, tones: ToneOutcome, *, display: str, task: str, position: int,
                        subject: SubjectTraits, params: ParticipantParams,
-                       rng: np.random.Generator) -> PostVideoAnswers:
+                       rng: np.random.Generator, questions=()) -> PostVideoAnswers:
     """The post-video answers following from what happened in the trial.
 
-    ``position`` is the study position 1-8 (1 for training). Missed targets
+    ``position`` is the study position 1..N (1 for training). Missed targets
     are each noticed with ``awareness`` (plus Poisson phantoms); the
     confidences are rounded latent values as described in ``[confidence]``.
+    A protocol's own questions (``questions``: ``(key, max)``, scales 0..max) are answered
+    with the marked-all confidence's latent value rescaled from 0-4 to 0..max: the simulated
+    participant has no model of what such a question asks, so it answers as uncertain as it is
+    about its marking (no random draws of its own, so the thesis' answers stay the same).
     """
     c = params.confidence
     rm = params.reported_misses
@@ -514,6 +518,7 @@ def post_video_answers(plan: TrialPlan, tones: ToneOutcome, *, display: str, tas
         high_tones_reported=int(tones.reported.get("high", 0)),
         low_tones_reported=int(tones.reported["low"]) if task == "two_tone" else None,
         tone_confidence=_rating(tone),
+        extra=tuple((key, int(np.clip(np.rint(marked * top / 4.0), 0, top))) for key, top in questions),
     )
 
 

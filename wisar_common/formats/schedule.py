@@ -1,22 +1,25 @@
 """``schedule.json``: what one run shows, in which order, with which tones (format ``wisar-schedule/1``).
 
-This module is the one owner of the format: its version, the display, task
-and pitch codes, the fields of a schedule, the tone task's parameters
-(``tone_config``, :class:`ToneConfig`), writing, reading and validation.
-How a run's schedule is *made* (Table 3.1 counterbalancing, the random order
-and tone times) is ``study.schedule``; the runner writes the file before the
-first screen, ``wisar schedule`` prints the same content, a resume and the
-analysis read it.
+This module is the one owner of the format: its version, the fields of a
+schedule, writing, reading and validation. The design a schedule follows (its
+display and task levels, cell codes, number of study videos, the tone task's
+parameters :class:`ToneConfig`) is the protocol's
+(:mod:`wisar_common.formats.protocol`), whose text the schedule carries in
+``protocol``; a schedule is validated against that copy. How a run's schedule
+is *made* (counterbalancing, the random order and tone times) is
+``study.schedule``; the runner writes the file before the first screen,
+``wisar schedule`` prints the same content, a resume and the analysis read it.
 
 Fields (``docs/formats.md`` has an example)::
 
     {
       "format": "wisar-schedule/1",
-      "run": int >= 0, "seed": int >= 0, "table_row": run % 4,
+      "run": int >= 0, "seed": int >= 0, "table_row": run % (the protocol's block size; 4 in thesis2009),
       "set": {"name": str, "manifest_sha256": hex},
       "tone_config": {ToneConfig fields},
       "training": [{"index", "video_id", "display", "task", "tones"}, ...],   (training pass 1)
-      "trials": [{"position", "video_id", "number", "code", "display", "task", "tones"}, ...]   (8)
+      "trials": [{"position", "video_id", "number", "code", "display", "task", "tones"}, ...],  (N study videos)
+      "protocol": {"name": str, "sha256": hex, "text": the protocol file's text}
     }
 
 Each tone is ``{"onset_s": seconds from the video's first frame, "pitch":
@@ -32,130 +35,29 @@ lab package, and ``study.schedule`` draws the tones within it.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
 from wisar_common.errors import InputError
+from wisar_common.formats.protocol import PITCHES, Protocol, ToneConfig, protocol_from_record
 from wisar_common.inputs import read_versioned_json
 from wisar_common.outputs import write_json_atomic
 
 SCHEDULE_FORMAT = "wisar-schedule/1"
 
-#: Display methods (Table 3.1 'S' and 'C').
-DISPLAYS = ("side_by_side", "combined")
-#: Secondary tasks (Table 3.1 'H' = two tones, 'L' = one tone).
-TASKS = ("two_tone", "one_tone")
-DISPLAY_CODES = {"S": "side_by_side", "C": "combined"}
-TASK_CODES = {"H": "two_tone", "L": "one_tone"}
-#: Tone pitches; the one-tone task plays only "high".
-PITCHES = ("high", "low")
-
-#: The fields of a schedule, in the order they are written.
-SCHEDULE_KEYS = ("format", "run", "seed", "table_row", "set", "tone_config", "training", "trials")
+#: The fields of a schedule, in the order they are written. ``protocol`` (the design it was made
+#: with: ``{"name", "sha256", "text"}``) is absent from schedules written before protocols existed,
+#: which were made with the thesis' design (the preset ``thesis2009``).
+SCHEDULE_KEYS = ("format", "run", "seed", "table_row", "set", "tone_config", "training", "trials", "protocol")
 #: The fields of ``set``: the stimulus set the schedule was made for.
 SET_KEYS = ("name", "manifest_sha256")
-#: The fields of each study trial (``trials``), in viewing order ``position`` 1-8.
+#: The fields of each study trial (``trials``), in viewing order ``position`` 1..N (N = the protocol's study videos).
 TRIAL_KEYS = ("position", "video_id", "number", "code", "display", "task", "tones")
 #: The fields of each training trial (``training``, pass 1).
 TRAINING_KEYS = ("index", "video_id", "display", "task", "tones")
 #: The fields of each tone.
 TONE_KEYS = ("onset_s", "pitch")
-
-
-@dataclass(frozen=True)
-class ToneConfig:
-    """The tone task's parameters, recorded in ``schedule.json`` as ``tone_config``.
-
-    The thesis gives none of these numbers ("The number of tones, frequency of
-    occurrence, and order of the tones were all random"); the defaults suit
-    videos of about a minute. Times are seconds on the video's timeline.
-
-    Attributes
-    ----------
-    count_min, count_max : int
-        Range (inclusive) of the number of tones per trial; ``count_min >= 2``
-        so that the two-tone task can play both pitches. Default 4..9.
-    min_gap_s : float
-        Minimum time between consecutive onsets, default 2.0 s. Must exceed
-        ``2 * tone_duration_s``.
-    margin_start_s : float
-        No onset in the first ``margin_start_s`` seconds of the video (3.0 s).
-    margin_end_s : float
-        Every tone ends at least ``margin_end_s`` before the video ends (3.0 s).
-    max_margin_fraction : float
-        For short videos each margin is at most this fraction of the video's
-        duration (0.15), so a 3-s test video still gets tones.
-    high_hz, low_hz : float
-        The two pitches, 1200 Hz and 400 Hz (a factor of three, "easily
-        discernable as one is a high pitch and the other is a low pitch",
-        Appendix A).
-    tone_duration_s : float
-        Length of each tone including its ramps (0.2 s).
-    ramp_s : float
-        Raised-cosine fade-in and fade-out length (0.01 s), against clicks.
-    level : float
-        Peak amplitude, full scale = 1.0 (0.3).
-    """
-
-    count_min: int = 4
-    count_max: int = 9
-    min_gap_s: float = 2.0
-    margin_start_s: float = 3.0
-    margin_end_s: float = 3.0
-    max_margin_fraction: float = 0.15
-    high_hz: float = 1200.0
-    low_hz: float = 400.0
-    tone_duration_s: float = 0.2
-    ramp_s: float = 0.01
-    level: float = 0.3
-
-    def __post_init__(self) -> None:
-        def bad(name: str, expected: str) -> None:
-            raise InputError(f"ToneConfig.{name}: expected {expected}, got {getattr(self, name)!r}")
-
-        for name in ("count_min", "count_max"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool):
-                bad(name, "an integer")
-        if self.count_min < 2:
-            bad("count_min", "at least 2 (the two-tone task plays both pitches)")
-        if self.count_max < self.count_min:
-            bad("count_max", f"at least count_min = {self.count_min}")
-        for name in ("min_gap_s", "high_hz", "low_hz", "tone_duration_s", "ramp_s", "level"):
-            v = getattr(self, name)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v <= 0:
-                bad(name, "a positive number")
-        for name in ("margin_start_s", "margin_end_s"):
-            v = getattr(self, name)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v < 0:
-                bad(name, "a non-negative number of seconds")
-        if not 0 <= self.max_margin_fraction < 0.5:
-            bad("max_margin_fraction", "a fraction in [0, 0.5)")
-        if self.level > 1:
-            bad("level", "a peak amplitude in (0, 1] (1 = full scale)")
-        if 2 * self.ramp_s > self.tone_duration_s:
-            bad("ramp_s", f"at most half of tone_duration_s = {self.tone_duration_s}")
-        if self.min_gap_s <= 2 * self.tone_duration_s:
-            bad("min_gap_s", f"more than twice tone_duration_s = {self.tone_duration_s} "
-                "(a tone-length silence between tones)")
-        if abs(self.high_hz - self.low_hz) < 0.25 * min(self.high_hz, self.low_hz):
-            bad("low_hz", f"a pitch clearly different from high_hz = {self.high_hz} (at least 25 % apart)")
-
-    def to_dict(self) -> dict[str, Any]:
-        """The fields as a JSON-ready dict (``schedule.json`` ``tone_config``)."""
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> "ToneConfig":
-        """Rebuild from ``schedule.json``'s ``tone_config``, refusing unknown fields."""
-        if not isinstance(data, Mapping):
-            raise InputError(f"tone_config: expected an object of ToneConfig fields, got {type(data).__name__}")
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise InputError(f"tone_config: unknown fields {unknown}; expected some of {sorted(known)}")
-        return cls(**dict(data))
 
 
 @dataclass(frozen=True)
@@ -253,27 +155,36 @@ def load_schedule(path: str | Path) -> dict:
     return data
 
 
+def schedule_protocol(data: Mapping[str, Any], *, source: str = "schedule") -> Protocol:
+    """The protocol a schedule was made with: its ``protocol`` copy, or the preset ``thesis2009`` for a
+    schedule written before protocols existed (which carries none)."""
+    return protocol_from_record(data.get("protocol"), source=source)
+
+
 def validate_schedule(data: Mapping[str, Any], *, source: str = "schedule") -> None:
     """Check a parsed schedule's fields; raise :class:`InputError` naming ``source`` and the first bad field.
 
-    Checked: every field of :data:`SCHEDULE_KEYS` is present, ``tone_config``
-    is a valid :class:`ToneConfig`, ``trials`` lists the 8 study trials, each
-    study and training trial has its fields (:data:`TRIAL_KEYS`,
-    :data:`TRAINING_KEYS`) with a known display and task, and each tone is
-    ``{"onset_s": number, "pitch": one of PITCHES}``.
+    Checked: every field of :data:`SCHEDULE_KEYS` is present (``protocol`` may be absent: an
+    older schedule, made with the thesis' design), ``tone_config`` is a valid :class:`ToneConfig`,
+    ``trials`` lists the protocol's study trials, each study and training trial has its fields
+    (:data:`TRIAL_KEYS`, :data:`TRAINING_KEYS`) with a display and task of the protocol, and
+    each tone is ``{"onset_s": number, "pitch": one of PITCHES}``.
     """
     for key in SCHEDULE_KEYS[1:]:
-        if key not in data:
+        if key not in data and key != "protocol":
             raise InputError(f"{source}: field '{key}' missing; expected a complete {SCHEDULE_FORMAT} schedule "
                              "(make it again with 'wisar schedule')")
+    protocol = schedule_protocol(data, source=source)
     try:
         ToneConfig.from_dict(data["tone_config"])
     except InputError as exc:
         raise InputError(f"{source}: {exc}") from None
     trials = data["trials"]
-    if not isinstance(trials, list) or len(trials) != 8:
-        raise InputError(f"{source}: field 'trials' must list the 8 study trials, got "
-                         f"{len(trials) if isinstance(trials, list) else type(trials).__name__}")
+    n = protocol.study_videos
+    if not isinstance(trials, list) or len(trials) != n:
+        raise InputError(f"{source}: field 'trials' must list the {n} study trials of protocol {protocol.name!r}, "
+                         f"got {len(trials) if isinstance(trials, list) else type(trials).__name__}")
+    displays, tasks = protocol.display_keys, protocol.task_keys
     for name, items, keys in (("trials", trials, TRIAL_KEYS), ("training", data["training"], TRAINING_KEYS)):
         if not isinstance(items, list):
             raise InputError(f"{source}: field '{name}' must be a list")
@@ -281,9 +192,9 @@ def validate_schedule(data: Mapping[str, Any], *, source: str = "schedule") -> N
             missing = [k for k in keys if not isinstance(item, dict) or k not in item]
             if missing:
                 raise InputError(f"{source}: {name}[{i}] lacks {missing}")
-            if item["display"] not in DISPLAYS or item["task"] not in TASKS:
-                raise InputError(f"{source}: {name}[{i}]: display/task must be one of {DISPLAYS} / {TASKS}, "
-                                 f"got {item['display']!r} / {item['task']!r}")
+            if item["display"] not in displays or item["task"] not in tasks:
+                raise InputError(f"{source}: {name}[{i}]: display/task must be one of {displays} / {tasks} "
+                                 f"(protocol {protocol.name!r}), got {item['display']!r} / {item['task']!r}")
             for j, tone in enumerate(item["tones"]):
                 if not isinstance(tone, dict) or tone.get("pitch") not in PITCHES or \
                         not isinstance(tone.get("onset_s"), (int, float)):

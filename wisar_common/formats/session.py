@@ -54,6 +54,10 @@ from wisar_common.inputs import read_versioned_json
 from wisar_common.outputs import write_json_atomic
 
 SESSION_FORMAT = "wisar-session/1"
+#: The version of the session's CSV files, recorded in session.json ``csv_version``. 1: before the
+#: protocol file (no ``csv_version`` field); 2: responses.csv may carry the protocol's post-video
+#: questions as extra columns before ``t_s``. A reader reads every version up to this one.
+CSV_VERSION = 2
 
 #: Session status values in session.json.
 STATUSES = ("running", "completed", "aborted", "interrupted")
@@ -87,7 +91,8 @@ RUN_FILES = (".lock", ".reserve", "schedule.json", "session.json", "events.csv",
 #: (``docs/formats.md`` documents each; ``tests/test_formats.py`` compares the two).
 SESSION_FIELDS = ("format", "run", "status", "software_version", "started_at", "ended_at", "config", "agent",
                   "clock", "audio", "fusion", "ir_input", "ir_input_description", "set", "audio_details",
-                  "display", "keyboard", "pid", "host", "resumes", "training_repeats", "progress", "timing")
+                  "display", "keyboard", "pid", "host", "resumes", "training_repeats", "progress", "timing",
+                  "protocol", "csv_version")
 #: Fields only some session.json files have: ``rebuilt`` (rebuilt after session.json was lost).
 OPTIONAL_SESSION_FIELDS = ("rebuilt",)
 
@@ -498,6 +503,23 @@ def validate_session(data: Mapping[str, Any], path: str | os.PathLike) -> None:
     status = data.get("status")
     if status not in STATUSES:
         raise InputError(f"{path}: field 'status' must be one of {STATUSES}, got {status!r}")
+    version = data.get("csv_version", 1)
+    if not isinstance(version, int) or isinstance(version, bool) or not 1 <= version <= CSV_VERSION:
+        raise InputError(f"{path}: field 'csv_version' must be a CSV format version 1-{CSV_VERSION} (this wisar "
+                         f"reads those), got {version!r}; a newer wisar wrote it: analyse it with that version")
+
+
+def responses_format(questions=()) -> CsvFormat:
+    """responses.csv's format with a protocol's post-video questions (their keys) as extra columns before ``t_s``.
+
+    Old sessions (``csv_version`` 1, no extra columns) read with it too: :func:`read_table` needs
+    only the columns of :data:`RESPONSES_CSV`, and the extra ones are kept when present.
+    """
+    keys = tuple(q.key if hasattr(q, "key") else str(q) for q in questions)
+    if not keys:
+        return RESPONSES_CSV
+    return CsvFormat(RESPONSES_CSV.filename, RESPONSE_COLUMNS[:-1] + keys + RESPONSE_COLUMNS[-1:],
+                     RESPONSES_CSV.numeric + keys, RESPONSES_CSV.fsync)
 
 
 def read_session(path: str | os.PathLike) -> dict:

@@ -1,0 +1,699 @@
+"""The study's design as data: the protocol file (format ``wisar-protocol/1``, TOML), its one owner.
+
+A protocol declares the factors and their levels (the display conditions, each naming the compose
+mode that shows it, and the secondary tasks with their tone pitches), the tone task's settings, the
+number of study videos, the counterbalancing (an explicit lookup table such as the thesis' Table
+3.1, or a generated Williams design), the training rule and the analysis' fixed terms. Every stage
+reads the design from a protocol (``--protocol FILE``; the thesis' study, the preset
+``thesis2009``, by default) or from the copy a schedule carries; none keeps its own list of
+displays, tasks or video numbers. ``docs/protocols.md`` describes every field.
+
+Read with :func:`load_protocol` (a file or a preset name) or :func:`parse_protocol` (text, e.g.
+the copy in ``schedule.json``). Each validation error is one line naming the field, what was
+expected and what came.
+
+The compose modes (``visible``, ``ir``, ``side_by_side``, ``combined``) are registered by the
+stimuli layer (``stimuli.fusion.modes``); this layer cannot import it, so the loaders take the
+registered names as ``modes`` and refuse a level whose mode is not among them. Stages load
+protocols through ``stimuli.fusion.modes.read_protocol``, which passes the registry.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import tomllib
+from collections import Counter
+from dataclasses import asdict, dataclass, fields
+from itertools import product
+from pathlib import Path
+from typing import Any, Collection, Mapping
+
+from wisar_common.errors import InputError
+
+PROTOCOL_FORMAT = "wisar-protocol/1"
+#: The shipped presets: name -> file beside this module.
+PRESETS = {"thesis2009": Path(__file__).with_name("protocols") / "thesis2009.toml"}
+#: The default protocol of every stage.
+DEFAULT_PROTOCOL = "thesis2009"
+#: Tone pitches; a task plays some of them.
+PITCHES = ("high", "low")
+#: Ways of counterbalancing (``design.counterbalancing``).
+COUNTERBALANCING = ("table", "williams")
+
+_TOP_KEYS = {"format", "name", "description", "displays", "tasks", "tones", "design", "training", "analysis",
+             "questions"}
+#: responses.csv's own columns: a protocol's post-video question may not take one of these keys.
+_RESERVED_QUESTION_KEYS = {"run", "phase", "trial", "pass", "attempt", "video_id", "number", "display", "task",
+                           "missed_reported", "marked_all_confidence", "high_tones_reported", "low_tones_reported",
+                           "tone_confidence", "frames_shown", "frames_dropped", "late_max_ms", "timing_ok", "t_s"}
+_QUESTION_KEYS = {"key", "text", "max"}
+_LEVEL_KEYS = {"displays": {"key", "code", "label", "colour", "mode", "fusion"},
+               "tasks": {"key", "code", "label", "pitches"}}
+_DESIGN_KEYS = {"study_videos", "counterbalancing", "order", "table", "allow_unbalanced"}
+_TRAINING_KEYS = {"repeat_offer"}
+_ANALYSIS_KEYS = {"fixed"}
+_FUSION_KEYS = {"threshold", "alpha", "hue_deg", "flicker_on_s", "flicker_off_s"}
+
+
+@dataclass(frozen=True)
+class ToneConfig:
+    """The tone task's parameters (the protocol's ``[tones]``, recorded in ``schedule.json`` as ``tone_config``).
+
+    The thesis gives none of these numbers ("The number of tones, frequency of
+    occurrence, and order of the tones were all random"); the defaults suit
+    videos of about a minute. Times are seconds on the video's timeline.
+
+    Attributes
+    ----------
+    count_min, count_max : int
+        Range (inclusive) of the number of tones per trial; ``count_min >= 2``
+        so that the two-tone task can play both pitches. Default 4..9.
+    min_gap_s : float
+        Minimum time between consecutive onsets, default 2.0 s. Must exceed
+        ``2 * tone_duration_s``.
+    margin_start_s : float
+        No onset in the first ``margin_start_s`` seconds of the video (3.0 s).
+    margin_end_s : float
+        Every tone ends at least ``margin_end_s`` before the video ends (3.0 s).
+    max_margin_fraction : float
+        For short videos each margin is at most this fraction of the video's
+        duration (0.15), so a 3-s test video still gets tones.
+    high_hz, low_hz : float
+        The two pitches, 1200 Hz and 400 Hz (a factor of three, "easily
+        discernable as one is a high pitch and the other is a low pitch",
+        Appendix A).
+    tone_duration_s : float
+        Length of each tone including its ramps (0.2 s).
+    ramp_s : float
+        Raised-cosine fade-in and fade-out length (0.01 s), against clicks.
+    level : float
+        Peak amplitude, full scale = 1.0 (0.3).
+    """
+
+    count_min: int = 4
+    count_max: int = 9
+    min_gap_s: float = 2.0
+    margin_start_s: float = 3.0
+    margin_end_s: float = 3.0
+    max_margin_fraction: float = 0.15
+    high_hz: float = 1200.0
+    low_hz: float = 400.0
+    tone_duration_s: float = 0.2
+    ramp_s: float = 0.01
+    level: float = 0.3
+
+    def __post_init__(self) -> None:
+        def bad(name: str, expected: str) -> None:
+            raise InputError(f"ToneConfig.{name}: expected {expected}, got {getattr(self, name)!r}")
+
+        for name in ("count_min", "count_max"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool):
+                bad(name, "an integer")
+        if self.count_min < 2:
+            bad("count_min", "at least 2 (the two-tone task plays both pitches)")
+        if self.count_max < self.count_min:
+            bad("count_max", f"at least count_min = {self.count_min}")
+        for name in ("min_gap_s", "high_hz", "low_hz", "tone_duration_s", "ramp_s", "level"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v <= 0:
+                bad(name, "a positive number")
+        for name in ("margin_start_s", "margin_end_s"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v < 0:
+                bad(name, "a non-negative number of seconds")
+        if not 0 <= self.max_margin_fraction < 0.5:
+            bad("max_margin_fraction", "a fraction in [0, 0.5)")
+        if self.level > 1:
+            bad("level", "a peak amplitude in (0, 1] (1 = full scale)")
+        if 2 * self.ramp_s > self.tone_duration_s:
+            bad("ramp_s", f"at most half of tone_duration_s = {self.tone_duration_s}")
+        if self.min_gap_s <= 2 * self.tone_duration_s:
+            bad("min_gap_s", f"more than twice tone_duration_s = {self.tone_duration_s} "
+                "(a tone-length silence between tones)")
+        if abs(self.high_hz - self.low_hz) < 0.25 * min(self.high_hz, self.low_hz):
+            bad("low_hz", f"a pitch clearly different from high_hz = {self.high_hz} (at least 25 % apart)")
+
+    def to_dict(self) -> dict[str, Any]:
+        """The fields as a JSON-ready dict (``schedule.json`` ``tone_config``)."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "ToneConfig":
+        """Rebuild from ``schedule.json``'s ``tone_config``, refusing unknown fields."""
+        if not isinstance(data, Mapping):
+            raise InputError(f"tone_config: expected an object of ToneConfig fields, got {type(data).__name__}")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise InputError(f"tone_config: unknown fields {unknown}; expected some of {sorted(known)}")
+        return cls(**dict(data))
+
+
+@dataclass(frozen=True)
+class DisplayLevel:
+    """One level of the display factor.
+
+    Attributes
+    ----------
+    key : str
+        The name in schedules, session files and tables (``combined``).
+    code : str
+        One character, the first of a design-table cell code (``C``).
+    label : str
+        The name in reports (``Combined``).
+    colour : str
+        Report colour, ``#rrggbb``.
+    mode : str
+        The registered compose mode that shows it (``stimuli.fusion.modes``).
+    fusion : tuple of (str, float)
+        Overrides of the stimulus set's fusion settings for this level (``threshold``, ``alpha``,
+        ``hue_deg``, ``flicker_on_s``, ``flicker_off_s``), empty for the set's own.
+    """
+
+    key: str
+    code: str
+    label: str
+    colour: str
+    mode: str
+    fusion: tuple[tuple[str, float], ...] = ()
+
+
+@dataclass(frozen=True)
+class TaskLevel:
+    """One level of the secondary-task factor: the tone pitches it plays (none, ``high``, or both)."""
+
+    key: str
+    code: str
+    label: str
+    pitches: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Question:
+    """A post-video question the protocol adds after the built-in ones (thesis Appendix B).
+
+    The answer is a whole number 0..``max``, written to responses.csv in the column ``key``.
+    """
+
+    key: str
+    text: str
+    max: int
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One condition cell: a display level x a task level; ``code`` is the design table's code."""
+
+    display: str
+    task: str
+    code: str
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """A parsed, validated protocol (make one with :func:`load_protocol` or :func:`parse_protocol`).
+
+    Attributes
+    ----------
+    name, description : str
+    displays, tasks : tuple of DisplayLevel / TaskLevel
+        In the file's order (the order of tables and figures).
+    tone_config : ToneConfig
+    study_videos : int
+        The set's study videos are numbered 1..study_videos.
+    counterbalancing : {"table", "williams"}
+    table : tuple of tuple of str
+        The design's rows (given, or generated for ``williams``): run ``r`` uses row
+        ``r % len(table)``; the cell of video number ``n`` is ``table[row][n - 1]``.
+    block_size : int
+        Runs in one complete block: ``len(table)``; a study of a multiple of it is balanced.
+    allow_unbalanced : bool
+    repeat_offer : bool
+        Whether the participant is offered another training pass.
+    fixed : str
+        The mixed model's fixed part (a formula).
+    questions : tuple of Question
+        Post-video questions asked after the built-in ones (responses.csv columns).
+    text : str
+        The file's text, as read (copied into schedule.json and session.json).
+    sha256 : str
+        SHA-256 of ``text`` (UTF-8).
+    source : str
+        Where it came from (a path or ``preset thesis2009``), for messages.
+    """
+
+    name: str
+    description: str
+    displays: tuple[DisplayLevel, ...]
+    tasks: tuple[TaskLevel, ...]
+    tone_config: ToneConfig
+    study_videos: int
+    counterbalancing: str
+    table: tuple[tuple[str, ...], ...]
+    block_size: int
+    allow_unbalanced: bool
+    repeat_offer: bool
+    fixed: str
+    questions: tuple[Question, ...]
+    text: str
+    sha256: str
+    source: str
+
+    @property
+    def cells(self) -> tuple[Cell, ...]:
+        """Every display x task cell, displays outer, in the file's order."""
+        return tuple(Cell(d.key, t.key, d.code + t.code) for d, t in product(self.displays, self.tasks))
+
+    @property
+    def display_keys(self) -> tuple[str, ...]:
+        return tuple(d.key for d in self.displays)
+
+    @property
+    def task_keys(self) -> tuple[str, ...]:
+        return tuple(t.key for t in self.tasks)
+
+    def cell(self, code: str) -> Cell:
+        """The cell of a design-table code; :class:`InputError` naming an unknown one."""
+        for c in self.cells:
+            if c.code == code:
+                return c
+        raise InputError(f"{self.source}: cell code {code!r} is not one of {[c.code for c in self.cells]}")
+
+    def display(self, key: str) -> DisplayLevel:
+        """The display level ``key``; :class:`InputError` naming an unknown one (never a fallback)."""
+        for d in self.displays:
+            if d.key == key:
+                return d
+        raise InputError(f"display {key!r} is not a level of protocol {self.name!r}; "
+                         f"its displays are {list(self.display_keys)}")
+
+    def task(self, key: str) -> TaskLevel:
+        """The task level ``key``; :class:`InputError` naming an unknown one."""
+        for t in self.tasks:
+            if t.key == key:
+                return t
+        raise InputError(f"task {key!r} is not a level of protocol {self.name!r}; its tasks are {list(self.task_keys)}")
+
+    def row(self, run: int) -> int:
+        """The design row of run ``run`` (``run % block_size``)."""
+        return int(run) % len(self.table)
+
+    def balance(self) -> "Balance":
+        """How often each cell is seen per participant and per block (:class:`Balance`)."""
+        return balance_of(self.table, [c.code for c in self.cells])
+
+    def to_record(self) -> dict[str, str]:
+        """What schedule.json and session.json keep of it: ``{"name", "sha256", "text"}``."""
+        return {"name": self.name, "sha256": self.sha256, "text": self.text}
+
+
+@dataclass(frozen=True)
+class Balance:
+    """The balance of a design table.
+
+    Attributes
+    ----------
+    per_row : tuple of dict
+        Per design row (participant), cell code -> how often it is seen.
+    per_column : tuple of dict
+        Per video number (column), cell code -> in how many rows of a block it is seen.
+    problems : tuple of str
+        What is unbalanced, one line each (empty when balanced).
+    """
+
+    per_row: tuple[dict[str, int], ...]
+    per_column: tuple[dict[str, int], ...]
+    problems: tuple[str, ...]
+
+    @property
+    def balanced(self) -> bool:
+        return not self.problems
+
+
+def balance_of(table, codes) -> Balance:
+    """Count each cell per row and per column of ``table``; list what is unbalanced.
+
+    Balanced means: every row holds every cell equally often (each participant sees each cell
+    equally often) and every column holds every cell equally often over the rows (over one block,
+    every video is seen in every cell equally often).
+    """
+    per_row = tuple({c: Counter(row)[c] for c in codes} for row in table)
+    cols = list(zip(*table)) if table else []
+    per_column = tuple({c: Counter(col)[c] for c in codes} for col in cols)
+    problems = []
+    for i, counts in enumerate(per_row):
+        if len(set(counts.values())) > 1:
+            problems.append(f"row {i}: cells seen unequally often {counts}")
+    for j, counts in enumerate(per_column):
+        if len(set(counts.values())) > 1:
+            problems.append(f"video {j + 1}: cells seen unequally often over a block {counts}")
+    return Balance(per_row, per_column, tuple(problems))
+
+
+def williams_rows(n: int) -> list[list[int]]:
+    """A Williams design over ``n`` treatments: rows of treatment indices 0..n-1.
+
+    Each row is a permutation; every treatment is in every column once per ``n`` rows (a Latin
+    square), and every ordered pair of neighbours occurs once (``n`` even: ``n`` rows) or, for odd
+    ``n``, the square and its mirror image (``2n`` rows) together give each pair twice. The
+    standard construction (Williams 1949; e.g. Bradley 1958): first row 0, 1, n-1, 2, n-2, ...,
+    row ``i`` adds ``i`` mod ``n``. Written out because neither numpy nor scipy has it.
+    """
+    first, lo, hi = [0], 1, n - 1
+    while len(first) < n:
+        first.append(lo)
+        lo += 1
+        if len(first) < n:
+            first.append(hi)
+            hi -= 1
+    rows = [[(x + i) % n for x in first] for i in range(n)]
+    if n % 2:
+        rows += [row[::-1] for row in rows]
+    return rows
+
+
+def _err(source: str, field: str, message: str) -> InputError:
+    return InputError(f"{source}: {field}: {message}")
+
+
+def _text(data: Mapping, key: str, where: str, source: str, *, required: bool = True) -> str:
+    value = data.get(key)
+    if value is None and not required:
+        return ""
+    if not isinstance(value, str) or not value.strip():
+        raise _err(source, f"{where}.{key}" if where else key,
+                   f"expected a non-empty text, got {value!r}" if key in data else "missing; expected a text")
+    return value
+
+
+def _unknown(data: Mapping, known: set, where: str, source: str) -> None:
+    extra = sorted(set(data) - known)
+    if extra:
+        raise _err(source, f"{where}.{extra[0]}" if where else extra[0],
+                   f"unknown field; expected some of {sorted(known)}")
+
+
+def _levels(doc: Mapping, name: str, source: str, modes: Collection[str] | None) -> tuple:
+    items = doc.get(name)
+    if not isinstance(items, list) or not items:
+        raise _err(source, name, f"missing; expected one or more [[{name}]] tables")
+    out, seen_keys, seen_codes = [], {}, {}
+    for i, item in enumerate(items):
+        where = f"{name}[{i}]"
+        if not isinstance(item, dict):
+            raise _err(source, where, f"expected a table, got {item!r}")
+        _unknown(item, _LEVEL_KEYS[name], where, source)
+        key = _text(item, "key", where, source)
+        if not key.isidentifier():
+            raise _err(source, f"{where}.key", f"expected a name of letters, digits and '_', got {key!r}")
+        if key in seen_keys:
+            raise _err(source, f"{where}.key", f"duplicate key {key!r} (also {name}[{seen_keys[key]}])")
+        seen_keys[key] = i
+        code = _text(item, "code", where, source)
+        if len(code) != 1 or not code.isalnum():
+            raise _err(source, f"{where}.code", f"expected one letter or digit, got {code!r}")
+        if code in seen_codes:
+            raise _err(source, f"{where}.code", f"duplicate code {code!r} (also {name}[{seen_codes[code]}])")
+        seen_codes[code] = i
+        label = _text(item, "label", where, source)
+        if name == "displays":
+            colour = _text(item, "colour", where, source)
+            if len(colour) != 7 or colour[0] != "#" or any(ch not in "0123456789abcdefABCDEF" for ch in colour[1:]):
+                raise _err(source, f"{where}.colour", f"expected a colour '#rrggbb', got {colour!r}")
+            mode = _text(item, "mode", where, source)
+            if modes is not None and mode not in modes:
+                raise _err(source, f"{where}.mode", f"unknown compose mode {mode!r}; expected one of {sorted(modes)}")
+            fusion = item.get("fusion", {})
+            if not isinstance(fusion, dict):
+                raise _err(source, f"{where}.fusion", f"expected a table of fusion settings, got {fusion!r}")
+            _unknown(fusion, _FUSION_KEYS, f"{where}.fusion", source)
+            for k, v in fusion.items():
+                if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+                    raise _err(source, f"{where}.fusion.{k}", f"expected a number, got {v!r}")
+            out.append(DisplayLevel(key, code, label, colour, mode, tuple((k, float(v)) for k, v in fusion.items())))
+        else:
+            pitches = item.get("pitches")
+            if not isinstance(pitches, list) or any(p not in PITCHES for p in pitches) or \
+                    len(set(pitches)) != len(pitches):
+                raise _err(source, f"{where}.pitches",
+                           f"expected a list of distinct pitches out of {list(PITCHES)} (may be empty), got {pitches!r}")
+            out.append(TaskLevel(key, code, label, tuple(pitches)))
+    return tuple(out)
+
+
+def _questions(items: Any, source: str) -> tuple[Question, ...]:
+    if not isinstance(items, list):
+        raise _err(source, "questions", f"expected [[questions]] tables, got {items!r}")
+    out, seen = [], {}
+    for i, item in enumerate(items):
+        where = f"questions[{i}]"
+        if not isinstance(item, dict):
+            raise _err(source, where, f"expected a table, got {item!r}")
+        _unknown(item, _QUESTION_KEYS, where, source)
+        key = _text(item, "key", where, source)
+        if not key.isidentifier() or key in _RESERVED_QUESTION_KEYS:
+            raise _err(source, f"{where}.key", f"expected a new column name of letters, digits and '_' (not one of "
+                       f"responses.csv's own columns), got {key!r}")
+        if key in seen:
+            raise _err(source, f"{where}.key", f"duplicate key {key!r} (also questions[{seen[key]}])")
+        seen[key] = i
+        text = _text(item, "text", where, source)
+        out.append(Question(key, text, _int(item.get("max"), f"{where}.max", source, minimum=1)))
+    return tuple(out)
+
+
+def _int(value: Any, field: str, source: str, *, minimum: int) -> int:
+    if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
+        raise _err(source, field, f"expected a whole number >= {minimum}, got {value!r}")
+    return value
+
+
+def parse_protocol(text: str, *, source: str = "protocol", modes: Collection[str] | None = None,
+                   allow_unbalanced: bool = False) -> Protocol:
+    """Parse and validate a protocol's TOML text.
+
+    Parameters
+    ----------
+    text : str
+        The file's text (UTF-8 decoded).
+    source : str
+        Named first in every error message (the file's path).
+    modes : collection of str, optional
+        The registered compose modes; a display level's ``mode`` must be one of them. None skips
+        that check (reading the copy a schedule carries, whose modes were checked when it was made).
+    allow_unbalanced : bool
+        Accept an unbalanced design although the file does not say ``design.allow_unbalanced =
+        true`` (``wisar protocol check --allow-unbalanced``, which then lists what is unbalanced).
+
+    Returns
+    -------
+    Protocol
+
+    Raises
+    ------
+    InputError
+        One line naming ``source`` and the field: not TOML, another format, an unknown field or
+        mode, a duplicate key or code, a missing text, too few videos for the design, a cell the
+        table never schedules, a table row of the wrong length or with an unknown code, an
+        unbalanced design without ``design.allow_unbalanced = true``.
+    """
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{source}: not a valid TOML file ({exc}); see docs/protocols.md") from None
+    fmt = doc.get("format")
+    if fmt != PROTOCOL_FORMAT:
+        raise _err(source, "format", f"expected {PROTOCOL_FORMAT!r}, got {fmt!r}")
+    _unknown(doc, _TOP_KEYS, "", source)
+    name = _text(doc, "name", "", source)
+    description = _text(doc, "description", "", source, required=False)
+    displays = _levels(doc, "displays", source, modes)
+    tasks = _levels(doc, "tasks", source, modes)
+    tones = doc.get("tones", {})
+    if not isinstance(tones, dict):
+        raise _err(source, "tones", f"expected a table of tone settings, got {tones!r}")
+    try:
+        tone_config = ToneConfig.from_dict(tones)
+    except InputError as exc:
+        raise _err(source, "tones", str(exc)) from None
+
+    design = doc.get("design")
+    if not isinstance(design, dict):
+        raise _err(source, "design", "missing; expected a [design] table")
+    _unknown(design, _DESIGN_KEYS, "design", source)
+    n_videos = _int(design.get("study_videos"), "design.study_videos", source, minimum=1)
+    codes = [d.code + t.code for d, t in product(displays, tasks)]
+    if n_videos < len(codes):
+        raise _err(source, "design.study_videos",
+                   f"{n_videos} videos are too few for the design's {len(codes)} cells {codes}; "
+                   f"each participant must see each cell at least once (at least {len(codes)} videos)")
+    order = design.get("order", "random")
+    if order != "random":
+        raise _err(source, "design.order", f"expected 'random' (a random order per participant, seeded), got {order!r}")
+    file_allows = design.get("allow_unbalanced", False)
+    if not isinstance(file_allows, bool):
+        raise _err(source, "design.allow_unbalanced", f"expected true or false, got {file_allows!r}")
+    allow_unbalanced = file_allows or allow_unbalanced
+    kind = design.get("counterbalancing")
+    if kind not in COUNTERBALANCING:
+        raise _err(source, "design.counterbalancing", f"expected one of {list(COUNTERBALANCING)}, got {kind!r}")
+    if kind == "table":
+        table = design.get("table")
+        if not isinstance(table, list) or not table:
+            raise _err(source, "design.table", "missing; expected a list of rows of cell codes "
+                       "(counterbalancing = 'table')")
+        for i, row in enumerate(table):
+            if not isinstance(row, list) or len(row) != n_videos:
+                raise _err(source, f"design.table[{i}]", f"expected {n_videos} cell codes (design.study_videos), "
+                           f"got {row!r}")
+            for j, code in enumerate(row):
+                if code not in codes:
+                    raise _err(source, f"design.table[{i}][{j}]", f"unknown cell code {code!r}; expected one of {codes}")
+        rows = tuple(tuple(row) for row in table)
+    else:
+        if "table" in design:
+            raise _err(source, "design.table", "given with counterbalancing = 'williams', which generates it; "
+                       "remove one of them")
+        if n_videos % len(codes):
+            raise _err(source, "design.study_videos", f"a Williams design over {len(codes)} cells needs a multiple "
+                       f"of {len(codes)} videos, got {n_videos}")
+        rows = tuple(tuple(codes[w[(n - 1) % len(codes)]] for n in range(1, n_videos + 1))
+                     for w in williams_rows(len(codes)))
+    never = [c for c in codes if not any(c in row for row in rows)]
+    if never:
+        raise _err(source, "design.table", f"cell {never[0]} is never scheduled; every cell {codes} must appear")
+    bal = balance_of(rows, codes)
+    if not bal.balanced and not allow_unbalanced:
+        raise _err(source, "design.table", f"unbalanced: {bal.problems[0]} (and {len(bal.problems) - 1} more); "
+                   "fix the table, or set design.allow_unbalanced = true")
+
+    training = doc.get("training", {})
+    if not isinstance(training, dict):
+        raise _err(source, "training", f"expected a table, got {training!r}")
+    _unknown(training, _TRAINING_KEYS, "training", source)
+    repeat_offer = training.get("repeat_offer", True)
+    if not isinstance(repeat_offer, bool):
+        raise _err(source, "training.repeat_offer", f"expected true or false, got {repeat_offer!r}")
+    analysis = doc.get("analysis", {})
+    if not isinstance(analysis, dict):
+        raise _err(source, "analysis", f"expected a table, got {analysis!r}")
+    _unknown(analysis, _ANALYSIS_KEYS, "analysis", source)
+    fixed = analysis.get("fixed", "display * task + video + position")
+    if not isinstance(fixed, str) or not fixed.strip():
+        raise _err(source, "analysis.fixed", f"expected a model formula's fixed part, got {fixed!r}")
+    terms = {t.strip() for part in fixed.replace("*", "+").replace(":", "+").split("+") for t in [part] if t.strip()}
+    unknown_terms = sorted(terms - {"display", "task", "video", "position"})
+    if unknown_terms:
+        raise _err(source, "analysis.fixed", f"unknown term {unknown_terms[0]!r}; expected terms of "
+                   "display, task, video, position")
+    questions = _questions(doc.get("questions", []), source)
+    return Protocol(name=name, description=description, displays=displays, tasks=tasks, tone_config=tone_config,
+                    study_videos=n_videos, counterbalancing=kind, table=rows, block_size=len(rows),
+                    allow_unbalanced=allow_unbalanced, repeat_offer=repeat_offer, fixed=fixed,
+                    questions=questions, text=text,
+                    sha256=hashlib.sha256(text.encode("utf-8")).hexdigest(), source=source)
+
+
+def protocol_text(spec: str | Path | None = None) -> tuple[str, str]:
+    """The text of a protocol and where it came from: a preset name, a file, or None (the default preset).
+
+    Raises
+    ------
+    InputError
+        For a file that does not exist or is not UTF-8.
+    """
+    if spec is None:
+        spec = DEFAULT_PROTOCOL
+    if isinstance(spec, str) and spec in PRESETS:
+        return PRESETS[spec].read_text(encoding="utf-8"), f"preset {spec}"
+    path = Path(spec)
+    if not path.is_file():
+        raise InputError(f"{path}: protocol file not found; give a wisar-protocol/1 TOML file or one of the presets "
+                         f"{sorted(PRESETS)} (wisar protocol init FILE --from thesis2009 writes one)")
+    try:
+        return path.read_text(encoding="utf-8"), str(path)
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start}); save the protocol as UTF-8") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read the protocol ({exc.strerror})") from None
+
+
+def load_protocol(spec: str | Path | None = None, *, modes: Collection[str] | None = None) -> Protocol:
+    """Read and validate a protocol: a preset name (``thesis2009``), a file path, or None (the default preset).
+
+    ``modes`` as in :func:`parse_protocol`.
+    """
+    text, source = protocol_text(spec)
+    return parse_protocol(text, source=source, modes=modes)
+
+
+def protocol_from_record(record: Mapping[str, Any] | None, *, source: str) -> Protocol:
+    """The protocol a schedule.json or session.json carries (``{"name", "sha256", "text"}``).
+
+    A file written before protocols existed carries none: it was made with the thesis' design,
+    which the preset ``thesis2009`` is, and that is returned. The text's SHA-256 must match.
+    """
+    if record is None:
+        return load_protocol(DEFAULT_PROTOCOL)
+    if not isinstance(record, Mapping) or not isinstance(record.get("text"), str):
+        raise InputError(f"{source}: field 'protocol' must be {{'name', 'sha256', 'text'}}, got {record!r}")
+    text = record["text"]
+    digest = hashlib.sha256(text.encode("utf-8")).hexdigest()
+    if record.get("sha256") != digest:
+        raise InputError(f"{source}: protocol.sha256 {record.get('sha256')!r} does not match its text ({digest}); "
+                         "the file was edited")
+    return parse_protocol(text, source=f"{source} (protocol {record.get('name')!r})")
+
+
+def balance_text(protocol: Protocol) -> str:
+    """The design's balance as text: the table, per row the count of each cell, per video the cells over a block."""
+    codes = [c.code for c in protocol.cells]
+    bal = protocol.balance()
+    width = max(4, max(len(c) for c in codes) + 2)
+    lines = [f"protocol {protocol.name}: {len(protocol.displays)} displays x {len(protocol.tasks)} tasks = "
+             f"{len(codes)} cells, {protocol.study_videos} study videos, counterbalancing {protocol.counterbalancing}, "
+             f"block size {protocol.block_size} runs",
+             "", "design table (row = run % block size; column = video number):",
+             "row " + "".join(str(n).rjust(width) for n in range(1, protocol.study_videos + 1))]
+    for i, row in enumerate(protocol.table):
+        lines.append(f"{i:<4}" + "".join(c.rjust(width) for c in row))
+    lines += ["", "per participant (row): how often each cell is seen",
+              "row " + "".join(c.rjust(width) for c in codes)]
+    for i, counts in enumerate(bal.per_row):
+        lines.append(f"{i:<4}" + "".join(str(counts[c]).rjust(width) for c in codes))
+    lines += ["", f"per block of {protocol.block_size} runs: video x cell counts",
+              "video" + "".join(c.rjust(width) for c in codes)]
+    for j, counts in enumerate(bal.per_column):
+        lines.append(f"{j + 1:<5}" + "".join(str(counts[c]).rjust(width) for c in codes))
+    lines.append("")
+    lines.append("balanced" if bal.balanced else "UNBALANCED:\n  " + "\n  ".join(bal.problems))
+    return "\n".join(lines)
+
+
+def describe(protocol: Protocol) -> str:
+    """The design in words, for ``wisar protocol show``."""
+    p = protocol
+    lines = [f"protocol {p.name} ({PROTOCOL_FORMAT}, sha256 {p.sha256[:12]}..., from {p.source})"]
+    if p.description:
+        lines.append(p.description)
+    lines.append("displays:")
+    for d in p.displays:
+        fusion = ", ".join(f"{k} {v:g}" for k, v in d.fusion) or "the set's fusion settings"
+        extra = f"; {fusion}" if d.mode == "combined" else ""
+        lines.append(f"  {d.code}  {d.key:<16}{d.label:<20}mode {d.mode}{extra}  colour {d.colour}")
+    lines.append("tasks:")
+    for t in p.tasks:
+        lines.append(f"  {t.code}  {t.key:<16}{t.label:<20}pitches {', '.join(t.pitches) or 'none (no tones)'}")
+    tc = p.tone_config
+    lines.append(f"tones: {tc.count_min}-{tc.count_max} per video, at least {tc.min_gap_s:g} s apart, "
+                 f"high {tc.high_hz:g} Hz, low {tc.low_hz:g} Hz, {tc.tone_duration_s:g} s each")
+    lines.append(f"design: {p.study_videos} study videos, {len(p.cells)} cells, counterbalancing "
+                 f"{p.counterbalancing}, block size {p.block_size} runs, random order per participant (seeded)")
+    lines.append(f"training: every training video, every display and task once per pass"
+                 f"{', repeat offered' if p.repeat_offer else ', no repeat offered'}")
+    for q in p.questions:
+        lines.append(f"post-video question {q.key} (0-{q.max}): {q.text}")
+    lines.append(f"analysis: fixed terms {p.fixed}; participant as random intercept")
+    return "\n".join(lines)
