@@ -41,12 +41,13 @@ def register(subparsers) -> None:
 
 def main_table(outputs) -> str:
     """The display LS means of false positives and miscounted tones with their p values, as text."""
-    from analysis.tables import DISPLAY_LABELS, DISPLAY_ORDER, fmt_est, p_text
+    from analysis.tables import Levels, fmt_est, p_text
 
+    levels = outputs.models.levels or Levels.default()
     cols = [("false_positives", "False positives"), ("miscounted_tones", "Miscounted tones")]
     width = 22
     lines = ["Display method".ljust(16) + "".join(label.ljust(width) for _, label in cols)]
-    for disp in DISPLAY_ORDER:
+    for disp in levels.display_order:
         cells = []
         for resp, _ in cols:
             if resp in outputs.models:
@@ -54,7 +55,7 @@ def main_table(outputs) -> str:
                 cells.append(fmt_est(d.loc[disp, "lsmean"], d.loc[disp, "se"]) if disp in d.index else "")
             else:
                 cells.append("(no model)")
-        lines.append(DISPLAY_LABELS[disp].ljust(16) + "".join(c.ljust(width) for c in cells))
+        lines.append(levels.display_labels[disp].ljust(16) + "".join(c.ljust(width) for c in cells))
     ps = [p_text(outputs.models[r].p("display")) if r in outputs.models else "" for r, _ in cols]
     lines.append("p (display)".ljust(16) + "".join(c.ljust(width) for c in ps))
     return "\n".join(line.rstrip() for line in lines)

@@ -13,10 +13,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis.tables import DISPLAY_LABELS, DISPLAY_ORDER, RESPONSES, TASK_LABELS, TASK_ORDER, ModelSet
+from analysis.tables import RESPONSES, Levels, ModelSet
 
 #: Colours of the two display methods (Combined is the magenta overlay).
-DISPLAY_COLOURS = {"combined": "#c2188f", "side_by_side": "#3a6fb0"}
+#: Markers of the task levels in table order (the thesis: a filled square for two tones, an open diamond
+#: for one); the first is filled, the others open.
+_TASK_MARKERS = ("s", "D", "^", "v", "o", "P")
 
 
 def _figure(width_in: float, height_in: float):
@@ -42,10 +44,13 @@ def plot_lsmeans(models: ModelSet, path: str | Path, *, dpi: int = 100) -> Path:
     In each panel the x axis is the display method; the large markers are the
     display LS means (Tables 2.1, 2.2, 3.3), the small ones beside them the
     display x task LS means (Table 3.2), with open markers for the one-tone task.
-    The panel title carries the display effect's p value.
+    The panel title carries the display effect's p value. Levels, labels and colours are the
+    protocol's (``models.levels``).
     """
     from analysis.tables import p_text
 
+    lv = models.levels or Levels.default()
+    order = lv.display_order
     responses = [r for r in RESPONSES if r in models]
     n = max(1, len(responses))
     cols = min(3, n)
@@ -56,21 +61,21 @@ def plot_lsmeans(models: ModelSet, path: str | Path, *, dpi: int = 100) -> Path:
         m = models[resp]
         d = m.lsmeans["display"].set_index("display")
         dt = m.lsmeans["display:task"].set_index(["display", "task"])
-        for j, disp in enumerate(DISPLAY_ORDER):
+        for j, disp in enumerate(order):
             if disp not in d.index:
                 continue
-            colour = DISPLAY_COLOURS[disp]
+            colour = lv.display_colours[disp]
             ax.errorbar([j], [d.loc[disp, "lsmean"]], yerr=[d.loc[disp, "se"]], fmt="o", ms=9, capsize=5,
                         color=colour, label="display LS mean" if j == 0 else None)
-            for k, task in enumerate(TASK_ORDER):
+            for k, task in enumerate(lv.task_order):
                 if (disp, task) not in dt.index:
                     continue
                 ax.errorbar([j + 0.22 + 0.1 * k], [dt.loc[(disp, task), "lsmean"]], yerr=[dt.loc[(disp, task), "se"]],
-                            fmt="s" if task == "two_tone" else "D", ms=5, capsize=3, color=colour,
-                            mfc=colour if task == "two_tone" else "white",
-                            label=f"{TASK_LABELS[task]}" if j == 0 else None)
-        ax.set_xticks(range(len(DISPLAY_ORDER)), [DISPLAY_LABELS[x] for x in DISPLAY_ORDER])
-        ax.set_xlim(-0.5, len(DISPLAY_ORDER) - 0.3)
+                            fmt=_TASK_MARKERS[k % len(_TASK_MARKERS)], ms=5, capsize=3, color=colour,
+                            mfc=colour if k == 0 else "white",
+                            label=f"{lv.task_labels[task]}" if j == 0 else None)
+        ax.set_xticks(range(len(order)), [lv.display_labels[x] for x in order])
+        ax.set_xlim(-0.5, len(order) - 0.3)
         ax.set_title(f"{RESPONSES[resp]}\n(display {p_text(m.p('display'))})", fontsize=10)
         ax.set_ylabel("LS mean (+-1 SE)")
         ax.grid(axis="y", alpha=0.3)
@@ -82,21 +87,23 @@ def plot_lsmeans(models: ModelSet, path: str | Path, *, dpi: int = 100) -> Path:
 
 
 def plot_detection_per_video(per_video: pd.DataFrame, path: str | Path, *, video_p: float | None = None,
-                             dpi: int = 100) -> Path:
+                             dpi: int = 100, levels: Levels | None = None) -> Path:
     """Observed detection rate (%) per study video, one bar per display method.
 
     ``per_video`` is :func:`analysis.tables.detection_per_video`'s table.
     """
     from analysis.tables import p_text
 
+    lv = levels or Levels.default()
     fig = _figure(max(5.0, 0.8 * len(per_video) + 2), 3.6)
     ax = fig.add_subplot(1, 1, 1)
     x = np.arange(len(per_video))
-    width = 0.38
-    for k, disp in enumerate(DISPLAY_ORDER):
-        ax.bar(x + (k - 0.5) * width, 100 * per_video[f"rate_{disp}"].to_numpy(dtype=float), width,
-               color=DISPLAY_COLOURS[disp], label=DISPLAY_LABELS[disp])
-    ax.plot(x, 100 * per_video["rate"].to_numpy(dtype=float), "k_", ms=18, mew=2, label="both")
+    n = len(lv.display_order)
+    width = 0.76 / n
+    for k, disp in enumerate(lv.display_order):
+        ax.bar(x + (k - (n - 1) / 2) * width, 100 * per_video[f"rate_{disp}"].to_numpy(dtype=float), width,
+               color=lv.display_colours[disp], label=lv.display_labels[disp])
+    ax.plot(x, 100 * per_video["rate"].to_numpy(dtype=float), "k_", ms=18, mew=2, label="both" if n == 2 else "all")
     ax.set_xticks(x, [f"{v}\n(#{n})" for v, n in zip(per_video["video"], per_video["number"])])
     ax.set_ylim(0, 119)
     ax.set_yticks(range(0, 101, 20))
@@ -110,19 +117,22 @@ def plot_detection_per_video(per_video: pd.DataFrame, path: str | Path, *, video
     return _save(fig, path, dpi)
 
 
-def plot_detection_per_target(per_target: pd.DataFrame, path: str | Path, *, dpi: int = 100) -> Path:
+def plot_detection_per_target(per_target: pd.DataFrame, path: str | Path, *, dpi: int = 100,
+                              levels: Levels | None = None) -> Path:
     """Detection rate (%) of each target by display method, regularly missed targets in red.
 
     ``per_target`` is :func:`analysis.tables.detection_per_target`'s table.
     """
+    lv = levels or Levels.default()
     n = len(per_target)
     fig = _figure(7.0, max(2.5, 0.32 * n + 1.2))
     ax = fig.add_subplot(1, 1, 1)
     y = np.arange(n)[::-1]
-    height = 0.4
-    for k, disp in enumerate(DISPLAY_ORDER):
-        ax.barh(y + (0.5 - k) * height, 100 * per_target[f"rate_{disp}"].to_numpy(dtype=float), height,
-                color=DISPLAY_COLOURS[disp], label=DISPLAY_LABELS[disp])
+    k_levels = len(lv.display_order)
+    height = 0.8 / k_levels
+    for k, disp in enumerate(lv.display_order):
+        ax.barh(y + ((k_levels - 1) / 2 - k) * height, 100 * per_target[f"rate_{disp}"].to_numpy(dtype=float),
+                height, color=lv.display_colours[disp], label=lv.display_labels[disp])
     labels = [f"{v} {t} ({kind}, {det})" for v, t, kind, det in
               zip(per_target["video"], per_target["target_id"], per_target["kind"], per_target["detectable_in"])]
     ax.set_yticks(y, labels, fontsize=7)
@@ -133,7 +143,7 @@ def plot_detection_per_target(per_target: pd.DataFrame, path: str | Path, *, dpi
     ax.set_xlim(0, 100)
     ax.set_xlabel("detected (%); red labels: regularly missed")
     ax.set_title("Detection per target", fontsize=10)
-    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.08 - 0.5 / max(n, 1)), ncol=2,
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.08 - 0.5 / max(n, 1)), ncol=k_levels,
               frameon=False)
     ax.grid(axis="x", alpha=0.3)
     return _save(fig, path, dpi)

@@ -218,20 +218,21 @@ def write_outputs(scoring: ScoringResult, out: str | Path, *, ddf: str = "satter
                          f"{int(scoring.sessions['used'].sum()) if len(scoring.sessions) else 0} used); "
                          "are the sessions completed? (use --include-incomplete for the others)")
     notes = list(scoring.notes)
-    models = T.fit_responses(trials, ddf=ddf, fit=fit)
+    levels = T.Levels.of(scoring.protocol) if getattr(scoring, "protocol", None) is not None else T.Levels.default()
+    models = T.fit_responses(trials, ddf=ddf, fit=fit, levels=levels)
     for r, why in models.skipped.items():
         notes.append(f"{r}: no model ({why})")
     thesis = {t.key: t for t in T.thesis_lsmeans_tables(models)}
     follow = T.followup_tables(scoring.questionnaire)
     thesis.update({t.key: t for t in follow})
-    per_target = T.detection_per_target(det, missed_below=missed_below)
-    per_video = T.detection_per_video(det, models)
+    per_target = T.detection_per_target(det, missed_below=missed_below, levels=levels)
+    per_video = T.detection_per_video(det, models, levels=levels)
     detection = T.detection_overall(trials, det, per_target)
     if "detection_rate" in models and "video" in set(models["detection_rate"].anova["term"]):
         v = models["detection_rate"].term("video")
         detection.update(video_F=float(v["F"]), video_num_df=float(v["num_df"]), video_den_df=float(v["den_df"]),
                          video_p=float(v["p"]))
-    balance = T.balance_check(scoring.schedule)
+    balance = T.balance_check(scoring.schedule, levels)
 
     files = {}
 
@@ -248,19 +249,23 @@ def write_outputs(scoring: ScoringResult, out: str | Path, *, ddf: str = "satter
     lsm = T.lsmeans_long(models)
     csv("anova", anova)
     csv("lsmeans", lsm)
+    if len(levels.display_order) > 2 or len(levels.task_order) > 2:
+        csv("pairs", T.pairs_long(models))  # more than two levels: which pairs differ (Tukey)
     csv("targets", per_target)
 
     figs = {
         "lsmeans": plots.plot_lsmeans(models, fig_dir / "lsmeans.png"),
         "detection_per_video": plots.plot_detection_per_video(per_video, fig_dir / "detection_per_video.png",
-                                                              video_p=detection.get("video_p")),
-        "detection_per_target": plots.plot_detection_per_target(per_target, fig_dir / "detection_per_target.png"),
+                                                              video_p=detection.get("video_p"), levels=levels),
+        "detection_per_target": plots.plot_detection_per_target(per_target, fig_dir / "detection_per_target.png",
+                                                                levels=levels),
         "followup": plots.plot_followup(follow, fig_dir / "followup.png"),
     }
     files.update({f"figure_{k}": v for k, v in figs.items()})
 
     rep = _build_report(scoring, models, thesis, per_video, per_target, detection, balance, figs, notes,
-                        set_name=set_name, grace_s=grace_s, missed_below=missed_below, fusion_note=fusion_note)
+                        set_name=set_name, grace_s=grace_s, missed_below=missed_below, fusion_note=fusion_note,
+                        levels=levels)
     title = f"wisar-fusion study analysis{': ' + set_name if set_name else ''}"
     (out / "report.md").write_text(rep.markdown(out), encoding="utf-8")
     (out / "report.html").write_text(rep.html(title), encoding="utf-8")
@@ -270,7 +275,7 @@ def write_outputs(scoring: ScoringResult, out: str | Path, *, ddf: str = "satter
 
 
 def _build_report(scoring, models, thesis, per_video, per_target, detection, balance, figs, notes, *,
-                  set_name, grace_s, missed_below, fusion_note="") -> _Report:
+                  set_name, grace_s, missed_below, fusion_note="", levels) -> _Report:
     from wisar_common import __version__
 
     rep = _Report()
@@ -285,6 +290,10 @@ def _build_report(scoring, models, thesis, per_video, per_target, detection, bal
           f"blocking factor, REML; Type III F tests with {models.ddf.replace('-', ' ').title()} degrees of "
           "freedom; results as least squares means (equal weights over the other factors' levels), "
           "standard errors in parentheses.")
+    if scoring.protocol is not None:
+        rep.p(f"Design: protocol {scoring.protocol.name} (sha256 {scoring.protocol.sha256[:12]}...), read from the "
+              f"sessions' schedule.json; displays {', '.join(levels.display_labels[d] for d in levels.display_order)}; "
+              f"tasks {', '.join(levels.task_labels[t] for t in levels.task_order)}.")
     if fusion_note:
         rep.p(fusion_note)
     excluded = s[~s["used"]]
@@ -299,6 +308,10 @@ def _build_report(scoring, models, thesis, per_video, per_target, detection, bal
             t = thesis[key]
             rep.table(t.table, t.title)
             rep.p(f"Display effect: {_p_sentence(models[_resp(key)], 'display')}.")
+            if len(levels.display_order) > 2:
+                pairs = models[_resp(key)].pairs["display"]
+                rep.table(pairs.assign(p=[T.fmt_p(p) for p in pairs["p"]]),
+                          f"Pairwise differences of the display LS means, Tukey-adjusted ({T.RESPONSES[_resp(key)]})")
     rep.figure(figs["lsmeans"], "LS means (+-1 SE) of each response by display method (large markers) and by "
                                 "display x secondary task (small markers).")
 
@@ -316,8 +329,8 @@ def _build_report(scoring, models, thesis, per_video, per_target, detection, bal
               f"{_p_sentence(m, 'task')}.")
         rep.table(T.lsmeans_table(models, "detection_rate", "display", key="det", title="").table,
                   "Detection rate by display method (LS means)")
-    pv = per_video.assign(**{c: [_pct(x) for x in per_video[c]] for c in ("rate", "rate_combined",
-                                                                           "rate_side_by_side")})
+    rate_cols = ("rate", *[f"rate_{d}" for d in levels.display_order])
+    pv = per_video.assign(**{c: [_pct(x) for x in per_video[c]] for c in rate_cols})
     if "lsmean" in pv:
         pv = pv.assign(**{"LS mean (SE)": [T.fmt_est(a, b) for a, b in zip(pv["lsmean"], pv["se"])]}).drop(
             columns=["lsmean", "se"])
@@ -328,12 +341,11 @@ def _build_report(scoring, models, thesis, per_video, per_target, detection, bal
           f"display method; the thesis' Figs. 3.3 and 3.4): {', '.join(missed) if missed else 'none'}. "
           f"Without them, {_pct(1 - d['rate_without_regularly_missed'])} of the other target showings were "
           "missed.")
-    pt = per_target.assign(**{c: [_pct(x) for x in per_target[c]] for c in ("rate", "rate_combined",
-                                                                             "rate_side_by_side")},
+    pt = per_target.assign(**{c: [_pct(x) for x in per_target[c]] for c in rate_cols},
                            **{c: ["" if x != x else f"{x:.2f} s" for x in per_target[c]]
                               for c in ("in_view_s", "mean_latency_s")}).drop(columns=["number"])
     rep.table(pt.rename(columns={"in_view_s": "in view", "mean_latency_s": "mean latency",
-                                 "rate_combined": "Combined", "rate_side_by_side": "Side-By-Side",
+                                 **{f"rate_{d}": levels.display_labels[d] for d in levels.display_order},
                                  "regularly_missed": "regularly missed"}),
               "Detection per target by display method (targets.csv)")
     rep.figure(figs["detection_per_target"], "Detection per target by display method; red labels: regularly "
@@ -367,7 +379,8 @@ def _build_report(scoring, models, thesis, per_video, per_target, detection, bal
                   "Pre-training questionnaire (Appendix B)")
 
     rep.h(2, "Schedule balance")
-    rep.p("Balanced: every participant saw each video once and each display x task combination twice, and "
+    times = {1: "once", 2: "twice"}.get(levels.per_run, f"{levels.per_run} times")
+    rep.p(f"Balanced: every participant saw each video once and each display x task combination {times}, and "
           "every video x display x task combination was seen equally often." if balance.ok else
           "NOT balanced: " + "; ".join(balance.problems) + ".")
     rep.table(balance.cells, "Showings per video and display / task", index=True)

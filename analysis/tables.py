@@ -22,15 +22,17 @@ Functions return DataFrames with documented columns (pingouin's shape);
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 import pandas as pd
 
+from wisar_common.errors import InputError
 
-#: The fixed part of every model (thesis 3.5), and the columns that are factors.
-FIXED = "display * task + video + position"
+#: The columns that are factors of the model, and the subject (random) factor. The fixed part of
+#: the model is the protocol's (``[analysis] fixed``; thesis 3.5: display * task + video + position).
 FACTORS = ("display", "task", "video", "position")
 SUBJECT = "run"
 
@@ -48,11 +50,68 @@ LSMEAN_SPECS = ("display", "task", "display:task")
 #: Extra LS-means specifications for some responses (the per-video detection table).
 EXTRA_LSMEAN_SPECS = {"detection_rate": ("video",)}
 
-DISPLAY_LABELS = {"combined": "Combined", "side_by_side": "Side-By-Side"}
-TASK_LABELS = {"two_tone": "Two Tone", "one_tone": "Single Tone"}
-#: Thesis order of rows: Combined before Side-By-Side, Two Tone before Single Tone.
-DISPLAY_ORDER = ("combined", "side_by_side")
-TASK_ORDER = ("two_tone", "one_tone")
+
+
+@dataclass(frozen=True)
+class Levels:
+    """The design's levels as the tables and figures show them, from the protocol the sessions used.
+
+    Attributes
+    ----------
+    display_order, task_order : tuple of str
+        Level keys in table order (the protocol's ``[analysis]`` orders; thesis: Combined before
+        Side-By-Side, Two Tone before Single Tone).
+    display_labels, task_labels : dict
+        Key -> label.
+    display_colours : dict
+        Display key -> report colour.
+    fixed : str
+        The model's fixed part.
+    per_run : int
+        How often each participant sees each display x task cell (study videos / cells).
+    block_size : int
+        Runs in one balanced block of the design.
+    name : str
+        The protocol's name.
+    """
+
+    display_order: tuple[str, ...]
+    task_order: tuple[str, ...]
+    display_labels: dict
+    task_labels: dict
+    display_colours: dict
+    fixed: str
+    per_run: int
+    block_size: int
+    name: str
+
+    @classmethod
+    def of(cls, protocol) -> "Levels":
+        """The levels of a :class:`wisar_common.formats.protocol.Protocol`."""
+        return cls(display_order=protocol.display_order, task_order=protocol.task_order,
+                   display_labels={d.key: d.label for d in protocol.displays},
+                   task_labels={t.key: t.label for t in protocol.tasks},
+                   display_colours={d.key: d.colour for d in protocol.displays}, fixed=protocol.fixed,
+                   per_run=protocol.study_videos // len(protocol.cells), block_size=protocol.block_size,
+                   name=protocol.name)
+
+    @staticmethod
+    @functools.lru_cache(maxsize=1)
+    def default() -> "Levels":
+        """The levels of the preset ``thesis2009`` (for tables made without a protocol)."""
+        from stimuli.fusion.modes import read_protocol  # the default design, read once
+
+        return Levels.of(read_protocol())
+
+    def check(self, trials: pd.DataFrame) -> None:
+        """Refuse rows whose display or task is not a level (an unknown level is never dropped)."""
+        for col, order in (("display", self.display_order), ("task", self.task_order)):
+            if col in trials:
+                unknown = sorted(set(trials[col].astype(str)) - set(order))
+                if unknown:
+                    raise InputError(f"{col} {unknown[0]!r} is not a level of protocol {self.name!r} "
+                                     f"(its levels are {list(order)}); analyse these sessions with their own "
+                                     "protocol")
 
 #: Appendix C, the follow-up questions and their options in the order printed.
 #: Used to order the rows of Tables 3.4-3.6 and to show options nobody chose
@@ -148,7 +207,8 @@ class ModelSet:
     models: dict
     skipped: dict = field(default_factory=dict)
     ddf: str = "satterthwaite"
-    fixed: str = FIXED
+    fixed: str = "display * task + video + position"
+    levels: Levels | None = None
 
     def __getitem__(self, response: str) -> ResponseModel:
         return self.models[response]
@@ -157,8 +217,9 @@ class ModelSet:
         return response in self.models
 
 
-def fit_responses(trials: pd.DataFrame, *, responses=tuple(RESPONSES), fixed: str = FIXED,
-                  ddf: str = "satterthwaite", fit: FitFunction | None = None) -> ModelSet:
+def fit_responses(trials: pd.DataFrame, *, responses=tuple(RESPONSES), fixed: str | None = None,
+                  ddf: str = "satterthwaite", fit: FitFunction | None = None,
+                  levels: Levels | None = None) -> ModelSet:
     """Fit the thesis' mixed model to each response of ``trials``.
 
     Parameters
@@ -168,18 +229,24 @@ def fit_responses(trials: pd.DataFrame, *, responses=tuple(RESPONSES), fixed: st
         columns and the responses).
     responses : sequence of str
         Columns to model.
-    fixed : str
-        Fixed part of the model (default :data:`FIXED`).
+    fixed : str, optional
+        Fixed part of the model (default: the protocol's, ``levels.fixed``).
     ddf : {"satterthwaite", "kenward-roger"}
         Denominator degrees of freedom of the F tests.
     fit : callable, optional
         ``fit_mixed(data, dv, fixed, subject, *, factors=None)``; default
         :func:`analysis.mixed.fit_mixed`.
+    levels : Levels, optional
+        The design's levels (default the preset ``thesis2009``'s); a display or task of
+        ``trials`` that is not one of them is an :class:`InputError`.
 
     Returns
     -------
     ModelSet
     """
+    levels = levels or Levels.default()
+    levels.check(trials)
+    fixed = fixed or levels.fixed
     fit = fit or _fit_function()
     models, skipped = {}, {}
     for resp in responses:
@@ -205,7 +272,7 @@ def fit_responses(trials: pd.DataFrame, *, responses=tuple(RESPONSES), fixed: st
             continue
         models[resp] = ResponseModel(response=resp, n=len(data), anova=anova, lsmeans=lsm, pairs=pairs,
                                      variance_components=vc)
-    return ModelSet(models=models, skipped=skipped, ddf=ddf, fixed=fixed)
+    return ModelSet(models=models, skipped=skipped, ddf=ddf, fixed=fixed, levels=levels)
 
 
 def anova_long(models: ModelSet) -> pd.DataFrame:
@@ -261,8 +328,20 @@ class ThesisTable:
     p_term: str = ""
 
 
-def _ordered(df: pd.DataFrame, cols: list[str]) -> pd.DataFrame:
-    orders = {"display": DISPLAY_ORDER, "task": TASK_ORDER}
+def _levels(models: ModelSet | None) -> Levels:
+    return (models.levels if models is not None else None) or Levels.default()
+
+
+def pairs_long(models: ModelSet) -> pd.DataFrame:
+    """Every response's pairwise comparisons of the display and task LS means, Tukey-adjusted
+    (``pairs.csv``): ``response, factor, contrast, estimate, se, df, t, p``."""
+    cols = ["response", "factor", "contrast", "estimate", "se", "df", "t", "p"]
+    parts = [df.assign(response=r, factor=f) for r, m in models.models.items() for f, df in m.pairs.items()]
+    return pd.concat(parts, ignore_index=True)[cols] if parts else pd.DataFrame(columns=cols)
+
+
+def _ordered(df: pd.DataFrame, cols: list[str], levels: Levels) -> pd.DataFrame:
+    orders = {"display": levels.display_order, "task": levels.task_order}
     key = {c: df[c].map({v: i for i, v in enumerate(orders[c])}) for c in cols}
     return df.assign(**{f"_{c}": key[c] for c in cols}).sort_values([f"_{c}" for c in cols]).drop(
         columns=[f"_{c}" for c in cols]).reset_index(drop=True)
@@ -276,12 +355,13 @@ def lsmeans_table(models: ModelSet, response: str, spec: str, *, key: str, title
     ``spec`` (the main effect, or the interaction).
     """
     m = models[response]
+    lv = _levels(models)
     cols = spec.split(":")
-    vals = _ordered(m.lsmeans[spec].copy(), cols)
+    vals = _ordered(m.lsmeans[spec].copy(), cols, lv)
     label = f"Least Squares Means (Std. Error) of {RESPONSES.get(response, response)}"
     out = pd.DataFrame({
-        **({"Display Method": vals["display"].map(DISPLAY_LABELS)} if "display" in cols else {}),
-        **({"Secondary Task": vals["task"].map(TASK_LABELS)} if "task" in cols else {}),
+        **({"Display Method": vals["display"].map(lv.display_labels)} if "display" in cols else {}),
+        **({"Secondary Task": vals["task"].map(lv.task_labels)} if "task" in cols else {}),
         label: [fmt_est(a, b) for a, b in zip(vals["lsmean"], vals["se"])],
     })
     term = p_term or spec
@@ -306,19 +386,21 @@ def main_effects_table(models: ModelSet) -> pd.DataFrame:
     """One row per modelled response: display and task LS means (SE) and the p values of
     display, task, display:task and video (the "what mattered" overview).
 
-    Columns: ``response, Combined, Side-By-Side, p display, Two Tone, Single Tone, p task,
-    p display:task, p video, p position``.
+    Columns: ``response``, one per display level (its label), ``p display``, one per task level,
+    ``p task, p display:task, p video, p position`` (thesis: Combined, Side-By-Side, ..., Two Tone,
+    Single Tone).
     """
     rows = []
+    levels = _levels(models)
     for r, m in models.models.items():
         d = m.lsmeans["display"].set_index("display")
         t = m.lsmeans["task"].set_index("task")
         row = {"response": RESPONSES.get(r, r)}
-        for lv in DISPLAY_ORDER:
-            row[DISPLAY_LABELS[lv]] = fmt_est(d.loc[lv, "lsmean"], d.loc[lv, "se"]) if lv in d.index else ""
+        for lv in levels.display_order:
+            row[levels.display_labels[lv]] = fmt_est(d.loc[lv, "lsmean"], d.loc[lv, "se"]) if lv in d.index else ""
         row["p display"] = fmt_p(m.p("display"))
-        for lv in TASK_ORDER:
-            row[TASK_LABELS[lv]] = fmt_est(t.loc[lv, "lsmean"], t.loc[lv, "se"]) if lv in t.index else ""
+        for lv in levels.task_order:
+            row[levels.task_labels[lv]] = fmt_est(t.loc[lv, "lsmean"], t.loc[lv, "se"]) if lv in t.index else ""
         row["p task"] = fmt_p(m.p("task"))
         for term in ("display:task", "video", "position"):
             row[f"p {term}"] = fmt_p(m.p(term)) if term in set(m.anova["term"]) else "n/a"
@@ -353,23 +435,25 @@ def detection_overall(trials: pd.DataFrame, detections: pd.DataFrame, per_target
     return out
 
 
-def detection_per_video(detections: pd.DataFrame, models: ModelSet | None = None) -> pd.DataFrame:
+def detection_per_video(detections: pd.DataFrame, models: ModelSet | None = None, *,
+                        levels: Levels | None = None) -> pd.DataFrame:
     """Observed detection rate per study video, overall and by display, with its LS mean.
 
     Columns: ``video, number, targets`` (targets in the video), ``showings``
-    (runs that watched it), ``hits, rate, rate_combined, rate_side_by_side``
-    (observed proportions) and, when ``models`` has the detection-rate model,
-    ``lsmean, se`` (LS mean of the per-trial detection rate for the video).
+    (runs that watched it), ``hits, rate``, ``rate_<display>`` per display level in table order
+    (thesis: ``rate_combined, rate_side_by_side``; observed proportions) and, when ``models`` has
+    the detection-rate model, ``lsmean, se`` (LS mean of the per-trial detection rate for the video).
     """
+    levels = levels or _levels(models)
     rows = []
     for (video, number), g in detections.groupby(["video", "number"], sort=False):
         row = {"video": video, "number": int(number), "targets": g["target_id"].nunique(),
                "showings": g["run"].nunique(), "hits": int(g["hit"].sum()), "rate": float(g["hit"].mean())}
-        for disp in DISPLAY_ORDER:
+        for disp in levels.display_order:
             d = g[g["display"] == disp]
             row[f"rate_{disp}"] = float(d["hit"].mean()) if len(d) else float("nan")
         rows.append(row)
-    cols = ["video", "number", "targets", "showings", "hits", "rate", "rate_combined", "rate_side_by_side"]
+    cols = ["video", "number", "targets", "showings", "hits", "rate"] + [f"rate_{d}" for d in levels.display_order]
     out = pd.DataFrame(rows, columns=cols).sort_values("number").reset_index(drop=True)
     if models is not None and "detection_rate" in models and "video" in models["detection_rate"].lsmeans:
         v = models["detection_rate"].lsmeans["video"].assign(video=lambda d: d["video"].astype(str))
@@ -377,7 +461,8 @@ def detection_per_video(detections: pd.DataFrame, models: ModelSet | None = None
     return out
 
 
-def detection_per_target(detections: pd.DataFrame, *, missed_below: float = 0.5) -> pd.DataFrame:
+def detection_per_target(detections: pd.DataFrame, *, missed_below: float = 0.5,
+                         levels: Levels | None = None) -> pd.DataFrame:
     """Detection of each target by display; which targets are "regularly missed" (Figs. 3.3/3.4).
 
     A target is *regularly missed* when its detection rate is below
@@ -386,9 +471,10 @@ def detection_per_target(detections: pd.DataFrame, *, missed_below: float = 0.5)
     methods").
 
     Columns: ``video, number, target_id, kind, variant, detectable_in,
-    in_view_s, showings, hits, rate, rate_combined, rate_side_by_side,
-    mean_latency_s, regularly_missed``.
+    in_view_s, showings, hits, rate``, ``rate_<display>`` per display level (thesis:
+    ``rate_combined, rate_side_by_side``), ``mean_latency_s, regularly_missed``.
     """
+    levels = levels or Levels.default()
     rows = []
     for (video, number, tid), g in detections.groupby(["video", "number", "target_id"], sort=False):
         row = {"video": video, "number": int(number), "target_id": tid, "kind": g["kind"].iloc[0],
@@ -396,7 +482,7 @@ def detection_per_target(detections: pd.DataFrame, *, missed_below: float = 0.5)
                "in_view_s": float(g["in_view_s"].iloc[0]), "showings": len(g), "hits": int(g["hit"].sum()),
                "rate": float(g["hit"].mean())}
         rates = []
-        for disp in DISPLAY_ORDER:
+        for disp in levels.display_order:
             d = g[g["display"] == disp]
             row[f"rate_{disp}"] = float(d["hit"].mean()) if len(d) else float("nan")
             if len(d):
@@ -405,7 +491,7 @@ def detection_per_target(detections: pd.DataFrame, *, missed_below: float = 0.5)
         row["regularly_missed"] = bool(rates) and all(r < missed_below for r in rates)
         rows.append(row)
     cols = ["video", "number", "target_id", "kind", "variant", "detectable_in", "in_view_s", "showings", "hits",
-            "rate", "rate_combined", "rate_side_by_side", "mean_latency_s", "regularly_missed"]
+            "rate", *[f"rate_{d}" for d in levels.display_order], "mean_latency_s", "regularly_missed"]
     return pd.DataFrame(rows, columns=cols).sort_values(["number", "target_id"]).reset_index(drop=True)
 
 
@@ -485,22 +571,27 @@ class BalanceCheck:
     per_run: pd.DataFrame
 
 
-def balance_check(schedule: pd.DataFrame) -> BalanceCheck:
+def balance_check(schedule: pd.DataFrame, levels: Levels | None = None) -> BalanceCheck:
     """Check the study schedules: each participant saw every video once and each display x task
-    combination twice; every video x display x task combination was seen equally often.
+    combination ``levels.per_run`` times (twice in the thesis); every video x display x task
+    combination was seen equally often.
 
     ``schedule`` has one row per run x study trial with ``run, video, display, task``
-    (``analysis.scoring.ScoringResult.schedule``).
+    (``analysis.scoring.ScoringResult.schedule``). A display or task that is not a level of the
+    protocol is an :class:`InputError` (never left out of the counts).
     """
-    s = schedule.assign(condition=[f"{DISPLAY_LABELS.get(d, d)} / {TASK_LABELS.get(t, t)}"
-                                   for d, t in zip(schedule["display"], schedule["task"])])
-    conds = [f"{DISPLAY_LABELS[d]} / {TASK_LABELS[t]}" for d in DISPLAY_ORDER for t in TASK_ORDER]
+    levels = levels or Levels.default()
+    levels.check(schedule)
+    dl, tl = levels.display_labels, levels.task_labels
+    s = schedule.assign(condition=[f"{dl[d]} / {tl[t]}" for d, t in zip(schedule["display"], schedule["task"])])
+    conds = [f"{dl[d]} / {tl[t]}" for d in levels.display_order for t in levels.task_order]
     cells = pd.crosstab(s["video"], s["condition"]).reindex(columns=conds, fill_value=0)
     per_run = pd.crosstab(s["run"], s["condition"]).reindex(columns=conds, fill_value=0)
     problems = []
-    bad_runs = per_run.index[(per_run != 2).any(axis=1)].tolist()
+    bad_runs = per_run.index[(per_run != levels.per_run).any(axis=1)].tolist()
+    times = {1: "once", 2: "twice"}.get(levels.per_run, f"{levels.per_run} times")
     if bad_runs:
-        problems.append(f"runs without each display x task combination exactly twice: {bad_runs}")
+        problems.append(f"runs without each display x task combination exactly {times}: {bad_runs}")
     n_videos = s["video"].nunique()
     per_video = s.groupby("run")["video"].agg(["nunique", "size"])
     bad = per_video.index[(per_video["nunique"] != per_video["size"]) | (per_video["size"] != n_videos)].tolist()
@@ -508,6 +599,6 @@ def balance_check(schedule: pd.DataFrame) -> BalanceCheck:
         problems.append(f"runs that did not see each of the {n_videos} videos exactly once: {bad}")
     if cells.to_numpy().size and cells.to_numpy().min() != cells.to_numpy().max():
         problems.append(f"video x display x task combinations seen unequally often "
-                        f"({cells.to_numpy().min()} to {cells.to_numpy().max()} times); Table 3.1 balances them "
-                        "over each block of 4 consecutive runs")
+                        f"({cells.to_numpy().min()} to {cells.to_numpy().max()} times); the design of protocol "
+                        f"{levels.name} balances them over each block of {levels.block_size} consecutive runs")
     return BalanceCheck(ok=not problems, problems=tuple(problems), cells=cells, per_run=per_run)

@@ -7,6 +7,7 @@ import sys
 import time
 from pathlib import Path
 
+from wisar_common.argtypes import positive_int
 from wisar_common.outputs import cli_errors
 
 
@@ -18,7 +19,7 @@ def register(subparsers) -> None:
                     "8 people, 7 red circles) and 2 training videos of a mini-UAV flying at 60-100 m over "
                     "winter terrain, each as a visible 640x480 and an IR 320x240 video from the two cameras "
                     "of one mount, with targets CSVs, calibration.json and truth.json. Deterministic for a "
-                    "seed. See docs/stimuli.md.")
+                    "seed. --study-videos N makes a set for a protocol of N study videos. See docs/stimuli.md.")
     p.add_argument("out_set", metavar="OUT_SET", help="new folder for the set (must not exist or be empty)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0); the same seed gives the same set")
     p.add_argument("--duration-s", type=float, default=60.0,
@@ -28,6 +29,11 @@ def register(subparsers) -> None:
                         "and calibrating them (faster)")
     p.add_argument("--workers", type=int, default=None,
                    help="processes rendering at once (default: the number of CPUs, at most 4)")
+    p.add_argument("--study-videos", type=positive_int, default=None, metavar="N",
+                   help="number of study videos (default: the protocol's, 8 in the thesis preset); beyond 8 the "
+                        "eight videos' targets are flown again over new ground")
+    p.add_argument("--protocol", metavar="FILE",
+                   help="make the set for this protocol's number of study videos (docs/protocols.md)")
     p.set_defaults(func=cli_errors(_synth))
 
     c = subparsers.add_parser(
@@ -36,6 +42,9 @@ def register(subparsers) -> None:
                     "problem, each naming the file and the field. Exit 0 when the set is usable, 2 otherwise.")
     c.add_argument("set", metavar="SET", help="the stimulus set folder (with manifest.json)")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
+    c.add_argument("--protocol", metavar="FILE",
+                   help="the study's design the set is for (its number of study videos, its tone settings; "
+                        "default: the preset thesis2009)")
     c.add_argument("--record", action="store_true",
                    help="record the set's current content (hashes of every file) as its identity, after an "
                         "intended change; sessions run on the old content are then refused by the analysis")
@@ -44,10 +53,16 @@ def register(subparsers) -> None:
 
 def _synth(args: argparse.Namespace) -> int:
     from wisar_common.errors import InputError
-    from stimuli.synthetic.flyover import make_synthetic_set
+    from stimuli.fusion.modes import read_protocol
+    from stimuli.synthetic.flyover import make_synthetic_set, study_plans
 
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers: expected a positive number of processes, got {args.workers}")
+    wanted = read_protocol(args.protocol).study_videos
+    if args.study_videos is not None and args.protocol is not None and args.study_videos != wanted:
+        raise InputError(f"--study-videos {args.study_videos}: the protocol {args.protocol} has {wanted} study "
+                         "videos; give one of the two")
+    plans = study_plans(args.study_videos or wanted)
     from wisar_common.outputs import staged_dir
     from stimuli.stimulus_set import load_set, record_identity
 
@@ -57,7 +72,7 @@ def _synth(args: argparse.Namespace) -> int:
     with staged_dir(out, option="OUT_SET", what="synthetic set",
                     inputs=[args.calibration] if args.calibration else []) as stage:
         make_synthetic_set(stage, seed=args.seed, duration_s=args.duration_s,
-                           calibration=args.calibration, show_progress=True, workers=args.workers)
+                           calibration=args.calibration, show_progress=True, workers=args.workers, plans=plans)
         made = load_set(stage)
         from stimuli.video import check_written
 
@@ -71,8 +86,11 @@ def _synth(args: argparse.Namespace) -> int:
 
 def _check(args: argparse.Namespace) -> int:
     from stimuli.check import check_set
+    from stimuli.fusion.modes import read_protocol
 
     from wisar_common.formats.schedule import tone_task_problem  # what 'wisar run' will require of each video
+
+    protocol = read_protocol(args.protocol)
 
     if args.record:
         from stimuli.stimulus_set import CACHE_NAME, load_set, record_identity
@@ -80,7 +98,8 @@ def _check(args: argparse.Namespace) -> int:
         recorded = record_identity(load_set(args.set))
         print(f"wisar check: recorded the content of {len(recorded['files'])} files as the identity of "
               f"{args.set} ({Path(args.set) / CACHE_NAME})", file=sys.stderr)
-    problems = check_set(args.set, show_progress=not args.quiet, video_checks=(tone_task_problem,))
+    problems = check_set(args.set, show_progress=not args.quiet, protocol=protocol,
+                         video_checks=(lambda vid, dur: tone_task_problem(vid, dur, protocol.tone_config),))
     for warning in _warnings(args.set):
         print(f"wisar check: warning: {warning}", file=sys.stderr)
     if problems:

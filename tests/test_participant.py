@@ -422,7 +422,8 @@ def test_every_parameter_is_a_key_of_the_shipped_file_and_every_key_a_parameter(
 
     with open(DEFAULT_PARAMS_PATH, "rb") as fh:
         shipped = tomllib.load(fh)
-    sections = {f.name: f for f in dataclasses.fields(ParticipantParams)}
+    # levels: the parameters of display / task levels beyond the thesis' ([levels.display.KEY]); none shipped
+    sections = {f.name: f for f in dataclasses.fields(ParticipantParams) if f.name != "levels"}
     assert set(shipped) == set(sections)
     loaded = load_params()
     for name in sections:

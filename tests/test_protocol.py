@@ -277,7 +277,8 @@ fusion = { alpha = 0.25, flicker_off_s = 0.0 }
     ["SL", "CH", "CL", "SH", "SL", "CH", "CL", "SH"],
     ["CH", "CL", "SH", "SL", "CH", "CL", "SH", "SL"],
     ["CL", "SH", "SL", "CH", "CL", "SH", "SL", "CH"],
-]''', "").replace('counterbalancing = "table"', 'counterbalancing = "williams"')
+]''', "").replace('counterbalancing = "table"', 'counterbalancing = "williams"').replace(
+        'display_order = ["combined", "side_by_side"]', 'display_order = ["combined", "combined_faint", "side_by_side"]')
     p = _parse(text)
     level = p.display("combined_faint")
     assert level.mode == "combined" and dict(level.fusion) == {"alpha": 0.25, "flicker_off_s": 0.0}
@@ -308,8 +309,8 @@ def test_sessions_of_two_protocols_are_refused_naming_both(tmp_path):
     sched["protocol"] = {"name": "thesis-copy", "sha256": hashlib.sha256(text.encode()).hexdigest(), "text": text}
     (other / "schedule.json").write_text(json.dumps(sched))
     with pytest.raises(InputError, match=r"sessions of 2 different protocols in one analysis: thesis2009 "
-                                         r"\(sha256 9a5b98431237...\): runs 0; thesis-copy \(sha256 [0-9a-f]{12}...\): "
-                                         r"runs 1"):
+                                         rf"\(sha256 {read_protocol().sha256[:12]}...\): runs 0; thesis-copy "
+                                         r"\(sha256 [0-9a-f]{12}...\): runs 1"):
         score_study(sessions, load_set(set_root))
 
 

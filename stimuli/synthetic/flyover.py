@@ -105,7 +105,7 @@ class VideoPlan:
     role : str
         ``study`` or ``training``.
     number : int or None
-        1-8 for study videos.
+        1..N for study videos (the protocol's design column).
     altitude_m : float
         Height above the ground, metres (60-100).
     speed_mps : float
@@ -144,6 +144,33 @@ DEFAULT_PLANS: tuple[VideoPlan, ...] = (
     VideoPlan("t2", "training", None, 85.0, 15.5, (T("dark_warm", 0.35, -5.0), T("red_warm", 0.7, 6.0)), 185.0),
 )
 del T
+
+
+def study_plans(n_study: int) -> tuple[VideoPlan, ...]:
+    """The plans of a synthetic set with ``n_study`` study videos (numbered 1..n) and the 2 training videos.
+
+    Up to 8: the first ``n_study`` of :data:`DEFAULT_PLANS` (8 is the default set). Beyond 8, video
+    ``k`` repeats the targets of video ``(k - 1) % 8 + 1`` over new ground and a new flight (its own id
+    ``v<k>`` seeds its scene), with the sun turned 40 degrees per repeat, for a protocol of more study
+    videos (``wisar synth --study-videos 12``, docs/protocols.md).
+
+    Raises
+    ------
+    InputError
+        For fewer than 1 study video.
+    """
+    if not isinstance(n_study, int) or isinstance(n_study, bool) or n_study < 1:
+        raise InputError(f"--study-videos: expected a whole number of study videos >= 1, got {n_study!r}")
+    base = [p for p in DEFAULT_PLANS if p.role == "study"]
+    training = tuple(p for p in DEFAULT_PLANS if p.role == "training")
+    out = []
+    for k in range(1, n_study + 1):
+        src = base[(k - 1) % len(base)]
+        turn = 40.0 * ((k - 1) // len(base))
+        out.append(src if k <= len(base) else
+                   VideoPlan(f"v{k}", "study", k, src.altitude_m, src.speed_mps, src.targets,
+                             (src.sun_azimuth_deg + turn) % 360.0))
+    return tuple(out) + training
 
 
 @dataclass(frozen=True)

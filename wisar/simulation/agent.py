@@ -13,7 +13,7 @@ from typing import Sequence
 
 from study.agent_api import FormAnswer, FormItem, KeyPress, PostVideoAnswers, TrialContext
 from wisar.simulation.model import (TrialPlan, answer_item, draw_subject, plan_trial, post_video_answers,
-                                    target_table, tone_reports)
+                                    scheduled_pitches, target_table, tone_reports)
 from wisar.simulation.params import ParticipantParams, load_params
 from wisar.simulation.streams import PHASE_CODES, STREAM_POST, STREAM_TONES, STREAM_TRIAL, rng_for
 
@@ -70,7 +70,8 @@ class ModelAgent:
         plan = self._plan(trial)
         key = _trial_keys(trial)
         tones = tone_reports(tones_presented, display=trial.display, task=trial.task, subject=self.subject,
-                             params=self.params, rng=rng_for(self.seed, self.run, STREAM_TONES, *key))
+                             params=self.params, rng=rng_for(self.seed, self.run, STREAM_TONES, *key),
+                             pitches=scheduled_pitches(trial.tones))
         position = trial.trial if trial.phase == "study" else 1
         return post_video_answers(plan, tones, display=trial.display, task=trial.task, position=position,
                                   subject=self.subject, params=self.params,

@@ -79,7 +79,7 @@ def _simulate(args: argparse.Namespace) -> int:
     runs = parse_runs(args.runs)
     t0 = time.monotonic()
     results = simulate_sessions(runs, args.set, args.sessions, seed=args.seed, params_path=args.params,
-                                jobs=args.jobs, window_size=args.window, show_progress=True)
+                                jobs=args.jobs, window_size=args.window, show_progress=True, protocol=args.protocol)
     failed = [r for r in results if not r[2] == "completed"]
     done = len(results) - len(failed)
     print(f"wisar simulate: {done} of {len(results)} sessions completed in {time.monotonic() - t0:.1f} s "
@@ -100,7 +100,10 @@ def _power(args: argparse.Namespace) -> int:
     from wisar.simulation.power import (DEFAULT_RESPONSES, connect_scheduler, parse_effects, parse_study_sizes,
                                         power_curve, write_outputs)
 
-    sizes = parse_study_sizes(args.runs, allow_unbalanced=args.allow_unbalanced)
+    from stimuli.fusion.modes import read_protocol
+
+    protocol = read_protocol(args.protocol)
+    sizes = parse_study_sizes(args.runs, allow_unbalanced=args.allow_unbalanced, block_size=protocol.block_size)
     effects = parse_effects(args.effect)
     if not 0 < args.alpha < 1:
         raise InputError(f"--alpha: expected a significance level between 0 and 1, got {args.alpha}")
@@ -131,7 +134,7 @@ def _power(args: argparse.Namespace) -> int:
         curve = power_curve(sizes, reps=args.reps, params_path=args.params, set_path=args.set,
                             duration_s=args.duration_s, effects=effects, responses=responses, alpha=args.alpha,
                             target=args.target, seed=args.seed, first_run=args.first_run, jobs=args.jobs,
-                            scheduler=scheduler, show_progress=True)
+                            scheduler=scheduler, show_progress=True, protocol=protocol)
     finally:
         if scheduler is not None:
             scheduler.close()
@@ -181,6 +184,9 @@ def register(subparsers) -> None:
     s.add_argument("--window", type=window_size, default="640x480", metavar="WxH",
                    help="size of the (dummy) display window (default 640x480: the visible video unscaled, "
                         "the fastest)")
+    s.add_argument("--protocol", metavar="FILE", default=None,
+                   help="the study's design (default: the preset thesis2009; docs/protocols.md); each of its levels "
+                        "needs participant parameters ([levels.display.KEY] in --params for a new one)")
     s.set_defaults(func=cli_errors(_simulate))
 
     p = subparsers.add_parser(
@@ -194,7 +200,8 @@ def register(subparsers) -> None:
                     "through the runner, and no video is decoded. Without --set it uses a stand-in for the "
                     "thesis' eight videos (15 targets) of --duration-s seconds. See docs/simulation.md.")
     p.add_argument("--runs", required=True, metavar="SIZES",
-                   help="study sizes: A-B:STEP (e.g. 8-64:4), A-B (step 4), N, or a list 8,16,32")
+                   help="study sizes: A-B:STEP (e.g. 8-64:4), A-B (step: the protocol's block size, 4), N, or a "
+                        "list 8,16,32")
     p.add_argument("--reps", type=positive_int, default=1000, metavar="K",
                    help="simulated studies per size (default 1000)")
     p.add_argument("--target", type=float, default=0.8, metavar="POWER",
@@ -215,7 +222,11 @@ def register(subparsers) -> None:
     p.add_argument("--first-run", type=non_negative_int, default=1, metavar="R",
                    help="run number of the first participant (default 1: a study of N uses runs 1..N)")
     p.add_argument("--allow-unbalanced", action="store_true",
-                   help="allow study sizes that are not multiples of 4 (Table 3.1 rows used unequally)")
+                   help="allow study sizes that are not multiples of the protocol's block size (4 in the thesis: "
+                        "Table 3.1 rows used unequally)")
+    p.add_argument("--protocol", metavar="FILE", default=None,
+                   help="the study to plan (default: the preset thesis2009; docs/protocols.md): its schedules, "
+                        "levels, block size and model")
     p.add_argument("--jobs", type=positive_int, default=2, metavar="N", action=_JobsAction,
                    help="local worker processes (default 2)")
     p.add_argument("--scheduler", metavar="ADDRESS", default=None,

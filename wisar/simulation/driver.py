@@ -27,7 +27,7 @@ import pandas as pd
 from scipy import stats
 
 from analysis.mixed import fit_mixed
-from analysis.tables import FACTORS, FIXED
+from analysis.tables import FACTORS
 from wisar_common.errors import InputError
 from wisar_common.progress import progress
 from stimuli.check import check_set
@@ -36,7 +36,7 @@ from wisar_common.formats.session import session_dir_name
 from study.datalog import check_sessions_dir
 from wisar.simulation.agent import ModelAgent
 from wisar.simulation.fast import simulate_trials
-from wisar.simulation.params import load_params
+from wisar.simulation.params import check_levels, load_params
 from wisar.simulation.profiles import study_inputs
 
 
@@ -50,6 +50,7 @@ class SimulationJob:
     seed: int
     params_path: str | None
     window_size: tuple[int, int] = (640, 480)
+    protocol: str | None = None  # a protocol file (None: the preset thesis2009)
 
 
 #: Window of the simulated sessions' (dummy) display. At 640x480 the combined frame (the visible
@@ -83,7 +84,7 @@ def run_one(job: SimulationJob) -> tuple[int, str, str]:
         agent = ModelAgent(load_params(job.params_path), run=job.run, seed=job.seed)
         config = SessionConfig(run=job.run, set_path=Path(job.set_path), sessions_dir=Path(job.sessions_dir),
                                audio="none", clock="virtual", agent="model", check_set=False,
-                               window_size=tuple(job.window_size))
+                               window_size=tuple(job.window_size), protocol=job.protocol)
         folder = run_session(config, agent=agent)
         status = json.loads((folder / "session.json").read_text(encoding="utf-8"))["status"]
         return job.run, str(folder), status
@@ -95,7 +96,7 @@ def run_one(job: SimulationJob) -> tuple[int, str, str]:
 
 def simulate_sessions(runs, set_path, sessions_dir, *, seed: int = 0, params_path=None, jobs: int = 2,
                       window_size: tuple[int, int] = SIMULATION_WINDOW, show_progress: bool = True,
-                      check: bool = True) -> list[tuple[int, str, str]]:
+                      check: bool = True, protocol=None) -> list[tuple[int, str, str]]:
     """Run simulated sessions in parallel processes.
 
     Parameters
@@ -117,6 +118,9 @@ def simulate_sessions(runs, set_path, sessions_dir, *, seed: int = 0, params_pat
     show_progress : bool
     check : bool
         Check the set with ``stimuli.check.check_set`` first (once, here).
+    protocol : path-like or None
+        The study's protocol file (None: the preset ``thesis2009``); every level of it needs
+        participant parameters.
 
     Returns
     -------
@@ -131,10 +135,13 @@ def simulate_sessions(runs, set_path, sessions_dir, *, seed: int = 0, params_pat
         session starts).
     """
     runs = list(runs)
-    load_params(params_path)  # refuse bad parameters before any work
+    from stimuli.fusion.modes import read_protocol
+
+    design = read_protocol(protocol)
+    check_levels(load_params(params_path), design)  # refuse bad parameters, or a level without any, before any work
     sset = load_set(set_path)
     if check:
-        problems = check_set(sset.root)
+        problems = check_set(sset.root, protocol=design)
         if problems:
             more = f" (and {len(problems) - 3} more)" if len(problems) > 3 else ""
             raise InputError(f"{sset.root}: the stimulus set fails 'wisar check': "
@@ -152,7 +159,8 @@ def simulate_sessions(runs, set_path, sessions_dir, *, seed: int = 0, params_pat
     check_sessions_dir(sessions_dir)  # a file, read-only or full disk: one line, exit 2
     work = [SimulationJob(run=r, set_path=str(sset.root), sessions_dir=str(sessions_dir), seed=int(seed),
                           params_path=None if params_path is None else str(params_path),
-                          window_size=tuple(window_size)) for r in runs]
+                          window_size=tuple(window_size),
+                          protocol=None if protocol is None else str(protocol)) for r in runs]
     results: dict[int, tuple[int, str, str]] = {}
     ctx = mp.get_context("spawn")  # a clean interpreter per worker: no inherited pygame/SDL state
     pool = ctx.Pool(processes=max(1, min(int(jobs), len(work))), initializer=_worker_init)
@@ -211,7 +219,7 @@ def estimate_power(*, runs: int, reps: int, params_path=None, set_path=None, dur
     -- the participant model's own functions, no runner, no pixels, a
     detected target taken as a hit and a false alarm as a false positive --
     and fits ``response ~ display * task + video + position + (1 | run)``
-    (``analysis.tables.FIXED``) with ``analysis.mixed.fit_mixed``; the display
+    (the thesis preset's ``[analysis] fixed``) with ``analysis.mixed.fit_mixed``; the display
     effect is found when the Type III F test of ``display`` (Satterthwaite)
     has p < ``alpha``.
 
@@ -240,7 +248,10 @@ def estimate_power(*, runs: int, reps: int, params_path=None, set_path=None, dur
     if runs < 2:
         raise InputError(f"--runs: a mixed model needs at least 2 participants, got {runs}")
     params = load_params(params_path)
-    videos, schedule = study_inputs(set_path=set_path, duration_s=duration_s)
+    from stimuli.fusion.modes import read_protocol
+
+    protocol = read_protocol()  # the thesis' design: the reference route of the thesis' power estimate
+    videos, schedule = study_inputs(set_path=set_path, duration_s=duration_s, protocol=protocol)
     rows = []
     it = range(reps)
     if show_progress:
@@ -254,7 +265,7 @@ def estimate_power(*, runs: int, reps: int, params_path=None, set_path=None, dur
             p = math.nan
             if trials[resp].nunique() > 1:
                 try:
-                    fit = fit_mixed(trials, resp, FIXED, "run", factors=list(FACTORS))
+                    fit = fit_mixed(trials, resp, protocol.fixed, "run", factors=list(FACTORS))
                     anova = fit.anova()
                     p = float(anova.loc[anova["term"] == "display", "p"].iloc[0])
                 except (ValueError, np.linalg.LinAlgError):

@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from wisar.simulation.model import (logistic, detection_terms, draw_subject, plan_trial, post_video_answers,
-                                    press_windows_s, pressable, target_table, tone_reports)
+                                    press_windows_s, pressable, scheduled_pitches, target_table, tone_reports)
 from wisar.simulation.params import ParticipantParams
 from wisar.simulation.profiles import VideoProfile
 from wisar.simulation.streams import PHASE_CODES, STREAM_POST, STREAM_TONES, STREAM_TRIAL, rng_for
@@ -70,14 +70,13 @@ def simulate_trials(params: ParticipantParams, *, runs: Sequence[int], seed: int
             display, task = trial["display"], trial["task"]
             plan = plan_trial(tables[vid.video_id], display=display, task=task, duration_s=vid.duration_s,
                               subject=subject, params=params, rng=rng_for(seed, run, STREAM_TRIAL, *key))
-            presented = {"high": 0, "low": 0}
+            pitches = scheduled_pitches(trial["tones"])
+            presented = {p: 0 for p in pitches}
             for tone in trial["tones"]:
                 if float(tone["onset_s"]) < vid.duration_s:
                     presented[tone["pitch"]] += 1
-            if task == "one_tone":
-                presented.pop("low")
             tones = tone_reports(presented, display=display, task=task, subject=subject, params=params,
-                                 rng=rng_for(seed, run, STREAM_TONES, *key))
+                                 rng=rng_for(seed, run, STREAM_TONES, *key), pitches=pitches)
             answers = post_video_answers(plan, tones, display=display, task=task, position=int(trial["position"]),
                                          subject=subject, params=params, rng=rng_for(seed, run, STREAM_POST, *key))
             rows.append({
@@ -114,7 +113,12 @@ class StudyDesign:
         study trial (runs in order, trials in viewing order).
     trial_run : ndarray, shape (n_trials,)
         Index into ``runs`` of each trial.
-    side_by_side, two_tone : ndarray of bool, shape (n_trials,)
+    two_tone : ndarray of bool, shape (n_trials,)
+        Whether the trial's task plays two pitches (then a tone can be confused for the other).
+    fa_rate, tone_error_prob, tone_base : ndarray of float, shape (n_trials,)
+        The trial's display and task levels' false-alarm rate per minute (display rate x task
+        factor), tone-error probability (task probability x display factor) and tone-confidence
+        base (:meth:`~wisar.simulation.params.ParticipantParams.display_level`, ``task_level``).
     position, n_targets, n_high, n_low : ndarray of int, shape (n_trials,)
         ``n_high``/``n_low``: tones presented (onset before the video's end;
         ``n_low`` is 0 for the one-tone task).
@@ -132,8 +136,10 @@ class StudyDesign:
     runs: np.ndarray
     trials: pd.DataFrame
     trial_run: np.ndarray
-    side_by_side: np.ndarray
     two_tone: np.ndarray
+    fa_rate: np.ndarray
+    tone_error_prob: np.ndarray
+    tone_base: np.ndarray
     position: np.ndarray
     n_targets: np.ndarray
     n_high: np.ndarray
@@ -161,7 +167,8 @@ def study_design(params: ParticipantParams, *, runs: Sequence[int], videos: Sequ
     by_id = {v.video_id: v for v in videos}
     tables = {v.video_id: target_table(v.targets, fps=v.fps) for v in videos}
     cache: dict[tuple, tuple] = {}
-    rows, run_idx, sbs, two, pos, ntar, nh, nl, dur = [], [], [], [], [], [], [], [], []
+    rows, run_idx, two, pos, ntar, nh, nl, dur = [], [], [], [], [], [], [], []
+    fa_rate, tone_p, tone_base = [], [], []
     p_trial, p_logit, p_time, p_dis, p_ok = [], [], [], [], []
     for i, run in enumerate(runs):
         for trial in schedule(int(run)):
@@ -170,14 +177,19 @@ def study_design(params: ParticipantParams, *, runs: Sequence[int], videos: Sequ
             t = len(rows)
             rows.append((int(run), vid.video_id, vid.number, int(trial["position"]), display, task))
             run_idx.append(i)
-            sbs.append(display == "side_by_side")
-            two.append(task == "two_tone")
+            d_level, t_level = params.display_level(display), params.task_level(task)
+            two_pitches = len(scheduled_pitches(trial["tones"])) == 2
+            two.append(two_pitches)
+            # the same products, in the same order, as false_alarm_presses and tone_error_probability
+            fa_rate.append(d_level.false_alarms_per_min * t_level.false_alarm_factor)
+            tone_p.append(t_level.tone_error_prob * d_level.tone_error_factor)
+            tone_base.append(d_level.tone_base(task, display=display))
             pos.append(int(trial["position"]))
             dur.append(vid.duration_s)
             high = sum(1 for tone in trial["tones"] if tone["pitch"] == "high" and float(tone["onset_s"]) < vid.duration_s)
             low = sum(1 for tone in trial["tones"] if tone["pitch"] == "low" and float(tone["onset_s"]) < vid.duration_s)
             nh.append(high)
-            nl.append(low if task == "two_tone" else 0)
+            nl.append(low if two_pitches else 0)
             key = (vid.video_id, display, task)
             if key not in cache:
                 table = tables[vid.video_id]
@@ -195,7 +207,8 @@ def study_design(params: ParticipantParams, *, runs: Sequence[int], videos: Sequ
     return StudyDesign(
         params=params, runs=np.asarray(list(runs), dtype=int),
         trials=pd.DataFrame(rows, columns=["run", "video", "number", "position", "display", "task"]),
-        trial_run=np.asarray(run_idx, int), side_by_side=np.asarray(sbs, bool), two_tone=np.asarray(two, bool),
+        trial_run=np.asarray(run_idx, int), two_tone=np.asarray(two, bool), fa_rate=np.asarray(fa_rate, float),
+        tone_error_prob=np.asarray(tone_p, float), tone_base=np.asarray(tone_base, float),
         position=np.asarray(pos, int), n_targets=np.asarray(ntar, int), n_high=np.asarray(nh, int),
         n_low=np.asarray(nl, int), duration_s=np.asarray(dur, float),
         pair_trial=cat(p_trial, int), pair_logit=cat(p_logit, float), pair_p_time=cat(p_time, float),
@@ -270,15 +283,11 @@ def draw_study(design: StudyDesign, rng: np.random.Generator) -> dict[str, np.nd
     misses = design.n_targets - hits
     # false alarms: Poisson given the subject's factor and a per-trial gamma factor
     fa = prm.false_alarms
-    rate = np.where(design.side_by_side, fa.per_min_side_by_side, fa.per_min_combined)
-    rate = rate * np.where(design.two_tone, fa.two_tone_factor, 1.0)
-    lam = rate * fa_factor[tr] * design.duration_s / 60.0 * _gamma_factors(fa.trial_cv, n_trials, rng)
+    lam = design.fa_rate * fa_factor[tr] * design.duration_s / 60.0 * _gamma_factors(fa.trial_cv, n_trials, rng)
     false_positives = rng.poisson(lam)
     # tones (tone_error_probability and tone_reports, per trial)
     t = prm.tones
-    p_err = np.where(design.two_tone, t.error_prob_two_tone, t.error_prob_one_tone)
-    p_err = p_err * np.where(design.side_by_side, t.side_by_side_factor, 1.0)
-    p_err = np.minimum(p_err * tone_factor[tr] * _gamma_factors(t.trial_cv, n_trials, rng), t.max_prob)
+    p_err = np.minimum(design.tone_error_prob * tone_factor[tr] * _gamma_factors(t.trial_cv, n_trials, rng), t.max_prob)
     miss_sh = np.where(design.two_tone, t.miss_share, t.miss_share + t.confusion_share)
     conf_sh = np.where(design.two_tone, t.confusion_share, 0.0)
     probs = [p_err * miss_sh, p_err * t.double_share, p_err * conf_sh]
@@ -297,10 +306,7 @@ def draw_study(design: StudyDesign, rng: np.random.Generator) -> dict[str, np.nd
     noise = rng.standard_normal((2, n_trials))
     marked = (c.marked_base + c.marked_per_reported_miss * missed_reported + c.marked_per_unnoticed_miss * unnoticed
               + trend + bias[tr] + c.marked_noise_sd * noise[0])
-    tone_base = np.where(design.side_by_side,
-                         np.where(design.two_tone, c.tone_base_side_by_side_two_tone, c.tone_base_side_by_side_one_tone),
-                         np.where(design.two_tone, c.tone_base_combined_two_tone, c.tone_base_combined_one_tone))
-    tone_conf = tone_base + c.tone_per_error * errors + trend + bias[tr] + c.tone_noise_sd * noise[1]
+    tone_conf = design.tone_base + c.tone_per_error * errors + trend + bias[tr] + c.tone_noise_sd * noise[1]
     with np.errstate(divide="ignore", invalid="ignore"):
         rate_det = np.where(design.n_targets > 0, hits / np.maximum(design.n_targets, 1), np.nan)
     return {

@@ -225,11 +225,11 @@ def detection_terms(table: pd.DataFrame, *, display: str, task: str,
     bad = [w for w in where if w not in DETECTABLE_IN]
     if bad:
         raise InputError(f"targets: detectable_in {bad[0]!r} is not one of {', '.join(DETECTABLE_IN)}")
-    logit = np.array([d.base_logit(w) + d.display_shift(display, w) for w in where])
+    level = params.display_level(display)
+    logit = np.array([d.base_logit(w) + level.shift(w) for w in where])
     logit += np.array([d.variant_shift(v) for v in table["variant"]])
     logit += d.size_logit_per_log * np.log(np.maximum(table["size_px"].to_numpy(float), 1e-3) / d.reference_size_px)
-    if task == "two_tone":
-        logit += d.two_tone_logit
+    logit += params.task_level(task).detection_logit
     view_s = np.maximum(table["view_s"].to_numpy(float), 1e-6)
     p_time = logistic(d.view_slope_per_log * np.log(view_s / d.half_view_s))
     hot = np.isin(where, ("ir", "both"))
@@ -254,10 +254,8 @@ def reaction_times_s(n: int, *, display: str, task: str, limit_s: np.ndarray, su
     """
     r = params.reaction
     median = r.median_s * subject.reaction_factor
-    if display == "side_by_side":
-        median *= r.side_by_side_factor
-    if task == "two_tone":
-        median *= r.two_tone_factor
+    median *= params.display_level(display).reaction_factor
+    median *= params.task_level(task).reaction_factor
     mu, sd = math.log(median), max(r.log_sd, 1e-9)
     limit_s = np.asarray(limit_s, float)
     top = ndtr((np.log(limit_s) - mu) / sd)
@@ -329,9 +327,8 @@ def false_alarm_presses(table: pd.DataFrame, *, display: str, task: str, duratio
     the same kind, so the scorer cannot take it for a hit.
     """
     fa = params.false_alarms
-    rate = fa.per_min_side_by_side if display == "side_by_side" else fa.per_min_combined
-    if task == "two_tone":
-        rate *= fa.two_tone_factor
+    rate = params.display_level(display).false_alarms_per_min
+    rate *= params.task_level(task).false_alarm_factor
     lam = rate * subject.false_alarm_factor * duration_s / 60.0
     lam *= trial_factor(fa.trial_cv, rng)
     n = int(rng.poisson(lam))
@@ -443,14 +440,20 @@ def tone_error_probability(*, display: str, task: str, subject: SubjectTraits, p
     capped at ``max_prob``.
     """
     t = params.tones
-    p = t.error_prob_two_tone if task == "two_tone" else t.error_prob_one_tone
-    if display == "side_by_side":
-        p *= t.side_by_side_factor
+    p = params.task_level(task).tone_error_prob
+    p *= params.display_level(display).tone_error_factor
     return float(min(p * subject.tone_error_factor * factor, t.max_prob))
 
 
+def scheduled_pitches(tones) -> tuple[str, ...]:
+    """The pitches a trial's schedule plays, high first (a task's pitches: the schedule plays each of them)."""
+    played = {str(t["pitch"]) for t in tones}
+    return tuple(p for p in ("high", "low") if p in played)
+
+
 def tone_reports(presented: Mapping[str, int], *, display: str, task: str, subject: SubjectTraits,
-                 params: ParticipantParams, rng: np.random.Generator) -> ToneOutcome:
+                 params: ParticipantParams, rng: np.random.Generator,
+                 pitches: tuple[str, ...] | None = None) -> ToneOutcome:
     """Draw the counts reported after a trial from the tones actually presented.
 
     The trial's error probability is :func:`tone_error_probability` with a
@@ -458,12 +461,16 @@ def tone_reports(presented: Mapping[str, int], *, display: str, task: str, subje
     trial where attention lapsed); given it, each tone of each pitch is,
     independently, counted right, missed, counted twice, or (two-tone task)
     counted as the other pitch.
+
+    ``pitches`` are the task's (the pitches its schedule plays; default the thesis': both for
+    ``two_tone``, ``high`` for ``one_tone``); with two pitches a tone can be confused for the other.
     """
     t = params.tones
     p_err = tone_error_probability(display=display, task=task, subject=subject, params=params,
                                    factor=trial_factor(t.trial_cv, rng))
-    pitches = ("high", "low") if task == "two_tone" else ("high",)
-    if task == "two_tone":
+    if pitches is None:
+        pitches = ("high", "low") if task == "two_tone" else ("high",)
+    if len(pitches) == 2:
         shares = (t.miss_share, t.double_share, t.confusion_share)
     else:
         shares = (t.miss_share + t.confusion_share, t.double_share, 0.0)
@@ -510,13 +517,13 @@ def post_video_answers(plan: TrialPlan, tones: ToneOutcome, *, display: str, tas
     trend = c.position_slope * (position - 1)
     marked = (c.marked_base + c.marked_per_reported_miss * missed_reported + c.marked_per_unnoticed_miss * unnoticed
               + trend + subject.confidence_bias + c.marked_noise_sd * rng.standard_normal())
-    tone = (c.tone_base(display, task) + c.tone_per_error * tones.errors + trend + subject.confidence_bias
+    tone = (params.display_level(display).tone_base(task, display=display) + c.tone_per_error * tones.errors + trend + subject.confidence_bias
             + c.tone_noise_sd * rng.standard_normal())
     return PostVideoAnswers(
         missed_reported=missed_reported,
         marked_all_confidence=_rating(marked),
         high_tones_reported=int(tones.reported.get("high", 0)),
-        low_tones_reported=int(tones.reported["low"]) if task == "two_tone" else None,
+        low_tones_reported=int(tones.reported["low"]) if "low" in tones.reported else None,
         tone_confidence=_rating(tone),
         extra=tuple((key, int(np.clip(np.rint(marked * top / 4.0), 0, top))) for key, top in questions),
     )

@@ -166,11 +166,79 @@ class QuestionnaireParams:
 
 
 @dataclass(frozen=True)
+class DisplayLevelParams:
+    """What one display level does to the simulated participant (per level, see :meth:`ParticipantParams.display_level`).
+
+    Attributes
+    ----------
+    detection_visible, detection_ir, detection_both : float
+        Notice log-odds shift of a target detectable in the visible video, the IR video, or both.
+    reaction_factor : float
+        Multiplies the median reaction time.
+    false_alarms_per_min : float
+        False-alarm rate before the task's and the subject's factors.
+    tone_error_factor : float
+        Multiplies the probability of mis-handling a tone.
+    tone_confidence_base : tuple of (task, float)
+        Base of the tone-count confidence per task level.
+    """
+
+    detection_visible: float
+    detection_ir: float
+    detection_both: float
+    reaction_factor: float
+    false_alarms_per_min: float
+    tone_error_factor: float
+    tone_confidence_base: tuple[tuple[str, float], ...]
+
+    def shift(self, where: str) -> float:
+        return float(getattr(self, f"detection_{where}"))
+
+    def tone_base(self, task: str, *, display: str = "") -> float:
+        base = dict(self.tone_confidence_base)
+        if task not in base:
+            raise InputError(f"participant parameters: display level {display!r} has no tone_confidence_base for "
+                             f"task {task!r}; add it to [levels.display.{display}] (docs/simulation.md)")
+        return float(base[task])
+
+
+@dataclass(frozen=True)
+class TaskLevelParams:
+    """What one secondary-task level does to the simulated participant.
+
+    Attributes
+    ----------
+    detection_logit : float
+        Notice log-odds shift (attention the task takes).
+    reaction_factor : float
+        Multiplies the median reaction time.
+    false_alarm_factor : float
+        Multiplies the false-alarm rate.
+    tone_error_prob : float
+        Probability of mis-handling one tone, before the display's and the subject's factors.
+    """
+
+    detection_logit: float
+    reaction_factor: float
+    false_alarm_factor: float
+    tone_error_prob: float
+
+
+#: The keys of ``[levels.display.<key>]`` and ``[levels.task.<key>]`` (levels beyond the thesis').
+_LEVEL_FIELDS = {"display": DisplayLevelParams, "task": TaskLevelParams}
+
+
+@dataclass(frozen=True)
 class ParticipantParams:
     """All parameters of the simulated participant (``participant_params.toml``).
 
     Make one with :func:`load_params`; change one value with
     ``dataclasses.replace(p, tones=dataclasses.replace(p.tones, side_by_side_factor=1.0))``.
+
+    The thesis' levels (displays ``side_by_side``, ``combined``; tasks ``two_tone``, ``one_tone``)
+    take their parameters from the sections' named keys; any other level of a protocol needs its
+    own ``[levels.display.<key>]`` or ``[levels.task.<key>]`` table (``levels``), and a level with
+    neither is refused by name (:meth:`display_level`, :meth:`task_level`, :func:`check_levels`).
     """
 
     subject: SubjectParams
@@ -182,6 +250,96 @@ class ParticipantParams:
     reported_misses: ReportedMissParams
     training: TrainingParams
     questionnaire: QuestionnaireParams
+    levels: tuple[tuple[str, str, Any], ...] = ()
+
+    def _own_level(self, kind: str, key: str):
+        for k, name, value in self.levels:
+            if k == kind and name == key:
+                return value
+        return None
+
+    def display_level(self, key: str) -> DisplayLevelParams:
+        """The parameters of display level ``key``; :class:`InputError` naming a level without any."""
+        own = self._own_level("display", key)
+        if own is not None:
+            return own
+        d, r, fa, t, c = self.detection, self.reaction, self.false_alarms, self.tones, self.confidence
+        if key == "combined":
+            # the thesis' reference display: factors of 1 (no change), its own rate and confidences
+            return DisplayLevelParams(d.combined_visible, d.combined_ir, d.combined_both, 1.0, fa.per_min_combined,
+                                      1.0, (("two_tone", c.tone_base_combined_two_tone),
+                                            ("one_tone", c.tone_base_combined_one_tone)))
+        if key == "side_by_side":
+            return DisplayLevelParams(d.side_by_side_visible, d.side_by_side_ir, d.side_by_side_both,
+                                      r.side_by_side_factor, fa.per_min_side_by_side, t.side_by_side_factor,
+                                      (("two_tone", c.tone_base_side_by_side_two_tone),
+                                       ("one_tone", c.tone_base_side_by_side_one_tone)))
+        raise InputError(f"participant parameters: no parameters for display level {key!r}; add a "
+                         f"[levels.display.{key}] table with {', '.join(f.name for f in dataclasses.fields(DisplayLevelParams))} "
+                         "to the --params file (docs/simulation.md)")
+
+    def task_level(self, key: str) -> TaskLevelParams:
+        """The parameters of task level ``key``; :class:`InputError` naming a level without any."""
+        own = self._own_level("task", key)
+        if own is not None:
+            return own
+        d, r, fa, t = self.detection, self.reaction, self.false_alarms, self.tones
+        if key == "two_tone":
+            return TaskLevelParams(d.two_tone_logit, r.two_tone_factor, fa.two_tone_factor, t.error_prob_two_tone)
+        if key == "one_tone":
+            # the thesis' reference task: no shift, factors of 1
+            return TaskLevelParams(0.0, 1.0, 1.0, t.error_prob_one_tone)
+        raise InputError(f"participant parameters: no parameters for task level {key!r}; add a "
+                         f"[levels.task.{key}] table with {', '.join(f.name for f in dataclasses.fields(TaskLevelParams))} "
+                         "to the --params file (docs/simulation.md)")
+
+
+def check_levels(params: ParticipantParams, protocol) -> None:
+    """Refuse a protocol with a display or task level the parameters have nothing for (naming it)."""
+    for task in protocol.task_keys:
+        params.task_level(task)
+    for display in protocol.display_keys:
+        level = params.display_level(display)
+        for task in protocol.task_keys:
+            level.tone_base(task, display=display)
+
+
+def _levels(data: Any, path: Path) -> tuple[tuple[str, str, Any], ...]:
+    """``[levels.display.<key>]`` / ``[levels.task.<key>]`` of a parameter file."""
+    if not isinstance(data, dict):
+        raise InputError(f"{path}: 'levels' must be a table [levels.display.<key>] / [levels.task.<key>], got {data!r}")
+    out = []
+    for kind, tables in data.items():
+        if kind not in _LEVEL_FIELDS or not isinstance(tables, dict):
+            raise InputError(f"{path}: unknown section [levels.{kind}]; expected [levels.display.<key>] or "
+                             "[levels.task.<key>]")
+        cls = _LEVEL_FIELDS[kind]
+        names = [f.name for f in dataclasses.fields(cls)]
+        for key, values in tables.items():
+            where = f"levels.{kind}.{key}"
+            if not isinstance(values, dict):
+                raise InputError(f"{path}: '{where}' must be a table, got {values!r}")
+            extra = sorted(set(values) - set(names))
+            missing = [n for n in names if n not in values]
+            if extra or missing:
+                raise InputError(f"{path}: '{where}' " + (f"has unknown key '{extra[0]}'" if extra else
+                                                         f"lacks '{missing[0]}'") + f"; expected {', '.join(names)}")
+            kwargs = {}
+            for n in names:
+                v = values[n]
+                if n == "tone_confidence_base":
+                    if not isinstance(v, dict) or not v:
+                        raise InputError(f"{path}: '{where}.{n}' must be a table task = base, got {v!r}")
+                    kwargs[n] = tuple((str(t), _coerce(where, f"{n}.{t}", float, b, path)) for t, b in sorted(v.items()))
+                else:
+                    kwargs[n] = _coerce(where, n, float, v, path)
+                    if n == "tone_error_prob" and not 0.0 <= kwargs[n] <= 1.0:
+                        raise InputError(f"{path}: '{where}.{n}' is a probability and must be in 0-1, got {kwargs[n]}")
+                    if n.endswith("factor") and not kwargs[n] > 0 or n == "false_alarms_per_min" and kwargs[n] < 0:
+                        raise InputError(f"{path}: '{where}.{n}' must be {'> 0' if n.endswith('factor') else '>= 0'}, "
+                                         f"got {kwargs[n]}")
+            out.append((kind, str(key), cls(**kwargs)))
+    return tuple(out)
 
 
 _SECTIONS: dict[str, type] = {
@@ -310,9 +468,12 @@ def load_params(path: str | Path | None = None) -> ParticipantParams:
     defaults = _read_toml(DEFAULT_PARAMS_PATH)
     source = DEFAULT_PARAMS_PATH
     data = defaults
+    levels: tuple = ()
     if path is not None:
         source = Path(path)
-        data = _merge_checked(defaults, _read_toml(source), source)
+        user = _read_toml(source)
+        levels = _levels(user.pop("levels", {}), source)
+        data = _merge_checked(defaults, user, source)
     sections = {}
     for section, cls in _SECTIONS.items():
         values = data[section]
@@ -328,7 +489,7 @@ def load_params(path: str | Path | None = None) -> ParticipantParams:
             _check_range(section, f.name, value, source)
             kwargs[f.name] = value
         sections[section] = cls(**kwargs)
-    params = ParticipantParams(**sections)
+    params = ParticipantParams(**sections, levels=levels)
     t = params.tones
     if abs(t.miss_share + t.double_share + t.confusion_share - 1.0) > 1e-6:
         raise InputError(f"{source}: tones.miss_share + double_share + confusion_share must sum to 1, got "

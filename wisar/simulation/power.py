@@ -46,7 +46,7 @@ from analysis.mixed import fit_mixed
 from wisar_common.errors import InputError
 from wisar_common.progress import progress
 from wisar.simulation.fast import FAST_RESPONSES, StudyDesign, draw_study, study_design
-from wisar.simulation.params import ParticipantParams, load_params
+from wisar.simulation.params import ParticipantParams, check_levels, load_params
 from wisar.simulation.profiles import study_inputs
 from wisar.simulation.streams import STREAM_POWER
 
@@ -59,22 +59,22 @@ EFFECT_PARAMETERS = {
     "miscounted_tones": "tones.side_by_side_factor = RATIO",
 }
 
-_FIXED = "display * task + video + position"
 _FACTORS = ("display", "task", "video", "position")
 
 
 # --------------------------------------------------------------------------- arguments
 
-def parse_study_sizes(text: str, *, allow_unbalanced: bool = False) -> list[int]:
+def parse_study_sizes(text: str, *, allow_unbalanced: bool = False, block_size: int = 4) -> list[int]:
     """Study sizes from ``"8-64:4"`` (A to B in steps of S), ``"8-64"`` (step 4), ``"32"`` or a list ``"8,16,32"``.
 
     Raises
     ------
     InputError
         A part that is not a size or range, a range with B < A, a step < 1,
-        a size < 4, a size named twice, or (without ``allow_unbalanced``) a
-        size that is not a multiple of 4 (Table 3.1 has 4 rows: only multiples
-        of 4 give every video x condition pairing equally often).
+        a size < ``block_size``, a size named twice, or (without ``allow_unbalanced``) a
+        size that is not a multiple of ``block_size`` (the protocol's block: 4 in the thesis,
+        whose Table 3.1 has 4 rows; only multiples give every video x condition pairing equally
+        often). A range without a step steps by ``block_size``.
     """
     sizes: list[int] = []
     for part in str(text).split(","):
@@ -83,7 +83,7 @@ def parse_study_sizes(text: str, *, allow_unbalanced: bool = False) -> list[int]
             if "-" in part:
                 span, _, step_text = part.partition(":")
                 a, b = (int(x) for x in span.split("-", 1))
-                step = int(step_text) if step_text else 4
+                step = int(step_text) if step_text else block_size
             else:
                 if ":" in part:
                     raise ValueError
@@ -99,16 +99,18 @@ def parse_study_sizes(text: str, *, allow_unbalanced: bool = False) -> list[int]
         sizes.extend(range(a, b + 1, step))
     if not sizes:
         raise InputError(f"--runs: no study sizes in {text!r}")
-    small = [n for n in sizes if n < 4]
+    small = [n for n in sizes if n < block_size]
     if small:
-        raise InputError(f"--runs: a study needs at least 4 participants (one per row of Table 3.1), got {small[0]}")
+        raise InputError(f"--runs: a study needs at least {block_size} participants (one per row of the "
+                         f"protocol's design), got {small[0]}")
     if len(set(sizes)) != len(sizes):
         raise InputError(f"--runs: {text!r} names a study size twice")
     if not allow_unbalanced:
-        odd = [n for n in sizes if n % 4]
+        odd = [n for n in sizes if n % block_size]
         if odd:
-            raise InputError(f"--runs: {odd[0]} is not a multiple of 4, so Table 3.1's rows would not be used "
-                             f"equally often; use multiples of 4 (e.g. 8-64:4) or pass --allow-unbalanced")
+            raise InputError(f"--runs: {odd[0]} is not a multiple of {block_size} (the protocol's block size), so "
+                             f"the design's rows would not be used equally often; use multiples of {block_size} "
+                             f"(e.g. {2 * block_size}-{8 * block_size}:{block_size}) or pass --allow-unbalanced")
     return sorted(sizes)
 
 
@@ -177,6 +179,7 @@ class PowerChunk:
     seed: int
     start: int
     stop: int
+    fixed: str  # the model's fixed part (the protocol's [analysis] fixed)
 
 
 def replication_rng(seed: int, n_runs: int, rep: int) -> np.random.Generator:
@@ -200,11 +203,12 @@ def run_chunk(chunk: PowerChunk) -> dict:
     k = len(chunk.responses)
     out = {name: np.full((reps, k), np.nan) for name in ("p", "F", "den_df", "mean_combined", "mean_side_by_side")}
     out["closed_form"] = np.zeros((reps, k), bool)
-    sbs = design.side_by_side
+    displays = design.trials["display"].to_numpy()
+    sbs, comb = displays == "side_by_side", displays == "combined"
     for i, rep in enumerate(range(chunk.start, chunk.stop)):
         draws = draw_study(design, replication_rng(chunk.seed, design.n_runs, rep))
         y = np.column_stack([draws[r] for r in chunk.responses])
-        out["mean_combined"][i] = np.nanmean(y[~sbs], axis=0)
+        out["mean_combined"][i] = np.nanmean(y[comb], axis=0)
         out["mean_side_by_side"][i] = np.nanmean(y[sbs], axis=0)
         varies = np.nanmax(y, axis=0) > np.nanmin(y, axis=0)
         complete = ~np.isnan(y).any(axis=0)
@@ -214,19 +218,19 @@ def run_chunk(chunk: PowerChunk) -> dict:
             out["p"][i, fast], out["F"][i, fast], out["den_df"][i, fast] = res["p"], res["F"], res["den_df"]
             out["closed_form"][i, fast] = True
         for j in np.flatnonzero(varies & ~fast):
-            p, f, den = _reml_display_test(design.trials, y[:, j])
+            p, f, den = _reml_display_test(design.trials, y[:, j], chunk.fixed)
             out["p"][i, j], out["F"][i, j], out["den_df"][i, j] = p, f, den
     out.update(n_runs=design.n_runs, start=chunk.start, stop=chunk.stop)
     return out
 
 
-def _reml_display_test(trials: pd.DataFrame, y: np.ndarray) -> tuple[float, float, float]:
+def _reml_display_test(trials: pd.DataFrame, y: np.ndarray, fixed: str) -> tuple[float, float, float]:
     """p, F, df of the display term from the REML fit (the general path)."""
     data = trials.assign(__y=y)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            fit = fit_mixed(data, "__y", _FIXED, "run", factors=list(_FACTORS))
+            fit = fit_mixed(data, "__y", fixed, "run", factors=list(_FACTORS))
             row = fit.anova().set_index("term").loc["display"]
         return float(row["p"]), float(row["F"]), float(row["den_df"])
     except (ValueError, np.linalg.LinAlgError, RuntimeError):
@@ -336,7 +340,7 @@ def power_curve(sizes: Sequence[int], *, reps: int = 1000, params=None, params_p
                 duration_s: float = 60.0, effects: Mapping[str, float] | None = None,
                 responses: Sequence[str] = DEFAULT_RESPONSES, alpha: float = 0.05, target: float = 0.8,
                 seed: int = 0, first_run: int = 1, jobs: int = 1, scheduler=None, chunk_reps: int | None = None,
-                show_progress: bool = True) -> PowerCurve:
+                show_progress: bool = True, protocol=None) -> PowerCurve:
     """Power of the display test for each study size in ``sizes``.
 
     Parameters
@@ -365,6 +369,9 @@ def power_curve(sizes: Sequence[int], *, reps: int = 1000, params=None, params_p
     chunk_reps : int, optional
         Replications per unit of work (default: about 4 units per worker).
     show_progress : bool
+    protocol : Protocol, optional
+        The study's design (default the preset ``thesis2009``): its schedules, its levels (each needs
+        participant parameters), its model's fixed terms.
     """
     sizes = [int(n) for n in sizes]
     if not sizes or min(sizes) < 2:
@@ -381,7 +388,11 @@ def power_curve(sizes: Sequence[int], *, reps: int = 1000, params=None, params_p
     effects = dict(effects or {})
     base = load_params(params_path) if params is None else params
     prm = apply_effects(base, effects)
-    videos, schedule = study_inputs(set_path=set_path, duration_s=duration_s)
+    from stimuli.fusion.modes import read_protocol  # the default design only when none is given
+
+    protocol = protocol or read_protocol()
+    check_levels(prm, protocol)
+    videos, schedule = study_inputs(set_path=set_path, duration_s=duration_s, protocol=protocol)
     t0 = time.monotonic()
     chunks = []
     engine_workers = 1 if scheduler is not None else max(1, int(jobs))
@@ -389,9 +400,10 @@ def power_curve(sizes: Sequence[int], *, reps: int = 1000, params=None, params_p
         chunk_reps = max(10, min(250, math.ceil(reps * len(sizes) / (4 * max(engine_workers, 2)) / len(sizes))))
     for n in sizes:
         design = study_design(prm, runs=range(first_run, first_run + n), videos=videos, schedule=schedule)
-        tests = balanced_tests(design.trials, _FIXED, "run", factors=list(_FACTORS))
+        tests = balanced_tests(design.trials, protocol.fixed, "run", factors=list(_FACTORS))
         for start in range(0, reps, chunk_reps):
-            chunks.append(PowerChunk(design, tests, responses, int(seed), start, min(reps, start + chunk_reps)))
+            chunks.append(PowerChunk(design, tests, responses, int(seed), start, min(reps, start + chunk_reps),
+                                     protocol.fixed))
     desc = f"wisar power: {len(sizes)} study sizes x {reps} studies"
     if scheduler is not None:
         results = _run_dask(chunks, scheduler, show_progress, desc)
@@ -440,6 +452,7 @@ def power_curve(sizes: Sequence[int], *, reps: int = 1000, params=None, params_p
                 "set": None if set_path is None else str(set_path),
                 "duration_s": None if set_path is not None else duration_s,
                 "params": None if params_path is None else str(params_path), "engine": engine,
+                "protocol": protocol.name,
                 "jobs": engine_workers if scheduler is None else None,
                 "elapsed_s": time.monotonic() - t0}
     return PowerCurve(table=table, per_rep=per_rep, smallest=pd.DataFrame(small), settings=settings)

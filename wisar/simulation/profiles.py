@@ -21,6 +21,7 @@ from typing import Callable, Protocol, Sequence, runtime_checkable
 import pandas as pd
 
 from wisar_common.formats.schedule import ToneConfig
+from stimuli.fusion.modes import read_protocol
 from stimuli.stimulus_set import StimulusSet, load_set, load_targets
 from study.schedule import make_schedule
 
@@ -60,7 +61,8 @@ THESIS_LIKE_LAYOUT: dict[int, tuple[tuple[str, str, str, float, float], ...]] = 
 }
 
 
-def thesis_like_videos(*, duration_s: float = 60.0, fps: float = 30.0, size_px: float = 16.0) -> list[VideoProfile]:
+def thesis_like_videos(*, duration_s: float = 60.0, fps: float = 30.0, size_px: float = 16.0,
+                       n_videos: int = 8) -> list[VideoProfile]:
     """:data:`THESIS_LIKE_LAYOUT` as :class:`VideoProfile` s (targets CSV rows at a fixed box size).
 
     Parameters
@@ -70,11 +72,16 @@ def thesis_like_videos(*, duration_s: float = 60.0, fps: float = 30.0, size_px: 
     fps : float
     size_px : float
         Side of every target's box in visible pixels.
+    n_videos : int
+        Study videos (a protocol's ``design.study_videos``); beyond 8, video ``k`` has the layout of
+        video ``(k - 1) % 8 + 1`` (as ``wisar synth --study-videos`` repeats the eight videos' targets).
     """
     videos = []
     side = int(round(size_px))
     n_frames = int(round(duration_s * fps))
-    for number, layout in THESIS_LIKE_LAYOUT.items():
+    layouts = list(THESIS_LIKE_LAYOUT.values())
+    for number in range(1, n_videos + 1):
+        layout = layouts[(number - 1) % len(layouts)]
         rows = []
         for k, (kind, variant, where, enter_frac, view_s) in enumerate(layout):
             first = int(round(enter_frac * n_frames))
@@ -176,21 +183,23 @@ def _profiles_text(name: str, videos: Sequence[VideoProfile], training: Sequence
     return json.dumps(doc, sort_keys=True, separators=(",", ":"))
 
 
-def schedule_trials(stimulus_set: SchedulableSet, *,
-                    tone_config: ToneConfig | None = None) -> Callable[[int], list[dict]]:
+def schedule_trials(stimulus_set: SchedulableSet, *, tone_config: ToneConfig | None = None,
+                    protocol=None) -> Callable[[int], list[dict]]:
     """``schedule(run)`` for the fast paths: the study trials of ``study.schedule.make_schedule``.
 
-    ``stimulus_set`` is a loaded ``StimulusSet`` or a :class:`ProfileSet`.
+    ``stimulus_set`` is a loaded ``StimulusSet`` or a :class:`ProfileSet`; ``protocol`` the design
+    (default the preset ``thesis2009``), whose ``[tones]`` apply unless ``tone_config`` is given.
     """
-    config = ToneConfig() if tone_config is None else tone_config
+    protocol = protocol or read_protocol()
+    config = protocol.tone_config if tone_config is None else tone_config
 
     def schedule(run: int) -> list[dict]:
-        return make_schedule(run, stimulus_set, tone_config=config)["trials"]
+        return make_schedule(run, stimulus_set, tone_config=config, protocol=protocol)["trials"]
 
     return schedule
 
 
-def study_inputs(*, set_path=None, duration_s: float = 60.0):
+def study_inputs(*, set_path=None, duration_s: float = 60.0, protocol=None):
     """``(videos, schedule)`` for the fast paths: a stimulus set's study videos, or the thesis-like stand-in.
 
     Parameters
@@ -200,14 +209,17 @@ def study_inputs(*, set_path=None, duration_s: float = 60.0):
         :class:`ProfileSet`.
     duration_s : float
         Video length without a set.
+    protocol : Protocol, optional
+        The design (default ``thesis2009``); without a set, its number of study videos.
 
     Returns
     -------
     (list of VideoProfile, callable)
         The study videos and ``schedule(run)`` (:func:`schedule_trials`).
     """
+    protocol = protocol or read_protocol()
     if set_path is not None:
         sset = load_set(set_path)
-        return set_profiles(sset), schedule_trials(sset)
-    videos = thesis_like_videos(duration_s=duration_s)
-    return videos, schedule_trials(ProfileSet(videos))
+        return set_profiles(sset), schedule_trials(sset, protocol=protocol)
+    videos = thesis_like_videos(duration_s=duration_s, n_videos=protocol.study_videos)
+    return videos, schedule_trials(ProfileSet(videos), protocol=protocol)

@@ -52,7 +52,7 @@ _LEVEL_KEYS = {"displays": {"key", "code", "label", "colour", "mode", "fusion"},
                "tasks": {"key", "code", "label", "pitches"}}
 _DESIGN_KEYS = {"study_videos", "counterbalancing", "order", "table", "allow_unbalanced"}
 _TRAINING_KEYS = {"repeat_offer"}
-_ANALYSIS_KEYS = {"fixed"}
+_ANALYSIS_KEYS = {"fixed", "display_order", "task_order"}
 _FUSION_KEYS = {"threshold", "alpha", "hue_deg", "flicker_on_s", "flicker_off_s"}
 
 
@@ -236,6 +236,8 @@ class Protocol:
         The mixed model's fixed part (a formula).
     questions : tuple of Question
         Post-video questions asked after the built-in ones (responses.csv columns).
+    display_order, task_order : tuple of str
+        The order of the levels in tables and figures (``[analysis]``; default the file's order).
     text : str
         The file's text, as read (copied into schedule.json and session.json).
     sha256 : str
@@ -257,6 +259,8 @@ class Protocol:
     repeat_offer: bool
     fixed: str
     questions: tuple[Question, ...]
+    display_order: tuple[str, ...]
+    task_order: tuple[str, ...]
     text: str
     sha256: str
     source: str
@@ -589,10 +593,18 @@ def parse_protocol(text: str, *, source: str = "protocol", modes: Collection[str
         raise _err(source, "analysis.fixed", f"unknown term {unknown_terms[0]!r}; expected terms of "
                    "display, task, video, position")
     questions = _questions(doc.get("questions", []), source)
+    orders = {}
+    for field_name, levels in (("display_order", displays), ("task_order", tasks)):
+        keys = [lv.key for lv in levels]
+        order = analysis.get(field_name, keys)
+        if not isinstance(order, list) or sorted(map(str, order)) != sorted(keys):
+            raise _err(source, f"analysis.{field_name}", f"expected each of {keys} once, in the order of the "
+                       f"tables, got {order!r}")
+        orders[field_name] = tuple(order)
     return Protocol(name=name, description=description, displays=displays, tasks=tasks, tone_config=tone_config,
                     study_videos=n_videos, counterbalancing=kind, table=rows, block_size=len(rows),
                     allow_unbalanced=allow_unbalanced, repeat_offer=repeat_offer, fixed=fixed,
-                    questions=questions, text=text,
+                    questions=questions, text=text, **orders,
                     sha256=hashlib.sha256(text.encode("utf-8")).hexdigest(), source=source)
 
 
