@@ -3,6 +3,7 @@ bad protocols are refused naming the field, generated designs are balanced, ever
 
 import collections
 import gzip
+import io
 import hashlib
 import json
 import shutil
@@ -378,3 +379,102 @@ def test_protocol_init_check_and_show_on_the_command_line(tmp_path, capsys):
     assert "design.table: unbalanced" in capsys.readouterr().err
     assert main(["protocol", "check", str(unbalanced), "--allow-unbalanced"]) == 0
     assert "UNBALANCED:\n  row 0" in capsys.readouterr().out
+
+
+# ---------------------------------------------------------------------- the thesis preset: the simulation and analysis unchanged
+
+@pytest.mark.slow
+def test_a_fixed_simulated_study_has_the_ls_means_of_the_code_before_protocols():
+    # fast_lsmeans.csv / power_per_rep.csv were written by commit f917ad9 (protocol_golden/fast_lsmeans.py)
+    import importlib.util
+
+    import pandas as pd
+
+    spec = importlib.util.spec_from_file_location("fast_lsmeans", GOLDEN / "fast_lsmeans.py")
+    golden = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(golden)
+    got = golden.fast_study_lsmeans()
+    want = pd.read_csv(GOLDEN / "fast_lsmeans.csv", keep_default_na=False, na_values=[""])
+    got = pd.read_csv(io.StringIO(got.to_csv(index=False)), keep_default_na=False, na_values=[""])
+    pd.testing.assert_frame_equal(got, want, check_exact=True)
+    per_rep = pd.read_csv(io.StringIO(golden.power_per_rep().to_csv(index=False)))
+    pd.testing.assert_frame_equal(per_rep, pd.read_csv(GOLDEN / "power_per_rep.csv"), check_exact=True)
+
+
+# ---------------------------------------------------------------------- the runner follows the protocol
+
+VISIBLE_IR = '''
+format = "wisar-protocol/1"
+name = "visible-vs-ir"
+
+[[displays]]
+key = "visible_only"
+code = "V"
+label = "Visible"
+colour = "#4d8b31"
+mode = "visible"
+
+[[displays]]
+key = "ir_only"
+code = "I"
+label = "Infrared – 赤外線"
+colour = "#884400"
+mode = "ir"
+
+[[tasks]]
+key = "two_tone"
+code = "H"
+label = "Two Tone"
+pitches = ["high", "low"]
+
+[[tasks]]
+key = "silent"
+code = "N"
+label = "No Tones"
+pitches = []
+
+[design]
+study_videos = 8
+counterbalancing = "williams"
+
+[training]
+repeat_offer = false
+
+[[questions]]
+key = "effort"
+text = "How much effort did this video take? (0 = none, 4 = very much)"
+max = 4
+'''
+
+
+@pytest.mark.slow
+def test_a_session_of_another_protocol_shows_its_modes_and_asks_its_questions(short_synth_set, tmp_path):
+    from study.agents import OracleAgent
+    from study.session import SessionConfig, run_session
+    from tests.helpers.files import header, rows
+
+    path = tmp_path / "visible_ir.toml"
+    path.write_text(VISIBLE_IR, encoding="utf-8")
+    folder = run_session(SessionConfig(run=3, set_path=short_synth_set, sessions_dir=tmp_path / "s", audio="none",
+                                       clock="virtual", window_size=(320, 240), protocol=str(path)),
+                         agent=OracleAgent())
+    session = json.loads((folder / "session.json").read_text())
+    assert session["status"] == "completed" and session["csv_version"] == S.CSV_VERSION
+    assert session["protocol"]["text"] == VISIBLE_IR
+    assert session["protocol"]["sha256"] == hashlib.sha256(VISIBLE_IR.encode()).hexdigest()
+    sched = json.loads((folder / "schedule.json").read_text())
+    assert sched["protocol"] == session["protocol"] and sched["table_row"] == 3 % 4
+    assert header(folder / "responses.csv")[-2:] == ["effort", "t_s"]
+    responses = rows(folder / "responses.csv")
+    study = [r for r in responses if r["phase"] == "study"]
+    assert len(study) == 8 and all(r["effort"] == "0" for r in responses)
+    assert collections.Counter((r["display"], r["task"]) for r in study) == {
+        ("visible_only", "two_tone"): 2, ("visible_only", "silent"): 2, ("ir_only", "two_tone"): 2,
+        ("ir_only", "silent"): 2}
+    silent = [r for r in study if r["task"] == "silent"]
+    assert all(r["high_tones_reported"] == r["tone_confidence"] == "" for r in silent)
+    assert all(not t["tones"] for t in sched["trials"] if t["task"] == "silent")
+    screens = [e["detail"] for e in rows(folder / "events.csv") if e["event"] == "screen"]
+    assert "video_visible_only" in screens and "video_ir_only" in screens
+    assert "training:repeat" not in screens  # training.repeat_offer = false
+    assert "post_video:effort" in screens and "post_video:tone_confidence" in screens
