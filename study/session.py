@@ -93,7 +93,7 @@ class SessionConfig:
     Attributes
     ----------
     run : int
-        Run (participant) number; Table 3.1 row = run % 4.
+        Run (participant) number; design row = run % the protocol's block size (Table 3.1: run % 4).
     set_path : path
         Stimulus set folder (manifest.json).
     sessions_dir : path

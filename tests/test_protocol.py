@@ -478,3 +478,18 @@ def test_a_session_of_another_protocol_shows_its_modes_and_asks_its_questions(sh
     assert "video_visible_only" in screens and "video_ir_only" in screens
     assert "training:repeat" not in screens  # training.repeat_offer = false
     assert "post_video:effort" in screens and "post_video:tone_confidence" in screens
+
+
+def test_status_on_the_command_line_names_short_rows_and_the_next_run(tmp_path, capsys):
+    from wisar.cli import main
+
+    _runs(tmp_path, {0: "completed", 1: "aborted", 2: "completed", 3: "completed"})
+    assert main(["status", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "1     1    aborted" in out
+    assert "short rows (fewer completed runs than the fullest): 1" in out
+    assert "next run restoring balance: 5 (wisar run --next)" in out
+    # a schedule from before protocols was made with the thesis' design: not this study's
+    (tmp_path / "run-0000" / "schedule.json").write_text(json.dumps({"format": "wisar-schedule/1", "run": 0}))
+    assert main(["status", str(tmp_path), "--protocol", str(FUTURE)]) == 2
+    assert "run 0 follows protocol 'thesis2009'" in capsys.readouterr().err
