@@ -493,3 +493,62 @@ def test_status_on_the_command_line_names_short_rows_and_the_next_run(tmp_path, 
     (tmp_path / "run-0000" / "schedule.json").write_text(json.dumps({"format": "wisar-schedule/1", "run": 0}))
     assert main(["status", str(tmp_path), "--protocol", str(FUTURE)]) == 2
     assert "run 0 follows protocol 'thesis2009'" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------- the simulation: parameters per level, any block size
+
+VISIBLE_PARAMS = """
+[levels.display.visible]
+detection_visible = 0.0
+detection_ir = -2.5
+detection_both = 0.0
+reaction_factor = 1.0
+false_alarms_per_min = 2.2
+tone_error_factor = 1.3
+tone_confidence_base = { two_tone = 1.4, one_tone = 1.6 }
+"""
+
+
+def test_a_level_without_participant_parameters_is_refused_by_name(tmp_path):
+    from wisar.simulation.params import check_levels, load_params
+
+    future = read_protocol(FUTURE)
+    with pytest.raises(InputError, match=r"no parameters for display level 'visible'; add a \[levels.display.visible\]"):
+        check_levels(load_params(), future)
+    good = tmp_path / "visible.toml"
+    good.write_text(VISIBLE_PARAMS)
+    params = load_params(good)
+    check_levels(params, future)
+    assert params.display_level("visible").shift("ir") == -2.5
+    # the thesis' levels keep the values of the parameters' named keys
+    assert params.display_level("side_by_side").false_alarms_per_min == params.false_alarms.per_min_side_by_side
+    assert params.task_level("two_tone").tone_error_prob == params.tones.error_prob_two_tone
+    bad = tmp_path / "bad.toml"
+    bad.write_text(VISIBLE_PARAMS.replace("reaction_factor = 1.0\n", ""))
+    with pytest.raises(InputError, match=r"'levels.display.visible' lacks 'reaction_factor'"):
+        load_params(bad)
+    bad.write_text(VISIBLE_PARAMS.replace("{ two_tone = 1.4, one_tone = 1.6 }", "{ two_tone = 1.4 }"))
+    with pytest.raises(InputError, match="display level 'visible' has no tone_confidence_base for task 'one_tone'"):
+        check_levels(load_params(bad), future)
+
+
+def test_study_sizes_are_multiples_of_the_protocols_block_size():
+    from wisar.simulation.power import parse_study_sizes
+
+    assert parse_study_sizes("6-24", block_size=6) == [6, 12, 18, 24]
+    with pytest.raises(InputError, match="8 is not a multiple of 6 \\(the protocol's block size\\)"):
+        parse_study_sizes("8", block_size=6)
+    assert parse_study_sizes("8-16") == [8, 12, 16]  # the thesis' block of 4
+
+
+def test_the_power_curve_plans_a_three_display_study(tmp_path):
+    from wisar.simulation.params import load_params
+    from wisar.simulation.power import power_curve
+
+    good = tmp_path / "visible.toml"
+    good.write_text(VISIBLE_PARAMS)
+    curve = power_curve([6], reps=4, params=load_params(good), duration_s=10.0, jobs=1, show_progress=False,
+                        protocol=read_protocol(FUTURE))
+    assert set(curve.table["response"]) == {"false_positives", "miscounted_tones"}
+    assert curve.settings["protocol"] == "future-work-3x2"
+    assert curve.table["tested"].min() > 0 and curve.table["power"].between(0, 1).all()
