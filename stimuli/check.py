@@ -62,6 +62,7 @@ from wisar_common.errors import InputError
 from wisar_common.formats.protocol import Protocol
 from wisar_common.progress import progress
 from stimuli.fusion.modes import read_protocol
+from stimuli.stimulus_set.manifest import protocol_spec
 from stimuli.stimulus_set import (CACHE_NAME, calibration_problems, load_set, load_targets, parse_manifest,
                                   path_problem, targets_value_problems, verify_recorded)
 
@@ -225,7 +226,12 @@ def check_set(root: str | Path, *, show_progress: bool = False,
     problems = [_from_manifest_line(s, mpath) for s in lines]
     videos = data.get("videos") if isinstance(data.get("videos"), list) else []
 
-    protocol = protocol or read_protocol()
+    if protocol is None:
+        try:
+            protocol = read_protocol(protocol_spec(root, data))  # the set's own protocol, or the default
+        except InputError as exc:
+            problems.append(Problem(str(mpath), "protocol", str(exc)))
+            protocol = read_protocol()
     n_study = protocol.study_videos
     numbers = [v.get("number") for v in videos if isinstance(v, dict) and v.get("role") == "study"]
     missing = [n for n in range(1, n_study + 1) if n not in numbers]

@@ -33,7 +33,9 @@ def register(subparsers) -> None:
                    help="number of study videos (default: the protocol's, 8 in the thesis preset); beyond 8 the "
                         "eight videos' targets are flown again over new ground")
     p.add_argument("--protocol", metavar="FILE",
-                   help="make the set for this protocol's number of study videos (docs/protocols.md)")
+                   help="make the set for this protocol's number of study videos, and name the protocol in the "
+                        "manifest (a file is copied into the set as protocol.toml), so that every later command "
+                        "uses it without --protocol (docs/protocols.md)")
     p.set_defaults(func=cli_errors(_synth))
 
     c = subparsers.add_parser(
@@ -79,9 +81,28 @@ def _synth(args: argparse.Namespace) -> int:
         for v in made.videos:  # OpenCV writes silently onto a full disk: read every video back
             for path in (v.visible, v.ir):
                 check_written(path, v.frames)
+        if args.protocol is not None:
+            _name_protocol(stage, args.protocol)
+            made = load_set(stage)
         record_identity(made)  # the set's content as made: 'wisar check' verifies it
     print(f"wrote {out} ({time.monotonic() - start:.0f} s); check it with: wisar check {out}")
     return 0
+
+
+def _name_protocol(set_dir: Path, spec: str) -> None:
+    """Name the protocol in the set's manifest (``protocol``): a preset by name, a file copied in as protocol.toml."""
+    import json
+
+    from wisar_common.formats.protocol import PRESETS, protocol_text
+
+    mpath = set_dir / "manifest.json"
+    manifest = json.loads(mpath.read_text(encoding="utf-8"))
+    if spec in PRESETS:
+        manifest["protocol"] = spec
+    else:
+        (set_dir / "protocol.toml").write_text(protocol_text(spec)[0], encoding="utf-8")
+        manifest["protocol"] = "protocol.toml"
+    mpath.write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
 
 
 def _check(args: argparse.Namespace) -> int:
@@ -90,7 +111,14 @@ def _check(args: argparse.Namespace) -> int:
 
     from wisar_common.formats.schedule import tone_task_problem  # what 'wisar run' will require of each video
 
-    protocol = read_protocol(args.protocol)
+    from wisar_common.errors import InputError
+    from stimuli.stimulus_set import load_set as _load
+
+    try:
+        protocol = read_protocol(args.protocol, stimulus_set=_load(args.set))
+    except InputError:
+        # a manifest that does not load: check_set lists its problems (the set's protocol among them)
+        protocol = read_protocol(args.protocol) if args.protocol else None
 
     if args.record:
         from stimuli.stimulus_set import CACHE_NAME, load_set, record_identity
@@ -98,8 +126,9 @@ def _check(args: argparse.Namespace) -> int:
         recorded = record_identity(load_set(args.set))
         print(f"wisar check: recorded the content of {len(recorded['files'])} files as the identity of "
               f"{args.set} ({Path(args.set) / CACHE_NAME})", file=sys.stderr)
+    tones = (protocol or read_protocol()).tone_config
     problems = check_set(args.set, show_progress=not args.quiet, protocol=protocol,
-                         video_checks=(lambda vid, dur: tone_task_problem(vid, dur, protocol.tone_config),))
+                         video_checks=(lambda vid, dur: tone_task_problem(vid, dur, tones),))
     for warning in _warnings(args.set):
         print(f"wisar check: warning: {warning}", file=sys.stderr)
     if problems:

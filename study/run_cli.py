@@ -106,7 +106,8 @@ def _schedule(args: argparse.Namespace) -> int:
 
     from stimuli.fusion.modes import read_protocol
 
-    sched = make_schedule(args.run, load_set(args.set), seed=args.seed, protocol=read_protocol(args.protocol))
+    sset = load_set(args.set)
+    sched = make_schedule(args.run, sset, seed=args.seed, protocol=read_protocol(args.protocol, stimulus_set=sset))
     json.dump(sched, sys.stdout, indent=2)
     sys.stdout.write("\n")
     return 0

@@ -142,7 +142,8 @@ class SessionConfig:
         or a later frame is marked ``timing_ok = 0``.
     protocol : str or None
         The study's design: a protocol file or a preset name (``wisar_common.formats.protocol``);
-        None is the preset ``thesis2009``. A resumed session follows the copy in its schedule.json.
+        None is the protocol the set's manifest names, else the preset ``thesis2009``. A resumed
+        session follows the copy in its schedule.json.
     """
 
     run: int
@@ -305,7 +306,7 @@ class _Runner:
         schedule_path = self.folder / "schedule.json"
         if self.config.resume and schedule_path.is_file():
             return schedule_protocol(load_schedule(schedule_path), source=str(schedule_path))
-        return read_protocol(self.config.protocol)
+        return read_protocol(self.config.protocol, stimulus_set=load_set(self.config.set_path))
 
     def _make_pipeline(self) -> None:
         self.fusion, self._pipeline, self._flicker = self._level_pipeline(())

@@ -70,7 +70,8 @@ def test_formats_md_documents_exactly_the_fields_wisar_schedule_writes(set_root,
     named = (set(SCHEDULE_KEYS) | {f"set.{k}" for k in SET_KEYS}
              | {f"tone_config.{k}" for k in ToneConfig().to_dict()}
              | {f"trials[].{k}" for k in TRIAL_KEYS} | {f"training[].{k}" for k in TRAINING_KEYS}
-             | {f"{t}[].tones[].{k}" for t in ("trials", "training") for k in TONE_KEYS})
+             | {f"{t}[].tones[].{k}" for t in ("trials", "training") for k in TONE_KEYS}
+             | {f"protocol.{k}" for k in ("name", "sha256", "text")})
     assert written == named
 
 
@@ -79,8 +80,9 @@ def test_formats_md_documents_every_manifest_field_and_targets_column_wisar_synt
     written = _written_fields(manifest)
     documented = _documented_fields("## Stimulus set")
     assert written - documented == set(), "written by wisar synth but not in docs/formats.md"
-    # the two optional version 2 fields are documented (with their own fields) and not written by synth
-    assert documented - written == {"fusion", "ir_input"}
+    # the two optional version 2 fields are documented (with their own fields) and not written by synth,
+    # nor is the protocol the set names (written by 'wisar synth --protocol' only)
+    assert documented - written == {"fusion", "ir_input", "protocol"}
     match = re.search(r"Targets CSV.*?columns `([^`]+)`", _section("## Stimulus set"), re.S)
     assert match, "docs/formats.md: no targets CSV column list"
     columns = tuple(c.strip() for c in match.group(1).split(","))

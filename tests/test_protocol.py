@@ -552,3 +552,23 @@ def test_the_power_curve_plans_a_three_display_study(tmp_path):
     assert set(curve.table["response"]) == {"false_positives", "miscounted_tones"}
     assert curve.settings["protocol"] == "future-work-3x2"
     assert curve.table["tested"].min() > 0 and curve.table["power"].between(0, 1).all()
+
+
+# ---------------------------------------------------------------------- a set names its protocol
+
+def test_a_set_that_names_its_protocol_is_scheduled_with_it_without_protocol_options(tmp_path):
+    root = _set(tmp_path / "set", 12)
+    shutil.copy(FUTURE, root / "protocol.toml")
+    manifest = json.loads((root / "manifest.json").read_text())
+    (root / "manifest.json").write_text(json.dumps(dict(manifest, protocol="protocol.toml")))
+    stim = load_set(root)
+    assert read_protocol(stimulus_set=stim).name == "future-work-3x2"
+    assert make_schedule(0, stim, protocol=read_protocol(stimulus_set=stim))["protocol"]["name"] == "future-work-3x2"
+    assert read_protocol(FUTURE, stimulus_set=stim).name == "future-work-3x2"  # the same protocol given: fine
+    with pytest.raises(InputError, match="names another protocol \\('future-work-3x2'"):
+        read_protocol("thesis2009", stimulus_set=stim)
+    (root / "manifest.json").write_text(json.dumps(dict(manifest, protocol="../outside.toml")))
+    with pytest.raises(InputError, match="field 'protocol'"):
+        load_set(root)
+    (root / "manifest.json").write_text(json.dumps(dict(manifest, protocol="thesis2009")))
+    assert load_set(root).protocol == "thesis2009"

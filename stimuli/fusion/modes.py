@@ -22,6 +22,7 @@ from typing import Callable
 
 import numpy as np
 
+from wisar_common.errors import InputError
 from wisar_common.formats.protocol import Protocol, load_protocol
 
 #: (pipeline, flicker, t_s, visible BGR, raw IR) -> the frame to show.
@@ -83,7 +84,20 @@ def combined(pipeline, flicker, t_s, visible, ir_raw):
     return pipeline.fused(visible, ir_raw) if flicker.shows_overlay(t_s) else visible
 
 
-def read_protocol(spec: str | Path | None = None) -> Protocol:
-    """Load a protocol (file, preset name, or None for ``thesis2009``), its display modes checked
-    against :data:`COMPOSE_MODES` (:func:`wisar_common.formats.protocol.load_protocol`)."""
-    return load_protocol(spec, modes=COMPOSE_MODES)
+def read_protocol(spec: str | Path | None = None, *, stimulus_set=None) -> Protocol:
+    """Load a protocol (file, preset name, or None), its display modes checked against
+    :data:`COMPOSE_MODES` (:func:`wisar_common.formats.protocol.load_protocol`).
+
+    With ``spec`` None: the protocol ``stimulus_set`` names in its manifest (``protocol``), else
+    the preset ``thesis2009``. Both given and different: :class:`InputError` naming both.
+    """
+    named = getattr(stimulus_set, "protocol", None)
+    if spec is None:
+        return load_protocol(named, modes=COMPOSE_MODES)
+    protocol = load_protocol(spec, modes=COMPOSE_MODES)
+    if named is not None:
+        own = load_protocol(named, modes=COMPOSE_MODES)
+        if own.sha256 != protocol.sha256:
+            raise InputError(f"--protocol {spec}: the stimulus set {stimulus_set.root} names another protocol "
+                             f"({own.name!r}, {own.source}); drop --protocol to use the set's, or fix its manifest")
+    return protocol

@@ -107,6 +107,9 @@ class StimulusSet:
     ir_input: object = None
     #: The manifest's format, FORMAT or FORMAT_V1.
     format: str = FORMAT
+    #: The study's protocol the set names (manifest ``protocol``): a file's absolute path or a preset
+    #: name; None: the set names none (the stages' default, the preset thesis2009).
+    protocol: str | None = None
 
     def fusion_settings(self):
         """The set's :class:`stimuli.fusion.FusionSettings` (the thesis values when the manifest has none)."""
@@ -177,6 +180,15 @@ def parse_manifest(root: str | Path) -> tuple[dict, list[str]]:
         bad("calibration", f"must be the relative path of calibration.json, got {data.get('calibration')!r}")
     elif (why := path_problem(root, data["calibration"])):
         bad("calibration", why)
+    if "protocol" in data:
+        from wisar_common.formats.protocol import PRESETS
+
+        spec = data["protocol"]
+        if not isinstance(spec, str) or not spec:
+            bad("protocol", f"must be the relative path of the set's protocol file or a preset name "
+                f"({', '.join(sorted(PRESETS))}), got {spec!r}")
+        elif spec not in PRESETS and (why := path_problem(root, spec)):
+            bad("protocol", why)
     videos = data.get("videos")
     if not isinstance(videos, list) or not videos:
         bad("videos", "must be a non-empty list of video entries")
@@ -279,7 +291,18 @@ def load_set(root: str | Path) -> StimulusSet:
     fusion = FusionSettings.from_dict(data["fusion"], source=str(mpath)) if "fusion" in data else None
     ir_input = IrInput.from_dict(data["ir_input"], source=str(mpath)) if "ir_input" in data else None
     return StimulusSet(root=root, name=data["name"], calibration=root / data["calibration"], videos=videos,
-                       manifest_path=mpath, fusion=fusion, ir_input=ir_input, format=data["format"])
+                       manifest_path=mpath, fusion=fusion, ir_input=ir_input, format=data["format"],
+                       protocol=protocol_spec(root, data))
+
+
+def protocol_spec(root: Path, data: dict) -> str | None:
+    """The protocol a parsed manifest names: a preset name, the absolute path of its file, or None."""
+    from wisar_common.formats.protocol import PRESETS
+
+    spec = data.get("protocol")
+    if not isinstance(spec, str) or not spec:
+        return None
+    return spec if spec in PRESETS else str(Path(root) / spec)
 
 
 def load_targets(path: str | Path) -> pd.DataFrame:

@@ -102,7 +102,9 @@ def _power(args: argparse.Namespace) -> int:
 
     from stimuli.fusion.modes import read_protocol
 
-    protocol = read_protocol(args.protocol)
+    from stimuli.stimulus_set import load_set
+
+    protocol = read_protocol(args.protocol, stimulus_set=load_set(args.set) if args.set else None)
     sizes = parse_study_sizes(args.runs, allow_unbalanced=args.allow_unbalanced, block_size=protocol.block_size)
     effects = parse_effects(args.effect)
     if not 0 < args.alpha < 1:

@@ -137,9 +137,9 @@ def simulate_sessions(runs, set_path, sessions_dir, *, seed: int = 0, params_pat
     runs = list(runs)
     from stimuli.fusion.modes import read_protocol
 
-    design = read_protocol(protocol)
-    check_levels(load_params(params_path), design)  # refuse bad parameters, or a level without any, before any work
     sset = load_set(set_path)
+    design = read_protocol(protocol, stimulus_set=sset)
+    check_levels(load_params(params_path), design)  # refuse bad parameters, or a level without any, before any work
     if check:
         problems = check_set(sset.root, protocol=design)
         if problems:
