@@ -59,14 +59,14 @@ def test_report_numbers_equal_an_independent_fit(written):
     md = (out / "report.md").read_text()
     page = (out / "report.html").read_text()
     for resp in ("false_positives", "miscounted_tones"):
-        m = fit(trials, resp, T.FIXED, "run", factors=list(T.FACTORS))
+        m = fit(trials, resp, T.Levels.default().fixed, "run", factors=list(T.FACTORS))
         lsm = m.lsmeans("display").set_index("display")
         p = m.anova()[lambda a: a["term"] == "display"]["p"].item()
         for disp in ("combined", "side_by_side"):
             cell = f"{lsm.loc[disp, 'lsmean']:.4f} ({lsm.loc[disp, 'se']:.4f})"
             assert cell in md and cell in page
         assert T.p_text(p) in md
-    m = fit(trials, "tone_confidence", T.FIXED, "run", factors=list(T.FACTORS))
+    m = fit(trials, "tone_confidence", T.Levels.default().fixed, "run", factors=list(T.FACTORS))
     dt = m.lsmeans("display:task").set_index(["display", "task"])
     row = f"| Combined | Single Tone | {dt.loc[('combined', 'one_tone'), 'lsmean']:.4f} " \
           f"({dt.loc[('combined', 'one_tone'), 'se']:.4f}) |"
@@ -149,7 +149,7 @@ def test_wisar_analyze_on_32_sessions_prints_main_table_and_writes_report(tmp_pa
     trials = pd.read_csv(out / "trials.csv")
     assert len(trials) == 32 * 8 and sorted(trials["run"].unique()) == list(range(32))
     # The printed table is the fit's display LS means of false positives and miscounted tones.
-    m = model_fit()(trials, "false_positives", T.FIXED, "run", factors=list(T.FACTORS))
+    m = model_fit()(trials, "false_positives", T.Levels.default().fixed, "run", factors=list(T.FACTORS))
     lsm = m.lsmeans("display").set_index("display")
     combined_line = next(line for line in captured.out.splitlines() if line.startswith("Combined"))
     assert f"{lsm.loc['combined', 'lsmean']:.4f} ({lsm.loc['combined', 'se']:.4f})" in combined_line
