@@ -32,4 +32,8 @@ if __name__ == "__main__":
 # `wisar demo --out DIR --runs 4 --duration-s 3 --rig-pairs 6` (tests/helpers/demo.py):
 # reduced_demo_lsmeans.csv / reduced_demo_anova.csv are its report's lsmeans.csv and anova.csv, and
 # session_before_protocols/ is its sessions/run-0001 (a session folder from before the protocol file
-# and the CSV format version existed; it must stay readable).
+# and the CSV format version existed; it must stay readable: tests/test_protocol.py). The reduced
+# demo's report depends on stage 1 too (rendering, calibration, thresholds), which other changes may
+# alter on purpose, so no test pins it: compare a new reduced demo's lsmeans.csv / anova.csv with
+# these by hand when the protocol code changes (they were byte-identical with the thesis preset).
+# The pinned check of the simulation + analysis is fast_lsmeans.py (stage 1 left out).
