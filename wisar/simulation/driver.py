@@ -28,7 +28,7 @@ import pandas as pd
 from scipy import stats
 
 from analysis.mixed import fit_mixed
-from analysis.tables import FACTORS, FIXED
+from analysis.tables import FACTORS
 from wisar_common.errors import InputError
 from wisar_common.progress import progress
 from stimuli.check import check_set
@@ -37,7 +37,7 @@ from wisar_common.formats.session import session_dir_name
 from study.datalog import check_sessions_dir
 from wisar.simulation.agent import ModelAgent
 from wisar.simulation.fast import simulate_trials
-from wisar.simulation.params import load_params
+from wisar.simulation.params import check_levels, load_params
 from wisar.simulation.profiles import study_inputs
 
 
@@ -53,6 +53,7 @@ class SimulationJob:
     window_size: tuple[int, int] = (640, 480)
     frame_cache: str | None = None
     draw_videos: bool = False
+    protocol: str | None = None  # a protocol file (None: the preset thesis2009)
 
 
 #: Window of the simulated sessions' (dummy) display. At 640x480 the combined frame (the visible
@@ -87,7 +88,7 @@ def run_one(job: SimulationJob) -> tuple[int, str, str]:
         agent = ModelAgent(load_params(job.params_path), run=job.run, seed=job.seed)
         config = SessionConfig(run=job.run, set_path=Path(job.set_path), sessions_dir=Path(job.sessions_dir),
                                audio="none", clock="virtual", agent="model", check_set=False,
-                               window_size=tuple(job.window_size))
+                               window_size=tuple(job.window_size), protocol=job.protocol)
         cache = None if job.frame_cache is None else FrameCache(job.frame_cache)
         folder = run_session(config, agent=agent, frame_cache=cache, draw_videos=job.draw_videos)
         status = json.loads((folder / "session.json").read_text(encoding="utf-8"))["status"]
@@ -101,7 +102,7 @@ def run_one(job: SimulationJob) -> tuple[int, str, str]:
 def simulate_sessions(runs, set_path, sessions_dir, *, seed: int = 0, params_path=None, jobs: int = 2,
                       window_size: tuple[int, int] = SIMULATION_WINDOW, show_progress: bool = True,
                       check: bool = True, draw_videos: bool = False,
-                      share_frames: bool = True) -> list[tuple[int, str, str]]:
+                      share_frames: bool = True, protocol=None) -> list[tuple[int, str, str]]:
     """Run simulated sessions in parallel processes.
 
     Parameters
@@ -130,6 +131,9 @@ def simulate_sessions(runs, set_path, sessions_dir, *, seed: int = 0, params_pat
     share_frames : bool
         With ``draw_videos``: compose each video once for all the sessions (``study.frame_cache``,
         in a temporary folder removed at the end) instead of once per trial; the files are the same.
+    protocol : path-like or None
+        The study's protocol file (None: the preset ``thesis2009``); every level of it needs
+        participant parameters.
 
     Returns
     -------
@@ -144,10 +148,13 @@ def simulate_sessions(runs, set_path, sessions_dir, *, seed: int = 0, params_pat
         session starts).
     """
     runs = list(runs)
-    load_params(params_path)  # refuse bad parameters before any work
+    from stimuli.fusion.modes import read_protocol
+
     sset = load_set(set_path)
+    design = read_protocol(protocol, stimulus_set=sset)
+    check_levels(load_params(params_path), design)  # refuse bad parameters, or a level without any, before any work
     if check:
-        problems = check_set(sset.root)
+        problems = check_set(sset.root, protocol=design)
         if problems:
             more = f" (and {len(problems) - 3} more)" if len(problems) > 3 else ""
             raise InputError(f"{sset.root}: the stimulus set fails 'wisar check': "
@@ -167,7 +174,8 @@ def simulate_sessions(runs, set_path, sessions_dir, *, seed: int = 0, params_pat
         work = [SimulationJob(run=r, set_path=str(sset.root), sessions_dir=str(sessions_dir), seed=int(seed),
                               params_path=None if params_path is None else str(params_path),
                               window_size=tuple(window_size), draw_videos=bool(draw_videos),
-                              frame_cache=cache if share_frames and draw_videos else None)
+                              frame_cache=cache if share_frames and draw_videos else None,
+                              protocol=None if protocol is None else str(protocol))
                 for r in runs]
         results = _run_jobs(work, jobs=jobs, show_progress=show_progress)
     return [results[r] for r in runs]
@@ -233,7 +241,7 @@ def estimate_power(*, runs: int, reps: int, params_path=None, set_path=None, dur
     -- the participant model's own functions, no runner, no pixels, a
     detected target taken as a hit and a false alarm as a false positive --
     and fits ``response ~ display * task + video + position + (1 | run)``
-    (``analysis.tables.FIXED``) with ``analysis.mixed.fit_mixed``; the display
+    (the thesis preset's ``[analysis] fixed``) with ``analysis.mixed.fit_mixed``; the display
     effect is found when the Type III F test of ``display`` (Satterthwaite)
     has p < ``alpha``.
 
@@ -262,7 +270,10 @@ def estimate_power(*, runs: int, reps: int, params_path=None, set_path=None, dur
     if runs < 2:
         raise InputError(f"--runs: a mixed model needs at least 2 participants, got {runs}")
     params = load_params(params_path)
-    videos, schedule = study_inputs(set_path=set_path, duration_s=duration_s)
+    from stimuli.fusion.modes import read_protocol
+
+    protocol = read_protocol()  # the thesis' design: the reference route of the thesis' power estimate
+    videos, schedule = study_inputs(set_path=set_path, duration_s=duration_s, protocol=protocol)
     rows = []
     it = range(reps)
     if show_progress:
@@ -276,7 +287,7 @@ def estimate_power(*, runs: int, reps: int, params_path=None, set_path=None, dur
             p = math.nan
             if trials[resp].nunique() > 1:
                 try:
-                    fit = fit_mixed(trials, resp, FIXED, "run", factors=list(FACTORS))
+                    fit = fit_mixed(trials, resp, protocol.fixed, "run", factors=list(FACTORS))
                     anova = fit.anova()
                     p = float(anova.loc[anova["term"] == "display", "p"].iloc[0])
                 except (ValueError, np.linalg.LinAlgError):
