@@ -29,6 +29,7 @@ COMMAND_MODULES = (
     "stimuli.fusion_cli",        # fuse
     "study.run_cli",             # schedule, run
     "study.annotate_cli",        # annotate
+    "study.live_cli",            # live
     "wisar.simulation.cli",      # simulate (and power)
     "analysis.cli",              # analyze
     "wisar.demo",                # demo
