@@ -18,7 +18,7 @@ from wisar_common.argtypes import window_size
 from wisar_common.errors import InputError
 
 #: How long the command waits for each stream's first frame before it gives up (exit 2).
-FIRST_FRAME_TIMEOUT_S = 4.0
+FIRST_FRAME_TIMEOUT_S = 3.0
 MODES = ("combined", "side_by_side", "checkerboard", "visible", "ir")
 
 
@@ -90,24 +90,37 @@ def register(subparsers) -> None:
 
 def _open_readers(args, cal_path: str):
     """Both readers, started, each with its first frame: or InputError within a few seconds."""
-    from concurrent.futures import ThreadPoolExecutor
+    import threading
 
     from stimuli.live.sources import SourceSpec, StreamReader, open_source
 
     specs = {"visible": SourceSpec.parse(args.visible), "ir": SourceSpec.parse(args.ir)}
-    # both opened at once: an unreachable URL costs its timeout once, not twice
-    with ThreadPoolExecutor(2) as pool:
-        jobs = {n: pool.submit(open_source, s, open_timeout_s=FIRST_FRAME_TIMEOUT_S) for n, s in specs.items()}
-        caps, errors = {}, []
-        for name, job in jobs.items():
-            try:
-                caps[name] = job.result()
-            except OSError as exc:
-                errors.append(f"--{name} {exc}")
-    if errors:
-        for cap in caps.values():
-            cap.release()
-        raise InputError(errors[0])
+    # both opened at once on daemon threads; the first failure is reported at once (the other open
+    # may still be waiting for its timeout: the process does not wait for it)
+    results: dict = {}
+    done = threading.Condition()
+
+    def opener(name: str) -> None:
+        try:
+            out = open_source(specs[name], open_timeout_s=FIRST_FRAME_TIMEOUT_S)
+        except OSError as exc:
+            out = exc
+        with done:
+            results[name] = out
+            done.notify_all()
+
+    for name in specs:
+        threading.Thread(target=opener, args=(name,), daemon=True).start()
+    with done:
+        while len(results) < 2 and not any(isinstance(v, OSError) for v in results.values()):
+            done.wait()
+        failed = [n for n in specs if isinstance(results.get(n), OSError)]
+        if failed:
+            for v in results.values():
+                if not isinstance(v, OSError):
+                    v.release()
+            raise InputError(f"--{failed[0]} {results[failed[0]]}")
+        caps = dict(results)
     readers = {n: StreamReader(specs[n], n, cap=caps[n]).start() for n in specs}
     firsts = {}
     for name, r in readers.items():
@@ -128,6 +141,9 @@ def run_live(args: argparse.Namespace) -> int:
 
     # FFmpeg's decoder warnings (a UDP stream joined between key frames) would flood the terminal
     os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
+    import cv2
+
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)  # the failure is said in one line
     from pathlib import Path
 
     from wisar_common.formats.calibration import load_calibration
