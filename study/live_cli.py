@@ -95,8 +95,9 @@ def _open_readers(args, cal_path: str):
     from stimuli.live.sources import SourceSpec, StreamReader, open_source
 
     specs = {"visible": SourceSpec.parse(args.visible), "ir": SourceSpec.parse(args.ir)}
-    # both opened at once on daemon threads; the first failure is reported at once (the other open
-    # may still be waiting for its timeout: the process does not wait for it)
+    # both opened at once; both are waited for (an OpenCV capture still opening when the interpreter
+    # exits aborts the process), so a failure costs at most the open timeout (twice when FFmpeg's
+    # opens take turns)
     results: dict = {}
     done = threading.Condition()
 
@@ -112,7 +113,7 @@ def _open_readers(args, cal_path: str):
     for name in specs:
         threading.Thread(target=opener, args=(name,), daemon=True).start()
     with done:
-        while len(results) < 2 and not any(isinstance(v, OSError) for v in results.values()):
+        while len(results) < 2:
             done.wait()
         failed = [n for n in specs if isinstance(results.get(n), OSError)]
         if failed:

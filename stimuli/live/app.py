@@ -74,6 +74,7 @@ class LiveApp:
         self.t0 = clock()
         self.counts = {"visible": StreamCounts(), "ir": StreamCounts()}
         self.pairs_shown = 0
+        self.stopped_renders = {"visible": 0, "ir": 0}  # renders that showed the stream frozen and marked
         self.renders = 0
         self._lock = threading.Lock()
         self._new = threading.Condition()
@@ -200,6 +201,8 @@ class LiveApp:
         if not vis or not ir:
             return None
         stopped = [n for n, r in self.readers.items() if r.is_stopped(now)]
+        for n in stopped:
+            self.stopped_renders[n] += 1
         with self._lock:
             s = self.settings
             if self._pipeline_settings != self._key(s):
@@ -250,13 +253,15 @@ class LiveApp:
     def stats(self) -> dict:
         """The stats of ``--stats`` (docs/live.md): per stream, the lag, the refinement, the recording."""
         out = {"format": STATS_FORMAT, "duration_s": round(self.clock() - self.t0, 3),
-               "renders": self.renders, "pairs_shown": self.pairs_shown, "streams": {}}
+               "renders": self.renders, "pairs_shown": self.pairs_shown,
+               "stopped_renders": dict(self.stopped_renders), "streams": {}}
         for name, r in self.readers.items():
             c = self.counts[name]
             out["streams"][name] = {"source": r.spec.text, "fps": finite_or_none(r.fps, 3), "received": r.received,
                                     "paired": c.shown, "shown": c.shown, "skipped": max(0, r.received - c.shown),
                                     "shown_fraction": round(c.shown / r.received, 4) if r.received else None,
-                                    "reconnects": r.reconnects, "replay_skipped": r.replay_skipped,
+                                    "reconnects": r.reconnects, "received_after_reconnect": r.received_since_open,
+                                    "replay_skipped": r.replay_skipped,
                                     "latency_ms": c.latency_ms()}
         s = self.settings
         out["lag"] = {"mode": "live estimate" if s.lag_auto else "set", "lag_ms": round(s.lag_s * 1000, 2),

@@ -163,6 +163,7 @@ class StreamReader:
         self.received = 0
         self._seq = 0  # the next frame's index: frames received, plus those a replay skipped
         self.replay_skipped = 0  # frames of a replayed file skipped undecoded to keep its rate
+        self.received_since_open = 0  # frames read since the source was last (re)opened
         self.reconnects = 0
         self.stopped_since: float | None = None  # stamp when the stream was last seen stopping; None: running
         self.fps = 0.0  # the source's nominal rate (container / device), 0 when it says none
@@ -238,6 +239,7 @@ class StreamReader:
             stamp = self.clock()
             n += 1
             with self._lock:
+                self.received_since_open = n
                 frame = Frame(self._seq, stamp, image)
                 self._seq += 1
                 self.received += 1

@@ -1,0 +1,222 @@
+"""``wisar live`` as a subprocess on real streams: ffmpeg sending the real registered M3SVD clips over
+UDP on 127.0.0.1 (ports 42800-42899), headless (SDL's dummy driver; the real window is
+test_live_x11.py). A stream killed and restarted, the recording read back by ``wisar sync``, a
+SIGKILL during recording, a full disk, and bad input: exit 2, one line, quickly."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from tests.helpers.env import headless_env, wisar
+from tests.helpers.streams import need_ffmpeg, need_m3svd, panned_pair, udp_pair_sender, udp_sender
+
+pytestmark = pytest.mark.slow  # streams in real time: seconds per test
+
+
+@pytest.fixture(scope="module")
+def calibration(tmp_path_factory) -> Path:
+    """The identity calibration of the registered M3SVD pairs, by the real command."""
+    out = tmp_path_factory.mktemp("cal") / "calibration.json"
+    res = wisar("calibrate", "--from-similarity", "1,0,0", "--visible-size", "640x480", "--ir-size", "640x480",
+                "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    return out
+
+
+@pytest.fixture(scope="module")
+def panned(tmp_path_factory):
+    """The real pair under one shaky pan, the IR 4 frames late (a known lag of 133 ms)."""
+    need_ffmpeg()
+    vis, ir = need_m3svd()
+    return panned_pair(vis, ir, tmp_path_factory.mktemp("pan"), ir_delay_frames=4)
+
+
+def live(*args: str, timeout: float = 120, env: dict | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "wisar.cli", "live", *args], capture_output=True, text=True,
+                          env=env or headless_env(), timeout=timeout)
+
+
+def one_line_error(res: subprocess.CompletedProcess) -> str:
+    assert res.returncode == 2, (res.returncode, res.stdout, res.stderr)
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "Traceback" not in res.stderr, res.stderr
+    assert lines[0].startswith("wisar live: error: ")
+    return lines[0]
+
+
+# ---------------------------------------------------------------------------------------------- bad input
+
+def test_an_unreachable_url_exits_2_with_one_line_within_a_few_seconds(calibration):
+    t = time.monotonic()
+    res = live("--visible", "udp://127.0.0.1:42890", "--ir", "udp://127.0.0.1:42891", "--calibration",
+               str(calibration), timeout=30)
+    line = one_line_error(res)
+    assert "udp://127.0.0.1:4289" in line and "no stream arrived" in line
+    print(f"refused in {time.monotonic() - t:.1f} s (interpreter start included)")
+
+
+def test_a_missing_device_exits_2_naming_it(calibration):
+    vis, _ = need_m3svd()
+    line = one_line_error(live("--visible", str(vis), "--ir", "/dev/video97", "--calibration", str(calibration),
+                               timeout=30))
+    assert "/dev/video97" in line and "--ir" in line
+
+
+def test_frames_of_another_size_than_the_calibration_exit_2(tmp_path):
+    vis, ir = need_m3svd()
+    cal = tmp_path / "cal.json"
+    assert wisar("calibrate", "--from-similarity", "2,0,0", "--visible-size", "640x480", "--ir-size", "320x240",
+                 "--out", str(cal)).returncode == 0
+    line = one_line_error(live("--visible", str(vis), "--ir", str(ir), "--calibration", str(cal), timeout=60))
+    assert "--ir" in line and "640x480" in line and "320x240" in line
+
+
+def test_a_palette_ir_stream_exits_2_saying_how_to_get_grey(tmp_path, calibration):
+    vis, ir = need_m3svd()
+    cap = cv2.VideoCapture(str(ir))
+    out = tmp_path / "ironbow.avi"
+    writer = cv2.VideoWriter(str(out), cv2.VideoWriter_fourcc(*"MJPG"), 30, (640, 480))
+    for _ in range(20):
+        ok, frame = cap.read()
+        writer.write(cv2.applyColorMap(cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY), cv2.COLORMAP_INFERNO))
+    writer.release()
+    line = one_line_error(live("--visible", str(vis), "--ir", str(out), "--calibration", str(calibration), timeout=60))
+    assert "palette" in line.lower()
+
+
+def test_bad_options_exit_2_with_one_line(calibration):
+    vis, ir = need_m3svd()
+    for extra, word in ((["--threshold", "hot"], "--threshold"), (["--alpha", "2"], "--alpha"),
+                        (["--ir-lag-ms", "soon"], "--ir-lag-ms"), (["--calibration", "/nonexistent/cal.json"], "cal.json")):
+        res = live("--visible", str(vis), "--ir", str(ir), "--calibration", str(calibration), *extra, timeout=60)
+        assert res.returncode == 2 and word in res.stderr and len(res.stderr.strip().splitlines()) == 1, res.stderr
+
+
+# ---------------------------------------------------------------------------------------------- real streams
+
+def test_two_udp_streams_are_shown_and_a_killed_stream_reconnects_by_itself(tmp_path, calibration):
+    vis, ir = need_m3svd()
+    stats = tmp_path / "stats.json"
+    with udp_sender(vis, 42810):
+        ir_sender = udp_sender(ir, 42811)
+        ir_sender.__enter__()
+        app = subprocess.Popen([sys.executable, "-m", "wisar.cli", "live", "--visible", "udp://127.0.0.1:42810",
+                                "--ir", "udp://127.0.0.1:42811", "--calibration", str(calibration),
+                                "--duration-s", "16", "--ir-lag-ms", "0", "--stats", str(stats)],
+                               env=headless_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            time.sleep(7)  # interpreter start (slow on a loaded machine) + a few seconds of both
+            ir_sender.__exit__(None, None, None)  # the IR sender dies mid-run
+            time.sleep(4)
+            with udp_sender(ir, 42811):  # ... and comes back
+                out, err = app.communicate(timeout=90)
+        finally:
+            if app.poll() is None:
+                app.kill()
+    assert app.returncode == 0, err
+    s = json.loads(stats.read_text())
+    v, r = s["streams"]["visible"], s["streams"]["ir"]
+    assert v["received"] > 100 and v["shown"] > 0.3 * v["received"]
+    assert r["reconnects"] >= 1, s
+    assert s["stopped_renders"]["ir"] > 0 and s["stopped_renders"]["visible"] == 0  # shown as stopped meanwhile
+    assert r["received_after_reconnect"] > 20, s  # it came back by itself
+    assert v["latency_ms"]["median"] is not None
+    assert "ir:" in out and "reconnects" in out
+
+
+def test_the_live_lag_estimate_finds_a_known_lag_of_real_streams_and_the_recording_syncs(tmp_path, calibration,
+                                                                                          panned):
+    pv, pi = panned
+    rec, stats = tmp_path / "rec", tmp_path / "stats.json"
+    with udp_pair_sender(pv, pi, 42820, 42821):
+        res = live("--visible", "udp://127.0.0.1:42820", "--ir", "udp://127.0.0.1:42821", "--calibration",
+                   str(calibration), "--duration-s", "22", "--record", str(rec), "--segment-s", "30",
+                   "--stats", str(stats), timeout=120)
+    assert res.returncode == 0, res.stderr
+    s = json.loads(stats.read_text())
+    assert s["lag"]["estimates"] >= 1, s["lag"]
+    assert abs(s["lag"]["last_estimate_ms"] - 4000 / 30) <= 1000 / 30, s["lag"]  # within one frame of 133 ms
+    meta = json.loads((rec / "recording.json").read_text())
+    assert meta["format"] == "wisar-live-recording/1"
+    seg_v, seg_i = rec / "visible_00000.mkv", rec / "ir_00000.mkv"
+    stamps = {n: np.array([[float(x) for x in row] for row in list(csv.reader(open(rec / f"{n}_stamps.csv")))[1:]])
+              for n in ("visible", "ir")}
+    for n, seg in (("visible", seg_v), ("ir", seg_i)):
+        frames = int(cv2.VideoCapture(str(seg)).get(cv2.CAP_PROP_FRAME_COUNT))
+        assert frames == len(stamps[n]) == s["recording"][n]["written"], (n, frames, len(stamps[n]))
+    out = tmp_path / "sync.json"
+    res = wisar("sync", str(seg_v), str(seg_i), "--max-offset-s", "2", "--json", str(out), timeout=300)
+    assert res.returncode == 0, res.stderr
+    offset = json.loads(out.read_text())["offset_s"]
+    # what the stamps say: IR frame 0's moment reached the visible stream 133 ms before IR frame 0 arrived
+    sv, si = stamps["visible"][:, 2], stamps["ir"][:, 2]
+    k = np.interp(si[0] - 4 / 30, sv, np.arange(len(sv)))
+    assert abs(offset - k / 30) <= 1.5 / 30, (offset, k / 30)
+
+
+def test_a_sigkill_during_recording_leaves_readable_segments(tmp_path, calibration):
+    vis, ir = need_m3svd()
+    rec = tmp_path / "rec"
+    with udp_pair_sender(vis, ir, 42830, 42831):
+        app = subprocess.Popen([sys.executable, "-m", "wisar.cli", "live", "--visible", "udp://127.0.0.1:42830",
+                                "--ir", "udp://127.0.0.1:42831", "--calibration", str(calibration),
+                                "--record", str(rec), "--segment-s", "3"],
+                               env=headless_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        try:
+            for _ in range(300):
+                if (rec / "visible_stamps.csv").exists() and len(open(rec / "visible_stamps.csv").readlines()) > 200:
+                    break
+                time.sleep(0.1)
+            os.kill(app.pid, signal.SIGKILL)
+            app.wait(30)
+        finally:
+            if app.poll() is None:
+                app.kill()
+    time.sleep(2)  # the encoders read their pipes to the end and close their segments
+    for name in ("visible", "ir"):
+        rows = len(open(rec / f"{name}_stamps.csv").readlines()) - 1
+        segs = sorted(rec.glob(f"{name}_*.mkv"))
+        decoded = sum(int(cv2.VideoCapture(str(p)).get(cv2.CAP_PROP_FRAME_COUNT)) for p in segs)
+        counted = 0
+        for p in segs:  # every segment decodes from start to end
+            cap = cv2.VideoCapture(str(p))
+            while cap.read()[0]:
+                counted += 1
+        assert len(segs) >= 2 and counted >= rows - 30, (name, rows, decoded, counted)  # at most 1 s lost
+
+
+@pytest.mark.skipif(not (hasattr(os, "geteuid") and os.geteuid() == 0), reason="mounting a small tmpfs needs root")
+def test_a_full_disk_stops_the_recording_not_the_display(tmp_path, calibration):
+    vis, ir = need_m3svd()
+    small = Path(tempfile.mkdtemp(prefix="wisar-live-full-"))
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=3m", "tmpfs", str(small)]).returncode != 0:
+        pytest.skip("cannot mount a tmpfs here")
+    stats = tmp_path / "stats.json"
+    try:
+        with udp_pair_sender(vis, ir, 42840, 42841):
+            res = live("--visible", "udp://127.0.0.1:42840", "--ir", "udp://127.0.0.1:42841", "--calibration",
+                       str(calibration), "--record", str(small / "rec"), "--duration-s", "12", "--ir-lag-ms", "0",
+                       "--stats", str(stats), timeout=120)
+    finally:
+        subprocess.run(["umount", "-l", str(small)])
+        os.rmdir(small)
+    assert res.returncode == 0, res.stderr
+    s = json.loads(stats.read_text())
+    errors = [s["recording"][n]["error"] for n in ("visible", "ir")]
+    assert any("disk is full" in e for e in errors), s["recording"]
+    assert any("disk is full" in m for m in s["messages"])
+    v = s["streams"]["visible"]
+    assert v["shown"] > 100  # the display went on
+    assert "recording of" in res.stdout
