@@ -214,6 +214,10 @@ def run_live(args: argparse.Namespace) -> int:
         raise
     from study.live_window import run_window
 
+    for name, r in readers.items():
+        img = firsts[name].image
+        print(f"{name}: {r.spec.text} ({img.shape[1]}x{img.shape[0]}, {r.fps:g} fps)", file=sys.stdout)
+    print("showing; press h in the window for the keys, q to quit", file=sys.stdout, flush=True)
     ended = "interrupted"
     try:
         ended = run_window(app, size=args.window_size, fullscreen=args.fullscreen, duration_s=args.duration_s)

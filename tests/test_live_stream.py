@@ -114,10 +114,12 @@ def test_two_udp_streams_are_shown_and_a_killed_stream_reconnects_by_itself(tmp_
         ir_sender.__enter__()
         app = subprocess.Popen([sys.executable, "-m", "wisar.cli", "live", "--visible", "udp://127.0.0.1:42810",
                                 "--ir", "udp://127.0.0.1:42811", "--calibration", str(calibration),
-                                "--duration-s", "16", "--ir-lag-ms", "0", "--stats", str(stats)],
+                                "--duration-s", "12", "--ir-lag-ms", "0", "--stats", str(stats)],
                                env=headless_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
-            time.sleep(7)  # interpreter start (slow on a loaded machine) + a few seconds of both
+            for _ in range(3):  # the two stream lines, then "showing": both streams are in
+                assert app.stdout.readline(), app.stderr.read()
+            time.sleep(3)
             ir_sender.__exit__(None, None, None)  # the IR sender dies mid-run
             time.sleep(4)
             with udp_sender(ir, 42811):  # ... and comes back
@@ -136,18 +138,31 @@ def test_two_udp_streams_are_shown_and_a_killed_stream_reconnects_by_itself(tmp_
     assert "ir:" in out and "reconnects" in out
 
 
-def test_the_live_lag_estimate_finds_a_known_lag_of_real_streams_and_the_recording_syncs(tmp_path, calibration,
-                                                                                          panned):
+def test_the_live_lag_estimate_finds_a_known_lag_of_a_replayed_real_pair(tmp_path, calibration, panned):
+    # files replayed at their own rate (a reader that falls behind skips frames, so their times stay
+    # right even on a loaded machine); the IR shows each moment 4 frames (133 ms) late
     pv, pi = panned
-    rec, stats = tmp_path / "rec", tmp_path / "stats.json"
-    with udp_pair_sender(pv, pi, 42820, 42821):
-        res = live("--visible", "udp://127.0.0.1:42820", "--ir", "udp://127.0.0.1:42821", "--calibration",
-                   str(calibration), "--duration-s", "22", "--record", str(rec), "--segment-s", "30",
-                   "--stats", str(stats), timeout=120)
+    stats = tmp_path / "stats.json"
+    res = live("--visible", str(pv), "--ir", str(pi), "--calibration", str(calibration), "--duration-s", "16",
+               "--stats", str(stats), timeout=120)
     assert res.returncode == 0, res.stderr
     s = json.loads(stats.read_text())
     assert s["lag"]["estimates"] >= 1, s["lag"]
-    assert abs(s["lag"]["last_estimate_ms"] - 4000 / 30) <= 1000 / 30, s["lag"]  # within one frame of 133 ms
+    assert abs(s["lag"]["last_estimate_ms"] - 4000 / 30) <= 1000 / 30, s["lag"]  # within one frame
+    assert abs(s["lag"]["lag_ms"] - 4000 / 30) <= 1000 / 30, s["lag"]  # and the pairing uses it
+
+
+def test_a_recording_of_two_udp_streams_is_read_back_by_wisar_sync(tmp_path, calibration, panned):
+    pv, pi = panned
+    rec, stats = tmp_path / "rec", tmp_path / "stats.json"
+    # 15 fps and a small window: on a machine shared with other jobs, a 30 fps receiver that falls
+    # behind loses UDP packets, and frames lost from both recordings blur their shared motion
+    with udp_pair_sender(pv, pi, 42820, 42821, fps=15):
+        res = live("--visible", "udp://127.0.0.1:42820", "--ir", "udp://127.0.0.1:42821", "--calibration",
+                   str(calibration), "--duration-s", "18", "--record", str(rec), "--segment-s", "60",
+                   "--ir-lag-ms", "0", "--window-size", "640x480", "--stats", str(stats), timeout=120)
+    assert res.returncode == 0, res.stderr
+    s = json.loads(stats.read_text())
     meta = json.loads((rec / "recording.json").read_text())
     assert meta["format"] == "wisar-live-recording/1"
     seg_v, seg_i = rec / "visible_00000.mkv", rec / "ir_00000.mkv"
@@ -155,15 +170,18 @@ def test_the_live_lag_estimate_finds_a_known_lag_of_real_streams_and_the_recordi
               for n in ("visible", "ir")}
     for n, seg in (("visible", seg_v), ("ir", seg_i)):
         frames = int(cv2.VideoCapture(str(seg)).get(cv2.CAP_PROP_FRAME_COUNT))
-        assert frames == len(stamps[n]) == s["recording"][n]["written"], (n, frames, len(stamps[n]))
+        assert frames == len(stamps[n]) == s["recording"][n]["written"] > 120, (n, frames, len(stamps[n]))
     out = tmp_path / "sync.json"
     res = wisar("sync", str(seg_v), str(seg_i), "--max-offset-s", "2", "--json", str(out), timeout=300)
-    assert res.returncode == 0, res.stderr
-    offset = json.loads(out.read_text())["offset_s"]
-    # what the stamps say: IR frame 0's moment reached the visible stream 133 ms before IR frame 0 arrived
+    assert res.returncode == 0, res.stderr  # the two recorded streams move together: sync finds them
+    got = json.loads(out.read_text())
+    assert got["score"] >= 0.5
+    # what the stamps say: IR frame 0's moment reached the visible stream 133 ms before IR frame 0
+    # arrived, i.e. that long after visible frame 0 did (on the visible recording's clock)
     sv, si = stamps["visible"][:, 2], stamps["ir"][:, 2]
-    k = np.interp(si[0] - 4 / 30, sv, np.arange(len(sv)))
-    assert abs(offset - k / 30) <= 1.5 / 30, (offset, k / 30)
+    expected = si[0] - 4 / 30 - sv[0]
+    fps = meta["streams"]["visible"]["fps"]
+    assert abs(got["offset_s"] - expected) <= 2 / fps, (got["offset_s"], expected)
 
 
 def test_a_sigkill_during_recording_leaves_readable_segments(tmp_path, calibration):

@@ -84,15 +84,18 @@ def udp_sender(path: Path, port: int, *, loop: bool = True, scale: str | None = 
 
 @contextlib.contextmanager
 def udp_pair_sender(vis: Path, ir: Path, port_visible: int, port_ir: int, *,
-                    ir_scale: str | None = None, vis_scale: str | None = None) -> Iterator[subprocess.Popen]:
+                    ir_scale: str | None = None, vis_scale: str | None = None,
+                    fps: float | None = None) -> Iterator[subprocess.Popen]:
     """One ffmpeg sending both clips at their own rate to two UDP ports (looping), so the two streams
-    start together as two cameras of one mount do: the IR's content lag is exactly the clips' own."""
+    start together as two cameras of one mount do: the IR's content lag is exactly the clips' own.
+    ``fps``: send at this rate instead (frames dropped or repeated by ffmpeg)."""
     for port in (port_visible, port_ir):
         assert port in PORTS, f"live tests use ports {PORTS.start}-{PORTS.stop - 1}, got {port}"
     cmd = [need_ffmpeg(), "-hide_banner", "-loglevel", "error",
            "-re", "-stream_loop", "-1", "-i", str(vis), "-re", "-stream_loop", "-1", "-i", str(ir)]
     for k, (port, scale) in enumerate(((port_visible, vis_scale), (port_ir, ir_scale))):
-        cmd += ["-map", f"{k}:v"] + (["-vf", f"scale={scale}"] if scale else []) + [
+        cmd += ["-map", f"{k}:v"] + (["-vf", f"scale={scale}"] if scale else []) + (
+            ["-r", f"{fps:g}"] if fps else []) + [
             "-c:v", "mpeg2video", "-q:v", "3", "-g", "10", "-bf", "0", "-f", "mpegts",
             f"udp://127.0.0.1:{port}?pkt_size=1316"]
     proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
