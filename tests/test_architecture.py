@@ -200,3 +200,25 @@ def test_the_layer_check_catches_an_upward_and_a_sideways_import():
     assert layer_violations(graph) == ["analysis.scoring imports study.formats",
                                        "stimuli.video imports study.session",
                                        "study.agents imports wisar.simulation.agent"]
+
+
+# ---------------------------------------------------------------- the window library
+
+#: The modules that may import pygame, each with why: the lab's window, the annotation tool's window,
+#: and `wisar live`'s window (its engine, stimuli/live, is pure numpy/OpenCV and tested without one).
+PYGAME_MODULES = {"study.display": "the participant's window",
+                  "study.annotate_window": "the annotation tool's window",
+                  "study.live_window": "the live display's window (wisar live)"}
+
+
+def test_only_the_window_modules_import_pygame():
+    found = set()
+    for mod, (path, _) in _modules().items():
+        tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
+        for node in ast.walk(tree):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else (
+                [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            if any(n == "pygame" or n.startswith("pygame.") for n in names):
+                found.add(mod)
+    assert found <= set(PYGAME_MODULES), sorted(found - set(PYGAME_MODULES))
+    assert "study.live_window" in found

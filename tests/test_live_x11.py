@@ -1,0 +1,101 @@
+"""``wisar live`` in a real X11 window (a private Xvfb) on two real UDP streams, driven by xdotool:
+the overlay seen in a screenshot, modes and the help overlay switched by keys, q to quit."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from tests.helpers.streams import need_m3svd, udp_pair_sender
+from tests.helpers.env import wisar
+from tests.helpers.xvfb import xvfb_display
+
+pytestmark = [pytest.mark.skipif(not (shutil.which("Xvfb") and shutil.which("xdotool") and shutil.which("import")),
+                                 reason="needs Xvfb, xdotool and ImageMagick's import (.ci/run installs them)"),
+              pytest.mark.slow]
+
+
+def _xdo(display, *args):
+    return subprocess.run(["xdotool", *map(str, args)], env={**os.environ, "DISPLAY": display},
+                          capture_output=True, text=True, timeout=30)
+
+
+def _shot(display, path) -> np.ndarray:
+    import cv2
+
+    subprocess.run(["import", "-window", "root", str(path)], env={**os.environ, "DISPLAY": display},
+                   check=True, timeout=60)
+    return cv2.imread(str(path))
+
+
+def magenta_fraction(bgr: np.ndarray) -> float:
+    """Pixels clearly magenta (red and blue well above green): the overlay's hue 300."""
+    b, g, r = (bgr[:, :, k].astype(int) for k in range(3))
+    return float(np.mean((r - g > 50) & (b - g > 50)))
+
+
+def test_the_live_window_shows_the_overlay_and_obeys_keys(tmp_path):
+    vis, ir = need_m3svd()
+    cal = tmp_path / "cal.json"
+    assert wisar("calibrate", "--from-similarity", "1,0,0", "--visible-size", "640x480", "--ir-size", "640x480",
+                 "--out", str(cal)).returncode == 0
+    stats = tmp_path / "stats.json"
+    with xvfb_display("1920x1080") as display, udp_pair_sender(vis, ir, 42860, 42861):
+        env = {**os.environ, "DISPLAY": display, "SDL_VIDEODRIVER": "x11"}
+        # p97: the warmest 3 % of the IR painted on every frame, flicker off: the overlay in every screenshot
+        app = subprocess.Popen([sys.executable, "-m", "wisar.cli", "live", "--visible", "udp://127.0.0.1:42860",
+                                "--ir", "udp://127.0.0.1:42861", "--calibration", str(cal), "--threshold", "p97",
+                                "--flicker", "off", "--ir-lag-ms", "0", "--duration-s", "120",
+                                "--stats", str(stats)],
+                               env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            for _ in range(3):
+                assert app.stdout.readline(), app.stderr.read()
+            wid = ""
+            for _ in range(150):
+                res = _xdo(display, "search", "--pid", app.pid)
+                wid = res.stdout.split()[0] if res.stdout.split() else ""
+                if wid or app.poll() is not None:
+                    break
+                time.sleep(0.2)
+            assert wid, "no window"
+            time.sleep(3)
+            combined = _shot(display, tmp_path / "combined.png")
+            _xdo(display, "key", "--window", wid, "4")  # visible only
+            time.sleep(2)
+            visible = _shot(display, tmp_path / "visible.png")
+            _xdo(display, "key", "--window", wid, "2")  # side by side
+            time.sleep(2)
+            side = _shot(display, tmp_path / "side.png")
+            _xdo(display, "key", "--window", wid, "1")
+            _xdo(display, "key", "--window", wid, "h")  # the help overlay
+            time.sleep(2)
+            helped = _shot(display, tmp_path / "help.png")
+            for _ in range(3):
+                _xdo(display, "key", "--window", wid, "Right")  # opacity 0.5 -> 0.65
+            _xdo(display, "key", "--window", wid, "h")
+            _xdo(display, "key", "--window", wid, "q")
+            out, err = app.communicate(timeout=60)
+        finally:
+            if app.poll() is None:
+                app.kill()
+    assert app.returncode == 0, err
+    video = combined[:1000, 240:1680]  # the 640x480 picture fitted to 1440x1080, above the status line
+    assert 0.01 < magenta_fraction(video) < 0.10, magenta_fraction(video)  # about the warmest 3 %
+    assert magenta_fraction(visible[:1000, 240:1680]) < 0.002
+    # side by side: two 640x480 halves fitted into 1920 wide: 960x720 each, IR (grey) on the right
+    right = side[300:700, 1000:1900].astype(int)
+    assert np.abs(right[:, :, 0] - right[:, :, 2]).mean() < 3 and right.std() > 10
+    centre = helped[400:700, 700:1200].astype(float)
+    assert centre.mean() < combined[400:700, 700:1200].astype(float).mean()  # the shaded help box
+    s = json.loads(stats.read_text())
+    assert s["settings"]["alpha"] == pytest.approx(0.65) and s["settings"]["mode"] == "combined"
+    assert s["streams"]["visible"]["shown"] > 50
+    assert s["ended"] == "closed by the viewer"
