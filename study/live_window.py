@@ -112,8 +112,8 @@ class LiveWindow:
             boxes = []
             for name in stopped:
                 if split is not None:  # side by side: mark the half of the stopped stream
-                            sx = x + int(round(split * dw / fw))
-                            boxes.append((name, (x, y, sx - x, dh) if name == "visible" else (sx, y, x + dw - sx, dh)))
+                    sx = x + int(round(split * dw / fw))
+                    boxes.append((name, (x, y, sx - x, dh) if name == "visible" else (sx, y, x + dw - sx, dh)))
                 else:
                     boxes.append((name, (x, y, dw, dh)))
             for k, (name, box) in enumerate(boxes):
