@@ -14,22 +14,12 @@ import math
 import sys
 import time
 
-from wisar_common.argtypes import window_size
+from wisar_common.argtypes import positive_number, window_size
 from wisar_common.errors import InputError
 
 #: How long the command waits for each stream's first frame before it gives up (exit 2).
 FIRST_FRAME_TIMEOUT_S = 3.0
 MODES = ("combined", "side_by_side", "checkerboard", "visible", "ir")
-
-
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        v = math.nan
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return v
 
 
 def _lag_ms(text: str) -> float | None:
@@ -62,8 +52,8 @@ def register(subparsers) -> None:
     p.add_argument("--calibration", required=True, metavar="FILE", help="calibration.json of the mount")
     p.add_argument("--record", metavar="DIR", default=None,
                    help="also record both raw streams as they arrive (FFV1 segments + per-frame stamps; needs ffmpeg)")
-    p.add_argument("--segment-s", type=_positive, default=60.0, help="recording segment length, seconds (default 60)")
-    p.add_argument("--duration-s", type=_positive, default=None, help="stop after this many seconds (default: until q)")
+    p.add_argument("--segment-s", type=positive_number, default=60.0, help="recording segment length, seconds (default 60)")
+    p.add_argument("--duration-s", type=positive_number, default=None, help="stop after this many seconds (default: until q)")
     p.add_argument("--stats", metavar="FILE", default=None,
                    help="write the stats (frames received/paired/shown/skipped, latency, lag, refinement) as JSON at the end")
     p.add_argument("--mode", choices=MODES, default="combined", help="display mode at start (default combined)")
@@ -74,7 +64,7 @@ def register(subparsers) -> None:
     p.add_argument("--ir-lag-ms", type=_lag_ms, default=None, metavar="MS|auto",
                    help="how much later the IR stream delivers a moment than the visible one, ms; "
                         "'auto' (default): estimated live from the two streams' motion, as wisar sync does")
-    p.add_argument("--max-lag-ms", type=_positive, default=1000.0, help="largest lag the estimate searches (default 1000)")
+    p.add_argument("--max-lag-ms", type=positive_number, default=1000.0, help="largest lag the estimate searches (default 1000)")
     p.add_argument("--refine", action="store_true",
                    help="correct the calibration's alignment on the fly (ECC on gradient images, bounded, applied only "
                         "when it clearly lines the edges up better); key r toggles it")

@@ -58,17 +58,8 @@ def panned_pair(vis: Path, ir: Path, out: Path, *, ir_delay_frames: int = 0, siz
 
 
 @contextlib.contextmanager
-def udp_sender(path: Path, port: int, *, loop: bool = True, scale: str | None = None) -> Iterator[subprocess.Popen]:
-    """ffmpeg sending ``path`` at its own rate as MPEG-TS over UDP to 127.0.0.1:``port`` (looping)."""
-    assert port in PORTS, f"live tests use ports {PORTS.start}-{PORTS.stop - 1}, got {port}"
-    cmd = [need_ffmpeg(), "-hide_banner", "-loglevel", "error", "-re"]
-    if loop:
-        cmd += ["-stream_loop", "-1"]
-    cmd += ["-i", str(path), "-an"]
-    if scale:
-        cmd += ["-vf", f"scale={scale}"]
-    cmd += ["-c:v", "mpeg2video", "-q:v", "3", "-g", "10", "-bf", "0", "-f", "mpegts",
-            f"udp://127.0.0.1:{port}?pkt_size=1316"]
+def _running(cmd: list[str]) -> Iterator[subprocess.Popen]:
+    """A quiet process for the duration of the block, terminated (then killed) after it."""
     proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         yield proc
@@ -80,6 +71,22 @@ def udp_sender(path: Path, port: int, *, loop: bool = True, scale: str | None = 
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait(10)
+
+
+@contextlib.contextmanager
+def udp_sender(path: Path, port: int, *, loop: bool = True, scale: str | None = None) -> Iterator[subprocess.Popen]:
+    """ffmpeg sending ``path`` at its own rate as MPEG-TS over UDP to 127.0.0.1:``port`` (looping)."""
+    assert port in PORTS, f"live tests use ports {PORTS.start}-{PORTS.stop - 1}, got {port}"
+    cmd = [need_ffmpeg(), "-hide_banner", "-loglevel", "error", "-re"]
+    if loop:
+        cmd += ["-stream_loop", "-1"]
+    cmd += ["-i", str(path), "-an"]
+    if scale:
+        cmd += ["-vf", f"scale={scale}"]
+    cmd += ["-c:v", "mpeg2video", "-q:v", "3", "-g", "10", "-bf", "0", "-f", "mpegts",
+            f"udp://127.0.0.1:{port}?pkt_size=1316"]
+    with _running(cmd) as proc:
+        yield proc
 
 
 @contextlib.contextmanager
@@ -98,14 +105,5 @@ def udp_pair_sender(vis: Path, ir: Path, port_visible: int, port_ir: int, *,
             ["-r", f"{fps:g}"] if fps else []) + [
             "-c:v", "mpeg2video", "-q:v", "3", "-g", "10", "-bf", "0", "-f", "mpegts",
             f"udp://127.0.0.1:{port}?pkt_size=1316"]
-    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
+    with _running(cmd) as proc:
         yield proc
-    finally:
-        if proc.poll() is None:
-            proc.terminate()
-            try:
-                proc.wait(10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(10)
