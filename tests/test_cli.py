@@ -10,12 +10,13 @@ from wisar.cli import build_parser, main
 COMMANDS = [["rig", "render"], ["calibrate"], ["synth"], ["check"], ["fuse"], ["schedule"], ["run"],
             ["simulate"], ["power"], ["analyze"], ["demo"]]
 COMMANDS += [["sync"], ["cut"], ["annotate"]]  # the real-footage commands
+COMMANDS += [["live"]]  # the field display from two camera streams
 
 
 def test_every_command_of_the_design_is_registered():
     sub = next(a for a in build_parser()._actions if a.dest == "command")
     assert set(sub.choices) == {"rig", "calibrate", "synth", "check", "fuse", "schedule", "run", "simulate",
-                                "power", "analyze", "demo"} | {"sync", "cut", "annotate"}
+                                "power", "analyze", "demo"} | {"sync", "cut", "annotate"} | {"live"}
 
 
 @pytest.mark.parametrize("command", COMMANDS, ids=lambda c: " ".join(c))
