@@ -147,6 +147,7 @@ def test_the_live_lag_estimate_finds_a_known_lag_of_a_replayed_real_pair(tmp_pat
                "--stats", str(stats), timeout=120)
     assert res.returncode == 0, res.stderr
     s = json.loads(stats.read_text())
+    print(f"live lag: {s['lag']}, {os.getloadavg()}")
     assert s["lag"]["estimates"] >= 1, s["lag"]
     assert abs(s["lag"]["last_estimate_ms"] - 4000 / 30) <= 1000 / 30, s["lag"]  # within one frame
     assert abs(s["lag"]["lag_ms"] - 4000 / 30) <= 1000 / 30, s["lag"]  # and the pairing uses it
