@@ -155,7 +155,6 @@ def main() -> None:
     ap.add_argument("--duration-s", type=float, default=20.0)
     ap.add_argument("--skip-window", action="store_true", help="only the lag and refinement figures")
     args = ap.parse_args()
-    from tests.helpers.streams import need_m3svd  # noqa: F401
 
     m3 = ROOT.parent / "shared" / "real" / "video" / "m3svd"
     vis, ir = m3 / "visible" / "0113_1714.mp4", m3 / "infrared" / "0113_1714.mp4"

@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-import time
 
 from wisar_common.argtypes import positive_number, window_size
 from wisar_common.errors import InputError
@@ -78,40 +77,21 @@ def register(subparsers) -> None:
     p.set_defaults(func=cli_errors(run_live))
 
 
-def _open_readers(args, cal_path: str):
+def _open_readers(args):
     """Both readers, started, each with its first frame: or InputError within a few seconds."""
-    import threading
-
     from stimuli.live.sources import SourceSpec, StreamReader, open_source
 
     specs = {"visible": SourceSpec.parse(args.visible), "ir": SourceSpec.parse(args.ir)}
-    # both opened at once; both are waited for (an OpenCV capture still opening when the interpreter
-    # exits aborts the process), so a failure costs at most the open timeout (twice when FFmpeg's
-    # opens take turns)
-    results: dict = {}
-    done = threading.Condition()
-
-    def opener(name: str) -> None:
+    # one after the other: OpenCV's FFmpeg backend opens one capture at a time anyway, and a
+    # failure of the first is then reported without waiting for the second's timeout
+    caps = {}
+    for name, spec in specs.items():
         try:
-            out = open_source(specs[name], open_timeout_s=FIRST_FRAME_TIMEOUT_S)
+            caps[name] = open_source(spec, open_timeout_s=FIRST_FRAME_TIMEOUT_S)
         except OSError as exc:
-            out = exc
-        with done:
-            results[name] = out
-            done.notify_all()
-
-    for name in specs:
-        threading.Thread(target=opener, args=(name,), daemon=True).start()
-    with done:
-        while len(results) < 2:
-            done.wait()
-        failed = [n for n in specs if isinstance(results.get(n), OSError)]
-        if failed:
-            for v in results.values():
-                if not isinstance(v, OSError):
-                    v.release()
-            raise InputError(f"--{failed[0]} {results[failed[0]]}")
-        caps = dict(results)
+            for cap in caps.values():
+                cap.release()
+            raise InputError(f"--{name} {exc}") from None
     readers = {n: StreamReader(specs[n], n, cap=caps[n]).start() for n in specs}
     firsts = {}
     for name, r in readers.items():
@@ -169,7 +149,7 @@ def run_live(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise InputError(f"--threshold: {exc}") from None
 
-    readers, firsts = _open_readers(args, args.calibration)
+    readers, firsts = _open_readers(args)
     try:
         for name, cam in (("visible", cal.visible), ("ir", cal.ir)):
             img = firsts[name].image

@@ -8,7 +8,6 @@ screen, :meth:`LiveApp.key` for each key press, :meth:`LiveApp.stats` at the end
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 from dataclasses import dataclass, replace
@@ -240,7 +239,7 @@ class LiveApp:
         c = self._refined_correction
         last = self.refiner.last_result
         verdict = "" if last is None else (" ok" if last.accepted else f" ({last.reason})")
-        return f"registration +{c.angle_deg:.2f} deg {c.tx_px:+.1f},{c.ty_px:+.1f} px{verdict}"
+        return f"registration {c.angle_deg:+.2f} deg {c.tx_px:+.1f},{c.ty_px:+.1f} px{verdict}"
 
     def status(self, stopped: list[str]) -> str:
         rec = ""
@@ -267,7 +266,8 @@ class LiveApp:
         out["lag"] = {"mode": "live estimate" if s.lag_auto else "set", "lag_ms": round(s.lag_s * 1000, 2),
                       "estimates": len(self.lag_estimates),
                       "last_estimate_ms": finite_or_none(self.lag_estimates[-1] * 1000, 2) if self.lag_estimates else None,
-                      "note": self.lag_note}
+                      "note": self.lag_note,
+                      "motion_frames": {n: t.frames() for n, t in self.tracks.items()}}
         out["refinement"] = None if self.refiner is None else {**self.refiner.state(), "enabled": s.refine}
         out["recording"] = None if self.recorder is None else self.recorder.state()
         out["settings"] = {"mode": s.mode, "threshold": s.threshold, "alpha": s.alpha, "hue_deg": s.hue_deg,

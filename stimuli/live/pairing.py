@@ -164,6 +164,11 @@ class MotionTrack:
                     self._rows.popleft()
         self._prev = cur
 
+    def frames(self) -> int:
+        """Frame pairs in the window now."""
+        with self._lock:
+            return len(self._rows)
+
     def signal(self, fps: float) -> tuple[StampedMotion, float] | None:
         """(the last window's motion, the time of its first frame), or None with fewer than 3 frames.
 
