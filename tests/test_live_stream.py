@@ -245,3 +245,36 @@ def test_a_full_disk_stops_the_recording_not_the_display(tmp_path, calibration):
     v = s["streams"]["visible"]
     assert v["shown"] > 100  # the display went on
     assert "recording of" in res.stdout
+
+
+def test_refine_corrects_a_moved_ir_stream_while_it_plays(tmp_path, calibration):
+    # the real IR clip moved by 1.5 degrees and (6, -4) px, replayed; --refine must find the move
+    from stimuli.live.refine import Correction, alignment_error_px
+    from tests.test_live import _moved
+
+    vis, ir = need_m3svd()
+    cap = cv2.VideoCapture(str(ir))
+    moved_path = tmp_path / "ir_moved.avi"
+    writer = cv2.VideoWriter(str(moved_path), cv2.VideoWriter_fourcc(*"MJPG"), 30, (640, 480))
+    T = None
+    for _ in range(560):
+        ok, frame = cap.read()
+        if not ok:
+            break
+        moved, T = _moved(frame, 1.5, (6.0, -4.0))
+        writer.write(moved)
+    writer.release()
+    stats = tmp_path / "stats.json"
+    res = live("--visible", str(vis), "--ir", str(moved_path), "--calibration", str(calibration), "--refine",
+               "--ir-lag-ms", "0", "--duration-s", "14", "--window-size", "640x480", "--stats", str(stats),
+               timeout=150)
+    assert res.returncode == 0, res.stderr
+    ref = json.loads(stats.read_text())["refinement"]
+    assert ref["enabled"] and ref["attempts"] >= 3, ref
+    applied = Correction(**ref["applied"])
+    W_true = np.linalg.inv(T)  # the identity calibration's W for the moved IR
+    before = alignment_error_px(np.eye(3), W_true, (640, 480))
+    after = alignment_error_px(np.linalg.inv(applied.matrix()), W_true, (640, 480))
+    print(f"refinement live: {before:.2f} -> {after:.2f} px, {ref}")
+    assert after <= 0.5 * before, (before, after, ref)
+    assert "registration" in res.stdout
