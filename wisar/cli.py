@@ -30,6 +30,7 @@ COMMAND_MODULES = (
     "study.protocol_cli",        # protocol init/check/show, status
     "study.run_cli",             # schedule, run
     "study.annotate_cli",        # annotate
+    "study.live_cli",            # live
     "wisar.simulation.cli",      # simulate (and power)
     "analysis.cli",              # analyze
     "wisar.demo",                # demo
