@@ -250,6 +250,16 @@ class FramePipeline:
             with t = :meth:`resolve_threshold` and base the visible frame
             (undistorted with ``undistort_visible``).
         """
+        spec = self._threshold
+        if out is None and type(spec) is int and self._ir_input is None and type(visible) is np.ndarray \
+                and type(ir_raw) is np.ndarray:
+            # The common case (a fixed grey level, grey 8-bit IR, a new frame) checked in one test: what
+            # _inputs and _frame_threshold would check and return, without their calls (at 640x480 a frame's
+            # Python overhead is about a third of its time).
+            (W, H), (w, h) = self._geo.vis_size, self._geo.ir_size
+            if visible.shape == (H, W, 3) and ir_raw.shape == (h, w) and visible.dtype == np.uint8 \
+                    and ir_raw.dtype == np.uint8:
+                return self._fuser.fused(visible, ir_raw, spec, None)
         visible, ir = self._inputs(visible, ir_raw)
         if out is not None:
             out = _same_or_separate(_prepare_out(out, visible), visible)

@@ -41,6 +41,9 @@ _REMAP_ROW_PIXELS = 32000
 _MAX_STACK_ROWS = 32000
 #: With more than this fraction of the tiles hot, one full-frame pass is cheaper than the tiles.
 _FULL_FRAME_FRACTION = 0.6
+#: No hot tile.
+_NO_TILES = np.empty(0, np.intp)
+_NO_TILES.flags.writeable = False
 
 
 class _Scratch:
@@ -114,27 +117,38 @@ class _HotTileFuser:
         w, h = geo.ir_size
         self.ir_hot = np.empty((h, w), np.uint8)            # per frame: the thresholded raw IR frame
         self.ir_hot_sum = np.empty((h + 1, w + 1), np.int32)  # and its integral image
+        self.ir_hot_sum_flat = self.ir_hot_sum.reshape(-1)    # (a view: cv2.integral writes into the buffer)
         # a tile row (tw BGR pixels) as one opaque item, for 1-D take/put
         self.row_item = np.dtype((np.void, 3 * tw))
+        # Set up once what hot_tiles reads per frame (at 640x480 a frame's Python overhead is a third of its
+        # time): the tiles' and the strips' integral-image corners apart, contiguous, and their output buffer.
+        n_tiles = ntx * nty
+        self.n_tiles = n_tiles
+        self.tile_box = np.ascontiguousarray(geo.box_index[:, :n_tiles])
+        self.strip_box = np.ascontiguousarray(geo.box_index[:, n_tiles:])
+        self.tile_corners = np.empty(self.tile_box.shape, np.int32)
+        self.full_frame_tiles = _FULL_FRAME_FRACTION * n_tiles
+        self.one_chunk_layout = not geo.undistort_visible and ntx * tw == geo.vis_size[0]
 
     # ------------------------------------------------------------ which tiles
 
     def hot_tiles(self, ir: np.ndarray, t: int) -> tuple[np.ndarray, list[tuple[int, int, int, int]]]:
         """Indices of the whole tiles (row-major) and the strips that can hold hot pixels (``ir > t``)."""
-        g = self.geo
         if t >= 255:
-            return np.empty(0, np.intp), []
+            return _NO_TILES, []
         hot = cv2.compare(ir, t, cv2.CMP_GT, dst=self.ir_hot)
         if not cv2.countNonZero(hot):
-            return np.empty(0, np.intp), []
-        hot_sum = cv2.integral(hot, sum=self.ir_hot_sum, sdepth=cv2.CV_32S)
-        a, b, c, d = hot_sum.ravel().take(g.box_index)  # (n,) each
+            return _NO_TILES, []
+        cv2.integral(hot, sum=self.ir_hot_sum, sdepth=cv2.CV_32S)
+        flat = self.ir_hot_sum_flat
+        a, b, c, d = flat.take(self.tile_box, out=self.tile_corners)  # (n,) each
         # the box sum d - b - c + a is non-zero where d - b != c - a (one subtraction fewer)
-        hot_boxes = np.flatnonzero(np.not_equal(d - b, c - a))
-        n_tiles = g.tiles[0] * g.tiles[1]
-        split = int(np.searchsorted(hot_boxes, n_tiles))
-        strips = [g.strips[i - n_tiles] for i in hot_boxes[split:].tolist()]
-        return hot_boxes[:split], strips
+        tiles = np.flatnonzero(np.not_equal(d - b, c - a))
+        if not self.strip_box.shape[1]:
+            return tiles, []
+        a, b, c, d = flat.take(self.strip_box)
+        strips = self.geo.strips
+        return tiles, [strips[i] for i in np.flatnonzero(np.not_equal(d - b, c - a)).tolist()]
 
     def region(self, ir: np.ndarray, t: int) -> np.ndarray:
         """(H, W) bool: the visible pixels :meth:`fused` resamples and blends."""
@@ -161,9 +175,11 @@ class _HotTileFuser:
         tiles, strips = self.hot_tiles(ir, t)
         if not tiles.size and not strips:  # nothing hot: the frame as shown
             return _shown(self.geo, visible, out)
-        ntx, nty = self.geo.tiles
-        if tiles.size > _FULL_FRAME_FRACTION * ntx * nty:
+        n = tiles.size
+        if n > self.full_frame_tiles:
             return self._fused_full_frame(visible, ir, t, out)
+        if not strips and 0 < n <= self.stack_tiles and self.one_chunk_layout and visible.flags.c_contiguous:
+            return self._fused_one_chunk(visible, ir, t, tiles, out)
         base = self._fused_tiles(visible, ir, t, tiles, out)
         self._fused_strips(base, ir, t, strips)
         return base
@@ -192,6 +208,25 @@ class _HotTileFuser:
                 cv2.addWeighted(src_b, 1.0 - alpha, o, alpha, 0.0, dst=out_b)
                 cv2.copyTo(src_b, cv2.compare(ir_v, t, cv2.CMP_LE, dst=band.mask), out_b)
         return out
+
+    def _fused_one_chunk(self, visible: np.ndarray, ir: np.ndarray, t: int, tiles: np.ndarray,
+                         out: np.ndarray | None) -> np.ndarray:
+        """:meth:`_fused_tiles` when the hot ``tiles`` fit in one chunk, the frame is shown as recorded, is
+        C-contiguous and its tiles span its width: the common case at 640x480, with the per-frame steps
+        inlined (no chunk loop, no layout tests: a frame's Python overhead is about a third of its time)."""
+        sc = self.scratch
+        k = tiles.size
+        ir_v = self._remap_tiles(ir, tiles)
+        rows = self.geo.tile_rows.take(tiles, axis=0, out=sc.tile_idx[:k]).reshape(-1)
+        flat = sc.tile_vis[:k]
+        items = flat.reshape(-1).view(self.row_item)
+        visible.reshape(-1).view(self.row_item).take(rows, out=items)
+        hot = _blend(flat, ir_v, t, self.alpha, self.table, flat, sc.stack(k))
+        # the output copy after the blend, so the scatter finds it in the cache (see _fused_tiles)
+        base = _shown(self.geo, visible, out)
+        if hot:
+            self._scatter(base, tiles, flat, rows)
+        return base
 
     def _fused_tiles(self, visible: np.ndarray, ir: np.ndarray, t: int, tiles: np.ndarray,
                      out: np.ndarray | None) -> np.ndarray:
@@ -241,12 +276,17 @@ class _HotTileFuser:
     def _remap_tiles(self, ir: np.ndarray, chunk: np.ndarray) -> np.ndarray:
         """The aligned IR of the tiles ``chunk`` (k,), stacked: (k, th * tw) uint8, a view of scratch."""
         g, sc = self.geo, self.scratch
-        k = int(chunk.size)
+        k = chunk.size
         mx = g.tile_map_x.take(chunk, axis=0, out=sc.tile_mx[:k])
         my = g.tile_map_y.take(chunk, axis=0, out=sc.tile_my[:k])
         dst = sc.stacked.ir[:k]
-        if k * mx.shape[1] > _SERIAL_REMAP_PIXELS:
+        pixels = k * mx.shape[1]
+        if pixels > _SERIAL_REMAP_PIXELS:
             return cv2.remap(ir, mx, my, cv2.INTER_LINEAR, dst=dst, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        if pixels <= _REMAP_ROW_PIXELS:  # one piece (the common case, without the loop's slicing)
+            cv2.remap(ir, mx.reshape(1, -1), my.reshape(1, -1), cv2.INTER_LINEAR, dst=dst.reshape(1, -1),
+                      borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            return dst
         # A small remap: cv2.remap of a pixel does not depend on the image's shape, so the stacked tiles
         # are remapped as images of one row (at most _REMAP_ROW_PIXELS wide, as cv2.remap needs fewer than
         # SHRT_MAX columns). OpenCV splits a remap between threads by rows, and for a remap this small the
