@@ -129,6 +129,7 @@ class _HotTileFuser:
         self.tile_corners = np.empty(self.tile_box.shape, np.int32)
         self.full_frame_tiles = _FULL_FRAME_FRACTION * n_tiles
         self.one_chunk_layout = not geo.undistort_visible and ntx * tw == geo.vis_size[0]
+        self.tile_pixels = tw * th
 
     # ------------------------------------------------------------ which tiles
 
@@ -214,18 +215,32 @@ class _HotTileFuser:
         """:meth:`_fused_tiles` when the hot ``tiles`` fit in one chunk, the frame is shown as recorded, is
         C-contiguous and its tiles span its width: the common case at 640x480, with the per-frame steps
         inlined (no chunk loop, no layout tests: a frame's Python overhead is about a third of its time)."""
-        sc = self.scratch
+        sc, g = self.scratch, self.geo
         k = tiles.size
-        ir_v = self._remap_tiles(ir, tiles)
-        rows = self.geo.tile_rows.take(tiles, axis=0, out=sc.tile_idx[:k]).reshape(-1)
+        if k * self.tile_pixels > _REMAP_ROW_PIXELS:
+            ir_v = self._remap_tiles(ir, tiles)
+        else:  # _remap_tiles' one-piece case, inlined
+            ir_v = sc.stacked.ir[:k]
+            cv2.remap(ir, g.tile_map_x.take(tiles, axis=0, out=sc.tile_mx[:k]).reshape(1, -1),
+                      g.tile_map_y.take(tiles, axis=0, out=sc.tile_my[:k]).reshape(1, -1), cv2.INTER_LINEAR,
+                      dst=ir_v.reshape(1, -1), borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        rows = g.tile_rows.take(tiles, axis=0, out=sc.tile_idx[:k]).reshape(-1)
         flat = sc.tile_vis[:k]
         items = flat.reshape(-1).view(self.row_item)
         visible.reshape(-1).view(self.row_item).take(rows, out=items)
         hot = _blend(flat, ir_v, t, self.alpha, self.table, flat, sc.stack(k))
         # the output copy after the blend, so the scatter finds it in the cache (see _fused_tiles)
-        base = _shown(self.geo, visible, out)
+        if out is None:
+            base = visible.copy()
+        elif out is visible:
+            base = visible
+        else:
+            base = _shown(g, visible, out)
         if hot:
-            self._scatter(base, tiles, flat, rows)
+            if base.flags.c_contiguous:
+                base.reshape(-1).view(self.row_item).put(rows, items)
+            else:
+                self._scatter(base, tiles, flat, None)
         return base
 
     def _fused_tiles(self, visible: np.ndarray, ir: np.ndarray, t: int, tiles: np.ndarray,
