@@ -143,8 +143,9 @@ class _HotTileFuser:
         cv2.integral(hot, sum=self.ir_hot_sum, sdepth=cv2.CV_32S)
         flat = self.ir_hot_sum_flat
         a, b, c, d = flat.take(self.tile_box, out=self.tile_corners)  # (n,) each
-        # the box sum d - b - c + a is non-zero where d - b != c - a (one subtraction fewer)
-        tiles = np.flatnonzero(np.not_equal(d - b, c - a))
+        # the box sum d - b - c + a is non-zero where d - b != c - a (one subtraction fewer); the method
+        # nonzero() of the 1-D array, as np.flatnonzero's wrapper costs as much as the work here
+        tiles = np.not_equal(d - b, c - a).nonzero()[0]
         if not self.strip_box.shape[1]:
             return tiles, []
         a, b, c, d = flat.take(self.strip_box)
