@@ -113,6 +113,10 @@ def _decode(path: Path) -> _Decoded | str:
 
     if still_image_kind(path):
         return unreadable_reason(path)
+    from wisar_common.inputs import path_text_problem
+
+    if path_text_problem(path):
+        return path_text_problem(path)
     cap = cv2.VideoCapture(str(path))
     try:
         if not cap.isOpened():
@@ -381,7 +385,7 @@ def _calibration_fields(path: Path) -> list[tuple[str, str]]:
 
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):
         return []
     if not isinstance(data, dict) or data.get("format") != "wisar-calibration/1":
         return []

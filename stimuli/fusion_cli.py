@@ -22,6 +22,7 @@ import sys
 import time
 from pathlib import Path
 
+from wisar_common.argtypes import positive_int
 from wisar_common.errors import InputError
 from stimuli.fusion.settings import THESIS_FUSION  # standard library only: the help texts name the thesis values
 
@@ -53,7 +54,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--ir-gain", metavar="auto|LO,HI",
                    help="without a set, for 16-bit IR: 'auto' (per-frame 1st-99th percentile, the default) or "
                         "fixed raw counts LO,HI shown as black and white")
-    p.add_argument("--squares", type=int, default=8, metavar="N",
+    p.add_argument("--squares", type=positive_int, default=8, metavar="N",
                    help="checkerboard squares across the width (default 8)")
     p.add_argument("--undistort", action="store_true",
                    help="show the visible frame undistorted too (default: as recorded)")

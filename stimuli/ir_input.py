@@ -510,7 +510,9 @@ def frame_files(folder: str | Path) -> list[Path]:
 
 def read_frame_file(path: Path) -> np.ndarray:
     """One IR frame file: (h, w) uint16 or uint8, or (h, w, 3) uint8 BGR (a colour file)."""
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    from wisar_common.inputs import opencv_path
+
+    img = cv2.imread(opencv_path(path, what="IR frame"), cv2.IMREAD_UNCHANGED)
     if img is None:
         raise InputError(f"{path}: OpenCV cannot read this image; save the frame as PNG or TIFF")
     if img.ndim == 3 and img.shape[2] == 4:
@@ -575,7 +577,9 @@ def ir_source_info(path: str | Path) -> IrSourceInfo:
                             bits=16 if first.dtype == np.uint16 else 8, folder=True)
     if not path.is_file():
         raise InputError(f"{path}: IR video or frame folder not found")
-    cap = cv2.VideoCapture(str(path))
+    from wisar_common.inputs import opencv_path
+
+    cap = cv2.VideoCapture(opencv_path(path, what="IR video"))
     try:
         if not cap.isOpened():
             raise InputError(f"{path}: OpenCV cannot open this video; convert it to .mkv (FFV1) or .mp4")
@@ -616,7 +620,9 @@ def iter_ir_frames(path: str | Path, *, start: int = 0) -> Iterator[np.ndarray]:
         return
     if not path.is_file():
         raise InputError(f"{path}: IR video or frame folder not found")
-    cap = cv2.VideoCapture(str(path))
+    from wisar_common.inputs import opencv_path
+
+    cap = cv2.VideoCapture(opencv_path(path, what="IR video"))
     if cap.isOpened() and _is_16bit_video(cap):
         cap.release()
         cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG, [cv2.CAP_PROP_CONVERT_RGB, 0])

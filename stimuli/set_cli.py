@@ -7,6 +7,7 @@ import sys
 import time
 from pathlib import Path
 
+from wisar_common.argtypes import non_negative_int, positive_int, positive_number
 from wisar_common.outputs import cli_errors
 
 
@@ -20,13 +21,13 @@ def register(subparsers) -> None:
                     "of one mount, with targets CSVs, calibration.json and truth.json. Deterministic for a "
                     "seed. See docs/stimuli.md.")
     p.add_argument("out_set", metavar="OUT_SET", help="new folder for the set (must not exist or be empty)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0); the same seed gives the same set")
-    p.add_argument("--duration-s", type=float, default=60.0,
+    p.add_argument("--seed", type=non_negative_int, default=0, help="random seed (default 0); the same seed gives the same set")
+    p.add_argument("--duration-s", type=positive_number, default=60.0,
                    help="length of every video in seconds, 3-600 (default 60)")
     p.add_argument("--calibration", metavar="C", default=None,
                    help="copy this calibration.json into the set instead of rendering rig images of the mount "
                         "and calibrating them (faster)")
-    p.add_argument("--workers", type=int, default=None,
+    p.add_argument("--workers", type=positive_int, default=None,
                    help="processes rendering at once (default: the number of CPUs, at most 4)")
     p.set_defaults(func=cli_errors(_synth))
 

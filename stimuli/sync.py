@@ -626,7 +626,9 @@ def cut_pair(visible_path: str | Path, ir_path: str | Path, *, offset_s: float, 
             raise InputError(f"{o}: exists; the cut writes new files (remove it or choose another name)")
         if not o.parent.is_dir():
             raise InputError(f"{o.parent}: folder not found; create it first")
-    tmps = [o.with_name(f".{o.stem}.part-{os.getpid()}{o.suffix}") for o in outs]
+    from wisar_common.outputs import temp_name
+
+    tmps = [temp_name(o) for o in outs]  # hidden, beside the output, the output's suffix (the codec)
     first = _frames_at(ir_path, ir_idx[:1], grey=False)
     ir_grey = _is_grey(next(first))  # a grey IR recording is written as one grey channel
     first.close()
@@ -640,9 +642,15 @@ def cut_pair(visible_path: str | Path, ir_path: str | Path, *, offset_s: float, 
             for fv, fi in pairs:
                 wv.write(fv)
                 wi.write(fi)
-        for t in tmps:
-            with open(t, "rb+") as fh:
-                os.fsync(fh.fileno())
+        from stimuli.video import check_written
+
+        for t, o in zip(tmps, outs):
+            try:
+                check_written(t, frames)  # OpenCV does not report a write that failed (a full disk)
+                with open(t, "rb+") as fh:
+                    os.fsync(fh.fileno())
+            except OSError as exc:  # named by the user's path, not the hidden temporary file
+                raise OSError(exc.errno, exc.strerror, str(o)) from None
         for t, o in zip(tmps, outs):
             os.replace(t, o)
         for o in outs:

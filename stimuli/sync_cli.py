@@ -11,6 +11,8 @@ import sys
 from pathlib import Path
 
 from wisar_common.argtypes import seconds
+from wisar_common.errors import InputError
+from wisar_common.outputs import cli_errors
 
 
 def _finite(text: str) -> float:
@@ -65,7 +67,7 @@ def register(subparsers) -> None:
     p.add_argument("--cut", action="store_true", help="also write the aligned pair (needs --start-s, --length-s, "
                                                       "--out-visible, --out-ir)")
     _add_cut_args(p, required=False)
-    p.set_defaults(func=_sync)
+    p.set_defaults(func=cli_errors(_sync))
 
     c = subparsers.add_parser(
         "cut", help="write the aligned visible + IR pair for a start and length",
@@ -83,7 +85,7 @@ def register(subparsers) -> None:
     c.add_argument("--ir-fps", type=_positive, default=None,
                    help="the IR frame rate on the visible clock (default: from --sync, else the container's)")
     _add_cut_args(c, required=True)
-    c.set_defaults(func=_cut)
+    c.set_defaults(func=cli_errors(_cut))
 
 
 def _print_result(r, visible: str, ir: str) -> None:
@@ -106,28 +108,116 @@ def _print_result(r, visible: str, ir: str) -> None:
               f"--start-s {start:g} --length-s {length:g} --out-visible V.mp4 --out-ir I.mkv")
 
 
+#: What --plot can write (matplotlib's formats that need nothing beyond it).
+PLOT_SUFFIXES = (".png", ".pdf", ".svg")
+#: --ir-fps (or the sync file's ir_fps_measured) may differ from the IR container's rate by this factor at most:
+#: a camera clock is off by a fraction of a percent; a container that gives 30 for a 9 Hz camera is 3.3x off.
+IR_FPS_FACTOR = 5.0
+
+
+def _inputs_and_outputs(args: argparse.Namespace, *, cut: bool) -> list:
+    """Check every input and output path before anything is decoded; the inputs (for refuse_inputs)."""
+    from wisar_common.inputs import input_file
+    from wisar_common.outputs import check_output_file, distinct_outputs
+    from stimuli.video import FOURCC_BY_SUFFIX
+
+    inputs = [input_file(args.visible, option="VISIBLE", what="video file"),
+              input_file(args.ir, option="IR", what="video file")]
+    if getattr(args, "sync", None):
+        inputs.append(input_file(args.sync, option="--sync", what="sync JSON file"))
+    outputs = []
+    if getattr(args, "json", None) is not None:
+        outputs.append(("--json", check_output_file(args.json, inputs=inputs, option="--json", what="sync JSON")))
+    if getattr(args, "plot", None) is not None:
+        outputs.append(("--plot", check_output_file(args.plot, inputs=inputs, option="--plot", suffixes=PLOT_SUFFIXES,
+                                                    what="correlation plot")))
+    if cut:
+        for option, path in (("--out-visible", args.out_visible), ("--out-ir", args.out_ir)):
+            check_output_file(path, inputs=inputs, option=option, suffixes=FOURCC_BY_SUFFIX, what="video")
+            if Path(path).exists():
+                raise InputError(f"{option} {path}: exists; the cut writes new files (remove it or choose another "
+                                 f"name)")
+            outputs.append((option, path))
+    distinct_outputs(outputs)
+    return inputs
+
+
+def _cut_numbers(args: argparse.Namespace, *, offset_s: float | None, ir_fps: float | None,
+                 offset_from: str = "--offset-s", fps_from: str = "--ir-fps") -> None:
+    """Refuse a cut that cannot be made before a frame is decoded: beyond the recordings, or above their rates.
+
+    ``offset_s`` None: not known yet (``sync --cut`` measures it), only the visible recording is checked.
+    """
+    from stimuli.video import video_info
+
+    vinfo, iinfo = video_info(args.visible), video_info(args.ir)
+    for name, info in (("VISIBLE", vinfo), ("IR", iinfo)):
+        if not (math.isfinite(info.fps) and info.fps > 0) or info.frames < 1:
+            raise InputError(f"{name} {getattr(args, name.lower())}: the container gives {info.frames} frames at "
+                             f"{info.fps!r} fps; re-encode it with a frame rate (e.g. ffmpeg -r)")
+    v_len = vinfo.frames / vinfo.fps
+    if args.start_s is not None and args.start_s >= v_len:
+        raise InputError(f"--start-s {args.start_s:g}: the visible recording lasts {v_len:.2f} s; start inside it")
+    if args.length_s is not None and args.length_s > v_len:
+        raise InputError(f"--length-s {args.length_s:g}: longer than the visible recording ({v_len:.2f} s, "
+                         f"{vinfo.frames} frames); give a length inside it")
+    top = max(vinfo.fps, iinfo.fps)
+    if args.fps is not None and args.fps > top + 1e-9:
+        raise InputError(f"--fps {args.fps:g}: above the recordings' frame rates (visible {vinfo.fps:g}, IR "
+                         f"{iinfo.fps:g} fps); a higher rate only repeats frames: give at most {top:g}")
+    if ir_fps is not None and not (iinfo.fps / IR_FPS_FACTOR <= ir_fps <= iinfo.fps * IR_FPS_FACTOR):
+        raise InputError(f"{fps_from} {ir_fps:g}: the IR container says {iinfo.fps:g} fps; a clock {ir_fps / iinfo.fps:.3g}x "
+                         f"off is not a camera's drift (allowed {1 / IR_FPS_FACTOR:g}x-{IR_FPS_FACTOR:g}x): check "
+                         f"the value ('wisar sync' measures it)")
+    if offset_s is not None:
+        i_len = iinfo.frames / (ir_fps or iinfo.fps)
+        if not -i_len < offset_s < v_len:
+            raise InputError(f"{offset_from} {offset_s:+g} s: the recordings would not overlap (visible 0-{v_len:.2f} s, "
+                             f"IR {i_len:.2f} s long, so the offset must be between {-i_len:+.2f} and {v_len:+.2f} s); "
+                             f"measure it with 'wisar sync'")
+
+
 def _sync(args: argparse.Namespace) -> int:
-    from wisar_common.errors import InputError
-    from wisar_common.outputs import write_json_atomic
+    from wisar_common.outputs import atomic_file
     from stimuli.sync import SyncConfig, plot_correlation, sync_files
+    from stimuli.video import video_info
 
     if args.cut:
         missing = [o for o, v in (("--start-s", args.start_s), ("--length-s", args.length_s),
                                   ("--out-visible", args.out_visible), ("--out-ir", args.out_ir)) if v is None]
         if missing:
             raise InputError(f"--cut needs {', '.join(missing)} as well")
+    else:
+        given = [o for o, v in (("--start-s", args.start_s), ("--length-s", args.length_s),
+                                ("--out-visible", args.out_visible), ("--out-ir", args.out_ir), ("--fps", args.fps))
+                 if v is not None]
+        if given:
+            raise InputError(f"{', '.join(given)}: only with --cut (add --cut to write the aligned pair)")
+    inputs = _inputs_and_outputs(args, cut=args.cut)  # every output checked before the analysis
+    if args.cut:
+        _cut_numbers(args, offset_s=None, ir_fps=None)
+    total = sum(i.frames / i.fps for i in map(video_info, (args.visible, args.ir)) if i.fps > 0)
+    if args.max_offset_s > total:
+        raise InputError(f"--max-offset-s {args.max_offset_s:g}: longer than both recordings together ({total:.1f} s); "
+                         f"offsets beyond that cannot overlap: give at most {math.floor(total):g}")
     result = sync_files(args.visible, args.ir, SyncConfig(max_offset_s=args.max_offset_s),
                         show_progress=sys.stderr.isatty())  # a bar on a terminal only: logs keep one error line
     _print_result(result, args.visible, args.ir)
     if args.plot:
-        plot_correlation(result, args.plot)
+        with atomic_file(args.plot, inputs=inputs, option="--plot") as tmp:
+            plot_correlation(result, tmp)
         print(f"wrote {args.plot}")
     if args.json:
+        import json
+
         data = result.to_json()
         data.update({"visible": str(Path(args.visible)), "ir": str(Path(args.ir))})
-        write_json_atomic(args.json, data)
+        with atomic_file(args.json, inputs=inputs, option="--json") as tmp:
+            tmp.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
         print(f"wrote {args.json}")
     if args.cut:
+        _cut_numbers(args, offset_s=result.offset_s, ir_fps=result.ir_fps_measured, offset_from="the measured offset",
+                     fps_from="the measured IR rate")
         _do_cut(args, offset_s=result.offset_s, ir_fps=result.ir_fps_measured)
     return 0
 
@@ -142,14 +232,21 @@ def _do_cut(args: argparse.Namespace, *, offset_s: float, ir_fps: float | None) 
 
 
 def _cut(args: argparse.Namespace) -> int:
-    from wisar_common.inputs import read_versioned_json
+    from wisar_common.inputs import finite_field, read_versioned_json
     from stimuli.sync import SYNC_FORMAT
 
+    _inputs_and_outputs(args, cut=True)
     offset, ir_fps = args.offset_s, args.ir_fps
+    offset_from, fps_from = "--offset-s", "--ir-fps"
     if args.sync:
         data = read_versioned_json(args.sync, SYNC_FORMAT)
-        offset = float(data["offset_s"])
+        offset = finite_field(data.get("offset_s"), name="offset_s", source=args.sync, lo=-1e6, hi=1e6,
+                              what="seconds on the visible clock")
+        offset_from = f"{args.sync}: field 'offset_s'"
         if ir_fps is None:
-            ir_fps = float(data["ir_fps_measured"])
+            ir_fps = finite_field(data.get("ir_fps_measured"), name="ir_fps_measured", source=args.sync, lo=0.0,
+                                  hi=10000.0, lo_open=True, what="frames per second")
+            fps_from = f"{args.sync}: field 'ir_fps_measured'"
+    _cut_numbers(args, offset_s=offset, ir_fps=ir_fps, offset_from=offset_from, fps_from=fps_from)
     _do_cut(args, offset_s=offset, ir_fps=ir_fps)
     return 0

@@ -95,10 +95,14 @@ def open_capture(path: str | Path) -> tuple[cv2.VideoCapture, VideoInfo]:
     InputError
         If the file is missing or OpenCV cannot decode it.
     """
+    from wisar_common.inputs import opencv_path
+
     path = Path(path)
+    if path.is_dir():
+        raise InputError(f"{path}: is a folder, not a video file; give the video file itself")
     if not path.is_file():
         raise InputError(f"{path}: video file not found")
-    cap = cv2.VideoCapture(str(path))
+    cap = cv2.VideoCapture(opencv_path(path, what="video"))
     if not cap.isOpened() or still_image_kind(path):
         cap.release()
         raise InputError(f"{path}: {unreadable_reason(path)}")
@@ -202,7 +206,9 @@ class VideoWriter:
         # A full disk makes FFmpeg fail every frame with a warning line each; verify() reports it once instead.
         self._log_level = cv2.utils.logging.getLogLevel()
         cv2.utils.logging.setLogLevel(min(self._log_level, cv2.utils.logging.LOG_LEVEL_ERROR))
-        self._w = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*fourcc), float(fps), self.stored_size,
+        from wisar_common.inputs import opencv_path
+
+        self._w = cv2.VideoWriter(opencv_path(self.path, what="video"), cv2.VideoWriter_fourcc(*fourcc), float(fps), self.stored_size,
                                   is_color)
         if not self._w.isOpened():
             folder = self.path.parent
@@ -263,8 +269,10 @@ def check_written(path: str | Path, frames: int) -> None:
     """
     import errno
 
+    from wisar_common.inputs import opencv_path
+
     path = Path(path)
-    cap = cv2.VideoCapture(str(path))
+    cap = cv2.VideoCapture(opencv_path(path, what="video"))
     try:
         n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) if cap.isOpened() else -1
     finally:

@@ -68,8 +68,28 @@ def run_agents() -> dict:
     return {"model": model_agent}
 
 
+def _unreadable_argument(argv: list[str]) -> str:
+    """The one-line refusal of an argument with bytes that are not UTF-8 (empty when there is none).
+
+    Paths reach OpenCV, which crashes on such a name (see
+    :func:`wisar_common.inputs.path_text_problem`), and the messages and
+    outputs that repeat a path could not print it: refused before anything runs.
+    """
+    from wisar_common.inputs import path_text_problem, shown
+
+    for arg in argv:
+        why = path_text_problem(arg)
+        if why:
+            return f"argument '{shown(arg)}': {why}"
+    return ""
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
+    bad = _unreadable_argument(sys.argv[1:] if argv is None else list(argv))
+    if bad:
+        print(f"wisar: error: {bad}", file=sys.stderr)
+        return 2
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()

@@ -89,7 +89,15 @@ def os_error(exc: OSError, path: str | os.PathLike | None = None, *, doing: str 
         doing = "write" if exc.errno in _WRITE_ERRNOS else "use"
     what, todo = errno_text(exc)
     other = f" [{exc.filename}]" if exc.filename and path is not None and str(exc.filename) != str(path) else ""
+    if other and _is_our_temporary(exc.filename, path):
+        other = ""  # the user named `path`; the hidden file beside it is ours, not theirs
     return InputError(f"{where}: cannot {doing} it: {what}{other}; {todo}")
+
+
+def _is_our_temporary(name: str | os.PathLike, path: str | os.PathLike) -> bool:
+    """Whether ``name`` is a hidden temporary file or folder made beside (or inside) ``path``."""
+    n, p = Path(os.fsdecode(name) if isinstance(name, bytes) else name), Path(path)
+    return n.name.startswith(".") and (".tmp-" in n.name or ".part" in n.name) and n.parent in (p.parent, p)
 
 
 def cli_errors(func: Callable[..., int]) -> Callable[..., int]:
@@ -180,6 +188,74 @@ def _fsync_file(path: Path) -> None:
         os.close(fd)
 
 
+def check_output_file(path: str | os.PathLike, *, inputs: Iterable[str | os.PathLike | None] = (),
+                      option: str = "--out", suffixes: Iterable[str] | None = None,
+                      what: str = "file") -> Path:
+    """Every check :func:`atomic_file` makes, without writing: run it before the long work starts.
+
+    Parameters
+    ----------
+    path : path-like
+        The file the command will write.
+    inputs : iterable of path-like
+        Files the command reads; ``path`` must not be one of them.
+    option : str
+        The option that named ``path``, for messages.
+    suffixes : iterable of str, optional
+        The suffixes the writer can make (``.png``, ``.mp4``...); another is refused.
+    what : str
+        What the file is, for messages.
+
+    Raises
+    ------
+    InputError
+        An empty name, a name OpenCV or the file system cannot take, an input,
+        a folder, a missing or unwritable folder, or an unsupported suffix.
+    """
+    from wisar_common.inputs import path_text_problem, shown
+
+    if os.fspath(path) in ("", "."):
+        raise InputError(f"{option}: an empty file name; give the {what} to write")
+    path = Path(path)
+    why = path_text_problem(path)
+    if why:
+        raise InputError(f"{option} {shown(path)}: cannot write it: {why}")
+    refuse_inputs(path, inputs, option=option)
+    if path.is_dir():
+        raise InputError(f"{option} {path}: is a folder; give the name of the {what} to write")
+    if suffixes is not None:
+        allowed = tuple(s.lower() for s in suffixes)
+        if path.suffix.lower() not in allowed:
+            got = f"suffix {path.suffix!r}" if path.suffix else "no suffix"
+            raise InputError(f"{option} {path}: {got}; the {what} can be written as {', '.join(allowed)}: "
+                             f"give a name ending in one of them")
+    check_folder(path.parent, option=option)
+    return path
+
+
+def distinct_outputs(outputs: Iterable[tuple[str, str | os.PathLike | None]]) -> None:
+    """Refuse one path named by two output options (the second would replace the first).
+
+    Parameters
+    ----------
+    outputs : iterable of (option, path or None)
+
+    Raises
+    ------
+    InputError
+        ``"--plot X and --json X: the same file; give each output its own name"``.
+    """
+    seen: list[tuple[str, str | os.PathLike]] = []
+    for option, path in outputs:
+        if path is None:
+            continue
+        for other_option, other in seen:
+            if same_file(path, other):
+                raise InputError(f"{other_option} {other} and {option} {path}: the same file; one output would "
+                                 f"replace the other: give each output its own name")
+        seen.append((option, path))
+
+
 @contextmanager
 def atomic_file(path: str | os.PathLike, *, inputs: Iterable[str | os.PathLike | None] = (),
                 option: str = "--out") -> Iterator[Path]:
@@ -206,11 +282,7 @@ def atomic_file(path: str | os.PathLike, *, inputs: Iterable[str | os.PathLike |
         If ``path`` is an input or a folder, its folder is missing, or the
         disk fails (:func:`os_error`); the temporary file is removed.
     """
-    path = Path(path)
-    refuse_inputs(path, inputs, option=option)
-    if path.is_dir():
-        raise InputError(f"{option} {path}: is a folder; give the name of the file to write")
-    check_folder(path.parent, option=option)
+    path = check_output_file(path, inputs=inputs, option=option)
     tmp = temp_name(path)
     try:
         yield tmp

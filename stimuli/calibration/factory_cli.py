@@ -6,6 +6,7 @@ import argparse
 import math
 from pathlib import Path
 
+from wisar_common.argtypes import positive_number
 from wisar_common.errors import InputError
 
 
@@ -38,7 +39,7 @@ def add_factory_options(p: argparse.ArgumentParser) -> None:
                         "SCALE x (IR - IR centre) + (DX, DY), SCALE visible pixels per IR pixel")
     g.add_argument("--visible-size", metavar="WxH", type=_size, help="visible frame size (with --from-*)")
     g.add_argument("--ir-size", metavar="WxH", type=_size, help="IR frame size (with --from-*)")
-    g.add_argument("--ransac-px", type=float, default=3.0, metavar="PX",
+    g.add_argument("--ransac-px", type=positive_number, default=3.0, metavar="PX",
                    help="with --from-points: pairs farther than this from the fit are outliers (default 3)")
 
 

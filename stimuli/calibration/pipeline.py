@@ -285,7 +285,9 @@ def find_pairs(rig_dir: str | Path) -> list[tuple[str, Path, Path]]:
 
 
 def _read_image(path: Path) -> np.ndarray:
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    from wisar_common.inputs import opencv_path
+
+    img = cv2.imread(opencv_path(path, what="rig image"), cv2.IMREAD_UNCHANGED)
     if img is None or img.size == 0:
         raise InputError(f"{path}: unreadable image; expected an 8-bit grey or colour image OpenCV can read "
                          f"(re-export it as PNG, or remove the pair)")

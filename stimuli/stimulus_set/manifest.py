@@ -226,7 +226,7 @@ def _declared_format(mpath: Path) -> object:
     """The manifest's "format" value, or None if it cannot be read (read_versioned_json then says why)."""
     try:
         return json.loads(mpath.read_text(encoding="utf-8")).get("format")
-    except (OSError, ValueError, AttributeError):
+    except (OSError, ValueError, AttributeError, RecursionError):
         return None
 
 

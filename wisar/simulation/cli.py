@@ -22,7 +22,7 @@ import sys
 import time
 from pathlib import Path
 
-from wisar_common.argtypes import non_negative_int, positive_int, window_size
+from wisar_common.argtypes import non_negative_int, positive_int, positive_number, window_size
 from wisar_common.errors import InputError
 from wisar_common.outputs import cli_errors
 
@@ -95,6 +95,38 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+#: Run numbers of a simulated study go up to this (``--first-run`` + the largest size).
+MAX_RUN = 1_000_000
+#: Seconds of one simulated participant in one study on the fast path (measured: ``wisar power --runs 8-64:8
+#: --reps 100 --jobs 1`` against ``--runs 8 --reps 10``, 2-core machine under load 10), for the estimate.
+POWER_S_PER_PARTICIPANT = 1.5e-4
+#: ``wisar power`` refuses a curve estimated to take longer than this (seconds).
+POWER_MAX_S = 6 * 3600.0
+
+
+def _duration(seconds: float) -> str:
+    for unit, size in (("days", 86400), ("h", 3600), ("min", 60)):
+        if seconds >= size:
+            return f"{seconds / size:.3g} {unit}"
+    return f"{seconds:.0f} s"
+
+
+def _check_out_folder(out: Path) -> None:
+    """Refuse an --out that cannot become a folder, before any work and without creating anything."""
+    from wisar_common.outputs import check_folder
+
+    if str(out) == "":
+        raise InputError("--out: an empty folder name; give the folder for the power curve")
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out: {out} exists and is not a folder; give a folder for the CSV, PNG and HTML")
+    parent = out if out.is_dir() else out.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise InputError(f"--out {out}: {parent} is a file, not a folder; give a path whose folders are folders")
+    check_folder(parent, option="--out", what="power curve")
+
+
 def _power(args: argparse.Namespace) -> int:
     from wisar.simulation.fast import FAST_RESPONSES
     from wisar.simulation.power import (DEFAULT_RESPONSES, connect_scheduler, parse_effects, parse_study_sizes,
@@ -106,8 +138,16 @@ def _power(args: argparse.Namespace) -> int:
         raise InputError(f"--alpha: expected a significance level between 0 and 1, got {args.alpha}")
     if not 0 < args.target < 1:
         raise InputError(f"--target: expected a power between 0 and 1 (e.g. 0.8), got {args.target}")
-    if not (math.isfinite(args.duration_s) and args.duration_s > 0):
-        raise InputError(f"--duration-s: expected a video length in seconds > 0, got {args.duration_s}")
+    if not (math.isfinite(args.duration_s) and 3 <= args.duration_s <= 3600):
+        raise InputError(f"--duration-s: expected a video length of 3-3600 seconds, got {args.duration_s:g}")
+    if args.first_run + sizes[-1] > MAX_RUN:
+        raise InputError(f"--first-run {args.first_run}: the runs would go up to {args.first_run + sizes[-1] - 1}; "
+                         f"run numbers go up to {MAX_RUN}: give a smaller --first-run")
+    estimate_s = POWER_S_PER_PARTICIPANT * sum(sizes) * args.reps / (1 if args.scheduler else args.jobs)
+    if estimate_s > POWER_MAX_S:
+        raise InputError(f"--runs {args.runs} --reps {args.reps}: {sum(sizes) * args.reps:.3g} simulated participants "
+                         f"would take about {_duration(estimate_s)} here (~{POWER_S_PER_PARTICIPANT * 1e6:.0f} us each, "
+                         f"{args.jobs} jobs); give fewer --reps or study sizes (e.g. --runs 8-64:4 --reps 1000)")
     if args.scheduler and args.jobs_given:
         raise InputError("--jobs and --scheduler: give one (--jobs runs local processes, --scheduler a Dask cluster)")
     responses = tuple(args.response) if args.response else DEFAULT_RESPONSES
@@ -116,17 +156,13 @@ def _power(args: argparse.Namespace) -> int:
         raise InputError(f"--response: {unknown[0]!r} is not a simulated response; expected one of "
                          f"{', '.join(FAST_RESPONSES)}")
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"--out: {out} exists and is not a folder; give a folder for the CSV, PNG and HTML")
+    _check_out_folder(out)  # refuse an impossible --out before the simulation, without making it yet
+    if estimate_s > 60:
+        print(f"wisar power: {sum(sizes) * args.reps:.3g} simulated participants, about {_duration(estimate_s)}",
+              file=sys.stderr)
     scheduler = None
     if args.scheduler:
         scheduler = connect_scheduler(args.scheduler)  # refuse an unreachable scheduler before any work
-    try:
-        out.mkdir(parents=True, exist_ok=True)  # refuse an impossible --out before the simulation
-    except OSError as exc:
-        if scheduler is not None:
-            scheduler.close()
-        raise InputError(f"--out: cannot make the folder {out} ({exc.strerror or exc}); choose another") from None
     try:
         curve = power_curve(sizes, reps=args.reps, params_path=args.params, set_path=args.set,
                             duration_s=args.duration_s, effects=effects, responses=responses, alpha=args.alpha,
@@ -135,7 +171,12 @@ def _power(args: argparse.Namespace) -> int:
     finally:
         if scheduler is not None:
             scheduler.close()
-    paths = write_outputs(curve, out)
+    from wisar_common.outputs import staged_dir
+
+    # written beside --out and moved in when all four files are complete: a failure leaves no folder
+    with staged_dir(out, option="--out", replace_files=True, what="power curve") as stage:
+        staged = write_outputs(curve, stage)
+    paths = {k: out / p.name for k, p in staged.items()}
     s = curve.settings
     effect_text = (", ".join(f"{k} x{v:g}" for k, v in effects.items()) if effects
                    else "the thesis' (parameter defaults)")
@@ -197,7 +238,7 @@ def register(subparsers) -> None:
                    help="study sizes: A-B:STEP (e.g. 8-64:4), A-B (step 4), N, or a list 8,16,32")
     p.add_argument("--reps", type=positive_int, default=1000, metavar="K",
                    help="simulated studies per size (default 1000)")
-    p.add_argument("--target", type=float, default=0.8, metavar="POWER",
+    p.add_argument("--target", type=positive_number, default=0.8, metavar="POWER",
                    help="power the smallest N must reach (default 0.8)")
     p.add_argument("--effect", action="append", metavar="RESPONSE=RATIO", default=None,
                    help="display effect as the ratio side-by-side / combined of the mean, for false_positives "
@@ -208,9 +249,9 @@ def register(subparsers) -> None:
     p.add_argument("--params", metavar="FILE", default=None, help="participant parameters (TOML; default: the defaults)")
     p.add_argument("--set", metavar="SET", default=None,
                    help="use this stimulus set's study videos and schedules (targets, lengths, tones)")
-    p.add_argument("--duration-s", type=float, default=60.0, metavar="D",
+    p.add_argument("--duration-s", type=positive_number, default=60.0, metavar="D",
                    help="video length without --set (default 60)")
-    p.add_argument("--alpha", type=float, default=0.05, help="significance level (default 0.05)")
+    p.add_argument("--alpha", type=positive_number, default=0.05, help="significance level (default 0.05)")
     p.add_argument("--seed", type=non_negative_int, default=0, metavar="S", help="seed (default 0)")
     p.add_argument("--first-run", type=non_negative_int, default=1, metavar="R",
                    help="run number of the first participant (default 1: a study of N uses runs 1..N)")
@@ -223,4 +264,4 @@ def register(subparsers) -> None:
     p.add_argument("--out", metavar="DIR", default="wisar-power",
                    help="folder for power_curve.csv/.png/.html and power_per_rep.csv (default ./wisar-power)")
     p.set_defaults(jobs_given=False)
-    p.set_defaults(func=_power)
+    p.set_defaults(func=cli_errors(_power))

@@ -196,6 +196,8 @@ _TABLE_FIELDS = {("detection", "variant_logit"), ("questionnaire", "pre_training
 
 
 def _read_toml(path: Path) -> dict:
+    if path.is_dir():
+        raise InputError(f"{path}: is a folder, not a parameter file; give a TOML file like {DEFAULT_PARAMS_PATH}")
     if not path.is_file():
         raise InputError(f"{path}: parameter file not found; expected a TOML file like "
                          f"{DEFAULT_PARAMS_PATH} (copy it and edit it)")
@@ -204,6 +206,10 @@ def _read_toml(path: Path) -> dict:
             return tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{path}: not valid TOML ({exc}); fix the line it names") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not UTF-8 text (byte {exc.start}); TOML files are UTF-8: save it as UTF-8") from None
+    except RecursionError:
+        raise InputError(f"{path}: nested too deeply to be a parameter file; is this the right file?") from None
 
 
 def _merge_checked(defaults: dict, user: dict, path: Path) -> dict:

@@ -65,6 +65,14 @@ _FACTORS = ("display", "task", "video", "position")
 
 # --------------------------------------------------------------------------- arguments
 
+#: The largest study size and the most sizes ``--runs`` may ask for (a curve needs a few dozen points).
+MAX_STUDY_SIZE = 10_000
+MAX_STUDY_SIZES = 200
+#: The largest display effect ratio ``--effect`` takes (and its inverse the smallest): a factor of 100
+#: between the two displays is far beyond any effect a study would look for.
+MAX_EFFECT_RATIO = 100.0
+
+
 def parse_study_sizes(text: str, *, allow_unbalanced: bool = False) -> list[int]:
     """Study sizes from ``"8-64:4"`` (A to B in steps of S), ``"8-64"`` (step 4), ``"32"`` or a list ``"8,16,32"``.
 
@@ -96,6 +104,12 @@ def parse_study_sizes(text: str, *, allow_unbalanced: bool = False) -> list[int]
             raise InputError(f"--runs: the step of {part!r} must be >= 1, got {step}")
         if b < a:
             raise InputError(f"--runs: a range A-B needs A <= B, got {part!r}; write e.g. {b}-{a}")
+        if b > MAX_STUDY_SIZE:
+            raise InputError(f"--runs: a study of {b} participants is beyond what the simulation is for (at most "
+                             f"{MAX_STUDY_SIZE}); the thesis' study had 32: give sizes like 8-64:4")
+        if len(sizes) + len(range(a, b + 1, step)) > MAX_STUDY_SIZES:
+            raise InputError(f"--runs: {text!r} makes more than {MAX_STUDY_SIZES} study sizes; a curve needs a few "
+                             f"dozen: use a larger step (e.g. 8-400:8)")
         sizes.extend(range(a, b + 1, step))
     if not sizes:
         raise InputError(f"--runs: no study sizes in {text!r}")
@@ -134,9 +148,9 @@ def parse_effects(items: Sequence[str] | None) -> dict[str, float]:
             ratio = float(value)
         except ValueError:
             ratio = math.nan
-        if not (math.isfinite(ratio) and ratio > 0):
-            raise InputError(f"--effect: {name}: expected a ratio side-by-side / combined > 0 (1 = no effect), "
-                             f"got {value!r}")
+        if not (math.isfinite(ratio) and 1 / MAX_EFFECT_RATIO <= ratio <= MAX_EFFECT_RATIO):
+            raise InputError(f"--effect: {name}: expected a ratio side-by-side / combined from "
+                             f"{1 / MAX_EFFECT_RATIO:g} to {MAX_EFFECT_RATIO:g} (1 = no effect), got {value!r}")
         if name in out:
             raise InputError(f"--effect: {name} given twice")
         out[name] = ratio
@@ -242,7 +256,9 @@ def _run_local(chunks, jobs: int, show_progress: bool, desc: str) -> list[dict]:
             it = progress(it, total=len(chunks), desc=desc)
         return list(it)
     results = []
-    with ProcessPoolExecutor(max_workers=int(jobs), mp_context=mp.get_context("spawn")) as pool:
+    # the workers ignore Ctrl-C: the main process stops them (no traceback from each worker)
+    with ProcessPoolExecutor(max_workers=int(jobs), mp_context=mp.get_context("spawn"),
+                             initializer=_ignore_interrupt) as pool:
         futures = [pool.submit(run_chunk, c) for c in chunks]
         it = as_completed(futures)
         if show_progress:
@@ -250,6 +266,16 @@ def _run_local(chunks, jobs: int, show_progress: bool, desc: str) -> list[dict]:
         for fut in it:
             results.append(fut.result())
     return results
+
+
+def _ignore_interrupt() -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+#: The address schemes of dask.distributed's communication layers.
+DASK_SCHEMES = ("tcp", "tls", "inproc", "ucx", "ws", "wss")
 
 
 def connect_scheduler(address: str, *, timeout_s: float = 5.0):
@@ -266,12 +292,36 @@ def connect_scheduler(address: str, *, timeout_s: float = 5.0):
     except ImportError:
         raise InputError("--scheduler needs dask.distributed, which is not installed; install it with "
                          "pip install 'wisar-fusion[cluster]' (or drop --scheduler to use --jobs)") from None
-    try:
-        return Client(address, timeout=f"{timeout_s}s")
-    except (OSError, TimeoutError, ValueError) as exc:
+    import re
+    import threading
+
+    scheme = address.split("://", 1)[0] if "://" in address else "tcp"
+    if scheme not in DASK_SCHEMES or not re.fullmatch(r"(\w+://)?[^\s/:]+(:\d{1,5})?/?", address):
+        raise InputError(f"--scheduler {address!r}: not a Dask scheduler address; expected e.g. tcp://host:8786 "
+                         f"(schemes {', '.join(DASK_SCHEMES)})")
+    # The client is made in a thread with a deadline of our own: a service that accepts the connection but
+    # does not speak Dask's protocol (a web server, ssh) can keep Client() waiting far past its timeout.
+    box: dict = {}
+
+    def connect() -> None:
+        try:
+            box["client"] = Client(address, timeout=f"{timeout_s}s")
+        except BaseException as exc:  # reported below as one line: any failure to connect is the address's
+            box["error"] = exc
+
+    worker = threading.Thread(target=connect, name="wisar-dask-connect", daemon=True)
+    worker.start()
+    worker.join(timeout_s + 1.0)
+    hint = "start one (dask scheduler; dask worker ADDRESS) or drop --scheduler"
+    if worker.is_alive():
+        raise InputError(f"--scheduler: {address!r} did not answer as a Dask scheduler within {timeout_s + 1:g} s "
+                         f"(is it another service?); {hint}")
+    if "error" in box:
+        exc = box["error"]
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise InputError(f"--scheduler: cannot reach a Dask scheduler at {address!r} within {timeout_s:g} s "
-                         f"({msg}); start one (dask scheduler; dask worker ADDRESS) or drop --scheduler") from None
+                         f"({msg}); {hint}")
+    return box["client"]
 
 
 def _run_dask(chunks, address, show_progress: bool, desc: str) -> list[dict]:

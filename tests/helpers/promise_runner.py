@@ -1,0 +1,105 @@
+"""Run many command lines of ``wisar`` in one process and report how each ended (the fuzz test's engine).
+
+``python -m tests.helpers.promise_runner CASES.json RESULTS.json``: CASES.json is
+``{"root": WORKSPACE, "pristine": COPY, "cases": [{"id": ..., "argv": [...]}, ...]}``.
+For each case the runner calls :func:`wisar.cli.main` with the case's argv,
+with file descriptors 1 and 2 sent to files (so FFmpeg's and OpenCV's own
+output is caught too), and records the exit status, what reached stderr, a
+traceback if the command raised, and every file the case added, removed or
+changed under the workspace. A case that changed the workspace is undone from
+the pristine copy before the next one runs, so one broken case cannot spoil
+the others. Results are written after every case: if the process dies (a
+segmentation fault), the results name the case it died in.
+
+Running cases in-process is ~100x faster than a subprocess each (the imports
+of OpenCV, pandas and matplotlib happen once); the crash classes that can kill
+a process are run as real subprocesses by the test as well.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import sys
+import tempfile
+import traceback
+from pathlib import Path
+
+
+def snapshot(root: Path) -> dict[str, tuple]:
+    """Every file and folder under ``root``: (is folder, size, mtime_ns)."""
+    out = {}
+    for dirpath, dirnames, filenames in os.walk(root):
+        for name in dirnames + filenames:
+            p = Path(dirpath) / name
+            st = p.lstat()
+            d = p.is_dir() and not p.is_symlink()
+            out[os.fsdecode(p.relative_to(root))] = (d, 0 if d else st.st_size, 0 if d else st.st_mtime_ns)
+    return out
+
+
+def diff(before: dict, after: dict) -> dict[str, list[str]]:
+    return {"new": sorted(set(after) - set(before)), "gone": sorted(set(before) - set(after)),
+            "changed": sorted(k for k in before if k in after and before[k] != after[k])}
+
+
+def _restore(root: Path, pristine: Path) -> None:
+    shutil.rmtree(root)
+    shutil.copytree(pristine, root, symlinks=True)
+
+
+def run_case(argv: list[str], cwd: Path) -> dict:
+    """Run ``wisar argv`` in this process; exit status, stdout, stderr and a traceback if it raised."""
+    from wisar.cli import main
+
+    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        saved = os.dup(1), os.dup(2)
+        os.dup2(out.fileno(), 1)
+        os.dup2(err.fileno(), 2)
+        tb = ""
+        here = os.getcwd()
+        try:
+            os.chdir(cwd)
+            rc = main(argv)
+        except SystemExit as exc:
+            rc = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+        except BaseException:  # what a user would see as a traceback
+            tb = traceback.format_exc()
+            rc = 1
+        finally:
+            os.chdir(here)
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            os.close(saved[0])
+            os.close(saved[1])
+        out.seek(0)
+        err.seek(0)
+        return {"rc": rc, "stdout": out.read().decode("utf-8", "replace"),
+                "stderr": err.read().decode("utf-8", "replace") + tb}
+
+
+def main(cases_path: str, results_path: str) -> int:
+    spec = json.loads(Path(cases_path).read_text())
+    root, pristine = Path(spec["root"]), Path(spec["pristine"])
+    results = []
+    for case in spec["cases"]:
+        results.append({"id": case["id"], "started": True})
+        Path(results_path).write_text(json.dumps(results))
+        before = snapshot(root)
+        argv = [os.fsdecode(os.fsencode(a)) if isinstance(a, str) else a for a in case["argv"]]
+        r = run_case(argv, root)
+        changes = diff(before, snapshot(root))
+        if any(changes.values()):
+            _restore(root, pristine)
+        results[-1] = {"id": case["id"], **r, "changes": changes}
+        Path(results_path).write_text(json.dumps(results))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(*sys.argv[1:3]))
