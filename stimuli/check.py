@@ -392,6 +392,24 @@ def _calibration_fields(path: Path) -> list[tuple[str, str]]:
     return calibration_problems(data, source=str(path))
 
 
+def targets_problems(path: str | Path, *, n_frames: int | None, size: tuple[int, int] | None,
+                     label: str = "targets") -> list[Problem]:
+    """Every problem of one targets CSV, as ``wisar check`` lists them (``wisar annotate`` refuses the same).
+
+    Parameters
+    ----------
+    path : path-like
+        The targets CSV.
+    n_frames : int or None
+        The video's frame count (frames must be below it); None: not checked.
+    size : (int, int) or None
+        The visible frame's (width, height); boxes must lie inside it. None: not checked.
+    label : str
+        The field named when the file as a whole is bad.
+    """
+    return _check_targets(Path(path), label=label, n_frames=n_frames, size=size)
+
+
 def _check_targets(path: Path, *, label: str, n_frames: int | None, size: tuple[int, int] | None) -> list[Problem]:
     """Problems of one targets CSV: format, frame range, boxes inside the image, per-target consistency."""
     try:

@@ -75,13 +75,16 @@ def _check(args: argparse.Namespace) -> int:
 
     from wisar_common.formats.schedule import tone_task_problem  # what 'wisar run' will require of each video
 
+    problems = check_set(args.set, show_progress=not args.quiet, video_checks=(tone_task_problem,))
     if args.record:
         from stimuli.stimulus_set import CACHE_NAME, load_set, record_identity
 
-        recorded = record_identity(load_set(args.set))
-        print(f"wisar check: recorded the content of {len(recorded['files'])} files as the identity of "
-              f"{args.set} ({Path(args.set) / CACHE_NAME})", file=sys.stderr)
-    problems = check_set(args.set, show_progress=not args.quiet, video_checks=(tone_task_problem,))
+        # the content that changed is what --record accepts; any other problem keeps the old identity
+        problems = [p for p in problems if p.field != "content"]
+        if not problems:
+            recorded = record_identity(load_set(args.set))
+            print(f"wisar check: recorded the content of {len(recorded['files'])} files as the identity of "
+                  f"{args.set} ({Path(args.set) / CACHE_NAME})", file=sys.stderr)
     for warning in _warnings(args.set):
         print(f"wisar check: warning: {warning}", file=sys.stderr)
     if problems:

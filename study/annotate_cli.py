@@ -70,6 +70,14 @@ def open_annotation(set_dir, video_id: str, *, threshold: int | str | None = Non
                          f"calibrate at the videos' resolution")
     pipeline = FramePipeline(cal, threshold=config.threshold)
     if v.targets.exists():
+        from stimuli.check import targets_problems
+
+        # the same checks as 'wisar check': a box outside the image or past the last frame is refused, not loaded
+        problems = targets_problems(v.targets, n_frames=v.frames, size=source.visible_size, label=f"{video_id}.targets")
+        if problems:
+            source.close()
+            more = f" (and {len(problems) - 1} more; 'wisar check {set_dir}' lists them all)" if len(problems) > 1 else ""
+            raise InputError(f"{problems[0]}{more}; the file is left as it is: fix it, or move it away to start afresh")
         ann = Annotation.from_csv(v.targets, n_frames=v.frames, image_size=source.visible_size)
     else:
         ann = Annotation(v.frames, source.visible_size)

@@ -43,6 +43,10 @@ from wisar_common.inputs import sha256_file
 POINT_COLUMNS = ("visible_x", "visible_y", "ir_x", "ir_y")
 #: Default RANSAC inlier distance, visible pixels.
 RANSAC_PX = 3.0
+#: A fit of more than 4 pairs must explain at least this share of them, and at least 5: any 4 pairs fit a
+#: homography exactly (residual 0), so a fit through only 4 of them says nothing about the others.
+MIN_INLIER_SHARE = 0.75
+MIN_INLIERS = 5
 
 
 @dataclass(frozen=True)
@@ -235,9 +239,14 @@ def fit_points(vis: np.ndarray, ir: np.ndarray, names: tuple[str, ...], *, sourc
     mapped = cv2.perspectiveTransform(src, W).reshape(-1, 2)
     residuals = np.hypot(*(mapped - vis).T)
     inliers = residuals <= ransac_px if n > 4 else inliers
-    if inliers.sum() < 4:
-        raise InputError(f"{source}: only {int(inliers.sum())} of {n} pairs agree within {ransac_px:g} px; check the "
-                         f"pairs (same scene point in both frames, visible x/y first) or raise the tolerance")
+    k = int(inliers.sum())
+    if n > 4 and (k < MIN_INLIERS or k < MIN_INLIER_SHARE * n):
+        out = np.flatnonzero(~inliers)
+        named = ", ".join(f"{names[i]} ({residuals[i]:.0f} px)" for i in out[:8]) + (", ..." if len(out) > 8 else "")
+        raise InputError(f"{source}: the best homography explains only {k} of {n} pairs within {ransac_px:g} px "
+                         f"(needs {max(MIN_INLIERS, math.ceil(MIN_INLIER_SHARE * n))}: at least "
+                         f"{MIN_INLIER_SHARE:.0%} and {MIN_INLIERS}); these disagree: {named}; check that each row "
+                         f"pairs the same scene point in both frames, or remove the wrong rows")
     return PointFit(W=W / W[2, 2], residuals_px=residuals, inliers=inliers, names=names)
 
 
@@ -246,6 +255,15 @@ def calibration_from_points(path: str | Path, *, visible_size, ir_size,
     """A calibration from matched visible/IR points in a CSV (see the module docstring)."""
     visible_size, ir_size = _check_size(visible_size, "--visible-size"), _check_size(ir_size, "--ir-size")
     vis, ir, names = read_points(path)
+    for pts, (w, h), which in ((vis, visible_size, "visible"), (ir, ir_size, "ir")):
+        # a pixel seen in the frame lies in it (half a pixel of margin for coordinates of pixel edges)
+        outside = ~((pts[:, 0] >= -0.5) & (pts[:, 0] <= w - 0.5) & (pts[:, 1] >= -0.5) & (pts[:, 1] <= h - 0.5))
+        if outside.any():
+            i = int(np.flatnonzero(outside)[0])
+            raise InputError(f"{path}: {names[i]}: {which}_x, {which}_y = {pts[i, 0]:g}, {pts[i, 1]:g} lies outside the "
+                             f"{w}x{h} {'IR' if which == 'ir' else which} frame ({int(outside.sum())} point"
+                             f"{'s' if outside.sum() > 1 else ''} do); give pixel positions inside the frame, or check "
+                             f"--{which.replace('ir', 'ir')}-size")
     fit = fit_points(vis, ir, names, source=str(path), ransac_px=ransac_px)
     cal = _calibration(fit.W, visible_size, ir_size, {
         "method": "points", "points_file": str(Path(path).name), "points_sha256": sha256_file(path),

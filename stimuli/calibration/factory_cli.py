@@ -10,13 +10,20 @@ from wisar_common.argtypes import positive_number
 from wisar_common.errors import InputError
 
 
+#: The largest frame side --visible-size / --ir-size take (a 16K frame is 15360 wide).
+MAX_SIDE_PX = 20000
+#: --from-similarity's SCALE (visible pixels per IR pixel) range: a factor of 1000 either way is no camera pair.
+SCALE_RANGE = (1e-3, 1e3)
+
+
 def _size(text: str) -> tuple[int, int]:
     try:
         w, h = (int(v) for v in str(text).lower().split("x"))
     except ValueError:
         w = h = 0
-    if w < 1 or h < 1:
-        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT in pixels, e.g. 640x512, got {text!r}")
+    if not (1 <= w <= MAX_SIDE_PX and 1 <= h <= MAX_SIDE_PX):
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT in pixels (1-{MAX_SIDE_PX} each), e.g. 640x512, "
+                                         f"got {text!r}")
     return w, h
 
 
@@ -26,6 +33,11 @@ def _similarity(text: str) -> tuple[float, float, float]:
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected SCALE,DX,DY (visible pixels per IR pixel, offset in visible "
                                          f"pixels), e.g. 2.0,-12,8, got {text!r}") from None
+    if not all(math.isfinite(v) for v in (scale, dx, dy)):
+        raise argparse.ArgumentTypeError(f"SCALE,DX,DY must be finite numbers (no nan or inf), got {text!r}")
+    if not SCALE_RANGE[0] <= scale <= SCALE_RANGE[1]:
+        raise argparse.ArgumentTypeError(f"SCALE (visible pixels per IR pixel) must be {SCALE_RANGE[0]:g} to "
+                                         f"{SCALE_RANGE[1]:g}, e.g. 2.0, got {scale:g}")
     return scale, dx, dy
 
 
@@ -57,25 +69,32 @@ def run_factory(args: argparse.Namespace) -> int:
     if missing:
         raise InputError(f"missing {' and '.join(missing)}: give the frame sizes, e.g. --visible-size 1280x1024 "
                          f"--ir-size 640x512")
-    out = Path(args.out)
-    if out.exists() and out.is_dir():
-        raise InputError(f"--out {out}: is a folder; give the calibration.json file to write")
-    if not out.parent.exists():
-        raise InputError(f"--out {out}: folder {out.parent} does not exist; create it first")
+    from wisar_common.inputs import input_file
+    from wisar_common.outputs import atomic_file, check_output_file
+
+    inputs = [input_file(args.from_points, option="--from-points", what="points CSV")] if args.from_points else []
+    out = check_output_file(args.out, inputs=inputs, option="--out", what="calibration.json")  # before the fit
+    vw, vh = args.visible_size
     if args.from_points is not None:
-        if not (math.isfinite(args.ransac_px) and args.ransac_px > 0):
-            raise InputError(f"--ransac-px must be a positive number of pixels, got {args.ransac_px}")
+        if not (math.isfinite(args.ransac_px) and 0 < args.ransac_px <= max(vw, vh) / 4):
+            raise InputError(f"--ransac-px {args.ransac_px:g}: expected a positive number of pixels up to a quarter of "
+                             f"the visible frame ({max(vw, vh) / 4:g}); the default is 3")
         cal, fit = calibration_from_points(args.from_points, visible_size=args.visible_size, ir_size=args.ir_size,
                                            ransac_px=args.ransac_px)
-        save_calibration(cal, out)
+        with atomic_file(out, inputs=inputs) as tmp:
+            save_calibration(cal, tmp)
         print(fit.summary())
     else:
         scale, dx, dy = args.from_similarity
+        if max(abs(dx), abs(dy)) > 10 * max(vw, vh):
+            raise InputError(f"--from-similarity {scale:g},{dx:g},{dy:g}: the offset DX, DY is more than 10 visible "
+                             f"frames ({10 * max(vw, vh)} px); give it in visible pixels (e.g. -12,8)")
         try:
             cal = calibration_from_similarity(scale, dx, dy, visible_size=args.visible_size, ir_size=args.ir_size)
         except InputError as exc:
             raise InputError(f"{exc} (in --from-similarity {scale:g},{dx:g},{dy:g})") from None
-        save_calibration(cal, out)
+        with atomic_file(out) as tmp:
+            save_calibration(cal, tmp)
         print(f"similarity: scale {scale:g} visible px per IR px, offset ({dx:g}, {dy:g}) visible px")
     print(f"wrote {out} (made_by: {cal.extra['made_by']['method']}); check the alignment with "
           f"'wisar fuse ... --mode checkerboard'")

@@ -156,6 +156,10 @@ def _check_alpha(alpha: object) -> float:
 
 # ------------------------------------------------------------------- flicker
 
+#: The longest on or off phase of a flicker, seconds: an hour is longer than any study video.
+MAX_FLICKER_S = 3600.0
+
+
 @dataclass(frozen=True)
 class Flicker:
     """Turning the overlay on and off at a user-set rate (2.3.2).
@@ -185,9 +189,11 @@ class Flicker:
     def __post_init__(self) -> None:
         for name, lo in (("on_s", 0.0), ("off_s", 0.0)):
             v = getattr(self, name)
-            if not _is_number(v) or not math.isfinite(float(v)) or float(v) < lo or (name == "on_s" and float(v) <= 0):
+            if (not _is_number(v) or not math.isfinite(float(v)) or float(v) < lo or (name == "on_s" and float(v) <= 0)
+                    or float(v) > MAX_FLICKER_S):
                 need = "> 0" if name == "on_s" else ">= 0"
-                raise ValueError(f"Flicker.{name} must be a number of seconds {need}, got {v!r}")
+                raise ValueError(f"Flicker.{name} must be a number of seconds {need} and at most {MAX_FLICKER_S:g} "
+                                 f"(an hour: longer than any video), got {v!r}")
         if not isinstance(self.phase_s, numbers.Real) or not math.isfinite(self.phase_s):
             raise ValueError(f"Flicker.phase_s must be a finite number of seconds, got {self.phase_s!r}")
 

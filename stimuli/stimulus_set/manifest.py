@@ -295,6 +295,8 @@ def load_targets(path: str | Path) -> pd.DataFrame:
         Naming the file, the column and the first bad row.
     """
     path = Path(path)
+    if path.is_dir():
+        raise InputError(f"{path}: is a folder, not a targets CSV file")
     if not path.is_file():
         raise InputError(f"{path}: targets file not found")
     try:
@@ -302,6 +304,9 @@ def load_targets(path: str | Path) -> pd.DataFrame:
                          keep_default_na=False)
     except (pd.errors.ParserError, UnicodeDecodeError) as exc:
         raise InputError(f"{path}: not a readable CSV ({exc})") from None
+    except pd.errors.EmptyDataError:
+        raise InputError(f"{path}: an empty file (not even the header line); a targets CSV starts with the "
+                         f"header {','.join(TARGET_COLUMNS)}") from None
     missing = [c for c in TARGET_COLUMNS if c not in df.columns]
     if missing:
         raise InputError(f"{path}: missing columns {missing}; expected {list(TARGET_COLUMNS)}")

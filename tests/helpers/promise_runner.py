@@ -23,6 +23,7 @@ import os
 import shutil
 import sys
 import tempfile
+import time
 import traceback
 from pathlib import Path
 
@@ -47,6 +48,15 @@ def diff(before: dict, after: dict) -> dict[str, list[str]]:
 def _restore(root: Path, pristine: Path) -> None:
     shutil.rmtree(root)
     shutil.copytree(pristine, root, symlinks=True)
+
+
+def _cache_the_parser() -> None:
+    """Build ``wisar``'s parser once for all cases (15 ms each time otherwise; argparse parsers are reusable)."""
+    import functools
+
+    import wisar.cli
+
+    wisar.cli.build_parser = functools.lru_cache(maxsize=1)(wisar.cli.build_parser)
 
 
 def run_case(argv: list[str], cwd: Path) -> dict:
@@ -86,17 +96,20 @@ def run_case(argv: list[str], cwd: Path) -> dict:
 def main(cases_path: str, results_path: str) -> int:
     spec = json.loads(Path(cases_path).read_text())
     root, pristine = Path(spec["root"]), Path(spec["pristine"])
+    _cache_the_parser()
+    clean = snapshot(root)  # the workspace before every case: a case that changes it is undone
     results = []
     for case in spec["cases"]:
         results.append({"id": case["id"], "started": True})
         Path(results_path).write_text(json.dumps(results))
-        before = snapshot(root)
+        t0 = time.monotonic()
         argv = [os.fsdecode(os.fsencode(a)) if isinstance(a, str) else a for a in case["argv"]]
         r = run_case(argv, root)
-        changes = diff(before, snapshot(root))
+        changes = diff(clean, snapshot(root))
         if any(changes.values()):
             _restore(root, pristine)
-        results[-1] = {"id": case["id"], **r, "changes": changes}
+            clean = snapshot(root)
+        results[-1] = {"id": case["id"], **r, "changes": changes, "seconds": time.monotonic() - t0}
         Path(results_path).write_text(json.dumps(results))
     return 0
 

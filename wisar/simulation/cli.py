@@ -115,8 +115,6 @@ def _check_out_folder(out: Path) -> None:
     """Refuse an --out that cannot become a folder, before any work and without creating anything."""
     from wisar_common.outputs import check_folder
 
-    if str(out) == "":
-        raise InputError("--out: an empty folder name; give the folder for the power curve")
     if out.exists() and not out.is_dir():
         raise InputError(f"--out: {out} exists and is not a folder; give a folder for the CSV, PNG and HTML")
     parent = out if out.is_dir() else out.parent
@@ -155,6 +153,8 @@ def _power(args: argparse.Namespace) -> int:
     if unknown:
         raise InputError(f"--response: {unknown[0]!r} is not a simulated response; expected one of "
                          f"{', '.join(FAST_RESPONSES)}")
+    if not args.out:
+        raise InputError("--out: an empty folder name; give the folder for the power curve")
     out = Path(args.out)
     _check_out_folder(out)  # refuse an impossible --out before the simulation, without making it yet
     if estimate_s > 60:
