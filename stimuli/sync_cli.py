@@ -35,6 +35,17 @@ def _positive(text: str) -> float:
     return value
 
 
+#: The largest --max-offset-s: two cameras of one flight started within a day of each other.
+MAX_OFFSET_S = 86400.0
+
+
+def _max_offset(text: str) -> float:
+    value = _positive(text)
+    if value > MAX_OFFSET_S:
+        raise argparse.ArgumentTypeError(f"expected at most {MAX_OFFSET_S:g} s (a day), got {text!r}")
+    return value
+
+
 def _add_cut_args(p: argparse.ArgumentParser, *, required: bool) -> None:
     p.add_argument("--start-s", type=seconds, required=required, default=None,
                    help="start of the cut on the visible recording's clock, seconds")
@@ -59,8 +70,9 @@ def register(subparsers) -> None:
                     "motion (exit 2). With --cut, also writes the aligned pair (see 'wisar cut').")
     p.add_argument("visible", metavar="VISIBLE", help="the visible recording (any video OpenCV reads)")
     p.add_argument("ir", metavar="IR", help="the IR recording")
-    p.add_argument("--max-offset-s", type=_positive, default=30.0,
-                   help="search offsets within +- this many seconds (default 30)")
+    p.add_argument("--max-offset-s", type=_max_offset, default=30.0,
+                   help=f"search offsets within +- this many seconds (default 30, at most {MAX_OFFSET_S:g}; offsets "
+                        f"beyond both recordings together are not searched)")
     p.add_argument("--plot", metavar="PNG", default=None, help="write the correlation curve to this PNG")
     p.add_argument("--json", metavar="FILE", default=None,
                    help="write the result as JSON (wisar-sync/1; 'wisar cut --sync FILE' reads it)")
@@ -196,11 +208,10 @@ def _sync(args: argparse.Namespace) -> int:
     inputs = _inputs_and_outputs(args, cut=args.cut)  # every output checked before the analysis
     if args.cut:
         _cut_numbers(args, offset_s=None, ir_fps=None)
+    # offsets beyond both recordings' lengths together cannot overlap: searching them finds nothing more
     total = sum(i.frames / i.fps for i in map(video_info, (args.visible, args.ir)) if i.fps > 0)
-    if args.max_offset_s > total:
-        raise InputError(f"--max-offset-s {args.max_offset_s:g}: longer than both recordings together ({total:.1f} s); "
-                         f"offsets beyond that cannot overlap: give at most {math.floor(total):g}")
-    result = sync_files(args.visible, args.ir, SyncConfig(max_offset_s=args.max_offset_s),
+    max_offset_s = min(args.max_offset_s, max(total, 1.0))
+    result = sync_files(args.visible, args.ir, SyncConfig(max_offset_s=max_offset_s),
                         show_progress=sys.stderr.isatty())  # a bar on a terminal only: logs keep one error line
     _print_result(result, args.visible, args.ir)
     if args.plot:

@@ -135,6 +135,7 @@ def test_every_option_of_the_named_commands_has_a_case(workspace, parser):
         assert not missing, f"wisar {name}: options without a bad-input case: {missing}"
 
 
+@pytest.mark.slow
 def test_every_bad_input_exits_2_with_one_line_and_leaves_nothing(workspace, parser):
     cases = _cases(workspace, parser)
     batches = [cases[0::2], cases[1::2]]
@@ -149,6 +150,7 @@ def test_every_bad_input_exits_2_with_one_line_and_leaves_nothing(workspace, par
     assert not broken, f"{len(broken)} of {len(cases)} cases break the promise:\n{report}"
 
 
+@pytest.mark.slow
 def test_crash_classes_as_real_subprocesses(workspace, parser, tmp_path):
     """Names that are not UTF-8 (OpenCV segfaults on them): a real process exits 2 with one line, leaves nothing."""
     cases = [(name, c) for name, c in _cases(workspace, parser) if c.subprocess]
@@ -192,34 +194,45 @@ def _wisar(*args, timeout=300):
                           text=True, timeout=timeout)
 
 
-@pytest.mark.parametrize("how", ["cut", "sync --cut", "sync --json read-only"])
-def test_a_full_or_read_only_disk_fails_with_one_line_and_no_frames_claimed(workspace, tmp_path, how):
-    from tests.helpers.promise import write_video
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory):
+    """14 s of a rendered flyover seen by both cameras (sync finds the offset), 320x240 visible, 160x120 IR at 15 fps."""
+    from tests.helpers.footage import Camera, Flyover, Path2D, make_texture, write_video
 
+    d = tmp_path_factory.mktemp("flight")
+    fly = Flyover(make_texture(seed=0), Path2D(seed=0))
+    vis = Camera((320, 240), 2.0, 0.0, start_s=12.0, fps=15)
+    ir = Camera((160, 120), 4.4, 3.0, start_s=12.5, fps=15, ir=True)
+    write_video(d / "v.mp4", fly.frames(vis, 210), fps=15, size=vis.size)
+    write_video(d / "i.mkv", fly.frames(ir, 210), fps=15, size=ir.size, colour=False)
+    return d / "v.mp4", d / "i.mkv"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("how", ["cut", "sync --cut", "sync --json read-only", "sync --plot read-only"])
+def test_a_full_or_read_only_disk_fails_with_one_line_and_no_frames_claimed(flight, tmp_path, how):
+    """cut and sync --cut onto a 48 KB disk (the lossless IR alone needs far more): one line, no "wrote N frames"."""
+    vis, ir = flight
     disk = tmp_path / "disk"
-    if not _mount(disk, "48k", ro=how.endswith("read-only")):
+    read_only = how.endswith("read-only")
+    if not _mount(disk, "48k", ro=read_only):
         pytest.skip("needs root to mount a small tmpfs")
     try:
-        # 30 s of 320x240 video: the IR as lossless FFV1 is far larger than 48 KB
-        vis = write_video(tmp_path / "v.mp4", (320, 240), seed=1, frames=300)
-        ir = write_video(tmp_path / "i.mkv", (320, 240), grey=True, seed=2, frames=300)
-        outs = ["--start-s", "1", "--length-s", "20", "--out-visible", disk / "v.mp4", "--out-ir", disk / "i.mkv"]
+        outs = ["--start-s", "1", "--length-s", "10", "--out-visible", disk / "v.mkv", "--out-ir", disk / "i.mkv"]
         if how == "cut":
-            proc = _wisar("cut", vis, ir, "--offset-s", "0", *outs)
+            proc = _wisar("cut", vis, ir, "--offset-s", "0.5", *outs)
         elif how == "sync --cut":
             proc = _wisar("sync", vis, ir, "--cut", *outs)
         else:
-            proc = _wisar("sync", vis, ir, "--json", disk / "s.json")
-        assert proc.returncode == 2, proc.stderr
-        result = {"rc": 2, "stderr": proc.stderr, "changes": {}}
-        assert not kept_promise(result, "read-only" if how.endswith("read-only") else ""), proc.stderr
+            proc = _wisar("sync", vis, ir, "--json" if "json" in how else "--plot", disk / "s.png")
+        result = {"rc": proc.returncode, "stderr": proc.stderr, "changes": {}}
+        assert not kept_promise(result, "read-only" if read_only else "the disk is full"), proc.stderr
         assert "frames each" not in proc.stdout
-        assert ".tmp-" not in proc.stderr.splitlines()[-1]  # the user's path, not the hidden temporary file
-        if how == "sync --cut":
-            # the synthetic pair has no shared motion to measure: the refusal may be that, but never a lie
-            pass
+        assert ".tmp-" not in proc.stderr and ".part" not in proc.stderr  # the user's path, not our temporary file
+        if read_only:
+            assert "offset:" not in proc.stdout  # refused before the analysis, not after it
         else:
-            assert "disk is full" in proc.stderr or "read-only" in proc.stderr, proc.stderr
+            assert str(disk / "v.mkv") in proc.stderr or str(disk / "i.mkv") in proc.stderr
         assert list(disk.iterdir()) == []
     finally:
         subprocess.run(["umount", str(disk)], check=False)
@@ -228,12 +241,29 @@ def test_a_full_or_read_only_disk_fails_with_one_line_and_no_frames_claimed(work
 # ------------------------------------------------------------------------------------------------ power
 
 
+def _children(pid: int) -> list[int]:
+    """Process ids whose parent is ``pid`` (Linux /proc)."""
+    out = []
+    for entry in Path("/proc").iterdir():
+        try:
+            if entry.name.isdigit() and int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(entry.name))
+        except (OSError, IndexError, ValueError):
+            pass
+    return out
+
+
+@pytest.mark.slow
 def test_power_interrupted_leaves_no_out_folder_and_no_worker_traceback(tmp_path):
     out = tmp_path / "pw"
     proc = subprocess.Popen([sys.executable, "-m", "wisar.cli", "power", "--runs", "8-64:4", "--reps", "400", "--jobs",
                              "2", "--out", str(out)], env=headless_env(), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
-    time.sleep(12)  # the workers are running
+    deadline = time.monotonic() + 120
+    while not _children(proc.pid) and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    assert _children(proc.pid), "no worker process started"
+    time.sleep(2)  # the workers are importing or running
     os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C reaches the whole process group, as from a terminal
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err

@@ -153,9 +153,9 @@ def test_wisar_sync_cut_in_one_step_and_refusals_exit_2_with_one_line(recordings
         (("cut", d / "raw_visible.mp4", d / "raw_ir.mkv", "--offset-s", "x", "--start-s", "5", "--length-s", "1",
           "--out-visible", tmp_path / "e.mp4", "--out-ir", tmp_path / "e.mkv"), "expected a number"),
         (("cut", d / "raw_visible.mp4", d / "raw_ir.mkv", "--offset-s", "4.2", "--start-s", "5", "--length-s", "1",
-          "--out-visible", tmp_path / "no/f.mp4", "--out-ir", tmp_path / "f.mkv"), "folder not found"),
+          "--out-visible", tmp_path / "no/f.mp4", "--out-ir", tmp_path / "f.mkv"), "does not exist"),
         (("cut", d / "raw_visible.mp4", d / "raw_ir.mkv", "--offset-s", "4.2", "--start-s", "5", "--length-s", "1",
-          "--out-visible", tmp_path / "g.mov", "--out-ir", tmp_path / "g.mkv"), "unsupported video suffix"),
+          "--out-visible", tmp_path / "g.mov", "--out-ir", tmp_path / "g.mkv"), "suffix '.mov'"),
     ]
     for args, text in cases:
         res = _wisar(*args)

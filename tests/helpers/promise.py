@@ -368,7 +368,7 @@ def _sync(w: WS) -> list[Case]:
         Case("sync-plot-and-json-one-path", ["sync", w.vis, w.ir, "--json", w.out / "a.png", "--plot", w.out / "a.png"],
              "the same file"),
         Case("sync-max-offset-1e308", ["sync", w.vis, w.ir, "--max-offset-s", "1e308"], "--max-offset-s"),
-        Case("sync-max-offset-longer-than-both", ["sync", w.vis, w.ir, "--max-offset-s", "100"], "--max-offset-s"),
+        Case("sync-max-offset-two-days", ["sync", w.vis, w.ir, "--max-offset-s", "172800"], "--max-offset-s"),
         Case("sync-max-offset-zero", ["sync", w.vis, w.ir, "--max-offset-s", "0"], "--max-offset-s"),
         Case("sync-max-offset-negative", ["sync", w.vis, w.ir, "--max-offset-s", "-3"], "--max-offset-s"),
         Case("sync-cut-fps-1e9", ["sync", w.vis, w.ir, *cut, "--fps", "1e9"], "--fps"),

@@ -256,22 +256,38 @@ def _run_local(chunks, jobs: int, show_progress: bool, desc: str) -> list[dict]:
             it = progress(it, total=len(chunks), desc=desc)
         return list(it)
     results = []
-    # the workers ignore Ctrl-C: the main process stops them (no traceback from each worker)
-    with ProcessPoolExecutor(max_workers=int(jobs), mp_context=mp.get_context("spawn"),
-                             initializer=_ignore_interrupt) as pool:
-        futures = [pool.submit(run_chunk, c) for c in chunks]
+    with ProcessPoolExecutor(max_workers=int(jobs), mp_context=mp.get_context("spawn")) as pool:
+        futures = _submit_ignoring_interrupt(pool, chunks)
         it = as_completed(futures)
         if show_progress:
             it = progress(it, total=len(futures), desc=desc)
-        for fut in it:
-            results.append(fut.result())
+        try:
+            for fut in it:
+                results.append(fut.result())
+        except BaseException:  # Ctrl-C or a failed chunk: the chunks not started never start
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
     return results
 
 
-def _ignore_interrupt() -> None:
-    import signal
+def _submit_ignoring_interrupt(pool, chunks) -> list:
+    """Submit every chunk, the worker processes starting with Ctrl-C ignored.
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    Ctrl-C reaches every process of the terminal's group: the workers would
+    each print a traceback (even one still importing). A process started
+    while SIGINT is ignored keeps it ignored (Python leaves an ignored SIGINT
+    alone at start-up), so only this process stops, cancelling the rest.
+    """
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return [pool.submit(run_chunk, c) for c in chunks]
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        return [pool.submit(run_chunk, c) for c in chunks]
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 #: The address schemes of dask.distributed's communication layers.
