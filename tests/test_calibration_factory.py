@@ -61,6 +61,22 @@ def test_points_recover_a_known_homography_and_name_the_outliers():
     assert "p3 (" in fit.summary() and "p11 (" in fit.summary()
 
 
+def test_a_fit_through_4_of_7_points_is_refused_naming_the_3_that_disagree():
+    # any 4 pairs fit a homography exactly: RANSAC's "4 inliers, residual 0.00 px" proves nothing about the rest
+    ir, vis = true_pairs(7, seed=5)
+    vis[[1, 3, 5]] = vis[[1, 3, 5]][::-1] + (80, -60)  # three wrong matches among four good ones
+    with pytest.raises(InputError) as info:
+        fit_points(vis, ir, tuple(f"p{i}" for i in range(7)))
+    msg = str(info.value)
+    # any 4 of the 7 fit exactly, so RANSAC cannot tell the good four from another four: the message names the
+    # three that disagree with the fit it found, and the fit is refused either way
+    named = [i for i in range(7) if f"p{i} (" in msg]
+    assert "only 4 of 7" in msg and len(named) == 3, msg
+    vis6, ir6 = np.delete(vis, [1, 3], axis=0), np.delete(ir, [1, 3], axis=0)  # 4 of 5 agree: still only 4
+    with pytest.raises(InputError, match="only 4 of 5"):
+        fit_points(vis6, ir6, tuple(f"q{i}" for i in range(5)))
+
+
 def test_four_points_give_opencvs_exact_homography():
     ir = np.array([[10, 10], [600, 20], [620, 500], [15, 490]], float)
     vis = cv2.perspectiveTransform(ir.reshape(-1, 1, 2), TRUE_W).reshape(-1, 2)

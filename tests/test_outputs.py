@@ -264,3 +264,65 @@ def test_set_identity_covers_each_frame_of_an_ir_frame_folder(tmp_path):
     (root / "v1_ir" / "frame_000001.png").write_bytes(b"changed")
     diff = compare_identity(before, sset)
     assert "v1_ir/frame_000001.png changed" in diff and "frame_000000" not in diff
+
+
+def test_check_output_file_refuses_what_atomic_file_would_before_any_work(tmp_path):
+    from wisar_common.outputs import check_output_file
+
+    inp = tmp_path / "in.mp4"
+    inp.write_bytes(b"x")
+    with pytest.raises(InputError, match="an empty file name"):
+        check_output_file("", option="--json")
+    with pytest.raises(InputError, match="is the input"):
+        check_output_file(inp, inputs=[inp], option="--json")
+    with pytest.raises(InputError, match=r"suffix '\.txt'; the plot can be written as \.png, \.pdf"):
+        check_output_file(tmp_path / "x.txt", suffixes=(".png", ".pdf"), what="plot", option="--plot")
+    with pytest.raises(InputError, match="no suffix"):
+        check_output_file(tmp_path / "x", suffixes=(".png",), option="--plot")
+    with pytest.raises(InputError, match="not UTF-8"):
+        check_output_file(tmp_path / os.fsdecode(b"caf\xe9.json"), option="--json")
+    assert check_output_file(tmp_path / "ok.PNG", suffixes=(".png",)) == tmp_path / "ok.PNG"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.mp4"]  # nothing written, not even a probe
+
+
+def test_distinct_outputs_refuses_one_path_named_by_two_options(tmp_path):
+    from wisar_common.outputs import distinct_outputs
+
+    distinct_outputs([("--json", tmp_path / "a.json"), ("--plot", tmp_path / "a.png"), ("--x", None)])
+    with pytest.raises(InputError, match="--json .*a.png and --plot .*a.png: the same file"):
+        distinct_outputs([("--json", tmp_path / "a.png"), ("--plot", tmp_path / "sub" / ".." / "a.png")])
+
+
+def test_os_error_names_the_users_path_not_the_hidden_temporary_beside_it(tmp_path):
+    out = tmp_path / "cut.mkv"
+    exc = OSError(errno.ENOSPC, "No space left on device", str(tmp_path / ".cut.tmp-12-abcd.mkv"))
+    msg = str(os_error(exc, out))
+    assert msg.startswith(f"{out}: cannot write it: the disk is full (ENOSPC)") and ".tmp-" not in msg
+    other = OSError(errno.EACCES, "Permission denied", "/etc/other")
+    assert "[/etc/other]" in str(os_error(other, out))  # a file that is not ours is still named
+
+
+def test_finite_field_names_nan_infinity_and_the_range():
+    from wisar_common.inputs import finite_field
+
+    kw = dict(name="ir_fps_measured", source="s.json", lo=0.0, hi=1e4, lo_open=True, what="frames per second")
+    assert finite_field(9.5, **kw) == 9.5
+    for value, text in ((float("nan"), "is NaN"), (float("inf"), "is infinite"), (1e5, "outside the sensible"),
+                        (0, "outside the sensible"), ("12", "got '12'"), (None, "got None"), (True, "got True")):
+        with pytest.raises(InputError, match=text):
+            finite_field(value, **kw)
+
+
+def test_a_name_that_is_not_utf8_is_refused_before_opencv_sees_it(tmp_path):
+    from stimuli.video import open_capture
+    from wisar_common.inputs import opencv_path, path_text_problem
+
+    name = tmp_path / os.fsdecode(b"caf\xe9.mp4")
+    name.write_bytes(b"x")  # OpenCV 5.1 crashes the process (segmentation fault) on this name
+    assert "not UTF-8" in path_text_problem(name) and path_text_problem(tmp_path / "café.mp4") == ""
+    with pytest.raises(InputError, match=r"caf\\xe9\.mp4: cannot open this video: the name has bytes"):
+        opencv_path(name, what="video")
+    with pytest.raises(InputError, match="not UTF-8"):
+        open_capture(name)
+    with pytest.raises(InputError, match="is a folder, not a video file"):
+        open_capture(tmp_path)

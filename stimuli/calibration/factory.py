@@ -256,14 +256,14 @@ def calibration_from_points(path: str | Path, *, visible_size, ir_size,
     visible_size, ir_size = _check_size(visible_size, "--visible-size"), _check_size(ir_size, "--ir-size")
     vis, ir, names = read_points(path)
     for pts, (w, h), which in ((vis, visible_size, "visible"), (ir, ir_size, "ir")):
-        # a pixel seen in the frame lies in it (half a pixel of margin for coordinates of pixel edges)
-        outside = ~((pts[:, 0] >= -0.5) & (pts[:, 0] <= w - 0.5) & (pts[:, 1] >= -0.5) & (pts[:, 1] <= h - 0.5))
+        # a matched pixel lies in its frame; a frame's size of margin keeps points just outside it (extrapolated
+        # ones) and refuses coordinates no camera gives (1e300, a column of another unit)
+        outside = ~((pts[:, 0] >= -w) & (pts[:, 0] <= 2 * w) & (pts[:, 1] >= -h) & (pts[:, 1] <= 2 * h))
         if outside.any():
             i = int(np.flatnonzero(outside)[0])
-            raise InputError(f"{path}: {names[i]}: {which}_x, {which}_y = {pts[i, 0]:g}, {pts[i, 1]:g} lies outside the "
-                             f"{w}x{h} {'IR' if which == 'ir' else which} frame ({int(outside.sum())} point"
-                             f"{'s' if outside.sum() > 1 else ''} do); give pixel positions inside the frame, or check "
-                             f"--{which.replace('ir', 'ir')}-size")
+            raise InputError(f"{path}: {names[i]}: {which}_x, {which}_y = {pts[i, 0]:g}, {pts[i, 1]:g} lies far outside "
+                             f"the {w}x{h} {'IR' if which == 'ir' else which} frame ({int(outside.sum())} of "
+                             f"{len(pts)} pairs); give pixel positions in the frame, or check --{which}-size")
     fit = fit_points(vis, ir, names, source=str(path), ransac_px=ransac_px)
     cal = _calibration(fit.W, visible_size, ir_size, {
         "method": "points", "points_file": str(Path(path).name), "points_sha256": sha256_file(path),

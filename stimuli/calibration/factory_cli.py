@@ -36,8 +36,8 @@ def _similarity(text: str) -> tuple[float, float, float]:
     if not all(math.isfinite(v) for v in (scale, dx, dy)):
         raise argparse.ArgumentTypeError(f"SCALE,DX,DY must be finite numbers (no nan or inf), got {text!r}")
     if not SCALE_RANGE[0] <= scale <= SCALE_RANGE[1]:
-        raise argparse.ArgumentTypeError(f"SCALE (visible pixels per IR pixel) must be {SCALE_RANGE[0]:g} to "
-                                         f"{SCALE_RANGE[1]:g}, e.g. 2.0, got {scale:g}")
+        raise argparse.ArgumentTypeError(f"SCALE must be > 0, from {SCALE_RANGE[0]:g} to {SCALE_RANGE[1]:g} visible "
+                                         f"pixels per IR pixel (e.g. 2.0), got {scale:g}")
     return scale, dx, dy
 
 

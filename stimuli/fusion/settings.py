@@ -192,8 +192,8 @@ class Flicker:
             if (not _is_number(v) or not math.isfinite(float(v)) or float(v) < lo or (name == "on_s" and float(v) <= 0)
                     or float(v) > MAX_FLICKER_S):
                 need = "> 0" if name == "on_s" else ">= 0"
-                raise ValueError(f"Flicker.{name} must be a number of seconds {need} and at most {MAX_FLICKER_S:g} "
-                                 f"(an hour: longer than any video), got {v!r}")
+                raise ValueError(f"Flicker.{name} must be a number of seconds up to {MAX_FLICKER_S:g} (an hour, longer "
+                                 f"than any video) and {need}, got {v!r}")
         if not isinstance(self.phase_s, numbers.Real) or not math.isfinite(self.phase_s):
             raise ValueError(f"Flicker.phase_s must be a finite number of seconds, got {self.phase_s!r}")
 

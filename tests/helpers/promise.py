@@ -512,7 +512,7 @@ def _calibrate(w: WS) -> list[Case]:
     ]
     for col in ("visible_x", "visible_y", "ir_x", "ir_y"):
         for label in ("nan", "inf", "word", "empty", "huge", "missing"):
-            expect = "missing columns" if label == "missing" else "outside the" if label == "huge" else col
+            expect = "missing columns" if label == "missing" else "far outside" if label == "huge" else col
             cases.append(Case(f"points-{col}-{label}", _points_argv(w, w.root / "points" / f"{col}-{label}.csv"),
                               expect))
     return cases
