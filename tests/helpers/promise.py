@@ -223,6 +223,13 @@ def make_workspace(root: Path) -> WS:
             write_points(root / "points" / f"{col}-{label}.csv", rows)
         rows = [{k: v for k, v in r.items() if k != col} for r in points_rows()]
         write_points(root / "points" / f"{col}-missing.csv", rows)
+    rig = root / "rig-non-utf8"
+    rig.mkdir()
+    import cv2
+
+    for cam, size in (("visible", VIS_SIZE), ("ir", IR_SIZE)):
+        cv2.imwrite(str(rig / f"pair00_{cam}.png"), np.zeros(size[::-1], np.uint8))
+        os.replace(rig / f"pair00_{cam}.png", rig / (NON_UTF8 + f"_{cam}.png"))
     _write_set(root / "set")
     _broken_sets(root)
     _params(root)
@@ -509,6 +516,8 @@ def _calibrate(w: WS) -> list[Case]:
         Case("calibrate-rig-dir-missing", ["calibrate", w.root / "nope", "--out", w.out / "c.json"], ""),
         Case("calibrate-rig-dir-a-file", ["calibrate", w.afile, "--out", w.out / "c.json"], ""),
         Case("calibrate-rig-dir-empty", ["calibrate", w.adir, "--out", w.out / "c.json"], ""),
+        Case("calibrate-rig-image-non-utf8", ["calibrate", w.root / "rig-non-utf8", "--out", w.out / "c.json"],
+             "not UTF-8", subprocess=True),
     ]
     for col in ("visible_x", "visible_y", "ir_x", "ir_y"):
         for label in ("nan", "inf", "word", "empty", "huge", "missing"):

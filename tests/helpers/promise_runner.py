@@ -59,8 +59,21 @@ def _cache_the_parser() -> None:
     wisar.cli.build_parser = functools.lru_cache(maxsize=1)(wisar.cli.build_parser)
 
 
-def run_case(argv: list[str], cwd: Path) -> dict:
-    """Run ``wisar argv`` in this process; exit status, stdout, stderr and a traceback if it raised."""
+class CaseTimeout(BaseException):
+    """A case ran past its time (a window waiting for keys, a simulation that should have been refused)."""
+
+
+def _alarm(signum, frame):
+    raise CaseTimeout()
+
+
+def run_case(argv: list[str], cwd: Path, *, timeout_s: float = 60.0) -> dict:
+    """Run ``wisar argv`` in this process; exit status, stdout, stderr and a traceback if it raised.
+
+    A case still running after ``timeout_s`` is stopped (SIGALRM) and reported with exit status -1.
+    """
+    import signal
+
     from wisar.cli import main
 
     with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
@@ -71,15 +84,22 @@ def run_case(argv: list[str], cwd: Path) -> dict:
         os.dup2(err.fileno(), 2)
         tb = ""
         here = os.getcwd()
+        previous = signal.signal(signal.SIGALRM, _alarm)
+        signal.setitimer(signal.ITIMER_REAL, timeout_s)
         try:
             os.chdir(cwd)
             rc = main(argv)
         except SystemExit as exc:
             rc = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+        except CaseTimeout:
+            tb = f"(still running after {timeout_s:g} s: stopped)\n"
+            rc = -1
         except BaseException:  # what a user would see as a traceback
             tb = traceback.format_exc()
             rc = 1
         finally:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, previous)
             os.chdir(here)
             sys.stdout.flush()
             sys.stderr.flush()
@@ -104,7 +124,7 @@ def main(cases_path: str, results_path: str) -> int:
         Path(results_path).write_text(json.dumps(results))
         t0 = time.monotonic()
         argv = [os.fsdecode(os.fsencode(a)) if isinstance(a, str) else a for a in case["argv"]]
-        r = run_case(argv, root)
+        r = run_case(argv, root, timeout_s=float(spec.get("timeout_s", 60.0)))
         changes = diff(clean, snapshot(root))
         if any(changes.values()):
             _restore(root, pristine)
