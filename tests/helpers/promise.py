@@ -28,7 +28,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -80,28 +80,14 @@ class WS:
     """The workspace: small inputs of every kind, and ``out/``, an empty folder outputs would go to."""
 
     root: Path
-    extra: dict = field(default_factory=dict)
+
+    #: the files every case may name by attribute (``w.vis``); any other attribute is the file of that name
+    NAMES = {"vis": "vis.mp4", "ir": "ir.mkv", "out": "out", "set": "set"}
 
     def __getattr__(self, name: str) -> Path:
         if name.startswith("__"):
             raise AttributeError(name)
-        return self.root / self.extra[name] if name in self.extra else self.root / name
-
-    @property
-    def vis(self) -> Path:
-        return self.root / "vis.mp4"
-
-    @property
-    def ir(self) -> Path:
-        return self.root / "ir.mkv"
-
-    @property
-    def out(self) -> Path:
-        return self.root / "out"
-
-    @property
-    def set(self) -> Path:
-        return self.root / "set"
+        return self.root / self.NAMES.get(name, name)
 
 
 def _frames(size, n, seed, grey=False):
