@@ -233,14 +233,25 @@ def test_power_cli_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, 
 
 @pytest.mark.slow
 def test_power_cli_on_a_full_disk_exits_2_with_one_line_and_leaves_no_part_file(tmp_path):
-    out = tmp_path / "pw"
-    out.mkdir()
-    (out / "power_curve.csv.part").symlink_to("/dev/full")  # the first file written hits "no space left"
-    proc = wisar("power", "--runs", "4", "--reps", "2", "--jobs", "1", "--out", str(out), timeout=120)
-    assert proc.returncode == 2, proc.stderr
-    last = proc.stderr.strip().splitlines()[-1]
-    assert "--out" in last and "space" in last.lower() and "Traceback" not in proc.stderr
-    assert not list(out.glob("*.part*")) and not (out / "power_curve.csv").exists()
+    import os
+    import shutil
+    import subprocess
+
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    if not (os.geteuid() == 0 and shutil.which("mount")) or subprocess.run(
+            ["mount", "-t", "tmpfs", "-o", "size=24k", "tmpfs", str(disk)], capture_output=True).returncode:
+        pytest.skip("needs root to mount a small tmpfs (the curve's PNG does not fit in 24 KB)")
+    try:
+        out = disk / "pw"
+        proc = wisar("power", "--runs", "4", "--reps", "2", "--jobs", "1", "--out", str(out), timeout=120)
+        assert proc.returncode == 2, proc.stderr
+        last = proc.stderr.strip().splitlines()[-1]
+        assert "--out" in last and "space" in last.lower() and "Traceback" not in proc.stderr
+        assert str(out) in last and ".tmp-" not in last  # the folder given, not the one it was built in
+        assert list(disk.iterdir()) == []  # no folder, no part file: the curve is written whole or not at all
+    finally:
+        subprocess.run(["umount", str(disk)], check=False)
 
 
 @pytest.mark.slow

@@ -175,7 +175,10 @@ def _power(args: argparse.Namespace) -> int:
 
     # written beside --out and moved in when all four files are complete: a failure leaves no folder
     with staged_dir(out, option="--out", replace_files=True, what="power curve") as stage:
-        staged = write_outputs(curve, stage)
+        try:
+            staged = write_outputs(curve, stage)
+        except InputError as exc:  # named by the folder the user gave, not the hidden one beside it
+            raise InputError(str(exc).replace(str(stage), str(out))) from None
     paths = {k: out / p.name for k, p in staged.items()}
     s = curve.settings
     effect_text = (", ".join(f"{k} x{v:g}" for k, v in effects.items()) if effects
