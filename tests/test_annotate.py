@@ -266,7 +266,7 @@ def test_a_malformed_existing_csv_is_refused_and_left_as_it_was(smooth_set, tmp_
     (bad / "targets/v1_targets.csv").write_text(text)
     res = subprocess.run([sys.executable, "-m", "wisar.cli", "annotate", str(bad), "v1"], capture_output=True,
                          text=True, timeout=120, env={**__import__("os").environ, "SDL_VIDEODRIVER": "dummy"})
-    assert res.returncode == 2 and "column 'kind'" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    assert res.returncode == 2 and "field 'kind'" in res.stderr and len(res.stderr.strip().splitlines()) == 1
     assert (bad / "targets/v1_targets.csv").read_text() == text
     res = subprocess.run([sys.executable, "-m", "wisar.cli", "annotate", str(bad), "v9"], capture_output=True,
                          text=True, timeout=120)
