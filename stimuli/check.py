@@ -117,6 +117,10 @@ def _decode(path: Path) -> _Decoded | str:
 
     if still_image_kind(path):
         return unreadable_reason(path)
+    from wisar_common.inputs import path_text_problem
+
+    if path_text_problem(path):
+        return path_text_problem(path)
     cap = cv2.VideoCapture(str(path))
     try:
         if not cap.isOpened():
@@ -399,11 +403,29 @@ def _calibration_fields(path: Path) -> list[tuple[str, str]]:
 
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):
         return []
     if not isinstance(data, dict) or data.get("format") != "wisar-calibration/1":
         return []
     return calibration_problems(data, source=str(path))
+
+
+def targets_problems(path: str | Path, *, n_frames: int | None, size: tuple[int, int] | None,
+                     label: str = "targets") -> list[Problem]:
+    """Every problem of one targets CSV, as ``wisar check`` lists them (``wisar annotate`` refuses the same).
+
+    Parameters
+    ----------
+    path : path-like
+        The targets CSV.
+    n_frames : int or None
+        The video's frame count (frames must be below it); None: not checked.
+    size : (int, int) or None
+        The visible frame's (width, height); boxes must lie inside it. None: not checked.
+    label : str
+        The field named when the file as a whole is bad.
+    """
+    return _check_targets(Path(path), label=label, n_frames=n_frames, size=size)
 
 
 def _check_targets(path: Path, *, label: str, n_frames: int | None, size: tuple[int, int] | None) -> list[Problem]:

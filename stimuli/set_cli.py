@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from wisar_common.argtypes import positive_int
+from wisar_common.argtypes import non_negative_int, positive_int, positive_number
 from wisar_common.outputs import cli_errors
 
 
@@ -21,13 +21,13 @@ def register(subparsers) -> None:
                     "of one mount, with targets CSVs, calibration.json and truth.json. Deterministic for a "
                     "seed. --study-videos N makes a set for a protocol of N study videos. See docs/stimuli.md.")
     p.add_argument("out_set", metavar="OUT_SET", help="new folder for the set (must not exist or be empty)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0); the same seed gives the same set")
-    p.add_argument("--duration-s", type=float, default=60.0,
+    p.add_argument("--seed", type=non_negative_int, default=0, help="random seed (default 0); the same seed gives the same set")
+    p.add_argument("--duration-s", type=positive_number, default=60.0,
                    help="length of every video in seconds, 3-600 (default 60)")
     p.add_argument("--calibration", metavar="C", default=None,
                    help="copy this calibration.json into the set instead of rendering rig images of the mount "
                         "and calibrating them (faster)")
-    p.add_argument("--workers", type=int, default=None,
+    p.add_argument("--workers", type=positive_int, default=None,
                    help="processes rendering at once (default: the number of CPUs, at most 4)")
     p.add_argument("--study-videos", type=positive_int, default=None, metavar="N",
                    help="number of study videos (default: the protocol's, 8 in the thesis preset); beyond 8 the "
@@ -120,15 +120,18 @@ def _check(args: argparse.Namespace) -> int:
         # a manifest that does not load: check_set lists its problems (the set's protocol among them)
         protocol = read_protocol(args.protocol) if args.protocol else None
 
-    if args.record:
-        from stimuli.stimulus_set import CACHE_NAME, load_set, record_identity
-
-        recorded = record_identity(load_set(args.set))
-        print(f"wisar check: recorded the content of {len(recorded['files'])} files as the identity of "
-              f"{args.set} ({Path(args.set) / CACHE_NAME})", file=sys.stderr)
     tones = (protocol or read_protocol()).tone_config
     problems = check_set(args.set, show_progress=not args.quiet, protocol=protocol,
                          video_checks=(lambda vid, dur: tone_task_problem(vid, dur, tones),))
+    if args.record:
+        from stimuli.stimulus_set import CACHE_NAME, load_set, record_identity
+
+        # the content that changed is what --record accepts; any other problem keeps the old identity
+        problems = [p for p in problems if p.field != "content"]
+        if not problems:
+            recorded = record_identity(load_set(args.set))
+            print(f"wisar check: recorded the content of {len(recorded['files'])} files as the identity of "
+                  f"{args.set} ({Path(args.set) / CACHE_NAME})", file=sys.stderr)
     for warning in _warnings(args.set):
         print(f"wisar check: warning: {warning}", file=sys.stderr)
     if problems:

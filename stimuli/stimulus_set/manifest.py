@@ -240,7 +240,7 @@ def _declared_format(mpath: Path) -> object:
     """The manifest's "format" value, or None if it cannot be read (read_versioned_json then says why)."""
     try:
         return json.loads(mpath.read_text(encoding="utf-8")).get("format")
-    except (OSError, ValueError, AttributeError):
+    except (OSError, ValueError, AttributeError, RecursionError):
         return None
 
 
@@ -320,6 +320,8 @@ def load_targets(path: str | Path) -> pd.DataFrame:
         Naming the file, the column and the first bad row.
     """
     path = Path(path)
+    if path.is_dir():
+        raise InputError(f"{path}: is a folder, not a targets CSV file")
     if not path.is_file():
         raise InputError(f"{path}: targets file not found")
     try:
@@ -327,6 +329,9 @@ def load_targets(path: str | Path) -> pd.DataFrame:
                          keep_default_na=False)
     except (pd.errors.ParserError, UnicodeDecodeError) as exc:
         raise InputError(f"{path}: not a readable CSV ({exc})") from None
+    except pd.errors.EmptyDataError:
+        raise InputError(f"{path}: an empty file (not even the header line); a targets CSV starts with the "
+                         f"header {','.join(TARGET_COLUMNS)}") from None
     missing = [c for c in TARGET_COLUMNS if c not in df.columns]
     if missing:
         raise InputError(f"{path}: missing columns {missing}; expected {list(TARGET_COLUMNS)}")
