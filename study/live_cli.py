@@ -118,7 +118,7 @@ def run_live(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from wisar_common.formats.calibration import load_calibration
-    from wisar_common.outputs import check_folder, write_json_atomic
+    from wisar_common.outputs import check_folder, check_output_file, write_json_atomic
     from stimuli.check import size_problem
     from stimuli.fusion import FramePipeline
     from stimuli.fusion.settings import THESIS_FUSION
@@ -131,7 +131,9 @@ def run_live(args: argparse.Namespace) -> int:
     if args.squares < 1:
         raise InputError(f"--squares must be a positive whole number, got {args.squares}")
     if args.stats:
-        check_folder(Path(args.stats).parent, option="--stats", what="stats file")
+        # never onto a file the command reads (a replayed video, the calibration), a folder or a bad name
+        check_output_file(args.stats, inputs=(args.visible, args.ir, args.calibration), option="--stats",
+                          suffixes=(".json",), what="stats file")
     if args.record:
         if shutil.which("ffmpeg") is None:
             raise InputError("--record needs ffmpeg on the PATH (apt install ffmpeg); or leave --record out")

@@ -545,7 +545,9 @@ def _check(w: WS) -> list[Case]:
               Case("check-record-bad-targets", ["check", w.root / "sets" / "targets-width-inf", "--record", "--quiet"],
                    ""),
               Case("check-set-missing", ["check", w.root / "nope"], ""),
-              Case("check-set-a-file", ["check", w.afile], "")]
+              Case("check-set-a-file", ["check", w.afile], ""),
+              Case("check-protocol-missing", ["check", w.set, "--quiet", "--protocol", w.root / "nope.toml"], ""),
+              Case("check-protocol-not-toml", ["check", w.set, "--quiet", "--protocol", w.afile], "")]
     return cases
 
 
@@ -640,6 +642,9 @@ def _power(w: WS) -> list[Case]:
     ]
     for name in PARAMS:
         cases.append(Case(f"power-params-{name}", base + ["--params", w.root / "params" / f"{name}.toml"], ""))
+    cases += [Case("power-protocol-missing", base + ["--protocol", w.root / "nope.toml"], ""),
+              Case("power-protocol-not-toml", base + ["--protocol", w.afile], ""),
+              Case("power-protocol-a-folder", base + ["--protocol", w.adir], "")]
     return cases
 
 
@@ -699,6 +704,54 @@ def _analyze(w: WS) -> list[Case]:
 @command("demo", base=lambda w: ["demo", "--out", w.out / "demo"])
 def _demo(w: WS) -> list[Case]:
     return [Case("demo-out-a-file", ["demo", "--out", w.afile], "is a file")]
+
+
+def _live_argv(w: WS, *extra) -> list:
+    return ["live", "--visible", w.vis, "--ir", w.ir, "--calibration", w.set / "calibration.json",
+            "--duration-s", "1", *extra]
+
+
+@command("live", base=_live_argv)
+def _live(w: WS) -> list[Case]:
+    return [Case("live-visible-missing", _replace(_live_argv(w), "--visible", w.root / "nope.mp4"), ""),
+            Case("live-ir-garbage", _replace(_live_argv(w), "--ir", w.root / "garbage.mp4"), ""),
+            Case("live-calibration-missing", _replace(_live_argv(w), "--calibration", w.root / "nope.json"), ""),
+            Case("live-calibration-a-folder", _replace(_live_argv(w), "--calibration", w.adir), ""),
+            Case("live-stats-is-an-input", _live_argv(w, "--stats", w.vis), ""),
+            Case("live-stats-a-folder", _live_argv(w, "--stats", w.adir), ""),
+            Case("live-stats-not-json", _live_argv(w, "--stats", w.out / "stats.txt"), "--stats"),
+            Case("live-stats-is-the-calibration", _live_argv(w, "--stats", w.set / "calibration.json"), "--stats"),
+            Case("live-record-onto-a-file", _live_argv(w, "--record", w.afile), ""),
+            Case("live-window-tiny", _live_argv(w, "--window-size", "10x10"), "--window-size"),
+            Case("live-mode-unknown", _live_argv(w, "--mode", "fused"), "--mode")]
+
+
+@command("protocol init", base=lambda w: ["protocol", "init", w.out / "p.toml", "--from", "thesis2009"])
+def _protocol_init(w: WS) -> list[Case]:
+    return [Case("protocol-init-onto-a-file", ["protocol", "init", w.afile, "--from", "thesis2009"], ""),
+            Case("protocol-init-onto-a-folder", ["protocol", "init", w.adir, "--from", "thesis2009"], ""),
+            Case("protocol-init-unknown-preset", ["protocol", "init", w.out / "p.toml", "--from", "thesis2099"], "")]
+
+
+@command("protocol check", base=lambda w: ["protocol", "check", w.root / "nope.toml"])
+def _protocol_check(w: WS) -> list[Case]:
+    return [Case("protocol-check-missing", ["protocol", "check", w.root / "nope.toml"], ""),
+            Case("protocol-check-not-toml", ["protocol", "check", w.afile], ""),
+            Case("protocol-check-latin1", ["protocol", "check", w.root / "latin1.txt"], ""),
+            Case("protocol-check-a-folder", ["protocol", "check", w.adir], "")]
+
+
+@command("protocol show", base=lambda w: ["protocol", "show", w.root / "nope.toml"])
+def _protocol_show(w: WS) -> list[Case]:
+    return [Case("protocol-show-missing", ["protocol", "show", w.root / "nope.toml"], ""),
+            Case("protocol-show-deep", ["protocol", "show", w.root / "deep.json"], "")]
+
+
+@command("status", base=lambda w: ["status", w.adir])
+def _status(w: WS) -> list[Case]:
+    return [Case("status-sessions-missing", ["status", w.root / "nope"], ""),
+            Case("status-sessions-a-file", ["status", w.afile], ""),
+            Case("status-protocol-missing", ["status", w.adir, "--protocol", w.root / "nope.toml"], "")]
 
 
 def all_cases(w: WS) -> list[tuple[str, Case]]:
