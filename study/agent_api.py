@@ -79,6 +79,8 @@ class TrialContext:
     questions : tuple of (str, int)
         The protocol's own post-video questions, ``(key, max)``: the agent's
         :class:`PostVideoAnswers` must answer each in ``extra``.
+    pitches : tuple of str or None
+        The task level's pitches (the protocol's); None: the pitches of ``tones``.
     """
 
     phase: str
@@ -93,6 +95,7 @@ class TrialContext:
     targets: pd.DataFrame
     tones: tuple[dict, ...]
     questions: tuple[tuple[str, int], ...] = ()
+    pitches: tuple[str, ...] | None = None
 
 
 @dataclass(frozen=True)

@@ -531,7 +531,8 @@ class _Runner:
                            number=video.number, display=spec["display"], task=spec["task"], fps=video.fps,
                            frames=video.frames, targets=self._targets_for(video),
                            tones=tuple(dict(t) for t in spec["tones"]),
-                           questions=tuple((q.key, q.max) for q in self.protocol.questions))
+                           questions=tuple((q.key, q.max) for q in self.protocol.questions),
+                           pitches=self.protocol.task(spec["task"]).pitches)
         pitches = self.protocol.task(spec["task"]).pitches
         title, paras = forms.tone_announcement(spec["task"], pitches=pitches)
         self.text_screen(f"announce_{spec['task']}", phase, title, paras, hint=forms.ANNOUNCE_HINT, **ids)

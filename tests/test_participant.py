@@ -296,7 +296,8 @@ def test_tone_report_counts_are_exact_without_errors(params):
 def trial_context(targets, *, display="combined", task="two_tone", trial=3, phase="study"):
     return TrialContext(phase=phase, trial=trial, training_pass=None if phase == "study" else 1,
                         video_id="v3", number=3, display=display, task=task, fps=30.0, frames=600,
-                        targets=targets, tones=({"onset_s": 3.0, "pitch": "high"}, {"onset_s": 6.0, "pitch": "low"}))
+                        targets=targets, tones=({"onset_s": 3.0, "pitch": "high"},)
+                        + (({"onset_s": 6.0, "pitch": "low"},) if task == "two_tone" else ()))
 
 
 def test_agent_is_deterministic_from_seed_and_run(params):

@@ -71,7 +71,7 @@ class ModelAgent:
         key = _trial_keys(trial)
         tones = tone_reports(tones_presented, display=trial.display, task=trial.task, subject=self.subject,
                              params=self.params, rng=rng_for(self.seed, self.run, STREAM_TONES, *key),
-                             pitches=scheduled_pitches(trial.tones))
+                             pitches=trial.pitches if trial.pitches is not None else scheduled_pitches(trial.tones))
         position = trial.trial if trial.phase == "study" else 1
         return post_video_answers(plan, tones, display=trial.display, task=trial.task, position=position,
                                   subject=self.subject, params=self.params,
