@@ -14,8 +14,10 @@ Headless use (tests, simulation): ``SDL_VIDEODRIVER=dummy``.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import re
+import sys
 from pathlib import Path
 from typing import Sequence
 
@@ -30,6 +32,8 @@ FOREGROUND = (235, 235, 235)
 DIM = (160, 160, 160)
 HIGHLIGHT = (70, 110, 200)
 WARNING = (255, 120, 90)
+#: What surrounds a video frame (and the confirmation band): black, whatever screen came before.
+VIDEO_BACKGROUND = (0, 0, 0)
 
 
 def fit_rect(src_size: tuple[int, int], dst_size: tuple[int, int]) -> tuple[int, int, int, int]:
@@ -144,6 +148,69 @@ def _normalise_key(name: str) -> str:
     return {"enter": "return", "keypad enter": "return"}.get(name, name)
 
 
+#: Fonts tried first (pygame.font.match_font names), then fontconfig's choice for Chinese, then known paths.
+CJK_FONT_NAMES = ("notosanscjksc", "notosanscjk", "notosanscjkjp", "sourcehansans", "sourcehanssanssc",
+                  "wenquanyimicrohei", "wenquanyizenhei", "droidsansfallbackfull", "droidsansfallback")
+CJK_FONT_PATHS = ("/usr/share/fonts/opentype/noto/NotoSansCJK-Regular.ttc",
+                  "/usr/share/fonts/noto-cjk/NotoSansCJK-Regular.ttc",
+                  "/usr/share/fonts/google-noto-cjk/NotoSansCJK-Regular.ttc",
+                  "/System/Library/Fonts/PingFang.ttc", "C:/Windows/Fonts/msyh.ttc")
+#: Characters a font must draw, each its own glyph, to be used: Latin with accents, Chinese, Japanese kana, Korean.
+CJK_FONT_PROBE = "é漢か한"
+NO_CJK_FONT_WARNING = ("wisar: warning: no font with Chinese/Japanese/Korean glyphs was found, so such text is "
+                       "drawn as empty boxes (it is still stored right); install one, e.g. 'apt-get install "
+                       "fonts-noto-cjk' (Debian/Ubuntu), 'dnf install google-noto-sans-cjk-fonts' (Fedora)")
+
+
+def find_text_font(pygame_font) -> str | None:
+    """The path of a font that has the glyphs of :data:`CJK_FONT_PROBE`, or None (pygame's default font then).
+
+    Parameters
+    ----------
+    pygame_font : module
+        ``pygame.font``, initialised.
+    """
+    candidates = [pygame_font.match_font(n) for n in CJK_FONT_NAMES]
+    try:  # fontconfig's own pick for Chinese text, where fontconfig is installed
+        import subprocess
+
+        res = subprocess.run(["fc-match", "-f", "%{file}", "sans-serif:lang=zh"], capture_output=True, text=True,
+                             timeout=10)
+        candidates.append(res.stdout.strip() if res.returncode == 0 else None)
+    except (OSError, subprocess.SubprocessError):
+        pass
+    candidates += list(CJK_FONT_PATHS)
+    for path in dict.fromkeys(c for c in candidates if c):
+        if not os.path.isfile(path):
+            continue
+        try:
+            font = pygame_font.Font(path, 20)
+        except (OSError, RuntimeError, pygame_font.error if hasattr(pygame_font, "error") else OSError):
+            continue
+        if has_glyphs(font, CJK_FONT_PROBE):
+            return path
+    return None
+
+
+def has_glyphs(font, chars: str) -> bool:
+    """Whether ``font`` (a ``pygame.font.Font``) draws each of ``chars`` as its own glyph, not as the missing-glyph box.
+
+    Checked on the bitmaps: SDL_ttf gives a missing character the font's
+    box glyph and metrics (``Font.metrics`` is None only for characters past
+    every table), so characters drawn alike are missing.
+    """
+    import pygame
+
+    seen = set()
+    for c in chars:
+        metrics = font.metrics(c)[0]
+        if metrics is None:
+            return False
+        surf = font.render(c, False, (255, 255, 255), (0, 0, 0))
+        seen.add((surf.get_size(), pygame.image.tobytes(surf, "RGB")))
+    return len(seen) == len(chars)
+
+
 def use_shared_memory_surface() -> None:
     """Make SDL draw the next window's surface through X11 shared memory, unless the lab chose otherwise.
 
@@ -216,6 +283,8 @@ class Display:
                              f"SDL_VIDEODRIVER=dummy") from None
         pygame.display.set_caption(title)
         pygame.key.set_repeat()  # no auto-repeat: one press, one event
+        pygame.key.start_text_input()  # TEXTINPUT events: accented and CJK text typed into the forms
+        self._text_of_last_key = ""  # the text of the last KEYDOWN, which its TEXTINPUT repeats
         if fullscreen:
             pygame.mouse.set_visible(False)
         self.size = self.surface.get_size()
@@ -224,7 +293,18 @@ class Display:
             self.screenshots_dir.mkdir(parents=True, exist_ok=True)
         self._shots: set[str] = set()
         self._fonts: dict[int, object] = {}
+        #: the font file text is drawn with (one with CJK glyphs), or None: pygame's default (no CJK)
+        self.font_path = find_text_font(pygame.font)
+        self._font_scale = 1.0
+        if self.font_path is None:
+            print(NO_CJK_FONT_WARNING, file=sys.stderr, flush=True)
+        else:  # Latin text as wide as in pygame's default font, so lines wrap and pages fit as before
+            sample = "The quick brown fox jumps over the lazy dog 0123456789"
+            self._font_scale = pygame.font.Font(None, 100).size(sample)[0] / pygame.font.Font(
+                self.font_path, 100).size(sample)[0]
         self._text_cache: dict[tuple[str, int, tuple], object] = {}
+        self._series_px: dict[tuple, int] = {}
+        self._ink_mid: dict[int, int] = {}
         self.driver = pygame.display.get_driver()
         #: SDL_FRAMEBUFFER_ACCELERATION as the window was made ("0": X11 shared memory, the default here)
         self.framebuffer_acceleration = os.environ.get("SDL_FRAMEBUFFER_ACCELERATION", "")
@@ -259,12 +339,27 @@ class Display:
                     continue
                 name = _normalise_key(pg.key.name(ev.key))
                 mods = ev.mod
+                char = getattr(ev, "unicode", "") or ""
                 if mods & (pg.KMOD_CTRL | pg.KMOD_ALT):
                     prefix = ("ctrl+" if mods & pg.KMOD_CTRL else "") + ("alt+" if mods & pg.KMOD_ALT else "") \
                         + ("shift+" if mods & pg.KMOD_SHIFT else "")
                     name = prefix + name
-                out.append(KeyInput(key=name, char=getattr(ev, "unicode", "") or "", t_s=t_s,
-                                    uncertainty_s=uncertainty_s, source="sdl"))
+                    char_typed = ""  # AltGr's character comes as its own TEXTINPUT: kept
+                else:
+                    char_typed = char
+                self._text_of_last_key = char_typed
+                out.append(KeyInput(key=name, char=char, t_s=t_s, uncertainty_s=uncertainty_s, source="sdl"))
+            elif ev.type == pg.TEXTINPUT:
+                # SDL sends a key's text as TEXTINPUT right after its KEYDOWN; text with no key of its own
+                # (accented letters from a dead key or a keymap without them, CJK from an input method) comes
+                # only this way: one KeyInput per character, named by the character itself
+                text = ev.text
+                if self._text_of_last_key and text == self._text_of_last_key:
+                    self._text_of_last_key = ""
+                    continue
+                self._text_of_last_key = ""
+                out += [KeyInput(key=c, char=c, t_s=t_s, uncertainty_s=uncertainty_s, source="sdl")
+                        for c in text if c.isprintable()]
         return out
 
     def post_key(self, key: str, char: str = "") -> None:
@@ -273,11 +368,20 @@ class Display:
         code = pg.key.key_code(key)
         pg.event.post(pg.event.Event(pg.KEYDOWN, key=code, mod=0, unicode=char, scancode=0))
 
+    def post_text(self, text: str) -> None:
+        """Put text on the event queue as SDL's TEXTINPUT, as an input method or a keymap without the keys sends it."""
+        self._pg.event.post(self._pg.event.Event(self._pg.TEXTINPUT, text=text))
+
     # ------------------------------------------------------------ drawing
     def _font(self, px: int):
+        """The text font at ``px``: :func:`find_text_font`'s, scaled so Latin text is as wide as pygame's default font's."""
         f = self._fonts.get(px)
         if f is None:
-            f = self._fonts[px] = self._pg.font.Font(None, px)
+            if self.font_path is None:
+                f = self._pg.font.Font(None, px)
+            else:
+                f = self._pg.font.Font(self.font_path, max(6, int(round(px * self._font_scale))))
+            self._fonts[px] = f
         return f
 
     def _wrap(self, text: str, font, width: int) -> list[str]:
@@ -331,16 +435,39 @@ class Display:
         height = sum(int(s * 1.25) for _, s, _, _, _ in items)
         return items, height
 
+    def _ink_middle(self, px: int) -> int:
+        """Rows from the top of a rendered line to the middle of its letters (cap top to descender), pixels."""
+        mid = self._ink_mid.get(px)
+        if mid is None:
+            surf = self._font(px).render("Hg", True, (255, 255, 255), (0, 0, 0))
+            rows = np.nonzero(self._pg.surfarray.array3d(surf)[..., 0].max(axis=0) > 127)[0]
+            mid = self._ink_mid[px] = int(rows.min() + rows.max()) // 2 if rows.size else surf.get_height() // 2
+        return mid
+
+    def _fit_px(self, view: FormView) -> int:
+        """The font size of a form: h / 26 pixels, less for a long page (Appendix A) until it fits 92 % of the window."""
+        h = self.size[1]
+        px = max(14, h // 26)
+        _, height = self._layout(view, px)
+        while height > h * 0.92 and px > 12:
+            px -= 1
+            _, height = self._layout(view, px)
+        return px
+
     def draw_form(self, view: FormView) -> None:
         """Draw a text screen or form and show it (flip); screenshot ``view.name`` once."""
         pg = self._pg
         w, h = self.size
-        px = max(14, h // 26)
-        items, height = self._layout(view, px)
-        while height > h * 0.92 and px > 12:  # long pages (Appendix A) shrink to fit
-            px -= 1
-            items, height = self._layout(view, px)
+        px = self._fit_px(view)
+        if view.series:  # a page of a series: the size at which its longest page fits
+            key = (view.series, view.title, view.hint)
+            if key not in self._series_px:
+                self._series_px[key] = min(self._fit_px(dataclasses.replace(view, paragraphs=p, series=()))
+                                           for p in view.series)
+            px = min(px, self._series_px[key])
+        items, _ = self._layout(view, px)
         self.surface.fill(BACKGROUND)
+        self._frame_rect = self._confirm_rect = None  # the next video frame clears all of this screen
         margin_x = w // 20
         y = h // 30  # top-aligned: a page keeps its place however its content changes
         for text, size, colour, indent, highlighted in items:
@@ -348,7 +475,8 @@ class Display:
             if text:
                 surf = self._font(size).render(text, True, colour)
                 if highlighted:
-                    pg.draw.rect(self.surface, HIGHLIGHT, (margin_x + indent - 8, y - 4, surf.get_width() + 16, lh))
+                    top = y + self._ink_middle(size) - lh // 2  # centred on the letters, whatever the font
+                    pg.draw.rect(self.surface, HIGHLIGHT, (margin_x + indent - 8, top, surf.get_width() + 16, lh))
                 self.surface.blit(surf, (margin_x + indent, y))
             y += lh
         pg.display.flip()
@@ -359,18 +487,21 @@ class Display:
         pg = self._pg
         w, h = self.size
         self.surface.fill(BACKGROUND)
+        self._frame_rect = self._confirm_rect = None  # the next video frame clears all of this screen
         px = max(14, h // 26)
         t = self._font(int(px * 1.5)).render(title, True, FOREGROUND)
         self.surface.blit(t, ((w - t.get_width()) // 2, h // 20))
         n = max(1, len(images))
         cell_w = (w - w // 10) // n
-        # crops are upscaled at most 4x (smoothly, INTER_CUBIC) and at most 45 % of the window high
+        # every crop at one scale (so targets compare in size): the largest at which each fits its cell,
+        # upscaled at most 4x (smoothly, INTER_CUBIC), at most 45 % of the window high
         cell_h = int(h * 0.45)
         top = h // 20 + int(px * 3)
+        scale = min([4.0] + [min((cell_w - 20) / img.shape[1], cell_h / img.shape[0]) for _, img in images])
         for i, (label, img) in enumerate(images):
             x0 = w // 20 + i * cell_w
             ih, iw = img.shape[:2]
-            _, _, sw, sh = fit_rect((iw, ih), (min(cell_w - 20, 4 * iw), min(cell_h, 4 * ih)))
+            sw, sh = max(1, int(round(iw * scale))), max(1, int(round(ih * scale)))
             x, y = (cell_w - 20 - sw) // 2, cell_h - sh  # bottom-aligned: each label sits right under its image
             scaled = cv2.resize(img, (sw, sh), interpolation=cv2.INTER_CUBIC if sw > iw else cv2.INTER_AREA)
             if scaled.ndim == 2:
@@ -405,11 +536,11 @@ class Display:
         else:
             aw, ah = self.video_area
             rect = ((w - fw) // 2, max(0, (ah - fh) // 2), fw, fh)
-        if rect != self._frame_rect:  # a new layout: clear what the last one left
-            self.surface.fill((0, 0, 0))
+        if rect != self._frame_rect:  # a new layout, or a text/image screen before: clear all it left
+            self.surface.fill(VIDEO_BACKGROUND)
             self._frame_rect = rect
         elif self._confirm_rect is not None:
-            self.surface.fill((0, 0, 0), self._confirm_rect)
+            self.surface.fill(VIDEO_BACKGROUND, self._confirm_rect)
         self._confirm_rect = None
         self.surface.blit(surf, rect[:2])
         if confirmation:
@@ -423,7 +554,7 @@ class Display:
             else:
                 x, y = (w - tw) // 2, min(h - th - 6, rect[1] + rect[3] + 6 + h // 100)
             box = (x - 12, y - 6, tw + 24, th + 12)
-            pg.draw.rect(self.surface, (0, 0, 0), box)
+            pg.draw.rect(self.surface, VIDEO_BACKGROUND, box)
             self.surface.blit(text, (x, y))
             self._confirm_rect = box
 

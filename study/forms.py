@@ -75,6 +75,9 @@ always reserved so the layout does not move when it appears, and
     hint: str = ""
     message: str = ""
     text_reserved: bool = False
+    #: the paragraphs of every page of a series this page belongs to (the instructions): all its pages are drawn
+    #: in the one font size at which the longest fits, so no page's text is smaller than the others'
+    series: tuple[tuple[str, ...], ...] = ()
 
 
 # ---------------------------------------------------------------- texts
@@ -231,14 +234,16 @@ def post_video_questions(task: str) -> tuple[tuple[str, str, int], ...]:
 # ---------------------------------------------------------------- form logic
 
 class TextScreen:
-    """A page of text left with the space bar or Enter."""
+    """A page of text left with the space bar or Enter (``series``: every page's paragraphs, see :class:`FormView`)."""
 
     def __init__(self, name: str, title: str, paragraphs: tuple[str, ...], *,
-                 hint: str = "Press the space bar to continue.", can_go_back: bool = False) -> None:
+                 hint: str = "Press the space bar to continue.", can_go_back: bool = False,
+                 series: tuple[tuple[str, ...], ...] = ()) -> None:
         self.name = name
         if can_go_back:
             hint = f"{hint} Press Backspace to go back a page."
-        self._view = FormView(name=name, title=title, paragraphs=tuple(paragraphs), hint=hint)
+        self._view = FormView(name=name, title=title, paragraphs=tuple(paragraphs), hint=hint,
+                              series=tuple(tuple(p) for p in series))
         self.can_go_back = can_go_back
         self.done = False
         self.back = False
@@ -259,17 +264,27 @@ class _TextBuffer:
     def __init__(self, max_chars: int) -> None:
         self.text = ""
         self.max_chars = max_chars
+        self.refused = False  # the last character typed did not fit
 
     def feed(self, key: KeyInput) -> bool:
-        """Apply a typing key; True if it was one."""
+        """Apply a typing key; True if it was one (:attr:`refused` tells whether its character did not fit)."""
+        self.refused = False
         if key.key == "backspace":
             self.text = self.text[:-1]
             return True
         if key.char and key.char.isprintable() and not key.key.startswith(("ctrl+", "alt+")):
-            if len(self.text) < self.max_chars:
+            if len(self.text) + len(key.char) <= self.max_chars:
                 self.text += key.char
+            else:
+                self.refused = True
             return True
         return False
+
+    @property
+    def full_message(self) -> str:
+        """The warning shown when a character was refused: the limit, so typing never stops silently."""
+        return (f"The text box is full: at most {self.max_chars} characters (Backspace deletes)."
+                if self.refused else "")
 
 
 class ChoiceQuestion:
@@ -315,6 +330,7 @@ class ChoiceQuestion:
             self.selected = 0 if self.selected is None else min(n - 1, self.selected + 1)
             return False
         if self._text_selected and self._text.feed(key):
+            self.message = self._text.full_message
             return False
         if key.char.isdigit() and 1 <= int(key.char) <= n:
             self.selected = int(key.char) - 1
@@ -330,7 +346,8 @@ class ChoiceQuestion:
     def view(self) -> FormView:
         return FormView(name=self.name, title=self.title, paragraphs=tuple(p for p in (self.note, self.item.question) if p),
                         options=self.item.options, selected=self.selected, show_text=self._text_selected,
-                        text=self._text.text, text_label="Please explain:",
+                        text=self._text.text,
+                        text_label=f"Please explain ({len(self._text.text)} of at most {self._text.max_chars} characters):",
                         text_reserved=self.item.text_option is not None, hint=self._hint(), message=self.message)
 
     def _hint(self) -> str:
@@ -350,13 +367,16 @@ class FreeTextQuestion:
         self.name = f"{item.form}:{item.item}"
         self.title = title or FORM_TITLES.get(item.form, "")
         self._text = _TextBuffer(max_chars)
+        self.message = ""
         self.done = False
 
     def handle(self, key: KeyInput) -> bool:
+        self.message = ""
         if key.key in CONFIRM_KEYS:
             self.done = True
         else:
             self._text.feed(key)
+            self.message = self._text.full_message
         return self.done
 
     @property
@@ -365,7 +385,9 @@ class FreeTextQuestion:
 
     def view(self) -> FormView:
         return FormView(name=self.name, title=self.title, paragraphs=(self.item.question,), show_text=True,
-                        text=self._text.text, hint="Type your comments (or nothing), then press Enter.")
+                        text=self._text.text, message=self.message,
+                        text_label=f"{len(self._text.text)} of at most {self._text.max_chars} characters:",
+                        hint="Type your comments (or nothing), then press Enter.")
 
 
 class NumberQuestion:

@@ -42,6 +42,7 @@ Entry point for programs (the simulator runs it in worker processes)::
 from __future__ import annotations
 
 import collections
+import copy
 import datetime as _dt
 import errno
 import json
@@ -408,6 +409,9 @@ class _Runner:
             now = self.clock.now()
             keys = self.source.poll(now)
             for j, k in enumerate(keys):
+                if k.key in advance and onset <= k.t_s < ready and _refused(form, k):
+                    form.handle(k)  # an Enter the form refuses shows its message at once, early or not
+                    continue
                 if not self._screen_key(k, phase, form.name, onset, ready, advance, **fields):
                     continue
                 done = form.handle(k)
@@ -430,10 +434,10 @@ class _Runner:
                 self.clock.sleep_until(step)
 
     def text_screen(self, name: str, phase: str, title: str, paragraphs, *, hint: str | None = None,
-                    can_go_back: bool = False, **fields: Any) -> bool:
+                    can_go_back: bool = False, series: tuple = (), **fields: Any) -> bool:
         """Show a text page until space/Enter (True) or, with ``can_go_back``, Backspace (False)."""
         self.source.on_text_screen(name)
-        screen = forms.TextScreen(name, title, tuple(paragraphs), can_go_back=can_go_back,
+        screen = forms.TextScreen(name, title, tuple(paragraphs), can_go_back=can_go_back, series=series,
                                   **({"hint": hint} if hint else {}))
         self._run_form(screen, phase, **fields)
         return not screen.back
@@ -582,7 +586,8 @@ class _Runner:
                 a, b = pages[n - 1]
                 forward = self.text_screen(f"instructions_{n}", "instructions",
                                            f"{forms.INSTRUCTIONS_TITLE} ({n} of {len(pages)})",
-                                           forms.INSTRUCTIONS[a:b], can_go_back=n > 1)
+                                           forms.INSTRUCTIONS[a:b], can_go_back=n > 1,
+                                           series=tuple(forms.INSTRUCTIONS[i:j] for i, j in pages))
                 n = n + 1 if forward else n - 1
         for item in pre:
             self.form_item(item)
@@ -596,7 +601,8 @@ class _Runner:
         self.progress(phase="thanks")
         self.text_screen("thanks", "thanks", "Thank you",
                          ("Thank you for your participation in this study.",
-                          "Please let the experimenter know that you have finished."))
+                          "Please let the experimenter know that you have finished."),
+                         hint="The experimenter closes this window with the space bar.")
 
     def finish(self, status: str) -> None:
         if status not in STATUSES:
@@ -634,6 +640,13 @@ class _Runner:
                     closer()
                 except Exception:  # closing must not hide the session's own error
                     pass
+
+
+def _refused(form, key: KeyInput) -> bool:
+    """Whether a question form (not a text page) would refuse ``key`` (an Enter on an empty field): tried on a copy."""
+    if isinstance(form, forms.TextScreen):
+        return False
+    return not copy.deepcopy(form).handle(key)
 
 
 def timing_summary(timing: list[dict], *, limits: tuple[float, float]) -> str:
@@ -693,7 +706,7 @@ def example_images(stimulus_set: StimulusSet, pipeline: FramePipeline, *, margin
     list of (label, image)
         BGR uint8 crops (H, W, 3); empty for a kind that no video contains.
     """
-    labels = {"person": "a person lying down", "circle": "a red circle"}  # a kind whose variant is unknown
+    labels = {"person": "a person", "circle": "a red circle"}  # a target with no variant (real footage)
     out: list[tuple[str, np.ndarray]] = []
     groups = [list(stimulus_set.training_videos), list(stimulus_set.study_videos)]
     for kind in ("person", "circle"):
@@ -733,8 +746,8 @@ def example_images(stimulus_set: StimulusSet, pipeline: FramePipeline, *, margin
         y0, y1 = int(max(0, cy - half)), int(min(h, cy + half))
         label = target_label(kind, str(row.get("variant", "") or ""), default=labels[kind],
                              descriptions=descriptions)
-        out.append((f"{label} (visible video)", vis[y0:y1, x0:x1].copy()))
-        out.append((f"{label} (combined display)", fused[y0:y1, x0:x1].copy()))
+        out.append((f"{label}\nin the visible video", vis[y0:y1, x0:x1].copy()))
+        out.append((f"{label}\nin the combined display", fused[y0:y1, x0:x1].copy()))
     return out
 
 
@@ -746,10 +759,14 @@ VARIANT_LABELS = {"white_blanket": "a person under a white blanket", "dark_warm"
 
 def target_label(kind: str, variant: str, *, default: str, descriptions: dict[str, str] | None = None) -> str:
     """The examples screen's label of a target: the set's description of its variant, else the synthetic
-    variants' (:data:`VARIANT_LABELS`), else its kind (capitalised)."""
+    variants' (:data:`VARIANT_LABELS`), else the variant's own words when they name the kind ("person_in_smoke":
+    "Person in smoke"), else the kind with the variant ("A red circle (blue tarp)") (capitalised)."""
     text = (descriptions or {}).get(variant) or VARIANT_LABELS.get(variant)
-    if text is None:
-        text = default + (f" ({variant.replace('_', ' ')})" if variant else "")
+    words = variant.replace("_", " ").strip()
+    if text is None and words and default.split()[-1] in words.split():  # "a person": "person in smoke"
+        text = words
+    elif text is None:
+        text = default + (f" ({words})" if words else "")
     return text[0].upper() + text[1:]
 
 

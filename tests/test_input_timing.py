@@ -235,6 +235,24 @@ def test_a_double_enter_on_a_form_does_not_skip_the_next_screen():
         ("return", "post_video:high_tones_reported: pressed after the screen was answered")]
 
 
+def test_an_enter_on_an_empty_number_field_shows_its_message_even_inside_the_minimum_time():
+    from study import forms
+
+    presses = [KeyInput("return", "\r", 10.1), KeyInput("4", "4", 10.8), KeyInput("return", "\r", 10.9)]
+    r = _runner(presses)
+    shown = []
+    real_draw = r.display.draw_form
+    r.display.draw_form = lambda view: (shown.append(view.message), real_draw(view))
+    try:
+        q = forms.NumberQuestion("post_video:missed_reported", "How many?", max_value=99)
+        r._run_form(q, "study")
+    finally:
+        r.display.close()
+    assert q.value == 4
+    assert shown[:2] == ["", "Please type a number first."]  # the first (early) Enter already says why
+    assert not [e for e in r.logs["events"].rows if e["event"] == "key_discarded"]
+
+
 def test_instruction_pages_can_be_paged_back_with_backspace():
     presses = [KeyInput("space", " ", 11.0), KeyInput("backspace", "", 12.0), KeyInput("space", " ", 13.0),
                KeyInput("space", " ", 14.0), KeyInput("space", " ", 15.0)]
@@ -469,6 +487,7 @@ def test_example_labels_come_from_the_sets_own_descriptions_then_the_variant_the
     assert target_label("person", "white_blanket", default="a person lying down", descriptions=d) == \
         "A person under a white blanket"
     assert target_label("circle", "blue_tarp", default="a red circle") == "A red circle (blue tarp)"
+    assert target_label("person", "person_in_smoke", default="a person") == "Person in smoke"  # not "lying down"
     m["target_descriptions"] = ["not", "an", "object"]
     (own / "manifest.json").write_text(json.dumps(m))
     with pytest.raises(InputError, match="target_descriptions"):

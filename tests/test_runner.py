@@ -345,9 +345,10 @@ def test_example_images_crop_each_target_kind_and_show_its_heat_overlay(stim):
     sset = load_set(stim)
     images = example_images(sset, FramePipeline(load_calibration(sset.calibration)))
     # labelled from the target's variant: the crops prefer targets detectable in both videos (the warm ones)
-    assert [label for label, _ in images] == ["A person in dark clothes, warm (visible video)",
-                                            "A person in dark clothes, warm (combined display)",
-                                            "A red circle, warm (visible video)", "A red circle, warm (combined display)"]
+    assert [label for label, _ in images] == ["A person in dark clothes, warm\nin the visible video",
+                                            "A person in dark clothes, warm\nin the combined display",
+                                            "A red circle, warm\nin the visible video",
+                                            "A red circle, warm\nin the combined display"]
     for (_, vis), (_, fused) in (images[0:2], images[2:4]):
         assert vis.shape == fused.shape and min(vis.shape[:2]) >= 32
         changed = np.any(vis != fused, axis=2)
