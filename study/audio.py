@@ -436,6 +436,11 @@ class SoundDeviceSink:
         self._start_stream_s = math.nan
         self._error: BaseException | None = None
         self.underflows = 0
+        #: how far ahead of real time a block may be computed before the callback waits (:meth:`_pace`), seconds
+        self.pace_lead_s = math.nan
+        #: callbacks that waited: 0 on a sound card, about every block on a device that never blocks
+        self.paced_waits = 0
+        self._pace_origin = -math.inf
         self.history: list[PlayedTone] = []
 
     # -- the parts that do not need a device (used by the callback) -----------------
@@ -490,10 +495,38 @@ class SoundDeviceSink:
             self._tap(s, dac_stream_s, outdata.copy())
         self._next_sample = s + frames
 
+    def _pace(self, frames: int) -> None:
+        """Wait, in the callback, until this block is due: a device that never blocks is paced like a sound card.
+
+        A sound card asks for a block only when its buffer has room, so its
+        callbacks run at most the stream's latency ahead of real time and this
+        never waits. A device that never blocks (ALSA's null device, some
+        virtual and network sinks) makes PortAudio call back as fast as it can:
+        measured 60 000-82 000 callbacks a second on ALSA's null device here,
+        177 times real time, whatever the block size or latency, each callback
+        taking Python's GIL from the window's thread (sessions dropped 2-87 % of
+        their frames). The block's due time is ``origin + first sample / rate``,
+        with ``origin`` the latest time implied by any block so far (so a device
+        slower than its nominal rate moves it on and is never held back); the
+        callback sleeps (releasing the GIL) while it is more than
+        :attr:`pace_lead_s` ahead of that.
+        """
+        now = time.monotonic()
+        position_s = self._next_sample / self.sample_rate_hz
+        origin = now - position_s
+        if not origin <= self._pace_origin:  # behind (or the first block): start counting from here
+            self._pace_origin = origin
+            return
+        ahead_s = self._pace_origin + position_s - now
+        if ahead_s > self.pace_lead_s:
+            self.paced_waits += 1
+            time.sleep(ahead_s - self.pace_lead_s)
+
     def _callback(self, outdata, frames, time_info, status) -> None:
         try:
             if status.output_underflow:
                 self.underflows += 1
+            self._pace(frames)
             dac = time_info.outputBufferDacTime
             if not dac > 0:  # host APIs that leave it 0 (PortAudio issue 531)
                 cur = time_info.currentTime
@@ -543,6 +576,8 @@ class SoundDeviceSink:
         self._stream = stream
         self.device_name = str(info.get("name"))
         self.output_latency_s = float(stream.latency)
+        # a sound card's callbacks run at most its latency (plus a block) ahead; 0.1 s more is kept as margin
+        self.pace_lead_s = self.output_latency_s + 2 * max(self.blocksize, 1024) / rate + 0.1
         self.offset_s = self._measure_offset()
         self._start_stream_s = stream.time + self.output_latency_s
         stream.start()
@@ -599,7 +634,7 @@ class SoundDeviceSink:
         """What to record about the audio path (session.json ``config``)."""
         return {"sink": self.name, "device": self.device_name, "sample_rate_hz": self.sample_rate_hz,
                 "channels": self.channels, "blocksize": self.blocksize, "output_latency_s": self.output_latency_s,
-                "underflows": self.underflows}
+                "underflows": self.underflows, "paced_waits": self.paced_waits}
 
     def __enter__(self) -> "SoundDeviceSink":
         self.start()
@@ -679,21 +714,44 @@ def play_test_tone(mode: str = "auto", *, now: Callable[[], float] = time.monoto
         As :func:`open_sink`.
     """
     sink = open_sink(mode, now=now, config=config, device=device, **options)
-    freq = {"high": config.high_hz, "low": config.low_hz}
     with sink:
         start = now() + lead_s
         tones = [{"onset_s": i * gap_s, "pitch": p} for i, p in enumerate(pitches)]
         scheduled = sink.schedule_trial(tones, start)
-        got: list[tuple[str, float]] = []
-        end_s = start + (len(tones) - 1) * gap_s + config.tone_duration_s
-        deadline = time.monotonic() + timeout_s
-        while len(got) < len(tones) and time.monotonic() < deadline:
-            got.extend(sink.poll_onsets())
-            time.sleep(0.005)
-        # Let the last tone finish sounding before the stream closes.
-        while now() < end_s and time.monotonic() < deadline:
-            time.sleep(0.005)
-        report = {"sink": sink.name, "describe": sink.describe(), "tones": [], "missing": []}
+        return wait_for_tones(sink, scheduled, [], now=now, config=config, timeout_s=timeout_s)
+
+
+def wait_for_tones(sink, scheduled: Sequence[tuple[str, float]], got: Sequence[tuple[str, float]], *,
+                   now: Callable[[], float], config: ToneConfig = ToneConfig(),
+                   timeout_s: float = 5.0) -> dict[str, Any]:
+    """Wait until each scheduled tone has been reported and has sounded; report each one's onset error.
+
+    Parameters
+    ----------
+    sink : a started :class:`SoundDeviceSink` or :class:`NullSink`
+    scheduled : sequence of (pitch, scheduled session time s), in onset order
+    got : sequence of (pitch, onset session time s)
+        Onsets already taken from ``sink.poll_onsets()`` (the presentation loop's).
+    now : callable
+        The session clock, seconds.
+    timeout_s : float
+        Give up waiting for the onsets after this long (real time).
+
+    Returns
+    -------
+    dict
+        As :func:`play_test_tone`.
+    """
+    got = list(got)
+    end_s = (scheduled[-1][1] if scheduled else now()) + config.tone_duration_s
+    deadline = time.monotonic() + timeout_s
+    while len(got) < len(scheduled) and time.monotonic() < deadline:
+        got.extend(sink.poll_onsets())
+        time.sleep(0.005)
+    while now() < end_s and time.monotonic() < deadline:  # the last tone sounds to its end
+        time.sleep(0.005)
+    freq = {"high": config.high_hz, "low": config.low_hz}
+    report = {"sink": sink.name, "describe": sink.describe(), "tones": [], "missing": []}
     for (pitch, t_sched), logged in zip(scheduled, got + [None] * (len(scheduled) - len(got))):
         if logged is None:
             report["missing"].append(pitch)

@@ -4,9 +4,10 @@
 presentation loop (:func:`study.presentation.play_video`): the first study
 video of a stimulus set in the combined display exactly as a session shows
 it (:mod:`study.composer`), or :class:`PatternFrames` without a set; then
-measures the flips (:func:`study.presentation.flip_stats`), plays the high
-and the low tone (:func:`study.audio.play_test_tone`), and names each limit
-that failed (:func:`rig_failures`; docs/study.md, "Timing").
+measures the flips (:func:`study.presentation.flip_stats`) while the high
+and the low tone play through the session's audio stream, in turn every
+0.6 s (:func:`check_tones`: the stream's load on the machine is part of
+what is measured, as in a session), and names each limit that failed (:func:`rig_failures`; docs/study.md, "Timing").
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from wisar_common.formats.calibration import load_calibration
 from stimuli.fusion import Flicker, FramePipeline
 from stimuli.stimulus_set import load_set
 from study.agents import KeyboardSource
-from study.audio import play_test_tone
+from study.audio import open_sink, wait_for_tones
 from study.clock import RealClock
 from study.composer import combined_settings, frame_composer
 from study.display import Display, describe_display
@@ -77,6 +78,21 @@ def rig_failures(stats: dict, tone: dict | None, *, fps: float) -> list[str]:
     return failed
 
 
+def _tones_line(tone: dict) -> str:
+    played = tone["tones"]
+    pitches = ", ".join(f"{p} {f:g} Hz" for p, f in dict.fromkeys((t["pitch"], t["frequency_hz"]) for t in played))
+    err = max((abs(t["error_ms"]) for t in played), default=math.nan)
+    return (f"{len(played)} played during the video ({pitches}), onset error at most {err:.1f} ms"
+            + (f"; MISSING {', '.join(tone['missing'])}" if tone["missing"] else ""))
+
+
+def check_tones(video_s: float, *, gap_s: float = 0.6) -> list[dict]:
+    """The rig check's tones: high and low in turn every ``gap_s`` seconds through a ``video_s`` video
+    (at least one of each), ``{"onset_s", "pitch"}`` as a trial's schedule."""
+    n = max(2, int((video_s - 0.5) // gap_s))
+    return [{"onset_s": 0.2 + i * gap_s, "pitch": ("high", "low")[i % 2]} for i in range(n)]
+
+
 def rig_check(*, set_path: str | Path | None = None, fullscreen: bool = False,
               window_size: tuple[int, int] = (1280, 720), audio: str = "auto", seconds: float = 5.0,
               clock: Clock | None = None,
@@ -85,14 +101,16 @@ def rig_check(*, set_path: str | Path | None = None, fullscreen: bool = False,
 
     Shows ``seconds`` of video at its frame rate on this display (the first
     study video of ``set_path`` in the combined display, or a test pattern
-    at 30 fps), measures the flip timing, shows the numbers on screen, then
-    plays the high and the low tone through the session's audio path.
+    at 30 fps) while the high and the low tone play through the session's
+    audio path (:func:`check_tones`), measures the flip timing and the tones'
+    onsets, and shows the numbers on screen.
 
     Returns
     -------
     dict
         :func:`flip_stats` fields, ``display`` (driver, size), ``audio`` (the
-        :func:`study.audio.play_test_tone` report, or None for ``none``), and
+        :func:`study.audio.wait_for_tones` report of the tones played during the video, or None for
+        ``none``), and
         ``failed`` (one sentence per failed limit: which limit, the measured
         value, by how much; also on screen), ``limits`` and ``ok`` (nothing
         failed: no dropped frame, flip-interval SD <= 1 ms, no frame more
@@ -120,17 +138,25 @@ def rig_check(*, set_path: str | Path | None = None, fullscreen: bool = False,
             frames = PatternFrames(display.size, n_frames=n)
             source_name = "test pattern"
         keys = KeyboardSource(display)
+        # the tones play during the video, as in a session: the audio stream's load is in the timing measured
+        sink = open_sink(audio, now=clock.now)
+        tones = check_tones(n / fps)
         try:
+            sink.start()
             res = play_video(display=display, clock=clock, keys=keys, frames=frames, fps=fps, n_frames=n,
-                             log=lambda row: None)
+                             log=lambda row: None, sink=sink, tones=tones)
+            tone = None
+            if audio != "none":
+                scheduled = [(p, res.start_s + t) for t, p in sorted((d["onset_s"], d["pitch"]) for d in tones)]
+                tone = wait_for_tones(sink, scheduled, res.tone_onsets, now=clock.now)
         finally:
             frames.close()
+            sink.close()
         stats = flip_stats(res, fps=fps)
         stats.update({"source": source_name, "display": describe_display(display)})
-        tone = None
-        if audio != "none":
-            tone = play_test_tone(audio, now=clock.now)
         stats["audio"] = tone
+        if tone is not None:  # the tones that sounded while the video was on screen (all of them)
+            tone["during_video"] = sum(res.start_s <= t["logged_s"] <= res.end_s for t in tone["tones"])
         failed = rig_failures(stats, tone, fps=fps)
         stats["failed"] = failed
         stats["limits"] = {"max_frames_dropped": RIG_MAX_DROPPED, "max_interval_sd_ms": RIG_MAX_INTERVAL_SD_MS,
@@ -140,9 +166,7 @@ def rig_check(*, set_path: str | Path | None = None, fullscreen: bool = False,
                  f"{stats['frames_dropped']} dropped.",
                  f"Flip interval: mean {stats['interval_mean_ms']:.2f} ms, SD {stats['interval_sd_ms']:.3f} ms, "
                  f"max {stats['interval_max_ms']:.2f} ms.",
-                 "Tones: " + ("none (--audio none)" if tone is None else
-                              ", ".join(f"{t['pitch']} {t['frequency_hz']:g} Hz played" for t in tone["tones"])
-                              + (f"; MISSING {tone['missing']}" if tone["missing"] else "")),
+                 "Tones: " + ("none (--audio none)" if tone is None else _tones_line(tone)),
                  f"Lateness: median {stats['late_median_ms']:.2f} ms, max {stats['late_max_ms']:.2f} ms.") + \
             (("RIG OK",) if stats["ok"] else
              tuple(f"FAILED: {f}" for f in failed) + ("RIG NOT OK: see docs/study.md, 'Timing'",))

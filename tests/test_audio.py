@@ -206,6 +206,66 @@ def test_zero_dac_time_falls_back_to_current_time_plus_latency():
     assert sink.history[0].block_dac_stream_s == pytest.approx(100.02)
 
 
+class _FakeTime:
+    """``time.monotonic`` and ``time.sleep`` of study.audio on a clock that only sleep (or the test) advances."""
+
+    def __init__(self):
+        self.t = 1000.0
+        self.slept = []
+
+    def monotonic(self):
+        return self.t
+
+    def sleep(self, s):
+        self.slept.append(s)
+        self.t += s
+
+
+def _blocks(sink, n_blocks, block, *, device_s_per_block, fake):
+    out = np.empty((block, 2), np.float32)
+    status = SimpleNamespace(output_underflow=False)
+    for _ in range(n_blocks):
+        sink._callback(out, block, SimpleNamespace(outputBufferDacTime=fake.t, currentTime=fake.t), status)
+        fake.t += device_s_per_block
+
+
+@pytest.mark.parametrize("device", ["never_blocks", "sound_card"])
+def test_a_device_that_never_blocks_is_paced_to_real_time_and_a_sound_card_never_waits(monkeypatch, device):
+    import study.audio as audio
+
+    fake = _FakeTime()
+    monkeypatch.setattr(audio, "time", fake)
+    sink = SoundDeviceSink(now=lambda: fake.t)
+    sink._prepare(RATE)
+    sink.offset_s = 0.0
+    sink.pace_lead_s = 0.05
+    block = 480
+    # ALSA's null device: PortAudio calls back at once, again and again; a sound card: once per block's time
+    per_block = 0.0 if device == "never_blocks" else block / RATE
+    start = fake.t
+    _blocks(sink, 1000, block, device_s_per_block=per_block, fake=fake)
+    audio_s = 1000 * block / RATE
+    if device == "never_blocks":
+        # the callbacks take as long as the audio they make, less the allowed lead (to one block)
+        assert fake.t - start == pytest.approx(audio_s - sink.pace_lead_s, abs=block / RATE)
+        assert sink.paced_waits > 900 and sink.describe()["paced_waits"] == sink.paced_waits
+    else:
+        assert sink.paced_waits == 0 and fake.slept == [] and fake.t - start == pytest.approx(audio_s)
+
+
+def test_a_device_slower_than_its_rate_is_never_held_back(monkeypatch):
+    import study.audio as audio
+
+    fake = _FakeTime()
+    monkeypatch.setattr(audio, "time", fake)
+    sink = SoundDeviceSink(now=lambda: fake.t)
+    sink._prepare(RATE)
+    sink.offset_s = 0.0
+    sink.pace_lead_s = 0.05
+    _blocks(sink, 2000, 480, device_s_per_block=480 / RATE * 1.001, fake=fake)  # 0.1 % slow
+    assert sink.paced_waits == 0
+
+
 # -- missing PortAudio / no device ----------------------------------------------------------
 
 class _Raise(importlib.abc.MetaPathFinder):
@@ -259,6 +319,7 @@ _PROBE = textwrap.dedent(r"""
             blocks.append((start, dac, block))
     sink = open_sink("sounddevice", now=now, sample_rate_hz=48000, blocksize=512, tap=tap)
     sink.start()
+    t0_stream = now()
     video_start = now() + 0.05
     tones = [{"onset_s": 0.05, "pitch": "high"}, {"onset_s": 0.30, "pitch": "low"},
              {"onset_s": 0.55, "pitch": "high"}]
@@ -267,7 +328,8 @@ _PROBE = textwrap.dedent(r"""
     while len(got) < 3 and now() < 5:
         got += sink.poll_onsets()
         time.sleep(0.002)
-    time.sleep(0.05)
+    while now() < scheduled[-1][1] + 0.3:  # the last tone (0.2 s) sounds to its end: the stream runs at real time
+        time.sleep(0.005)
     # Independent check of the clock offset, after the run.
     pairs = []
     for _ in range(5):
@@ -275,6 +337,7 @@ _PROBE = textwrap.dedent(r"""
         pairs.append((b - a, 0.5 * (a + b) - st))
     offset_after = min(pairs)[1]
     desc = sink.describe()
+    position_s, elapsed_s = sink._next_sample / sink.sample_rate_hz, now() - t0_stream
     sink.close()
     np.savez(out + ".npz", starts=np.array([b[0] for b in blocks]), dacs=np.array([b[1] for b in blocks]),
              data=np.concatenate([b[2] for b in blocks]) if blocks else np.zeros((0, 2), np.float32),
@@ -282,7 +345,8 @@ _PROBE = textwrap.dedent(r"""
     check = play_test_tone("sounddevice", sample_rate_hz=48000)
     json.dump({"scheduled": scheduled, "got": got, "offset_s": sink.offset_s, "offset_after": offset_after,
                "history": [h.__dict__ for h in sink.history], "describe": desc, "check": check,
-               "horizon_s": sink.horizon_s}, open(out + ".json", "w"))
+               "horizon_s": sink.horizon_s, "position_s": position_s, "elapsed_s": elapsed_s,
+               "pace_lead_s": sink.pace_lead_s}, open(out + ".json", "w"))
 """)
 
 
@@ -364,11 +428,38 @@ def test_real_onsets_are_logged_at_their_block_dac_time_mapped_to_the_session_cl
 
 
 @pytest.mark.slow
+def test_on_alsas_null_device_the_stream_runs_at_real_time_not_as_fast_as_the_callback_can(null_device_run):
+    result, _ = null_device_run
+    # unpaced, PortAudio ran this device at about 177 times real time (8.5 M samples a second at 48 kHz);
+    # paced, the stream is never more than its allowed lead (plus a block) ahead of the clock
+    assert result["describe"]["paced_waits"] > 0
+    assert result["position_s"] <= result["elapsed_s"] + result["pace_lead_s"] + 0.05
+    assert result["position_s"] >= 0.5 * result["elapsed_s"]  # and it does run
+
+
+@pytest.mark.slow
 def test_rig_check_plays_both_pitches_through_the_device(null_device_run):
     check = null_device_run[0]["check"]
     assert check["sink"] == "sounddevice" and check["missing"] == []
     assert [(t["pitch"], t["frequency_hz"]) for t in check["tones"]] == [("high", 1200.0), ("low", 400.0)]
     assert check["describe"]["device"] == "default"
+
+
+@pytest.mark.slow
+def test_the_rig_check_measures_the_video_while_the_tones_play_on_the_device(tmp_path):
+    from study.rig_check import check_tones
+
+    _portaudio_or_skip()
+    env = dict(_null_alsa_env(tmp_path, asoundrc=True), SDL_VIDEODRIVER="dummy", SDL_AUDIODRIVER="dummy")
+    proc = subprocess.run([sys.executable, "-m", "wisar.cli", "run", "--check", "--audio", "auto", "--check-seconds",
+                           "2", "--window", "320x240"], env=env, capture_output=True, text=True, timeout=120,
+                          cwd=tmp_path)
+    assert proc.returncode in (0, 1), proc.stderr
+    report = json.loads(proc.stdout)
+    tones = report["audio"]
+    assert [t["pitch"] for t in tones["tones"]] == [t["pitch"] for t in check_tones(2.0)] and not tones["missing"]
+    assert tones["during_video"] == len(tones["tones"]) >= 2  # every tone sounded while frames were timed
+    assert tones["describe"]["paced_waits"] > 0  # ALSA's null device never blocks: the callback was paced
 
 
 _NO_DEVICE = textwrap.dedent(r"""
