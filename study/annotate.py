@@ -40,7 +40,7 @@ import threading
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator
+from typing import Callable, Iterator
 
 import cv2
 import numpy as np
@@ -52,6 +52,8 @@ Box = tuple[float, float, float, float]  # x, y, w, h in visible-frame pixels; (
 
 #: Variants offered by the variant key, in order (the synthetic set's, thesis 3.4); loaded ones are added.
 VARIANT_PRESETS = ("white_blanket", "dark_warm", "dark_cold", "red_warm", "red_cold")
+#: The presets of each kind (the variant key offers a target those of its kind).
+KIND_PRESETS = {"person": ("white_blanket", "dark_warm", "dark_cold"), "circle": ("red_warm", "red_cold")}
 DEFAULT_THRESHOLD = 150  # thesis 2.3: the study threshold on IR grey levels
 
 
@@ -118,23 +120,26 @@ class Target:
         Boxes found by the tracker (used with ``fill == 'track'``).
     ir_hot : bool or None
         The proposal from the pixels (None: not proposed yet).
-    visible : bool
-        Confirmed visible by the user.
+    visible : bool or None
+        Whether the user confirmed it visible by eye (None: not said yet; saving asks for it).
+    hot_frames : (int, int) or None
+        Sampled frames hot and sampled (None: not measured here, e.g. read back from a CSV).
     """
 
     target_id: str
     kind: str = "person"
-    variant: str = "white_blanket"
+    variant: str = "person"
     keys: dict = field(default_factory=dict)
     spans: list = field(default_factory=list)
     fill: str = "linear"
     tracked: dict = field(default_factory=dict)
     ir_hot: bool | None = None
-    visible: bool = True
-    hot_frames: tuple[int, int] = (0, 0)
+    visible: bool | None = None
+    hot_frames: tuple[int, int] | None = None
 
     @property
     def detectable_in(self) -> str | None:
+        """``both``, ``ir``, ``visible``, or None while it is neither hot nor confirmed visible."""
         ir = bool(self.ir_hot)
         if ir and self.visible:
             return "both"
@@ -228,6 +233,7 @@ class Annotation:
         self.targets: list[Target] = list(targets or [])
         self._undo: list[list[Target]] = []
         self.changed = False
+        self._written: set[Path] = set()  # files this annotation wrote (a .bak keeps the file from before them)
 
     # -------------------------------------------------------------- undo
     def checkpoint(self) -> None:
@@ -257,7 +263,10 @@ class Annotation:
         n = 1
         while f"{prefix}{n}" in used:
             n += 1
-        t = Target(target_id=f"{prefix}{n}", kind=kind, variant=VARIANT_PRESETS[0] if kind == "person" else "red_warm")
+        # the variant of the last target of this kind (a set's targets are often alike), else the kind itself:
+        # never a synthetic preset the footage may not have (B and E change it)
+        same = [x.variant for x in self.targets if x.kind == kind]
+        t = Target(target_id=f"{prefix}{n}", kind=kind, variant=same[-1] if same else kind)
         self.targets.append(t)
         return t
 
@@ -290,6 +299,9 @@ class Annotation:
         out = []
         for t in self.targets:
             det = t.detectable_in
+            if t.visible is None:
+                raise InputError(f"target {t.target_id}: say whether it is visible by eye (V: yes / no) before "
+                                 f"saving")
             if det is None:
                 raise InputError(f"target {t.target_id}: neither hot in the IR nor confirmed visible; confirm it "
                                  f"visible (V) or delete it")
@@ -309,7 +321,8 @@ class Annotation:
         df = self.rows()
         path.parent.mkdir(parents=True, exist_ok=True)
         bak = path.with_name(path.name + ".bak")
-        if path.exists() and not bak.exists():
+        # the file as it was before this tool wrote it, once: never a copy of our own earlier save
+        if path.exists() and not bak.exists() and path.resolve() not in self._written:
             bak.write_bytes(path.read_bytes())
         tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
         try:
@@ -322,6 +335,7 @@ class Annotation:
             if tmp.exists():
                 tmp.unlink()
         fsync_dir(path.parent)
+        self._written.add(path.resolve())
         self.changed = False
         return len(df)
 
@@ -477,7 +491,13 @@ def _template(grey: np.ndarray, box: Box) -> np.ndarray | None:
     return t if t.size >= 9 and t.shape[0] >= 3 and t.shape[1] >= 3 else None
 
 
-def track_target(target: Target, source: PairSource, *, search_px: int = 24) -> dict[int, Box]:
+class TrackingCancelled(Exception):
+    """Raised by :func:`track_target` when its ``cancelled`` callable says so."""
+
+
+def track_target(target: Target, source: PairSource, *, search_px: int = 24,
+                 progress: Callable[[int, int], None] | None = None,
+                 cancelled: Callable[[], bool] | None = None) -> dict[int, Box]:
     """Boxes for every frame in view, following the target between its key frames.
 
     From each key frame to the next one, the key frame's patch is searched
@@ -488,18 +508,41 @@ def track_target(target: Target, source: PairSource, *, search_px: int = 24) -> 
     frames. Before the first and after the last key frame it tracks from
     that key frame without correction.
 
+    Parameters
+    ----------
+    progress : callable(done, total) or None
+        Called after each frame searched (``total``: all the frames it will search).
+    cancelled : callable() -> bool or None
+        Asked before each frame; True stops the search with :class:`TrackingCancelled`.
+
     Returns
     -------
     dict of int -> Box
     """
     out: dict[int, Box] = {}
+    total = 0
+    for a, b in target.spans:
+        ks = sorted(k for k in target.keys if a <= k <= b)
+        total += (b - a + 1 - 1) if ks else 0  # every frame of the span but its first key frame is searched
+    done = [0]
+
+    def step() -> None:
+        if cancelled is not None and cancelled():
+            raise TrackingCancelled(f"{target.target_id}: tracking cancelled after {done[0]} of {total} frames")
+        done[0] += 1
+        if progress is not None:
+            progress(done[0], total)
+
+    def run(key: int, frames: range) -> dict[int, tuple]:
+        return _track_run(target, source, key, frames, search_px, step)
+
     for a, b in target.spans:
         ks = sorted(k for k in target.keys if a <= k <= b)
         if not ks:
             continue
         segments = [(ks[i], ks[i + 1]) for i in range(len(ks) - 1)]
         for k0, k1 in segments:
-            path = _track_run(target, source, k0, range(k0 + 1, k1 + 1), search_px)
+            path = run(k0, range(k0 + 1, k1 + 1))
             ex = np.subtract(_centre(target.keys[k1]), path[k1])
             for f in range(k0 + 1, k1):
                 frac = (f - k0) / (k1 - k0)
@@ -508,7 +551,7 @@ def track_target(target: Target, source: PairSource, *, search_px: int = 24) -> 
                 out[f] = (cx - w / 2, cy - h / 2, w, h)
         for first, frames in ((ks[-1], range(ks[-1] + 1, b + 1)), (ks[0], range(ks[0] - 1, a - 1, -1))):
             if len(frames):
-                path = _track_run(target, source, first, frames, search_px)
+                path = run(first, frames)
                 w, h = target.keys[first][2:]
                 for f in frames:
                     out[f] = (path[f][0] - w / 2, path[f][1] - h / 2, w, h)
@@ -519,12 +562,14 @@ def _centre(box: Box) -> tuple[float, float]:
     return (box[0] + box[2] / 2, box[1] + box[3] / 2)
 
 
-def _track_run(target: Target, source: PairSource, key: int, frames: range, search_px: int) -> dict[int, tuple]:
+def _track_run(target: Target, source: PairSource, key: int, frames: range, search_px: int,
+               step: Callable[[], None]) -> dict[int, tuple]:
     grey0 = cv2.cvtColor(source.get(key)[0], cv2.COLOR_BGR2GRAY)
     template = _template(grey0, target.keys[key])
     pos = _centre(target.keys[key])
     path = {}
     for f in frames:
+        step()
         if template is not None:
             grey = cv2.cvtColor(source.get(f)[0], cv2.COLOR_BGR2GRAY)
             pos = _match(grey, template, pos, search_px)

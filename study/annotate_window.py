@@ -10,6 +10,7 @@ calls and draws.
 
 from __future__ import annotations
 
+import copy
 import os
 import threading
 import time
@@ -21,7 +22,8 @@ import cv2
 import numpy as np
 
 from wisar_common.errors import InputError
-from study.annotate import VARIANT_PRESETS, AnnotateConfig, Annotation, PairSource, Target, propose_ir, track_target
+from study.annotate import (KIND_PRESETS, VARIANT_PRESETS, AnnotateConfig, Annotation, PairSource, Target, TrackingCancelled,
+                            propose_ir, track_target)
 from study.display import use_shared_memory_surface
 
 HELP = (
@@ -41,7 +43,7 @@ HELP = (
     ("[ / ]", "enters / leaves here"),
     ("I / T", "fill linear / tracker"),
     ("P", "IR hot? (detectable)"),
-    ("V", "visible by eye on/off"),
+    ("V", "visible by eye yes/no"),
     ("X", "delete key frame here"),
     ("Shift+X", "delete target"),
     ("U / Ctrl+Z", "undo"),
@@ -90,6 +92,28 @@ def layout(window_size: tuple[int, int], visible_size: tuple[int, int], ir_size:
     ix, iy, iw2, ih2 = fit_rect(ir_size, (iw, ih))
     return Layout(visible=(vx, vy, vw, vh), scale=scale, ir=(W - RIGHT_W + 5 + ix, 5 + iy, iw2, ih2),
                   text_y=ih + 12, timeline=(0, H - TIMELINE_H, W - RIGHT_W, TIMELINE_H))
+
+
+class _Job:
+    """A long operation running off the event loop (the tracker): its progress, result and cancel flag."""
+
+    def __init__(self, what: str, target_id: str) -> None:
+        self.what, self.target_id = what, target_id
+        self.cancel = threading.Event()
+        self.started = time.monotonic()
+        self.finished: float | None = None
+        self.done = self.total = 0
+        self.result = None
+        self.error: str | None = None
+        self.cancelled = False
+        self.thread: threading.Thread | None = None
+
+    def set_progress(self, done: int, total: int) -> None:
+        self.done, self.total = done, total
+
+    def status(self) -> str:
+        pct = 100 * self.done / self.total if self.total else 0
+        return f"{self.what}: {self.done} of {self.total} frames ({pct:.0f} %), Esc cancels"
 
 
 class AnnotateWindow:
@@ -146,6 +170,10 @@ class AnnotateWindow:
         self.running = True
         self._last_play = time.monotonic()
         self.last_render_ms = 0.0
+        self.job: _Job | None = None  # the long operation running off the event loop (the tracker), if any
+        self._held: set[int] = set()  # keys down now (a KEYDOWN of one of them is the key repeating)
+        self._repeatable = {pygame.K_LEFT, pygame.K_RIGHT, pygame.K_UP, pygame.K_DOWN, pygame.K_PAGEUP,
+                            pygame.K_PAGEDOWN}
         self._texts: dict[tuple[str, tuple], object] = {}
         # frames decoded and scaled for the window, ahead of the current one by a read-ahead thread,
         # so a step forward only blits (the decode of a 1920x1080 frame alone takes 10-30 ms)
@@ -202,12 +230,27 @@ class AnnotateWindow:
         pg = self.pg
         if ev.type == pg.QUIT:
             # closing the window keeps the work: save first (if that fails, stay open and say why)
+            if self.job is not None:  # a tracker running: stopped, its boxes not applied
+                self.job.cancel.set()
+                self.finish_job(wait=True)
             if not self.ann.changed or self.save():
                 self.running = False
             else:
                 self.message += " (Esc Esc quits without saving)"
         elif ev.type == pg.KEYDOWN:
+            repeat = ev.key in self._held  # a key held down: only stepping and typing repeat, never an action
+            self._held.add(ev.key)
+            if repeat and self.mode is None and ev.key not in self._repeatable:
+                return
+            if self.job is not None and self.mode is None and not self._key_during_job(ev):
+                return
             self._key(ev)
+        elif ev.type == pg.KEYUP:
+            self._held.discard(ev.key)
+        elif self.job is not None and ev.type in (pg.MOUSEBUTTONDOWN, pg.MOUSEBUTTONUP) and \
+                not self._in(self.lay.timeline, ev.pos):
+            self.drag = None
+            self.message = f"{self.job.status()} (boxes can be drawn when it is done)"
         elif ev.type == pg.MOUSEBUTTONDOWN:
             self._mouse_down(ev)
         elif ev.type == pg.MOUSEMOTION:
@@ -219,6 +262,18 @@ class AnnotateWindow:
             start, _ = self.drag
             self.drag = None
             self._finish_box(start, ev.pos)
+
+    def _key_during_job(self, ev) -> bool:
+        """While a long operation runs: Esc cancels it, stepping and H work, every other key waits (False)."""
+        pg = self.pg
+        if ev.key == pg.K_ESCAPE:
+            self.job.cancel.set()
+            self.message = f"{self.job.what}: cancelling"
+            return False
+        if ev.key in self._repeatable or ev.key in (pg.K_HOME, pg.K_END, pg.K_h, pg.K_SPACE):
+            return True
+        self.message = f"{self.job.status()}; wait for it before that key"
+        return False
 
     @staticmethod
     def _in(rect, pos) -> bool:
@@ -312,7 +367,8 @@ class AnnotateWindow:
                 self.message = f"{t.target_id}: kind {t.kind}"
         elif k == pg.K_b and t is not None:
             self._edit()
-            options = list(dict.fromkeys(list(VARIANT_PRESETS) + [x.variant for x in self.ann.targets]))
+            options = list(dict.fromkeys(list(KIND_PRESETS.get(t.kind, VARIANT_PRESETS))
+                                         + [x.variant for x in self.ann.targets if x.kind == t.kind]))
             t.variant = options[(options.index(t.variant) + 1) % len(options)] if t.variant in options else options[0]
             self.message = f"{t.target_id}: variant {t.variant}"
         elif k == pg.K_e and t is not None:
@@ -335,8 +391,9 @@ class AnnotateWindow:
             self._propose(t)
         elif k == pg.K_v and t is not None:
             self._edit()
-            t.visible = not t.visible
-            self.message = f"{t.target_id}: visible by eye: {'yes' if t.visible else 'no'} -> {t.detectable_in}"
+            t.visible = True if t.visible is None else not t.visible  # not said yet -> yes -> no -> yes
+            self.message = (f"{t.target_id}: visible by eye: {'yes' if t.visible else 'no'} -> detectable_in "
+                            f"{_detectable(t)}")
         elif k == pg.K_x and t is not None:
             self._edit()
             if shift:
@@ -388,14 +445,62 @@ class AnnotateWindow:
             self.typed += ev.unicode
 
     def _track(self, t: Target) -> None:
+        """Start the tracker on ``t`` in a worker thread: the window keeps drawing, shows its progress, Esc cancels."""
         if len(t.keys) < 1:
             self.message = f"{t.target_id}: draw a key frame first"
             return
+        snapshot = copy.deepcopy(t)  # the worker reads its own copy; the result is applied in the event loop
+        job = _Job(f"tracking {t.target_id}", t.target_id)
+
+        def work() -> None:
+            try:
+                job.result = track_target(snapshot, self.source, search_px=self.config.search_px,
+                                          progress=job.set_progress, cancelled=job.cancel.is_set)
+            except TrackingCancelled:
+                job.cancelled = True
+            except (InputError, cv2.error) as exc:
+                job.error = str(exc)
+            finally:
+                job.finished = time.monotonic()
+                self._wake_loop()
+
+        self.job = job
+        job.thread = threading.Thread(target=work, name="annotate-track", daemon=True)
+        job.thread.start()
+        self.message = f"{job.what}: started (Esc cancels)"
+
+    def _wake_loop(self) -> None:
+        """Post an event so the event loop's wait returns at once (any thread)."""
+        try:
+            self.pg.event.post(self.pg.event.Event(self.pg.USEREVENT, job="done"))
+        except Exception:  # the window may be closing: the loop's 100 ms wait finds the job anyway
+            pass
+
+    def finish_job(self, *, wait: bool = False) -> None:
+        """Apply a finished background job (the tracker's boxes) in the event loop's thread; ``wait`` joins it."""
+        job = self.job
+        if job is None:
+            return
+        if wait and job.thread is not None:
+            job.thread.join()
+        if job.finished is None:
+            return
+        self.job = None
+        took = job.finished - job.started
+        if job.cancelled:
+            self.message = f"{job.what}: cancelled after {job.done} of {job.total} frames; nothing changed"
+            return
+        if job.error is not None:
+            self.message = f"{job.what}: failed ({job.error}); nothing changed"
+            return
+        ids = {x.target_id: x for x in self.ann.targets}
+        t = ids.get(job.target_id)
+        if t is None:
+            return
         self._edit()
-        t0 = time.monotonic()
-        t.tracked = track_target(t, self.source, search_px=self.config.search_px)
+        t.tracked = job.result
         t.fill = "track"
-        self.message = f"{t.target_id}: tracked {len(t.tracked)} frames in {time.monotonic() - t0:.1f} s (I: linear)"
+        self.message = f"{t.target_id}: tracked {len(t.tracked)} frames in {took:.1f} s (I: linear)"
 
     def _propose(self, t: Target) -> None:
         if self.pipeline is None:
@@ -407,7 +512,7 @@ class AnnotateWindow:
         t.ir_hot = hot
         t.hot_frames = (n_hot, n)
         self.message = (f"{t.target_id}: IR above {self.config.threshold} in {n_hot}/{n} sampled frames -> "
-                        f"{'hot' if hot else 'not hot'}; detectable_in {t.detectable_in} (V: visible by eye)")
+                        f"{'hot' if hot else 'not hot'}; detectable_in {_detectable(t)} (V: visible by eye)")
 
     def save(self) -> bool:
         try:
@@ -541,17 +646,20 @@ class AnnotateWindow:
             y += self._text(f"selected: none (next box: new {self.new_kind})", (x, y))
         else:
             y += self._text(f"selected {t.target_id}: {t.kind}, {t.variant}", (x, y), (255, 230, 120))
-            hot = "?" if t.ir_hot is None else (f"hot {t.hot_frames[0]}/{t.hot_frames[1]}" if t.ir_hot else
-                                                f"not hot {t.hot_frames[0]}/{t.hot_frames[1]}")
-            y += self._text(f"  detectable_in {t.detectable_in}", (x, y))
-            y += self._text(f"    IR {hot}, visible by eye {'yes' if t.visible else 'no'}", (x, y))
+            hot = "? (P)" if t.ir_hot is None else ("hot" if t.ir_hot else "not hot")
+            if t.ir_hot is not None:
+                hot += " (as loaded; P measures)" if t.hot_frames is None else f" {t.hot_frames[0]}/{t.hot_frames[1]}"
+            eye = "? (V)" if t.visible is None else ("yes" if t.visible else "no")
+            y += self._text(f"  detectable_in {_detectable(t)}", (x, y))
+            y += self._text(f"    IR {hot}, visible by eye {eye}", (x, y))
             spans = ", ".join(f"{a}-{b}" for a, b in t.spans) or "-"
             y += self._text(f"  in view {spans}; {len(t.keys)} keys; fill {t.fill}", (x, y))
         if self.mode is not None:
             y += self._text(f"{'go to frame' if self.mode == 'goto' else 'variant'}: {self.typed}_", (x, y),
                             (120, 255, 120))
         y += 4
-        for line in _wrap(self.message, 40):
+        message = self.job.status() if self.job is not None and not self.job.cancel.is_set() else self.message
+        for line in _wrap(message, 40):
             y += self._text(line, (x, y), (255, 160, 120))
         y += 6
         if self.show_help:
@@ -585,6 +693,7 @@ class AnnotateWindow:
             for ev in events:
                 if ev.type != pg.NOEVENT:
                     self.handle(ev)
+            self.finish_job()
             self.step_play()
             if self.running:
                 self.render()
@@ -592,10 +701,20 @@ class AnnotateWindow:
                 clock.tick(int(round(self.source.fps or 30)))
 
     def close(self) -> None:
+        if self.job is not None:
+            self.job.cancel.set()
+            self.finish_job(wait=True)
         self._stop.set()
         self._wake.set()
         self._ahead.join(timeout=5)
         self.pg.display.quit()
+
+
+def _detectable(t: Target) -> str:
+    """``detectable_in`` as the panel shows it: the CSV's value, or what is still to be said."""
+    if t.visible is None:
+        return "not yet: V (visible by eye?)" + (", P (IR hot?)" if t.ir_hot is None else "")
+    return t.detectable_in or "neither (not hot, not visible): V or delete it"
 
 
 def _wrap(text: str, width: int) -> list[str]:

@@ -45,6 +45,12 @@ def key(k, mod=0, unicode=""):
     return pygame.event.Event(pygame.KEYDOWN, key=k, mod=mod, unicode=unicode)
 
 
+def press(win, k, mod=0, unicode=""):
+    """A key pressed and released, as SDL sends it (a KEYDOWN without its KEYUP is the key repeating)."""
+    win.handle(key(k, mod=mod, unicode=unicode))
+    win.handle(pygame.event.Event(pygame.KEYUP, key=k, mod=mod))
+
+
 def drag(win, a, b):
     a = tuple(int(round(v)) for v in a)
     b = tuple(int(round(v)) for v in b)
@@ -54,10 +60,10 @@ def drag(win, a, b):
 
 
 def goto(win, frame):
-    win.handle(key(pygame.K_g, unicode="g"))
+    press(win, pygame.K_g, unicode="g")
     for ch in str(frame):
-        win.handle(key(getattr(pygame, f"K_{ch}"), unicode=ch))
-    win.handle(key(pygame.K_RETURN))
+        press(win, getattr(pygame, f"K_{ch}"), unicode=ch)
+    press(win, pygame.K_RETURN)
 
 
 def draw_box(win, box):
@@ -73,21 +79,22 @@ def _open(root):
 def _mark(win, fly, target, truth, keys=5, kind_circle=False, visible=True):
     frames = sorted(truth)
     picks = [frames[int(i)] for i in np.linspace(0, len(frames) - 1, keys)]
-    win.handle(key(pygame.K_n, unicode="n"))
+    press(win, pygame.K_n, unicode="n")
     if kind_circle:
-        win.handle(key(pygame.K_k, unicode="k"))  # no target selected: the next new one is a circle
+        press(win, pygame.K_k, unicode="k")  # no target selected: the next new one is a circle
     for f in picks:
         goto(win, f)
         win.render()
         draw_box(win, truth[f])
-    win.handle(key(pygame.K_b, unicode="b"))  # variant: next preset
+    press(win, pygame.K_b, unicode="b")  # variant: next preset
     goto(win, frames[0])
-    win.handle(key(pygame.K_LEFTBRACKET, unicode="["))
+    press(win, pygame.K_LEFTBRACKET, unicode="[")
     goto(win, frames[-1])
-    win.handle(key(pygame.K_RIGHTBRACKET, unicode="]"))
-    win.handle(key(pygame.K_p, unicode="p"))
+    press(win, pygame.K_RIGHTBRACKET, unicode="]")
+    press(win, pygame.K_p, unicode="p")
+    press(win, pygame.K_v, unicode="v")  # visible by eye: not said yet -> yes
     if not visible:
-        win.handle(key(pygame.K_v, unicode="v"))
+        press(win, pygame.K_v, unicode="v")  # -> no
     win.render()
     return picks
 
@@ -102,15 +109,15 @@ def test_two_targets_on_5_key_frames_give_boxes_within_3_px_of_the_truth_and_che
         truths = [_truth_rows(fly, t) for t in TARGETS]
         assert all(len(t) > 300 for t in truths)
         _mark(win, fly, TARGETS[0], truths[0], visible=False)  # under a white blanket: not visible by eye
-        assert win.selected.detectable_in == "ir" and win.selected.variant == "dark_warm"
-        win.handle(key(pygame.K_e, unicode="e"))  # type the variant
+        assert win.selected.detectable_in == "ir" and win.selected.variant == "white_blanket"  # B: first preset
+        press(win, pygame.K_e, unicode="e")  # type the variant
         for ch in "white_blanket":
-            win.handle(key(pygame.K_a, unicode=ch))
-        win.handle(key(pygame.K_RETURN))
+            press(win, pygame.K_a, unicode=ch)
+        press(win, pygame.K_RETURN)
         _mark(win, fly, TARGETS[1], truths[1], kind_circle=True)
         c1 = win.selected
         assert c1.kind == "circle" and c1.ir_hot is False and c1.detectable_in == "visible"
-        win.handle(key(pygame.K_s, unicode="s"))
+        press(win, pygame.K_s, unicode="s")
         assert win.message.startswith("saved"), win.message
     finally:
         win.close()
@@ -119,7 +126,7 @@ def test_two_targets_on_5_key_frames_give_boxes_within_3_px_of_the_truth_and_che
     assert set(df["target_id"]) == {"p1", "c1"}
     meta = df.groupby("target_id")[["kind", "variant", "detectable_in"]].first()
     assert meta.loc["p1"].tolist() == ["person", "white_blanket", "ir"]
-    assert meta.loc["c1"].tolist() == ["circle", "red_cold", "visible"]  # default red_warm, B: next
+    assert meta.loc["c1"].tolist() == ["circle", "red_warm", "visible"]  # default "circle", B: first circle preset
     worst = 0.0
     for target, truth in zip(TARGETS, truths):
         rows = df[df["target_id"] == target.target_id].set_index("frame")
@@ -145,11 +152,12 @@ def test_tracker_fill_follows_a_wobbling_flight_where_linear_interpolation_canno
             win.ann.set_key(t, f, truth[f])
         win.selected = t
         lin = np.array([t.box(f) for f in frames]) - np.array([truth[f] for f in frames])
-        win.handle(key(pygame.K_t, unicode="t"))
+        press(win, pygame.K_t, unicode="t")
+        win.finish_job(wait=True)  # the tracker runs off the event loop
         trk = np.array([t.box(f) for f in frames]) - np.array([truth[f] for f in frames])
-        win.handle(key(pygame.K_i, unicode="i"))  # back to linear
+        press(win, pygame.K_i, unicode="i")  # back to linear
         assert np.allclose(np.array([t.box(f) for f in frames]) - np.array([truth[f] for f in frames]), lin)
-        win.handle(key(pygame.K_u, unicode="u"))  # undo the switch: tracked again
+        press(win, pygame.K_u, unicode="u")  # undo the switch: tracked again
         trk2 = np.array([win.selected.box(f) for f in frames]) - np.array([truth[f] for f in frames])
     finally:
         win.close()
@@ -201,33 +209,33 @@ def test_undo_enter_leave_delete_and_quit_keys(smooth_set, tmp_path):
         t = win.selected
         assert t.spans == [[400, 400]] and list(t.keys) == [400]
         goto(win, 380)
-        win.handle(key(pygame.K_LEFTBRACKET, unicode="["))
+        press(win, pygame.K_LEFTBRACKET, unicode="[")
         goto(win, 450)
-        win.handle(key(pygame.K_RIGHTBRACKET, unicode="]"))
+        press(win, pygame.K_RIGHTBRACKET, unicode="]")
         assert t.spans == [[380, 450]]
-        win.handle(key(pygame.K_RIGHT))
-        win.handle(key(pygame.K_UP))
-        win.handle(key(pygame.K_PAGEDOWN))
+        press(win, pygame.K_RIGHT)
+        press(win, pygame.K_UP)
+        press(win, pygame.K_PAGEDOWN)
         assert win.frame == 450 + 1 + 10 - 30
-        win.handle(key(pygame.K_u, unicode="u"))
-        win.handle(key(pygame.K_u, unicode="u"))
+        press(win, pygame.K_u, unicode="u")
+        press(win, pygame.K_u, unicode="u")
         assert win.selected.spans == [[400, 400]]
-        win.handle(key(pygame.K_COMMA, unicode=","))
+        press(win, pygame.K_COMMA, unicode=",")
         assert win.frame == 400
-        win.handle(key(pygame.K_x, unicode="x"))
+        press(win, pygame.K_x, unicode="x")
         assert win.selected.keys == {}
-        win.handle(key(pygame.K_x, mod=pygame.KMOD_SHIFT, unicode="X"))
+        press(win, pygame.K_x, mod=pygame.KMOD_SHIFT, unicode="X")
         assert win.ann.targets == []
-        win.handle(key(pygame.K_z, mod=pygame.KMOD_CTRL))
+        press(win, pygame.K_z, mod=pygame.KMOD_CTRL)
         assert [x.target_id for x in win.ann.targets] == ["p1"]
         # a scrub on the timeline
         x, y, w, h = win.lay.timeline
         win.handle(pygame.event.Event(pygame.MOUSEBUTTONDOWN, button=1, pos=(x + w // 2, y + h // 2)))
         assert abs(win.frame - 900) <= 2
         win.render()
-        win.handle(key(pygame.K_ESCAPE))
+        press(win, pygame.K_ESCAPE)
         assert win.running and "Esc again" in win.message
-        win.handle(key(pygame.K_ESCAPE))
+        press(win, pygame.K_ESCAPE)
         assert not win.running
     finally:
         win.close()
@@ -246,6 +254,9 @@ def test_closing_the_window_saves_the_work(smooth_set, tmp_path):
     try:
         goto(win, 300)
         draw_box(win, (200, 150, 16, 10))
+        win.handle(pygame.event.Event(pygame.QUIT))
+        assert win.running and "visible by eye" in win.message  # not said yet: it asks first
+        press(win, pygame.K_v, unicode="v")
         win.handle(pygame.event.Event(pygame.QUIT))
         assert not win.running
     finally:
