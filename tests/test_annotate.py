@@ -188,6 +188,30 @@ def test_existing_csv_is_loaded_as_key_frames_and_written_back_unchanged(tmp_pat
     pd.testing.assert_frame_equal(pd.read_csv(out), pd.read_csv(src), check_dtype=False)
 
 
+def test_a_loaded_csv_says_it_was_loaded_and_only_a_file_from_before_is_kept_as_bak(tmp_path):
+    from study.annotate_window import _detectable
+
+    rows = [("p1", "person", "walking", "both", f, 10.0, 20.0, 8.0, 8.0) for f in range(5)]
+    src = tmp_path / "t.csv"
+    pd.DataFrame(rows, columns=["target_id", "kind", "variant", "detectable_in", "frame", "x", "y", "w", "h"]
+                 ).to_csv(src, index=False)
+    ann = Annotation.from_csv(src, n_frames=10, image_size=(64, 48))
+    t = ann.target("p1")
+    assert t.hot_frames is None and t.ir_hot and _detectable(t) == "both"  # not "hot 0/0": nothing was measured
+    new = ann.new_target("person")
+    assert new.variant == "walking" and new.visible is None  # the kind's last variant; visible not assumed
+    assert "V (visible by eye?)" in _detectable(new)
+    assert Annotation(10, (64, 48)).new_target("circle").variant == "circle"  # never a synthetic preset
+    ann.targets.remove(new)
+    ann.save(src)
+    assert (tmp_path / "t.csv.bak").is_file()  # the file from before this tool wrote it
+    fresh = Annotation.from_csv(src, n_frames=10, image_size=(64, 48))
+    out = tmp_path / "new.csv"
+    fresh.save(out)
+    fresh.save(out)
+    assert not (tmp_path / "new.csv.bak").exists()  # there was no file before: no .bak of our own first save
+
+
 def test_key_frame_reduction_reproduces_rows_within_half_a_pixel():
     rng = np.random.default_rng(0)
     frames = np.arange(300)
@@ -353,3 +377,86 @@ def test_the_ir_proposal_uses_the_sets_fusion_threshold(smooth_set, tmp_path):
     (copy / "manifest.json").write_text(json.dumps(manifest))
     with pytest.raises(InputError, match="fusion.threshold"):
         open_annotation(copy, "v1")
+
+
+def _small_window(tmp_path, frames=90):
+    fly = Flyover(make_texture(seed=5), Path2D(wobble_px=0, wobble_deg=0, seed=5), TARGETS[:1])
+    root = write_footage_set(tmp_path / "s", fly, VIS, IR, frames=frames)
+    win, source = _open(root)
+    t = win.ann.new_target("person")
+    for f in (0, frames - 1):
+        win.ann.set_key(t, f, (300.0, 200.0, 16.0, 10.0))
+    t.spans = [[0, frames - 1]]
+    win.selected = t
+    return win, source, t
+
+
+@pytest.mark.slow
+def test_a_held_t_runs_the_tracker_once_off_the_event_loop_with_its_progress_shown(tmp_path, monkeypatch):
+    import threading
+
+    import study.annotate_window as aw
+
+    calls, gate = [], threading.Event()
+    real = aw.track_target
+
+    def tracker(*a, **kw):  # the real tracker, held at its first frame until the test has looked
+        calls.append(threading.current_thread().name)
+        progress = kw["progress"]
+        kw["progress"] = lambda d, n: (progress(d, n), gate.wait(10) if d == 1 else None)
+        return real(*a, **kw)
+
+    monkeypatch.setattr(aw, "track_target", tracker)
+    win, source, t = _small_window(tmp_path)
+    try:
+        win.handle(key(pygame.K_t, unicode="t"))
+        for _ in range(20):  # the key repeating while it is held (KEYDOWN after KEYDOWN, no KEYUP)
+            win.handle(key(pygame.K_t, unicode="t"))
+        for _ in range(100):
+            if win.job.done:
+                break
+            threading.Event().wait(0.02)
+        win.handle(key(pygame.K_RIGHT))  # stepping still works while it runs
+        win.handle(pygame.event.Event(pygame.KEYUP, key=pygame.K_RIGHT, mod=0))
+        win.handle(key(pygame.K_i, unicode="i"))  # an edit waits
+        assert win.frame == 1 and t.fill == "linear" and "wait for it" in win.message
+        win.render()  # the window draws meanwhile
+        assert win.job.status().startswith("tracking p1: 1 of 89 frames")
+        gate.set()
+        win.handle(pygame.event.Event(pygame.KEYUP, key=pygame.K_t, mod=0))
+        win.finish_job(wait=True)
+    finally:
+        gate.set()
+        win.close()
+        source.close()
+    assert calls == ["annotate-track"]  # once, in its own thread, however long the key was held
+    assert t.fill == "track" and len(t.tracked) == 88 and "tracked 88 frames" in win.message
+
+
+@pytest.mark.slow
+def test_escape_cancels_the_tracker_and_changes_nothing(tmp_path, monkeypatch):
+    import threading
+
+    import study.annotate_window as aw
+
+    real = aw.track_target
+    started = threading.Event()
+
+    def tracker(*a, **kw):
+        progress = kw["progress"]
+        kw["progress"] = lambda d, n: (progress(d, n), started.set(), threading.Event().wait(0.01))
+        return real(*a, **kw)
+
+    monkeypatch.setattr(aw, "track_target", tracker)
+    win, source, t = _small_window(tmp_path)
+    try:
+        press(win, pygame.K_t, unicode="t")
+        assert started.wait(10)
+        press(win, pygame.K_ESCAPE)
+        win.finish_job(wait=True)
+        assert win.running and win.job is None  # Esc cancelled the job; it did not quit
+        assert t.fill == "linear" and t.tracked == {} and "cancelled after" in win.message
+        assert win.ann._undo == []  # not even an undo step
+    finally:
+        win.close()
+        source.close()
