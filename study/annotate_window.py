@@ -650,7 +650,8 @@ class AnnotateWindow:
             if t.ir_hot is not None:
                 hot += " (as loaded; P measures)" if t.hot_frames is None else f" {t.hot_frames[0]}/{t.hot_frames[1]}"
             eye = "? (V)" if t.visible is None else ("yes" if t.visible else "no")
-            y += self._text(f"  detectable_in {_detectable(t)}", (x, y))
+            for line in _wrap(f"detectable_in {_detectable(t)}", 42):
+                y += self._text(f"  {line}", (x, y))
             y += self._text(f"    IR {hot}, visible by eye {eye}", (x, y))
             spans = ", ".join(f"{a}-{b}" for a, b in t.spans) or "-"
             y += self._text(f"  in view {spans}; {len(t.keys)} keys; fill {t.fill}", (x, y))
@@ -659,14 +660,22 @@ class AnnotateWindow:
                             (120, 255, 120))
         y += 4
         message = self.job.status() if self.job is not None and not self.job.cancel.is_set() else self.message
-        for line in _wrap(message, 40):
+        lines = _wrap(message, 44)
+        line_h = self.font.get_linesize()
+        # the whole key list always shows: its lines close up, then the message is cut to what fits
+        help_n = len(HELP) if self.show_help else 1
+        room = self.size[1] - y - 10
+        help_step = line_h if room - help_n * line_h >= line_h * len(lines) else max(11, line_h - 2)
+        fit = max(1, (room - help_n * help_step) // line_h)
+        if len(lines) > fit:
+            lines = lines[:fit - 1] + [lines[fit - 1][:41] + "..."]
+        for line in lines:
             y += self._text(line, (x, y), (255, 160, 120))
         y += 6
         if self.show_help:
             for key, what in HELP:
-                if y > self.size[1] - 16:
-                    break
-                y += self._text(f"{key:<12}{what}", (x, y), (170, 170, 170))
+                self._text(f"{key:<12}{what}", (x, y), (170, 170, 170))
+                y += help_step
         else:
             self._text("H: help", (x, y), (170, 170, 170))
 
@@ -713,7 +722,7 @@ class AnnotateWindow:
 def _detectable(t: Target) -> str:
     """``detectable_in`` as the panel shows it: the CSV's value, or what is still to be said."""
     if t.visible is None:
-        return "not yet: V (visible by eye?)" + (", P (IR hot?)" if t.ir_hot is None else "")
+        return "not yet: V (visible by eye?)"
     return t.detectable_in or "neither (not hot, not visible): V or delete it"
 
 

@@ -460,3 +460,23 @@ def test_escape_cancels_the_tracker_and_changes_nothing(tmp_path, monkeypatch):
     finally:
         win.close()
         source.close()
+
+
+def test_the_whole_key_list_shows_at_1280x720_however_long_the_status_message(tmp_path):
+    from study.annotate_window import HELP
+
+    win, source, t = _small_window(tmp_path, frames=10)
+    drawn = []
+    real = win._text
+    win._text = lambda text, pos, colour=(235, 235, 235): (drawn.append((text, pos[1])), real(text, pos, colour))[1]
+    try:
+        for words in (3, 30, 80):
+            drawn.clear()
+            win.message = " ".join(["a-long-status-word"] * words)
+            win.render()
+            shown = {text.split()[0] for text, y in drawn if y + win.font.get_linesize() <= 720}
+            assert {key.split()[0] for key, _ in HELP} <= shown, words  # "Esc Esc" and "H" included
+            assert any(text.startswith("a-long") for text, _ in drawn)  # and the message is there
+    finally:
+        win.close()
+        source.close()
