@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import copy
 import os
+import sys
 import threading
 import time
 from collections import OrderedDict
@@ -488,7 +489,9 @@ class AnnotateWindow:
         self.job = None
         took = job.finished - job.started
         if job.cancelled:
-            self.message = f"{job.what}: cancelled after {job.done} of {job.total} frames; nothing changed"
+            self.message = (f"{job.what}: cancelled after {job.done} of {job.total} frames; nothing changed"
+                            if job.total else f"{job.what}: cancelled; nothing changed")
+            print(f"wisar annotate: {self.message}", file=sys.stderr, flush=True)
             return
         if job.error is not None:
             self.message = f"{job.what}: failed ({job.error}); nothing changed"
@@ -501,6 +504,7 @@ class AnnotateWindow:
         t.tracked = job.result
         t.fill = "track"
         self.message = f"{t.target_id}: tracked {len(t.tracked)} frames in {took:.1f} s (I: linear)"
+        print(f"wisar annotate: {self.message}", file=sys.stderr, flush=True)  # the experimenter's log of long jobs
 
     def _propose(self, t: Target) -> None:
         if self.pipeline is None:

@@ -106,3 +106,81 @@ def test_boxes_drawn_with_the_mouse_in_a_real_window_end_up_in_the_csv(tmp_path,
     assert np.allclose(mid, (np.array(drawn[20]) + np.array(drawn[120])) / 2, atol=0.02)
     assert rows["detectable_in"].iloc[0] == "both"  # hot in the IR (proposed on save) and visible by default
     assert (tmp_path / "annotate_x11.png").stat().st_size > 10000
+
+
+def test_holding_t_with_key_repeat_on_tracks_once_while_the_window_keeps_working(tmp_path, xvfb):
+    """T held down for 1.5 s (the X server repeats it, as a person's keyboard does) starts one tracker, off the
+    event loop: the window steps a frame meanwhile, shows the progress, and Esc on a second run cancels it."""
+    big = Camera((1280, 720), 1.0, 0.0, fps=30)
+    fly = Flyover(make_texture(seed=7), Path2D(wobble_px=0, wobble_deg=0, seed=7),
+                  [GroundTarget("p1", (700, 420), (30, 18))])
+    root = write_footage_set(tmp_path / "s", fly, big, IR, frames=240)
+    env = {**os.environ, "DISPLAY": xvfb, "SDL_VIDEODRIVER": "x11"}
+    err_path = tmp_path / "stderr.txt"
+    with open(err_path, "w") as err_file:
+        app = subprocess.Popen([sys.executable, "-m", "wisar.cli", "annotate", str(root), "v1", "--size", "1280x720"],
+                               env=env, stdout=subprocess.PIPE, stderr=err_file, text=True)
+    try:
+        wid = ""
+        for _ in range(300):
+            res = _xdo(xvfb, "search", "--pid", app.pid)
+            wid = res.stdout.split()[0] if res.stdout.split() else ""
+            if wid or app.poll() is not None:
+                break
+            time.sleep(0.2)
+        assert wid, f"no window; app said: {err_path.read_text()}"
+        time.sleep(1.0)
+        from study.annotate_window import layout
+
+        lay = layout((1280, 720), big.size, IR.size)
+
+        def keys(*names):
+            for n in names:
+                _xdo(xvfb, "key", "--window", wid, n)
+                time.sleep(0.05)
+
+        def box_at(frame):
+            x, y, w, h = fly.box(big, fly.targets[0], frame)
+            a = [int(round(v)) for v in lay.to_window((x, y))]
+            b = [int(round(v)) for v in lay.to_window((x + w, y + h))]
+            _xdo(xvfb, "mousemove", "--window", wid, *a)
+            _xdo(xvfb, "mousedown", 1)
+            _xdo(xvfb, "mousemove", "--window", wid, *b)
+            _xdo(xvfb, "mouseup", 1)
+
+        keys(*"g10", "Return")
+        time.sleep(0.3)
+        box_at(10)
+        keys(*"g230", "Return")
+        time.sleep(0.3)
+        box_at(230)
+        keys("bracketright", *"g10", "Return", "bracketleft", "v")  # in view 10-230, visible by eye
+        _xdo(xvfb, "keydown", "t")  # held: the server's autorepeat sends it again and again
+        time.sleep(1.5)
+        keys("Right")  # the window still answers while the tracker runs
+        subprocess.run(["import", "-display", xvfb, "-window", "root", str(tmp_path / "tracking.png")],
+                       timeout=30, check=False)
+        _xdo(xvfb, "keyup", "t")
+        deadline = time.monotonic() + 120
+        while "tracked" not in err_path.read_text() and time.monotonic() < deadline and app.poll() is None:
+            time.sleep(0.2)
+        time.sleep(1.0)  # any repeat still queued would start a second run now
+        keys("t")  # a second run, cancelled at once
+        keys("Escape")
+        deadline = time.monotonic() + 60
+        while "cancelled" not in err_path.read_text() and err_path.read_text().count("tracked") < 2 and \
+                time.monotonic() < deadline:
+            time.sleep(0.2)
+        subprocess.run(["import", "-display", xvfb, "-window", "root", str(tmp_path / "after.png")],
+                       timeout=30, check=False)
+        keys("q")
+        out, _ = app.communicate(timeout=60)
+    finally:
+        if app.poll() is None:
+            app.kill()
+    err = err_path.read_text()
+    assert app.returncode == 0, err
+    done = [line for line in err.splitlines() if "tracked" in line]
+    assert len(done) == 1 and "tracked 219 frames" in done[0], err  # held with key repeat on: one run
+    assert "cancelled" in err or err.count("tracked") == 2, err
+    assert "saved" in out
