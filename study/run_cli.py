@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Callable, Mapping
 
 from wisar_common.argtypes import non_negative_int, seconds, window_size
 from wisar_common.errors import InputError
-from wisar_common.outputs import cli_errors
+from wisar_common.outputs import cli_errors, dump_json
 
 if TYPE_CHECKING:  # annotations only: the command line loads nothing heavy when it is built
     from study.interfaces import Agent
@@ -97,7 +97,7 @@ def _schedule(args: argparse.Namespace) -> int:
     from study.schedule import make_schedule
 
     sched = make_schedule(args.run, load_set(args.set), seed=args.seed)
-    json.dump(sched, sys.stdout, indent=2)
+    dump_json(sched, sys.stdout, indent=2)
     sys.stdout.write("\n")
     return 0
 
@@ -157,6 +157,6 @@ def _rig_check(args: argparse.Namespace) -> int:
         report.setdefault("failed", []).append("tones: not checked (--audio none)")  # ok is False iff failed
         print("wisar run --check: tones not checked (--audio none); the rig is not known to be ready",
               file=sys.stderr)
-    json.dump(report, sys.stdout, indent=2)
+    dump_json(report, sys.stdout, indent=2)
     sys.stdout.write("\n")
     return 0 if report["ok"] else 1

@@ -25,6 +25,7 @@ from __future__ import annotations
 import errno
 import functools
 import json
+import math
 import os
 import shutil
 import uuid
@@ -339,7 +340,8 @@ def write_json_atomic(path: str | os.PathLike, data: Any) -> None:
     """Write ``data`` as JSON so that a crash leaves the old or the new file.
 
     Writes a temporary file beside ``path``, flushes and fsyncs it, renames it
-    over ``path`` and fsyncs the folder. On any error the temporary file is
+    over ``path`` and fsyncs the folder. The file is strict JSON (RFC 8259):
+    a NaN or infinite number is written as ``null`` (:func:`json_ready`). On any error the temporary file is
     removed and the error is raised (``wisar_common.outputs`` turns it into a
     one-line message).
     """
@@ -347,7 +349,7 @@ def write_json_atomic(path: str | os.PathLike, data: Any) -> None:
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
         with open(tmp, "w", encoding="utf-8") as fh:
-            json.dump(data, fh, indent=2, sort_keys=False, default=_json_default)
+            json.dump(json_ready(data), fh, indent=2, sort_keys=False, allow_nan=False)
             fh.write("\n")
             fh.flush()
             os.fsync(fh.fileno())
@@ -376,13 +378,38 @@ def fsync_dir(folder: str | os.PathLike) -> None:
         os.close(fd)
 
 
-def _json_default(obj: Any) -> Any:
+def json_ready(obj: Any) -> Any:
+    """``obj`` with only what strict JSON holds: NaN and infinities as None (``null``), numpy values and arrays as
+    Python numbers and lists, paths as strings, tuples as lists.
+
+    Python's ``json`` writes NaN as ``NaN``, which is not JSON (RFC 8259): other tools refuse the file. Every JSON
+    the project writes goes through here and is dumped with ``allow_nan=False``, so one missed is an error, never
+    a bad file. A reader takes ``null`` as "not measured" (e.g. a calibration's ``rms_px``).
+
+    Raises
+    ------
+    TypeError
+        For a value JSON cannot hold.
+    """
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if obj is None or isinstance(obj, (str, bool, int)):
+        return obj
+    if isinstance(obj, dict):
+        return {k if isinstance(k, str) else str(k): json_ready(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_ready(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
     import numpy as np
 
     if isinstance(obj, np.ndarray):
-        return obj.tolist()
+        return json_ready(obj.tolist())
     if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, Path):
-        return str(obj)
+        return json_ready(obj.item())
     raise TypeError(f"cannot write {type(obj).__name__} to JSON")
+
+
+def dump_json(data: Any, fh, **options: Any) -> None:
+    """``json.dump`` of :func:`json_ready` ``(data)`` with ``allow_nan=False``: strict JSON to an open file (stdout)."""
+    json.dump(json_ready(data), fh, allow_nan=False, **options)

@@ -21,6 +21,7 @@ from typing import Callable, Protocol, Sequence, runtime_checkable
 import pandas as pd
 
 from wisar_common.formats.schedule import ToneConfig
+from wisar_common.outputs import json_ready
 from stimuli.stimulus_set import StimulusSet, load_set, load_targets
 from study.schedule import make_schedule
 
@@ -173,7 +174,7 @@ def _profiles_text(name: str, videos: Sequence[VideoProfile], training: Sequence
                       "targets": targets_rows(v.targets)}
                      for v in sorted(videos, key=lambda v: (v.number, v.video_id))],
            "training": [{"id": v.id, "duration_s": float(v.duration_s)} for v in training]}
-    return json.dumps(doc, sort_keys=True, separators=(",", ":"))
+    return json.dumps(json_ready(doc), sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
 def schedule_trials(stimulus_set: SchedulableSet, *,

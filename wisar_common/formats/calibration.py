@@ -97,6 +97,11 @@ def load_calibration(path: str | Path) -> Calibration:
     return calibration_from_dict(data, source=str(path))
 
 
+def _float_or_nan(v) -> float:
+    """A number of the file, or NaN for one absent or ``null`` (not measured: strict JSON holds no NaN)."""
+    return float("nan") if v is None else float(v)
+
+
 def calibration_from_dict(data: dict, *, source: str = "calibration") -> Calibration:
     """Build a :class:`Calibration` from parsed JSON, validating every field."""
     validate_calibration_dict(data, source=source)
@@ -105,7 +110,7 @@ def calibration_from_dict(data: dict, *, source: str = "calibration") -> Calibra
         return CameraCalibration(image_size=(int(d["image_size"][0]), int(d["image_size"][1])),
                                  K=np.array(d["K"], dtype=np.float64),
                                  dist=np.array(d["dist"], dtype=np.float64).ravel(),
-                                 rms_px=float(d.get("rms_px", float("nan"))))
+                                 rms_px=_float_or_nan(d.get("rms_px")))
 
     known = {"format", "visible", "ir", "R_ir_to_visible", "W_ir_to_visible", "rig", "pairs"}
     return Calibration(visible=cam(data["visible"]), ir=cam(data["ir"]),
