@@ -549,15 +549,24 @@ def _frames_at(path: Path, wanted: np.ndarray, grey: bool) -> Iterator[np.ndarra
                 pos += 1
             out = frame
             if grey and out.ndim == 3:
-                out = out[:, :, 0].copy() if _is_grey(out) else cv2.cvtColor(out, cv2.COLOR_BGR2GRAY)
+                out = cv2.cvtColor(out, cv2.COLOR_BGR2GRAY)  # the luminance: v itself where R = G = B = v
             yield out
     finally:
         cap.release()
 
 
+#: Largest difference between colour channels of a frame still taken as grey, grey levels: a grey recording
+#: in a lossy colour codec decodes with its channels a few levels apart (3 in every frame of the real grey IR
+#: mp4s of ../shared/real, m3svd; 49-174 in their visible videos).
+GREY_TOLERANCE = 4
+
+
 def _is_grey(frame: np.ndarray) -> bool:
-    return frame.ndim == 2 or (np.array_equal(frame[:, :, 0], frame[:, :, 1])
-                               and np.array_equal(frame[:, :, 1], frame[:, :, 2]))
+    if frame.ndim == 2:
+        return True
+    f = frame.astype(np.int16)
+    return bool(np.abs(f[:, :, 0] - f[:, :, 1]).max() <= GREY_TOLERANCE
+                and np.abs(f[:, :, 1] - f[:, :, 2]).max() <= GREY_TOLERANCE)
 
 
 def cut_pair(visible_path: str | Path, ir_path: str | Path, *, offset_s: float, ir_fps: float | None = None,
