@@ -307,3 +307,83 @@ def test_the_abort_key_typed_from_outside_stops_the_video_even_when_the_loop_is_
     assert [r["key"] for r in report["rows"] if r["event"] == "key"] == ["z"]
     assert not [r for r in report["rows"] if r["event"] == "video_end"]
     assert report["end_s"] - report["start_s"] < 5.0 - 0.5  # it stopped before the video's end
+
+
+MARGINS_CHILD = r"""
+import sys
+import numpy as np
+from study import forms
+from study.display import Display, fit_frame
+
+display = Display(size=(1920, 1080), fullscreen=True, screenshots_dir=sys.argv[1])
+frame = fit_frame(np.full((480, 640, 3), 128, np.uint8), display.video_area)
+other = fit_frame(np.full((240, 640, 3), 90, np.uint8), display.video_area)
+for before in ("text", "form", "images", "other_video"):
+    display.draw_frame(other if before == "other_video" else frame, confirmation="Person marked")
+    display.flip()
+    display.draw_form(forms.TextScreen("announce", "Next video", ("Count the tones.",)).view())
+    if before == "form":
+        display.draw_form(forms.NumberQuestion("n", "How many?", max_value=9).view())
+    elif before == "images":
+        display.draw_images("examples", "Example targets", [("a", np.full((50, 80, 3), 200, np.uint8))], "space")
+    display.draw_frame(frame)
+    display.flip()
+    display.screenshot(f"video_after_{before}")
+    print("shown", before, *display.frame_and_text_rects()[0], flush=True)
+    sys.stdin.readline()
+q = forms.FreeTextQuestion(forms.FOLLOWUP[-1])
+for c in "漢字 かな 한글 Café ü ok":
+    q.handle(forms.KeyInput(c, c))
+display.draw_form(q.view())
+print("shown cjk", flush=True)
+sys.stdin.readline()
+display.close()
+"""
+
+
+def test_in_a_real_window_the_margins_around_a_video_are_black_after_every_kind_of_screen(xvfb, tmp_path):
+    """The same layout as the video before, after a text page, a form, the examples or another video: the
+    window (screenshot of the X server) and the --screenshots PNG show nothing but black around the frame.
+    Then a form with CJK text is drawn with its glyphs (cjk.png, looked at)."""
+    import cv2
+
+    env = dict(os.environ, DISPLAY=xvfb, SDL_VIDEODRIVER="x11", SDL_AUDIODRIVER="dummy", PYGAME_HIDE_SUPPORT_PROMPT="1")
+    shots = tmp_path / "shots"
+    child = subprocess.Popen([sys.executable, "-c", MARGINS_CHILD, str(shots)], env=env, stdin=subprocess.PIPE,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        for _ in range(4):
+            line = child.stdout.readline().split()
+            assert line[:1] == ["shown"], child.stderr.read() if child.poll() is not None else line
+            before, (x, y, w, h) = line[1], map(int, line[2:])
+            time.sleep(0.3)
+            png = tmp_path / f"x_{before}.png"
+            subprocess.run(["import", "-display", xvfb, "-window", "root", str(png)], timeout=30, check=True)
+            for img in (cv2.imread(str(png)), cv2.imread(str(shots / f"video_after_{before}.png"))):
+                assert img.shape[:2] == (1080, 1920)
+                inside = np.zeros(img.shape[:2], bool)
+                inside[y:y + h, x:x + w] = True
+                assert (img[~inside] == 0).all(), (before, np.unique(img[~inside].reshape(-1, 3), axis=0)[:5])
+                assert (img[inside] == 128).all()
+            child.stdin.write("\n")
+            child.stdin.flush()
+        assert child.stdout.readline().startswith("shown cjk")
+        time.sleep(0.3)
+        subprocess.run(["import", "-display", xvfb, "-window", "root", str(tmp_path / "cjk.png")], timeout=30,
+                       check=True)
+        child.stdin.write("\n")
+        child.stdin.flush()
+        child.communicate(timeout=60)
+    finally:
+        if child.poll() is None:
+            child.kill()
+    img = cv2.imread(str(tmp_path / "cjk.png"))
+    typed = (img[..., 2] > 200) & (img[..., 1] > 200) & (img[..., 0] < 200)  # the yellow typed text
+    rows, cols = np.nonzero(typed)
+    assert rows.size > 500
+    # the typed line cut into its characters' columns: the 6 CJK glyphs are distinct shapes, not 6 equal boxes
+    line = typed[rows.min():rows.max() + 1, cols.min():cols.max() + 1]
+    filled = np.flatnonzero(line.any(axis=0))
+    runs = np.split(filled, np.flatnonzero(np.diff(filled) > 1) + 1)
+    glyphs = [line[:, r[0]:r[-1] + 1] for r in runs[:6]]
+    assert len({(g.shape, g.tobytes()) for g in glyphs}) == 6
