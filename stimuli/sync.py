@@ -398,12 +398,13 @@ def estimate_offset(visible: MotionSignal, ir: MotionSignal, config: SyncConfig 
     min_overlap = int(config.min_overlap_s * rate)
     if min(len(a), len(b)) < min_overlap:
         raise InputError(f"the recordings last {len(a) / rate:.1f} s and {len(b) / rate:.1f} s; sync needs at "
-                         f"least {config.min_overlap_s:g} s of both (SyncConfig.min_overlap_s)")
+                         f"least {config.min_overlap_s:g} s of both; use longer recordings or lower "
+                         f"--min-overlap-s")
     scores = _lagged_scores(a, b, lags, min_overlap)
     lags_s = lags / rate
     if not np.isfinite(scores).any():
         raise InputError(f"the recordings never overlap for {config.min_overlap_s:g} s within offsets of "
-                         f"+-{config.max_offset_s:g} s; raise --max-offset-s")
+                         f"+-{config.max_offset_s:g} s; raise --max-offset-s or lower --min-overlap-s")
     offset, score, k = _peak(lags_s, scores)
     far = np.abs(lags_s - lags_s[k]) > config.exclusion_s
     second = float(np.nanmax(scores[far])) if np.isfinite(scores[far]).any() else 0.0

@@ -59,6 +59,8 @@ def register(subparsers) -> None:
     p.add_argument("ir", metavar="IR", help="the IR recording")
     p.add_argument("--max-offset-s", type=_positive, default=30.0,
                    help="search offsets within +- this many seconds (default 30)")
+    p.add_argument("--min-overlap-s", type=_positive, default=10.0,
+                   help="the least time both recordings must overlap at an offset for it to count (default 10 s)")
     p.add_argument("--plot", metavar="PNG", default=None, help="write the correlation curve to this PNG")
     p.add_argument("--json", metavar="FILE", default=None,
                    help="write the result as JSON (wisar-sync/1; 'wisar cut --sync FILE' reads it)")
@@ -116,7 +118,7 @@ def _sync(args: argparse.Namespace) -> int:
                                   ("--out-visible", args.out_visible), ("--out-ir", args.out_ir)) if v is None]
         if missing:
             raise InputError(f"--cut needs {', '.join(missing)} as well")
-    result = sync_files(args.visible, args.ir, SyncConfig(max_offset_s=args.max_offset_s),
+    result = sync_files(args.visible, args.ir, SyncConfig(max_offset_s=args.max_offset_s, min_overlap_s=args.min_overlap_s),
                         show_progress=sys.stderr.isatty())  # a bar on a terminal only: logs keep one error line
     _print_result(result, args.visible, args.ir)
     if args.plot:

@@ -96,3 +96,24 @@ def test_every_json_writer_of_the_package_goes_through_the_strict_writer():
                 if not strict:
                     loose.append(f"{rel}:{call.lineno}")
     assert loose == [], f"use wisar_common.outputs.write_json_atomic / dump_json (or allow_nan=False): {loose}"
+
+
+def test_a_message_about_a_limit_says_the_option_that_sets_it_not_the_code(tmp_path):
+    """Issue 24: "(SyncConfig.min_overlap_s)" and "lower ToneConfig.count_min" named code the user cannot set."""
+    from wisar_common.errors import InputError
+    from wisar_common.formats.schedule import ToneConfig, tone_limits
+    from stimuli.sync import MotionSignal, SyncConfig, estimate_offset
+
+    with pytest.raises(InputError) as tone:
+        tone_limits(1.0, ToneConfig(), video_id="v1")
+    assert "Config" not in str(tone.value) and "use a video of at least" in str(tone.value)
+    rng = np.random.default_rng(0)
+    motion = MotionSignal(shift_px=rng.normal(size=(90, 2)), response=np.ones(90), fps=30.0, size=(64, 48))
+    with pytest.raises(InputError) as sync:  # 3 s of motion, 10 s of overlap needed
+        estimate_offset(motion, motion, config=SyncConfig(min_overlap_s=10.0))
+    assert "Config" not in str(sync.value) and "--min-overlap-s" in str(sync.value)
+    from wisar.cli import main
+
+    with pytest.raises(SystemExit) as help_exit:  # and the option exists
+        main(["sync", "--help"])
+    assert help_exit.value.code == 0

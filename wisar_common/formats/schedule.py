@@ -208,8 +208,8 @@ def tone_limits(duration_s: float, config: ToneConfig = ToneConfig(), *, video_i
         need = ((config.count_min - 1) * floor_gap + config.tone_duration_s) / (1 - 2 * config.max_margin_fraction)
         raise InputError(f"{video_id}: {duration_s:.2f} s is too short for the tone task "
                          f"({config.count_min} tones of {config.tone_duration_s} s at least "
-                         f"{floor_gap:.2f} s apart need about {need:.2f} s); use a longer video, "
-                         "or lower ToneConfig.count_min or tone_duration_s")
+                         f"{floor_gap:.2f} s apart need about {need:.2f} s); use a video of at least "
+                         f"{need:.1f} s")
     # 1e-9: a window that is an exact multiple of the gap must not lose a tone to rounding.
     fit = int(math.floor(window / gap + 1e-9)) + 1
     return ToneLimits(first_onset_s=first, last_onset_s=last, min_gap_s=gap,
