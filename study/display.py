@@ -15,8 +15,10 @@ Headless use (tests, simulation): ``SDL_VIDEODRIVER=dummy``.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 import re
+import subprocess
 import sys
 from pathlib import Path
 from typing import Sequence
@@ -162,6 +164,7 @@ NO_CJK_FONT_WARNING = ("wisar: warning: no font with Chinese/Japanese/Korean gly
                        "fonts-noto-cjk' (Debian/Ubuntu), 'dnf install google-noto-sans-cjk-fonts' (Fedora)")
 
 
+@functools.lru_cache(maxsize=None)  # the fonts installed do not change while a program runs: looked up once
 def find_text_font(pygame_font) -> str | None:
     """The path of a font that has the glyphs of :data:`CJK_FONT_PROBE`, or None (pygame's default font then).
 
@@ -172,8 +175,6 @@ def find_text_font(pygame_font) -> str | None:
     """
     candidates = [pygame_font.match_font(n) for n in CJK_FONT_NAMES]
     try:  # fontconfig's own pick for Chinese text, where fontconfig is installed
-        import subprocess
-
         res = subprocess.run(["fc-match", "-f", "%{file}", "sans-serif:lang=zh"], capture_output=True, text=True,
                              timeout=10)
         candidates.append(res.stdout.strip() if res.returncode == 0 else None)
@@ -185,7 +186,7 @@ def find_text_font(pygame_font) -> str | None:
             continue
         try:
             font = pygame_font.Font(path, 20)
-        except (OSError, RuntimeError, pygame_font.error if hasattr(pygame_font, "error") else OSError):
+        except (OSError, RuntimeError):  # not a font SDL_ttf reads (pygame.error is a RuntimeError)
             continue
         if has_glyphs(font, CJK_FONT_PROBE):
             return path

@@ -42,6 +42,35 @@ def _xdo(display, *args):
                           capture_output=True, text=True, timeout=30)
 
 
+def _window_of(app, xvfb, said) -> str:
+    """The X window id of the ``wisar annotate`` process ``app`` (``said()``: its output, for the failure)."""
+    wid = ""
+    for _ in range(300):  # up to 60 s: a loaded machine starts Python slowly
+        res = _xdo(xvfb, "search", "--pid", app.pid)  # (--name misses SDL2 windows: no WM here)
+        wid = res.stdout.split()[0] if res.stdout.split() else ""
+        if wid or app.poll() is not None:
+            break
+        time.sleep(0.2)
+    assert wid, f"no window; app said: {said()}"
+    time.sleep(1.0)
+    return wid
+
+
+def _drag(xvfb, wid, a, b) -> None:
+    """A mouse drag in window ``wid`` from window pixel ``a`` to ``b``, through their middle."""
+    _xdo(xvfb, "mousemove", "--window", wid, *a)
+    _xdo(xvfb, "mousedown", 1)
+    _xdo(xvfb, "mousemove", "--window", wid, (a[0] + b[0]) // 2, (a[1] + b[1]) // 2)
+    _xdo(xvfb, "mousemove", "--window", wid, *b)
+    _xdo(xvfb, "mouseup", 1)
+
+
+def _keys(xvfb, wid, *names) -> None:
+    for n in names:
+        _xdo(xvfb, "key", "--window", wid, n)
+        time.sleep(0.05)
+
+
 def test_boxes_drawn_with_the_mouse_in_a_real_window_end_up_in_the_csv(tmp_path, xvfb):
     from study.annotate_window import layout
 
@@ -52,15 +81,7 @@ def test_boxes_drawn_with_the_mouse_in_a_real_window_end_up_in_the_csv(tmp_path,
     app = subprocess.Popen([sys.executable, "-m", "wisar.cli", "annotate", str(root), "v1", "--size", "1280x720"],
                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        wid = ""
-        for _ in range(300):  # up to 60 s: a loaded machine starts Python slowly
-            res = _xdo(xvfb, "search", "--pid", app.pid)  # (--name misses SDL2 windows: no WM here)
-            wid = res.stdout.split()[0] if res.stdout.split() else ""
-            if wid or app.poll() is not None:
-                break
-            time.sleep(0.2)
-        assert wid, f"no window; app said: {app.stderr.read() if app.poll() is not None else ''}"
-        time.sleep(1.0)
+        wid = _window_of(app, xvfb, lambda: app.stderr.read() if app.poll() is not None else "")
         lay = layout((1280, 720), VIS.size, IR.size)
         drawn = {}
 
@@ -68,17 +89,11 @@ def test_boxes_drawn_with_the_mouse_in_a_real_window_end_up_in_the_csv(tmp_path,
             x, y, w, h = fly.box(VIS, fly.targets[0], frame)
             a = [int(round(v)) for v in lay.to_window((x, y))]
             b = [int(round(v)) for v in lay.to_window((x + w, y + h))]
-            _xdo(xvfb, "mousemove", "--window", wid, *a)
-            _xdo(xvfb, "mousedown", 1)
-            _xdo(xvfb, "mousemove", "--window", wid, (a[0] + b[0]) // 2, (a[1] + b[1]) // 2)
-            _xdo(xvfb, "mousemove", "--window", wid, *b)
-            _xdo(xvfb, "mouseup", 1)
+            _drag(xvfb, wid, a, b)
             drawn[frame] = [*lay.to_image(a), *(np.subtract(lay.to_image(b), lay.to_image(a)))]
 
         def keys(*names):
-            for n in names:
-                _xdo(xvfb, "key", "--window", wid, n)
-                time.sleep(0.05)
+            _keys(xvfb, wid, *names)
 
         keys(*"g20", "Return")
         time.sleep(0.3)
@@ -86,7 +101,7 @@ def test_boxes_drawn_with_the_mouse_in_a_real_window_end_up_in_the_csv(tmp_path,
         keys(*"g120", "Return")
         time.sleep(0.3)
         box_at(120)
-        keys(*"g10", "Return", "bracketleft", *"g130", "Return", "bracketright")
+        keys(*"g10", "Return", "bracketleft", *"g130", "Return", "bracketright", "v")  # V: visible by eye
         time.sleep(0.3)
         subprocess.run(["import", "-display", xvfb, "-window", "root", str(tmp_path / "annotate_x11.png")],
                        timeout=30, check=False)
@@ -104,7 +119,7 @@ def test_boxes_drawn_with_the_mouse_in_a_real_window_end_up_in_the_csv(tmp_path,
         assert np.allclose(rows.loc[f, ["x", "y", "w", "h"]].to_numpy(float), box, atol=0.01)
     mid = rows.loc[70, ["x", "y", "w", "h"]].to_numpy(float)  # halfway: the mean of the two key boxes
     assert np.allclose(mid, (np.array(drawn[20]) + np.array(drawn[120])) / 2, atol=0.02)
-    assert rows["detectable_in"].iloc[0] == "both"  # hot in the IR (proposed on save) and visible by default
+    assert rows["detectable_in"].iloc[0] == "both"  # hot in the IR (proposed on save) and V: visible by eye
     assert (tmp_path / "annotate_x11.png").stat().st_size > 10000
 
 
@@ -121,32 +136,18 @@ def test_holding_t_with_key_repeat_on_tracks_once_while_the_window_keeps_working
         app = subprocess.Popen([sys.executable, "-m", "wisar.cli", "annotate", str(root), "v1", "--size", "1280x720"],
                                env=env, stdout=subprocess.PIPE, stderr=err_file, text=True)
     try:
-        wid = ""
-        for _ in range(300):
-            res = _xdo(xvfb, "search", "--pid", app.pid)
-            wid = res.stdout.split()[0] if res.stdout.split() else ""
-            if wid or app.poll() is not None:
-                break
-            time.sleep(0.2)
-        assert wid, f"no window; app said: {err_path.read_text()}"
-        time.sleep(1.0)
+        wid = _window_of(app, xvfb, err_path.read_text)
         from study.annotate_window import layout
 
         lay = layout((1280, 720), big.size, IR.size)
 
         def keys(*names):
-            for n in names:
-                _xdo(xvfb, "key", "--window", wid, n)
-                time.sleep(0.05)
+            _keys(xvfb, wid, *names)
 
         def box_at(frame):
             x, y, w, h = fly.box(big, fly.targets[0], frame)
-            a = [int(round(v)) for v in lay.to_window((x, y))]
-            b = [int(round(v)) for v in lay.to_window((x + w, y + h))]
-            _xdo(xvfb, "mousemove", "--window", wid, *a)
-            _xdo(xvfb, "mousedown", 1)
-            _xdo(xvfb, "mousemove", "--window", wid, *b)
-            _xdo(xvfb, "mouseup", 1)
+            _drag(xvfb, wid, [int(round(v)) for v in lay.to_window((x, y))],
+                  [int(round(v)) for v in lay.to_window((x + w, y + h))])
 
         keys(*"g10", "Return")
         time.sleep(0.3)

@@ -221,6 +221,19 @@ class _FakeTime:
         self.t += s
 
 
+def _paced_sink(monkeypatch):
+    """A sink whose callback runs on :class:`_FakeTime` (no device), allowed 50 ms ahead of real time."""
+    import study.audio as audio
+
+    fake = _FakeTime()
+    monkeypatch.setattr(audio, "time", fake)
+    sink = SoundDeviceSink(now=lambda: fake.t)
+    sink._prepare(RATE)
+    sink.offset_s = 0.0
+    sink.pace_lead_s = 0.05
+    return sink, fake
+
+
 def _blocks(sink, n_blocks, block, *, device_s_per_block, fake):
     out = np.empty((block, 2), np.float32)
     status = SimpleNamespace(output_underflow=False)
@@ -231,14 +244,7 @@ def _blocks(sink, n_blocks, block, *, device_s_per_block, fake):
 
 @pytest.mark.parametrize("device", ["never_blocks", "sound_card"])
 def test_a_device_that_never_blocks_is_paced_to_real_time_and_a_sound_card_never_waits(monkeypatch, device):
-    import study.audio as audio
-
-    fake = _FakeTime()
-    monkeypatch.setattr(audio, "time", fake)
-    sink = SoundDeviceSink(now=lambda: fake.t)
-    sink._prepare(RATE)
-    sink.offset_s = 0.0
-    sink.pace_lead_s = 0.05
+    sink, fake = _paced_sink(monkeypatch)
     block = 480
     # ALSA's null device: PortAudio calls back at once, again and again; a sound card: once per block's time
     per_block = 0.0 if device == "never_blocks" else block / RATE
@@ -254,14 +260,7 @@ def test_a_device_that_never_blocks_is_paced_to_real_time_and_a_sound_card_never
 
 
 def test_a_device_slower_than_its_rate_is_never_held_back(monkeypatch):
-    import study.audio as audio
-
-    fake = _FakeTime()
-    monkeypatch.setattr(audio, "time", fake)
-    sink = SoundDeviceSink(now=lambda: fake.t)
-    sink._prepare(RATE)
-    sink.offset_s = 0.0
-    sink.pace_lead_s = 0.05
+    sink, fake = _paced_sink(monkeypatch)
     _blocks(sink, 2000, 480, device_s_per_block=480 / RATE * 1.001, fake=fake)  # 0.1 % slow
     assert sink.paced_waits == 0
 

@@ -50,6 +50,7 @@ def test_non_finite_numbers_are_written_as_null_everywhere_in_the_tree(tmp_path)
         json_ready({"s": {1, 2}})
 
 
+@pytest.mark.slow  # a whole command
 def test_a_calibration_from_similarity_is_strict_json_and_reads_back_not_estimated(tmp_path):
     """calibration.json of `wisar calibrate --from-similarity` held "rms_px": NaN (issue 24)."""
     from wisar.cli import main
@@ -66,6 +67,7 @@ def test_a_calibration_from_similarity_is_strict_json_and_reads_back_not_estimat
     assert math.isnan(cal.visible.rms_px) and math.isnan(cal.ir.rms_px)
 
 
+@pytest.mark.slow  # a whole command
 def test_the_rig_check_report_on_stdout_is_strict_json(capsys):
     from wisar.cli import main
 
@@ -98,6 +100,7 @@ def test_every_json_writer_of_the_package_goes_through_the_strict_writer():
     assert loose == [], f"use wisar_common.outputs.write_json_atomic / dump_json (or allow_nan=False): {loose}"
 
 
+@pytest.mark.slow  # sync's signal processing
 def test_a_message_about_a_limit_says_the_option_that_sets_it_not_the_code(tmp_path):
     """Issue 24: "(SyncConfig.min_overlap_s)" and "lower ToneConfig.count_min" named code the user cannot set."""
     from wisar_common.errors import InputError
