@@ -410,7 +410,11 @@ class _Runner:
             keys = self.source.poll(now)
             for j, k in enumerate(keys):
                 if k.key in advance and onset <= k.t_s < ready and _refused(form, k):
-                    form.handle(k)  # an Enter the form refuses shows its message at once, early or not
+                    # an Enter the form would refuse anyway (an empty field): logged as discarded like any early
+                    # advance key, but the form's message shows at once, so a press is never silent
+                    form.handle(k)
+                    self._discard(k, phase, form.name, f"advance key within the screen's first "
+                                  f"{self.config.min_screen_s:g} s, refused: {form.view().message}", **fields)
                     continue
                 if not self._screen_key(k, phase, form.name, onset, ready, advance, **fields):
                     continue

@@ -250,7 +250,8 @@ def test_an_enter_on_an_empty_number_field_shows_its_message_even_inside_the_min
         r.display.close()
     assert q.value == 4
     assert shown[:2] == ["", "Please type a number first."]  # the first (early) Enter already says why
-    assert not [e for e in r.logs["events"].rows if e["event"] == "key_discarded"]
+    (row,) = [e for e in r.logs["events"].rows if e["event"] == "key_discarded"]  # and is logged as not acting
+    assert row["key"] == "return" and "refused: Please type a number first." in row["detail"]
 
 
 def test_instruction_pages_can_be_paged_back_with_backspace():
