@@ -73,6 +73,8 @@ def register(subparsers) -> None:
     p.add_argument("--max-offset-s", type=_max_offset, default=30.0,
                    help=f"search offsets within +- this many seconds (default 30, at most {MAX_OFFSET_S:g}; offsets "
                         f"beyond both recordings together are not searched)")
+    p.add_argument("--min-overlap-s", type=_positive, default=10.0,
+                   help="the least time both recordings must overlap at an offset for it to count (default 10 s)")
     p.add_argument("--plot", metavar="PNG", default=None, help="write the correlation curve to this PNG")
     p.add_argument("--json", metavar="FILE", default=None,
                    help="write the result as JSON (wisar-sync/1; 'wisar cut --sync FILE' reads it)")
@@ -211,7 +213,7 @@ def _sync(args: argparse.Namespace) -> int:
     # offsets beyond both recordings' lengths together cannot overlap: searching them finds nothing more
     total = sum(i.frames / i.fps for i in map(video_info, (args.visible, args.ir)) if i.fps > 0)
     max_offset_s = min(args.max_offset_s, max(total, 1.0))
-    result = sync_files(args.visible, args.ir, SyncConfig(max_offset_s=max_offset_s),
+    result = sync_files(args.visible, args.ir, SyncConfig(max_offset_s=max_offset_s, min_overlap_s=args.min_overlap_s),
                         show_progress=sys.stderr.isatty())  # a bar on a terminal only: logs keep one error line
     _print_result(result, args.visible, args.ir)
     if args.plot:

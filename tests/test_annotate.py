@@ -45,6 +45,12 @@ def key(k, mod=0, unicode=""):
     return pygame.event.Event(pygame.KEYDOWN, key=k, mod=mod, unicode=unicode)
 
 
+def press(win, k, mod=0, unicode=""):
+    """A key pressed and released, as SDL sends it (a KEYDOWN without its KEYUP is the key repeating)."""
+    win.handle(key(k, mod=mod, unicode=unicode))
+    win.handle(pygame.event.Event(pygame.KEYUP, key=k, mod=mod))
+
+
 def drag(win, a, b):
     a = tuple(int(round(v)) for v in a)
     b = tuple(int(round(v)) for v in b)
@@ -54,10 +60,10 @@ def drag(win, a, b):
 
 
 def goto(win, frame):
-    win.handle(key(pygame.K_g, unicode="g"))
+    press(win, pygame.K_g, unicode="g")
     for ch in str(frame):
-        win.handle(key(getattr(pygame, f"K_{ch}"), unicode=ch))
-    win.handle(key(pygame.K_RETURN))
+        press(win, getattr(pygame, f"K_{ch}"), unicode=ch)
+    press(win, pygame.K_RETURN)
 
 
 def draw_box(win, box):
@@ -73,21 +79,22 @@ def _open(root):
 def _mark(win, fly, target, truth, keys=5, kind_circle=False, visible=True):
     frames = sorted(truth)
     picks = [frames[int(i)] for i in np.linspace(0, len(frames) - 1, keys)]
-    win.handle(key(pygame.K_n, unicode="n"))
+    press(win, pygame.K_n, unicode="n")
     if kind_circle:
-        win.handle(key(pygame.K_k, unicode="k"))  # no target selected: the next new one is a circle
+        press(win, pygame.K_k, unicode="k")  # no target selected: the next new one is a circle
     for f in picks:
         goto(win, f)
         win.render()
         draw_box(win, truth[f])
-    win.handle(key(pygame.K_b, unicode="b"))  # variant: next preset
+    press(win, pygame.K_b, unicode="b")  # variant: next preset
     goto(win, frames[0])
-    win.handle(key(pygame.K_LEFTBRACKET, unicode="["))
+    press(win, pygame.K_LEFTBRACKET, unicode="[")
     goto(win, frames[-1])
-    win.handle(key(pygame.K_RIGHTBRACKET, unicode="]"))
-    win.handle(key(pygame.K_p, unicode="p"))
+    press(win, pygame.K_RIGHTBRACKET, unicode="]")
+    press(win, pygame.K_p, unicode="p")
+    press(win, pygame.K_v, unicode="v")  # visible by eye: not said yet -> yes
     if not visible:
-        win.handle(key(pygame.K_v, unicode="v"))
+        press(win, pygame.K_v, unicode="v")  # -> no
     win.render()
     return picks
 
@@ -102,15 +109,15 @@ def test_two_targets_on_5_key_frames_give_boxes_within_3_px_of_the_truth_and_che
         truths = [_truth_rows(fly, t) for t in TARGETS]
         assert all(len(t) > 300 for t in truths)
         _mark(win, fly, TARGETS[0], truths[0], visible=False)  # under a white blanket: not visible by eye
-        assert win.selected.detectable_in == "ir" and win.selected.variant == "dark_warm"
-        win.handle(key(pygame.K_e, unicode="e"))  # type the variant
+        assert win.selected.detectable_in == "ir" and win.selected.variant == "white_blanket"  # B: first preset
+        press(win, pygame.K_e, unicode="e")  # type the variant
         for ch in "white_blanket":
-            win.handle(key(pygame.K_a, unicode=ch))
-        win.handle(key(pygame.K_RETURN))
+            press(win, pygame.K_a, unicode=ch)
+        press(win, pygame.K_RETURN)
         _mark(win, fly, TARGETS[1], truths[1], kind_circle=True)
         c1 = win.selected
         assert c1.kind == "circle" and c1.ir_hot is False and c1.detectable_in == "visible"
-        win.handle(key(pygame.K_s, unicode="s"))
+        press(win, pygame.K_s, unicode="s")
         assert win.message.startswith("saved"), win.message
     finally:
         win.close()
@@ -119,7 +126,7 @@ def test_two_targets_on_5_key_frames_give_boxes_within_3_px_of_the_truth_and_che
     assert set(df["target_id"]) == {"p1", "c1"}
     meta = df.groupby("target_id")[["kind", "variant", "detectable_in"]].first()
     assert meta.loc["p1"].tolist() == ["person", "white_blanket", "ir"]
-    assert meta.loc["c1"].tolist() == ["circle", "red_cold", "visible"]  # default red_warm, B: next
+    assert meta.loc["c1"].tolist() == ["circle", "red_warm", "visible"]  # default "circle", B: first circle preset
     worst = 0.0
     for target, truth in zip(TARGETS, truths):
         rows = df[df["target_id"] == target.target_id].set_index("frame")
@@ -145,11 +152,12 @@ def test_tracker_fill_follows_a_wobbling_flight_where_linear_interpolation_canno
             win.ann.set_key(t, f, truth[f])
         win.selected = t
         lin = np.array([t.box(f) for f in frames]) - np.array([truth[f] for f in frames])
-        win.handle(key(pygame.K_t, unicode="t"))
+        press(win, pygame.K_t, unicode="t")
+        win.finish_job(wait=True)  # the tracker runs off the event loop
         trk = np.array([t.box(f) for f in frames]) - np.array([truth[f] for f in frames])
-        win.handle(key(pygame.K_i, unicode="i"))  # back to linear
+        press(win, pygame.K_i, unicode="i")  # back to linear
         assert np.allclose(np.array([t.box(f) for f in frames]) - np.array([truth[f] for f in frames]), lin)
-        win.handle(key(pygame.K_u, unicode="u"))  # undo the switch: tracked again
+        press(win, pygame.K_u, unicode="u")  # undo the switch: tracked again
         trk2 = np.array([win.selected.box(f) for f in frames]) - np.array([truth[f] for f in frames])
     finally:
         win.close()
@@ -180,6 +188,30 @@ def test_existing_csv_is_loaded_as_key_frames_and_written_back_unchanged(tmp_pat
     pd.testing.assert_frame_equal(pd.read_csv(out), pd.read_csv(src), check_dtype=False)
 
 
+def test_a_loaded_csv_says_it_was_loaded_and_only_a_file_from_before_is_kept_as_bak(tmp_path):
+    from study.annotate_window import _detectable
+
+    rows = [("p1", "person", "walking", "both", f, 10.0, 20.0, 8.0, 8.0) for f in range(5)]
+    src = tmp_path / "t.csv"
+    pd.DataFrame(rows, columns=["target_id", "kind", "variant", "detectable_in", "frame", "x", "y", "w", "h"]
+                 ).to_csv(src, index=False)
+    ann = Annotation.from_csv(src, n_frames=10, image_size=(64, 48))
+    t = ann.target("p1")
+    assert t.hot_frames is None and t.ir_hot and _detectable(t) == "both"  # not "hot 0/0": nothing was measured
+    new = ann.new_target("person")
+    assert new.variant == "walking" and new.visible is None  # the kind's last variant; visible not assumed
+    assert "V (visible by eye?)" in _detectable(new)
+    assert Annotation(10, (64, 48)).new_target("circle").variant == "circle"  # never a synthetic preset
+    ann.targets.remove(new)
+    ann.save(src)
+    assert (tmp_path / "t.csv.bak").is_file()  # the file from before this tool wrote it
+    fresh = Annotation.from_csv(src, n_frames=10, image_size=(64, 48))
+    out = tmp_path / "new.csv"
+    fresh.save(out)
+    fresh.save(out)
+    assert not (tmp_path / "new.csv.bak").exists()  # there was no file before: no .bak of our own first save
+
+
 def test_key_frame_reduction_reproduces_rows_within_half_a_pixel():
     rng = np.random.default_rng(0)
     frames = np.arange(300)
@@ -201,33 +233,33 @@ def test_undo_enter_leave_delete_and_quit_keys(smooth_set, tmp_path):
         t = win.selected
         assert t.spans == [[400, 400]] and list(t.keys) == [400]
         goto(win, 380)
-        win.handle(key(pygame.K_LEFTBRACKET, unicode="["))
+        press(win, pygame.K_LEFTBRACKET, unicode="[")
         goto(win, 450)
-        win.handle(key(pygame.K_RIGHTBRACKET, unicode="]"))
+        press(win, pygame.K_RIGHTBRACKET, unicode="]")
         assert t.spans == [[380, 450]]
-        win.handle(key(pygame.K_RIGHT))
-        win.handle(key(pygame.K_UP))
-        win.handle(key(pygame.K_PAGEDOWN))
+        press(win, pygame.K_RIGHT)
+        press(win, pygame.K_UP)
+        press(win, pygame.K_PAGEDOWN)
         assert win.frame == 450 + 1 + 10 - 30
-        win.handle(key(pygame.K_u, unicode="u"))
-        win.handle(key(pygame.K_u, unicode="u"))
+        press(win, pygame.K_u, unicode="u")
+        press(win, pygame.K_u, unicode="u")
         assert win.selected.spans == [[400, 400]]
-        win.handle(key(pygame.K_COMMA, unicode=","))
+        press(win, pygame.K_COMMA, unicode=",")
         assert win.frame == 400
-        win.handle(key(pygame.K_x, unicode="x"))
+        press(win, pygame.K_x, unicode="x")
         assert win.selected.keys == {}
-        win.handle(key(pygame.K_x, mod=pygame.KMOD_SHIFT, unicode="X"))
+        press(win, pygame.K_x, mod=pygame.KMOD_SHIFT, unicode="X")
         assert win.ann.targets == []
-        win.handle(key(pygame.K_z, mod=pygame.KMOD_CTRL))
+        press(win, pygame.K_z, mod=pygame.KMOD_CTRL)
         assert [x.target_id for x in win.ann.targets] == ["p1"]
         # a scrub on the timeline
         x, y, w, h = win.lay.timeline
         win.handle(pygame.event.Event(pygame.MOUSEBUTTONDOWN, button=1, pos=(x + w // 2, y + h // 2)))
         assert abs(win.frame - 900) <= 2
         win.render()
-        win.handle(key(pygame.K_ESCAPE))
+        press(win, pygame.K_ESCAPE)
         assert win.running and "Esc again" in win.message
-        win.handle(key(pygame.K_ESCAPE))
+        press(win, pygame.K_ESCAPE)
         assert not win.running
     finally:
         win.close()
@@ -246,6 +278,9 @@ def test_closing_the_window_saves_the_work(smooth_set, tmp_path):
     try:
         goto(win, 300)
         draw_box(win, (200, 150, 16, 10))
+        win.handle(pygame.event.Event(pygame.QUIT))
+        assert win.running and "visible by eye" in win.message  # not said yet: it asks first
+        press(win, pygame.K_v, unicode="v")
         win.handle(pygame.event.Event(pygame.QUIT))
         assert not win.running
     finally:
@@ -342,3 +377,106 @@ def test_the_ir_proposal_uses_the_sets_fusion_threshold(smooth_set, tmp_path):
     (copy / "manifest.json").write_text(json.dumps(manifest))
     with pytest.raises(InputError, match="fusion.threshold"):
         open_annotation(copy, "v1")
+
+
+def _small_window(tmp_path, frames=90):
+    fly = Flyover(make_texture(seed=5), Path2D(wobble_px=0, wobble_deg=0, seed=5), TARGETS[:1])
+    root = write_footage_set(tmp_path / "s", fly, VIS, IR, frames=frames)
+    win, source = _open(root)
+    t = win.ann.new_target("person")
+    for f in (0, frames - 1):
+        win.ann.set_key(t, f, (300.0, 200.0, 16.0, 10.0))
+    t.spans = [[0, frames - 1]]
+    win.selected = t
+    return win, source, t
+
+
+@pytest.mark.slow
+def test_a_held_t_runs_the_tracker_once_off_the_event_loop_with_its_progress_shown(tmp_path, monkeypatch):
+    import threading
+
+    import study.annotate_window as aw
+
+    calls, gate = [], threading.Event()
+    real = aw.track_target
+
+    def tracker(*a, **kw):  # the real tracker, held at its first frame until the test has looked
+        calls.append(threading.current_thread().name)
+        progress = kw["progress"]
+        kw["progress"] = lambda d, n: (progress(d, n), gate.wait(10) if d == 1 else None)
+        return real(*a, **kw)
+
+    monkeypatch.setattr(aw, "track_target", tracker)
+    win, source, t = _small_window(tmp_path)
+    try:
+        win.handle(key(pygame.K_t, unicode="t"))
+        for _ in range(20):  # the key repeating while it is held (KEYDOWN after KEYDOWN, no KEYUP)
+            win.handle(key(pygame.K_t, unicode="t"))
+        for _ in range(100):
+            if win.job.done:
+                break
+            threading.Event().wait(0.02)
+        win.handle(key(pygame.K_RIGHT))  # stepping still works while it runs
+        win.handle(pygame.event.Event(pygame.KEYUP, key=pygame.K_RIGHT, mod=0))
+        win.handle(key(pygame.K_i, unicode="i"))  # an edit waits
+        assert win.frame == 1 and t.fill == "linear" and "wait for it" in win.message
+        win.render()  # the window draws meanwhile
+        assert win.job.status().startswith("tracking p1: 1 of 89 frames")
+        gate.set()
+        win.handle(pygame.event.Event(pygame.KEYUP, key=pygame.K_t, mod=0))
+        win.finish_job(wait=True)
+    finally:
+        gate.set()
+        win.close()
+        source.close()
+    assert calls == ["annotate-track"]  # once, in its own thread, however long the key was held
+    assert t.fill == "track" and len(t.tracked) == 88 and "tracked 88 frames" in win.message
+
+
+@pytest.mark.slow
+def test_escape_cancels_the_tracker_and_changes_nothing(tmp_path, monkeypatch):
+    import threading
+
+    import study.annotate_window as aw
+
+    real = aw.track_target
+    started = threading.Event()
+
+    def tracker(*a, **kw):
+        progress = kw["progress"]
+        kw["progress"] = lambda d, n: (progress(d, n), started.set(), threading.Event().wait(0.01))
+        return real(*a, **kw)
+
+    monkeypatch.setattr(aw, "track_target", tracker)
+    win, source, t = _small_window(tmp_path)
+    try:
+        press(win, pygame.K_t, unicode="t")
+        assert started.wait(10)
+        press(win, pygame.K_ESCAPE)
+        win.finish_job(wait=True)
+        assert win.running and win.job is None  # Esc cancelled the job; it did not quit
+        assert t.fill == "linear" and t.tracked == {} and "cancelled after" in win.message
+        assert win.ann._undo == []  # not even an undo step
+    finally:
+        win.close()
+        source.close()
+
+
+def test_the_whole_key_list_shows_at_1280x720_however_long_the_status_message(tmp_path):
+    from study.annotate_window import HELP
+
+    win, source, t = _small_window(tmp_path, frames=10)
+    drawn = []
+    real = win._text
+    win._text = lambda text, pos, colour=(235, 235, 235): (drawn.append((text, pos[1])), real(text, pos, colour))[1]
+    try:
+        for words in (3, 30, 80):
+            drawn.clear()
+            win.message = " ".join(["a-long-status-word"] * words)
+            win.render()
+            shown = {text.split()[0] for text, y in drawn if y + win.font.get_linesize() <= 720}
+            assert {key.split()[0] for key, _ in HELP} <= shown, words  # "Esc Esc" and "H" included
+            assert any(text.startswith("a-long") for text, _ in drawn)  # and the message is there
+    finally:
+        win.close()
+        source.close()
