@@ -364,6 +364,8 @@ def _sync(w: WS) -> list[Case]:
         Case("sync-max-offset-two-days", ["sync", w.vis, w.ir, "--max-offset-s", "172800"], "--max-offset-s"),
         Case("sync-max-offset-zero", ["sync", w.vis, w.ir, "--max-offset-s", "0"], "--max-offset-s"),
         Case("sync-max-offset-negative", ["sync", w.vis, w.ir, "--max-offset-s", "-3"], "--max-offset-s"),
+        Case("sync-min-overlap-zero", ["sync", w.vis, w.ir, "--min-overlap-s", "0"], "--min-overlap-s"),
+        Case("sync-min-overlap-negative", ["sync", w.vis, w.ir, "--min-overlap-s", "-1"], "--min-overlap-s"),
         Case("sync-cut-fps-1e9", ["sync", w.vis, w.ir, *cut, "--fps", "1e9"], "--fps"),
         Case("sync-cut-fps-above-the-files", ["sync", w.vis, w.ir, *cut, "--fps", "60"], "--fps"),
         Case("sync-cut-length-1e12", ["sync", w.vis, w.ir, *cut[:3], "--length-s", "1e12", *cut[5:]], "--length-s"),
