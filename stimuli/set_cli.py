@@ -94,6 +94,7 @@ def _name_protocol(set_dir: Path, spec: str) -> None:
     import json
 
     from wisar_common.formats.protocol import PRESETS, protocol_text
+    from wisar_common.outputs import write_json_atomic
 
     mpath = set_dir / "manifest.json"
     manifest = json.loads(mpath.read_text(encoding="utf-8"))
@@ -102,7 +103,7 @@ def _name_protocol(set_dir: Path, spec: str) -> None:
     else:
         (set_dir / "protocol.toml").write_text(protocol_text(spec)[0], encoding="utf-8")
         manifest["protocol"] = "protocol.toml"
-    mpath.write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
+    write_json_atomic(mpath, manifest)  # strict JSON, a crash leaves the old or the new manifest
 
 
 def _check(args: argparse.Namespace) -> int:

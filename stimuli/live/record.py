@@ -35,6 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
+from wisar_common.outputs import dump_json
+
 RECORDING_FORMAT = "wisar-live-recording/1"
 #: Frames waiting for the encoder per stream before new ones are dropped from the recording.
 QUEUE_FRAMES = 90
@@ -176,7 +178,7 @@ class Recorder:
                                      "segments": f"{name}_NNNNN.mkv", "stamps": f"{name}_stamps.csv"}
         tmp = self.folder / ".recording.json.tmp"
         with open(tmp, "w", encoding="utf-8") as fh:
-            json.dump(meta, fh, indent=1)
+            dump_json(meta, fh, indent=1)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, self.folder / "recording.json")
