@@ -18,7 +18,7 @@ same frames (medians over many frames):
   equations (bilinear warp, HSV, blend in float64), fewer frames.
 
 ``--thresholds`` (issue 11) times instead, on the real 640x512 aerial IR frame of
-tests/data/thermal with a 1280x1024 visible frame, the whole ``fused`` call with a
+../shared/real/stills/flirpy with a 1280x1024 visible frame, the whole ``fused`` call with a
 fixed threshold (150) and with the scene-relative one (``scene``, and
 ``scene:4:15`` over a 15-frame window), interleaved frame by frame so both see
 the same load, and reports the added time per frame against the bar of
@@ -198,9 +198,12 @@ def bench_thresholds(*, frames: int, threads: list[int], bar_ms: float = 0.2) ->
     from stimuli.calibration.factory import calibration_from_similarity
     from stimuli.fusion import threshold_for_frame
 
-    ir = cv2.imread(str(Path(__file__).resolve().parents[1] / "tests" / "data" / "thermal" / "baboons_aerial.jpg"),
-                    cv2.IMREAD_GRAYSCALE)
-    assert ir is not None and ir.shape == (512, 640)
+    # the real frames live beside the project, never in it (../shared/real/README.md)
+    src = Path(__file__).resolve().parents[2] / "shared" / "real" / "stills" / "flirpy" / "baboons_aerial.jpg"
+    ir = cv2.imread(str(src), cv2.IMREAD_GRAYSCALE)
+    if ir is None:
+        raise SystemExit(f"--thresholds needs the real aerial frame {src} (../shared/real); it is absent")
+    assert ir.shape == (512, 640)
     cal = calibration_from_similarity(2.0, 0.0, 0.0, visible_size=(1280, 1024), ir_size=(640, 512))
     vis = np.random.default_rng(1).integers(0, 256, (1024, 1280, 3), dtype=np.uint8)
     level = threshold_for_frame(ir, "scene")

@@ -40,7 +40,6 @@ from __future__ import annotations
 
 import functools
 import math
-import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
@@ -49,15 +48,13 @@ import cv2
 import numpy as np
 
 from wisar_common.errors import InputError
+from stimuli.video import FRAME_SUFFIXES, frame_files, is_sequence  # noqa: F401 (sequences read as every recording)
 
 #: Channel spread (max - min of B, G, R) above which a pixel counts as coloured, grey levels.
 PALETTE_SPREAD = 16
 #: Fraction of coloured pixels above which a frame is a palette rendering.
 PALETTE_FRACTION = 0.05
-#: Image suffixes read as IR frame folders.
-FRAME_SUFFIXES = (".png", ".tif", ".tiff")
 KELVIN = 273.15
-_NUMBER_RE = re.compile(r"(\d+)(?=\.[^.]+$)")
 _EXPORT_HINT = ("export the IR as grey frames (FLIR Tools/Thermal Studio: palette 'Grey' or 'White hot'; "
                 "DJI Thermal Analysis Tool: 'White hot') or, better, the raw 16-bit counts "
                 "(exiftool -b -RawThermalImage FILE.jpg > FILE_raw.tiff) as a folder of PNG/TIFF frames "
@@ -465,49 +462,6 @@ class IrSourceInfo:
     folder: bool
 
 
-def frame_files(folder: str | Path) -> list[Path]:
-    """The frames of a folder in order: ``*.png`` / ``*.tif(f)`` numbered consecutively.
-
-    Each name ends in its frame number before the suffix (``frame_000000.png``,
-    ``ir-17.tiff``); the numbers must run without gaps, one suffix for all.
-
-    Raises
-    ------
-    InputError
-        One line naming the folder (and the file) and the fix: no frames, a
-        name without a number, two files of one number, mixed suffixes, a gap.
-    """
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise InputError(f"{folder}: not a folder of IR frames")
-    files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in FRAME_SUFFIXES)
-    if not files:
-        raise InputError(f"{folder}: no PNG or TIFF frames; put the IR frames there as NAME_000000.png, "
-                         f"NAME_000001.png, ...")
-    suffixes = sorted({p.suffix.lower().replace(".tiff", ".tif") for p in files})
-    if len(suffixes) > 1:
-        raise InputError(f"{folder}: frames of mixed types ({', '.join(suffixes)}); keep one format "
-                         f"(convert the others)")
-    numbered: dict[int, Path] = {}
-    for p in files:
-        m = _NUMBER_RE.search(p.name)
-        if m is None:
-            raise InputError(f"{p}: frame file name has no frame number before its suffix; name the frames "
-                             f"NAME_000000{p.suffix}, NAME_000001{p.suffix}, ...")
-        k = int(m.group(1))
-        if k in numbered:
-            raise InputError(f"{p}: frame number {k} is also {numbered[k].name}; keep one file per frame")
-        numbered[k] = p
-    keys = sorted(numbered)
-    expected = range(keys[0], keys[0] + len(keys))
-    if keys != list(expected):
-        missing = sorted(set(range(keys[0], keys[-1] + 1)) - set(keys))
-        raise InputError(f"{folder}: frame numbers have gaps (missing {', '.join(map(str, missing[:5]))}"
-                         f"{', ...' if len(missing) > 5 else ''} between {keys[0]} and {keys[-1]}); every frame "
-                         f"of the video must be there, numbered consecutively (re-export the sequence)")
-    return [numbered[k] for k in keys]
-
-
 def read_frame_file(path: Path) -> np.ndarray:
     """One IR frame file: (h, w) uint16 or uint8, or (h, w, 3) uint8 BGR (a colour file)."""
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
@@ -568,7 +522,7 @@ def _is_16bit_video(cap: cv2.VideoCapture) -> bool:
 def ir_source_info(path: str | Path) -> IrSourceInfo:
     """Frames, fps, size and bit depth of an IR source (a folder of frames, or a video file)."""
     path = Path(path)
-    if path.is_dir():
+    if is_sequence(path):
         files = frame_files(path)
         first = read_frame_file(files[0])
         return IrSourceInfo(frames=len(files), fps=0.0, size=(first.shape[1], first.shape[0]),
@@ -599,7 +553,7 @@ def iter_ir_frames(path: str | Path, *, start: int = 0) -> Iterator[np.ndarray]:
         Naming the file: unreadable, or another size or bit depth than the first frame.
     """
     path = Path(path)
-    if path.is_dir():
+    if is_sequence(path):
         files = frame_files(path)
         ref: tuple | None = None
         for p in files[start:]:

@@ -92,15 +92,26 @@ class SyncConfig:
     max_offset_s: float = 30.0
     rate_hz: float = 100.0
     highpass_s: float = 4.0
-    min_overlap_s: float = 10.0
+    min_overlap_s: float = 4.0
     exclusion_s: float = 0.5
     min_score: float = 0.5
     min_peak_ratio: float = 1.15
     analysis_width_px: int = 200
     windows: int = 4
+    min_overlap_fraction: float = 0.5
+    local_min_score: float = 0.15
+    local_min_peak_ratio: float = 1.15
+    appearance_min_score: float = 0.1
+    appearance_min_peak_ratio: float = 1.15
+    min_z: float = 5.0
 
     def __post_init__(self) -> None:
         for name in ("max_offset_s", "rate_hz", "highpass_s", "min_overlap_s", "exclusion_s", "min_peak_ratio"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"SyncConfig.{name}: expected a positive number, got {v!r}")
+        for name in ("min_overlap_fraction", "min_z", "local_min_score", "local_min_peak_ratio", "appearance_min_score",
+                     "appearance_min_peak_ratio"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"SyncConfig.{name}: expected a positive number, got {v!r}")
@@ -169,7 +180,14 @@ class SyncResult:
     visible_frames, ir_frames : int
         Frames of each recording.
     lags_s, scores : ndarray
-        The correlation curve (for the plot).
+        The deciding cue's curve (for the plot).
+    cue : str
+        The cue that decided (``global motion``, ``local motion`` or ``appearance``).
+    cues : tuple of CueResult
+        Every cue tried, with its peak and why it did not decide.
+    refined_by : str
+        The cue whose own peak near the deciding cue's gave the final offset
+        (``global motion``), or empty.
     overlap_s : float
         How long both recordings run at once, at the found offset.
     """
@@ -187,6 +205,9 @@ class SyncResult:
     ir_frames: int
     lags_s: np.ndarray = field(repr=False)
     scores: np.ndarray = field(repr=False)
+    cue: str = "global motion"
+    cues: tuple[CueResult, ...] = field(default=(), repr=False)
+    refined_by: str = ""
 
     def ir_time_to_visible(self, ir_frame: np.ndarray | float) -> np.ndarray:
         """Visible-clock time (s) of IR frame index/indices."""
@@ -198,7 +219,8 @@ class SyncResult:
                 "peak_ratio": self.peak_ratio, "overlap_s": self.overlap_s,
                 "visible_frames": self.visible_frames, "ir_frames": self.ir_frames,
                 "window_offsets_s": [None if not math.isfinite(v) else v for v in self.window_offsets_s],
-                "window_centres_s": list(self.window_centres_s)}
+                "window_centres_s": list(self.window_centres_s), "cue": self.cue, "refined_by": self.refined_by,
+                "cues": [c.to_json() for c in self.cues]}
 
 
 # ---------------------------------------------------------------------------------------------- motion
@@ -210,6 +232,70 @@ def _analysis_size(size: tuple[int, int], width: int) -> tuple[int, int]:
     while w >= 2 * width and h >= 32:
         w, h = (w + 1) // 2, (h + 1) // 2
     return w, h
+
+
+#: The local-motion grid: regions across x down y of the grid frames, each REGION_PX square.
+REGIONS_X = 8
+REGION_PX = 16
+#: Width of the appearance grid (half the local-motion grid's), pixels.
+APPEARANCE_WIDTH_PX = REGIONS_X * REGION_PX // 2
+
+
+@dataclass(frozen=True)
+class SceneSignal:
+    """What a recording shows on a grid common to both cameras (the visible frame, reduced).
+
+    Attributes
+    ----------
+    energy : ndarray, (N - 1, R) float64
+        Mean absolute grey-level change between consecutive frames in each of
+        R regions of the grid (:data:`REGIONS_X` across, :data:`REGION_PX`
+        grid pixels square); NaN in regions this camera covers less than half of.
+    appearance : ndarray, (N, F) float32, or None
+        Gradient magnitude (Sobel) of each frame on the appearance grid, flattened (None: not measured).
+    coverage : ndarray, (F,) bool
+        Appearance-grid pixels this camera sees (the IR's field of view through W).
+    fps : float
+    """
+
+    energy: np.ndarray
+    appearance: np.ndarray | None
+    coverage: np.ndarray
+    fps: float
+
+
+@dataclass(frozen=True)
+class RecordingCues:
+    """Everything :func:`estimate_offset` can use of one recording: its global motion and, on the
+    common grid, its local motion and appearance (``scene``; None: global motion only)."""
+
+    motion: MotionSignal
+    scene: SceneSignal | None
+
+
+def grid_size(visible_size: tuple[int, int]) -> tuple[int, int]:
+    """(width, height) of the common grid for a visible frame of ``visible_size``: 128 wide, whole regions."""
+    w, h = visible_size
+    gw = REGIONS_X * REGION_PX
+    rows = max(1, int(round(gw * h / w / REGION_PX)))
+    return gw, rows * REGION_PX
+
+
+def to_grid_matrix(size: tuple[int, int], visible_size: tuple[int, int],
+                   W_ir_to_visible: np.ndarray | None = None) -> np.ndarray:
+    """3x3 map from a camera's pixels to the common grid's.
+
+    The visible camera (``W_ir_to_visible`` None and ``size == visible_size``)
+    and an IR camera without a calibration are scaled onto the grid (the two
+    cameras assumed to see the same field); an IR camera with one goes
+    through W (undistorted IR px -> undistorted visible px; lens distortion is
+    ignored at the grid's 128-pixel width) and then the visible's scale.
+    """
+    gw, gh = grid_size(visible_size)
+    to_grid = np.diag([gw / visible_size[0], gh / visible_size[1], 1.0])
+    if W_ir_to_visible is None:
+        return np.diag([gw / size[0], gh / size[1], 1.0])
+    return to_grid @ np.asarray(W_ir_to_visible, float)
 
 
 def motion_signal(frames: Iterable[np.ndarray], *, fps: float, analysis_width_px: int = 200,
@@ -233,18 +319,58 @@ def motion_signal(frames: Iterable[np.ndarray], *, fps: float, analysis_width_px
     -------
     MotionSignal
     """
+    return recording_cues(frames, fps=fps, analysis_width_px=analysis_width_px, min_response=min_response).motion
+
+
+def recording_cues(frames: Iterable[np.ndarray], *, fps: float, analysis_width_px: int = 200,
+                   min_response: float = 0.02, to_grid: np.ndarray | None = None,
+                   grid: tuple[int, int] | None = None, appearance: bool = True) -> RecordingCues:
+    """Global motion (as :func:`motion_signal`) and, with ``to_grid`` and ``grid``, local motion and appearance.
+
+    Parameters
+    ----------
+    frames, fps, analysis_width_px, min_response
+        As :func:`motion_signal`.
+    to_grid : ndarray, (3, 3), optional
+        This camera's pixels -> the common grid's (:func:`to_grid_matrix`).
+    grid : (int, int), optional
+        (width, height) of the common grid (:func:`grid_size`).
+    appearance : bool
+        Measure the appearance too (needs ``to_grid`` from a calibration to mean anything across bands).
+
+    Returns
+    -------
+    RecordingCues
+    """
     shifts: list[tuple[float, float]] = []
     responses: list[float] = []
+    energy: list[np.ndarray] = []
+    appearance_rows: list[np.ndarray] = []
     prev = None
+    prev_grid = None
     window = None
     size = None
     scale = 1.0
+    want_scene = to_grid is not None and grid is not None
     for frame in frames:
         if size is None:
             size = (frame.shape[1], frame.shape[0])
             asize = _analysis_size(size, analysis_width_px)
             scale = size[0] / asize[0]
             window = cv2.createHanningWindow(asize, cv2.CV_32F)
+            if want_scene:
+                # analysis pixels -> original pixels -> grid pixels (pixel centres: x_orig + 0.5 = s (x_a + 0.5))
+                sx, sy = size[0] / asize[0], size[1] / asize[1]
+                up = np.array([[sx, 0, 0.5 * sx - 0.5], [0, sy, 0.5 * sy - 0.5], [0, 0, 1.0]])
+                warp = np.asarray(to_grid, float) @ up
+                seen = cv2.warpPerspective(np.ones(asize[::-1], np.float32), warp, grid, flags=cv2.INTER_LINEAR)
+                regions = seen.reshape(grid[1] // REGION_PX, REGION_PX, REGIONS_X, REGION_PX).mean(axis=(1, 3))
+                region_ok = regions.ravel() >= 0.5
+                # appearance pixels well inside the field (the Sobel of the field's edge is no scene edge)
+                inner = cv2.erode((seen > 0.99).astype(np.uint8), np.ones((5, 5), np.uint8))
+                coverage = cv2.resize(inner, (grid[0] // 2, grid[1] // 2), interpolation=cv2.INTER_NEAREST) > 0
+                seen_sum = np.maximum(seen.reshape(grid[1] // REGION_PX, REGION_PX, REGIONS_X, REGION_PX)
+                                      .sum(axis=(1, 3)).ravel(), 1e-6)
         grey = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if frame.ndim == 3 else frame
         # halve with pyrDown (anti-aliased, a third of the cost of INTER_AREA at a non-integer factor);
         # no resampling by other factors: it lowered the match of a 320x240 IR stream (0.97 -> 0.86)
@@ -259,27 +385,55 @@ def motion_signal(frames: Iterable[np.ndarray], *, fps: float, analysis_width_px
                 shifts.append((dx * scale, dy * scale))
             responses.append(float(resp))
         prev = cur
+        if want_scene:
+            g = cv2.warpPerspective(cur, warp, grid, flags=cv2.INTER_LINEAR)
+            if prev_grid is not None:
+                d = cv2.absdiff(g, prev_grid)
+                sums = d.reshape(grid[1] // REGION_PX, REGION_PX, REGIONS_X, REGION_PX).sum(axis=(1, 3)).ravel()
+                energy.append(np.where(region_ok, sums / seen_sum, np.nan))
+            prev_grid = g
+            if not appearance:
+                continue
+            small = cv2.pyrDown(g)
+            gx = cv2.Sobel(small, cv2.CV_32F, 1, 0, ksize=3)
+            gy = cv2.Sobel(small, cv2.CV_32F, 0, 1, ksize=3)
+            appearance_rows.append(cv2.magnitude(gx, gy).ravel())
     if size is None or len(shifts) < 2:
         raise InputError(f"a recording has {0 if size is None else len(shifts) + 1} frames; at least 3 are "
                          f"needed to measure its motion")
-    return MotionSignal(shift_px=np.asarray(shifts, float), response=np.asarray(responses, float),
-                        fps=float(fps), size=size)
+    motion = MotionSignal(shift_px=np.asarray(shifts, float), response=np.asarray(responses, float),
+                          fps=float(fps), size=size)
+    scene = None
+    if want_scene:
+        scene = SceneSignal(energy=np.asarray(energy, float),
+                            appearance=np.asarray(appearance_rows, np.float32) if appearance else None,
+                            coverage=coverage.ravel(), fps=float(fps))
+    return RecordingCues(motion=motion, scene=scene)
 
 
 def motion_signal_of_file(path: str | Path, *, analysis_width_px: int = 200,
                           show_progress: bool = False) -> MotionSignal:
     """:func:`motion_signal` of a video file (its container's fps)."""
+    return cues_of_file(path, analysis_width_px=analysis_width_px, show_progress=show_progress).motion
+
+
+def cues_of_file(path: str | Path, *, analysis_width_px: int = 200, show_progress: bool = False,
+                 to_grid: np.ndarray | None = None, grid: tuple[int, int] | None = None,
+                 fps: float | None = None, appearance: bool = True) -> RecordingCues:
+    """:func:`recording_cues` of a recording (a video file, or a frame sequence with ``fps``)."""
     from wisar_common.progress import progress
     from stimuli.video import iter_frames, video_info
 
-    info = video_info(path)
+    info = video_info(path, fps=fps)
     if not (info.fps > 0 and math.isfinite(info.fps)):
-        raise InputError(f"{path}: the container gives no frame rate ({info.fps!r}); re-encode it with one")
-    frames: Iterable[np.ndarray] = iter_frames(path, grey=True)
+        raise InputError(f"{path}: {'a frame sequence has' if Path(path).is_dir() or '%' in str(path) else 'the container gives'} "
+                         f"no frame rate; give it (--visible-fps / --ir-fps)")
+    frames: Iterable[np.ndarray] = iter_frames(path, grey=True, fps=fps)
     if show_progress:
-        frames = progress(frames, total=info.frames or None, desc=f"motion of {Path(path).name}")
+        frames = progress(frames, total=info.frames or None, desc=f"cues of {Path(path).name}")
     try:
-        return motion_signal(frames, fps=info.fps, analysis_width_px=analysis_width_px)
+        return recording_cues(frames, fps=info.fps, analysis_width_px=analysis_width_px, to_grid=to_grid, grid=grid,
+                              appearance=appearance)
     except InputError as exc:
         raise InputError(f"{path}: {exc}") from None
 
@@ -290,16 +444,24 @@ def motion_signal_of_file(path: str | Path, *, analysis_width_px: int = 200,
 def _resample(sig: MotionSignal, rate_hz: float, highpass_s: float,
               lowpass_hz: float) -> tuple[np.ndarray, np.ndarray]:
     """Velocity (px/s) on a uniform grid from t = 0, band-passed, and a validity mask. (M, 2), (M,)."""
-    from scipy.signal import butter, sosfiltfilt
-
     t, v = sig.velocity()
-    ok = np.isfinite(v).all(axis=1)
-    if ok.sum() < 3:
+    if np.isfinite(v).all(axis=1).sum() < 3:
         raise InputError("the phase correlation found no clear shift between frames (blank or featureless "
                          "video?); no usable motion to synchronise on")
-    grid = np.arange(0.0, t[-1] + 0.5 / sig.fps, 1.0 / rate_hz)
-    out = np.empty((len(grid), 2))
-    for c in range(2):
+    return _band_series(t, v, fps=sig.fps, rate_hz=rate_hz, highpass_s=highpass_s, lowpass_hz=lowpass_hz)
+
+
+def _band_series(t: np.ndarray, v: np.ndarray, *, fps: float, rate_hz: float, highpass_s: float,
+                 lowpass_hz: float) -> tuple[np.ndarray, np.ndarray]:
+    """Samples ``v`` (N, C) at times ``t`` (N,) on a uniform grid from t = 0, band-passed; (M, C) and (M,) valid."""
+    from scipy.signal import butter, sosfiltfilt
+
+    ok = np.isfinite(v).all(axis=1)
+    grid = np.arange(0.0, t[-1] + 0.5 / fps, 1.0 / rate_hz)
+    out = np.zeros((len(grid), v.shape[1]))
+    if ok.sum() < 3:
+        return out, np.zeros(len(grid), bool)
+    for c in range(v.shape[1]):
         out[:, c] = np.interp(grid, t[ok], v[ok, c])
     valid = (grid >= t[0]) & (grid <= t[-1])
     # Remove the part slower than highpass_s (the mean speed of flight says nothing about time) and the
@@ -313,6 +475,26 @@ def _resample(sig: MotionSignal, rate_hz: float, highpass_s: float,
     else:
         out = out - out.mean(axis=0)
     return out, valid
+
+
+def _pooled_scores(a: np.ndarray, b: np.ndarray, lags: np.ndarray, min_overlap: int) -> np.ndarray:
+    """Pooled normalised correlation at each integer lag L: sum_c a[i, c] b[i - L, c] over the overlap,
+    over the square root of both energies there. a, b : (Na, C), (Nb, C), zero where invalid."""
+    from scipy.signal import fftconvolve
+
+    na, nb = len(a), len(b)
+    cross = fftconvolve(a, b[::-1], mode="full", axes=0).sum(axis=1)  # cross[L + nb - 1] = sum_i a[i] b[i - L]
+    ea = np.concatenate([[0.0], np.cumsum((a ** 2).sum(axis=1))])
+    eb = np.concatenate([[0.0], np.cumsum((b ** 2).sum(axis=1))])
+    scores = np.full(len(lags), np.nan)
+    for n, L in enumerate(lags):
+        i0, i1 = max(0, L), min(na, nb + L)
+        if i1 - i0 < min_overlap:
+            continue
+        energy = (ea[i1] - ea[i0]) * (eb[i1 - L] - eb[i0 - L])
+        if energy > 0:
+            scores[n] = cross[L + nb - 1] / math.sqrt(energy)
+    return scores
 
 
 def _lagged_scores(a: np.ndarray, b: np.ndarray, lags: np.ndarray, min_overlap: int) -> np.ndarray:
@@ -361,63 +543,325 @@ def _peak(lags_s: np.ndarray, scores: np.ndarray) -> tuple[float, float, int]:
     return pos, height, k
 
 
-def estimate_offset(visible: MotionSignal, ir: MotionSignal, config: SyncConfig = SyncConfig()) -> SyncResult:
-    """The IR recording's start on the visible clock, from the two motion signals.
+@dataclass(frozen=True)
+class CueResult:
+    """One cue's measurement of the offset.
+
+    Attributes
+    ----------
+    name : str
+        ``global motion``, ``local motion`` or ``appearance``.
+    offset_s : float
+        Where its curve peaks (NaN when it could not be measured).
+    score : float
+        The peak's height (its own scale: 0-1 correlations).
+    peak_ratio : float
+        The peak over the next separate peak at least ``exclusion_s`` away.
+    decided : bool
+        Score, ratio and z at or above the cue's minimums, and both halves of the overlap agree.
+    note : str
+        Why it did not decide (for the refusal), or empty.
+    lags_s, scores : ndarray
+        Its curve.
+    z : float
+        The peak's height above the curve's median in robust standard deviations (1.4826 MAD).
+    """
+
+    name: str
+    offset_s: float
+    score: float
+    peak_ratio: float
+    decided: bool
+    note: str
+    lags_s: np.ndarray = field(repr=False)
+    scores: np.ndarray = field(repr=False)
+    z: float = math.nan
+
+    def to_json(self) -> dict:
+        def num(v: float):
+            return v if math.isfinite(v) else None
+        return {"cue": self.name, "offset_s": num(self.offset_s), "score": num(self.score),
+                "peak_ratio": num(self.peak_ratio), "z": num(self.z), "decided": self.decided, "note": self.note}
+
+
+def _second_peak(lags_s: np.ndarray, scores: np.ndarray, k: int, exclusion_s: float) -> float:
+    """The highest separate peak of the curve more than ``exclusion_s`` from index ``k``.
+
+    A peak is a local maximum or the end of a measured stretch (a peak the
+    search range cut); the main peak's own slopes are no rival, so a single
+    broad hump (appearance on a steady flight) stands alone.
+    """
+    finite = np.isfinite(scores)
+    s = np.where(finite, scores, -np.inf)
+    left = np.concatenate([[-np.inf], s[:-1]])
+    right = np.concatenate([s[1:], [-np.inf]])
+    peak = finite & (s >= left) & (s >= right)
+    far = np.abs(lags_s - lags_s[k]) > exclusion_s
+    cand = peak & far
+    return float(s[cand].max()) if cand.any() else 0.0
+
+
+def _halves_agree(a: np.ndarray, b: np.ndarray, offset_s: float, lags: np.ndarray, rate: float, scorer,
+                  tolerance_s: float) -> tuple[bool, tuple[float, float]]:
+    """Whether each half of the overlap, on its own, peaks at ``offset_s`` (within ``tolerance_s``).
+
+    A true offset holds all along the recordings; a chance match of two unrelated
+    signals is one coincidence in one stretch. a, b : (Na, C), (Nb, C) as for
+    the cue's ``scorer`` (:func:`_pooled_scores` or :func:`_lagged_scores`).
+    """
+    L = int(round(offset_s * rate))
+    i0, i1 = max(0, L), min(len(a), len(b) + L)
+    mid = (i0 + i1) // 2
+    peaks = []
+    for h0, h1 in ((i0, mid), (mid, i1)):
+        if h1 - h0 < 4:
+            return False, (math.nan, math.nan)
+        # a[h0 + i] against b[h0 + i - L']: the half alone, lags shifted by h0
+        sc = scorer(a[h0:h1], b, lags - h0, int(0.9 * (h1 - h0)))
+        if not np.isfinite(sc).any():
+            return False, (math.nan, math.nan)
+        peaks.append(float(lags[int(np.nanargmax(sc))] / rate))
+    return all(abs(p - offset_s) <= tolerance_s for p in peaks), (peaks[0], peaks[1])
+
+
+def _peak_z(scores: np.ndarray, score: float) -> float:
+    """How many robust standard deviations (1.4826 MAD) the peak stands above the curve's median."""
+    s = scores[np.isfinite(scores)]
+    if len(s) < 10:
+        return math.nan
+    med = float(np.median(s))
+    mad = 1.4826 * float(np.median(np.abs(s - med)))
+    return (score - med) / mad if mad > 0 else math.inf
+
+
+def _cue(name: str, lags_s: np.ndarray, scores: np.ndarray, *, min_score: float, min_ratio: float,
+         min_z: float, exclusion_s: float, halves=None, note: str = "") -> CueResult:
+    """One cue's verdict on its curve: it decides when the peak is high enough (``min_score``), stands
+    clear of the next separate peak (``min_ratio``) and of the curve's spread (``min_z``), and each half
+    of the overlap on its own peaks there too (``halves(offset) -> (agree, (first, second))``)."""
+    nan = math.nan
+    if note or not np.isfinite(scores).any():
+        return CueResult(name, nan, nan, nan, False, note or "never measured", lags_s, scores)
+    offset, score, k = _peak(lags_s, scores)
+    finite = np.flatnonzero(np.isfinite(scores))
+    second = _second_peak(lags_s, scores, k, exclusion_s)
+    ratio = score / second if second > 0 else math.inf
+    z = _peak_z(scores, score)
+    at = f"best {score:.2f} at {offset:+.3f} s"
+    why = ""
+    if score < min_score:
+        why = f"{at}, needs >= {min_score:g}"
+    elif lags_s[finite[0]] > offset - exclusion_s or lags_s[finite[-1]] < offset + exclusion_s:
+        why = f"{at}, but too few other offsets could be compared (recordings too short for the search)"
+    elif ratio < min_ratio:
+        why = f"{at}, only {ratio:.2f}x the next peak (needs >= {min_ratio:g})"
+    elif not z >= min_z:
+        why = f"{at}, only {z:.1f} spreads above the other offsets (needs >= {min_z:g})"
+    elif halves is not None:
+        agree, (h1, h2) = halves(offset)
+        if not agree:
+            why = f"{at}, but the two halves of the overlap peak at {h1:+.3f} and {h2:+.3f} s"
+    return CueResult(name, float(offset), float(score), float(ratio), not why, why, lags_s, scores, z=float(z))
+
+
+def _local_motion_scores(visible: SceneSignal, ir: SceneSignal, lags: np.ndarray, rate: float, min_overlap: int,
+                         config: SyncConfig) -> tuple[np.ndarray, str, list | None]:
+    """The local-motion curve (pooled correlation of the regions' frame-difference energy), or a note why not."""
+    both = np.isfinite(visible.energy).all(axis=0) & np.isfinite(ir.energy).all(axis=0)
+    if both.sum() == 0:
+        return np.full(len(lags), np.nan), "the cameras share no region of the grid"
+    lowpass = 0.4 * min(visible.fps, ir.fps)
+    series = []
+    for sig in (visible, ir):
+        t = (np.arange(len(sig.energy)) + 0.5) / sig.fps
+        out, valid = _band_series(t, sig.energy[:, both], fps=sig.fps, rate_hz=rate, highpass_s=config.highpass_s,
+                                  lowpass_hz=lowpass)
+        series.append(np.where(valid[:, None], out, 0.0))
+    for name, sig in zip(("visible", "IR"), series):
+        if not np.any(np.abs(sig) > 1e-6):
+            return np.full(len(lags), np.nan), f"nothing moves in the {name} recording", None
+    return _pooled_scores(series[0], series[1], lags, min_overlap), "", series
+
+
+def _appearance_scores(visible: SceneSignal, ir: SceneSignal, lags_s: np.ndarray, min_overlap_s: float,
+                       tolerance_s: float, samples: int = 400) -> tuple[np.ndarray, str, object]:
+    """Mean normalised correlation of the two cameras' gradient magnitudes on the grid, at each offset.
+
+    Visible frame ``k`` (up to ``samples`` of them, evenly spread) is compared
+    with the IR at its moment under each offset, interpolated linearly
+    between the two IR frames either side (the similarities, not the images).
+    Returns the curve, a note why it was not measured (or empty), and the
+    halves test for :func:`_cue`.
+    """
+    if visible.appearance is None or ir.appearance is None:
+        return np.full(len(lags_s), np.nan), "not tried (needs the calibration: --calibration)", None
+    mask = visible.coverage & ir.coverage
+    if mask.sum() < 64:
+        return np.full(len(lags_s), np.nan), "the IR's field covers too little of the visible's", None
+
+    def unit(x: np.ndarray) -> np.ndarray:
+        x = x[:, mask].astype(np.float32)
+        x -= x.mean(axis=1, keepdims=True)
+        n = np.linalg.norm(x, axis=1, keepdims=True)
+        return np.divide(x, n, out=np.zeros_like(x), where=n > 1e-6)
+
+    nv, ni = len(visible.appearance), len(ir.appearance)
+    ks = np.unique(np.linspace(0, nv - 1, min(samples, nv)).round().astype(int))
+    sim = unit(visible.appearance[ks]) @ unit(ir.appearance).T  # (len(ks), ni)
+    tv = ks / visible.fps
+
+    def curve(lags: np.ndarray, use: np.ndarray, need_s: float) -> np.ndarray:
+        pos = (tv[None, use] - lags[:, None]) * ir.fps  # IR frame position of each sample under each offset
+        inside = (pos >= 0) & (pos <= ni - 1)
+        j0 = np.clip(np.floor(pos).astype(int), 0, max(ni - 2, 0))
+        frac = np.clip(pos - j0, 0.0, 1.0)
+        rows = np.broadcast_to(np.flatnonzero(use), pos.shape)
+        j1 = np.minimum(j0 + 1, ni - 1)
+        val = (1 - frac) * sim[rows, j0] + frac * sim[rows, j1]
+        count = inside.sum(axis=1)
+        span = np.where(inside, tv[None, use], np.nan)
+        with np.errstate(invalid="ignore"):
+            covered = np.nanmax(span, axis=1, initial=-np.inf) - np.nanmin(span, axis=1, initial=np.inf)
+        return np.where((count >= 3) & (covered >= need_s - 1.0 / visible.fps),
+                        np.where(inside, val, 0.0).sum(axis=1) / np.maximum(count, 1), np.nan)
+
+    def halves(offset_s: float) -> tuple[bool, tuple[float, float]]:
+        t0, t1 = max(0.0, offset_s), min(nv / visible.fps, offset_s + ni / ir.fps)
+        mid = 0.5 * (t0 + t1)
+        peaks = []
+        for h0, h1 in ((t0, mid), (mid, t1)):
+            use = (tv >= h0) & (tv < h1)
+            sc = curve(lags_s, use, 0.9 * (h1 - h0)) if use.sum() >= 3 else np.full(len(lags_s), np.nan)
+            if not np.isfinite(sc).any():
+                return False, (math.nan, math.nan)
+            peaks.append(float(lags_s[int(np.nanargmax(sc))]))
+        return all(abs(p - offset_s) <= tolerance_s for p in peaks), (peaks[0], peaks[1])
+
+    return curve(lags_s, np.ones(len(tv), bool), min_overlap_s), "", halves
+
+
+def estimate_offset(visible: MotionSignal | RecordingCues, ir: MotionSignal | RecordingCues,
+                    config: SyncConfig = SyncConfig()) -> SyncResult:
+    """The IR recording's start on the visible clock, from every cue the two recordings carry.
 
     Parameters
     ----------
-    visible, ir : MotionSignal
-        From :func:`motion_signal` (any frame rates, any sizes).
+    visible, ir : MotionSignal or RecordingCues
+        From :func:`motion_signal` (global motion only) or :func:`recording_cues`
+        (any frame rates, any sizes; local motion and appearance when both
+        carry a ``scene`` on the same grid).
     config : SyncConfig
 
     Returns
     -------
     SyncResult
+        ``cue`` names the cue that decided; ``cues`` holds every cue's measurement.
 
     Raises
     ------
     InputError
-        When there is no usable shared motion (a static camera, a featureless
-        recording, or two recordings of different flights): the peak score
-        is below ``config.min_score`` or the peak is not clearly the best.
+        When no cue decides (each one's reason in the message), the deciding
+        cues disagree, or the recordings are shorter than the overlap needed.
     """
+    vc = visible if isinstance(visible, RecordingCues) else RecordingCues(visible, None)
+    ic = ir if isinstance(ir, RecordingCues) else RecordingCues(ir, None)
+    vm, im = vc.motion, ic.motion
     rate = config.rate_hz
-    lowpass = 0.4 * min(visible.fps, ir.fps)
-    a, va = _resample(visible, rate, config.highpass_s, lowpass)
-    b, vb = _resample(ir, rate, config.highpass_s, lowpass)
-    a = np.where(va[:, None], a, 0.0)
-    b = np.where(vb[:, None], b, 0.0)
-    for name, sig in (("visible", a), ("IR", b)):
-        if not np.any(np.abs(sig) > 1e-6):
-            raise InputError(f"the {name} recording shows no camera motion (the picture does not move); "
-                             f"sync needs both recordings to move together, e.g. during a flight")
-    # a[i] at visible time i/rate; b[j] at IR time j/rate = visible time offset + j/rate.
-    # At offset O (L = O * rate samples), a[i] matches b[i - L].
+    vis_len_s, ir_len_s = vm.frames / vm.fps, im.frames / im.fps
+    min_overlap_s = max(config.min_overlap_s, config.min_overlap_fraction * min(vis_len_s, ir_len_s))
+    min_overlap_s = min(min_overlap_s, min(vis_len_s, ir_len_s))
+    if min(vis_len_s, ir_len_s) < config.min_overlap_s:
+        raise InputError(f"the recordings last {vis_len_s:.1f} s and {ir_len_s:.1f} s; sync needs at "
+                         f"least {config.min_overlap_s:g} s of both (SyncConfig.min_overlap_s)")
     max_lag = int(round(config.max_offset_s * rate))
     lags = np.arange(-max_lag, max_lag + 1)
-    min_overlap = int(config.min_overlap_s * rate)
-    if min(len(a), len(b)) < min_overlap:
-        raise InputError(f"the recordings last {len(a) / rate:.1f} s and {len(b) / rate:.1f} s; sync needs at "
-                         f"least {config.min_overlap_s:g} s of both (SyncConfig.min_overlap_s)")
-    scores = _lagged_scores(a, b, lags, min_overlap)
     lags_s = lags / rate
-    if not np.isfinite(scores).any():
-        raise InputError(f"the recordings never overlap for {config.min_overlap_s:g} s within offsets of "
-                         f"+-{config.max_offset_s:g} s; raise --max-offset-s")
-    offset, score, k = _peak(lags_s, scores)
-    far = np.abs(lags_s - lags_s[k]) > config.exclusion_s
-    second = float(np.nanmax(scores[far])) if np.isfinite(scores[far]).any() else 0.0
-    ratio = score / second if second > 0 else math.inf
-    if score < config.min_score:
-        raise InputError(f"no usable shared motion: the best match of the two recordings' image motion scores "
-                         f"{score:.2f} (needs >= {config.min_score:g}); are both from the same flight and mount, "
-                         f"and does the camera move (turns, wobble) while both record?")
-    if ratio < config.min_peak_ratio:
-        raise InputError(f"no clear offset: the best match ({score:.2f} at {offset:+.3f} s) is hardly better than "
-                         f"{second:.2f} elsewhere (ratio {ratio:.2f}, needs >= {config.min_peak_ratio:g}); "
-                         f"the motion may be too regular; use a stretch with turns or gusts")
+    min_overlap = int(min_overlap_s * rate * 0.999)
+    cues: list[CueResult] = []
 
-    # clock-rate difference: the offset measured again in windows along the visible recording
+    # global motion: the whole picture's shift, as the two cameras of one rigid mount turn together
+    lowpass = 0.4 * min(vm.fps, im.fps)
+    a = b = None
+    note = ""
+    try:
+        a, va = _resample(vm, rate, config.highpass_s, lowpass)
+        b, vb = _resample(im, rate, config.highpass_s, lowpass)
+    except InputError as exc:
+        note = str(exc)
+    if a is not None:
+        a = np.where(va[:, None], a, 0.0)
+        b = np.where(vb[:, None], b, 0.0)
+        for name, sig in (("visible", a), ("IR", b)):
+            if not note and not np.any(np.abs(sig) > 1e-6):
+                note = f"the {name} picture does not move"
+    frame_s = 1.0 / max(vm.fps, im.fps)
+    tol = 2 * frame_s
+
+    def halves_of(x: np.ndarray, y: np.ndarray, scorer):
+        return lambda offset: _halves_agree(x, y, offset, lags, rate, scorer, tol)
+
+    g_scores = np.full(len(lags), np.nan) if note else _lagged_scores(a, b, lags, min_overlap)
+    cues.append(_cue("global motion", lags_s, g_scores, min_score=config.min_score, min_ratio=config.min_peak_ratio,
+                     min_z=config.min_z, exclusion_s=config.exclusion_s, note=note,
+                     halves=None if note else halves_of(a, b, _lagged_scores)))
+    # local motion and appearance: on the common grid
+    if vc.scene is not None and ic.scene is not None:
+        l_scores, note, series = _local_motion_scores(vc.scene, ic.scene, lags, rate, min_overlap, config)
+        cues.append(_cue("local motion", lags_s, l_scores, min_score=config.local_min_score,
+                         min_ratio=config.local_min_peak_ratio, min_z=config.min_z, exclusion_s=config.exclusion_s,
+                         note=note, halves=None if note else halves_of(series[0], series[1], _pooled_scores)))
+        ap_scores, note, ap_halves = _appearance_scores(vc.scene, ic.scene, lags_s, min_overlap_s, tol)
+        cues.append(_cue("appearance", lags_s, ap_scores, min_score=config.appearance_min_score,
+                         min_ratio=config.appearance_min_peak_ratio, min_z=config.min_z,
+                         exclusion_s=config.exclusion_s, note=note, halves=ap_halves))
+    decided = [c for c in cues if c.decided]
+    if not decided:
+        tried = "; ".join(f"{c.name}: {c.note}" for c in cues)
+        missing = "" if len(cues) > 1 else " (local motion and appearance need the recordings' frames)"
+        raise InputError(f"no cue decides the offset ({tried}){missing}; are both recordings of the same "
+                         f"scene at the same time, and does something move (the camera, or people in view)?")
+    offs = [c.offset_s for c in decided]
+    if max(offs) - min(offs) > 2 * frame_s:
+        raise InputError("the cues disagree: " + "; ".join(f"{c.name} {c.offset_s:+.3f} s" for c in decided)
+                         + "; check that both recordings are of the same scene, or cut the stretch where they agree")
+    best = max(decided, key=lambda c: (c.peak_ratio, c.score))
+    offset = best.offset_s
+    # refine with global motion where it has a peak of its own near the deciding cue's: when the camera
+    # moves it is precise to a fraction of a frame even where its peak alone was not clear (a steady flight),
+    # while appearance (a broad hump) and local motion (frame differences of a moving camera) are coarser
+    g = cues[0]
+    refined_by = ""
+    if best is not g and np.isfinite(g.scores).any():
+        near = np.flatnonzero(np.abs(lags_s - offset) <= max(0.15, 3 * frame_s))
+        seg = g.scores[near]
+        if np.isfinite(seg).all():
+            k = int(np.argmax(seg))
+            if 0 < k < len(seg) - 1 and seg[k] >= config.min_score:
+                offset, _, _ = _peak(lags_s[near], seg)
+                refined_by = g.name
+    ir_fps_measured = im.fps
+    win_off: list[float] = []
+    win_mid: list[float] = []
+    vis_end = vis_len_s
+    if a is not None and not cues[0].note:
+        offset, ir_fps_measured, win_off, win_mid = _clock_rate(a, b, offset, vm, im, config)
+    overlap = max(0.0, min(vis_end, offset + ir_len_s) - max(0.0, offset))
+    return SyncResult(offset_s=float(offset), visible_fps=vm.fps, ir_fps=im.fps,
+                      ir_fps_measured=float(ir_fps_measured), score=float(best.score),
+                      peak_ratio=float(best.peak_ratio),
+                      window_offsets_s=tuple(float(v) for v in win_off),
+                      window_centres_s=tuple(float(v) for v in win_mid), overlap_s=float(overlap),
+                      visible_frames=vm.frames, ir_frames=im.frames, lags_s=best.lags_s, scores=best.scores,
+                      cue=best.name, cues=tuple(cues), refined_by=refined_by)
+
+
+def _clock_rate(a: np.ndarray, b: np.ndarray, offset: float, visible: MotionSignal, ir: MotionSignal,
+                config: SyncConfig) -> tuple[float, float, list[float], list[float]]:
+    """The offset measured again in windows along the visible recording, for a clock-rate difference.
+
+    Returns the offset, the IR frame rate on the visible clock, and the windows' offsets and centres.
+    """
+    rate = config.rate_hz
     vis_end = len(a) / rate
     ir_fps_measured = ir.fps
     win_off: list[float] = []
@@ -452,23 +896,39 @@ def estimate_offset(visible: MotionSignal, ir: MotionSignal, config: SyncConfig 
             if drift_s > 0.5 / max(visible.fps, ir.fps) and drift_s > 4 * resid:
                 ir_fps_measured = ir.fps / (1.0 + slope)
                 offset = c0 / (1.0 - slope)  # L(offset) = offset: the visible time of IR frame 0
-    overlap = max(0.0, min(vis_end, offset + len(b) / rate) - max(0.0, offset))
-    return SyncResult(offset_s=float(offset), visible_fps=visible.fps, ir_fps=ir.fps,
-                      ir_fps_measured=float(ir_fps_measured), score=float(score), peak_ratio=float(ratio),
-                      window_offsets_s=tuple(float(v) for v in win_off),
-                      window_centres_s=tuple(float(v) for v in win_mid), overlap_s=float(overlap),
-                      visible_frames=visible.frames, ir_frames=ir.frames, lags_s=lags_s, scores=scores)
+    return offset, ir_fps_measured, win_off, win_mid
 
 
 def sync_files(visible_path: str | Path, ir_path: str | Path, config: SyncConfig = SyncConfig(), *,
-               show_progress: bool = False) -> SyncResult:
-    """:func:`estimate_offset` of two video files."""
+               show_progress: bool = False, W_ir_to_visible: np.ndarray | None = None,
+               visible_fps: float | None = None, ir_fps: float | None = None) -> SyncResult:
+    """:func:`estimate_offset` of two recordings (video files or frame sequences), with every cue.
+
+    Parameters
+    ----------
+    W_ir_to_visible : ndarray, (3, 3), optional
+        The calibration's IR -> visible homography; without it the IR is
+        taken to see the visible's field (a registered pair) for local motion,
+        and the appearance cue is not tried.
+    visible_fps, ir_fps : float, optional
+        Frame rates of frame sequences (a video's container rate otherwise).
+    """
     from concurrent.futures import ThreadPoolExecutor
 
+    from stimuli.video import video_info
+
+    vsize = video_info(visible_path, fps=visible_fps).size
+    isize = video_info(ir_path, fps=ir_fps).size
+    grid = grid_size(vsize)
+    to_grids = (to_grid_matrix(vsize, vsize), to_grid_matrix(isize, vsize, W_ir_to_visible))
     # the two recordings in two threads: OpenCV decodes and correlates without holding the GIL
     with ThreadPoolExecutor(max_workers=2) as pool:
-        jobs = [pool.submit(motion_signal_of_file, p, analysis_width_px=config.analysis_width_px,
-                            show_progress=show_progress and i == 0) for i, p in enumerate((visible_path, ir_path))]
+        # without a calibration the grids line up only roughly (exactly for a registered pair): local motion
+        # per region tolerates that, the appearance of two bands is compared only through W
+        jobs = [pool.submit(cues_of_file, p, analysis_width_px=config.analysis_width_px, fps=f,
+                            show_progress=show_progress and i == 0, to_grid=m, grid=grid,
+                            appearance=W_ir_to_visible is not None)
+                for i, (p, f, m) in enumerate(((visible_path, visible_fps, to_grids[0]), (ir_path, ir_fps, to_grids[1])))]
         vis, ir = (j.result() for j in jobs)
     return estimate_offset(vis, ir, config)
 
@@ -561,7 +1021,7 @@ def _is_grey(frame: np.ndarray) -> bool:
 
 
 def cut_pair(visible_path: str | Path, ir_path: str | Path, *, offset_s: float, ir_fps: float | None = None,
-             start_s: float, length_s: float, out_visible: str | Path, out_ir: str | Path,
+             visible_fps: float | None = None, start_s: float, length_s: float, out_visible: str | Path, out_ir: str | Path,
              out_fps: float | None = None, show_progress: bool = False) -> int:
     """Write the aligned pair: the same frame count and fps, frame k of both taken at the same moment.
 
@@ -573,7 +1033,9 @@ def cut_pair(visible_path: str | Path, ir_path: str | Path, *, offset_s: float, 
         From :func:`estimate_offset` (visible time of the IR's first frame).
     ir_fps : float or None
         The IR frame rate on the visible clock (``SyncResult.ir_fps_measured``);
-        None: the container's.
+        None: the container's (an IR frame sequence needs it).
+    visible_fps : float or None
+        The frame rate of a visible frame sequence (None: the container's).
     start_s, length_s : float
         The cut on the visible clock, seconds.
     out_visible, out_ir : path-like
@@ -602,8 +1064,12 @@ def cut_pair(visible_path: str | Path, ir_path: str | Path, *, offset_s: float, 
     from stimuli.video import VideoWriter, video_info
 
     visible_path, ir_path = Path(visible_path), Path(ir_path)
-    vinfo, iinfo = video_info(visible_path), video_info(ir_path)
+    vinfo, iinfo = video_info(visible_path, fps=visible_fps), video_info(ir_path)
     ir_fps = float(iinfo.fps if ir_fps is None else ir_fps)
+    for name, fps, opt in (("visible", vinfo.fps, "--visible-fps"), ("IR", ir_fps, "--ir-fps")):
+        if not (fps > 0 and math.isfinite(fps)):
+            raise InputError(f"the {name} recording has no frame rate of its own (a frame sequence); give it "
+                             f"with {opt}")
     out_fps = float(vinfo.fps if out_fps is None else out_fps)
     if not (length_s > 0 and math.isfinite(length_s)):
         raise InputError(f"--length-s: expected a positive number of seconds, got {length_s!r}")

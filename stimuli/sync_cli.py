@@ -49,16 +49,25 @@ def register(subparsers) -> None:
     """Add the ``sync`` and ``cut`` sub-commands to the ``wisar`` parser."""
     p = subparsers.add_parser(
         "sync", help="find the time offset between a visible and an IR recording of one flight",
-        description="Measure the global image motion of each recording (phase correlation of consecutive "
-                    "frames), resample both to one time base and cross-correlate them: the offset at which the "
-                    "two cameras of one rigid mount move together. Prints the offset (the visible-clock time "
-                    "of the IR recording's first frame), the frame rates, and the confidence (peak score 0-1 "
-                    "and how far it stands above the next best offset). Refuses a pair without usable shared "
-                    "motion (exit 2). With --cut, also writes the aligned pair (see 'wisar cut').")
+        description="Measure every cue the two recordings share, each against every offset: the global image "
+                    "motion (the two cameras of one rigid mount turn together), the local motion (frame "
+                    "differences per region: people moving before a still or hand-held mount) and, with "
+                    "--calibration, the appearance (the IR warped onto the visible: edges that agree). Prints "
+                    "the offset (the visible-clock time of the IR recording's first frame), the frame rates, "
+                    "and the confidence: which cue decided, its peak score and how far it stands above the next "
+                    "best offset. Refuses (exit 2) when no cue decides, naming each cue and why. Recordings or "
+                    "frame sequences of at least 4 s. With --cut, also writes the aligned pair (see 'wisar cut').")
     p.add_argument("visible", metavar="VISIBLE", help="the visible recording (any video OpenCV reads)")
     p.add_argument("ir", metavar="IR", help="the IR recording")
     p.add_argument("--max-offset-s", type=_positive, default=30.0,
                    help="search offsets within +- this many seconds (default 30)")
+    p.add_argument("--calibration", metavar="FILE", default=None,
+                   help="calibration.json of the mount: adds the appearance cue (the IR warped by W against the "
+                        "visible's edges), which finds the offset of a steady survey flight")
+    p.add_argument("--visible-fps", type=_positive, default=None,
+                   help="frame rate of a visible frame sequence (a folder of numbered PNG/TIFF or a pattern such "
+                        "as seq/%%04dv.png); a video's own rate otherwise")
+    p.add_argument("--ir-fps", type=_positive, default=None, help="frame rate of an IR frame sequence")
     p.add_argument("--plot", metavar="PNG", default=None, help="write the correlation curve to this PNG")
     p.add_argument("--json", metavar="FILE", default=None,
                    help="write the result as JSON (wisar-sync/1; 'wisar cut --sync FILE' reads it)")
@@ -81,7 +90,10 @@ def register(subparsers) -> None:
                    help="visible-clock time of the IR recording's first frame (from 'wisar sync')")
     g.add_argument("--sync", metavar="FILE", default=None, help="the JSON written by 'wisar sync --json'")
     c.add_argument("--ir-fps", type=_positive, default=None,
-                   help="the IR frame rate on the visible clock (default: from --sync, else the container's)")
+                   help="the IR frame rate on the visible clock (default: from --sync, else the container's; "
+                        "needed for an IR frame sequence)")
+    c.add_argument("--visible-fps", type=_positive, default=None,
+                   help="frame rate of a visible frame sequence (folder of numbered frames or a %%04d pattern)")
     _add_cut_args(c, required=True)
     c.set_defaults(func=_cut)
 
@@ -95,7 +107,12 @@ def _print_result(r, visible: str, ir: str) -> None:
           f"{r.visible_frames / r.visible_fps:.1f} s), IR {r.ir_fps:.4g} fps ({r.ir_frames} frames, "
           f"{r.ir_frames / r.ir_fps:.1f} s)"
           + ("" if r.ir_fps_measured == r.ir_fps else f"; IR clock measured at {r.ir_fps_measured:.5g} fps"))
-    print(f"confidence: score {r.score:.2f} (0-1), peak {r.peak_ratio:.2f}x the next best offset{spread}")
+    refined = f", refined by {r.refined_by}" if r.refined_by else ""
+    print(f"confidence: {r.cue} decided{refined}: score {r.score:.2f} (0-1), peak {r.peak_ratio:.2f}x the next "
+          f"best offset{spread}")
+    for c in r.cues:
+        if c.name != r.cue:
+            print(f"  {c.name}: " + (f"agrees ({c.offset_s:+.3f} s)" if c.decided else c.note))
     t0 = max(0.0, r.offset_s)
     t1 = min(r.visible_frames / r.visible_fps, r.offset_s + r.ir_frames / r.ir_fps_measured)
     print(f"both record from {t0:.2f} s to {t1:.2f} s on the visible clock ({r.overlap_s:.1f} s)")
@@ -116,8 +133,14 @@ def _sync(args: argparse.Namespace) -> int:
                                   ("--out-visible", args.out_visible), ("--out-ir", args.out_ir)) if v is None]
         if missing:
             raise InputError(f"--cut needs {', '.join(missing)} as well")
+    W = None
+    if args.calibration:
+        from wisar_common.formats.calibration import load_calibration
+
+        W = load_calibration(args.calibration).W_ir_to_visible
     result = sync_files(args.visible, args.ir, SyncConfig(max_offset_s=args.max_offset_s),
-                        show_progress=sys.stderr.isatty())  # a bar on a terminal only: logs keep one error line
+                        show_progress=sys.stderr.isatty(),  # a bar on a terminal only: logs keep one error line
+                        W_ir_to_visible=W, visible_fps=args.visible_fps, ir_fps=args.ir_fps)
     _print_result(result, args.visible, args.ir)
     if args.plot:
         plot_correlation(result, args.plot)
@@ -135,7 +158,8 @@ def _sync(args: argparse.Namespace) -> int:
 def _do_cut(args: argparse.Namespace, *, offset_s: float, ir_fps: float | None) -> None:
     from stimuli.sync import cut_pair
 
-    n = cut_pair(args.visible, args.ir, offset_s=offset_s, ir_fps=ir_fps, start_s=args.start_s,
+    n = cut_pair(args.visible, args.ir, offset_s=offset_s, ir_fps=ir_fps, visible_fps=args.visible_fps,
+                 start_s=args.start_s,
                  length_s=args.length_s, out_visible=args.out_visible, out_ir=args.out_ir, out_fps=args.fps,
                  show_progress=True)
     print(f"wrote {args.out_visible} and {args.out_ir}: {n} frames each, the same frame rate")

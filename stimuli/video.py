@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Iterator
 
 import os
+import re
 
 import cv2
 import numpy as np
@@ -68,6 +69,133 @@ def unreadable_reason(path: str | Path) -> str:
             "its index, the 'moov atom'); copy it again from its source, or re-encode it to .mp4 or .mkv")
 
 
+#: Image suffixes read as frame sequences.
+FRAME_SUFFIXES = (".png", ".tif", ".tiff")
+_NUMBER_RE = re.compile(r"(\d+)(?=\D*\.[^.]+$)")  # the last number of the name (7400v.png, frame_0001.tif)
+_PRINTF_RE = re.compile(r"%(0?)(\d*)d")
+
+
+def is_sequence(path: str | Path) -> bool:
+    """True when ``path`` names a frame sequence: a folder of frames, or a pattern such as ``frames/%04dv.png``."""
+    return Path(path).is_dir() or bool(_PRINTF_RE.search(Path(path).name))
+
+
+def frame_files(folder: str | Path) -> list[Path]:
+    """The frames of a sequence in order: a folder of ``*.png`` / ``*.tif(f)``, or a ``%04dv.png`` pattern.
+
+    In a folder, each name's last number is its frame number (``frame_000000.png``,
+    ``ir-17.tiff``, ``7400v.png``); a pattern names them (``seq/%04dv.png``
+    takes ``seq/7400v.png``, ... and no other file). The numbers must run without
+    gaps, one suffix for all.
+
+    Raises
+    ------
+    InputError
+        One line naming the folder (and the file) and the fix: no frames, a
+        name without a number, two files of one number, mixed suffixes, a gap.
+    """
+    folder = Path(folder)
+    pattern = None
+    if not folder.is_dir() and _PRINTF_RE.search(folder.name):
+        m = _PRINTF_RE.search(folder.name)
+        digits = r"\d{%s}" % m.group(2) if m.group(1) and m.group(2) else r"\d+"
+        pattern = re.compile(re.escape(folder.name[:m.start()]) + f"({digits})" + re.escape(folder.name[m.end():]) + "$")
+        folder = folder.parent
+    if not folder.is_dir():
+        raise InputError(f"{folder}: not a folder of frames (nor a video file)")
+    if pattern is not None:
+        found = [(p, pattern.match(p.name)) for p in folder.iterdir() if p.is_file()]
+        files = sorted(p for p, m in found if m)
+        if not files:
+            raise InputError(f"{folder}: no file matches {pattern.pattern}; check the pattern (e.g. %04dv.png "
+                             f"for 7400v.png)")
+    else:
+        files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in FRAME_SUFFIXES)
+    if not files:
+        raise InputError(f"{folder}: no PNG or TIFF frames; put the frames there as NAME_000000.png, "
+                         f"NAME_000001.png, ...")
+    suffixes = sorted({p.suffix.lower().replace(".tiff", ".tif") for p in files})
+    if len(suffixes) > 1:
+        raise InputError(f"{folder}: frames of mixed types ({', '.join(suffixes)}); keep one format "
+                         f"(convert the others)")
+    numbered: dict[int, Path] = {}
+    for p in files:
+        m = pattern.match(p.name) if pattern is not None else _NUMBER_RE.search(p.name)
+        if m is None:
+            raise InputError(f"{p}: frame file name has no frame number before its suffix; name the frames "
+                             f"NAME_000000{p.suffix}, NAME_000001{p.suffix}, ...")
+        k = int(m.group(1))
+        if k in numbered:
+            raise InputError(f"{p}: frame number {k} is also {numbered[k].name}; keep one file per frame")
+        numbered[k] = p
+    keys = sorted(numbered)
+    expected = range(keys[0], keys[0] + len(keys))
+    if keys != list(expected):
+        missing = sorted(set(range(keys[0], keys[-1] + 1)) - set(keys))
+        raise InputError(f"{folder}: frame numbers have gaps (missing {', '.join(map(str, missing[:5]))}"
+                         f"{', ...' if len(missing) > 5 else ''} between {keys[0]} and {keys[-1]}); every frame "
+                         f"of the video must be there, numbered consecutively (re-export the sequence)")
+    return [numbered[k] for k in keys]
+
+
+class FrameSequence:
+    """A frame sequence read like a ``cv2.VideoCapture``: ``read``, ``grab``, ``get``, ``set``, ``release``.
+
+    Frames are decoded with ``cv2.imread`` as 8-bit BGR (a 16-bit frame is
+    scaled to 8 bits by OpenCV); the frame rate is the one given (0 if none).
+    OpenCV's own image-sequence backend needs a printf pattern and starts at
+    a number at most 4 (it cannot open TNO's 7400v.png), hence this class.
+    """
+
+    def __init__(self, path: str | Path, fps: float | None = None) -> None:
+        self.path = Path(path)
+        self.files = frame_files(path)
+        self.fps = float(fps or 0.0)
+        self.pos = 0
+        first = self._load(0)
+        self.size = (first.shape[1], first.shape[0])
+
+    def _load(self, k: int) -> np.ndarray:
+        img = cv2.imread(str(self.files[k]), cv2.IMREAD_COLOR)
+        if img is None:
+            raise InputError(f"{self.files[k]}: OpenCV cannot read this image; save the frame as PNG or TIFF")
+        return img
+
+    def isOpened(self) -> bool:  # noqa: N802 (cv2.VideoCapture's name)
+        return True
+
+    def read(self) -> tuple[bool, np.ndarray | None]:
+        if self.pos >= len(self.files):
+            return False, None
+        img = self._load(self.pos)
+        if (img.shape[1], img.shape[0]) != self.size:
+            raise InputError(f"{self.files[self.pos]}: frame is {img.shape[1]}x{img.shape[0]} but "
+                             f"{self.files[0].name} is {self.size[0]}x{self.size[1]}; every frame of a sequence "
+                             f"must have one size (re-export the sequence)")
+        self.pos += 1
+        return True, img
+
+    def grab(self) -> bool:
+        if self.pos >= len(self.files):
+            return False
+        self.pos += 1
+        return True
+
+    def get(self, prop: int) -> float:
+        return {cv2.CAP_PROP_FRAME_COUNT: len(self.files), cv2.CAP_PROP_FPS: self.fps,
+                cv2.CAP_PROP_FRAME_WIDTH: self.size[0], cv2.CAP_PROP_FRAME_HEIGHT: self.size[1],
+                cv2.CAP_PROP_POS_FRAMES: self.pos}.get(prop, 0.0)
+
+    def set(self, prop: int, value: float) -> bool:
+        if prop == cv2.CAP_PROP_POS_FRAMES:
+            self.pos = int(min(max(value, 0), len(self.files)))
+            return True
+        return False
+
+    def release(self) -> None:
+        self.pos = len(self.files)
+
+
 @dataclass(frozen=True)
 class VideoInfo:
     """What the container says about a video.
@@ -87,8 +215,14 @@ class VideoInfo:
     size: tuple[int, int]
 
 
-def open_capture(path: str | Path) -> tuple[cv2.VideoCapture, VideoInfo]:
-    """Open a video for reading.
+def open_capture(path: str | Path, *, fps: float | None = None) -> tuple[cv2.VideoCapture, VideoInfo]:
+    """Open a recording for reading: a video file, or a frame sequence (:func:`frame_files`).
+
+    Parameters
+    ----------
+    fps : float, optional
+        The frame rate of a frame sequence (which has none of its own; 0 without
+        it); for a video file, overrides the container's when given.
 
     Raises
     ------
@@ -96,6 +230,9 @@ def open_capture(path: str | Path) -> tuple[cv2.VideoCapture, VideoInfo]:
         If the file is missing or OpenCV cannot decode it.
     """
     path = Path(path)
+    if is_sequence(path):
+        seq = FrameSequence(path, fps)
+        return seq, VideoInfo(frames=len(seq.files), fps=seq.fps, size=seq.size)  # type: ignore[return-value]
     if not path.is_file():
         raise InputError(f"{path}: video file not found")
     cap = cv2.VideoCapture(str(path))
@@ -104,25 +241,30 @@ def open_capture(path: str | Path) -> tuple[cv2.VideoCapture, VideoInfo]:
         raise InputError(f"{path}: {unreadable_reason(path)}")
     info = VideoInfo(frames=int(cap.get(cv2.CAP_PROP_FRAME_COUNT)), fps=float(cap.get(cv2.CAP_PROP_FPS)),
                      size=(int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))))
+    if fps:
+        info = VideoInfo(frames=info.frames, fps=float(fps), size=info.size)
     return cap, info
 
 
-def video_info(path: str | Path) -> VideoInfo:
-    """Container metadata of a video (frame count, fps, size)."""
-    cap, info = open_capture(path)
+def video_info(path: str | Path, *, fps: float | None = None) -> VideoInfo:
+    """Container metadata of a video (frame count, fps, size), or a frame sequence's (fps as given)."""
+    cap, info = open_capture(path, fps=fps)
     cap.release()
     return info
 
 
-def iter_frames(path: str | Path, *, grey: bool = False, start: int = 0) -> Iterator[np.ndarray]:
-    """Yield the frames of a video, BGR uint8 (H, W, 3), or (H, W) if ``grey``.
+def iter_frames(path: str | Path, *, grey: bool = False, start: int = 0,
+                fps: float | None = None) -> Iterator[np.ndarray]:
+    """Yield the frames of a video or frame sequence, BGR uint8 (H, W, 3), or (H, W) if ``grey``.
 
     Parameters
     ----------
     start : int
         First frame index to yield (seeks, then decodes forward).
+    fps : float, optional
+        As :func:`open_capture`.
     """
-    cap, _ = open_capture(path)
+    cap, _ = open_capture(path, fps=fps)
     try:
         if start:
             cap.set(cv2.CAP_PROP_POS_FRAMES, start)

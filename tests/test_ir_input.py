@@ -3,7 +3,7 @@ palette refusal, and bad IR input from a subprocess (exit 2, one line naming the
 nothing written).
 
 Outside oracles: numpy for the gain formula and np.polyfit for the linear fit, OpenCV's own
-cv2.applyColorMap for palette frames, the real frames of tests/data/thermal.
+cv2.applyColorMap for palette frames, the real frames of ../shared/real/stills/flirpy.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 import pytest
 
+from tests.helpers.real import real_path
 from stimuli.calibration.factory import calibration_from_similarity
 from wisar_common.formats.calibration import save_calibration
 from wisar_common.errors import InputError
@@ -25,12 +26,13 @@ from stimuli.fusion import FramePipeline
 from stimuli.ir_input import (IrGain, IrInput, LinearCelsius, frame_files, ir_source_info, iter_ir_frames,
                               palette_problem)
 
-DATA = Path(__file__).parent / "data" / "thermal"
+def _data() -> Path:
+    return real_path("stills", "flirpy")
 FPS = 10.0
 
 
 def duo() -> np.ndarray:
-    return cv2.imread(str(DATA / "duo_pro_r_raw.png"), cv2.IMREAD_UNCHANGED)
+    return cv2.imread(str(_data() / "duo_pro_r_raw.png"), cv2.IMREAD_UNCHANGED)
 
 
 def write_folder(folder: Path, frames, suffix=".png", start=0) -> Path:
@@ -147,7 +149,7 @@ def test_bad_frame_folders_are_refused_naming_the_file(tmp_path, case):
 
 @pytest.mark.parametrize("cmap", ["JET", "INFERNO", "HOT", "RAINBOW", "BONE"])
 def test_palette_frames_are_refused_and_grey_ones_pass(cmap):
-    grey = cv2.imread(str(DATA / "baboons_aerial.jpg"), cv2.IMREAD_GRAYSCALE)
+    grey = cv2.imread(str(_data() / "baboons_aerial.jpg"), cv2.IMREAD_GRAYSCALE)
     coloured = cv2.applyColorMap(grey, getattr(cv2, f"COLORMAP_{cmap}"))
     msg = palette_problem(coloured, "ir.mp4")
     assert msg is not None and msg.startswith("ir.mp4: the IR frames are colour") and "export" in msg
@@ -155,7 +157,7 @@ def test_palette_frames_are_refused_and_grey_ones_pass(cmap):
 
 
 def test_grey_ir_through_a_lossy_mp4_is_not_taken_for_a_palette(tmp_path):
-    grey = cv2.imread(str(DATA / "baboons_aerial.jpg"), cv2.IMREAD_GRAYSCALE)
+    grey = cv2.imread(str(_data() / "baboons_aerial.jpg"), cv2.IMREAD_GRAYSCALE)
     path = tmp_path / "g.mp4"
     w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), FPS, (640, 512), True)
     w.write(cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR))
@@ -246,7 +248,7 @@ def test_wisar_fuse_refuses_a_folder_of_mixed_sizes_and_writes_nothing(tmp_path)
 
 @pytest.mark.slow
 def test_wisar_fuse_and_check_refuse_palette_ir_with_a_how_to_line(tmp_path):
-    grey = cv2.resize(cv2.imread(str(DATA / "baboons_aerial.jpg"), cv2.IMREAD_GRAYSCALE), (640, 512))
+    grey = cv2.resize(cv2.imread(str(_data() / "baboons_aerial.jpg"), cv2.IMREAD_GRAYSCALE), (640, 512))
     coloured = cv2.applyColorMap(grey, cv2.COLORMAP_INFERNO)
     tmp_root = tmp_path / "src"
     tmp_root.mkdir()

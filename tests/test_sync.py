@@ -68,7 +68,7 @@ def test_sync_refuses_a_camera_that_does_not_move():
     still = Flyover(make_texture(shape=(900, 1400), seed=2), Path2D(speed_px_s=0.0, wobble_px=0.0, wobble_deg=0.0,
                                                                      start=(700, 450)))
     vis, ir = _pair(30, 9, 1.0)
-    with pytest.raises(InputError, match="no camera motion|no usable shared motion"):
+    with pytest.raises(InputError, match="no cue decides the offset"):
         estimate_offset(motion_signal(still.frames(vis, 600), fps=30), motion_signal(still.frames(ir, 180), fps=9))
 
 
@@ -76,7 +76,7 @@ def test_sync_refuses_a_camera_that_does_not_move():
 def test_sync_refuses_recordings_of_two_different_flights(flyover):
     other = Flyover(make_texture(seed=5), Path2D(seed=9))
     vis, ir = _pair(30, 9, 0.0)
-    with pytest.raises(InputError, match="no usable shared motion|no clear offset"):
+    with pytest.raises(InputError, match="no cue decides the offset|the cues disagree"):
         estimate_offset(motion_signal(flyover.frames(vis, 1200), fps=30),
                         motion_signal(other.frames(ir, 360), fps=9), SyncConfig(max_offset_s=15))
 

@@ -1,10 +1,10 @@
-"""Thresholds on real thermal frames (tests/data/thermal, see its README for the sources).
+"""Thresholds on real thermal frames (../shared/real/stills/flirpy, see its README for the sources).
 
 Outside oracles: numpy's median and percentile (``inverted_cdf``) for the
 statistics, the frames' own content for what must be painted (the baboon
 group of the aerial frame lies in the box BABOONS, found by eye and checked
 in the README's figure), and the camera's Planck constants (exiftool's print
-of the FFF file, tests/data/thermal/README.md) for temperatures.
+of the FFF file, ../shared/real/stills/flirpy/README.md) for temperatures.
 """
 
 from __future__ import annotations
@@ -15,10 +15,12 @@ import cv2
 import numpy as np
 import pytest
 
+from tests.helpers.real import real_path
 from stimuli.fusion import (SCENE_K, FramePipeline, parse_threshold, scene_statistics, threshold_for_frame)
 from stimuli.ir_input import IrGain, IrInput, Planck
 
-DATA = Path(__file__).parent / "data" / "thermal"
+def _data() -> Path:
+    return real_path("stills", "flirpy")
 #: (x0, y0, x1, y1) around the 7 baboons of baboons_aerial.jpg, pixels.
 BABOONS = (375, 170, 435, 235)
 #: Planck constants of the two FFF files (exiftool -Planck*; the Duo Pro R values also in flirpy's frame_000000.txt).
@@ -27,11 +29,11 @@ T420 = Planck(R1=16125.7880859375, B=1420.0999755859375, F=1.0, O=-5588.0, R2=0.
 
 
 def grey(name: str) -> np.ndarray:
-    return cv2.imread(str(DATA / name), cv2.IMREAD_GRAYSCALE)
+    return cv2.imread(str(_data() / name), cv2.IMREAD_GRAYSCALE)
 
 
 def raw(name: str) -> np.ndarray:
-    img = cv2.imread(str(DATA / name), cv2.IMREAD_UNCHANGED)
+    img = cv2.imread(str(_data() / name), cv2.IMREAD_UNCHANGED)
     assert img is not None and img.dtype == np.uint16
     return img
 

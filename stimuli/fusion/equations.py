@@ -137,7 +137,7 @@ def scene_statistics(ir: np.ndarray) -> tuple[int, float]:
     gives the same median for odd pixel counts (tested). Frames of
     :data:`SCENE_SUBSAMPLE_PIXELS` pixels or more are counted on every second
     row (the histogram is most of the cost); on the four real frames of
-    tests/data/thermal both statistics are the same as the whole frame's
+    ../shared/real/stills/flirpy both statistics are the same as the whole frame's
     (tested).
     """
     sample = ir[::2] if ir.size >= SCENE_SUBSAMPLE_PIXELS else ir

@@ -56,7 +56,7 @@ _PERCENTILE_RE = re.compile(r"^p(\d+(?:\.\d+)?)$")
 _SCENE_RE = re.compile(r"^scene(?::(\d+(?:\.\d+)?))?(?::(\d+))?$")
 _CELSIUS_RE = re.compile(r"^(-?\d+(?:\.\d+)?)\s*(?:c|degc|°c)$")
 #: Default K of the scene-relative threshold (median + K robust standard deviations), from the real
-#: frames of tests/data/thermal (docs/fusion.md): K = 4 paints 6 of the 7 baboons of the aerial frame and
+#: frames of ../shared/real/stills/flirpy (docs/fusion.md): K = 4 paints 6 of the 7 baboons of the aerial frame and
 #: 0.07 % of it; K = 3 paints 1.5 % (ground texture), K = 5 only 3 baboons.
 SCENE_K = 4.0
 #: Longest temporal window of the scene-relative threshold, frames.
