@@ -1,15 +1,33 @@
 """Time offset between a visible and an IR recording of one flight, and cutting the aligned pair.
 
-The two cameras sit on one rigid mount, so they turn and move together: the
-*global image motion* of each stream (how far the whole picture shifts from
-one frame to the next) is the same signal in both, up to the cameras' scale
-(focal length, resolution) and a fixed rotation between their image axes.
-:func:`motion_signal` measures it per frame with OpenCV's phase correlation
-(``cv2.phaseCorrelate``: the shift of the whole frame, sub-pixel, with a
-response that says how well defined the shift was); :func:`estimate_offset`
-turns both into velocities in pixels per second at the true time of each
-frame pair, resamples them onto one time base, removes the slow part (the
-mean flight speed says nothing about time), and cross-correlates them.
+Every cue the two recordings share is measured at every candidate offset,
+and the one that stands out decides (:func:`estimate_offset`):
+
+- **global motion**: the two cameras sit on one rigid mount, so they turn
+  and move together; the shift of the whole picture from one frame to the
+  next (:func:`motion_signal`, OpenCV's phase correlation) is the same signal
+  in both, up to the cameras' scale and a fixed rotation of their image axes.
+  Both are turned into velocities at the true time of each frame pair,
+  resampled onto one time base, band-passed (the mean flight speed says
+  nothing about time) and cross-correlated.
+- **local motion**: for a still or hand-held mount, where the picture hardly
+  moves but people do: the mean absolute frame difference in each region of
+  a common grid (8 regions across), band-passed and correlated region by
+  region, pooled. Without a calibration the two fields are taken to be the
+  same (co-boresighted cameras, or a registered pair).
+- **appearance** (with a calibration): the IR warped by W onto the visible's
+  grid; the correlation of the two gradient magnitudes (edges, whatever
+  their polarity in each band) of frames taken at the same moment under the
+  candidate offset. A steady survey flight, whose global motion is one
+  constant, still looks like itself only at the right offset.
+
+A cue *decides* when its peak is high enough, stands clear of the next
+separate peak and of the spread of its curve, and each half of the overlap
+on its own peaks there too (:class:`SyncConfig`); the decisive cue with the
+clearest peak gives the offset, refined by global motion's own peak nearby
+when there is one (the most precise where the camera moves). Deciding cues
+that disagree by more than two frames, or no cue deciding, are refused with
+each cue's reason. Recordings of 4 s and more.
 
 Conventions
 -----------
@@ -18,12 +36,16 @@ recording's first frame was taken: IR frame ``j`` was taken at visible time
 ``offset_s + j / ir_fps`` (visible frame ``k`` at ``k / visible_fps``). A
 positive offset means the IR camera started later.
 
-The score at a lag is the best correlation between the two 2-D velocity
-signals over any rotation or mirror of one image's axes (the nuclear norm of
-their normalised 2x2 cross-covariance; 1 = the same motion up to a rotation
-and a scale). The *confidence* figures of a result are that score at the peak
-and how far the peak stands above the best lag more than
-:data:`SyncConfig.exclusion_s` away from it.
+Global motion's score at a lag is the best correlation between the two 2-D
+velocity signals over any rotation or mirror of one image's axes (the nuclear
+norm of their normalised 2x2 cross-covariance; 1 = the same motion up to a
+rotation and a scale). The *confidence* of a result is the deciding cue's
+name, its score at the peak and how far the peak stands above the next
+separate peak more than :data:`SyncConfig.exclusion_s` away from it.
+
+Frame sequences (a folder of numbered PNG/TIFF frames, or a pattern such as
+``seq/%04dv.png``, :func:`stimuli.video.frame_files`) are read as recordings,
+with the frame rate given.
 
 :func:`cut_pair` writes the aligned pair: for each output frame ``n`` (at
 ``out_fps``) the visible and IR frames taken nearest to visible time
@@ -37,7 +59,9 @@ one as ``.mkv`` or ``.mp4`` (mp4v, lossy, 10-100x smaller).
 ``ir_fps_measured`` (the IR rate on the visible clock; ``wisar cut --sync``
 uses it), ``score``, ``peak_ratio``, ``overlap_s``, ``visible_frames``,
 ``ir_frames``, ``window_offsets_s`` (null where a window had no clear
-peak), ``window_centres_s``, and the two input paths ``visible``, ``ir``.
+peak), ``window_centres_s``, ``cue`` (the deciding cue), ``refined_by``,
+``cues`` (each cue tried: ``cue``, ``offset_s``, ``score``, ``peak_ratio``,
+``z``, ``decided``, ``note``), and the two input paths ``visible``, ``ir``.
 ``wisar cut --sync`` refuses a file of another format or version.
 """
 
@@ -70,35 +94,56 @@ class SyncConfig:
         Motion slower than this period (seconds) is removed before the
         correlation (the mean flight speed and slow drifts).
     min_overlap_s : float
-        Lags at which the two recordings overlap for less than this are not
-        considered.
+        Lags at which the two recordings overlap for less than this, or for
+        less than ``min_overlap_fraction`` of the shorter one, are not considered.
     exclusion_s : float
         The second-best peak is searched at least this far from the best one.
     min_score : float
-        Below this peak score the result is refused (no usable shared motion).
-        Recordings of two different rendered flights peak at 0.24-0.34 over
-        +-15 s; the same flight at 0.9-0.98.
+        Below this peak score global motion does not decide. Recordings of two
+        different rendered flights peak at 0.24-0.34 over +-15 s; the same
+        flight at 0.9-0.98; hand-held M3SVD clips of different scenes up to 0.57.
     min_peak_ratio : float
-        Below this ratio of best to second-best peak the result is refused
-        (ambiguous: periodic or featureless motion).
+        Below this ratio of the best to the next separate peak global motion
+        does not decide (ambiguous: periodic or featureless motion, a steady flight).
     analysis_width_px : int
         Frames are reduced to this width (keeping aspect) before the phase
         correlation; global motion needs no fine detail.
     windows : int
         Number of windows in which the offset is measured again to estimate a
         clock-rate difference (0 to skip).
+    min_overlap_fraction : float
+        See ``min_overlap_s``.
+    min_length_s : float
+        Shorter recordings are refused.
+    local_min_score, local_min_peak_ratio : float
+        As ``min_score`` and ``min_peak_ratio``, for local motion (the pooled
+        correlation of the regions' frame-difference energy). The M3SVD clips
+        cut against themselves peak at 0.18-0.54; different clips up to 0.24.
+    appearance_min_score, appearance_min_peak_ratio : float
+        The same for appearance (the mean correlation of the two gradient
+        magnitudes on the grid); a 20 s rendered flight peaks at 0.63-0.66.
+    min_z : float
+        Every cue: the peak must stand this many robust standard deviations
+        (1.4826 MAD) above the rest of its curve. True M3SVD cuts: 6.2-12.9
+        (local motion); different clips up to 7.8, which the halves test refuses.
+
+    Every cue must also peak at the same offset (within two frames) in each
+    half of the overlap on its own: a true offset holds all along, a chance
+    match is one coincidence in one stretch (M3SVD: 19 of the 20 pairings of
+    different clips fail this, none of the true cuts).
     """
 
     max_offset_s: float = 30.0
     rate_hz: float = 100.0
     highpass_s: float = 4.0
-    min_overlap_s: float = 4.0
+    min_overlap_s: float = 3.0
     exclusion_s: float = 0.5
     min_score: float = 0.5
     min_peak_ratio: float = 1.15
     analysis_width_px: int = 200
     windows: int = 4
     min_overlap_fraction: float = 0.5
+    min_length_s: float = 4.0
     local_min_score: float = 0.15
     local_min_peak_ratio: float = 1.15
     appearance_min_score: float = 0.1
@@ -110,7 +155,7 @@ class SyncConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"SyncConfig.{name}: expected a positive number, got {v!r}")
-        for name in ("min_overlap_fraction", "min_z", "local_min_score", "local_min_peak_ratio", "appearance_min_score",
+        for name in ("min_overlap_fraction", "min_length_s", "min_z", "local_min_score", "local_min_peak_ratio", "appearance_min_score",
                      "appearance_min_peak_ratio"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -770,9 +815,9 @@ def estimate_offset(visible: MotionSignal | RecordingCues, ir: MotionSignal | Re
     vis_len_s, ir_len_s = vm.frames / vm.fps, im.frames / im.fps
     min_overlap_s = max(config.min_overlap_s, config.min_overlap_fraction * min(vis_len_s, ir_len_s))
     min_overlap_s = min(min_overlap_s, min(vis_len_s, ir_len_s))
-    if min(vis_len_s, ir_len_s) < config.min_overlap_s:
+    if min(vis_len_s, ir_len_s) < config.min_length_s:
         raise InputError(f"the recordings last {vis_len_s:.1f} s and {ir_len_s:.1f} s; sync needs at "
-                         f"least {config.min_overlap_s:g} s of both (SyncConfig.min_overlap_s)")
+                         f"least {config.min_length_s:g} s of both (SyncConfig.min_length_s)")
     max_lag = int(round(config.max_offset_s * rate))
     lags = np.arange(-max_lag, max_lag + 1)
     lags_s = lags / rate
@@ -942,11 +987,16 @@ def plot_correlation(result: SyncResult, path: str | Path) -> None:
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), gridspec_kw={"width_ratios": [3, 2]})
     ax = axes[0]
-    ax.plot(result.lags_s, result.scores, lw=0.8, color="0.25")
+    for c in result.cues or ():
+        if c.name != result.cue and np.isfinite(c.scores).any():
+            ax.plot(c.lags_s, c.scores, lw=0.6, alpha=0.6, label=c.name)
+    ax.plot(result.lags_s, result.scores, lw=0.8, color="0.25", label=f"{result.cue} (decided)")
     ax.axvline(result.offset_s, color="tab:red", lw=1)
     ax.set_xlabel("offset: visible time of the IR recording's first frame (s)")
-    ax.set_ylabel("motion correlation (0-1)")
-    ax.set_title(f"offset {result.offset_s:+.3f} s, score {result.score:.2f}, peak ratio {result.peak_ratio:.2f}")
+    ax.set_ylabel("correlation (0-1)")
+    ax.legend(loc="upper right", fontsize=7)
+    ax.set_title(f"offset {result.offset_s:+.3f} s by {result.cue}, score {result.score:.2f}, "
+                 f"peak ratio {result.peak_ratio:.2f}", fontsize=9)
     ax.set_ylim(0, 1.02)
     ax = axes[1]
     near = np.abs(result.lags_s - result.offset_s) <= 1.0

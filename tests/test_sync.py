@@ -109,9 +109,11 @@ def test_wisar_sync_then_cut_writes_an_aligned_pair_with_equal_frames_and_fps(re
     d, vis, ir = recordings
     res = _wisar("sync", d / "raw_visible.mp4", d / "raw_ir.mkv", "--json", d / "sync.json", "--plot", d / "c.png")
     assert res.returncode == 0, res.stderr
-    assert "offset: +4.2" in res.stdout and "confidence: score" in res.stdout
+    assert "offset: +4.2" in res.stdout and "confidence: global motion decided: score" in res.stdout
     data = json.loads((d / "sync.json").read_text())
     assert data["format"] == "wisar-sync/1" and abs(data["offset_s"] - 4.2) < 1 / 30
+    assert data["cue"] == "global motion" and [c["cue"] for c in data["cues"]] == ["global motion", "local motion",
+                                                                                     "appearance"]
     png = cv2.imread(str(d / "c.png"))
     assert png is not None and png.shape[1] > 600
     res = _wisar("cut", d / "raw_visible.mp4", d / "raw_ir.mkv", "--sync", d / "sync.json", "--start-s", "5",
@@ -177,3 +179,94 @@ def test_wisar_sync_refuses_a_static_pair_with_one_line(tmp_path):
     res = _wisar("sync", tmp_path / "v.mp4", tmp_path / "i.mkv")
     assert res.returncode == 2
     assert len(res.stderr.strip().splitlines()) == 1 and "motion" in res.stderr
+
+
+# ---------------------------------------------------------------------------------------------- every cue
+
+
+def _cues(frames, cam_size, vis_size, fps, W=None, appearance=True):
+    from stimuli.sync import grid_size, recording_cues, to_grid_matrix
+
+    return recording_cues(frames, fps=fps, to_grid=to_grid_matrix(cam_size, vis_size, W), grid=grid_size(vis_size),
+                          appearance=appearance)
+
+
+def _W(vis: Camera, ir: Camera, path: Path2D) -> np.ndarray:
+    """The true IR -> visible homography of two footage cameras on one path (the same at every moment)."""
+    def m(cam):
+        return np.vstack([cam.image_to_ground(path, 3.0), [0, 0, 1]])
+    return np.linalg.inv(m(vis)) @ m(ir)
+
+
+@pytest.fixture(scope="module")
+def steady():
+    """A survey flight at steady speed: no turns, no wobble (global motion is one constant)."""
+    return Flyover(make_texture(seed=3), Path2D(speed_px_s=40.0, wobble_px=0.0, wobble_deg=0.0, seed=3))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fi, offset_frames", [(30, 37), (30, -52), (9, 61)])
+def test_a_steady_survey_flight_is_synchronised_by_appearance_with_the_calibration(steady, fi, offset_frames):
+    # the cuts of issue 25: 20 s at 30/30 fps shifted by +37 and -52 visible frames, and with the IR at 9 fps by +61
+    offset_s = offset_frames / 30
+    vis = Camera((640, 480), 1.0, 0.0, start_s=5.0, fps=30)
+    ir = Camera((320, 240), 2.2, 3.0, start_s=5.0 + offset_s, fps=fi, ir=True)
+    vf, irf = list(steady.frames(vis, 600)), list(steady.frames(ir, 20 * fi))
+    with pytest.raises(InputError, match="no cue decides the offset.*global motion: .*appearance: not tried"):
+        estimate_offset(_cues(vf, vis.size, vis.size, 30, appearance=False),
+                        _cues(irf, ir.size, vis.size, fi, appearance=False))
+    r = estimate_offset(_cues(vf, vis.size, vis.size, 30), _cues(irf, ir.size, vis.size, fi, _W(vis, ir, steady.path)))
+    assert abs(r.offset_s - offset_s) < 1 / 30, (r.offset_s, offset_s)
+    assert r.cue == "appearance"
+    assert [c.name for c in r.cues] == ["global motion", "local motion", "appearance"]
+    assert not r.cues[0].decided and r.cues[0].note  # motion alone cannot pick the offset of a steady flight
+
+
+def _people(t: float, n: int = 4) -> np.ndarray:
+    """Centres (x, y) in [0, 1]^2 of n people walking at true time t (smooth, different paths)."""
+    k = np.arange(n)[:, None]
+    phase = np.array([[0.3, 1.1]]) * (k + 1)
+    return 0.5 + 0.35 * np.sin(2 * np.pi * (t / (5.0 + 1.7 * k) + phase)) * np.array([[1.0, 0.6]])
+
+
+def _still_frame(t: float, size, *, ir: bool, rng: np.random.Generator) -> np.ndarray:
+    """A still mount's frame at true time t: fixed ground, the people as discs (bright in IR), sensor noise."""
+    w, h = size
+    ground = cv2.resize(make_texture(shape=(240, 320), seed=7), (w, h), interpolation=cv2.INTER_AREA)
+    img = (255 - ground) // 2 + 20 if ir else ground.copy()
+    for x, y in _people(t):
+        cv2.circle(img, (int(x * w), int(y * h)), max(2, w // 40), 230 if ir else 40, -1)
+    return cv2.add(img, rng.normal(0, 2, img.shape).astype(np.float32).clip(-6, 6).astype(np.int8), dtype=cv2.CV_8U)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fi, offset_s, length_s", [(30, 0.8, 8.0), (9, -1.3, 8.0), (30, 0.5, 4.5)])
+def test_a_still_mount_with_people_walking_is_synchronised_by_local_motion(fi, offset_s, length_s):
+    rng = np.random.default_rng(0)
+    vis_size, ir_size = (320, 240), (160, 120)
+    vf = [_still_frame(k / 30, vis_size, ir=False, rng=rng) for k in range(int(length_s * 30))]
+    irf = [_still_frame(offset_s + j / fi, ir_size, ir=True, rng=rng) for j in range(int(length_s * fi))]
+    r = estimate_offset(_cues(vf, vis_size, vis_size, 30, appearance=False),
+                        _cues(irf, ir_size, vis_size, fi, appearance=False))
+    assert abs(r.offset_s - offset_s) < 1 / 30, (r.offset_s, offset_s)
+    assert r.cue == "local motion"
+
+
+@pytest.mark.slow
+def test_a_refusal_names_every_cue_tried_and_why():
+    rng = np.random.default_rng(1)
+    still = [_still_frame(0.0, (320, 240), ir=False, rng=rng) for _ in range(150)]  # nobody moves, nor the camera
+    ir = [_still_frame(0.0, (160, 120), ir=True, rng=rng) for _ in range(150)]
+    with pytest.raises(InputError) as exc:
+        estimate_offset(_cues(still, (320, 240), (320, 240), 30, appearance=False),
+                        _cues(ir, (160, 120), (320, 240), 30, appearance=False))
+    msg = str(exc.value)
+    assert msg.startswith("no cue decides the offset (global motion: ")
+    assert "; local motion: " in msg and "; appearance: not tried (needs the calibration" in msg
+
+
+def test_sync_refuses_recordings_shorter_than_4_s_naming_the_minimum():
+    rng = np.random.default_rng(2)
+    frames = [_still_frame(k / 30, (64, 48), ir=False, rng=rng) for k in range(100)]  # 3.3 s
+    with pytest.raises(InputError, match=r"last 3\.3 s and 3\.3 s; sync needs at least 4 s of both"):
+        estimate_offset(motion_signal(frames, fps=30), motion_signal(frames, fps=30))
