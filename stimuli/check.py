@@ -433,3 +433,41 @@ def _check_targets(path: Path, *, label: str, n_frames: int | None, size: tuple[
         out.append(Problem(str(path), "target_id, frame", f"a target has one row per frame in view; "
                            f"{rows_text(dup.to_numpy())} repeat a (target_id, frame) pair"))
     return out
+
+
+def threshold_tallies(root: str | Path, *, threshold=None) -> list[tuple[str, "PaintedTally"]]:
+    """What the set's threshold paints of each video's IR frames, at the set's own fusion settings.
+
+    Parameters
+    ----------
+    root : path-like
+        A stimulus set that passes :func:`check_set`.
+    threshold : optional
+        Another threshold than the set's (an option of the stage that will show the videos).
+
+    Returns
+    -------
+    list of (video id, stimuli.fusion.PaintedTally)
+        Every frame of every video, the scene window reset at each video's start
+        as a session does (:meth:`stimuli.fusion.FramePipeline.painted`).
+    """
+    from wisar_common.formats.calibration import load_calibration
+    from stimuli.fusion import FramePipeline, PaintedTally
+    from stimuli.ir_input import iter_ir_frames
+    from stimuli.stimulus_set import load_set
+
+    sset = load_set(root)
+    settings = sset.fusion_settings()
+    pipe = FramePipeline(load_calibration(sset.calibration),
+                         threshold=settings.threshold if threshold is None else threshold,
+                         ir_input=sset.ir_input_settings())
+    out = []
+    for v in sset.videos:
+        pipe.reset()
+        tally = PaintedTally()
+        for ir in iter_ir_frames(v.ir):
+            tally.add(*pipe.painted(ir))
+            # the window advances as in a session, where every frame is shown once
+            pipe.advance(ir)
+        out.append((v.id, tally))
+    return out

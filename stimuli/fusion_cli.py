@@ -198,7 +198,7 @@ def run_fuse(args: argparse.Namespace) -> int:
     check_folder(out_path.parent, option="--out", what="video")
 
     cal = load_calibration(cal_path)
-    vinfo, iinfo = video_info(vis_path), ir_source_info(ir_path)
+    vinfo, iinfo = video_info(vis_path, fps=entry.fps if entry else None), ir_source_info(ir_path)
     if ir_input is None:
         ir_input = IrInput(bits=16, gain=_ir_gain_option(args.ir_gain)) if iinfo.bits == 16 else (
             IrInput() if args.ir_gain is None else IrInput(gain=_ir_gain_option(args.ir_gain)))
@@ -248,6 +248,9 @@ def run_fuse(args: argparse.Namespace) -> int:
     used = f"{settings.describe()} ({source}); IR: {ir_input.describe()}"
     frames = 0
     fuse_s = 0.0
+    from stimuli.fusion import PaintedTally
+
+    tally = PaintedTally()  # what the threshold paints, for the warning after the video is written
     start = time.perf_counter()
     with atomic_file(out_path, inputs=inputs) as tmp:
         with VideoWriter(tmp, fps=fps, size=size, pad_odd=True) as writer:
@@ -260,6 +263,7 @@ def run_fuse(args: argparse.Namespace) -> int:
                     raise InputError(f"{short} ended after {frames} frames but {other} goes on; the visible and "
                                      f"IR videos must have the same number of frames (trim one)")
                 t0 = time.perf_counter()
+                tally.add(*pipeline.painted(ir))
                 if args.mode == "fused":
                     if flicker is None or flicker.frame_shows_overlay(frames, fps):
                         frame = pipeline.fused(visible, ir, out=visible)
@@ -281,4 +285,7 @@ def run_fuse(args: argparse.Namespace) -> int:
           f"{frames / total_s:.1f} frames/s overall (decode + {args.mode} + encode), "
           f"{args.mode} alone {frames / max(fuse_s, 1e-9):.1f} frames/s", file=sys.stdout)
     print(f"settings: {used}", file=sys.stdout)
+    print(f"threshold: {tally.summary()}", file=sys.stdout)
+    for w in tally.warnings():
+        print(f"wisar fuse: warning: {w}", file=sys.stderr)
     return 0

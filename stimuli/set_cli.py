@@ -83,6 +83,8 @@ def _check(args: argparse.Namespace) -> int:
     problems = check_set(args.set, show_progress=not args.quiet, video_checks=(tone_task_problem,))
     for warning in _warnings(args.set):
         print(f"wisar check: warning: {warning}", file=sys.stderr)
+    if not problems:
+        _print_painted(args.set)
     if problems:
         for p in problems:
             print(f"wisar check: {p}", file=sys.stderr)
@@ -91,6 +93,18 @@ def _check(args: argparse.Namespace) -> int:
         return 2
     print(f"{args.set}: usable")
     return 0
+
+
+def _print_painted(root) -> None:
+    """Per video, the share of IR pixels the set's threshold paints; a warning where it shows nothing or too much."""
+    from stimuli.check import threshold_tallies
+    from stimuli.stimulus_set import load_set
+
+    threshold = load_set(root).fusion_settings().threshold
+    for vid, tally in threshold_tallies(root):
+        print(f"{vid}: threshold {threshold} {tally.summary()}")
+        for w in tally.warnings():
+            print(f"wisar check: warning: video {vid}: {w}", file=sys.stderr)
 
 
 def _warnings(root) -> list[str]:

@@ -132,6 +132,10 @@ def rig_check(*, set_path: str | Path | None = None, fullscreen: bool = False,
             tone = play_test_tone(audio, now=clock.now)
         stats["audio"] = tone
         failed = rig_failures(stats, tone, fps=fps)
+        if set_path is not None:  # a threshold that shows nothing, or the background, fails the check too
+            from stimuli.check import threshold_tallies
+
+            failed += [f"threshold of video {vid}: {w}" for vid, t in threshold_tallies(set_path) for w in t.warnings()]
         stats["failed"] = failed
         stats["limits"] = {"max_frames_dropped": RIG_MAX_DROPPED, "max_interval_sd_ms": RIG_MAX_INTERVAL_SD_MS,
                            "max_late_ms": TimingLimits().max_late_periods * 1e3 / fps}

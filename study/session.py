@@ -202,6 +202,11 @@ def _check_stimulus_set(set_path: Path, *, run_check: bool, show_progress: bool 
             raise InputError(f"{sset.root}: the stimulus set fails 'wisar check': "
                              + "; ".join(str(p) for p in problems[:3]) + more
                              + f"; run 'wisar check {sset.root}' for the full list and fix the set")
+        from stimuli.check import threshold_tallies
+
+        for vid, tally in threshold_tallies(sset.root):
+            for w in tally.warnings():
+                print(f"wisar run: warning: video {vid}: {w}", file=sys.stderr)
     for v in sset.videos:
         for p in (v.visible, v.ir, v.targets):
             if not (p.is_file() or (p == v.ir and p.is_dir())):  # 16-bit IR may be a folder of frames

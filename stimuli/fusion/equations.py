@@ -41,6 +41,10 @@ if TYPE_CHECKING:  # only for annotations
 MAD_TO_SIGMA = 1.4826
 #: Frames with at least this many pixels have their scene statistics counted on every second row.
 SCENE_SUBSAMPLE_PIXELS = 65536
+#: The scene threshold's upper-tail quantile, and its distance from the median in standard deviations of a
+#: normal distribution (Phi^-1(0.9) = 1.2816): the background's spread on its warm side.
+SCENE_TAIL_QUANTILE = 0.9
+SCENE_TAIL_Z = 1.2815516
 
 
 # ---------------------------------------------------------------- frames
@@ -117,7 +121,7 @@ def grey_histogram(ir: np.ndarray) -> np.ndarray:
 
 
 def scene_statistics(ir: np.ndarray) -> tuple[int, float]:
-    """(m, s) of the scene-relative threshold: the median grey level and the robust standard deviation.
+    """(m, s) of the scene-relative threshold: the median grey level and the background's spread on its warm side.
 
     Parameters
     ----------
@@ -128,27 +132,38 @@ def scene_statistics(ir: np.ndarray) -> tuple[int, float]:
     median : int
         The lower median (lowest level with at least half the pixels at or below it).
     sigma : float
-        ``1.4826 * max(MAD, 1)`` grey levels, MAD the (lower) median of ``|I - median|``.
+        The larger of the robust standard deviation ``1.4826 * max(MAD, 1)``
+        (MAD the lower median of ``|I - median|``) and the warm tail's
+        ``(Q90 - median) / 1.2816`` (Q90 the lower 90th percentile), in grey levels.
 
     Notes
     -----
-    Both come from one histogram, O(pixels) + O(256): the MAD's histogram of
+    For a symmetric background both are the standard deviation. Real scenes
+    are often skewed: auto-gained IR of a street or of smoke (M3SVD) has a
+    dark bulk and a long warm tail of walls, windows and sunlit ground that
+    the MAD, set by the bulk, does not see; the tail's own quantile does, so
+    that the threshold sits above the background's warm side rather than
+    inside it (docs/fusion.md gives what each measured on which clip).
+
+    All come from one histogram, O(pixels) + O(256): the MAD's histogram of
     deviations d is ``hist[m + d] + hist[m - d]``. ``np.median`` on the frame
     gives the same median for odd pixel counts (tested). Frames of
     :data:`SCENE_SUBSAMPLE_PIXELS` pixels or more are counted on every second
     row (the histogram is most of the cost); on the four real frames of
-    ../shared/real/stills/flirpy both statistics are the same as the whole frame's
+    ../shared/real/stills/flirpy the statistics are the same as the whole frame's
     (tested).
     """
     sample = ir[::2] if ir.size >= SCENE_SUBSAMPLE_PIXELS else ir
     hist = grey_histogram(sample)
+    cum = np.cumsum(hist)
     need = (int(sample.size) + 1) // 2
-    med = int(np.searchsorted(np.cumsum(hist), need))
+    med = int(np.searchsorted(cum, need))
     dev = np.zeros(256, np.int64)
     dev[: 256 - med] += hist[med:]
     dev[1: med + 1] += hist[med - 1::-1] if med > 0 else 0
     mad = int(np.searchsorted(np.cumsum(dev), need))
-    return med, MAD_TO_SIGMA * max(mad, 1)
+    q_tail = int(np.searchsorted(cum, math.ceil(SCENE_TAIL_QUANTILE * int(sample.size))))
+    return med, max(MAD_TO_SIGMA * max(mad, 1), (q_tail - med) / SCENE_TAIL_Z)
 
 
 def scene_threshold(median: float, sigma: float, k: float) -> int:

@@ -144,6 +144,36 @@ class FramePipeline:
             return scene_threshold(med, sigma, k)
         return threshold_for_frame(ir, spec)
 
+    def painted(self, ir_raw: np.ndarray) -> tuple[float, int, float]:
+        """What the threshold paints of this raw IR frame, without advancing the scene window.
+
+        Call it before :meth:`fused` for the same frame: it sees the same window.
+
+        Returns
+        -------
+        share : float
+            Fraction of the IR frame's pixels with I > t (0-1).
+        threshold : int
+            t for this frame.
+        wanted : float
+            The rule's own value before t is clamped to 0-254 (``median + K sigma``
+            for ``scene``, else t): above 254 only saturated pixels are painted.
+        """
+        ir = self._grey(ir_raw)
+        grey, t = self._frame_threshold(ir, ir_raw, update=False)
+        wanted = float(t)
+        scene = scene_parameters(self._threshold)
+        if scene:
+            stats = [scene_statistics(ir), *(self._scene_window or ())]
+            wanted = (float(statistics.median(m for m, _ in stats))
+                      + scene[0] * float(statistics.median(v for _, v in stats)))
+        return float(np.count_nonzero(grey > t)) / grey.size, int(t), wanted
+
+    def advance(self, ir_raw: np.ndarray) -> None:
+        """Add this frame to the scene window as :meth:`fused` would, without fusing (a no-op for other thresholds)."""
+        if self._scene_window is not None:
+            self._scene_window.append(scene_statistics(self._grey(ir_raw)))
+
     # read-only options
     calibration = property(lambda self: self._geo.calibration)
     threshold = property(lambda self: self._threshold)
