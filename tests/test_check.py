@@ -171,3 +171,27 @@ def test_problem_prints_as_one_line_with_file_and_field():
     p = Problem("SET/manifest.json", "videos[0] (v1).fps", "must be a positive number, got 0")
     assert str(p) == "SET/manifest.json: field 'videos[0] (v1).fps' must be a positive number, got 0"
     assert "\n" not in str(p)
+
+
+def test_check_prints_per_video_the_share_its_threshold_paints_and_warns_on_nothing(good_set, capsys):
+    from stimuli.fusion import threshold_for_frame
+    from stimuli.ir_input import iter_ir_frames
+    from stimuli.stimulus_set import load_set
+
+    data = _manifest(good_set)
+    data.setdefault("fusion", {})["threshold"] = 160
+    data["format"] = "wisar-stimuli/2"
+    _write_manifest(good_set, data)
+    assert main(["check", str(good_set), "--quiet", "--record"]) == 0  # the manifest changed on purpose
+    out = capsys.readouterr().out
+    sset = load_set(good_set)
+    for v in sset.videos:  # the oracle: numpy's share of IR pixels above 160, frame by frame
+        shares = [float((f > threshold_for_frame(f, 160)).mean()) for f in iter_ir_frames(v.ir)]
+        assert f"{v.id}: threshold 160 paints {100 * np.mean(shares):.2f} % of the IR pixels on average " \
+               f"(at most {100 * max(shares):.2f} %)" in out
+    data["fusion"]["threshold"] = 255   # above every grey level: the combined display would show nothing
+    _write_manifest(good_set, data)
+    assert main(["check", str(good_set), "--quiet", "--record"]) == 0
+    err = capsys.readouterr().err
+    assert err.count("wisar check: warning: video ") == len(sset.videos)
+    assert "the threshold paints nothing on any of the" in err

@@ -189,3 +189,144 @@ def test_temperature_threshold_paints_the_pixels_warmer_than_it():
         assert np.array_equal(fused[:, :, 2] > 0, truth)
     with pytest.raises(ValueError, match="radiometric"):
         FramePipeline(calibration_from_mount(), threshold="30C")
+
+
+# ------------------------------------------------------- real recordings (../shared/real/video)
+
+#: (x0, y0, x1, y1) of the walking person in frame 10 of two TNO sequences and of the group of people in
+#: frame 295 of M3SVD 0117_1620's IR, pixels, found by eye (docs/fusion.md).
+PEOPLE = {("tno_fel/Nato_camp_sequence/thermal", 10): (260, 120, 290, 175),
+          ("tno_fel/Duine_sequence/thermal", 10): (155, 185, 185, 230),
+          ("m3svd/infrared/0117_1620.mp4", 295): (130, 150, 360, 400)}
+
+
+def _recording(rel: str) -> list[np.ndarray]:
+    from stimuli.video import iter_frames
+
+    return list(iter_frames(real_path("video", *rel.split("/")), grey=True))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("rel, k", list(PEOPLE))
+def test_scene_threshold_paints_the_people_of_real_recordings_and_little_else(rel, k):
+    ir = _recording(rel)[k]
+    hot = painted(ir, "scene")
+    x0, y0, x1, y1 = PEOPLE[(rel, k)]
+    inside = int(hot[y0:y1, x0:x1].sum())
+    assert inside >= 50                       # the people are painted (measured 102, 69 and 8439 pixels)
+    assert inside >= 0.8 * hot.sum()          # and hardly anything else (measured 100 %, 99 %, 84 %)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("rel, mean_pct, max_pct", [
+    ("tno_fel/Nato_camp_sequence/thermal", 0.2, 0.5), ("tno_fel/Duine_sequence/thermal", 0.2, 0.5),
+    ("tno_fel/Tree_sequence/thermal", 0.4, 0.5), ("m3svd/infrared/0113_1714.mp4", 0.1, 0.1),
+    ("m3svd/infrared/0117_1605.mp4", 2.0, 3.5), ("m3svd/infrared/0117_1620.mp4", 3.5, 5.0),
+    ("m3svd/infrared/1230_1202.mp4", 0.1, 0.5)])
+def test_scene_threshold_paints_at_most_the_measured_share_of_every_frame_of_real_recordings(rel, mean_pct, max_pct):
+    # docs/fusion.md's table: the old median + 4 MAD rule painted 9-15 % of these M3SVD frames (the
+    # skewed warm tail of walls and smoke), the warm-tail spread at most 4.7 %
+    from stimuli.fusion import PaintedTally
+    from stimuli.calibration.factory import calibration_from_similarity
+
+    frames = _recording(rel)
+    size = (frames[0].shape[1], frames[0].shape[0])
+    pipe = FramePipeline(calibration_from_similarity(1.0, 0.0, 0.0, visible_size=size, ir_size=size),
+                         threshold="scene")
+    tally = PaintedTally()
+    for f in frames:
+        tally.add(*pipe.painted(f))
+    assert 100 * tally.mean_share <= mean_pct and 100 * tally.max_share <= max_pct, tally.summary()
+    assert not [w for w in tally.warnings() if "more than" in w]
+
+
+@pytest.mark.slow
+def test_close_up_people_fill_more_than_the_promised_share_and_are_warned_about():
+    # M3SVD 0111_1716: people climbing stairs a few metres from the camera cover 4-6 % of the frame
+    from stimuli.fusion import PaintedTally
+
+    tally = PaintedTally()
+    for f in _recording("m3svd/infrared/0111_1716.mp4"):
+        tally.add(float((f > threshold_for_frame(f, "scene")).mean()), threshold_for_frame(f, "scene"), 0.0)
+    assert tally.mean_share > 0.05
+    assert any("more than 5 %" in w for w in tally.warnings())
+
+
+def test_the_t420_solar_panel_frame_asks_for_a_threshold_above_every_grey_level_and_warns():
+    # the FLIR T420 frame of FLIR8383.jpg, min-max gained: median + 4 sigma is 353 grey levels, so only the
+    # pixels the gain put at 255 are painted; the tally says so
+    from stimuli.fusion import PaintedTally
+    from stimuli.calibration.factory import calibration_from_similarity
+
+    ir = cv2.imread(str(real_path("stills", "flir_ir8_autogain.png")), cv2.IMREAD_GRAYSCALE)
+    size = (ir.shape[1], ir.shape[0])
+    pipe = FramePipeline(calibration_from_similarity(1.0, 0.0, 0.0, visible_size=size, ir_size=size),
+                         threshold="scene")
+    share, t, wanted = pipe.painted(ir)
+    med, sigma = scene_statistics(ir)
+    assert t == 254 and wanted == pytest.approx(med + SCENE_K * sigma) and wanted > 255
+    assert share == pytest.approx((ir == 255).mean())
+    tally = PaintedTally()
+    tally.add(share, t, wanted)
+    (w,) = tally.warnings()
+    assert f"asked for up to {wanted:.0f} (above every grey level)" in w and "only saturated pixels" in w
+
+
+def test_a_threshold_that_paints_nothing_is_warned_about():
+    from stimuli.fusion import PaintedTally
+
+    duo = gained(raw("duo_pro_r_raw.png"), 0, 100)   # featureless: a fixed 255 paints nothing
+    tally = PaintedTally()
+    for _ in range(3):
+        tally.add(float((duo > 255).mean()), 255, 255.0)
+    assert tally.blank_frames == 3
+    assert any("paints nothing on any of the 3 frames" in w for w in tally.warnings())
+
+
+@pytest.mark.slow
+def test_fusion_of_a_registered_real_pair_paints_the_people_and_leaves_the_rest_visible():
+    # M3SVD is registered by its rig (IR warped onto the visible): the identity calibration lines them up
+    from stimuli.calibration.factory import calibration_from_similarity
+    from stimuli.video import iter_frames
+
+    k = 295
+    vis = list(iter_frames(real_path("video", "m3svd", "visible", "0117_1620.mp4")))[k]
+    ir = _recording("m3svd/infrared/0117_1620.mp4")[k]
+    pipe = FramePipeline(calibration_from_similarity(1.0, 0.0, 0.0, visible_size=(640, 480), ir_size=(640, 480)),
+                         threshold="scene")
+    fused = pipe.fused(vis.copy(), ir)
+    changed = np.any(fused != vis, axis=2)
+    hot = ir > threshold_for_frame(ir, "scene")
+    x0, y0, x1, y1 = PEOPLE[("m3svd/infrared/0117_1620.mp4", k)]
+    # the overlay lies where the IR is hot (bilinear warp of an identity: the same pixels, up to edges)
+    assert (changed & ~hot).mean() < 0.002 and (hot & ~changed).mean() < 0.002
+    assert changed[y0:y1, x0:x1].sum() > 0.8 * changed.sum()
+
+
+@pytest.mark.slow
+def test_wisar_fuse_warns_when_the_threshold_asks_for_more_than_every_grey_level(tmp_path):
+    # the issue's case: the T420 solar-panel frame fused with 'scene' wrote a video without heat, silently
+    import subprocess
+    import sys
+
+    from wisar_common.formats.calibration import save_calibration
+    from stimuli.calibration.factory import calibration_from_similarity
+    from stimuli.video import VideoWriter
+
+    ir = cv2.imread(str(real_path("stills", "flir_ir8_autogain.png")), cv2.IMREAD_GRAYSCALE)
+    vis = cv2.resize(cv2.imread(str(real_path("stills", "flir_vis_small.png"))), (ir.shape[1], ir.shape[0]))
+    size = (ir.shape[1], ir.shape[0])
+    with VideoWriter(tmp_path / "v.mkv", fps=10, size=size) as wv, \
+            VideoWriter(tmp_path / "i.mkv", fps=10, size=size, is_color=False) as wi:
+        for _ in range(5):
+            wv.write(vis)
+            wi.write(ir)
+    save_calibration(calibration_from_similarity(1.0, 0.0, 0.0, visible_size=size, ir_size=size),
+                     tmp_path / "c.json")
+    res = subprocess.run([sys.executable, "-m", "wisar.cli", "fuse", "--visible", tmp_path / "v.mkv", "--ir",
+                          tmp_path / "i.mkv", "--calibration", tmp_path / "c.json", "--threshold", "scene",
+                          "--out", tmp_path / "f.mp4"], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert "threshold: paints 0.50 % of the IR pixels on average" in res.stdout
+    warn = [ln for ln in res.stderr.splitlines() if ln.startswith("wisar fuse: warning: ")]
+    assert len(warn) == 1 and "above every grey level" in warn[0] and "on 5 of 5 frames" in warn[0]
