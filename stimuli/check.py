@@ -111,6 +111,15 @@ def _decode(path: Path) -> _Decoded | str:
 
     from stimuli.video import still_image_kind, unreadable_reason
 
+    if path.is_dir():  # a frame sequence: its frames decode one by one; its fps is the manifest's
+        from stimuli.video import FrameSequence
+
+        try:
+            seq = FrameSequence(path)
+            n = sum(1 for _ in iter(lambda: seq.read()[0] or None, None))
+        except InputError as exc:
+            return str(exc)
+        return _Decoded(frames=n, fps=0.0, size=seq.size)
     if still_image_kind(path):
         return unreadable_reason(path)
     cap = cv2.VideoCapture(str(path))
@@ -288,8 +297,9 @@ def check_set(root: str | Path, *, show_progress: bool = False,
             p = root / rel
             if _outside(root, rel):
                 continue  # parse_manifest reported it; never read a file outside the set
-            if key == "ir" and p.is_dir():
-                ir_paths.add(p)
+            if key != "targets" and p.is_dir():  # a folder of numbered frames
+                if key == "ir":
+                    ir_paths.add(p)
                 to_decode[p] = None
             elif not p.is_file():
                 problems.append(Problem(str(mpath), f"{label}.{key}", f"names {rel!r}, which does not exist in {root}"))

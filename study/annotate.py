@@ -393,14 +393,15 @@ class PairSource:
     (``CAP_PROP_POS_FRAMES``) then a decode. IR frames are returned grey.
     """
 
-    def __init__(self, visible: str | Path, ir: str | Path, *, cache_frames: int = 48) -> None:
+    def __init__(self, visible: str | Path, ir: str | Path, *, cache_frames: int = 48,
+                 fps: float | None = None) -> None:
         from stimuli.video import open_capture
 
         self._paths = (Path(visible), Path(ir))
         self._caps = []
         infos = []
         for p in self._paths:
-            cap, info = open_capture(p)
+            cap, info = open_capture(p, fps=fps)  # a video file or a frame sequence (fps: the manifest's)
             self._caps.append(cap)
             infos.append(info)
         self.visible_size, self.ir_size = infos[0].size, infos[1].size

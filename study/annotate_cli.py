@@ -62,7 +62,7 @@ def open_annotation(set_dir, video_id: str, *, threshold: int | str | None = Non
         config = AnnotateConfig(threshold=threshold)
     except ValueError as exc:
         raise InputError(f"{s.manifest_path}: field 'fusion.threshold': {exc}") from None
-    source = PairSource(v.visible, v.ir, cache_frames=config.cache_frames)
+    source = PairSource(v.visible, v.ir, cache_frames=config.cache_frames, fps=v.fps)
     cal = load_calibration(s.calibration)
     if tuple(cal.visible.image_size) != tuple(source.visible_size) or tuple(cal.ir.image_size) != tuple(source.ir_size):
         raise InputError(f"{s.calibration}: the calibration is for {cal.visible.image_size} / {cal.ir.image_size} "

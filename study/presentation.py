@@ -165,7 +165,9 @@ class FrameSource:
         caps, ir_frames = [], None
         try:
             self._pin()  # before opening the decoder, so the threads FFmpeg starts inherit it
-            caps.append(cv2.VideoCapture(str(self._paths[0])))
+            from stimuli.video import open_capture
+
+            caps.append(open_capture(self._paths[0])[0])  # a video file or a folder of numbered frames
             ir_frames = iter_ir_frames(self._paths[1])  # 8-bit video, 16-bit video or a folder of frames, as recorded
             for p, c in zip(self._paths, caps):
                 if not c.isOpened():

@@ -209,7 +209,7 @@ def _check_stimulus_set(set_path: Path, *, run_check: bool, show_progress: bool 
                 print(f"wisar run: warning: video {vid}: {w}", file=sys.stderr)
     for v in sset.videos:
         for p in (v.visible, v.ir, v.targets):
-            if not (p.is_file() or (p == v.ir and p.is_dir())):  # 16-bit IR may be a folder of frames
+            if not (p.is_file() or (p != v.targets and p.is_dir())):  # a video may be a folder of frames
                 raise InputError(f"{sset.manifest_path}: video {v.id}: file {p} is missing; "
                                  f"restore it or fix the manifest, then run 'wisar check'")
     return sset
@@ -719,7 +719,9 @@ def example_images(stimulus_set: StimulusSet, pipeline: FramePipeline, *, margin
         if best is None:
             continue
         _, v, row = best
-        cap = cv2.VideoCapture(str(v.visible))
+        from stimuli.video import open_capture
+
+        cap, _ = open_capture(v.visible)  # a video file or a folder of numbered frames
         cap.set(cv2.CAP_PROP_POS_FRAMES, int(row["frame"]))
         ok, vis = cap.read()
         cap.release()
