@@ -18,6 +18,10 @@ window without its read-ahead thread (``READ_AHEAD = 0``). "every 40 ms"
 paces the steps like a held arrow key (the window's key repeat); "back-to-
 back" sends the next step as soon as the last one is drawn.
 
+``--pairs m3svd`` (the M3SVD clips of ../shared/real) or ``--pairs VIS,IR[,CALIBRATION]`` (repeatable)
+times instead ``sync_files`` with every cue on recorded pairs, against decoding both files alone in two
+threads (``iter_frames``, as sync reads them), interleaved run by run.
+
 Medians of ``--runs`` runs; the 1-minute load average is printed with each.
 """
 
@@ -72,6 +76,56 @@ def bench_sync(tmp: Path, runs: int) -> None:
               f"(frame {1000 / max(fv, fi):.0f} ms), {s:.2f} s per pair (runs {', '.join(f'{t:.2f}' for t in ts)}), "
               f"CPU {statistics.median(cpu):.2f} s (both threads), decode-only baseline {b:.2f} s, ratio {s / b:.1f}x; "
               f"load {', '.join(loads)}")
+
+
+def _decode_both(pv: Path, pi: Path) -> None:
+    """The baseline of ``--pairs``: decode every frame of both recordings, in two threads as sync does."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from stimuli.video import iter_frames
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        list(pool.map(lambda p: sum(1 for _ in iter_frames(p, grey=True)), (pv, pi)))
+
+
+def bench_sync_pairs(pairs: list[tuple[str, Path, Path, Path | None]], runs: int) -> None:
+    """``sync_files`` with every cue against decoding both files alone, interleaved, on recorded pairs."""
+    from wisar_common.errors import InputError
+    from wisar_common.formats.calibration import load_calibration
+    from stimuli.sync import sync_files
+
+    for name, pv, pi, cal in pairs:
+        W = load_calibration(cal).W_ir_to_visible if cal else None
+        ts, tb, loads = [], [], []
+        verdict = ""
+        for _ in range(runs):
+            t0 = time.perf_counter()
+            _decode_both(pv, pi)
+            tb.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            try:
+                r = sync_files(pv, pi, W_ir_to_visible=W)
+                verdict = f"offset {r.offset_s:+.3f} s by {r.cue}"
+            except InputError as exc:
+                verdict = f"refused ({str(exc)[:40]}...)"
+            ts.append(time.perf_counter() - t0)
+            loads.append(load())
+        s, b = statistics.median(ts), statistics.median(tb)
+        print(f"sync {name}: {verdict}; {s:.2f} s per pair (runs {', '.join(f'{t:.2f}' for t in ts)}), "
+              f"decode-only {b:.2f} s (runs {', '.join(f'{t:.2f}' for t in tb)}), ratio {s / b:.2f}x; "
+              f"load {', '.join(loads)}")
+
+
+def _pairs(spec: str) -> list[tuple[str, Path, Path, Path | None]]:
+    """``--pairs``: M3SVD's clips in ../shared/real (``m3svd``), or VIS,IR[,CALIBRATION] files."""
+    if spec == "m3svd":
+        real = Path(__file__).resolve().parents[2] / "shared" / "real" / "video" / "m3svd"
+        if not real.is_dir():
+            raise SystemExit(f"--pairs m3svd needs {real} (../shared/real); it is absent")
+        return [(c, real / "visible" / f"{c}.mp4", real / "infrared" / f"{c}.mp4", None)
+                for c in ("0113_1714", "0117_1620", "0117_1605")]
+    parts = [Path(x) for x in spec.split(",")]
+    return [(f"{parts[0].name} + {parts[1].name}", parts[0], parts[1], parts[2] if len(parts) > 2 else None)]
 
 
 def bench_annotate(tmp: Path, runs: int) -> None:
@@ -144,7 +198,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--only", choices=("sync", "annotate"), default=None)
+    ap.add_argument("--pairs", action="append", default=None, metavar="m3svd|VIS,IR[,CAL]",
+                    help="instead: time sync with every cue on these recorded pairs against decoding them alone")
     args = ap.parse_args()
+    if args.pairs:
+        bench_sync_pairs([p for spec in args.pairs for p in _pairs(spec)], args.runs)
+        return
     with tempfile.TemporaryDirectory() as d:
         if args.only in (None, "sync"):
             bench_sync(Path(d), args.runs)
