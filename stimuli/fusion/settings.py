@@ -22,11 +22,12 @@ Thresholds
   hottest target of the frame). This is the only case where more than
   100 - NN % of the pixels are painted: exactly the pixels at 255.
 - ``"scene"``, ``"scene:K"`` or ``"scene:K:N"``: relative to the scene,
-  ``t = floor(m + K * s)`` with m the median grey level and
-  ``s = 1.4826 * max(MAD, 1)`` the robust standard deviation (MAD, the
-  median absolute deviation from m, is at least one grey level so a flat
-  frame does not paint its noise); both from the frame's 256-bin histogram
-  (the lower median, ``inverted_cdf``). K defaults to
+  ``t = floor(m + K * s)`` with m the median grey level and s the
+  background's spread on its warm side: the larger of the robust standard
+  deviation ``1.4826 * max(MAD, 1)`` (MAD, the median absolute deviation from
+  m, is at least one grey level so a flat frame does not paint its noise)
+  and ``(Q90 - m) / 1.2816`` (a skewed background's warm tail); all from the
+  frame's 256-bin histogram (the lower median and percentile, ``inverted_cdf``). K defaults to
   :data:`SCENE_K` = 4 (measured on real frames, ``docs/fusion.md``). With N > 1
   frames, m and s are the medians of the last N frames' values (a
   :class:`~stimuli.fusion.FramePipeline` keeps them; call its ``reset`` at the
@@ -56,8 +57,8 @@ _PERCENTILE_RE = re.compile(r"^p(\d+(?:\.\d+)?)$")
 _SCENE_RE = re.compile(r"^scene(?::(\d+(?:\.\d+)?))?(?::(\d+))?$")
 _CELSIUS_RE = re.compile(r"^(-?\d+(?:\.\d+)?)\s*(?:c|degc|°c)$")
 #: Default K of the scene-relative threshold (median + K robust standard deviations), from the real
-#: frames of ../shared/real/stills/flirpy (docs/fusion.md): K = 4 paints 6 of the 7 baboons of the aerial frame and
-#: 0.07 % of it; K = 3 paints 1.5 % (ground texture), K = 5 only 3 baboons.
+#: frames of ../shared/real/stills/flirpy (docs/fusion.md): K = 4 paints 5 of the 7 baboons of the aerial frame and
+#: 0.05 % of it; K = 3 paints 1.15 % (ground texture), K = 5 fewer baboons.
 SCENE_K = 4.0
 #: Longest temporal window of the scene-relative threshold, frames.
 SCENE_MAX_WINDOW = 600
