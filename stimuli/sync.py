@@ -155,8 +155,8 @@ class SyncConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"SyncConfig.{name}: expected a positive number, got {v!r}")
-        for name in ("min_overlap_fraction", "min_length_s", "min_z", "local_min_score", "local_min_peak_ratio", "appearance_min_score",
-                     "appearance_min_peak_ratio"):
+        for name in ("min_overlap_fraction", "min_length_s", "min_z", "local_min_score", "local_min_peak_ratio",
+                     "appearance_min_score", "appearance_min_peak_ratio"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"SyncConfig.{name}: expected a positive number, got {v!r}")
@@ -471,8 +471,10 @@ def cues_of_file(path: str | Path, *, analysis_width_px: int = 200, show_progres
 
     info = video_info(path, fps=fps)
     if not (info.fps > 0 and math.isfinite(info.fps)):
-        raise InputError(f"{path}: {'a frame sequence has' if Path(path).is_dir() or '%' in str(path) else 'the container gives'} "
-                         f"no frame rate; give it (--visible-fps / --ir-fps)")
+        from stimuli.video import is_sequence
+
+        what = "a frame sequence has" if is_sequence(path) else "the container gives"
+        raise InputError(f"{path}: {what} no frame rate; give it (--visible-fps / --ir-fps)")
     frames: Iterable[np.ndarray] = iter_frames(path, grey=True, fps=fps)
     if show_progress:
         frames = progress(frames, total=info.frames or None, desc=f"cues of {Path(path).name}")
@@ -973,7 +975,8 @@ def sync_files(visible_path: str | Path, ir_path: str | Path, config: SyncConfig
         jobs = [pool.submit(cues_of_file, p, analysis_width_px=config.analysis_width_px, fps=f,
                             show_progress=show_progress and i == 0, to_grid=m, grid=grid,
                             appearance=W_ir_to_visible is not None)
-                for i, (p, f, m) in enumerate(((visible_path, visible_fps, to_grids[0]), (ir_path, ir_fps, to_grids[1])))]
+                for i, (p, f, m) in enumerate(((visible_path, visible_fps, to_grids[0]),
+                                               (ir_path, ir_fps, to_grids[1])))]
         vis, ir = (j.result() for j in jobs)
     return estimate_offset(vis, ir, config)
 
@@ -1071,7 +1074,8 @@ def _is_grey(frame: np.ndarray) -> bool:
 
 
 def cut_pair(visible_path: str | Path, ir_path: str | Path, *, offset_s: float, ir_fps: float | None = None,
-             visible_fps: float | None = None, start_s: float, length_s: float, out_visible: str | Path, out_ir: str | Path,
+             visible_fps: float | None = None, start_s: float, length_s: float, out_visible: str | Path,
+             out_ir: str | Path,
              out_fps: float | None = None, show_progress: bool = False) -> int:
     """Write the aligned pair: the same frame count and fps, frame k of both taken at the same moment.
 

@@ -99,7 +99,8 @@ def frame_files(folder: str | Path) -> list[Path]:
     if not folder.is_dir() and _PRINTF_RE.search(folder.name):
         m = _PRINTF_RE.search(folder.name)
         digits = r"\d{%s}" % m.group(2) if m.group(1) and m.group(2) else r"\d+"
-        pattern = re.compile(re.escape(folder.name[:m.start()]) + f"({digits})" + re.escape(folder.name[m.end():]) + "$")
+        pattern = re.compile(re.escape(folder.name[:m.start()]) + f"({digits})"
+                             + re.escape(folder.name[m.end():]) + "$")
         folder = folder.parent
     if not folder.is_dir():
         raise InputError(f"{folder}: not a folder of frames (nor a video file)")

@@ -1,10 +1,11 @@
 """Video files: lossless round trip, frame counts, errors that name the file."""
 
+import cv2
 import numpy as np
 import pytest
 
 from wisar_common.errors import InputError
-from stimuli.video import VideoWriter, count_frames, iter_frames, video_info
+from stimuli.video import VideoInfo, VideoWriter, count_frames, iter_frames, video_info
 
 
 def _frames(n, h=48, w=64):
@@ -50,3 +51,45 @@ def test_missing_and_undecodable_videos_name_the_file(tmp_path):
     junk.write_bytes(b"this is not a video")
     with pytest.raises(InputError, match=r"junk\.mp4: OpenCV cannot open"):
         video_info(junk)
+
+
+def _frames_folder(folder, n, *, name="{:04d}v.png", start=7400):
+    import cv2
+    import numpy as np
+
+    folder.mkdir()
+    frames = [np.full((6, 8, 3), 10 * k, np.uint8) for k in range(n)]
+    for k, f in enumerate(frames):
+        cv2.imwrite(str(folder / name.format(start + k)), f)
+    return frames
+
+
+@pytest.mark.parametrize("as_pattern", [False, True])
+def test_a_frame_sequence_reads_as_a_recording_in_number_order_with_the_fps_given(tmp_path, as_pattern):
+    import numpy as np
+
+    from stimuli.video import iter_frames, open_capture, video_info
+
+    frames = _frames_folder(tmp_path / "seq", 12)
+    (tmp_path / "seq" / "notes.txt").write_text("not a frame")
+    src = tmp_path / "seq" / "%04dv.png" if as_pattern else tmp_path / "seq"
+    assert video_info(src) == VideoInfo(frames=12, fps=0.0, size=(8, 6))   # no frame rate of its own
+    assert video_info(src, fps=10).fps == 10.0
+    got = list(iter_frames(src, fps=10))
+    assert len(got) == 12 and all(np.array_equal(g, f) for g, f in zip(got, frames))
+    cap, _ = open_capture(src)
+    cap.set(cv2.CAP_PROP_POS_FRAMES, 7)                                    # a seek, as the cut and annotate do
+    ok, f7 = cap.read()
+    assert ok and np.array_equal(f7, frames[7]) and cap.get(cv2.CAP_PROP_POS_FRAMES) == 8
+    assert [np.array_equal(g, f) for g, f in zip(iter_frames(src, start=10), frames[10:])] == [True, True]
+
+
+def test_a_frame_sequence_with_a_gap_or_an_unmatched_pattern_is_refused_naming_it(tmp_path):
+    from stimuli.video import video_info
+
+    _frames_folder(tmp_path / "seq", 5)
+    (tmp_path / "seq" / "7402v.png").unlink()
+    with pytest.raises(InputError, match=r"seq: frame numbers have gaps \(missing 7402 between 7400 and 7404\)"):
+        video_info(tmp_path / "seq")
+    with pytest.raises(InputError, match=r"no file matches"):
+        video_info(tmp_path / "seq" / "%04di.png")

@@ -30,8 +30,8 @@ from stimuli.fusion.settings import (SCENE_K, SCENE_MAX_WINDOW, THESIS_FUSION, F
 #: The public names of the modules that need numpy and OpenCV, loaded by :func:`__getattr__`.
 _LAZY = {
     **dict.fromkeys(("MAD_TO_SIGMA", "SCENE_SUBSAMPLE_PIXELS", "SCENE_TAIL_QUANTILE", "SCENE_TAIL_Z", "as_grey",
-                     "fuse", "grey_histogram", "heat_colour_table", "heat_overlay", "scene_statistics", "scene_threshold",
-                     "threshold_for_frame"), "stimuli.fusion.equations"),
+                     "fuse", "grey_histogram", "heat_colour_table", "heat_overlay", "scene_statistics",
+                     "scene_threshold", "threshold_for_frame"), "stimuli.fusion.equations"),
     "FramePipeline": "stimuli.fusion.pipeline",
     **dict.fromkeys(("MAX_PAINTED_SHARE", "PaintedTally"), "stimuli.fusion.painted"),
 }
