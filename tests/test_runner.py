@@ -369,6 +369,25 @@ def test_rig_check_with_a_set_plays_its_first_study_video_in_the_sessions_combin
     assert report["source"] == f"{load_set(stim).study_videos[0].id} (combined)"
 
 
+def test_rig_check_fails_a_set_whose_threshold_paints_nothing(stim, tmp_path, capsys):
+    from wisar.cli import main
+
+    root = tmp_path / "set"
+    shutil.copytree(stim, root)
+    data = json.loads((root / "manifest.json").read_text())
+    data["format"] = "wisar-stimuli/2"
+    data.setdefault("fusion", {})["threshold"] = 255   # above every grey level: no heat on the display
+    (root / "manifest.json").write_text(json.dumps(data))
+    assert main(["check", str(root), "--record", "--quiet"]) == 0
+    capsys.readouterr()
+    code = main(["run", "--check", "--set", str(root), "--audio", "none", "--check-seconds", "0.5",
+                 "--window", "320x240"])
+    report = json.loads(capsys.readouterr().out)
+    assert code == 1 and report["ok"] is False
+    hits = [f for f in report["failed"] if f.startswith("threshold of video ")]
+    assert len(hits) == len(load_set(root).videos) and all("paints nothing on any of the" in f for f in hits)
+
+
 def test_frame_composer_flickers_the_fused_frame_and_scales_both_modes(stim):
     import numpy as np
 

@@ -109,11 +109,16 @@ def test_wisar_sync_then_cut_writes_an_aligned_pair_with_equal_frames_and_fps(re
     d, vis, ir = recordings
     res = _wisar("sync", d / "raw_visible.mp4", d / "raw_ir.mkv", "--json", d / "sync.json", "--plot", d / "c.png")
     assert res.returncode == 0, res.stderr
-    assert "offset: +4.2" in res.stdout and "confidence: global motion decided: score" in res.stdout
+    assert "offset: +4.2" in res.stdout and "confidence: " in res.stdout
     data = json.loads((d / "sync.json").read_text())
     assert data["format"] == "wisar-sync/1" and abs(data["offset_s"] - 4.2) < 1 / 30
-    assert data["cue"] == "global motion" and [c["cue"] for c in data["cues"]] == ["global motion", "local motion",
-                                                                                     "appearance"]
+    # the camera wobbles and the ground texture moves through every region: both motion cues decide, the
+    # clearer peak is named, and global motion refines it when it is not the one named
+    cues = {c["cue"]: c for c in data["cues"]}
+    assert list(cues) == ["global motion", "local motion", "appearance"]
+    assert cues["global motion"]["decided"] and cues["local motion"]["decided"]
+    assert f"confidence: {data['cue']} decided" in res.stdout
+    assert data["refined_by"] == ("" if data["cue"] == "global motion" else "global motion")
     png = cv2.imread(str(d / "c.png"))
     assert png is not None and png.shape[1] > 600
     res = _wisar("cut", d / "raw_visible.mp4", d / "raw_ir.mkv", "--sync", d / "sync.json", "--start-s", "5",
