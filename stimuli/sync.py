@@ -106,8 +106,11 @@ class SyncConfig:
         Below this ratio of the best to the next separate peak global motion
         does not decide (ambiguous: periodic or featureless motion, a steady flight).
     analysis_width_px : int
-        Frames are reduced to this width (keeping aspect) before the phase
-        correlation; global motion needs no fine detail.
+        Frames are halved (pyrDown) while at least twice this wide before the
+        phase correlation; global motion needs no fine detail. 100 (a 640 x 480
+        frame correlated at 160 x 120): sync of M3SVD 0113_1714 took 2.15x its
+        decoding alone, against 4.66x at 200 (320 x 240), medians of 3 in one run,
+        load 12.8; the flyover cuts of issue 25 within 8-25 ms (12, 5, 1 ms at 200).
     windows : int
         Number of windows in which the offset is measured again to estimate a
         clock-rate difference (0 to skip).
@@ -140,7 +143,7 @@ class SyncConfig:
     exclusion_s: float = 0.5
     min_score: float = 0.5
     min_peak_ratio: float = 1.15
-    analysis_width_px: int = 200
+    analysis_width_px: int = 100
     windows: int = 4
     min_overlap_fraction: float = 0.5
     min_length_s: float = 4.0

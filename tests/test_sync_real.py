@@ -16,7 +16,7 @@ import pytest
 
 from tests.helpers.real import real_path
 from wisar_common.errors import InputError
-from stimuli.sync import estimate_offset, grid_size, recording_cues, to_grid_matrix
+from stimuli.sync import SyncConfig, estimate_offset, grid_size, recording_cues, to_grid_matrix
 
 pytestmark = pytest.mark.slow
 
@@ -27,7 +27,7 @@ def _cues(frames, fps):
     size = (frames[0].shape[1], frames[0].shape[0])
     # a registered pair: the IR already lies on the visible's pixels, no calibration needed for local motion
     return recording_cues(frames, fps=fps, to_grid=to_grid_matrix(size, size), grid=grid_size(size),
-                          appearance=False)
+                          appearance=False, analysis_width_px=SyncConfig().analysis_width_px)  # as wisar sync
 
 
 @pytest.fixture(scope="module")
