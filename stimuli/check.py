@@ -115,6 +115,15 @@ def _decode(path: Path) -> _Decoded | str:
 
     from stimuli.video import still_image_kind, unreadable_reason
 
+    if path.is_dir():  # a frame sequence: its frames decode one by one; its fps is the manifest's
+        from stimuli.video import FrameSequence
+
+        try:
+            seq = FrameSequence(path)
+            n = sum(1 for _ in iter(lambda: seq.read()[0] or None, None))
+        except InputError as exc:
+            return str(exc)
+        return _Decoded(frames=n, fps=0.0, size=seq.size)
     if still_image_kind(path):
         return unreadable_reason(path)
     from wisar_common.inputs import path_text_problem
@@ -310,8 +319,9 @@ def check_set(root: str | Path, *, show_progress: bool = False,
             p = root / rel
             if _outside(root, rel):
                 continue  # parse_manifest reported it; never read a file outside the set
-            if key == "ir" and p.is_dir():
-                ir_paths.add(p)
+            if key != "targets" and p.is_dir():  # a folder of numbered frames
+                if key == "ir":
+                    ir_paths.add(p)
                 to_decode[p] = None
             elif not p.is_file():
                 problems.append(Problem(str(mpath), f"{label}.{key}", f"names {rel!r}, which does not exist in {root}"))
@@ -472,4 +482,42 @@ def _check_targets(path: Path, *, label: str, n_frames: int | None, size: tuple[
     if dup.any():
         out.append(Problem(str(path), "target_id, frame", f"a target has one row per frame in view; "
                            f"{rows_text(dup.to_numpy())} repeat a (target_id, frame) pair"))
+    return out
+
+
+def threshold_tallies(root: str | Path, *, threshold=None) -> list[tuple[str, "PaintedTally"]]:
+    """What the set's threshold paints of each video's IR frames, at the set's own fusion settings.
+
+    Parameters
+    ----------
+    root : path-like
+        A stimulus set that passes :func:`check_set`.
+    threshold : optional
+        Another threshold than the set's (an option of the stage that will show the videos).
+
+    Returns
+    -------
+    list of (video id, stimuli.fusion.PaintedTally)
+        Every frame of every video, the scene window reset at each video's start
+        as a session does (:meth:`stimuli.fusion.FramePipeline.painted`).
+    """
+    from wisar_common.formats.calibration import load_calibration
+    from stimuli.fusion import FramePipeline, PaintedTally
+    from stimuli.ir_input import iter_ir_frames
+    from stimuli.stimulus_set import load_set
+
+    sset = load_set(root)
+    settings = sset.fusion_settings()
+    pipe = FramePipeline(load_calibration(sset.calibration),
+                         threshold=settings.threshold if threshold is None else threshold,
+                         ir_input=sset.ir_input_settings())
+    out = []
+    for v in sset.videos:
+        pipe.reset()
+        tally = PaintedTally()
+        for ir in iter_ir_frames(v.ir):
+            tally.add(*pipe.painted(ir))
+            # the window advances as in a session, where every frame is shown once
+            pipe.advance(ir)
+        out.append((v.id, tally))
     return out

@@ -158,6 +158,10 @@ def rig_check(*, set_path: str | Path | None = None, fullscreen: bool = False,
         if tone is not None:  # the tones that sounded while the video was on screen (all of them)
             tone["during_video"] = sum(res.start_s <= t["logged_s"] <= res.end_s for t in tone["tones"])
         failed = rig_failures(stats, tone, fps=fps)
+        if set_path is not None:  # a threshold that shows nothing, or the background, fails the check too
+            from stimuli.check import threshold_tallies
+
+            failed += [f"threshold of video {vid}: {w}" for vid, t in threshold_tallies(set_path) for w in t.warnings()]
         stats["failed"] = failed
         stats["limits"] = {"max_frames_dropped": RIG_MAX_DROPPED, "max_interval_sd_ms": RIG_MAX_INTERVAL_SD_MS,
                            "max_late_ms": TimingLimits().max_late_periods * 1e3 / fps}
