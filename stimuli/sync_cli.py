@@ -147,14 +147,27 @@ PLOT_SUFFIXES = (".png", ".pdf", ".svg")
 IR_FPS_FACTOR = 5.0
 
 
+def _recording(path, *, option: str) -> Path:
+    """Check a recording before it is read: a video file, or a frame sequence (a folder or a %04d pattern)."""
+    from wisar_common.inputs import input_file, path_text_problem, shown
+    from stimuli.video import frame_files, is_sequence
+
+    if not is_sequence(path):
+        return input_file(path, option=option, what="video file")
+    why = path_text_problem(Path(path))
+    if why:
+        raise InputError(f"{option} {shown(Path(path))}: cannot read it: {why}")
+    frame_files(path)  # a folder without numbered frames, or a pattern that names none: one line saying so
+    return Path(path)
+
+
 def _inputs_and_outputs(args: argparse.Namespace, *, cut: bool) -> list:
     """Check every input and output path before anything is decoded; the inputs (for refuse_inputs)."""
     from wisar_common.inputs import input_file
     from wisar_common.outputs import check_output_file, distinct_outputs
     from stimuli.video import FOURCC_BY_SUFFIX
 
-    inputs = [input_file(args.visible, option="VISIBLE", what="video file"),
-              input_file(args.ir, option="IR", what="video file")]
+    inputs = [_recording(args.visible, option="VISIBLE"), _recording(args.ir, option="IR")]
     if getattr(args, "sync", None):
         inputs.append(input_file(args.sync, option="--sync", what="sync JSON file"))
     outputs = []
@@ -183,8 +196,10 @@ def _cut_numbers(args: argparse.Namespace, *, offset_s: float | None, ir_fps: fl
     from stimuli.video import video_info
 
     # a frame sequence has no rate of its own: the one given (--visible-fps / --ir-fps, or the measured IR rate)
-    vinfo = video_info(args.visible, fps=getattr(args, "visible_fps", None))
-    iinfo = video_info(args.ir, fps=getattr(args, "ir_fps", None) or ir_fps)
+    from stimuli.video import is_sequence
+
+    vinfo = video_info(args.visible, fps=getattr(args, "visible_fps", None) if is_sequence(args.visible) else None)
+    iinfo = video_info(args.ir, fps=(getattr(args, "ir_fps", None) or ir_fps) if is_sequence(args.ir) else None)
     for name, info in (("VISIBLE", vinfo), ("IR", iinfo)):
         if not (math.isfinite(info.fps) and info.fps > 0) or info.frames < 1:
             raise InputError(f"{name} {getattr(args, name.lower())}: the container gives {info.frames} frames at "

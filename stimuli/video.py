@@ -113,7 +113,7 @@ def frame_files(folder: str | Path) -> list[Path]:
     else:
         files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in FRAME_SUFFIXES)
     if not files:
-        raise InputError(f"{folder}: no PNG or TIFF frames; put the frames there as NAME_000000.png, "
+        raise InputError(f"{folder}: a folder without PNG or TIFF frames; give a video file, or put the frames there as NAME_000000.png, "
                          f"NAME_000001.png, ...")
     suffixes = sorted({p.suffix.lower().replace(".tiff", ".tif") for p in files})
     if len(suffixes) > 1:

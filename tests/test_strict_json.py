@@ -112,9 +112,9 @@ def test_a_message_about_a_limit_says_the_option_that_sets_it_not_the_code(tmp_p
     assert "Config" not in str(tone.value) and "use a video of at least" in str(tone.value)
     rng = np.random.default_rng(0)
     motion = MotionSignal(shift_px=rng.normal(size=(90, 2)), response=np.ones(90), fps=30.0, size=(64, 48))
-    with pytest.raises(InputError) as sync:  # 3 s of motion, 10 s of overlap needed
+    with pytest.raises(InputError) as sync:  # 3 s of motion, below the 4 s sync needs (issue 25)
         estimate_offset(motion, motion, config=SyncConfig(min_overlap_s=10.0))
-    assert "Config" not in str(sync.value) and "--min-overlap-s" in str(sync.value)
+    assert "Config" not in str(sync.value) and "use longer recordings" in str(sync.value)
     from wisar.cli import main
 
     with pytest.raises(SystemExit) as help_exit:  # and the option exists

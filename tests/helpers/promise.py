@@ -364,6 +364,9 @@ def _sync(w: WS) -> list[Case]:
         Case("sync-max-offset-two-days", ["sync", w.vis, w.ir, "--max-offset-s", "172800"], "--max-offset-s"),
         Case("sync-max-offset-zero", ["sync", w.vis, w.ir, "--max-offset-s", "0"], "--max-offset-s"),
         Case("sync-max-offset-negative", ["sync", w.vis, w.ir, "--max-offset-s", "-3"], "--max-offset-s"),
+        Case("sync-calibration-missing", ["sync", w.vis, w.ir, "--calibration", w.root / "nope.json"], ""),
+        Case("sync-calibration-not-json", ["sync", w.vis, w.ir, "--calibration", w.afile], ""),
+        Case("sync-calibration-a-folder", ["sync", w.vis, w.ir, "--calibration", w.adir], ""),
         Case("sync-min-overlap-zero", ["sync", w.vis, w.ir, "--min-overlap-s", "0"], "--min-overlap-s"),
         Case("sync-min-overlap-negative", ["sync", w.vis, w.ir, "--min-overlap-s", "-1"], "--min-overlap-s"),
         Case("sync-cut-fps-1e9", ["sync", w.vis, w.ir, *cut, "--fps", "1e9"], "--fps"),
@@ -587,7 +590,7 @@ def _fuse(w: WS) -> list[Case]:
         cases.append(Case(f"fuse-calibration-{n}", _fuse_argv(w, calibration=w.root / "sets" / f"calibration-{n}" /
                                                              "calibration.json"), ""))
     cases += _paths("fuse-visible", lambda p: _fuse_argv(w, visible=p), w)
-    cases += [c if c.id != "fuse-ir-a-folder" else Case(c.id, c.argv, "no PNG or TIFF frames")
+    cases += [c if c.id != "fuse-ir-a-folder" else Case(c.id, c.argv, "without PNG or TIFF frames")
               for c in _paths("fuse-ir", lambda p: _fuse_argv(w, ir=p), w)]  # an IR folder holds 16-bit frames
     return cases
 
