@@ -98,3 +98,65 @@ def test_same_seed_gives_the_same_images(tmp_path):
         ia = cv2.imread(str(tmp_path / "a" / f"pair00{suffix}"), cv2.IMREAD_UNCHANGED)
         ib = cv2.imread(str(tmp_path / "b" / f"pair00{suffix}"), cv2.IMREAD_UNCHANGED)
         assert np.array_equal(ia, ib)
+
+
+def _wire_centroids(render, profile: str, S: int, width_px: float, psf_px: float) -> np.ndarray:
+    """Rendered minus true column of one vertical wire 0-0.95 px off a pixel centre (20 steps), by the
+    centroid of the noise-free rendered profile along rows far from every other wire and wire end;
+    the truth is the pinhole projection of the wire's centre line."""
+    f, z = 300.0, 2.0
+    cam = Camera(image_size=(96, 96), K=np.array([[f, 0, 47.5], [0, f, 47.5], [0, 0, 1]]), dist=np.zeros(5))
+    rig = RigGeometry(rows=3, cols=3, spacing_m=0.1, wire_extension_m=0.05)
+    rays = _ray_map(cam, S)
+    err = []
+    for k in range(20):
+        x_true = 40.0 + k / 20
+        t = np.array([(x_true - 47.5) * z / f - 0.1, (20.0 - 47.5) * z / f, z])  # wire j=1 at x_true
+        cov = render(rays, t, rig, S, width_px * z / f, profile, psf_px)
+        row = cov[28:33, 30:51].mean(axis=0)  # between horizontal wires i=0 (y=20) and i=1 (y=35)
+        err.append(float((row * np.arange(30, 51)).sum() / row.sum() - x_true))
+    return np.array(err)
+
+
+def _lens_then_pixels(rays, t, rig, S, width_m, profile, psf_px):
+    return wire_coverage(rays, np.eye(3), t, rig, supersample=S, wire_width_m=width_m, profile=profile,
+                         psf_sigma_px=psf_px)
+
+
+def _sub_pixels_then_blur(rays, t, rig, S, width_m, profile, psf_px):
+    # the order before: each sub-pixel takes its share of the band (or the profile at its centre), the
+    # sub-pixel image is blurred, then the pixels average it; a wire narrower than a sub-pixel or two is
+    # rounded to the sub-pixel grid before the blur
+    sub = wire_coverage(rays, np.eye(3), t, rig, supersample=1, wire_width_m=width_m, profile=profile)
+    sub = cv2.GaussianBlur(sub, (0, 0), psf_px * S, borderType=cv2.BORDER_REPLICATE)
+    H, W = sub.shape
+    return sub.reshape(H // S, S, W // S, S).mean(axis=(1, 3))
+
+
+@pytest.mark.parametrize("profile", ["flat", "round", "gaussian"])
+def test_a_thin_wire_keeps_its_sub_pixel_position_through_the_render(profile):
+    # a wire half a pixel wide, 3 sub-pixels per pixel (the widest preset's IR), the IR lens' 0.7 px blur
+    held = _wire_centroids(_lens_then_pixels, profile, 3, 0.5, 0.7)
+    # measured 0.0008, 0.0008 and 0.0011 px at worst: the centroid follows the wire to a thousandth
+    assert np.abs(held).max() < 0.002, held
+    if profile != "gaussian":  # a Gaussian wire is smooth already; point-sampling it loses nothing
+        # rounded to the sub-pixel grid first: measured 0.028 px (flat) and 0.083 px (round) at worst
+        locked = _wire_centroids(_sub_pixels_then_blur, profile, 3, 0.5, 0.7)
+        assert np.abs(locked).max() > 0.02, locked
+
+
+@pytest.mark.parametrize("profile", ["flat", "round", "gaussian"])
+def test_the_blurred_wire_profile_is_the_profile_convolved_with_the_point_spread(profile):
+    from stimuli.synthetic.rig import _blurred_profile, _profile_value
+
+    width, sigma = 1.0, 0.3  # the narrowest blur against the width that the renderer draws (0.35 px, 1.8 px)
+    fine = np.linspace(-4, 4, 80001, dtype=np.float64)
+    step = fine[1] - fine[0]
+    # oracle: the unblurred profile on a fine grid, convolved numerically with the sampled Gaussian
+    prof = _profile_value(fine.astype(np.float32), np.full(fine.shape, np.float32(step)), width, profile)
+    gauss = np.exp(-0.5 * (fine / sigma) ** 2)
+    numeric = np.convolve(prof.astype(np.float64), gauss / gauss.sum(), mode="same")
+    d = np.linspace(-1.5, 1.5, 61)
+    expect = np.interp(d, fine, numeric)
+    got = _blurred_profile(d.astype(np.float32), np.full(d.shape, np.float32(sigma)), width, profile)
+    assert np.abs(got - expect).max() < 2e-4

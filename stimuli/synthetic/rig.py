@@ -50,6 +50,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from scipy.special import erf
 
 from wisar_common.errors import InputError
 from wisar_common.progress import progress
@@ -210,13 +211,64 @@ def _band_coverage(d: np.ndarray, footprint: np.ndarray, width: float) -> np.nda
 
 
 def _profile_value(d: np.ndarray, footprint: np.ndarray, width: float, profile: str) -> np.ndarray:
-    """Wire intensity in [0, 1] of a sub-pixel at distance ``d`` from the wire's centre line."""
+    """Wire intensity in [0, 1] of a sub-pixel at distance ``d`` from the wire's centre line, seen by a
+    perfect lens (no blur): ``flat`` area-sampled over the sub-pixel's footprint, the others point-sampled."""
     if profile == "flat":
         return _band_coverage(d, footprint, width)
     if profile == "round":
         return np.sqrt(np.clip(1.0 - (2.0 * d / np.float32(width)) ** 2, 0.0, None))
     sigma = np.float32(width / 2.3548)  # FWHM = width
     return np.exp(-0.5 * (d / sigma) ** 2)
+
+
+#: Gauss-Chebyshev (second kind) nodes and weights for the integral of sqrt(1 - x^2) f(x) over [-1, 1]
+_CHEBYSHEV_N = 12
+_CHEBYSHEV_X = np.cos(np.arange(1, _CHEBYSHEV_N + 1) * np.pi / (_CHEBYSHEV_N + 1))
+_CHEBYSHEV_W = np.pi / (_CHEBYSHEV_N + 1) * np.sin(np.arange(1, _CHEBYSHEV_N + 1) * np.pi / (_CHEBYSHEV_N + 1)) ** 2
+
+
+def _blurred_profile(d: np.ndarray, sigma: np.ndarray, width: float, profile: str) -> np.ndarray:
+    """Wire intensity at distance ``d`` from the centre line after the optics' Gaussian point spread.
+
+    The wire is straight over the point spread's extent, so the 2-D Gaussian of the lens acts across the
+    wire as a 1-D Gaussian of standard deviation ``sigma`` (both in rig-plane metres): the value is the
+    profile convolved with it, in closed form for ``flat`` (a difference of error functions) and
+    ``gaussian`` (a wider Gaussian), by 12-node Gauss-Chebyshev quadrature over the chord for ``round``
+    (no closed form; exact to 1e-4 for the blurs rendered here, a sigma of at least a tenth of the width).
+    scipy's erf is used for the error function (numpy has none).
+
+    Parameters
+    ----------
+    d, sigma : ndarray, same shape, float32
+        Distance from the centre line and the point spread across the wire, metres.
+    width : float
+        Wire width, metres (the band, the cylinder's diameter, or the Gaussian's FWHM).
+    profile : {"flat", "round", "gaussian"}
+
+    Returns
+    -------
+    ndarray, same shape, float32, in [0, 1]
+    """
+    half = np.float32(width / 2)
+    if profile == "flat":
+        k = 1.0 / (np.float32(np.sqrt(2.0)) * sigma)
+        return (0.5 * (erf((d + half) * k) - erf((d - half) * k))).astype(np.float32)
+    if profile == "gaussian":
+        var = np.float32(width / 2.3548) ** 2 + sigma ** 2
+        return np.sqrt(np.float32(width / 2.3548) ** 2 / var) * np.exp(-0.5 * d * d / var)
+    out = np.zeros_like(d)
+    norm = 1.0 / (np.float32(np.sqrt(2.0 * np.pi)) * sigma)
+    inv2var = 0.5 / (sigma * sigma)
+    for x, w in zip(_CHEBYSHEV_X, _CHEBYSHEV_W):
+        r = d - np.float32(x) * half
+        out += np.float32(w) * np.exp(-r * r * inv2var)
+    return out * (half * norm)
+
+
+def _blurred_span(c: np.ndarray, sigma: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """Share of a Gaussian of standard deviation ``sigma`` around ``c`` inside [lo, hi] (a wire's ends, blurred)."""
+    k = 1.0 / (np.float32(np.sqrt(2.0)) * sigma)
+    return (0.5 * (erf((np.float32(hi) - c) * k) - erf((np.float32(lo) - c) * k))).astype(np.float32)
 
 
 def wire_coverage(rays: np.ndarray, R_rig: np.ndarray, t_rig: np.ndarray, rig: RigGeometry,
@@ -238,8 +290,12 @@ def wire_coverage(rays: np.ndarray, R_rig: np.ndarray, t_rig: np.ndarray, rig: R
     profile : {"flat", "round", "gaussian"}
         Across-wire intensity (see :class:`RenderOptions`).
     psf_sigma_px : float
-        Standard deviation of the optics' Gaussian point spread, image pixels. It blurs the
-        sub-pixel coverage before the pixels integrate it (0: no blur).
+        Standard deviation of the optics' Gaussian point spread, image pixels. The lens blurs the
+        wires before the pixels integrate them: each sub-pixel centre takes the blurred wire's value
+        there (the profile convolved with the point spread mapped onto the rig plane across the wire,
+        in closed form), and each pixel averages its S x S sub-pixels. Nothing of a wire's place is
+        rounded to the pixel or sub-pixel grid before the blur. 0: a perfect lens, each sub-pixel
+        takes the ``flat`` band's share of its footprint (the others: their value at its centre).
 
     Returns
     -------
@@ -258,25 +314,38 @@ def wire_coverage(rays: np.ndarray, R_rig: np.ndarray, t_rig: np.ndarray, rig: R
     # rig-frame coordinates: R^T (X - t)
     u = R_rig[0, 0] * px + R_rig[1, 0] * py + R_rig[2, 0] * pz
     v = R_rig[0, 1] * px + R_rig[1, 1] * py + R_rig[2, 1] * pz
-    # footprint of one sub-pixel projected on each rig axis (its extent across a wire)
+    del px, py, pz, lam
+    # how u and v change from one sub-pixel to the next (the local affine map of the image onto the rig)
     du_r, du_c = np.gradient(u)
     dv_r, dv_c = np.gradient(v)
-    fu = np.abs(du_r) + np.abs(du_c) + np.float32(1e-9)
-    fv = np.abs(dv_r) + np.abs(dv_c) + np.float32(1e-9)
-    del du_r, du_c, dv_r, dv_c
     s = np.float32(rig.spacing_m)
     e = np.float32(rig.wire_extension_m)
     ju = np.clip(np.round(u / s), 0, rig.cols - 1)
     iv = np.clip(np.round(v / s), 0, rig.rows - 1)
-    in_v_span = (v >= -e) & (v <= (rig.rows - 1) * s + e)
-    in_u_span = (u >= -e) & (u <= (rig.cols - 1) * s + e)
-    cov_vertical = _profile_value(u - ju * s, fu, wire_width_m, profile) * in_v_span
-    cov_horizontal = _profile_value(v - iv * s, fv, wire_width_m, profile) * in_u_span
-    cov = cov_vertical + cov_horizontal - cov_vertical * cov_horizontal
-    H, W = cov.shape
+    v_lo, v_hi = -e, (rig.rows - 1) * s + e
+    u_lo, u_hi = -e, (rig.cols - 1) * s + e
     S = supersample
     if psf_sigma_px > 0:
-        cov = cv2.GaussianBlur(cov, (0, 0), psf_sigma_px * S, borderType=cv2.BORDER_REPLICATE)
+        # a Gaussian of sigma px in the image is, through the affine map, a Gaussian of sigma * |grad u| on u
+        k = np.float32(psf_sigma_px * S)
+        sig_u = k * np.sqrt(du_r * du_r + du_c * du_c) + np.float32(1e-9)
+        sig_v = k * np.sqrt(dv_r * dv_r + dv_c * dv_c) + np.float32(1e-9)
+        del du_r, du_c, dv_r, dv_c
+        cov_vertical = _blurred_profile(u - ju * s, sig_u, wire_width_m, profile) * \
+            _blurred_span(v, sig_v, v_lo, v_hi)
+        cov_horizontal = _blurred_profile(v - iv * s, sig_v, wire_width_m, profile) * \
+            _blurred_span(u, sig_u, u_lo, u_hi)
+    else:
+        # footprint of one sub-pixel projected on each rig axis (its extent across a wire)
+        fu = np.abs(du_r) + np.abs(du_c) + np.float32(1e-9)
+        fv = np.abs(dv_r) + np.abs(dv_c) + np.float32(1e-9)
+        del du_r, du_c, dv_r, dv_c
+        cov_vertical = _profile_value(u - ju * s, fu, wire_width_m, profile) * ((v >= v_lo) & (v <= v_hi))
+        cov_horizontal = _profile_value(v - iv * s, fv, wire_width_m, profile) * ((u >= u_lo) & (u <= u_hi))
+    # the wires in front of each other: where they cross the blurred bands multiply (for wires crossing at
+    # right angles in the image the product of the two blurred bands is the blurred crossing exactly)
+    cov = cov_vertical + cov_horizontal - cov_vertical * cov_horizontal
+    H, W = cov.shape
     return cov.reshape(H // S, S, W // S, S).mean(axis=(1, 3)).astype(np.float32)
 
 
