@@ -331,10 +331,16 @@ def wire_coverage(rays: np.ndarray, R_rig: np.ndarray, t_rig: np.ndarray, rig: R
         sig_u = k * np.sqrt(du_r * du_r + du_c * du_c) + np.float32(1e-9)
         sig_v = k * np.sqrt(dv_r * dv_r + dv_c * dv_c) + np.float32(1e-9)
         del du_r, du_c, dv_r, dv_c
-        cov_vertical = _blurred_profile(u - ju * s, sig_u, wire_width_m, profile) * \
-            _blurred_span(v, sig_v, v_lo, v_hi)
-        cov_horizontal = _blurred_profile(v - iv * s, sig_v, wire_width_m, profile) * \
-            _blurred_span(u, sig_u, u_lo, u_hi)
+        reach = np.float32(wire_width_m / 2)
+        cov_vertical, cov_horizontal = np.zeros_like(u), np.zeros_like(u)
+        for cov_f, d, along, sig_d, sig_a, lo, hi in ((cov_vertical, u - ju * s, v, sig_u, sig_v, v_lo, v_hi),
+                                                        (cov_horizontal, v - iv * s, u, sig_v, sig_u, u_lo, u_hi)):
+            # only the sub-pixels within 7 point spreads of a wire get anything (exp(-24.5) beyond)
+            near = np.flatnonzero((np.abs(d) <= reach + 7 * sig_d) & (along >= lo - 7 * sig_a)
+                                  & (along <= hi + 7 * sig_a))
+            dn, an, sdn, san = (a.ravel()[near] for a in (d, along, sig_d, sig_a))
+            cov_f.ravel()[near] = (_blurred_profile(dn, sdn, wire_width_m, profile)
+                                   * _blurred_span(an, san, lo, hi))
     else:
         # footprint of one sub-pixel projected on each rig axis (its extent across a wire)
         fu = np.abs(du_r) + np.abs(du_c) + np.float32(1e-9)
