@@ -102,9 +102,20 @@ def test_calibration_json_lists_every_pair_and_the_summary_the_rotation(calibrat
 
 
 def test_calibration_json_and_the_summary_carry_the_mounts_uncertainty_and_the_truth_lies_within_it(calibrated):
-    folder, truth, out, _, result = calibrated
+    folder, truth, out, report, result = calibrated
     unc = json.loads(out.read_text())["mount_uncertainty"]
     assert unc["pairs"] == 8 and unc["method"] == "jackknife over the pairs used"
+    # every figure's +/-, where the pairs put the rig, and the advice (the same sentences as the summary's)
+    assert len(unc["visible_focal_se_pct"]) == 2 and len(unc["ir_focal_se_pct"]) == 2
+    assert len(unc["visible_principal_point_se_px"]) == 2 and len(unc["W_se_worst_at_ir_px"]) == 2
+    assert sum(map(sum, unc["coverage"]["ir_crossings_per_part"])) == sum(p.valid_ir.sum() for p in result.pairs)
+    lo, hi = unc["coverage"]["distance_m"]
+    true_d = [p["distance_m"] for p in truth["pairs"]]
+    assert abs(lo - min(true_d)) < 0.02 and abs(hi - max(true_d)) < 0.02  # the renderer's distances
+    assert all(f"  {t}" in result.summary().splitlines() for t in unc["advice"])
+    page = (report / "index.html").read_text()
+    assert f"&plusmn; {unc['rotation_se_deg']:.3f} deg" in page and f"&plusmn; {unc['W_se_px']:.2f} px" in page
+    assert all(f"href='{p['name']}_grid.png'" in page for p in truth["pairs"])
     assert load_calibration(out).extra["mount_uncertainty"] == unc
     m = truth["mount"]
     cal = result.calibration

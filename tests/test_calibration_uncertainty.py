@@ -108,3 +108,36 @@ def test_the_summary_gives_the_uncertainty_and_warns_with_the_pairs_that_would_b
     quiet = _result(0.12, 0.15).summary()
     assert "W +/- 0.12 px" in quiet and "uncertain by more than" not in quiet
     assert "uncertain by more than" not in _result(0.30, 0.0).summary()  # 0 turns the warning off
+
+
+def test_the_advice_gives_the_pairs_needed_and_where_to_put_the_rig_for_each_figure_over_its_target():
+    from stimuli.calibration.pipeline import uncertainty_advice
+
+    unc = {"method": "jackknife over the pairs used", "pairs": 16, "rotation_se_deg": 0.05, "W_se_px": 0.30,
+           "W_se_worst_at_ir_px": [5.0, 230.0],
+           "coverage": {"ir_image_size": [320, 240], "ir_parts_without_crossings": ["top-right corner"],
+                        "distance_m": [1.04, 2.13]}}
+    w, rot = uncertainty_advice(unc, w_warn_px=0.15, rotation_warn_deg=0.025)
+    # 16 x (0.30 / 0.15)^2 = 64 pairs, 48 more; 16 x (0.05 / 0.025)^2 = 64 as well
+    assert w.startswith("W is uncertain by more than 0.15 px: about 64 pairs would bring it there")
+    assert "48 more than the 16 used" in w
+    assert "bottom-left corner (where W is least certain)" in w and "top-right corner (no crossing there yet)" in w
+    assert "at 1.0-2.1 m as the pairs used" in w
+    assert rot.startswith("The mount rotation is uncertain by more than 0.025 deg: about 64 pairs")
+    assert uncertainty_advice(unc, w_warn_px=0.35, rotation_warn_deg=0.0) == []  # within target, or off
+    assert uncertainty_advice({"method": "not estimated", "pairs": 3}, w_warn_px=0.15, rotation_warn_deg=0.025) == []
+
+
+def test_pair_coverage_counts_the_ir_crossings_per_ninth_of_the_image_and_the_rig_distances():
+    from stimuli.calibration.pipeline import pair_coverage
+
+    obj = np.array([[0.0, 0, 0], [0.2, 0, 0], [0, 0.2, 0], [0.2, 0.2, 0]])  # centre (0.1, 0.1, 0)
+    p = PairResult(name="p", visible_path=None, ir_path=None, used=True)
+    p.refined_ir = np.array([[[10.0, 10.0], [300.0, 10.0]], [[160.0, 120.0], [319.0, 239.0]]])
+    p.valid_ir = np.array([[True, True], [True, False]])
+    p.poses["visible"] = (np.zeros(3), np.array([-0.1, -0.1, 1.5]))  # the centre 1.5 m straight ahead
+    cov = pair_coverage([p], obj, (320, 240))
+    assert cov["ir_crossings_per_part"] == [[1, 0, 1], [0, 1, 0], [0, 0, 0]]  # (319, 239) not valid
+    assert cov["distance_m"] == [1.5, 1.5]
+    assert cov["ir_parts_without_crossings"] == ["top edge", "left edge", "right edge", "bottom-left corner",
+                                                 "bottom edge", "bottom-right corner"]

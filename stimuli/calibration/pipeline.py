@@ -100,6 +100,9 @@ class CalibrationOptions:
         The summary warns, with the number of pairs that would bring it there, when the standard
         error of W exceeds this, visible pixels at worst over the IR image (0: never). 0.15 px: an
         error of W within two standard errors then stays within 0.3 px.
+    rotation_uncertainty_warn_deg : float
+        The same for the mount rotation, degrees (0: never). 0.025 deg: within two standard errors
+        the rotation then stays within 0.05 deg.
     """
 
     extract: ExtractOptions = ExtractOptions()
@@ -120,6 +123,7 @@ class CalibrationOptions:
     visible_background_px: int = 9
     uncertainty: bool = True
     w_uncertainty_warn_px: float = 0.15
+    rotation_uncertainty_warn_deg: float = 0.025
 
     @property
     def points_method(self) -> str:
@@ -196,6 +200,7 @@ class CalibrationResult:
     pairs: list
     rotation_spread_deg: dict
     w_uncertainty_warn_px: float = 0.15
+    rotation_uncertainty_warn_deg: float = 0.0
 
     def summary(self) -> str:
         """Human-readable summary: pairs used and rejected, RMS per camera, the mount rotation."""
@@ -229,14 +234,98 @@ class CalibrationResult:
             lines.append(f"uncertainty ({how}): mount rotation +/- "
                          f"{unc['rotation_se_deg']:.3f} deg, W +/- {unc['W_se_px']:.2f} px at worst over the IR image"
                          + (f", IR principal point +/- {max(unc['ir_principal_point_se_px']):.2f} px"
-                            if "ir_principal_point_se_px" in unc else ""))
-            warn = self.w_uncertainty_warn_px
-            if 0 < warn < unc["W_se_px"]:
-                need = int(np.ceil(unc["pairs"] * (unc["W_se_px"] / warn) ** 2))
-                lines.append(f"  W is uncertain by more than {warn:.2f} px: about {need} pairs would bring it "
-                             f"there (the uncertainty falls as 1 / sqrt(pairs); add pairs with the rig tilted "
-                             f"and in the corners)")
+                            if "ir_principal_point_se_px" in unc else "")
+                         + (f", visible principal point +/- {max(unc['visible_principal_point_se_px']):.2f} px, "
+                            f"focal length +/- {max(unc['visible_focal_se_pct']):.3f} % visible, "
+                            f"{max(unc['ir_focal_se_pct']):.3f} % IR" if "visible_focal_se_pct" in unc else ""))
+            lines += [f"  {t}" for t in uncertainty_advice(unc, w_warn_px=self.w_uncertainty_warn_px,
+                                                            rotation_warn_deg=self.rotation_uncertainty_warn_deg)]
         return "\n".join(lines)
+
+
+_CELL_NAMES = (("top-left corner", "top edge", "top-right corner"), ("left edge", "centre", "right edge"),
+               ("bottom-left corner", "bottom edge", "bottom-right corner"))
+
+
+def _where(xy, size) -> str:
+    """Name of the ninth of an image of ``size`` (width, height) that holds the point ``xy`` (x, y)."""
+    col = min(2, max(0, int(3 * xy[0] / size[0])))
+    row = min(2, max(0, int(3 * xy[1] / size[1])))
+    return _CELL_NAMES[row][col]
+
+
+def uncertainty_advice(unc: dict, *, w_warn_px: float, rotation_warn_deg: float) -> list[str]:
+    """What the user should do about a standard error that is too large, one sentence per figure.
+
+    The standard errors fall as 1 / sqrt(pairs), so n pairs with a standard error se reach the
+    target T with about n (se / T)^2 pairs. Where to put them comes from ``unc``'s ``coverage``
+    (``pair_coverage``): the part of the IR image where W is least certain and the parts without
+    crossings, at the distances of the pairs used.
+
+    Parameters
+    ----------
+    unc : dict
+        ``mount_uncertainty``'s result (with ``coverage`` when the pipeline added it).
+    w_warn_px, rotation_warn_deg : float
+        The targets of W (visible pixels) and of the rotation (degrees); 0: no advice on that figure.
+
+    Returns
+    -------
+    list of str
+        Empty when every standard error is within its target (or none was estimated).
+    """
+    if "rotation_se_deg" not in unc:
+        return []
+    n = unc["pairs"]
+    cov = unc.get("coverage", {})
+    parts = []
+    if "W_se_worst_at_ir_px" in unc and "ir_image_size" in cov:
+        parts.append(f"{_where(unc['W_se_worst_at_ir_px'], cov['ir_image_size'])} (where W is least certain)")
+    if cov.get("ir_parts_without_crossings"):
+        parts.append(f"{', '.join(cov['ir_parts_without_crossings'])} (no crossing there yet)")
+    place = "; add them with the rig tilted"
+    place += (" and in the IR image's " + ", and ".join(parts)) if parts else " and in the corners"
+    if "distance_m" in cov:
+        place += f", at {cov['distance_m'][0]:.1f}-{cov['distance_m'][1]:.1f} m as the pairs used"
+    out = []
+    for key, target, what, unit, fmt in (("W_se_px", w_warn_px, "W", "px", ".2f"),
+                                         ("rotation_se_deg", rotation_warn_deg, "the mount rotation", "deg", ".3f")):
+        se = unc[key]
+        if 0 < target < se:
+            need = int(np.ceil(n * (se / target) ** 2))
+            out.append(f"{what[0].upper() + what[1:]} is uncertain by more than {target:{fmt}} {unit}: about {need} "
+                       f"pairs would bring it there (the uncertainty falls as 1 / sqrt(pairs), {need - n} more "
+                       f"than the {n} used{place})")
+    return out
+
+
+def pair_coverage(used: list, obj: np.ndarray, ir_size: tuple[int, int]) -> dict:
+    """Where the used pairs put the rig: the distance range and the ninths of the IR image without a crossing.
+
+    Returns
+    -------
+    dict
+        ``distance_m`` [min, max] of the rig centre from the visible camera (metres, from the last
+        calibration's poses), ``ir_parts_without_crossings`` (names as "top-left corner", ...),
+        ``ir_crossings_per_part`` (3 x 3 counts, rows top to bottom) and ``ir_image_size``.
+    """
+    centre = obj.reshape(-1, 3).mean(axis=0)
+    dists = []
+    counts = np.zeros((3, 3), dtype=int)
+    for p in used:
+        if "visible" in p.poses:
+            rvec, tvec = p.poses["visible"]
+            dists.append(float(np.linalg.norm(cv2.Rodrigues(rvec)[0] @ centre + tvec)))
+        pts = p.refined_ir[p.valid_ir]
+        col = np.clip((3 * pts[:, 0] / ir_size[0]).astype(int), 0, 2)
+        row = np.clip((3 * pts[:, 1] / ir_size[1]).astype(int), 0, 2)
+        np.add.at(counts, (row, col), 1)
+    out = {"ir_image_size": [int(ir_size[0]), int(ir_size[1])],
+           "ir_crossings_per_part": counts.tolist(),
+           "ir_parts_without_crossings": [_CELL_NAMES[r][c] for r in range(3) for c in range(3) if counts[r, c] == 0]}
+    if dists:
+        out["distance_m"] = [round(min(dists), 3), round(max(dists), 3)]
+    return out
 
 
 def _euler_xyz_deg(R: np.ndarray) -> np.ndarray:
@@ -508,9 +597,12 @@ def calibrate_folder(rig_dir, *, rows: int = 7, cols: int = 9, spacing_m: float 
                                           "pairs": len(used)}
         else:
             try:
-                extra["mount_uncertainty"] = mount_uncertainty(
-                    used, obj, sizes, R_mount, K_v, dist_v, K_i, dist_i, method=options.mount_method,
-                    k3=bool(cams["visible"][3] or cams["ir"][3]))
+                unc = mount_uncertainty(used, obj, sizes, R_mount, K_v, dist_v, K_i, dist_i,
+                                        method=options.mount_method, k3=bool(cams["visible"][3] or cams["ir"][3]))
+                unc["coverage"] = pair_coverage(used, obj.reshape(-1, 3), sizes["ir"])
+                unc["advice"] = uncertainty_advice(unc, w_warn_px=options.w_uncertainty_warn_px,
+                                                   rotation_warn_deg=options.rotation_uncertainty_warn_deg)
+                extra["mount_uncertainty"] = unc
             except cv2.error as exc:  # a leave-one-out fit OpenCV refuses; the calibration itself stands
                 text = str(exc).strip()
                 last = text.splitlines()[-1] if text else type(exc).__name__
@@ -523,7 +615,8 @@ def calibrate_folder(rig_dir, *, rows: int = 7, cols: int = 9, spacing_m: float 
         rig={"rows": rows, "cols": cols, "spacing_m": spacing_m},
         pairs=[p.to_dict() for p in pairs], extra=extra)
     result = CalibrationResult(calibration=cal, pairs=pairs, rotation_spread_deg=spread,
-                               w_uncertainty_warn_px=options.w_uncertainty_warn_px)
+                               w_uncertainty_warn_px=options.w_uncertainty_warn_px,
+                               rotation_uncertainty_warn_deg=options.rotation_uncertainty_warn_deg)
     if report_dir is not None:
         from stimuli.calibration.report import write_report
 
@@ -608,12 +701,15 @@ def mount_uncertainty(used: list[PairResult], obj: np.ndarray, sizes: dict, R: n
         ``method``, ``pairs`` (n), ``rotation_se_deg`` (the angle, all three axes together),
         ``W_se_px`` (visible pixels, at worst over the IR image) and, for ``"refined"``,
         ``ir_principal_point_se_px`` [cx, cy] (a shift of the IR principal point moves the IR image
-        much as a rotation of the mount does, so the two errors go together).
+        much as a rotation of the mount does, so the two errors go together), with
+        ``visible_principal_point_se_px`` [cx, cy] and ``visible_focal_se_pct``, ``ir_focal_se_pct``
+        [fx, fy] (per cent of the focal length); ``W_se_worst_at_ir_px`` [x, y] is the IR pixel
+        where W's standard error is largest.
     """
     n = len(used)
     xs, ys = np.meshgrid(np.linspace(0, sizes["ir"][0] - 1, grid[0]), np.linspace(0, sizes["ir"][1] - 1, grid[1]))
     P = np.stack([xs.ravel(), ys.ravel(), np.ones(xs.size)])
-    rvecs, mapped, pps = [], [], []
+    rvecs, mapped, pps, vis_pps, focals = [], [], [], [], []
     for k in range(n):
         rest = used[:k] + used[k + 1:]
         if method == "refined":
@@ -625,6 +721,8 @@ def mount_uncertainty(used: list[PairResult], obj: np.ndarray, sizes: dict, R: n
         q = K_vk @ R_k @ np.linalg.inv(K_ik) @ P
         mapped.append(q[:2] / q[2])
         pps.append(K_ik[:2, 2])
+        vis_pps.append(K_vk[:2, 2])
+        focals.append(100 * np.concatenate([np.diag(K_vk)[:2] / np.diag(K_v)[:2], np.diag(K_ik)[:2] / np.diag(K_i)[:2]]))
 
     def se(samples: np.ndarray) -> np.ndarray:
         # the jackknife standard error of samples (n, d, ...), the variance summed over the n
@@ -632,12 +730,20 @@ def mount_uncertainty(used: list[PairResult], obj: np.ndarray, sizes: dict, R: n
         dev = samples - samples.mean(axis=0)
         return np.sqrt((n - 1) / n * np.sum(dev ** 2, axis=(0, 1)))
 
+    w_se = se(np.array(mapped))
+    worst = int(np.argmax(w_se))
     out = {"method": "jackknife over the pairs used", "pairs": n,
            "rotation_se_deg": float(se(np.array(rvecs)[..., None])[0]),
-           "W_se_px": float(se(np.array(mapped)).max())}
+           "W_se_px": float(w_se[worst]), "W_se_worst_at_ir_px": [float(P[0, worst]), float(P[1, worst])]}
     if method == "refined":
-        d = np.array(pps) - np.mean(pps, axis=0)
-        out["ir_principal_point_se_px"] = [float(v) for v in np.sqrt((n - 1) / n * np.sum(d ** 2, axis=0))]
+        def per_coordinate(samples) -> list[float]:
+            d = np.array(samples) - np.mean(samples, axis=0)
+            return [float(v) for v in np.sqrt((n - 1) / n * np.sum(d ** 2, axis=0))]
+
+        out["ir_principal_point_se_px"] = per_coordinate(pps)
+        out["visible_principal_point_se_px"] = per_coordinate(vis_pps)
+        f_se = per_coordinate(focals)  # fx, fy of the visible camera, then of the IR camera, % of the focal length
+        out["visible_focal_se_pct"], out["ir_focal_se_pct"] = f_se[:2], f_se[2:]
     return out
 
 

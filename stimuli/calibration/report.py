@@ -19,10 +19,16 @@ For every used pair:
   must continue across the tiles. The rig is close to the cameras, so the
   baseline shifts it by a few pixels even after calibration (W is exact only
   for far scenes such as the ground seen from 60-100 m).
+
+And ``index.html``: every figure of the calibration with its +/- (the jackknife
+standard error of ``pipeline.mount_uncertainty``), what to do when one is too
+large (how many more pairs, and where to put the rig), the pairs with their
+residuals or the reason they were left out, and links to the figures above.
 """
 
 from __future__ import annotations
 
+import html
 from pathlib import Path
 
 import cv2
@@ -131,4 +137,64 @@ def write_report(result, report_dir, *, show_progress: bool = True) -> list[Path
         _imwrite(path, np.hstack([_banner(before, "uncalibrated", (80, 80, 80)),
                                   _banner(after, "calibrated (undistorted, IR warped by W)", (0, 140, 0))]))
         written.append(path)
+    path = out / "index.html"
+    path.write_text(report_html(result), encoding="utf-8")
+    written.append(path)
     return written
+
+
+def report_html(result) -> str:
+    """The report's ``index.html``: the figures with their +/-, the advice, the pairs, links to the PNGs."""
+    from stimuli.calibration.pipeline import uncertainty_advice
+
+    cal = result.calibration
+    unc = cal.extra.get("mount_uncertainty", {})
+    e = html.escape
+
+    def pm(key, i=None, fmt=".2f", unit=""):
+        if key not in unc:
+            return "not estimated"
+        v = unc[key] if i is None else unc[key][i]
+        return f"&plusmn; {v:{fmt}} {unit}".strip()
+
+    rows = []
+    for cam, c in (("visible", cal.visible), ("ir", cal.ir)):
+        label = "visible" if cam == "visible" else "IR"
+        rows += [(f"{label} focal length fx, fy (px)", f"{c.K[0, 0]:.2f}, {c.K[1, 1]:.2f}",
+                  f"{pm(f'{cam}_focal_se_pct', 0, '.3f', '%')}, {pm(f'{cam}_focal_se_pct', 1, '.3f', '%')}"),
+                 (f"{label} principal point cx, cy (px)", f"{c.K[0, 2]:.2f}, {c.K[1, 2]:.2f}",
+                  f"{pm(f'{cam}_principal_point_se_px', 0)}, {pm(f'{cam}_principal_point_se_px', 1)} px"),
+                 (f"{label} reprojection RMS (px)", f"{c.rms_px:.3f}", "")]
+    rows += [("mount rotation IR &rarr; visible (deg)", f"{cal.extra.get('rotation_deg', float('nan')):.3f}",
+              pm("rotation_se_deg", fmt=".3f", unit="deg")),
+             ("W, at worst over the IR image (visible px)", "", pm("W_se_px", unit="px"))]
+    advice = unc.get("advice")
+    if advice is None:
+        advice = uncertainty_advice(unc, w_warn_px=result.w_uncertainty_warn_px,
+                                    rotation_warn_deg=result.rotation_uncertainty_warn_deg)
+    used = [p for p in result.pairs if p.used]
+    parts = ["<!DOCTYPE html>", "<html><head><meta charset='utf-8'><title>wisar calibrate: report</title>",
+             "<style>body{font-family:sans-serif;max-width:70em;margin:1em auto}td,th{padding:2px 8px;"
+             "text-align:left}table{border-collapse:collapse}tr:nth-child(even){background:#eee}</style>",
+             "</head><body>", "<h1>Calibration report</h1>",
+             f"<p>{len(used)} of {len(result.pairs)} pairs used. Uncertainty: {e(unc.get('method', 'not estimated'))}"
+             f" ({unc.get('pairs', len(used))} pairs); &plusmn; is one standard error, and the true value lies within "
+             f"two of them on about 9 calibrations in 10 (docs/calibration.md).</p>",
+             "<table><tr><th>figure</th><th>value</th><th>&plusmn; (standard error)</th></tr>"]
+    parts += [f"<tr><td>{a}</td><td>{b}</td><td>{c}</td></tr>" for a, b, c in rows]
+    parts.append("</table>")
+    parts.append("<h2>What to do</h2>")
+    parts.append("<ul>" + "".join(f"<li>{e(t)}</li>" for t in advice) + "</ul>" if advice else
+                 "<p>Nothing: every standard error is within its target.</p>")
+    parts.append("<h2>Pairs</h2><table><tr><th>pair</th><th>used</th><th>RMS visible / IR px</th>"
+                 "<th>reason</th><th>figures</th></tr>")
+    for p in result.pairs:
+        links = [f"<a href='{e(p.name)}_grid.png'>grid</a>"]
+        if p.used:
+            links += [f"<a href='{e(p.name)}_undistort.png'>undistortion</a>",
+                      f"<a href='{e(p.name)}_checker.png'>checkerboard</a>"]
+        rms = f"{p.rms_visible_px:.3f} / {p.rms_ir_px:.3f}" if p.used or p.left_out_by_residual else ""
+        parts.append(f"<tr><td>{e(p.name)}</td><td>{'yes' if p.used else 'no'}</td><td>{rms}</td>"
+                     f"<td>{e(p.reason)}</td><td>{' '.join(links)}</td></tr>")
+    parts += ["</table>", "</body></html>", ""]
+    return "\n".join(parts)
