@@ -105,6 +105,48 @@ def acceptance(work: Path, pairs: int, seeds: list[int]) -> None:
               f"{'; '.join(reasons) or '-'} |", flush=True)
 
 
+def estimator_criteria(rows: list[dict]) -> dict:
+    """Print issue 26's criteria over the sets in ``rows`` (the JSON rows this script prints) and return them.
+
+    The calibration is judged as an estimator: medians over the sets; per set the rotation within
+    max(0.05 deg, 2.5 x its reported standard error), W within max(0.3 px, 2.5 x its standard
+    error), >= 15/16 of the pairs used; the coverage of the reported uncertainty (true error within
+    2 standard errors, the bar >= 90 % of the sets for the rotation and for W); and the W warning
+    (standard error over 0.15 px) on every set whose W error is over 0.3 px.
+    """
+    def med(key):
+        return statistics.median(r[key] for r in rows)
+
+    medians = {"rotation_err_deg": (med("rotation_err_deg"), 0.025), "W_max_err_px": (med("W_max_err_px"), 0.15),
+               "focal_err_pct": (statistics.median(max(r["visible_f_err_pct"], r["ir_f_err_pct"]) for r in rows), 0.1),
+               "pp_err_px": (statistics.median(max(r["visible_pp_err_px"], r["ir_pp_err_px"]) for r in rows), 0.5),
+               "visible_refined_rms_px": (med("visible_refined_rms_px"), 0.05),
+               "ir_refined_rms_px": (med("ir_refined_rms_px"), 0.1)}
+    print(f"\nissue 26's criteria over {len(rows)} sets")
+    print("| median over the sets | value | bar | met |\n|---|---|---|---|")
+    for k, (v, bar) in medians.items():
+        print(f"| {k} | {v:.4f} | <= {bar:g} | {'yes' if v <= bar else 'NO'} |")
+    per_set = {"rotation": lambda r: r["rotation_err_deg"] <= max(0.05, 2.5 * r["rotation_se_deg"]),
+               "W": lambda r: r["W_max_err_px"] <= max(0.3, 2.5 * r["W_se_px"]),
+               "pairs": lambda r: r["used"] >= 0.9375 * r["pairs"]}
+    misses = {k: [f"{r.get('mount', '?')} seed {r['seed']}" for r in rows if not f(r)] for k, f in per_set.items()}
+    print("\n| every set | bar | sets missing |\n|---|---|---|")
+    print(f"| rotation | <= max(0.05 deg, 2.5 SE) | {', '.join(misses['rotation']) or 'none'} |")
+    print(f"| W | <= max(0.3 px, 2.5 SE) | {', '.join(misses['W']) or 'none'} |")
+    print(f"| pairs used | >= 15 of 16 | {', '.join(misses['pairs']) or 'none'} |")
+    cover = {}
+    print("\n| coverage (true error within k reported SE) | 1 SE | 2 SE | 2.5 SE | RMS of error / SE | bar (2 SE) |")
+    print("|---|---|---|---|---|---|")
+    for name, e, se in (("rotation", "rotation_err_deg", "rotation_se_deg"), ("W", "W_max_err_px", "W_se_px")):
+        z = np.array([r[e] / r[se] for r in rows])
+        cover[name] = float(np.mean(z <= 2))
+        print(f"| {name} | {np.mean(z <= 1):.0%} | {cover[name]:.0%} | {np.mean(z <= 2.5):.0%} | "
+              f"{np.sqrt(np.mean(z ** 2)):.2f} | >= 90 %: {'yes' if cover[name] >= 0.9 else 'NO'} |")
+    unwarned = [f"{r.get('mount', '?')} seed {r['seed']}" for r in rows if r["W_max_err_px"] > 0.3 and r["W_se_px"] <= 0.15]
+    print(f"\nsets with W error > 0.3 px and no W warning (SE <= 0.15 px): {', '.join(unwarned) or 'none'}")
+    return {"medians": medians, "misses": misses, "coverage": cover, "unwarned": unwarned}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--acceptance", action="store_true",
@@ -118,7 +160,18 @@ def main(argv=None) -> int:
     ap.add_argument("--wire-degree", type=int, default=None,
                     help="IterativeOptions.wire_degree for the calibration (0: windows round each crossing; "
                          "default: the pipeline's default)")
+    ap.add_argument("--summarise", nargs="+", metavar="FILE", default=None,
+                    help="instead: read the JSON rows earlier runs printed (one file per mount) and print issue 26's "
+                         "criteria over all their sets")
     args = ap.parse_args(argv)
+    if args.summarise:
+        rows = []
+        for path in args.summarise:
+            for line in Path(path).read_text().splitlines():
+                if line.startswith("{"):
+                    rows.append(json.loads(line))
+        estimator_criteria(rows)
+        return 0
     options = CalibrationOptions() if args.wire_degree is None else CalibrationOptions(
         iterative=replace(CalibrationOptions().iterative, wire_degree=args.wire_degree))
     work = Path(args.work or tempfile.mkdtemp(prefix="wisar-bench-"))
@@ -153,7 +206,7 @@ def main(argv=None) -> int:
             thesis = None
         cal = result.calibration
         m = truth["mount"]
-        row = {"seed": seed, "pairs": args.pairs, "used": sum(p.used for p in result.pairs),
+        row = {"mount": args.mount, "seed": seed, "pairs": args.pairs, "used": sum(p.used for p in result.pairs),
                "calibrate_s": statistics.median(t_full), "hough_only_s": statistics.median(t_base),
                "calibrate_cpu_s": statistics.median(c_full), "hough_only_cpu_s": statistics.median(c_base)}
         for cam, c in (("visible", cal.visible), ("ir", cal.ir)):
@@ -198,6 +251,7 @@ def main(argv=None) -> int:
               f"{r['W_max_err_px']:.2f} / {r['W_se_px']:.2f} | "
               f"{r['thesis_rotation_err_deg']:.3f} / {r['thesis_W_max_err_px']:.2f} |")
     if len(rows_out) > 1:
+        estimator_criteria(rows_out)
         # issue 12's targets, and how many seeds miss each
         targets = {"visible_refined_rms_px": 0.05, "ir_refined_rms_px": 0.1, "visible_f_err_pct": 0.2,
                    "ir_f_err_pct": 0.2, "visible_pp_err_px": 1.0, "ir_pp_err_px": 1.0, "rotation_err_deg": 0.05,

@@ -453,8 +453,9 @@ def test_thin_ir_wires_are_found_to_hundredths_when_the_image_holds_their_sub_pi
     held = _thin_ir_wires_refined_through_the_true_model(blur_then_pixels)
     locked = _thin_ir_wires_refined_through_the_true_model(pixels_then_blur)
     rms = lambda e: float(np.sqrt(np.mean(e ** 2)))  # noqa: E731
-    # measured 0.053 px RMS (0.10 px at worst; the 1.75 px band cuts the blurred wire's tails unevenly), and
-    # 0.150 px RMS (0.31 px at worst) with the sub-pixel place gone
+    # measured 0.041 px RMS (0.083 px at worst; the 1.75 px band cuts the blurred wire's tails unevenly), and
+    # 0.157 px RMS (0.37 px at worst) with the sub-pixel place gone (0.053 / 0.150 px RMS before the renderer
+    # blurred the wire in closed form rather than its sub-pixel coverage)
     assert rms(held) < 0.07 and held.max() < 0.15
     assert rms(locked) > 2 * rms(held) and locked.max() > 0.2
 

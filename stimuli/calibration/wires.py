@@ -78,7 +78,7 @@ def ridge_tangent(grey: np.ndarray, sigma_px: float) -> np.ndarray:
 
 def follow_wire(line, xs: np.ndarray, ys: np.ndarray, strength: np.ndarray, tangent: np.ndarray | None = None, *,
                 band_px: float = 2.5, max_angle_deg: float = 12.0, max_gap_px: float = 8.0, rounds: int = 6,
-                max_degree: int = 3) -> WireCurve | None:
+                max_degree: int = 3, corridor_px: float = 25.0) -> WireCurve | None:
     """Follow the wire a Hough line lies on.
 
     Parameters
@@ -99,6 +99,8 @@ def follow_wire(line, xs: np.ndarray, ys: np.ndarray, strength: np.ndarray, tang
         Fit-and-reselect rounds.
     max_degree : int
         Highest polynomial degree (3: enough for the bending of k1 down to -0.4 across a rig).
+    corridor_px : float
+        Pixels farther than ``band_px`` plus this from the seed line are never the wire's.
 
     Returns
     -------
@@ -108,6 +110,13 @@ def follow_wire(line, xs: np.ndarray, ys: np.ndarray, strength: np.ndarray, tang
     horiz = line.is_horizontal
     s_all, o_all = (xs, ys) if horiz else (ys, xs)
     o_pred = line.position(s_all)
+    # only the pixels in a corridor around the seed can join (a lens bends a wire by a few pixels
+    # from its Hough line; 20 px more than that): the rounds below then work on a few hundred
+    # pixels rather than on every ridge pixel of the image
+    corridor = np.flatnonzero(np.abs(o_all - o_pred) <= band_px + corridor_px)
+    s_all, o_all, o_pred, strength = s_all[corridor], o_all[corridor], o_pred[corridor], strength[corridor]
+    if tangent is not None:
+        tangent = tangent[corridor]
     s0 = 0.0
     coeffs = None
     sin_max = np.sin(np.radians(max_angle_deg))
