@@ -497,8 +497,8 @@ def test_thin_wires_along_the_pixel_rows_refine_without_a_sub_pixel_bias_once_th
             # ends just short of the next pixel on one side), 0.010 px with the default band
             assert worst["nearer line, thesis band"] > 0.06 and worst["default"] < 0.02, err
         else:
-            # the IR wire is blurred wider: measured 0.049 / 0.062 / 0.031 px at worst and 0.032 / 0.040 /
-            # 0.011 px on average; the bright pixels of the crossing wire inside the band carry the error
+            # the IR wire is blurred wider: measured 0.050 / 0.063 / 0.032 px at worst and 0.032 / 0.041 /
+            # 0.012 px on average; the bright pixels of the crossing wire inside the band carry the error
             assert np.mean(err["default"]) < 0.5 * min(np.mean(err["nearer line, thesis band"]),
                                                         np.mean(err["nearer line, wider band"])), err
             assert worst["default"] < 0.045, err
