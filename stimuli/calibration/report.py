@@ -145,8 +145,6 @@ def write_report(result, report_dir, *, show_progress: bool = True) -> list[Path
 
 def report_html(result) -> str:
     """The report's ``index.html``: the figures with their +/-, the advice, the pairs, links to the PNGs."""
-    from stimuli.calibration.pipeline import uncertainty_advice
-
     cal = result.calibration
     unc = cal.extra.get("mount_uncertainty", {})
     e = html.escape
@@ -168,10 +166,7 @@ def report_html(result) -> str:
     rows += [("mount rotation IR &rarr; visible (deg)", f"{cal.extra.get('rotation_deg', float('nan')):.3f}",
               pm("rotation_se_deg", fmt=".3f", unit="deg")),
              ("W, at worst over the IR image (visible px)", "", pm("W_se_px", unit="px"))]
-    advice = unc.get("advice")
-    if advice is None:
-        advice = uncertainty_advice(unc, w_warn_px=result.w_uncertainty_warn_px,
-                                    rotation_warn_deg=result.rotation_uncertainty_warn_deg)
+    advice = unc.get("advice", [])  # pipeline.uncertainty_advice's sentences, as in the summary
     used = [p for p in result.pairs if p.used]
     parts = ["<!DOCTYPE html>", "<html><head><meta charset='utf-8'><title>wisar calibrate: report</title>",
              "<style>body{font-family:sans-serif;max-width:70em;margin:1em auto}td,th{padding:2px 8px;"
