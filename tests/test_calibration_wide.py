@@ -453,8 +453,9 @@ def test_thin_ir_wires_are_found_to_hundredths_when_the_image_holds_their_sub_pi
     held = _thin_ir_wires_refined_through_the_true_model(blur_then_pixels)
     locked = _thin_ir_wires_refined_through_the_true_model(pixels_then_blur)
     rms = lambda e: float(np.sqrt(np.mean(e ** 2)))  # noqa: E731
-    # measured 0.053 px RMS (0.10 px at worst; the 1.75 px band cuts the blurred wire's tails unevenly), and
-    # 0.150 px RMS (0.31 px at worst) with the sub-pixel place gone
+    # measured 0.041 px RMS (0.083 px at worst; the 1.75 px band cuts the blurred wire's tails unevenly), and
+    # 0.157 px RMS (0.37 px at worst) with the sub-pixel place gone (0.053 / 0.150 px RMS before the renderer
+    # blurred the wire in closed form rather than its sub-pixel coverage)
     assert rms(held) < 0.07 and held.max() < 0.15
     assert rms(locked) > 2 * rms(held) and locked.max() > 0.2
 
@@ -496,8 +497,8 @@ def test_thin_wires_along_the_pixel_rows_refine_without_a_sub_pixel_bias_once_th
             # ends just short of the next pixel on one side), 0.010 px with the default band
             assert worst["nearer line, thesis band"] > 0.06 and worst["default"] < 0.02, err
         else:
-            # the IR wire is blurred wider: measured 0.049 / 0.062 / 0.031 px at worst and 0.032 / 0.040 /
-            # 0.011 px on average; the bright pixels of the crossing wire inside the band carry the error
+            # the IR wire is blurred wider: measured 0.050 / 0.063 / 0.032 px at worst and 0.032 / 0.041 /
+            # 0.012 px on average; the bright pixels of the crossing wire inside the band carry the error
             assert np.mean(err["default"]) < 0.5 * min(np.mean(err["nearer line, thesis band"]),
                                                         np.mean(err["nearer line, wider band"])), err
             assert worst["default"] < 0.045, err
