@@ -113,8 +113,8 @@ def frame_files(folder: str | Path) -> list[Path]:
     else:
         files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in FRAME_SUFFIXES)
     if not files:
-        raise InputError(f"{folder}: a folder without PNG or TIFF frames; give a video file, or put the frames there as NAME_000000.png, "
-                         f"NAME_000001.png, ...")
+        raise InputError(f"{folder}: is a folder, not a video file, and holds no PNG or TIFF frames; give a video "
+                         f"file, or put the frames there as NAME_000000.png, NAME_000001.png, ...")
     suffixes = sorted({p.suffix.lower().replace(".tiff", ".tif") for p in files})
     if len(suffixes) > 1:
         raise InputError(f"{folder}: frames of mixed types ({', '.join(suffixes)}); keep one format "

@@ -110,6 +110,7 @@ def test_a_message_about_a_limit_says_the_option_that_sets_it_not_the_code(tmp_p
     with pytest.raises(InputError) as tone:
         tone_limits(1.0, ToneConfig(), video_id="v1")
     assert "Config" not in str(tone.value) and "use a video of at least" in str(tone.value)
+    assert "[tones] count_min" in str(tone.value)  # the limit itself is the protocol's (issue 23), settable there
     rng = np.random.default_rng(0)
     motion = MotionSignal(shift_px=rng.normal(size=(90, 2)), response=np.ones(90), fps=30.0, size=(64, 48))
     with pytest.raises(InputError) as sync:  # 3 s of motion, below the 4 s sync needs (issue 25)

@@ -590,7 +590,7 @@ def _fuse(w: WS) -> list[Case]:
         cases.append(Case(f"fuse-calibration-{n}", _fuse_argv(w, calibration=w.root / "sets" / f"calibration-{n}" /
                                                              "calibration.json"), ""))
     cases += _paths("fuse-visible", lambda p: _fuse_argv(w, visible=p), w)
-    cases += [c if c.id != "fuse-ir-a-folder" else Case(c.id, c.argv, "without PNG or TIFF frames")
+    cases += [c if c.id != "fuse-ir-a-folder" else Case(c.id, c.argv, "holds no PNG or TIFF frames")
               for c in _paths("fuse-ir", lambda p: _fuse_argv(w, ir=p), w)]  # an IR folder holds 16-bit frames
     return cases
 

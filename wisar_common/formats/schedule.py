@@ -111,7 +111,8 @@ def tone_limits(duration_s: float, config: ToneConfig = ToneConfig(), *, video_i
         raise InputError(f"{video_id}: {duration_s:.2f} s is too short for the tone task "
                          f"({config.count_min} tones of {config.tone_duration_s} s at least "
                          f"{floor_gap:.2f} s apart need about {need:.2f} s); use a video of at least "
-                         f"{need:.1f} s")
+                         f"{need:.1f} s, or ask for fewer or shorter tones ([tones] count_min and "
+                         f"tone_duration_s of the study's protocol file: wisar protocol init, docs/protocols.md)")
     # 1e-9: a window that is an exact multiple of the gap must not lose a tone to rounding.
     fit = int(math.floor(window / gap + 1e-9)) + 1
     return ToneLimits(first_onset_s=first, last_onset_s=last, min_gap_s=gap,
