@@ -57,7 +57,9 @@ def summarise(s: dict, fps: float) -> dict:
     period_ms = 1000.0 / fps
     out = {}
     for name, st in s["streams"].items():
+        steady = st.get("skipped_after_first_s")
         out[name] = {"shown_%": 100.0 * st["shown"] / max(1, st["received"]), "received": st["received"],
+                     "skipped_after_first_s": steady,
                      "median_periods": st["latency_ms"]["median"] / period_ms,
                      "p95_periods": st["latency_ms"]["p95"] / period_ms,
                      "median_ms": st["latency_ms"]["median"], "p95_ms": st["latency_ms"]["p95"]}
@@ -81,7 +83,8 @@ def window_case(title: str, tmp: Path, vis: Path, ir: Path, cal: Path, ports, ru
                 summ = summarise(s, 30.0)
                 rows[mode].append(summ)
                 print(f"run {k + 1} {mode:9s}: " + "; ".join(
-                    f"{n} shown {v['shown_%']:.1f} % of {v['received']}, latency median {v['median_ms']:.1f} ms "
+                    f"{n} shown {v['shown_%']:.1f} % of {v['received']} ({v['skipped_after_first_s']} skipped after "
+                    f"the first second), latency median {v['median_ms']:.1f} ms "
                     f"({v['median_periods']:.2f} periods) p95 {v['p95_ms']:.1f} ms ({v['p95_periods']:.2f})"
                     for n, v in summ.items()) + f"  [{before} -> {after}]")
     for n in ("visible", "ir"):

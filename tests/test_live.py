@@ -68,6 +68,17 @@ def test_shown_frames_and_latency_are_counted_once_per_frame():
 
 # ---------------------------------------------------------------------------------------------- keys
 
+def test_frames_skipped_in_the_start_up_burst_are_told_apart_from_those_skipped_later():
+    c = StreamCounts()
+    c.showed(0, 10.00, 10.01)
+    c.showed(30, 10.05, 10.06)  # the decoder's burst on connecting: 29 frames passed over, 0.05 s after the first
+    for k in range(31, 61):  # then steady at 30 fps, every frame shown
+        c.showed(k, 10.05 + (k - 30) / 30, 10.06 + (k - 30) / 30)
+    c.showed(63, 11.2, 11.21)  # two frames passed over 1.2 s after the first
+    assert c.shown == 33 and c.skipped_after_start(1.0) == 2 and c.skipped_after_start(0.01) == 31
+    assert StreamCounts().skipped_after_start() is None
+
+
 def test_keys_switch_modes_and_step_every_setting_within_its_range():
     s = LiveSettings(threshold=150, option_threshold="scene:4:15")
     assert [apply_key(s, k).mode for k in "12345"] == ["combined", "side_by_side", "checkerboard", "visible", "ir"]

@@ -261,6 +261,7 @@ class LiveApp:
                                     "shown_fraction": round(c.shown / r.received, 4) if r.received else None,
                                     "reconnects": r.reconnects, "received_after_reconnect": r.received_since_open,
                                     "replay_skipped": r.replay_skipped,
+                                    "skipped_after_first_s": c.skipped_after_start(1.0),
                                     "latency_ms": c.latency_ms()}
         s = self.settings
         out["lag"] = {"mode": "live estimate" if s.lag_auto else "set", "lag_ms": round(s.lag_s * 1000, 2),

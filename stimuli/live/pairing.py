@@ -82,14 +82,32 @@ class StreamCounts:
 
     shown: int = 0
     latencies_s: list = field(default_factory=list)
+    #: (arrival of the frame shown, frames passed over just before it): where the skipped frames fall
+    gaps: list = field(default_factory=list)
+    #: arrival of the first frame shown (None before it)
+    first_stamp_s: float | None = None
     _last: int = -1
 
     def showed(self, index: int, stamp_s: float, flip_s: float) -> None:
         """Record that the frame ``index`` (arrival ``stamp_s``) was on the flip at ``flip_s``."""
         if index > self._last:
+            if self.first_stamp_s is None:
+                self.first_stamp_s = stamp_s
+            elif index > self._last + 1:
+                self.gaps.append((stamp_s, index - self._last - 1))
             self._last = index
             self.shown += 1
             self.latencies_s.append(flip_s - stamp_s)
+
+    def skipped_after_start(self, start_s: float = 1.0) -> int | None:
+        """Frames passed over between shown frames that arrived more than ``start_s`` after the first one shown.
+
+        A stream's decoder hands over what it buffered while it connected in one burst, of which only the
+        newest can be live; this counts the frames skipped once the stream runs steadily (None before any).
+        """
+        if self.first_stamp_s is None:
+            return None
+        return int(sum(n for stamp, n in self.gaps if stamp > self.first_stamp_s + start_s))
 
     def latency_ms(self) -> dict:
         """``{"median", "p95"}`` of the capture-to-screen latency, milliseconds (None before any frame)."""
