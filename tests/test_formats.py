@@ -104,7 +104,7 @@ def test_manifest_problems_are_all_listed_naming_the_field(tmp_path):
     _write_set(tmp_path / "s", [bad, dup, _video(3)])
     _, problems = parse_manifest(tmp_path / "s")
     text = "\n".join(problems)
-    assert "videos[0] (v1).number' must be a whole number >= 1" in text
+    assert "videos[0] (v1).number' must be a whole number >= 1" in text and "Table 3.1), got 0" in text
     assert "videos[0] (v1).fps' must be a positive number" in text
     assert "videos[1].id' 'v1' is used twice" in text
     assert "at least one training video" in text

@@ -212,8 +212,8 @@ def parse_manifest(root: str | Path) -> tuple[dict, list[str]]:
             bad(f"{where}.role", f"must be one of {ROLES}, got {role!r}")
         num = v.get("number")
         if role == "study" and not (isinstance(num, int) and not isinstance(num, bool) and num >= 1):
-            bad(f"{where}.number", f"must be a whole number >= 1 for a study video (its column of the protocol's "
-                "design: 1-8 in the thesis' Table 3.1), got {num!r}")
+            bad(f"{where}.number", "must be a whole number >= 1 for a study video (its column of the protocol's "
+                f"design: 1-8 in the thesis' Table 3.1), got {num!r}")
         if role == "training" and num is not None:
             bad(f"{where}.number", f"must be null for a training video, got {num!r}")
         for key in ("visible", "ir", "targets"):
