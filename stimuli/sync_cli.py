@@ -264,14 +264,12 @@ def _sync(args: argparse.Namespace) -> int:
             plot_correlation(result, tmp)
         print(f"wrote {args.plot}")
     if args.json:
-        import json
-
-        from wisar_common.outputs import json_ready
+        from wisar_common.outputs import dumps_json
 
         data = result.to_json()
         data.update({"visible": str(Path(args.visible)), "ir": str(Path(args.ir))})
         with atomic_file(args.json, inputs=inputs, option="--json") as tmp:
-            tmp.write_text(json.dumps(json_ready(data), indent=2, allow_nan=False) + "\n", encoding="utf-8")
+            tmp.write_text(dumps_json(data, indent=2) + "\n", encoding="utf-8")
         print(f"wrote {args.json}")
     if args.cut:
         _cut_numbers(args, offset_s=result.offset_s, ir_fps=result.ir_fps_measured, offset_from="the measured offset",

@@ -421,7 +421,7 @@ def write_json_atomic(path: str | os.PathLike, data: Any) -> None:
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
         with open(tmp, "w", encoding="utf-8") as fh:
-            json.dump(json_ready(data), fh, indent=2, sort_keys=False, allow_nan=False)
+            dump_json(data, fh, indent=2, sort_keys=False)
             fh.write("\n")
             fh.flush()
             os.fsync(fh.fileno())
@@ -485,3 +485,8 @@ def json_ready(obj: Any) -> Any:
 def dump_json(data: Any, fh, **options: Any) -> None:
     """``json.dump`` of :func:`json_ready` ``(data)`` with ``allow_nan=False``: strict JSON to an open file (stdout)."""
     json.dump(json_ready(data), fh, allow_nan=False, **options)
+
+
+def dumps_json(data: Any, **options: Any) -> str:
+    """``json.dumps`` of :func:`json_ready` ``(data)`` with ``allow_nan=False``: strict JSON as text."""
+    return json.dumps(json_ready(data), allow_nan=False, **options)

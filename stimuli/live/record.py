@@ -24,7 +24,6 @@ display goes on. Frames the encoder could not keep up with are dropped from the 
 from __future__ import annotations
 
 import datetime as _dt
-import json
 import os
 import queue
 import shutil

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import dataclasses
 import html
-import json
 import math
 import multiprocessing as mp
 import os
@@ -44,7 +43,7 @@ from scipy import stats
 from analysis.balanced import BalancedTests, balanced_tests
 from analysis.mixed import fit_mixed
 from wisar_common.errors import InputError
-from wisar_common.outputs import json_ready
+from wisar_common.outputs import dumps_json
 from wisar_common.progress import progress
 from wisar.simulation.fast import FAST_RESPONSES, StudyDesign, draw_study, study_design
 from wisar.simulation.params import ParticipantParams, check_levels, load_params
@@ -620,7 +619,7 @@ See docs/simulation.md for how to read the curve and what the model assumes.</p>
 <h2>Table</h2>
 <table><tr><th>N</th><th>response</th><th>power</th><th>95 % interval</th><th>mean combined</th>
 <th>mean side-by-side</th><th>ratio</th><th>median p</th><th>tested</th></tr>{rows}</table>
-<p>Settings: <code>{html.escape(json.dumps(json_ready({k: v for k, v in s.items() if k != 'elapsed_s'}), allow_nan=False))}</code></p>
+<p>Settings: <code>{html.escape(dumps_json({k: v for k, v in s.items() if k != 'elapsed_s'}))}</code></p>
 </body></html>
 """
     tmp = paths["html"].with_suffix(".html.part")

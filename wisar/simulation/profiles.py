@@ -13,7 +13,6 @@ the same hash exactly when they describe the same videos.
 from __future__ import annotations
 
 import hashlib
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Protocol, Sequence, runtime_checkable
@@ -21,7 +20,7 @@ from typing import Callable, Protocol, Sequence, runtime_checkable
 import pandas as pd
 
 from wisar_common.formats.schedule import ToneConfig
-from wisar_common.outputs import json_ready
+from wisar_common.outputs import dumps_json
 from stimuli.fusion.modes import read_protocol
 from stimuli.stimulus_set import StimulusSet, load_set, load_targets
 from study.schedule import make_schedule
@@ -181,7 +180,7 @@ def _profiles_text(name: str, videos: Sequence[VideoProfile], training: Sequence
                       "targets": targets_rows(v.targets)}
                      for v in sorted(videos, key=lambda v: (v.number, v.video_id))],
            "training": [{"id": v.id, "duration_s": float(v.duration_s)} for v in training]}
-    return json.dumps(json_ready(doc), sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return dumps_json(doc, sort_keys=True, separators=(",", ":"))
 
 
 def schedule_trials(stimulus_set: SchedulableSet, *, tone_config: ToneConfig | None = None,
