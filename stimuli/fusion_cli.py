@@ -184,8 +184,6 @@ def run_fuse(args: argparse.Namespace) -> int:
         entry = None
         base, ir_input = THESIS_FUSION.replace(flicker_off_s=0.0), None
     settings = base.replace(**overrides)
-    if args.squares < 1:
-        raise InputError(f"--squares must be a positive whole number, got {args.squares}")
     out_path = Path(args.out)
     if out_path.suffix.lower() not in FOURCC_BY_SUFFIX:
         raise InputError(f"--out {out_path}: unsupported video suffix {out_path.suffix!r}; "

@@ -13,7 +13,7 @@ import argparse
 import math
 import sys
 
-from wisar_common.argtypes import positive_number, window_size
+from wisar_common.argtypes import positive_int, positive_number, window_size
 from wisar_common.errors import InputError
 
 #: How long the command waits for each stream's first frame before it gives up (exit 2).
@@ -67,7 +67,7 @@ def register(subparsers) -> None:
     p.add_argument("--refine", action="store_true",
                    help="correct the calibration's alignment on the fly (ECC on gradient images, bounded, applied only "
                         "when it clearly lines the edges up better); key r toggles it")
-    p.add_argument("--squares", type=int, default=8, metavar="N", help="checkerboard squares across the width (default 8)")
+    p.add_argument("--squares", type=positive_int, default=8, metavar="N", help="checkerboard squares across the width (default 8)")
     p.add_argument("--undistort", action="store_true", help="show the visible frame undistorted too")
     p.add_argument("--fullscreen", action="store_true", help="start fullscreen (F11 toggles)")
     p.add_argument("--window-size", type=window_size, default=(1920, 1080), metavar="WxH",
@@ -128,8 +128,6 @@ def run_live(args: argparse.Namespace) -> int:
     from stimuli.live.view import LiveSettings
 
     settings = THESIS_FUSION.replace(**fusion_overrides(args))
-    if args.squares < 1:
-        raise InputError(f"--squares must be a positive whole number, got {args.squares}")
     if args.stats:
         # never onto a file the command reads (a replayed video, the calibration), a folder or a bad name
         check_output_file(args.stats, inputs=(args.visible, args.ir, args.calibration), option="--stats",

@@ -728,7 +728,8 @@ def _live(w: WS) -> list[Case]:
             Case("live-stats-is-the-calibration", _live_argv(w, "--stats", w.set / "calibration.json"), "--stats"),
             Case("live-record-onto-a-file", _live_argv(w, "--record", w.afile), ""),
             Case("live-window-tiny", _live_argv(w, "--window-size", "10x10"), "--window-size"),
-            Case("live-mode-unknown", _live_argv(w, "--mode", "fused"), "--mode")]
+            Case("live-mode-unknown", _live_argv(w, "--mode", "fused"), "--mode"),
+            Case("live-squares-zero", _live_argv(w, "--squares", "0"), "--squares")]
 
 
 @command("protocol init", base=lambda w: ["protocol", "init", w.out / "p.toml", "--from", "thesis2009"])
