@@ -160,13 +160,19 @@ class FramePipeline:
             for ``scene``, else t): above 254 only saturated pixels are painted.
         """
         ir = self._grey(ir_raw)
+        scene = scene_parameters(self._threshold)
+        if scene and self._scene_window is not None:
+            # the window's statistics once, for t and the unclamped value alike (what _scene_or_adaptive does)
+            stats = [scene_statistics(ir), *self._scene_window]
+            med = float(statistics.median(m for m, _ in stats))
+            sigma = float(statistics.median(v for _, v in stats))
+            t = scene_threshold(med, sigma, scene[0])
+            return float(np.count_nonzero(ir > t)) / ir.size, t, med + scene[0] * sigma
         grey, t = self._frame_threshold(ir, ir_raw, update=False)
         wanted = float(t)
-        scene = scene_parameters(self._threshold)
-        if scene:
-            stats = [scene_statistics(ir), *(self._scene_window or ())]
-            wanted = (float(statistics.median(m for m, _ in stats))
-                      + scene[0] * float(statistics.median(v for _, v in stats)))
+        if scene:  # a window of one frame: the frame's own statistics
+            m, v = scene_statistics(ir)
+            wanted = float(m) + scene[0] * float(v)
         return float(np.count_nonzero(grey > t)) / grey.size, int(t), wanted
 
     def advance(self, ir_raw: np.ndarray) -> None:
