@@ -16,7 +16,10 @@ How a run's schedule is made (``make_schedule``)
 2. Each study video's ``number`` (1..N) selects the column; the cell's code
    gives its display (a display level's code: ``S`` side-by-side, ``C``
    combined in the thesis) and its task (``H`` two tones, ``L`` one tone).
-3. The order of the N videos is a random permutation drawn from the seed;
+3. The order of the N videos follows the protocol's ``design.order``: a
+   random permutation drawn from the seed (``random``, the thesis), the set's
+   numbering (``fixed``), or a Latin-square / Williams order row
+   (``latin``/``williams``, row ``(run // design rows) % order rows``);
    ``position`` 1..N is the order of viewing. In a balanced design (the
    protocol's check) every row holds each cell equally often and every
    column holds each cell equally often over a block: in the thesis each
@@ -179,10 +182,8 @@ def make_schedule(run: int, stimulus_set, *, seed: int | None = None,
                          "the training section needs at least one")
     row = protocol.row(run)
     rng = np.random.default_rng(np.random.SeedSequence([seed, _STUDY_STREAM]))
-    order = rng.permutation(len(study))
     trials = []
-    for position, idx in enumerate(order, start=1):
-        video = study[int(idx)]
+    for position, video in enumerate(_study_order(run, study, protocol, rng), start=1):
         code = protocol.table[row][video.number - 1]
         cell = protocol.cell(code)
         display, task = cell.display, cell.task
@@ -204,17 +205,60 @@ def make_schedule(run: int, stimulus_set, *, seed: int | None = None,
     return schedule
 
 
+def _study_order(run: int, study, protocol: Protocol, rng: np.random.Generator) -> list:
+    """The study videos in viewing order under the protocol's ``design.order``.
+
+    ``random`` draws a permutation from ``rng`` (the study stream: the thesis); ``fixed``,
+    ``latin`` and ``williams`` take the order from the run (:meth:`Protocol.video_order`) and
+    draw nothing, so the tones that follow are the stream's first draws.
+    """
+    numbers = protocol.video_order(run)
+    if numbers is None:
+        return [study[int(idx)] for idx in rng.permutation(len(study))]
+    by_number = {v.number: v for v in study}
+    return [by_number[n] for n in numbers]
+
+
+def _training_videos(stimulus_set, protocol: Protocol, rng: np.random.Generator) -> list:
+    """The training videos of one pass in viewing order, before repeating them to fill the pass.
+
+    ``training.videos = "all"`` (the thesis) or a count ``k``: a permutation of the set's training
+    videos (the first ``k`` of it); a list of ids: those videos, permuted.
+    """
+    videos = list(stimulus_set.training_videos)
+    if not videos:
+        raise InputError(f"{stimulus_set.manifest_path}: no training videos (role 'training')")
+    chosen = protocol.training.videos
+    if isinstance(chosen, tuple):
+        by_id = {v.id: v for v in videos}
+        unknown = [i for i in chosen if i not in by_id]
+        if unknown:
+            raise InputError(f"{stimulus_set.manifest_path}: protocol {protocol.name!r} training.videos names "
+                             f"{unknown[0]!r}, which is not a training video of the set; its training videos are "
+                             f"{sorted(by_id)}")
+        videos = [by_id[i] for i in chosen]
+    elif isinstance(chosen, int) and chosen > len(videos):
+        raise InputError(f"{stimulus_set.manifest_path}: protocol {protocol.name!r} training.videos = {chosen}, but "
+                         f"the set has {len(videos)} training videos; lower it or add training videos")
+    shown = [videos[int(i)] for i in rng.permutation(len(videos))]
+    return shown[:chosen] if isinstance(chosen, int) else shown
+
+
 def training_pass(schedule: Mapping[str, Any], pass_index: int, stimulus_set, *,
                   protocol: Protocol | None = None) -> list[dict]:
     """Training pass ``pass_index`` (1, 2, ...) of a schedule, the same every time it is asked for.
 
-    Each pass shows every training video, every display level and every task
-    level at least once (thesis 3.4: both display methods and both tone tasks),
-    in random order: ``n = max(training videos, display levels, task levels)``
-    trials, the videos repeated in turn to fill them, display ``i % levels``
-    and task ``i % levels`` each shuffled. In the thesis (two training videos,
-    two displays, two tasks) that is two trials, one per video, one with each
-    display and one with each task; one training video is shown twice.
+    The protocol's training rule (``[training]``) says which videos, which
+    cells and how many trials. The thesis' rule (``videos = "all"``, ``cells =
+    "spread"``, no ``trials``): each pass shows every training video, every
+    display level and every task level at least once (thesis 3.4: both display
+    methods and both tone tasks), in random order: ``n = max(training videos,
+    display levels, task levels)`` trials, the videos repeated in turn to fill
+    them, display ``i % levels`` and task ``i % levels`` each shuffled. In the
+    thesis (two training videos, two displays, two tasks) that is two trials,
+    one per video, one with each display and one with each task. ``cells =
+    "all"``: ``n >= cells`` trials, cell ``i % cells`` shuffled (displays and
+    tasks together). ``trials = T``: ``n = T`` (at least the videos shown).
 
     Parameters
     ----------
@@ -238,20 +282,27 @@ def training_pass(schedule: Mapping[str, Any], pass_index: int, stimulus_set, *,
     seed = _check_seed(schedule.get("seed"))
     config = ToneConfig.from_dict(schedule.get("tone_config", {}))
     protocol = protocol or schedule_protocol(schedule)
-    displays, tasks = protocol.display_keys, protocol.task_keys
-    videos = list(stimulus_set.training_videos)
-    if not videos:
-        raise InputError(f"{stimulus_set.manifest_path}: no training videos (role 'training')")
+    displays, tasks, rule = protocol.display_keys, protocol.task_keys, protocol.training
     rng = np.random.default_rng(np.random.SeedSequence([seed, _TRAINING_STREAM, int(pass_index)]))
-    n = max(len(displays), len(tasks), len(videos))
-    shown = [videos[int(i)] for i in rng.permutation(len(videos))]
+    shown = _training_videos(stimulus_set, protocol, rng)
+    need = len(protocol.cells) if rule.cells == "all" else max(len(displays), len(tasks))
+    if rule.trials is not None and rule.trials < len(shown):
+        raise InputError(f"{stimulus_set.manifest_path}: protocol {protocol.name!r} training.trials = {rule.trials} "
+                         f"cannot show the set's {len(shown)} training videos once per pass; raise it or name the "
+                         "videos (training.videos)")
+    n = rule.trials if rule.trials is not None else max(need, len(shown))
     if len(shown) < n:
         shown = shown * n
         shown = shown[:n]
-    shown_displays = [displays[i % len(displays)] for i in range(n)]
-    shown_tasks = [tasks[i % len(tasks)] for i in range(n)]
-    shown_displays = [shown_displays[int(i)] for i in rng.permutation(n)]
-    shown_tasks = [shown_tasks[int(i)] for i in rng.permutation(n)]
+    if rule.cells == "all":
+        cells = [protocol.cells[i % len(protocol.cells)] for i in range(n)]
+        cells = [cells[int(i)] for i in rng.permutation(n)]
+        shown_displays, shown_tasks = [c.display for c in cells], [c.task for c in cells]
+    else:
+        shown_displays = [displays[i % len(displays)] for i in range(n)]
+        shown_tasks = [tasks[i % len(tasks)] for i in range(n)]
+        shown_displays = [shown_displays[int(i)] for i in rng.permutation(n)]
+        shown_tasks = [shown_tasks[int(i)] for i in rng.permutation(n)]
     out = []
     for index, (video, display, task) in enumerate(zip(shown, shown_displays, shown_tasks), start=1):
         tones = make_tones(video.duration_s, task, rng, config=config, video_id=video.id, protocol=protocol)

@@ -103,7 +103,7 @@ def study_status(sessions_dir: str | Path, protocol: Protocol, *, missing_ok: bo
                 raise InputError(f"{schedule}: run {run} follows protocol {used.name!r} (sha256 {used.sha256[:12]}...), "
                                  f"not {protocol.name!r} (sha256 {protocol.sha256[:12]}...); give its protocol with "
                                  "--protocol, or keep each protocol's sessions in their own folder")
-        runs.append(RunStatus(run, protocol.row(run), _run_status(folder)))
+        runs.append(RunStatus(run, protocol.block_row(run), _run_status(folder)))
     per_row = []
     for row in range(protocol.block_size):
         mine = [r for r in runs if r.row == row]
@@ -121,7 +121,7 @@ def next_run(status: StudyStatus) -> int:
     fewest = {i for i, n in enumerate(held) if n == min(held)}
     used = {r.run for r in status.runs}
     run = 0
-    while run in used or status.protocol.row(run) not in fewest:
+    while run in used or status.protocol.block_row(run) not in fewest:
         run += 1
     return run
 

@@ -40,6 +40,12 @@ DEFAULT_PROTOCOL = "thesis2009"
 PITCHES = ("high", "low")
 #: Ways of counterbalancing (``design.counterbalancing``).
 COUNTERBALANCING = ("table", "williams")
+#: Order rules of the study videos (``design.order``): a random permutation per participant (seeded by
+#: the run), the set's numbering, or positions rotated per run by a Latin square / a Williams design.
+ORDERS = ("random", "fixed", "latin", "williams")
+#: How a training pass assigns conditions (``training.cells``): each display level and each task level
+#: spread evenly (independently), or every display x task cell.
+TRAINING_CELLS = ("spread", "all")
 
 _TOP_KEYS = {"format", "name", "description", "displays", "tasks", "tones", "design", "training", "analysis",
              "questions"}
@@ -51,7 +57,7 @@ _QUESTION_KEYS = {"key", "text", "max"}
 _LEVEL_KEYS = {"displays": {"key", "code", "label", "colour", "mode", "fusion"},
                "tasks": {"key", "code", "label", "pitches"}}
 _DESIGN_KEYS = {"study_videos", "counterbalancing", "order", "table", "allow_unbalanced"}
-_TRAINING_KEYS = {"repeat_offer"}
+_TRAINING_KEYS = {"repeat_offer", "videos", "cells", "trials"}
 _ANALYSIS_KEYS = {"fixed", "display_order", "task_order"}
 _FUSION_KEYS = {"threshold", "alpha", "hue_deg", "flicker_on_s", "flicker_off_s"}
 
@@ -203,6 +209,28 @@ class Question:
 
 
 @dataclass(frozen=True)
+class TrainingRule:
+    """Which training trials a pass shows (the protocol's ``[training]`` besides ``repeat_offer``).
+
+    Attributes
+    ----------
+    videos : "all", int or tuple of str
+        ``"all"``: every training video of the set; a number ``k``: ``k`` of them, drawn anew per pass;
+        ids: those training videos.
+    cells : {"spread", "all"}
+        ``"spread"``: each display level and each task level spread evenly over the pass, the two
+        shuffled independently (the thesis); ``"all"``: every display x task cell equally often.
+    trials : int or None
+        Trials per pass; None: as few as show every video chosen and every level (``spread``) or
+        every cell (``all``) once.
+    """
+
+    videos: str | int | tuple[str, ...] = "all"
+    cells: str = "spread"
+    trials: int | None = None
+
+
+@dataclass(frozen=True)
 class Cell:
     """One condition cell: a display level x a task level; ``code`` is the design table's code."""
 
@@ -228,10 +256,19 @@ class Protocol:
         The design's rows (given, or generated for ``williams``): run ``r`` uses row
         ``r % len(table)``; the cell of video number ``n`` is ``table[row][n - 1]``.
     block_size : int
-        Runs in one complete block: ``len(table)``; a study of a multiple of it is balanced.
+        Runs in one complete block: ``len(table)``, or with a ``latin``/``williams`` order
+        ``len(table) * len(order_rows)`` (every table row with every order row once); a study of a
+        multiple of it is balanced.
     allow_unbalanced : bool
     repeat_offer : bool
         Whether the participant is offered another training pass.
+    training : TrainingRule
+        Which videos and cells a training pass shows, and how many trials.
+    order : {"random", "fixed", "latin", "williams"}
+        The order rule of the study videos (``design.order``).
+    order_rows : tuple of tuple of int
+        For ``latin`` and ``williams``: the video numbers in viewing order, one row per order
+        (run ``r`` uses row ``(r // len(table)) % len(order_rows)``, :meth:`order_row`); empty otherwise.
     fixed : str
         The mixed model's fixed part (a formula).
     questions : tuple of Question
@@ -264,6 +301,10 @@ class Protocol:
     text: str
     sha256: str
     source: str
+    # the design's order and training rules (defaults: the thesis')
+    training: TrainingRule = TrainingRule()
+    order: str = "random"
+    order_rows: tuple[tuple[int, ...], ...] = ()
 
     @property
     def cells(self) -> tuple[Cell, ...]:
@@ -301,8 +342,29 @@ class Protocol:
         raise InputError(f"task {key!r} is not a level of protocol {self.name!r}; its tasks are {list(self.task_keys)}")
 
     def row(self, run: int) -> int:
-        """The design row of run ``run`` (``run % block_size``)."""
+        """The design table's row of run ``run`` (``run % len(table)``)."""
         return int(run) % len(self.table)
+
+    def block_row(self, run: int) -> int:
+        """Run ``run``'s place in its block (``run % block_size``): the table row and the order row together."""
+        return int(run) % self.block_size
+
+    def video_order(self, run: int) -> tuple[int, ...] | None:
+        """The study video numbers in viewing order for run ``run``; None for the ``random`` order rule."""
+        if self.order == "fixed":
+            return tuple(range(1, self.study_videos + 1))
+        if self.order_rows:
+            return self.order_rows[self.order_row(run)]
+        return None
+
+    def order_row(self, run: int) -> int:
+        """The order row of run ``run``: ``(run // len(table)) % len(order_rows)``, 0 without order rows.
+
+        Each order row is used with every design-table row in turn, so over a block (``len(table) x
+        len(order_rows)`` runs) every pair of a table row and an order row occurs once: videos x
+        positions, cells x positions and videos x cells are all balanced.
+        """
+        return (int(run) // len(self.table)) % len(self.order_rows) if self.order_rows else 0
 
     def balance(self) -> "Balance":
         """How often each cell is seen per participant and per block (:class:`Balance`)."""
@@ -474,6 +536,60 @@ def _int(value: Any, field: str, source: str, *, minimum: int) -> int:
     return value
 
 
+def _order_rule(design: Mapping, n_videos: int, source: str) -> tuple[str, tuple[tuple[int, ...], ...]]:
+    """``design.order`` and, for ``latin``/``williams``, its rows of video numbers in viewing order.
+
+    ``latin``: the cyclic Latin square, row ``k`` = videos ``k+1, k+2, ..., n, 1, ..., k`` (each video in
+    each position once per ``n`` runs). ``williams``: :func:`williams_rows` over the videos (also each
+    ordered pair of consecutive videos equally often: ``n`` rows for an even ``n``, ``2n`` for an odd).
+    """
+    order = design.get("order", "random")
+    if order not in ORDERS:
+        raise _err(source, "design.order", f"expected one of {list(ORDERS)} (random: a seeded random order per "
+                   f"participant; fixed: the set's numbering; latin/williams: positions rotated per run), got {order!r}")
+    if order == "latin":
+        rows = tuple(tuple((k + p) % n_videos + 1 for p in range(n_videos)) for k in range(n_videos))
+    elif order == "williams":
+        rows = tuple(tuple(v + 1 for v in row) for row in williams_rows(n_videos))
+    else:
+        rows = ()
+    return order, rows
+
+
+def _training_rule(training: Mapping, n_displays: int, n_tasks: int, source: str) -> TrainingRule:
+    """``[training]``'s ``videos``, ``cells`` and ``trials`` (``repeat_offer`` is read beside it)."""
+    videos = training.get("videos", "all")
+    if isinstance(videos, list):
+        if not videos or any(not isinstance(v, str) or not v.strip() for v in videos):
+            raise _err(source, "training.videos", f"expected \"all\", a number of videos or a list of training "
+                       f"video ids, got {videos!r}")
+        twice = [v for v, k in Counter(videos).items() if k > 1]
+        if twice:
+            raise _err(source, "training.videos", f"names {twice[0]!r} twice; name each training video once")
+        videos = tuple(videos)
+    elif videos != "all":
+        if not isinstance(videos, int) or isinstance(videos, bool) or videos < 1:
+            raise _err(source, "training.videos", f"expected \"all\", a number of videos >= 1 or a list of "
+                       f"training video ids, got {videos!r}")
+    cells = training.get("cells", "spread")
+    if cells not in TRAINING_CELLS:
+        raise _err(source, "training.cells", f"expected one of {list(TRAINING_CELLS)} (spread: each display and "
+                   f"each task level evenly; all: every display x task cell), got {cells!r}")
+    trials = training.get("trials")
+    if trials is not None:
+        trials = _int(trials, "training.trials", source, minimum=1)
+        need = n_displays * n_tasks if cells == "all" else max(n_displays, n_tasks)
+        what = "display x task cell" if cells == "all" else "display and task level"
+        if trials < need:
+            raise _err(source, "training.trials", f"{trials} trials cannot show each {what} once per pass "
+                       f"(training.cells = {cells!r}); expected at least {need}")
+        shown = len(videos) if isinstance(videos, tuple) else videos if isinstance(videos, int) else None
+        if shown is not None and trials < shown:
+            raise _err(source, "training.trials", f"{trials} trials cannot show the {shown} training videos of "
+                       f"training.videos once per pass; expected at least {shown}")
+    return TrainingRule(videos=videos, cells=cells, trials=trials)
+
+
 def parse_protocol(text: str, *, source: str = "protocol", modes: Collection[str] | None = None,
                    allow_unbalanced: bool = False) -> Protocol:
     """Parse and validate a protocol's TOML text.
@@ -533,9 +649,7 @@ def parse_protocol(text: str, *, source: str = "protocol", modes: Collection[str
         raise _err(source, "design.study_videos",
                    f"{n_videos} videos are too few for the design's {len(codes)} cells {codes}; "
                    f"each participant must see each cell at least once (at least {len(codes)} videos)")
-    order = design.get("order", "random")
-    if order != "random":
-        raise _err(source, "design.order", f"expected 'random' (a random order per participant, seeded), got {order!r}")
+    order_rule, order_rows = _order_rule(design, n_videos, source)
     file_allows = design.get("allow_unbalanced", False)
     if not isinstance(file_allows, bool):
         raise _err(source, "design.allow_unbalanced", f"expected true or false, got {file_allows!r}")
@@ -580,6 +694,7 @@ def parse_protocol(text: str, *, source: str = "protocol", modes: Collection[str
     repeat_offer = training.get("repeat_offer", True)
     if not isinstance(repeat_offer, bool):
         raise _err(source, "training.repeat_offer", f"expected true or false, got {repeat_offer!r}")
+    training_rule = _training_rule(training, len(displays), len(tasks), source)
     analysis = doc.get("analysis", {})
     if not isinstance(analysis, dict):
         raise _err(source, "analysis", f"expected a table, got {analysis!r}")
@@ -592,6 +707,10 @@ def parse_protocol(text: str, *, source: str = "protocol", modes: Collection[str
     if unknown_terms:
         raise _err(source, "analysis.fixed", f"unknown term {unknown_terms[0]!r}; expected terms of "
                    "display, task, video, position")
+    if order_rule == "fixed" and {"video", "position"} <= terms:
+        raise _err(source, "analysis.fixed", "has both 'video' and 'position', but with design.order = 'fixed' "
+                   "every participant sees video n at position n, so the two terms are the same; drop one of "
+                   "them, or choose another design.order")
     questions = _questions(doc.get("questions", []), source)
     orders = {}
     for field_name, levels in (("display_order", displays), ("task_order", tasks)):
@@ -602,10 +721,12 @@ def parse_protocol(text: str, *, source: str = "protocol", modes: Collection[str
                        f"tables, got {order!r}")
         orders[field_name] = tuple(order)
     return Protocol(name=name, description=description, displays=displays, tasks=tasks, tone_config=tone_config,
-                    study_videos=n_videos, counterbalancing=kind, table=rows, block_size=len(rows),
+                    study_videos=n_videos, counterbalancing=kind, table=rows,
+                    block_size=len(rows) * (len(order_rows) or 1),
                     allow_unbalanced=allow_unbalanced, repeat_offer=repeat_offer, fixed=fixed,
                     questions=questions, text=text, **orders,
-                    sha256=hashlib.sha256(text.encode("utf-8")).hexdigest(), source=source)
+                    sha256=hashlib.sha256(text.encode("utf-8")).hexdigest(), source=source,
+                    training=training_rule, order=order_rule, order_rows=order_rows)
 
 
 def protocol_text(spec: str | Path | None = None) -> tuple[str, str]:
@@ -675,12 +796,87 @@ def balance_text(protocol: Protocol) -> str:
               "row " + "".join(c.rjust(width) for c in codes)]
     for i, counts in enumerate(bal.per_row):
         lines.append(f"{i:<4}" + "".join(str(counts[c]).rjust(width) for c in codes))
-    lines += ["", f"per block of {protocol.block_size} runs: video x cell counts",
+    lines += ["", f"per block of {len(protocol.table)} runs (the table's rows): video x cell counts",
               "video" + "".join(c.rjust(width) for c in codes)]
     for j, counts in enumerate(bal.per_column):
         lines.append(f"{j + 1:<5}" + "".join(str(counts[c]).rjust(width) for c in codes))
     lines.append("")
     lines.append("balanced" if bal.balanced else "UNBALANCED:\n  " + "\n  ".join(bal.problems))
+    lines += ["", position_text(protocol)]
+    return "\n".join(lines)
+
+
+@dataclass(frozen=True)
+class PositionBalance:
+    """Where the videos and cells fall in the viewing order over one block of runs (``latin``/``williams``).
+
+    Attributes
+    ----------
+    video_position : tuple of tuple of int
+        ``[video - 1][position - 1]``: in how many runs of the block that video is seen at that position.
+    neighbours : dict
+        ``(a, b)`` -> how often video ``b`` directly follows video ``a`` over the block (every ordered
+        pair of distinct videos, zeros included).
+    cell_position : dict
+        Cell code -> per position (1..N) how often the cell is seen there over the block.
+    """
+
+    video_position: tuple[tuple[int, ...], ...]
+    neighbours: dict
+    cell_position: dict
+
+
+def position_balance(protocol: Protocol) -> PositionBalance | None:
+    """The position balance of one block of runs, or None when the order is drawn at random."""
+    if protocol.order == "random":
+        return None
+    n = protocol.study_videos
+    counts = [[0] * n for _ in range(n)]
+    pairs = {(a, b): 0 for a in range(1, n + 1) for b in range(1, n + 1) if a != b}
+    cells = {c.code: [0] * n for c in protocol.cells}
+    for run in range(protocol.block_size):
+        order = protocol.video_order(run)
+        for pos, number in enumerate(order):
+            counts[number - 1][pos] += 1
+            cells[protocol.table[protocol.row(run)][number - 1]][pos] += 1
+        for a, b in zip(order, order[1:]):
+            pairs[(a, b)] += 1
+    return PositionBalance(tuple(map(tuple, counts)), pairs, {k: tuple(v) for k, v in cells.items()})
+
+
+def position_text(protocol: Protocol) -> str:
+    """The order rule and, for ``latin``/``williams``, the video x position and cell x position counts of a block."""
+    p = protocol
+    if p.order == "random":
+        return ("video order: random per participant (drawn from the run's seed); each video is at each position "
+                "equally often only on average; design.order = \"latin\" or \"williams\" balances it per block")
+    if p.order == "fixed":
+        return ("video order: fixed (the set's numbering): every participant sees video n at position n, so "
+                "position and video are confounded")
+    pb = position_balance(p)
+    n, width = p.study_videos, max(4, len(str(p.study_videos)) + 2)
+    lines = [f"video order: {p.order} ({len(p.order_rows)} orders of the videos; run r uses order row "
+             f"(r div {len(p.table)}) mod {len(p.order_rows)}; block size {p.block_size} = {len(p.table)} design rows "
+             f"x {len(p.order_rows)} order rows)",
+             "", f"per block of {p.block_size} runs: video x position counts",
+             "video" + "".join(str(k).rjust(width) for k in range(1, n + 1))]
+    lines += [f"{v + 1:<5}" + "".join(str(c).rjust(width) for c in row) for v, row in enumerate(pb.video_position)]
+    flat = {c for row in pb.video_position for c in row}
+    lines.append(f"each video at each position {flat.pop()} time(s) per block" if len(flat) == 1
+                 else f"videos at positions {min(flat)} to {max(flat)} times per block (unequal)")
+    pair_counts = set(pb.neighbours.values()) or {0}
+    if len(pair_counts) == 1:
+        lines.append(f"consecutive videos: every ordered pair adjacent {pair_counts.pop()} time(s) per block "
+                     "(first-order carryover balanced)")
+    else:
+        lines.append(f"consecutive videos: ordered pairs adjacent {min(pair_counts)} to {max(pair_counts)} times per "
+                     "block (carryover not balanced; design.order = \"williams\" balances it)")
+    lines += ["", f"per block of {p.block_size} runs: cell x position counts",
+              "cell " + "".join(str(k).rjust(width) for k in range(1, n + 1))]
+    lines += [f"{code:<5}" + "".join(str(c).rjust(width) for c in row) for code, row in pb.cell_position.items()]
+    flat = {c for row in pb.cell_position.values() for c in row}
+    lines.append(f"each cell at each position {flat.pop()} time(s) per block" if len(flat) == 1 else
+                 f"cells at positions {min(flat)} to {max(flat)} times per block (unequal)")
     return "\n".join(lines)
 
 
@@ -702,10 +898,26 @@ def describe(protocol: Protocol) -> str:
     lines.append(f"tones: {tc.count_min}-{tc.count_max} per video, at least {tc.min_gap_s:g} s apart, "
                  f"high {tc.high_hz:g} Hz, low {tc.low_hz:g} Hz, {tc.tone_duration_s:g} s each")
     lines.append(f"design: {p.study_videos} study videos, {len(p.cells)} cells, counterbalancing "
-                 f"{p.counterbalancing}, block size {p.block_size} runs, random order per participant (seeded)")
-    lines.append(f"training: every training video, every display and task once per pass"
-                 f"{', repeat offered' if p.repeat_offer else ', no repeat offered'}")
+                 f"{p.counterbalancing}, block size {p.block_size} runs, {_ORDER_WORDS[p.order]}")
+    lines.append(f"training: {training_words(p)}{', repeat offered' if p.repeat_offer else ', no repeat offered'}")
     for q in p.questions:
         lines.append(f"post-video question {q.key} (0-{q.max}): {q.text}")
     lines.append(f"analysis: fixed terms {p.fixed}; participant as random intercept")
     return "\n".join(lines)
+
+
+_ORDER_WORDS = {"random": "random order per participant (seeded)", "fixed": "fixed order (the set's numbering)",
+                "latin": "video positions rotated per run by a Latin square",
+                "williams": "video positions rotated per run by a Williams design (carryover balanced)"}
+
+
+def training_words(protocol: Protocol) -> str:
+    """The training rule in words (``wisar protocol show``)."""
+    rule = protocol.training
+    videos = {True: "every training video"}.get(rule.videos == "all") or (
+        f"{rule.videos} training video(s) drawn per pass" if isinstance(rule.videos, int)
+        else "the training videos " + ", ".join(rule.videos))
+    cells = ("every display x task cell equally often" if rule.cells == "all"
+             else "every display and every task level spread evenly")
+    trials = f"{rule.trials} trials per pass" if rule.trials else "as few trials per pass as show them all"
+    return f"{videos}, {cells}, {trials}"
