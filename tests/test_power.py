@@ -167,9 +167,10 @@ def test_smallest_n_is_the_first_size_whose_power_reaches_the_target():
 def test_effects_set_the_display_parameters():
     p = load_params()
     q = apply_effects(p, {"false_positives": 1.5, "miscounted_tones": 1.2})
-    assert q.false_alarms.per_min_side_by_side == pytest.approx(1.5 * p.false_alarms.per_min_combined)
-    assert q.false_alarms.per_min_combined == p.false_alarms.per_min_combined
-    assert q.tones.side_by_side_factor == 1.2
+    # what the model reads: the side-by-side level's parameters (the thesis' reference, combined, is kept)
+    assert q.display_level("side_by_side").false_alarms_per_min == pytest.approx(1.5 * p.false_alarms.per_min_combined)
+    assert q.display_level("combined") == p.display_level("combined")
+    assert q.display_level("side_by_side").tone_error_factor == 1.2
     assert parse_effects(["false_positives=1.32"]) == {"false_positives": 1.32}
     for bad in (["false_positives"], ["hits=2"], ["false_positives=0"], ["false_positives=x"],
                 ["miscounted_tones=2", "miscounted_tones=3"]):

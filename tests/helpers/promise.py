@@ -185,6 +185,12 @@ def make_workspace(root: Path) -> WS:
     (root / "empty.csv").write_bytes(b"")
     (root / "latin1.txt").write_bytes(b"caf\xe9 = 1\n")
     (root / "deep.json").write_text("[" * 100_000 + "]" * 100_000)
+    from wisar_common.formats.protocol import PRESETS
+
+    preset = PRESETS["thesis2009"].read_text(encoding="utf-8")
+    (root / "order-sorted.toml").write_text(preset.replace('order = "random"', 'order = "sorted"'), encoding="utf-8")
+    (root / "training-trials-1.toml").write_text(preset.replace("repeat_offer = true", "repeat_offer = true\ntrials = 1"),
+                                                 encoding="utf-8")
     (root / "garbage.mp4").write_bytes(b"\x00not a video" * 100)
     (root / "sync.json").write_text(json.dumps(sync_json()))
     shutil.copyfile(w.vis, root / (NON_UTF8 + ".mp4"))
@@ -622,6 +628,10 @@ def _power(w: WS) -> list[Case]:
         Case("power-effect-unknown", base + ["--effect", "hits=2"], "--effect"),
         Case("power-effect-no-ratio", base + ["--effect", "false_positives"], "--effect"),
         Case("power-effect-twice", base + ["--effect", "false_positives=2", "--effect", "false_positives=3"], "twice"),
+        Case("power-effect-level-unknown", base + ["--effect", "false_positives:visibl=2"], "'visibl'"),
+        Case("power-effect-level-reference", base + ["--effect", "false_positives:combined=2"], "reference"),
+        Case("power-effect-level-twice",
+             base + ["--effect", "false_positives=2", "--effect", "false_positives:side_by_side=3"], "twice"),
         Case("power-first-run-1e20", base + ["--first-run", "100000000000000000000"], "--first-run"),
         Case("power-first-run-float", base + ["--first-run", "1e20"], "--first-run"),
         Case("power-alpha-1", base + ["--alpha", "1"], "--alpha"),
@@ -744,7 +754,10 @@ def _protocol_check(w: WS) -> list[Case]:
     return [Case("protocol-check-missing", ["protocol", "check", w.root / "nope.toml"], ""),
             Case("protocol-check-not-toml", ["protocol", "check", w.afile], ""),
             Case("protocol-check-latin1", ["protocol", "check", w.root / "latin1.txt"], ""),
-            Case("protocol-check-a-folder", ["protocol", "check", w.adir], "")]
+            Case("protocol-check-a-folder", ["protocol", "check", w.adir], ""),
+            Case("protocol-check-order-unknown", ["protocol", "check", w.root / "order-sorted.toml"], "design.order"),
+            Case("protocol-check-training-too-few-trials", ["protocol", "check", w.root / "training-trials-1.toml"],
+                 "training.trials")]
 
 
 @command("protocol show", base=lambda w: ["protocol", "show", w.root / "nope.toml"])

@@ -128,8 +128,8 @@ def _check_out_folder(out: Path) -> None:
 
 def _power(args: argparse.Namespace) -> int:
     from wisar.simulation.fast import FAST_RESPONSES
-    from wisar.simulation.power import (DEFAULT_RESPONSES, connect_scheduler, parse_effects, parse_study_sizes,
-                                        power_curve, write_outputs)
+    from wisar.simulation.power import (DEFAULT_RESPONSES, connect_scheduler, mean_columns, parse_effects,
+                                        parse_study_sizes, power_curve, write_outputs)
 
     from stimuli.fusion.modes import read_protocol
 
@@ -137,7 +137,7 @@ def _power(args: argparse.Namespace) -> int:
 
     protocol = read_protocol(args.protocol, stimulus_set=load_set(args.set) if args.set else None)
     sizes = parse_study_sizes(args.runs, allow_unbalanced=args.allow_unbalanced, block_size=protocol.block_size)
-    effects = parse_effects(args.effect)
+    effects = parse_effects(args.effect, protocol)
     if not 0 < args.alpha < 1:
         raise InputError(f"--alpha: expected a significance level between 0 and 1, got {args.alpha}")
     if not 0 < args.target < 1:
@@ -192,12 +192,17 @@ def _power(args: argparse.Namespace) -> int:
     print(f"Power of the display test at p < {s['alpha']:g}: {s['reps']} simulated studies per N, "
           f"effects {effect_text} (fast path: model draws, no runner, no pixels; {s['engine']}, "
           f"{s['elapsed_s']:.1f} s)")
-    print(f"{'N':>4}  {'response':<22}{'power':>7}  {'95 % interval':<16}{'combined':>9}{'side-by-side':>14}"
-          f"{'ratio':>7}")
-    for r in curve.table.itertuples():
-        print(f"{r.n_runs:>4}  {r.response:<22}{r.power:>7.3f}  [{r.ci_low:.3f}, {r.ci_high:.3f}]  "
-              f"{r.mean_combined:>9.3f}{r.mean_side_by_side:>14.3f}{r.ratio:>7.3f}"
-              + ("" if r.tested == r.reps else f"  ({r.reps - r.tested} not tested: constant response)"))
+    means, ratios = mean_columns(protocol)
+    heads = [label.lower() for label in curve.display_labels.values()] + ratios
+    # the first mean one space after the interval, the others two (the thesis' table: combined, side-by-side)
+    widths = [max(9, len(h) + (1 if i == 0 else 2)) for i, h in enumerate(heads[:len(means)])]
+    widths += [max(7, len(h) + 2) for h in heads[len(means):]]
+    print(f"{'N':>4}  {'response':<22}{'power':>7}  {'95 % interval':<16}"
+          + "".join(f"{h:>{w}}" for h, w in zip(heads, widths)))
+    for r in curve.table.to_dict("records"):
+        print(f"{r['n_runs']:>4}  {r['response']:<22}{r['power']:>7.3f}  [{r['ci_low']:.3f}, {r['ci_high']:.3f}]  "
+              + "".join(f"{r[c]:>{w}.3f}" for c, w in zip(means + ratios, widths))
+              + ("" if r['tested'] == r['reps'] else f"  ({r['reps'] - r['tested']} not tested: constant response)"))
     for r in curve.smallest.itertuples():
         if math.isnan(r.n_runs):
             print(f"{r.response}: no N in {sizes[0]}-{sizes[-1]} reaches power {r.target:g}")
@@ -257,9 +262,11 @@ def register(subparsers) -> None:
                    help="simulated studies per size (default 1000)")
     p.add_argument("--target", type=positive_number, default=0.8, metavar="POWER",
                    help="power the smallest N must reach (default 0.8)")
-    p.add_argument("--effect", action="append", metavar="RESPONSE=RATIO", default=None,
-                   help="display effect as the ratio side-by-side / combined of the mean, for false_positives "
-                        "or miscounted_tones (repeatable; default: the thesis' effects in the parameters)")
+    p.add_argument("--effect", action="append", metavar="RESPONSE[:LEVEL]=RATIO", default=None,
+                   help="display effect as the ratio of the mean of display LEVEL over the reference level (the "
+                        "first of the protocol's [analysis] display_order; thesis: side-by-side / combined), for "
+                        "false_positives or miscounted_tones; LEVEL may be left out with two display levels "
+                        "(repeatable; default: the effects in the parameters)")
     p.add_argument("--response", action="append", metavar="NAME", default=None,
                    help="response to test (repeatable; default false_positives and miscounted_tones; also hits, "
                         "misses, detection_rate, missed_reported, marked_all_confidence, tone_confidence)")

@@ -53,10 +53,11 @@ from wisar.simulation.streams import STREAM_POWER
 #: The responses of the thesis' Tables 2.1 and 2.2 (the default curves).
 DEFAULT_RESPONSES = ("false_positives", "miscounted_tones")
 
-#: Responses whose display effect ``--effect`` can set, and the parameter it sets.
+#: Responses whose display effect ``--effect`` can set, and the display level parameter it sets
+#: (LEVEL's value = RATIO x the reference level's; in the thesis LEVEL is side_by_side, the reference combined).
 EFFECT_PARAMETERS = {
-    "false_positives": "false_alarms.per_min_side_by_side = RATIO x false_alarms.per_min_combined",
-    "miscounted_tones": "tones.side_by_side_factor = RATIO",
+    "false_positives": "false_alarms_per_min",
+    "miscounted_tones": "tone_error_factor",
 }
 
 _FACTORS = ("display", "task", "video", "position")
@@ -128,57 +129,112 @@ def parse_study_sizes(text: str, *, allow_unbalanced: bool = False, block_size: 
     return sorted(sizes)
 
 
-def parse_effects(items: Sequence[str] | None) -> dict[str, float]:
-    """``["false_positives=1.5", ...]`` -> ``{response: ratio}`` (side-by-side / combined).
+def _default_protocol(protocol):
+    from stimuli.fusion.modes import read_protocol  # the default design only when none is given
+
+    return protocol or read_protocol()
+
+
+def effect_target(name: str, protocol) -> tuple[str, str, str]:
+    """``"RESPONSE"`` or ``"RESPONSE:LEVEL"`` -> ``(response, level, reference)``.
+
+    The reference is the first display level of the protocol's ``[analysis] display_order``
+    (the thesis: ``combined``); ``RESPONSE`` alone names the one other level and needs a protocol
+    of two display levels (the thesis: ``side_by_side``).
 
     Raises
     ------
     InputError
-        A malformed item, a response whose effect cannot be set, a ratio that
-        is not a number > 0, or a response named twice.
+        One line starting ``--effect:`` naming the responses or the display levels it knows.
     """
+    response, _, level = str(name).partition(":")
+    response, level = response.strip(), level.strip()
+    if response not in EFFECT_PARAMETERS:
+        raise InputError(f"--effect: the display effect can be set for {', '.join(EFFECT_PARAMETERS)}, "
+                         f"got {response!r}; other responses follow --params")
+    reference, *others = protocol.display_order
+    if not level:
+        if len(others) != 1:
+            raise InputError(f"--effect: {response}: protocol {protocol.name!r} has {len(protocol.display_order)} "
+                             f"display levels; name the level as {response}:LEVEL=RATIO (LEVEL / {reference}), "
+                             f"LEVEL one of {', '.join(others) or '(none: one display level has no display effect)'}")
+        level = others[0]
+    if level not in others:
+        known = ", ".join(others) or "(none)"
+        what = "the reference level" if level == reference else "not a display level of the protocol"
+        raise InputError(f"--effect: {response}:{level}: {level!r} is {what}; the ratio is LEVEL / {reference} "
+                         f"(the first of [analysis] display_order), LEVEL one of {known}")
+    return response, level, reference
+
+
+def parse_effects(items: Sequence[str] | None, protocol=None) -> dict[str, float]:
+    """``["false_positives=1.5", "miscounted_tones:visible=2", ...]`` -> ``{name: ratio}``.
+
+    Each name is ``RESPONSE`` or ``RESPONSE:LEVEL`` (:func:`effect_target`); the ratio is the mean
+    of LEVEL over the mean of the reference display level (the thesis: side-by-side / combined).
+    ``protocol`` default: the preset ``thesis2009``.
+
+    Raises
+    ------
+    InputError
+        A malformed item, a response whose effect cannot be set, an unknown or reference level, a
+        ratio that is not a number > 0, or an effect named twice.
+    """
+    protocol = _default_protocol(protocol) if items else protocol
     out: dict[str, float] = {}
+    targets: dict[tuple[str, str], str] = {}
     for item in items or ():
         name, sep, value = str(item).partition("=")
         name = name.strip()
         if not sep:
-            raise InputError(f"--effect: expected RESPONSE=RATIO such as false_positives=1.32, got {item!r}")
-        if name not in EFFECT_PARAMETERS:
-            raise InputError(f"--effect: the display effect can be set for {', '.join(EFFECT_PARAMETERS)}, "
-                             f"got {name!r}; other responses follow --params")
+            raise InputError(f"--effect: expected RESPONSE=RATIO or RESPONSE:LEVEL=RATIO such as "
+                             f"false_positives=1.32, got {item!r}")
+        response, level, reference = effect_target(name, protocol)
         try:
             ratio = float(value)
         except ValueError:
             ratio = math.nan
         if not (math.isfinite(ratio) and 1 / MAX_EFFECT_RATIO <= ratio <= MAX_EFFECT_RATIO):
-            raise InputError(f"--effect: {name}: expected a ratio side-by-side / combined from "
+            raise InputError(f"--effect: {name}: expected a ratio {level} / {reference} from "
                              f"{1 / MAX_EFFECT_RATIO:g} to {MAX_EFFECT_RATIO:g} (1 = no effect), got {value!r}")
-        if name in out:
-            raise InputError(f"--effect: {name} given twice")
+        if (response, level) in targets:
+            raise InputError(f"--effect: {response} of {level} given twice ({targets[response, level]} and {name})")
+        targets[response, level] = name
         out[name] = ratio
     return out
 
 
-def apply_effects(params: ParticipantParams, effects: Mapping[str, float]) -> ParticipantParams:
+def apply_effects(params: ParticipantParams, effects: Mapping[str, float], protocol=None) -> ParticipantParams:
     """Participant parameters with the display effects of ``effects`` (see :data:`EFFECT_PARAMETERS`).
 
-    ``false_positives=R``: the side-by-side false-alarm rate is R times the
-    combined one (the combined rate is kept), so the mean false positives per
-    video differ by exactly that ratio. ``miscounted_tones=R``: each tone is
-    mis-handled R times as often side-by-side; the ratio of the mean
-    miscounted tones comes out a little smaller where the per-trial error
-    probability reaches its cap ``tones.max_prob``.
+    ``false_positives[:LEVEL]=R``: LEVEL's false-alarm rate is R times the reference level's (which
+    is kept), so the mean false positives per video differ by exactly that ratio.
+    ``miscounted_tones[:LEVEL]=R``: each tone is mis-handled R times as often with LEVEL as with the
+    reference; the ratio of the mean miscounted tones comes out a little smaller where the
+    per-trial error probability reaches its cap ``tones.max_prob``. The changed level is kept as
+    its own ``levels`` entry (:meth:`ParticipantParams.display_level` reads it first).
     """
+    protocol = _default_protocol(protocol) if effects else protocol
     for name, ratio in effects.items():
-        if name == "false_positives":
-            fa = dataclasses.replace(params.false_alarms,
-                                     per_min_side_by_side=ratio * params.false_alarms.per_min_combined)
-            params = dataclasses.replace(params, false_alarms=fa)
-        elif name == "miscounted_tones":
-            params = dataclasses.replace(params, tones=dataclasses.replace(params.tones, side_by_side_factor=ratio))
-        else:
-            raise InputError(f"effect: cannot set the display effect of {name!r}")
+        response, level, reference = effect_target(name, protocol)
+        field_name = EFFECT_PARAMETERS[response]
+        changed = dataclasses.replace(params.display_level(level),
+                                      **{field_name: ratio * getattr(params.display_level(reference), field_name)})
+        levels = tuple(e for e in params.levels if (e[0], e[1]) != ("display", level))
+        params = dataclasses.replace(params, levels=levels + (("display", level, changed),))
     return params
+
+
+def mean_columns(protocol) -> tuple[list[str], list[str]]:
+    """The power table's mean and ratio columns of a protocol's display levels.
+
+    Means: ``mean_<level>`` per level of ``[analysis] display_order``. Ratios over the first
+    (reference) level: ``ratio`` when there are two levels (the thesis: side-by-side / combined),
+    else ``ratio_<level>`` per other level.
+    """
+    order = list(protocol.display_order)
+    ratios = ["ratio"] if len(order) == 2 else [f"ratio_{d}" for d in order[1:]]
+    return [f"mean_{d}" for d in order], ratios
 
 
 # --------------------------------------------------------------------------- one chunk of replications
@@ -194,6 +250,7 @@ class PowerChunk:
     start: int
     stop: int
     fixed: str  # the model's fixed part (the protocol's [analysis] fixed)
+    levels: tuple[str, ...]  # the display levels whose means are kept ([analysis] display_order)
 
 
 def replication_rng(seed: int, n_runs: int, rep: int) -> np.random.Generator:
@@ -208,22 +265,23 @@ def run_chunk(chunk: PowerChunk) -> dict:
     -------
     dict
         ``n_runs, start, stop`` and arrays of shape (reps, n_responses):
-        ``p``, ``F``, ``den_df``, ``mean_combined``, ``mean_side_by_side``,
+        ``p``, ``F``, ``den_df``, ``mean_<level>`` per display level of ``chunk.levels``,
         ``closed_form`` (bool: the closed-form test was used, else the REML
         fit). ``p`` is NaN for a response that is constant in a study.
     """
     design = chunk.design
     reps = chunk.stop - chunk.start
     k = len(chunk.responses)
-    out = {name: np.full((reps, k), np.nan) for name in ("p", "F", "den_df", "mean_combined", "mean_side_by_side")}
+    means = [f"mean_{d}" for d in chunk.levels]
+    out = {name: np.full((reps, k), np.nan) for name in ("p", "F", "den_df", *means)}
     out["closed_form"] = np.zeros((reps, k), bool)
     displays = design.trials["display"].to_numpy()
-    sbs, comb = displays == "side_by_side", displays == "combined"
+    shown = [displays == d for d in chunk.levels]
     for i, rep in enumerate(range(chunk.start, chunk.stop)):
         draws = draw_study(design, replication_rng(chunk.seed, design.n_runs, rep))
         y = np.column_stack([draws[r] for r in chunk.responses])
-        out["mean_combined"][i] = np.nanmean(y[comb], axis=0)
-        out["mean_side_by_side"][i] = np.nanmean(y[sbs], axis=0)
+        for name, mask in zip(means, shown):
+            out[name][i] = np.nanmean(y[mask], axis=0)
         varies = np.nanmax(y, axis=0) > np.nanmin(y, axis=0)
         complete = ~np.isnan(y).any(axis=0)
         fast = varies & complete & (chunk.tests is not None)
@@ -371,22 +429,27 @@ class PowerCurve:
         One row per study size x response: ``n_runs, response, power, ci_low,
         ci_high`` (95 % Wilson interval of the Monte Carlo estimate),
         ``significant, tested, reps, closed_form`` (replications tested with
-        the closed form), ``mean_combined, mean_side_by_side, ratio``
-        (side-by-side / combined, the simulated effect), ``median_p``.
+        the closed form), ``mean_<level>`` per display level and ``ratio``
+        (or ``ratio_<level>``: :func:`mean_columns`; the thesis: ``mean_combined,
+        mean_side_by_side, ratio`` = side-by-side / combined, the simulated effect), ``median_p``.
     per_rep : DataFrame
-        ``n_runs, rep, response, p, F, den_df, mean_combined, mean_side_by_side``.
+        ``n_runs, rep, response, p, F, den_df, closed_form, mean_<level>...``.
     smallest : DataFrame
         Per response: ``response, target, n_runs`` (smallest simulated N whose
         estimated power reaches the target; NaN if none) and ``n_runs_ci``
         (smallest N whose interval's lower end reaches it).
     settings : dict
         What was simulated (reps, alpha, seed, effects, target, engine...).
+    display_labels : dict
+        Display level key -> label, in ``[analysis] display_order`` (the first is the reference of
+        the ratios); the columns ``mean_<key>`` of ``table``.
     """
 
     table: pd.DataFrame
     per_rep: pd.DataFrame
     smallest: pd.DataFrame
     settings: dict = field(default_factory=dict)
+    display_labels: dict = field(default_factory=dict)
 
 
 def wilson_interval(k: np.ndarray, n: np.ndarray, *, level: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
@@ -421,7 +484,7 @@ def power_curve(sizes: Sequence[int], *, reps: int = 1000, params=None, params_p
         Participant parameters (TOML; None = defaults), stimulus set (None =
         :func:`wisar.simulation.profiles.thesis_like_videos` of ``duration_s`` s).
     effects : mapping, optional
-        ``{response: ratio}``, see :func:`apply_effects`; None/empty = the
+        ``{"RESPONSE[:LEVEL]": ratio}``, see :func:`apply_effects`; None/empty = the
         parameters' (the thesis') effects.
     responses : sequence of str
         Columns of :data:`wisar.simulation.fast.FAST_RESPONSES` to test.
@@ -453,11 +516,10 @@ def power_curve(sizes: Sequence[int], *, reps: int = 1000, params=None, params_p
         raise InputError(f"--target: expected a power between 0 and 1, got {target}")
     effects = dict(effects or {})
     base = load_params(params_path) if params is None else params
-    prm = apply_effects(base, effects)
-    from stimuli.fusion.modes import read_protocol  # the default design only when none is given
-
-    protocol = protocol or read_protocol()
+    protocol = _default_protocol(protocol)
+    prm = apply_effects(base, effects, protocol)
     check_levels(prm, protocol)
+    mean_cols, ratio_cols = mean_columns(protocol)
     videos, schedule = study_inputs(set_path=set_path, duration_s=duration_s, protocol=protocol)
     t0 = time.monotonic()
     chunks = []
@@ -469,7 +531,7 @@ def power_curve(sizes: Sequence[int], *, reps: int = 1000, params=None, params_p
         tests = balanced_tests(design.trials, protocol.fixed, "run", factors=list(_FACTORS))
         for start in range(0, reps, chunk_reps):
             chunks.append(PowerChunk(design, tests, responses, int(seed), start, min(reps, start + chunk_reps),
-                                     protocol.fixed))
+                                     protocol.fixed, tuple(protocol.display_order)))
     desc = f"wisar power: {len(sizes)} study sizes x {reps} studies"
     if scheduler is not None:
         results = _run_dask(chunks, scheduler, show_progress, desc)
@@ -485,8 +547,7 @@ def power_curve(sizes: Sequence[int], *, reps: int = 1000, params=None, params_p
             frames.append(pd.DataFrame({"n_runs": r["n_runs"], "rep": reps_idx, "response": resp,
                                         "p": r["p"][:, j], "F": r["F"][:, j], "den_df": r["den_df"][:, j],
                                         "closed_form": r["closed_form"][:, j],
-                                        "mean_combined": r["mean_combined"][:, j],
-                                        "mean_side_by_side": r["mean_side_by_side"][:, j]}))
+                                        **{c: r[c][:, j] for c in mean_cols}}))
     per_rep = pd.concat(frames, ignore_index=True)
     per_rep["response"] = pd.Categorical(per_rep["response"], categories=list(responses))
     per_rep = per_rep.sort_values(["n_runs", "response", "rep"], kind="stable").reset_index(drop=True)
@@ -497,14 +558,14 @@ def power_curve(sizes: Sequence[int], *, reps: int = 1000, params=None, params_p
         sig = int((g["p"] < alpha).sum())
         rows.append({"n_runs": int(n), "response": resp, "power": sig / tested if tested else math.nan,
                      "significant": sig, "tested": tested, "reps": len(g), "closed_form": int(g["closed_form"].sum()),
-                     "mean_combined": float(g["mean_combined"].mean()),
-                     "mean_side_by_side": float(g["mean_side_by_side"].mean()),
+                     **{c: float(g[c].mean()) for c in mean_cols},
                      "median_p": float(g["p"].median()) if tested else math.nan})
     table = pd.DataFrame(rows)
     lo, hi = wilson_interval(table["significant"], table["tested"])
     table.insert(3, "ci_low", lo)
     table.insert(4, "ci_high", hi)
-    table["ratio"] = table["mean_side_by_side"] / table["mean_combined"]
+    for ratio, level in zip(ratio_cols, mean_cols[1:]):
+        table[ratio] = table[level] / table[mean_cols[0]]
     small = []
     for resp in responses:
         t = table[table["response"] == resp].sort_values("n_runs")
@@ -521,7 +582,8 @@ def power_curve(sizes: Sequence[int], *, reps: int = 1000, params=None, params_p
                 "protocol": protocol.name,
                 "jobs": engine_workers if scheduler is None else None,
                 "elapsed_s": time.monotonic() - t0}
-    return PowerCurve(table=table, per_rep=per_rep, smallest=pd.DataFrame(small), settings=settings)
+    return PowerCurve(table=table, per_rep=per_rep, smallest=pd.DataFrame(small), settings=settings,
+                      display_labels={d: protocol.display(d).label for d in protocol.display_order})
 
 
 # --------------------------------------------------------------------------- outputs
@@ -591,11 +653,18 @@ def _write_all(curve, out, paths, replace, plt):
     def fmt(v, spec):
         return "" if (isinstance(v, float) and math.isnan(v)) else format(v, spec)
 
+    labels = curve.display_labels
+    keys = list(labels)
+    value_cols = [f"mean_{d}" for d in keys] + (["ratio"] if len(keys) == 2 else [f"ratio_{d}" for d in keys[1:]])
     rows = "".join(
-        f"<tr><td>{r.n_runs}</td><td>{html.escape(r.response)}</td><td>{fmt(r.power, '.3f')}</td>"
-        f"<td>[{fmt(r.ci_low, '.3f')}, {fmt(r.ci_high, '.3f')}]</td><td>{fmt(r.mean_combined, '.3f')}</td>"
-        f"<td>{fmt(r.mean_side_by_side, '.3f')}</td><td>{fmt(r.ratio, '.3f')}</td><td>{fmt(r.median_p, '.4f')}</td>"
-        f"<td>{r.tested}</td></tr>" for r in curve.table.itertuples())
+        f"<tr><td>{r['n_runs']}</td><td>{html.escape(r['response'])}</td><td>{fmt(r['power'], '.3f')}</td>"
+        f"<td>[{fmt(r['ci_low'], '.3f')}, {fmt(r['ci_high'], '.3f')}]</td>"
+        + "".join(f"<td>{fmt(r[c], '.3f')}</td>" for c in value_cols)
+        + f"<td>{fmt(r['median_p'], '.4f')}</td><td>{r['tested']}</td></tr>"
+        for r in curve.table.to_dict("records"))
+    ratio_heads = (["ratio"] if len(keys) == 2 else
+                   [f"ratio {labels[d].lower()} / {labels[keys[0]].lower()}" for d in keys[1:]])
+    heads = "".join(f"<th>{html.escape(h)}</th>" for h in [f"mean {labels[d].lower()}" for d in keys] + ratio_heads)
     small = "".join(
         f"<li><b>{html.escape(r.response)}</b>: "
         + (f"N = {int(r.n_runs)} reaches power {r.target:g}" if not math.isnan(r.n_runs)
@@ -603,7 +672,7 @@ def _write_all(curve, out, paths, replace, plt):
         + ("" if math.isnan(r.n_runs_ci) else f" (N = {int(r.n_runs_ci)} with the interval's lower end above it)")
         + "</li>" for r in curve.smallest.itertuples())
     effects = s["effects"] or {}
-    effect_text = (", ".join(f"{k} side-by-side / combined = {v:g}" for k, v in effects.items())
+    effect_text = (", ".join(_effect_words(k, labels) + f" = {v:g}" for k, v in effects.items())
                    if effects else "the thesis' (the participant parameters' defaults)")
     page = f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>wisar power: power curve</title>
@@ -617,8 +686,7 @@ See docs/simulation.md for how to read the curve and what the model assumes.</p>
 <img src="power_curve.png" alt="power curve" style="max-width:100%">
 <h2>Smallest study reaching the target</h2><ul>{small}</ul>
 <h2>Table</h2>
-<table><tr><th>N</th><th>response</th><th>power</th><th>95 % interval</th><th>mean combined</th>
-<th>mean side-by-side</th><th>ratio</th><th>median p</th><th>tested</th></tr>{rows}</table>
+<table><tr><th>N</th><th>response</th><th>power</th><th>95 % interval</th>{heads}<th>median p</th><th>tested</th></tr>{rows}</table>
 <p>Settings: <code>{html.escape(dumps_json({k: v for k, v in s.items() if k != 'elapsed_s'}))}</code></p>
 </body></html>
 """
@@ -626,3 +694,11 @@ See docs/simulation.md for how to read the curve and what the model assumes.</p>
     tmp.write_text(page, encoding="utf-8")
     replace(tmp, paths["html"])
     return paths
+
+
+def _effect_words(name: str, labels: Mapping[str, str]) -> str:
+    """``false_positives`` -> ``false_positives side-by-side / combined`` (the level / the reference, by label)."""
+    keys = list(labels)
+    response, _, level = name.partition(":")
+    level = level or keys[1]
+    return f"{response} {labels[level].lower()} / {labels[keys[0]].lower()}"
