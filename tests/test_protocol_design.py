@@ -283,3 +283,16 @@ def test_the_power_table_has_a_mean_per_display_level_and_ratios_to_the_referenc
     assert t["ratio_combined"] == pytest.approx(0.5, rel=0.2)
     assert {"mean_visible", "mean_side_by_side", "mean_combined"} <= set(curve.per_rep.columns)
     assert list(curve.display_labels) == ["visible", "side_by_side", "combined"]
+
+
+# ---------------------------------------------------------------------- the docs' example of a varied display
+
+def test_the_docs_flicker_example_is_three_display_levels_with_their_own_fusion_settings(tmp_path):
+    docs = (Path(__file__).resolve().parents[1] / "docs" / "protocols.md").read_text(encoding="utf-8")
+    text = docs.split("### More factors", 1)[1].split("```toml\n", 1)[1].split("```", 1)[0]
+    protocol = _parse(text)
+    assert protocol.display("combined_steady").fusion == (("flicker_off_s", 0.0),)
+    assert protocol.display("combined").mode == protocol.display("combined_steady").mode == "combined"
+    assert protocol.block_size == 6 and len(protocol.cells) == 6
+    schedule = make_schedule(0, _set(tmp_path / "set", 12), protocol=protocol)
+    assert set(collections.Counter((t["display"], t["task"]) for t in schedule["trials"]).values()) == {2}

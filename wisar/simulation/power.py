@@ -198,7 +198,8 @@ def parse_effects(items: Sequence[str] | None, protocol=None) -> dict[str, float
             raise InputError(f"--effect: {name}: expected a ratio {level} / {reference} from "
                              f"{1 / MAX_EFFECT_RATIO:g} to {MAX_EFFECT_RATIO:g} (1 = no effect), got {value!r}")
         if (response, level) in targets:
-            raise InputError(f"--effect: {response} of {level} given twice ({targets[response, level]} and {name})")
+            again = name if targets[response, level] == name else f"as {targets[response, level]} and {name}"
+            raise InputError(f"--effect: {response} of {level} given twice ({again})")
         targets[response, level] = name
         out[name] = ratio
     return out
