@@ -22,6 +22,7 @@ from study.schedule import make_schedule, training_pass
 from study.status import next_run, study_status
 from wisar_common.errors import InputError
 from wisar_common.formats.protocol import PRESETS, TrainingRule, balance_text, describe, parse_protocol
+from tests.test_protocol import VISIBLE_PARAMS  # the visible-only level's parameters of docs/protocols.md
 
 DATA = Path(__file__).resolve().parent / "data"
 FUTURE_TEXT = (DATA / "protocols" / "future_work.toml").read_text(encoding="utf-8")
@@ -220,18 +221,6 @@ def test_training_trials_fewer_than_the_sets_training_videos_are_refused(tmp_pat
 
 # ---------------------------------------------------------------------- power: effects and means by level
 
-VISIBLE_PARAMS = """
-[levels.display.visible]
-detection_visible = 0.0
-detection_ir = -2.5
-detection_both = 0.0
-reaction_factor = 1.0
-false_alarms_per_min = 2.2
-tone_error_factor = 1.3
-tone_confidence_base = { two_tone = 1.4, one_tone = 1.6 }
-"""
-
-
 @pytest.fixture(scope="module")
 def future_params(tmp_path_factory):
     from wisar.simulation.params import load_params
@@ -294,5 +283,10 @@ def test_the_docs_flicker_example_is_three_display_levels_with_their_own_fusion_
     assert protocol.display("combined_steady").fusion == (("flicker_off_s", 0.0),)
     assert protocol.display("combined").mode == protocol.display("combined_steady").mode == "combined"
     assert protocol.block_size == 6 and len(protocol.cells) == 6
-    schedule = make_schedule(0, _set(tmp_path / "set", 12), protocol=protocol)
+    stim = _set(tmp_path / "set", 12)
+    from study.composer import combined_settings
+
+    steady = combined_settings(stim, level_fusion=protocol.display("combined_steady").fusion)
+    assert steady.flicker_off_s == 0.0 and combined_settings(stim).flicker_off_s > 0  # the set's own flickers
+    schedule = make_schedule(0, stim, protocol=protocol)
     assert set(collections.Counter((t["display"], t["task"]) for t in schedule["trials"]).values()) == {2}
