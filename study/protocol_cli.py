@@ -80,6 +80,14 @@ def _check(args: argparse.Namespace) -> int:
         if problems:
             raise InputError("; ".join(str(p) for p in problems))
         print(f"set {args.set}: its study videos are the design's 1-{protocol.study_videos}")
+        from stimuli.stimulus_set import load_set
+        from study.schedule import make_schedule
+
+        # run 0's schedule: the training rule against the set's training videos (named ones, a count,
+        # trials per pass) and the tones against the videos' lengths
+        shown = make_schedule(0, load_set(args.set), protocol=protocol)["training"]
+        print(f"set {args.set}: a training pass shows {len(shown)} trials of "
+              f"{', '.join(sorted({t['video_id'] for t in shown}))}")
     return 0
 
 

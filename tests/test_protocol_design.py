@@ -290,3 +290,17 @@ def test_the_docs_flicker_example_is_three_display_levels_with_their_own_fusion_
     assert steady.flicker_off_s == 0.0 and combined_settings(stim).flicker_off_s > 0  # the set's own flickers
     schedule = make_schedule(0, stim, protocol=protocol)
     assert set(collections.Counter((t["display"], t["task"]) for t in schedule["trials"]).values()) == {2}
+
+
+def test_protocol_check_with_a_set_checks_the_training_rule_against_its_training_videos(tmp_path, capsys):
+    from wisar.cli import main
+
+    root = _set(tmp_path / "set", 8).root
+    good, bad = tmp_path / "good.toml", tmp_path / "bad.toml"
+    good.write_text(_training('videos = ["t2"]\ntrials = 3'), encoding="utf-8")
+    bad.write_text(_training('videos = ["t3"]'), encoding="utf-8")
+    assert main(["protocol", "check", str(good), "--set", str(root)]) == 0
+    assert "a training pass shows 3 trials of t2" in capsys.readouterr().out
+    assert main(["protocol", "check", str(bad), "--set", str(root)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "training.videos names 't3', which is not a training video of the set" in err[0]
