@@ -196,7 +196,7 @@ def bench_size(name: str, cal: Calibration, *, frames: int, numpy_frames: int, t
 def bench_thresholds(*, frames: int, threads: list[int], bar_ms: float = 0.2) -> list[str]:
     """Added cost of the scene-relative threshold over a fixed one, per 640x512 IR frame (same run)."""
     from stimuli.calibration.factory import calibration_from_similarity
-    from stimuli.fusion import threshold_for_frame
+    from stimuli.fusion import LOCAL_K, local_hot_grey, threshold_for_frame
 
     # the real frames live beside the project, never in it (../shared/real/README.md)
     src = Path(__file__).resolve().parents[2] / "shared" / "real" / "stills" / "flirpy" / "baboons_aerial.jpg"
@@ -209,19 +209,22 @@ def bench_thresholds(*, frames: int, threads: list[int], bar_ms: float = 0.2) ->
     level = threshold_for_frame(ir, "scene")
     # "fixed": a fixed threshold at the level the scene threshold finds on this frame, so both paint the
     # same pixels and the difference is the cost of the statistics alone (150 paints 20x more here)
-    pipes = {spec: FramePipeline(cal, threshold=spec) for spec in (level, "scene", "scene:4:15")}
+    pipes = {spec: FramePipeline(cal, threshold=spec) for spec in (level, "scene", "scene:4:15", "local")}
     print(f"\n== thresholds: IR 640x512 (real aerial frame, {100 * (ir > 150).mean():.2f} % above 150, "
           f"{100 * (ir > threshold_for_frame(ir, 'scene')).mean():.2f} % above the scene threshold), visible 1280x1024")
     failures = []
     for nt in threads:
         cv2.setNumThreads(nt)
-        times: dict[str, list[float]] = {k: [] for k in ("fixed", "scene", "scene:4:15", "t fixed", "t scene")}
+        times: dict[str, list[float]] = {k: [] for k in ("fixed", "scene", "scene:4:15", "local", "t fixed", "t scene",
+                                                   "t local")}
         for k in range(frames):  # interleaved: every variant sees the same moment's load
             for label, fn in (("fixed", lambda: pipes[level].fused(vis, ir)),
                               ("scene", lambda: pipes["scene"].fused(vis, ir)),
                               ("scene:4:15", lambda: pipes["scene:4:15"].fused(vis, ir)),
                               ("t fixed", lambda: threshold_for_frame(ir, 150)),
-                              ("t scene", lambda: threshold_for_frame(ir, "scene"))):
+                              ("t scene", lambda: threshold_for_frame(ir, "scene")),
+                              ("local", lambda: pipes["local"].fused(vis, ir)),  # per pixel: no bar, a ratio
+                              ("t local", lambda: local_hot_grey(ir, LOCAL_K))):
                 t0 = time.perf_counter()
                 fn()
                 times[label].append(time.perf_counter() - t0)
@@ -236,6 +239,8 @@ def bench_thresholds(*, frames: int, threads: list[int], bar_ms: float = 0.2) ->
               f"(+{added:.3f}, x{med['scene'] / med['fixed']:.2f}) | scene:4:15 {med['scene:4:15']:.3f} ms "
               f"(+{added_w:.3f}) | threshold alone: fixed {med['t fixed']:.4f} ms, scene "
               f"{med['t scene']:.3f} ms  bar +{bar_ms} ms: {'PASS' if ok else 'FAIL'}")
+        print(f"   threads={nt}: local {med['local']:.3f} ms (x{med['local'] / med['scene']:.2f} scene's fused), "
+              f"its threshold alone {med['t local']:.3f} ms (x{med['t local'] / med['t scene']:.2f} scene's)")
     return failures
 
 

@@ -24,20 +24,22 @@ from __future__ import annotations
 
 import importlib
 
-from stimuli.fusion.settings import (SCENE_K, SCENE_MAX_WINDOW, THESIS_FUSION, Flicker, FusionSettings,
-                                     ThresholdSpec, celsius_threshold, parse_threshold, scene_parameters)
+from stimuli.fusion.settings import (LOCAL_K, SCENE_K, SCENE_MAX_WINDOW, THESIS_FUSION, Flicker, FusionSettings,
+                                     ThresholdSpec, celsius_threshold, local_parameter, parse_threshold,
+                                     scene_parameters)
 
 #: The public names of the modules that need numpy and OpenCV, loaded by :func:`__getattr__`.
 _LAZY = {
-    **dict.fromkeys(("MAD_TO_SIGMA", "SCENE_SUBSAMPLE_PIXELS", "SCENE_TAIL_QUANTILE", "SCENE_TAIL_Z", "as_grey",
-                     "fuse", "grey_histogram", "heat_colour_table", "heat_overlay", "scene_statistics",
-                     "scene_threshold", "threshold_for_frame"), "stimuli.fusion.equations"),
+    **dict.fromkeys(("LOCAL_KSIZE", "LOCAL_STEP", "MAD_TO_SIGMA", "SCENE_SUBSAMPLE_PIXELS", "SCENE_TAIL_QUANTILE", "SCENE_TAIL_Z", "as_grey",
+                     "fuse", "grey_histogram", "heat_colour_table", "heat_overlay", "hot_grey",
+                     "local_hot_grey", "local_threshold_map", "scene_statistics", "scene_threshold",
+                     "threshold_for_frame"), "stimuli.fusion.equations"),
     "FramePipeline": "stimuli.fusion.pipeline",
     **dict.fromkeys(("MAX_PAINTED_SHARE", "PaintedTally"), "stimuli.fusion.painted"),
 }
 
-__all__ = ["SCENE_K", "SCENE_MAX_WINDOW", "THESIS_FUSION", "Flicker", "FusionSettings", "ThresholdSpec",
-           "celsius_threshold", "parse_threshold", "scene_parameters", *_LAZY]
+__all__ = ["LOCAL_K", "SCENE_K", "SCENE_MAX_WINDOW", "THESIS_FUSION", "Flicker", "FusionSettings", "ThresholdSpec",
+           "celsius_threshold", "local_parameter", "parse_threshold", "scene_parameters", *_LAZY]
 
 
 def __getattr__(name: str) -> object:

@@ -31,8 +31,8 @@ from typing import Protocol
 import cv2
 import numpy as np
 
-from stimuli.fusion.settings import THESIS_FUSION, ThresholdSpec, _check_alpha, _check_hue, parse_threshold, \
-    scene_parameters
+from stimuli.fusion.settings import THESIS_FUSION, ThresholdSpec, _check_alpha, _check_hue, local_parameter, \
+    parse_threshold, scene_parameters
 
 
 class _BlendBuffers(Protocol):
@@ -53,6 +53,15 @@ SCENE_SUBSAMPLE_PIXELS = 65536
 #: normal distribution (Phi^-1(0.9) = 1.2816): the background's spread on its warm side.
 SCENE_TAIL_QUANTILE = 0.9
 SCENE_TAIL_Z = 1.2815516
+#: The local threshold's reduced grid: one cell per LOCAL_STEP = (x, y) IR pixels, and its median window
+#: LOCAL_KSIZE cells square, i.e. 80 x 20 IR pixels: wider than a person but at the closest range of the
+#: real recordings (docs/fusion.md), so a wall, a roof or a strip of building is background; low, so that a
+#: person, taller than wide, does not fill it either. Whole cells, so cv2.INTER_AREA takes its fast path,
+#: and a 5-cell median, cv2.medianBlur's fast one (a 7-cell or a 15-cell one took 1.5-10x as long, measured).
+LOCAL_STEP = (16, 4)
+LOCAL_KSIZE = 5
+#: Standard deviation per unit of mean absolute deviation for normal data (sqrt(pi / 2)).
+MEAN_ABS_TO_SIGMA = 1.2533141
 
 
 # ---------------------------------------------------------------- frames
@@ -128,6 +137,21 @@ def grey_histogram(ir: np.ndarray) -> np.ndarray:
     return cv2.calcHist([ir], [0], None, [256], [0, 256]).ravel().astype(np.int64)
 
 
+def _median_and_mad(ir: np.ndarray) -> tuple[np.ndarray, int, int]:
+    """(histogram, lower median, MAD) of a (H, W) uint8 frame, counted on every second row of a large one.
+
+    The MAD's histogram of deviations d is ``hist[m + d] + hist[m - d]``: O(pixels) + O(256).
+    """
+    sample = ir[::2] if ir.size >= SCENE_SUBSAMPLE_PIXELS else ir
+    hist = grey_histogram(sample)
+    need = (int(sample.size) + 1) // 2
+    med = int(np.searchsorted(np.cumsum(hist), need))
+    dev = np.zeros(256, np.int64)
+    dev[: 256 - med] += hist[med:]
+    dev[1: med + 1] += hist[med - 1::-1] if med > 0 else 0
+    return hist, med, int(np.searchsorted(np.cumsum(dev), need))
+
+
 def scene_statistics(ir: np.ndarray) -> tuple[int, float]:
     """(m, s) of the scene-relative threshold: the median grey level and the background's spread on its warm side.
 
@@ -161,22 +185,113 @@ def scene_statistics(ir: np.ndarray) -> tuple[int, float]:
     ../shared/real/stills/flirpy the statistics are the same as the whole frame's
     (tested).
     """
-    sample = ir[::2] if ir.size >= SCENE_SUBSAMPLE_PIXELS else ir
-    hist = grey_histogram(sample)
-    cum = np.cumsum(hist)
-    need = (int(sample.size) + 1) // 2
-    med = int(np.searchsorted(cum, need))
-    dev = np.zeros(256, np.int64)
-    dev[: 256 - med] += hist[med:]
-    dev[1: med + 1] += hist[med - 1::-1] if med > 0 else 0
-    mad = int(np.searchsorted(np.cumsum(dev), need))
-    q_tail = int(np.searchsorted(cum, math.ceil(SCENE_TAIL_QUANTILE * int(sample.size))))
-    return med, max(MAD_TO_SIGMA * max(mad, 1), (q_tail - med) / SCENE_TAIL_Z)
+    hist, med, mad = _median_and_mad(ir)
+    return med, _scene_sigma(hist, med, mad)
+
+
+def _scene_sigma(hist: np.ndarray, med: int, mad: int) -> float:
+    """The larger of the MAD's robust standard deviation and the warm tail's, from the frame's histogram."""
+    q_tail = int(np.searchsorted(np.cumsum(hist), math.ceil(SCENE_TAIL_QUANTILE * int(hist.sum()))))
+    return max(MAD_TO_SIGMA * max(mad, 1), (q_tail - med) / SCENE_TAIL_Z)
 
 
 def scene_threshold(median: float, sigma: float, k: float) -> int:
     """t = floor(median + k sigma), at most 254 (a saturated pixel is hot), at least 0."""
     return int(min(254, max(0, math.floor(median + k * sigma))))
+
+
+def local_threshold_map(ir: np.ndarray, k: float) -> np.ndarray:
+    """The local rule's threshold of every pixel: ``max(B + k max(s, s_local), m + k/2 s_scene)``, (H, W) uint8.
+
+    Parameters
+    ----------
+    ir : ndarray, (H, W) uint8
+    k : float
+        Spreads above the local background (> 0).
+
+    Returns
+    -------
+    ndarray, (H, W) uint8
+        T: a pixel is hot when ``I > T``.
+
+    Notes
+    -----
+    On a grid of one cell per :data:`LOCAL_STEP` pixels (``cv2.INTER_AREA``
+    means): the background B is the median over :data:`LOCAL_KSIZE` cells
+    square (``cv2.medianBlur``; 80 x 20 IR pixels), a robust local level that
+    a compact warm body covering less than half the window does not move,
+    while a wall or a strip of building wider than the window is its own
+    background. s is the frame's robust standard deviation
+    ``1.4826 max(MAD, 1)`` (the floor keeps a flat frame from painting its
+    noise); s_local is the median, over the same window, of the cells' mean
+    absolute deviation from B, times sqrt(pi/2) (a standard deviation for
+    normal data): the background's own texture, so that the bright windows of
+    a warm facade or a grille are not painted where a person on smooth ground
+    is. And a hot pixel must be warm for the frame too: above the frame-wide
+    ``scene`` rule at K / 2 (m the median, s_scene :func:`scene_statistics`'
+    spread), so that a pole or a door frame only a little warmer than the dark
+    ground beside it is not painted (on M3SVD 1230_1202's frames without a
+    person this cut the painted share from 0.35 % to 0.08 %, docs/fusion.md).
+    At most 254 (the tie rule). T is computed on the grid, clipped to 0-254 and floored (I is an
+    integer, so ``I > T`` is unchanged), then resized bilinearly
+    (``cv2.INTER_LINEAR``, rounded). The grid covers the largest part of the
+    frame that is a whole number of cells (``cv2.INTER_AREA``'s fast path);
+    the last ``H mod 4`` rows and ``W mod 16`` columns take the threshold of
+    their neighbours (``cv2.BORDER_REPLICATE``). ``benchmarks/fusion.py
+    --thresholds`` gives its cost against ``scene`` (docs/fusion.md).
+    """
+    h, w = ir.shape
+    gw, gh = max(1, w // LOCAL_STEP[0]), max(1, h // LOCAL_STEP[1])
+    cw, ch = min(w, gw * LOCAL_STEP[0]), min(h, gh * LOCAL_STEP[1])
+    core = ir[:ch, :cw]
+    small = cv2.resize(core, (gw, gh), interpolation=cv2.INTER_AREA)
+    bg_small = cv2.medianBlur(small, LOCAL_KSIZE)
+    bg = cv2.resize(bg_small, (cw, ch), interpolation=cv2.INTER_LINEAR)
+    dev = cv2.resize(cv2.absdiff(core, bg), (gw, gh), interpolation=cv2.INTER_AREA)
+    s_local = cv2.medianBlur(dev, LOCAL_KSIZE).astype(np.float32) * np.float32(MEAN_ABS_TO_SIGMA)
+    hist, med, mad = _median_and_mad(ir)
+    spread = np.maximum(s_local, np.float32(MAD_TO_SIGMA * max(mad, 1)))
+    floor = med + k / 2 * _scene_sigma(hist, med, mad)  # the frame-wide rule at K / 2
+    t_small = np.floor(np.minimum(np.maximum(bg_small + np.float32(k) * spread, np.float32(floor)),
+                                  254.0)).astype(np.uint8)
+    t = cv2.resize(t_small, (cw, ch), interpolation=cv2.INTER_LINEAR)
+    if (cw, ch) != (w, h):
+        t = cv2.copyMakeBorder(t, 0, h - ch, 0, w - cw, cv2.BORDER_REPLICATE)
+    return t
+
+
+def local_hot_grey(ir: np.ndarray, k: float) -> tuple[np.ndarray, int]:
+    """(grey, t) of the local rule: ``grey > t`` is exactly the pixels with ``ir > local_threshold_map(ir, k)``.
+
+    Returns
+    -------
+    grey : ndarray, (H, W) uint8
+        ``ir`` at the hot pixels (their own colour in Eq. 2.5), ``min(ir, t)`` elsewhere.
+    t : int
+        One less than the coolest hot pixel's grey level (254 when nothing is hot): the frame-wide
+        grey level below which the rule paints nothing. Only the pixels the rule leaves cool are
+        lowered to it, so a bilinear warp of ``grey`` crosses t between a hot pixel and its cool
+        neighbour, as it crosses a fixed threshold (a cool pixel of 0 would paint a fringe).
+    """
+    hot = cv2.compare(ir, local_threshold_map(ir, k), cv2.CMP_GT)
+    if not cv2.countNonZero(hot):
+        return cv2.min(ir, 254), 254
+    t = int(cv2.minMaxLoc(ir, hot)[0]) - 1
+    grey = cv2.min(ir, t)
+    cv2.copyTo(ir, hot, grey)
+    return grey, t
+
+
+def hot_grey(ir: np.ndarray, threshold: ThresholdSpec) -> tuple[np.ndarray, int]:
+    """(grey frame, t) such that ``grey > t`` is the pixels ``threshold`` makes hot on ``ir`` (H, W) uint8.
+
+    ``ir`` itself and :func:`threshold_for_frame` for a frame-wide grey level;
+    :func:`local_hot_grey`'s for the per-pixel ``"local:K"``.
+    """
+    k = None if type(threshold) is int else local_parameter(threshold)
+    if k is not None:
+        return local_hot_grey(ir, k)
+    return ir, threshold_for_frame(ir, threshold)
 
 
 def threshold_for_frame(ir: np.ndarray, threshold: ThresholdSpec) -> int:
@@ -208,6 +323,9 @@ def threshold_for_frame(ir: np.ndarray, threshold: ThresholdSpec) -> int:
     if spec.startswith("scene:"):
         k, _ = scene_parameters(spec)
         return scene_threshold(*scene_statistics(ir), k)
+    if spec.startswith("local:"):
+        raise ValueError(f"threshold {spec!r} is per pixel (the local rule has no single grey level); "
+                         f"use hot_grey(ir, {spec!r}) for the frame whose > t is the hot pixels")
     if spec.endswith("C"):
         raise ValueError(f"threshold {spec!r} is a temperature: it needs radiometric IR input (a stimulus set "
                          f"with an 'ir_input' that has 'planck' or 'linear'); use a grey level, 'scene' or 'pNN' "
@@ -241,8 +359,7 @@ def heat_overlay(ir_aligned: np.ndarray, *, hue_deg: float = THESIS_FUSION.hue_d
     ndarray, (H, W, 3) uint8
         BGR: ``HSV(H, I/255, I/255)`` where I > t, black elsewhere.
     """
-    ir = as_grey(ir_aligned, "ir_aligned")
-    t = threshold_for_frame(ir, threshold)
+    ir, t = hot_grey(as_grey(ir_aligned, "ir_aligned"), threshold)
     table = heat_colour_table(hue_deg)
     table[: t + 1] = 0
     return cv2.LUT(cv2.cvtColor(ir, cv2.COLOR_GRAY2BGR), table.reshape(256, 1, 3))
@@ -314,7 +431,7 @@ def fuse(visible: np.ndarray, ir_aligned: np.ndarray, *, threshold: ThresholdSpe
     h, w = visible.shape[:2]
     ir = as_grey(ir_aligned, "ir_aligned", size=(w, h))
     alpha = _check_alpha(alpha)
-    t = threshold_for_frame(ir, threshold)
+    ir, t = hot_grey(ir, threshold)
     table = _packed_table(hue_deg)
     out = _prepare_out(out, visible)
     if out is not visible:

@@ -19,7 +19,7 @@ import numpy as np
 
 from wisar_common.formats.calibration import Calibration
 from stimuli.fusion.equations import (_check_bgr, _packed_table, _prepare_out, _same_or_separate, as_grey,
-                                      scene_statistics, scene_threshold, threshold_for_frame)
+                                      hot_grey, scene_statistics, scene_threshold, threshold_for_frame)
 from stimuli.fusion.geometry import _build_geometry, _ir_max_radius, _shown, _shown_to_ir
 from stimuli.fusion.settings import (THESIS_FUSION, ThresholdSpec, _check_alpha, _check_hue, celsius_threshold,
                                      parse_threshold, scene_parameters)
@@ -119,7 +119,8 @@ class FramePipeline:
         """(grey frame, t) for this frame: t fixed, adaptive on ``ir``, over the scene window, or a temperature's.
 
         For a temperature the grey frame is :meth:`stimuli.ir_input.IrInput.temperature_grey`'s, whose
-        ``I > t`` is exactly the pixels warmer than it.
+        ``I > t`` is exactly the pixels warmer than it; for the per-pixel ``local:K`` it is
+        :func:`~stimuli.fusion.equations.local_hot_grey`'s.
         """
         spec = self._threshold
         if type(spec) is int:
@@ -127,6 +128,8 @@ class FramePipeline:
         celsius = celsius_threshold(spec)
         if celsius is not None:
             return self._ir_input.temperature_grey(ir, ir_raw, celsius)
+        if spec.startswith("local:"):
+            return hot_grey(ir, spec)
         return ir, self._scene_or_adaptive(ir, spec, update=update)
 
     def _scene_or_adaptive(self, ir: np.ndarray, spec: ThresholdSpec, *, update: bool) -> int:
@@ -237,8 +240,20 @@ class FramePipeline:
         return _shown(self._geo, visible, None if out is None else _prepare_out(out, visible))
 
     def resolve_threshold(self, ir_raw: np.ndarray) -> int:
-        """The grey level t :meth:`fused` would use for this raw IR frame now (the window is not updated)."""
+        """The grey level t :meth:`fused` would use for this raw IR frame now (the window is not updated).
+
+        For the per-pixel ``local:K``, one less than the coolest painted pixel's level (254 when none
+        is): the hot pixels are those of :meth:`thresholded`'s frame above it.
+        """
         return self._frame_threshold(self._grey(ir_raw), ir_raw, update=False)[1]
+
+    def thresholded(self, ir_raw: np.ndarray) -> tuple[np.ndarray, int]:
+        """(grey, t): the raw IR frame as (h, w) uint8 grey whose pixels above t are the ones :meth:`fused` paints.
+
+        The frame's own grey and :meth:`resolve_threshold` for a frame-wide threshold; for a temperature or
+        ``local:K``, the grey frame that threshold is applied to (the window is not updated).
+        """
+        return self._frame_threshold(self._grey(ir_raw), ir_raw, update=False)
 
     def aligned_ir(self, ir_raw: np.ndarray) -> np.ndarray:
         """The raw IR frame resampled onto the visible frame as shown.

@@ -33,6 +33,17 @@ Thresholds
   :class:`~stimuli.fusion.FramePipeline` keeps them; call its ``reset`` at the
   start of each video), so a flicker of the camera's gain does not flash the
   overlay. t is at most 254 (the tie rule above: a saturated pixel is hot).
+- ``"local"`` or ``"local:K"``: relative to the pixel's own surround, per
+  pixel: hot when ``I > B + K * max(s, s_local)`` and ``I > m + K/2 * s_scene``, with B the local
+  background (a median over a window of 80 x 20 IR pixels, wider than a
+  person, so that a wall, a roof or a warm strip of building is background
+  and a compact warm body stands out), s the
+  frame's robust standard deviation ``1.4826 * max(MAD, 1)``, s_local the
+  background's own texture there, and m + K/2 s_scene the ``scene`` rule at half
+  its K (a hot pixel is warm for the frame as well). K defaults to :data:`LOCAL_K` = 4 (measured
+  on the real recordings, ``docs/fusion.md``). Computed at reduced
+  resolution (:func:`stimuli.fusion.equations.local_hot_grey`); the threshold
+  is per pixel, so it has no single grey level t. At most 254 (the tie rule).
 - ``"NNC"`` such as ``"30C"`` or ``"36.5C"``: a temperature in degrees
   Celsius, for radiometric IR input only (``stimuli.ir_input``): a pixel is
   hot when its temperature exceeds it (resolved per frame to the grey level
@@ -50,16 +61,21 @@ import re
 from dataclasses import dataclass, fields, replace as _dc_replace
 from typing import Union
 
-#: A threshold option: a grey level 0-255, ``"otsu"``, ``"pNN"``, ``"scene:K:N"`` or ``"NNC"``.
+#: A threshold option: a grey level 0-255, ``"otsu"``, ``"pNN"``, ``"scene:K:N"``, ``"local:K"`` or ``"NNC"``.
 ThresholdSpec = Union[int, str]
 
 _PERCENTILE_RE = re.compile(r"^p(\d+(?:\.\d+)?)$")
 _SCENE_RE = re.compile(r"^scene(?::(\d+(?:\.\d+)?))?(?::(\d+))?$")
+_LOCAL_RE = re.compile(r"^local(?::(\d+(?:\.\d+)?))?$")
 _CELSIUS_RE = re.compile(r"^(-?\d+(?:\.\d+)?)\s*(?:c|degc|°c)$")
 #: Default K of the scene-relative threshold (median + K robust standard deviations), from the real
 #: frames of ../shared/real/stills/flirpy (docs/fusion.md): K = 4 paints 5 of the 7 baboons of the aerial frame and
 #: 0.05 % of it; K = 3 paints 1.15 % (ground texture), K = 5 fewer baboons.
 SCENE_K = 4.0
+#: Default K of the local threshold (local background + K spreads), from the real recordings of
+#: ../shared/real/video (docs/fusion.md): K = 4 paints every person annotated there; K = 5 misses the
+#: walking person of TNO Duine frame 10 (14 pixels), K = 6 the nearest of the pier's people on M3SVD 0113_1714.
+LOCAL_K = 4.0
 #: Longest temporal window of the scene-relative threshold, frames.
 SCENE_MAX_WINDOW = 600
 
@@ -80,14 +96,15 @@ def parse_threshold(value: object) -> ThresholdSpec:
         A grey level 0-255 (an int, or a string of digits such as ``"150"``),
         ``"otsu"``, ``"pNN"`` with 0 <= NN <= 100 (``"p99"``, ``"p99.5"``),
         ``"scene"`` / ``"scene:K"`` / ``"scene:K:N"`` (K > 0 robust standard
-        deviations above the median, over N >= 1 frames), or a temperature
+        deviations above the median, over N >= 1 frames), ``"local"`` /
+        ``"local:K"`` (K > 0 spreads above the local background), or a temperature
         ``"NNC"`` (degrees Celsius, e.g. ``"30C"``; radiometric input only).
 
     Returns
     -------
     int or str
         The grey level as an int, or the lower-case adaptive option
-        (``"scene:4:1"``, ``"30C"``: K, N and the temperature spelled out).
+        (``"scene:4:1"``, ``"local:4"``, ``"30C"``: K, N and the temperature spelled out).
 
     Raises
     ------
@@ -95,7 +112,8 @@ def parse_threshold(value: object) -> ThresholdSpec:
         Naming what came and what was expected.
     """
     expected = ("a grey level 0-255 (e.g. 150), 'otsu', a percentile 'pNN' (e.g. 'p99'), "
-                "'scene[:K[:N]]' (e.g. 'scene:4:15') or a temperature 'NNC' (e.g. '30C')")
+                "'scene[:K[:N]]' (e.g. 'scene:4:15'), 'local[:K]' (e.g. 'local:4') or a temperature "
+                "'NNC' (e.g. '30C')")
     if isinstance(value, bool):
         raise ValueError(f"threshold must be {expected}, got {value!r}")
     if isinstance(value, numbers.Integral):  # int and numpy's integers (not numpy's bool: it falls through)
@@ -118,6 +136,12 @@ def parse_threshold(value: object) -> ThresholdSpec:
             if k > 0 and 1 <= n <= SCENE_MAX_WINDOW:
                 return f"scene:{k:g}:{n}"
             raise ValueError(f"threshold must be {expected}, got {value!r} (K must be > 0 and N 1-{SCENE_MAX_WINDOW})")
+        m = _LOCAL_RE.match(text)
+        if m:
+            k = float(m.group(1)) if m.group(1) else LOCAL_K
+            if k > 0:
+                return f"local:{k:g}"
+            raise ValueError(f"threshold must be {expected}, got {value!r} (K must be > 0)")
         m = _CELSIUS_RE.match(text)
         if m and -273.15 < float(m.group(1)) < 2000:
             return f"{float(m.group(1)):g}C"
@@ -130,6 +154,14 @@ def scene_parameters(threshold: ThresholdSpec) -> tuple[float, int] | None:
     if isinstance(spec, str) and spec.startswith("scene:"):
         _, k, n = spec.split(":")
         return float(k), int(n)
+    return None
+
+
+def local_parameter(threshold: ThresholdSpec) -> float | None:
+    """K of a local threshold (``"local:K"``), None for another kind."""
+    spec = parse_threshold(threshold)
+    if isinstance(spec, str) and spec.startswith("local:"):
+        return float(spec.split(":")[1])
     return None
 
 

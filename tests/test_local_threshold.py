@@ -1,0 +1,149 @@
+"""The local threshold (``local:K``): warmer than its own surround, per pixel (docs/fusion.md).
+
+Outside oracles: synthetic frames whose warm bodies and warm structures are drawn here (their pixels are
+the ground truth), numpy's median for the frame's spread, and the synthetic stimulus set's own warm
+people (hot at the thesis' 150 on the thesis' fixed 8-bit IR). The real recordings are in
+tests/test_thresholds_real.py.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stimuli.fusion import (LOCAL_K, FramePipeline, as_grey, fuse, heat_overlay, hot_grey, local_hot_grey,
+                            local_threshold_map, parse_threshold, threshold_for_frame)
+
+
+def _background(shape=(480, 640), level=60, noise=2.0, seed=0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return np.clip(np.rint(rng.normal(level, noise, shape)), 0, 255).astype(np.uint8)
+
+
+#: A warm strip of building (300 x 24 px, wider than the 80 x 20 px window) and two people (12 x 30 px).
+STRIP = (100, 80, 400, 104)
+PEOPLE = [(200, 300, 212, 330), (450, 250, 462, 280)]
+
+
+def _street() -> np.ndarray:
+    ir = _background()
+    x0, y0, x1, y1 = STRIP
+    ir[y0:y1, x0:x1] = np.clip(ir[y0:y1, x0:x1].astype(int) + 120, 0, 255)
+    for x0, y0, x1, y1 in PEOPLE:
+        ir[y0:y1, x0:x1] = np.clip(ir[y0:y1, x0:x1].astype(int) + 110, 0, 255)  # cooler than the strip
+    return ir
+
+
+def test_local_paints_the_compact_warm_bodies_and_not_the_wider_warm_strip():
+    ir = _street()
+    grey, t = local_hot_grey(ir, LOCAL_K)
+    hot = grey > t
+    for x0, y0, x1, y1 in PEOPLE:
+        assert hot[y0:y1, x0:x1].mean() > 0.9            # each person, nearly whole
+    x0, y0, x1, y1 = STRIP
+    assert hot[y0 + 4:y1 - 4, x0 + 40:x1 - 40].sum() == 0  # the strip's inside is its own background
+    elsewhere = np.ones_like(hot)
+    elsewhere[y0 - 4:y1 + 4, x0 - 4:x1 + 4] = False      # the strip and 4 px around it: its edges are painted
+    for px0, py0, px1, py1 in PEOPLE:
+        elsewhere[py0:py1, px0:px1] = False
+    assert not hot[elsewhere].any()                      # and nothing else
+    # a frame-wide threshold cannot: the strip is warmer than the people, so either both or the strip alone
+    scene = ir > threshold_for_frame(ir, "scene")
+    assert scene[y0:y1, x0:x1].mean() > 0.9
+
+
+def test_local_paints_nothing_on_a_featureless_frame_and_follows_the_gain():
+    flat = _background(noise=3.0, seed=1)
+    g, t = local_hot_grey(flat, LOCAL_K)
+    # Gaussian noise: only its 4-sigma tail (P(z > 4) = 3.2e-5 of the pixels), as the frame-wide rule
+    assert (g > t).mean() < 1e-4 and (flat > threshold_for_frame(flat, "scene")).mean() < 1e-4
+    quantised = np.full((480, 640), 80, np.uint8) + (np.arange(640) % 3).astype(np.uint8)  # 80-82, no tail
+    g, t = local_hot_grey(quantised, LOCAL_K)
+    assert not (g > t).any()
+    ir = _street()
+    brighter = (ir.astype(int) + 40).clip(0, 255).astype(np.uint8)  # a gain step: every pixel 40 levels up
+    g1, t1 = local_hot_grey(ir, LOCAL_K)
+    g2, t2 = local_hot_grey(brighter, LOCAL_K)
+    # the same pixels, without a window of frames, except by the strip's edges, where the raised threshold hit
+    # its top (254) on the grid and the upsampling spreads that (7 of 2658 pixels)
+    x0, y0, x1, y1 = STRIP
+    differ = (g1 > t1) != (g2 > t2)
+    assert differ.sum() <= 0.005 * (g1 > t1).sum() and not differ[:y0 - 4].any() and not differ[y1 + 4:].any()
+    assert t2 == t1 + 40
+
+
+def test_local_threshold_map_is_the_median_background_plus_k_spreads_on_a_flat_frame():
+    # a frame of one level with no texture: B = the level, s = 1.4826 (MAD floor 1), T = floor(B + 4 s)
+    ir = np.full((100, 160), 90, np.uint8)
+    assert (local_threshold_map(ir, 4.0) == int(np.floor(90 + 4 * 1.4826))).all()
+    assert (local_threshold_map(np.full((100, 160), 250, np.uint8), 4.0) == 254).all()  # at most 254
+    # frames that are not whole cells (16 x 4 px) and tiny ones keep their size
+    for shape in [(1, 1), (3, 5), (270, 360), (479, 641)]:
+        assert local_threshold_map(_background(shape), 4.0).shape == shape
+
+
+def test_local_grey_keeps_the_hot_pixels_and_their_colours():
+    ir = _street()
+    grey, t = local_hot_grey(ir, LOCAL_K)
+    hot = ir > local_threshold_map(ir, LOCAL_K)
+    assert np.array_equal(grey > t, hot) and np.array_equal(grey[hot], ir[hot])
+    assert t == int(ir[hot].min()) - 1                   # the frame-wide level below which nothing is painted
+    vis = np.full(ir.shape + (3,), 100, np.uint8)
+    out = fuse(vis, ir, threshold="local")
+    assert np.array_equal(np.any(out != vis, axis=2), hot)
+    assert np.array_equal(out, fuse(vis, grey, threshold=t))
+    assert np.array_equal(heat_overlay(ir, threshold="local"), heat_overlay(grey, threshold=t))
+    assert hot_grey(ir, 150)[1] == 150 and hot_grey(ir, 150)[0] is ir
+    with pytest.raises(ValueError, match="per pixel"):
+        threshold_for_frame(ir, "local")
+
+
+def test_pipeline_paints_with_local_what_the_equations_do():
+    from stimuli.calibration.factory import calibration_from_similarity
+
+    ir = _street()
+    cal = calibration_from_similarity(1.0, 0.0, 0.0, visible_size=(640, 480), ir_size=(640, 480))
+    pipe = FramePipeline(cal, threshold="local:4")
+    grey, t = local_hot_grey(ir, 4.0)
+    share, level, wanted = pipe.painted(ir)
+    assert share == pytest.approx((grey > t).mean()) and level == t == pipe.resolve_threshold(ir)
+    assert wanted == t
+    g2, t2 = pipe.thresholded(ir)
+    assert t2 == t and np.array_equal(g2, grey)
+    vis = np.full((480, 640, 3), 100, np.uint8)
+    assert np.array_equal(pipe.fused(vis, ir), fuse(vis, ir, threshold="local"))
+    # through a warp (IR at half the visible resolution) the boundary is a fixed threshold's on the lowered frame
+    half = calibration_from_similarity(2.0, 0.0, 0.0, visible_size=(1280, 960), ir_size=(640, 480))
+    big = np.full((960, 1280, 3), 100, np.uint8)
+    p2 = FramePipeline(half, threshold="local")
+    assert np.array_equal(p2.fused(big, ir), FramePipeline(half, threshold=t).fused(big, grey))
+
+
+def test_parse_threshold_local_forms():
+    assert parse_threshold("local") == f"local:{LOCAL_K:g}"
+    assert parse_threshold(" LOCAL:3.5 ") == "local:3.5"
+    for bad in ("local:0", "local:-1", "local:4:15", "local:x"):
+        with pytest.raises(ValueError, match="threshold must be"):
+            parse_threshold(bad)
+
+
+@pytest.mark.slow
+def test_local_paints_the_warm_people_of_the_synthetic_set_and_little_else(short_synth_set):
+    """Warm people on snow (the synthetic set): local paints the pixels the thesis' 150 finds hot, and not
+    much more than them."""
+    from stimuli.ir_input import iter_ir_frames
+    from stimuli.stimulus_set import load_set
+
+    sset = load_set(short_synth_set)
+    for v in sset.videos[:4]:
+        frames = [as_grey(f) for f in list(iter_ir_frames(v.ir))[::10]]
+        truth = painted = found = 0
+        for f in frames:
+            g, t = hot_grey(f, "local")
+            hot, warm = g > t, f > 150
+            truth += int(warm.sum())
+            found += int((hot & warm).sum())
+            painted += int(hot.sum())
+        assert truth > 0, v.id
+        assert found >= 0.9 * truth, (v.id, found, truth)   # the warm bodies are painted
+        assert painted <= 1.5 * truth + 0.001 * f.size * len(frames), (v.id, painted, truth)
