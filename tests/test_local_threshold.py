@@ -129,21 +129,35 @@ def test_parse_threshold_local_forms():
 
 @pytest.mark.slow
 def test_local_paints_the_warm_people_of_the_synthetic_set_and_little_else(short_synth_set):
-    """Warm people on snow (the synthetic set): local paints the pixels the thesis' 150 finds hot, and not
-    much more than them."""
+    """Warm people on snow (the synthetic set, its targets tables the ground truth): local paints each
+    person seen in IR on nearly every frame, and less of the frame than the frame-wide rule."""
+    from wisar_common.formats.calibration import load_calibration
     from stimuli.ir_input import iter_ir_frames
-    from stimuli.stimulus_set import load_set
+    from stimuli.stimulus_set import load_set, load_targets
 
     sset = load_set(short_synth_set)
-    for v in sset.videos[:4]:
-        frames = [as_grey(f) for f in list(iter_ir_frames(v.ir))[::10]]
-        truth = painted = found = 0
-        for f in frames:
+    pipe = FramePipeline(load_calibration(sset.calibration))
+    seen = found = 0
+    for v in sset.study_videos[:4]:
+        rows = load_targets(v.targets)
+        rows = rows[(rows["kind"] == "person") & (rows["detectable_in"] != "visible")]
+        painted = scene = 0
+        for k, f in enumerate(iter_ir_frames(v.ir)):
+            if k % 5:
+                continue
+            f = as_grey(f)
             g, t = hot_grey(f, "local")
-            hot, warm = g > t, f > 150
-            truth += int(warm.sum())
-            found += int((hot & warm).sum())
+            hot = g > t
             painted += int(hot.sum())
-        assert truth > 0, v.id
-        assert found >= 0.9 * truth, (v.id, found, truth)   # the warm bodies are painted
-        assert painted <= 1.5 * truth + 0.001 * f.size * len(frames), (v.id, painted, truth)
+            scene += int((f > threshold_for_frame(f, "scene")).sum())
+            for r in rows[rows["frame"] == k].itertuples():
+                corners = np.array([(r.x, r.y), (r.x + r.w, r.y), (r.x, r.y + r.h), (r.x + r.w, r.y + r.h)], float)
+                ir_xy = pipe.ir_coordinates(corners)
+                if not np.isfinite(ir_xy).all():
+                    continue
+                (x0, y0), (x1, y1) = np.floor(ir_xy.min(axis=0)).astype(int), np.ceil(ir_xy.max(axis=0)).astype(int)
+                box = hot[max(0, y0 - 1):max(0, y1 + 2), max(0, x0 - 1):max(0, x1 + 2)]
+                seen += 1
+                found += bool(box.any())
+        assert painted < scene, v.id      # measured 25-43 % of the frame-wide rule's pixels
+    assert seen >= 20 and found >= 0.9 * seen, (found, seen)

@@ -330,3 +330,108 @@ def test_wisar_fuse_warns_when_the_threshold_asks_for_more_than_every_grey_level
     assert "threshold: paints 0.50 % of the IR pixels on average" in res.stdout
     warn = [ln for ln in res.stderr.splitlines() if ln.startswith("wisar fuse: warning: ")]
     assert len(warn) == 1 and "above every grey level" in warn[0] and "on 5 of 5 frames" in warn[0]
+
+
+# ------------------------------------------- the local rule on real recordings (../shared/real/video)
+
+#: People boxes (x0, y0, x1, y1), IR pixels, judged by eye on the IR frames (with a 10-pixel grid drawn over
+#: them) and checked against the visible frames; every warm person of the frame in view. 0113_1714: four
+#: of the people walking on the pier in front of the bright skyline; 0117_1605: three people in the smoke;
+#: 0117_1620: four people walking, and the group of frame 295; 1230_1202: the person by the warm wall;
+#: 0111_1716: the person climbing close to the camera and the group at the top of the stairs.
+LOCAL_PEOPLE = {
+    ("m3svd/infrared/0113_1714.mp4", 280): [(52, 200, 76, 278), (104, 205, 126, 276), (157, 204, 174, 270),
+                                            (217, 203, 234, 268)],
+    ("m3svd/infrared/0117_1605.mp4", 203): [(0, 125, 55, 340), (90, 125, 175, 325), (255, 120, 330, 320)],
+    ("m3svd/infrared/0117_1620.mp4", 150): [(100, 170, 190, 340), (290, 150, 350, 345), (405, 150, 495, 355),
+                                            (515, 150, 600, 390)],
+    ("m3svd/infrared/0117_1620.mp4", 295): [PEOPLE[("m3svd/infrared/0117_1620.mp4", 295)]],
+    ("m3svd/infrared/1230_1202.mp4", 50): [(555, 200, 615, 305)],
+    ("m3svd/infrared/0111_1716.mp4", 75): [(200, 115, 305, 370), (195, 40, 375, 150)],
+    ("tno_fel/Nato_camp_sequence/thermal", 10): [PEOPLE[("tno_fel/Nato_camp_sequence/thermal", 10)]],
+    ("tno_fel/Duine_sequence/thermal", 10): [PEOPLE[("tno_fel/Duine_sequence/thermal", 10)]],
+}
+#: Frames with nobody in view (looked at, IR and visible): 0117_1605 frame 0 (the warm strip of building,
+#: lamp posts, a scooter's warm wheel), 0117_1620 frame 50 (the warm window grille), 1230_1202 frames 100
+#: and 150 (the warm wall, a door frame, a parked scooter).
+PERSON_FREE = [("m3svd/infrared/0117_1605.mp4", 0), ("m3svd/infrared/0117_1620.mp4", 50),
+               ("m3svd/infrared/1230_1202.mp4", 100), ("m3svd/infrared/1230_1202.mp4", 150)]
+#: The promise of docs/fusion.md for 'local' on these recordings: at most this share of any frame painted,
+#: and of a frame without a person, %.
+LOCAL_MAX_PCT = 3.0
+LOCAL_PERSON_FREE_MAX_PCT = 0.5
+
+
+def _local_hot(ir: np.ndarray) -> np.ndarray:
+    from stimuli.fusion import hot_grey
+
+    grey, t = hot_grey(ir, "local")
+    return grey > t
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("rel, k", list(LOCAL_PEOPLE))
+def test_local_threshold_paints_every_person_of_the_annotated_real_frames(rel, k):
+    ir = _recording(rel)[k]
+    hot = _local_hot(ir)
+    inside = np.zeros_like(hot)
+    for x0, y0, x1, y1 in LOCAL_PEOPLE[(rel, k)]:
+        inside[y0:y1, x0:x1] = True
+        assert hot[y0:y1, x0:x1].sum() >= 20, (x0, y0, x1, y1)   # measured 21-2242 pixels a person
+    assert hot[inside].sum() >= 0.5 * hot.sum()                  # most of what is painted (54-100 %)
+    assert hot[~inside].mean() < 0.006                           # the rest: under 0.6 % of the frame
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("rel, k", PERSON_FREE)
+def test_local_threshold_paints_almost_nothing_on_real_frames_without_a_person(rel, k):
+    import cv2 as _cv2
+
+    ir = _recording(rel)[k]
+    hot = _local_hot(ir)
+    assert 100 * hot.mean() <= LOCAL_PERSON_FREE_MAX_PCT          # measured 0.08-0.39 %
+    n, _, stats, _ = _cv2.connectedComponentsWithStats(hot.astype(np.uint8), connectivity=8)
+    assert n == 1 or stats[1:, _cv2.CC_STAT_AREA].max() < 0.002 * hot.size  # no wall: the largest 512 px
+    # the frame-wide rule paints the warm building strip and the grille (2.4 % and 1.3 % measured)
+    if "1230_1202" not in rel:
+        assert (ir > threshold_for_frame(ir, "scene")).mean() > 2 * hot.mean()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("rel", ["m3svd/infrared/0111_1716.mp4", "m3svd/infrared/0113_1714.mp4",
+                                 "m3svd/infrared/0117_1605.mp4", "m3svd/infrared/0117_1620.mp4",
+                                 "m3svd/infrared/1230_1202.mp4", "tno_fel/Nato_camp_sequence/thermal",
+                                 "tno_fel/Duine_sequence/thermal", "tno_fel/Tree_sequence/thermal"])
+def test_local_threshold_paints_at_most_the_promised_share_of_every_frame_of_real_recordings(rel):
+    from stimuli.fusion import PaintedTally
+    from stimuli.calibration.factory import calibration_from_similarity
+
+    frames = _recording(rel)
+    size = (frames[0].shape[1], frames[0].shape[0])
+    pipe = FramePipeline(calibration_from_similarity(1.0, 0.0, 0.0, visible_size=size, ir_size=size),
+                         threshold="local")
+    tally = PaintedTally()
+    for f in frames:
+        share, t, wanted = pipe.painted(f)
+        assert share == pytest.approx(_local_hot(f).mean()) if f is frames[0] else True
+        tally.add(share, t, wanted)
+    assert 100 * tally.max_share <= LOCAL_MAX_PCT, tally.summary()   # measured at most 2.85 % (0117_1620)
+    assert tally.blank_frames < tally.frames and not tally.warnings(), tally.summary()
+
+
+def test_local_threshold_paints_the_baboons_and_nothing_on_the_featureless_stills():
+    ir = grey("baboons_aerial.jpg")
+    hot = _local_hot(ir)
+    x0, y0, x1, y1 = BABOONS
+    n, labels = cv2.connectedComponents(hot.astype(np.uint8))
+    assert len({int(v) for v in np.unique(labels[y0:y1, x0:x1])} - {0}) >= 5   # 5 of the 7, as 'scene'
+    assert hot.mean() < 0.002                                                 # measured 0.06 %
+    for name in ("duo_pro_r_raw.png", "radiometric_16bit.png"):               # featureless, min-max gained:
+        flat = gained(raw(name), 0, 100)                                      # only the one pixel the gain
+        assert np.array_equal(_local_hot(flat), flat == 255) and (flat == 255).sum() == 1  # put at 255
+    t420 = gained(raw("t420_raw.png"), 0, 100)
+    hot = _local_hot(t420)
+    ys, xs = np.nonzero(t420 == t420.max())
+    assert hot[ys, xs].all() and hot.mean() < 0.005                          # the lamp: 0.17 %
+    clipped = gained(raw("t420_raw.png"), 1, 99)
+    assert _local_hot(clipped)[clipped == 255].all()                         # the tie rule: saturated is hot

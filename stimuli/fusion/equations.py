@@ -268,14 +268,17 @@ def local_hot_grey(ir: np.ndarray, k: float) -> tuple[np.ndarray, int]:
     grey : ndarray, (H, W) uint8
         ``ir`` at the hot pixels (their own colour in Eq. 2.5), ``min(ir, t)`` elsewhere.
     t : int
-        One less than the coolest hot pixel's grey level (254 when nothing is hot): the frame-wide
-        grey level below which the rule paints nothing. Only the pixels the rule leaves cool are
+        One less than the coolest hot pixel's grey level (when nothing is hot, the lowest threshold
+        of the frame, 254 only if the rule asks for the top level everywhere): the frame-wide grey
+        level below which the rule paints nothing. Only the pixels the rule leaves cool are
         lowered to it, so a bilinear warp of ``grey`` crosses t between a hot pixel and its cool
         neighbour, as it crosses a fixed threshold (a cool pixel of 0 would paint a fringe).
     """
-    hot = cv2.compare(ir, local_threshold_map(ir, k), cv2.CMP_GT)
+    level = local_threshold_map(ir, k)
+    hot = cv2.compare(ir, level, cv2.CMP_GT)
     if not cv2.countNonZero(hot):
-        return cv2.min(ir, 254), 254
+        t = int(cv2.minMaxLoc(level)[0])
+        return cv2.min(ir, t), t
     t = int(cv2.minMaxLoc(ir, hot)[0]) - 1
     grey = cv2.min(ir, t)
     cv2.copyTo(ir, hot, grey)

@@ -242,8 +242,8 @@ class FramePipeline:
     def resolve_threshold(self, ir_raw: np.ndarray) -> int:
         """The grey level t :meth:`fused` would use for this raw IR frame now (the window is not updated).
 
-        For the per-pixel ``local:K``, one less than the coolest painted pixel's level (254 when none
-        is): the hot pixels are those of :meth:`thresholded`'s frame above it.
+        For the per-pixel ``local:K``, one less than the coolest painted pixel's level (when none is,
+        the frame's lowest threshold): the hot pixels are those of :meth:`thresholded`'s frame above it.
         """
         return self._frame_threshold(self._grey(ir_raw), ir_raw, update=False)[1]
 
