@@ -72,7 +72,8 @@ def add_fusion_options(p: argparse.ArgumentParser, *, default_note: str) -> None
     p.add_argument("--threshold", default=None, metavar="T",
                    help=f"when an IR pixel is hot: a grey level 0-255 (thesis: {t.threshold}), 'otsu', a percentile "
                         "'pNN' (e.g. p99; saturated pixels stay hot), 'scene[:K[:N]]' (median + K robust SDs over N "
-                        "frames, e.g. scene:4:15) or a temperature 'NNC' for radiometric IR (e.g. 30C); "
+                        "frames, e.g. scene:4:15), 'local[:K]' (each pixel against its surround; for "
+                        "auto-gained real IR) or a temperature 'NNC' for radiometric IR (e.g. 30C); "
                         f"default: {default_note}")
     p.add_argument("--alpha", default=None, metavar="A", help=f"overlay opacity 0-1 (thesis: {t.alpha:g})")
     p.add_argument("--hue", default=None, metavar="DEG",

@@ -200,7 +200,17 @@ def scene_threshold(median: float, sigma: float, k: float) -> int:
     return int(min(254, max(0, math.floor(median + k * sigma))))
 
 
-def local_threshold_map(ir: np.ndarray, k: float) -> np.ndarray:
+def _work(work: dict | None, name: str, shape: tuple[int, ...]) -> np.ndarray | None:
+    """A reusable uint8 buffer of ``shape`` from ``work`` (None without one: OpenCV allocates)."""
+    if work is None:
+        return None
+    buf = work.get(name)
+    if buf is None or buf.shape != shape:
+        buf = work[name] = np.empty(shape, np.uint8)
+    return buf
+
+
+def local_threshold_map(ir: np.ndarray, k: float, work: dict | None = None) -> np.ndarray:
     """The local rule's threshold of every pixel: ``max(B + k max(s, s_local), m + k/2 s_scene)``, (H, W) uint8.
 
     Parameters
@@ -208,11 +218,15 @@ def local_threshold_map(ir: np.ndarray, k: float) -> np.ndarray:
     ir : ndarray, (H, W) uint8
     k : float
         Spreads above the local background (> 0).
+    work : dict, optional
+        Work buffers kept between calls (a :class:`FramePipeline` keeps one): the frame-size
+        arrays are written into them instead of allocated (allocating and freeing a few frames'
+        worth of memory every frame made the fused frame several times slower, measured).
 
     Returns
     -------
     ndarray, (H, W) uint8
-        T: a pixel is hot when ``I > T``.
+        T: a pixel is hot when ``I > T`` (one of ``work``'s buffers when given).
 
     Notes
     -----
@@ -246,22 +260,25 @@ def local_threshold_map(ir: np.ndarray, k: float) -> np.ndarray:
     core = ir[:ch, :cw]
     small = cv2.resize(core, (gw, gh), interpolation=cv2.INTER_AREA)
     bg_small = cv2.medianBlur(small, LOCAL_KSIZE)
-    bg = cv2.resize(bg_small, (cw, ch), interpolation=cv2.INTER_LINEAR)
-    dev = cv2.resize(cv2.absdiff(core, bg), (gw, gh), interpolation=cv2.INTER_AREA)
+    bg = cv2.resize(bg_small, (cw, ch), dst=_work(work, "bg", (ch, cw)), interpolation=cv2.INTER_LINEAR)
+    dev = cv2.resize(cv2.absdiff(core, bg, dst=bg), (gw, gh), interpolation=cv2.INTER_AREA)
     s_local = cv2.medianBlur(dev, LOCAL_KSIZE).astype(np.float32) * np.float32(MEAN_ABS_TO_SIGMA)
     hist, med, mad = _median_and_mad(ir)
     spread = np.maximum(s_local, np.float32(MAD_TO_SIGMA * max(mad, 1)))
     floor = med + k / 2 * _scene_sigma(hist, med, mad)  # the frame-wide rule at K / 2
     t_small = np.floor(np.minimum(np.maximum(bg_small + np.float32(k) * spread, np.float32(floor)),
                                   254.0)).astype(np.uint8)
-    t = cv2.resize(t_small, (cw, ch), interpolation=cv2.INTER_LINEAR)
+    t = cv2.resize(t_small, (cw, ch), dst=_work(work, "t", (ch, cw)), interpolation=cv2.INTER_LINEAR)
     if (cw, ch) != (w, h):
         t = cv2.copyMakeBorder(t, 0, h - ch, 0, w - cw, cv2.BORDER_REPLICATE)
     return t
 
 
-def local_hot_grey(ir: np.ndarray, k: float) -> tuple[np.ndarray, int]:
+def local_hot_grey(ir: np.ndarray, k: float, work: dict | None = None) -> tuple[np.ndarray, int]:
     """(grey, t) of the local rule: ``grey > t`` is exactly the pixels with ``ir > local_threshold_map(ir, k)``.
+
+    ``work``: as :func:`local_threshold_map`'s (``grey`` is then one of its buffers, valid until the
+    next call).
 
     Returns
     -------
@@ -274,26 +291,27 @@ def local_hot_grey(ir: np.ndarray, k: float) -> tuple[np.ndarray, int]:
         lowered to it, so a bilinear warp of ``grey`` crosses t between a hot pixel and its cool
         neighbour, as it crosses a fixed threshold (a cool pixel of 0 would paint a fringe).
     """
-    level = local_threshold_map(ir, k)
-    hot = cv2.compare(ir, level, cv2.CMP_GT)
+    level = local_threshold_map(ir, k, work)
+    hot = cv2.compare(ir, level, cv2.CMP_GT, dst=_work(work, "hot", ir.shape))
+    grey = _work(work, "grey", ir.shape)
     if not cv2.countNonZero(hot):
         t = int(cv2.minMaxLoc(level)[0])
-        return cv2.min(ir, t), t
+        return cv2.min(ir, t, dst=grey), t
     t = int(cv2.minMaxLoc(ir, hot)[0]) - 1
-    grey = cv2.min(ir, t)
+    grey = cv2.min(ir, t, dst=grey)
     cv2.copyTo(ir, hot, grey)
     return grey, t
 
 
-def hot_grey(ir: np.ndarray, threshold: ThresholdSpec) -> tuple[np.ndarray, int]:
+def hot_grey(ir: np.ndarray, threshold: ThresholdSpec, work: dict | None = None) -> tuple[np.ndarray, int]:
     """(grey frame, t) such that ``grey > t`` is the pixels ``threshold`` makes hot on ``ir`` (H, W) uint8.
 
     ``ir`` itself and :func:`threshold_for_frame` for a frame-wide grey level;
-    :func:`local_hot_grey`'s for the per-pixel ``"local:K"``.
+    :func:`local_hot_grey`'s for the per-pixel ``"local:K"`` (with ``work``, its buffers).
     """
     k = None if type(threshold) is int else local_parameter(threshold)
     if k is not None:
-        return local_hot_grey(ir, k)
+        return local_hot_grey(ir, k, work)
     return ir, threshold_for_frame(ir, threshold)
 
 

@@ -85,6 +85,7 @@ class FramePipeline:
         """The per-pipeline state beside the shared geometry: work buffers, masks, the scene window."""
         self._fuser = _HotTileFuser(self._geo, self._alpha, _packed_table(self._hue_deg))
         self._checker_masks: dict[int, np.ndarray] = {}
+        self._local_work: dict[str, np.ndarray] = {}  # the local threshold's frame-size buffers
         scene = scene_parameters(self._threshold)
         self._scene_window: deque | None = deque(maxlen=scene[1]) if scene and scene[1] > 1 else None
 
@@ -129,7 +130,7 @@ class FramePipeline:
         if celsius is not None:
             return self._ir_input.temperature_grey(ir, ir_raw, celsius)
         if spec.startswith("local:"):
-            return hot_grey(ir, spec)
+            return hot_grey(ir, spec, self._local_work)
         return ir, self._scene_or_adaptive(ir, spec, update=update)
 
     def _scene_or_adaptive(self, ir: np.ndarray, spec: ThresholdSpec, *, update: bool) -> int:
@@ -251,9 +252,11 @@ class FramePipeline:
         """(grey, t): the raw IR frame as (h, w) uint8 grey whose pixels above t are the ones :meth:`fused` paints.
 
         The frame's own grey and :meth:`resolve_threshold` for a frame-wide threshold; for a temperature or
-        ``local:K``, the grey frame that threshold is applied to (the window is not updated).
+        ``local:K``, the grey frame that threshold is applied to (the window is not updated; a copy, not
+        the pipeline's work buffer).
         """
-        return self._frame_threshold(self._grey(ir_raw), ir_raw, update=False)
+        grey, t = self._frame_threshold(self._grey(ir_raw), ir_raw, update=False)
+        return (grey.copy() if grey is self._local_work.get("grey") else grey), t
 
     def aligned_ir(self, ir_raw: np.ndarray) -> np.ndarray:
         """The raw IR frame resampled onto the visible frame as shown.
