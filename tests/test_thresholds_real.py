@@ -206,6 +206,21 @@ def _recording(rel: str) -> list[np.ndarray]:
     return list(iter_frames(real_path("video", *rel.split("/")), grey=True))
 
 
+def _tally(rel: str, threshold: str):
+    """(frames, PaintedTally) of a real recording fused with ``threshold`` by a registered pipeline."""
+    from stimuli.fusion import PaintedTally
+    from stimuli.calibration.factory import calibration_from_similarity
+
+    frames = _recording(rel)
+    size = (frames[0].shape[1], frames[0].shape[0])
+    pipe = FramePipeline(calibration_from_similarity(1.0, 0.0, 0.0, visible_size=size, ir_size=size),
+                         threshold=threshold)
+    tally = PaintedTally()
+    for f in frames:
+        tally.add(*pipe.painted(f))
+    return frames, tally
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("rel, k", list(PEOPLE))
 def test_scene_threshold_paints_the_people_of_real_recordings_and_little_else(rel, k):
@@ -226,16 +241,7 @@ def test_scene_threshold_paints_the_people_of_real_recordings_and_little_else(re
 def test_scene_threshold_paints_at_most_the_measured_share_of_every_frame_of_real_recordings(rel, mean_pct, max_pct):
     # docs/fusion.md's table: the old median + 4 MAD rule painted 9-15 % of these M3SVD frames (the
     # skewed warm tail of walls and smoke), the warm-tail spread at most 4.7 %
-    from stimuli.fusion import PaintedTally
-    from stimuli.calibration.factory import calibration_from_similarity
-
-    frames = _recording(rel)
-    size = (frames[0].shape[1], frames[0].shape[0])
-    pipe = FramePipeline(calibration_from_similarity(1.0, 0.0, 0.0, visible_size=size, ir_size=size),
-                         threshold="scene")
-    tally = PaintedTally()
-    for f in frames:
-        tally.add(*pipe.painted(f))
+    _, tally = _tally(rel, "scene")
     assert 100 * tally.mean_share <= mean_pct and 100 * tally.max_share <= max_pct, tally.summary()
     assert not [w for w in tally.warnings() if "more than" in w]
 
@@ -403,18 +409,9 @@ def test_local_threshold_paints_almost_nothing_on_real_frames_without_a_person(r
                                  "m3svd/infrared/1230_1202.mp4", "tno_fel/Nato_camp_sequence/thermal",
                                  "tno_fel/Duine_sequence/thermal", "tno_fel/Tree_sequence/thermal"])
 def test_local_threshold_paints_at_most_the_promised_share_of_every_frame_of_real_recordings(rel):
-    from stimuli.fusion import PaintedTally
-    from stimuli.calibration.factory import calibration_from_similarity
-
-    frames = _recording(rel)
-    size = (frames[0].shape[1], frames[0].shape[0])
-    pipe = FramePipeline(calibration_from_similarity(1.0, 0.0, 0.0, visible_size=size, ir_size=size),
-                         threshold="local")
-    tally = PaintedTally()
-    for f in frames:
-        share, t, wanted = pipe.painted(f)
-        assert share == pytest.approx(_local_hot(f).mean()) if f is frames[0] else True
-        tally.add(share, t, wanted)
+    frames, tally = _tally(rel, "local")
+    assert tally.frames == len(frames)
+    assert tally.total_share == pytest.approx(sum(float(_local_hot(f).mean()) for f in frames))  # the equations'
     assert 100 * tally.max_share <= LOCAL_MAX_PCT, tally.summary()   # measured at most 2.85 % (0117_1620)
     assert tally.blank_frames < tally.frames and not tally.warnings(), tally.summary()
 
