@@ -223,7 +223,7 @@ def write_outputs(scoring: ScoringResult, out: str | Path, *, ddf: str = "satter
     for r, why in models.skipped.items():
         notes.append(f"{r}: no model ({why})")
     thesis = {t.key: t for t in T.thesis_lsmeans_tables(models)}
-    follow = T.followup_tables(scoring.questionnaire)
+    follow = T.followup_tables(scoring.questionnaire, getattr(scoring, "protocol", None))
     thesis.update({t.key: t for t in follow})
     per_target = T.detection_per_target(det, missed_below=missed_below, levels=levels)
     per_video = T.detection_per_video(det, models, levels=levels)

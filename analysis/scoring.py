@@ -43,8 +43,8 @@ are ignored.
 Key presses
 -----------
 The presses scored are the study-phase ``key`` events of the scored attempt
-whose key is a marking key (``wisar_common.formats.session.PERSON_KEYS``: ``z``;
-``CIRCLE_KEYS``: ``x`` or ``/``; compared case-insensitively) and that were
+whose key is a marking key of the sessions' protocol (its ``[[targets]]`` keys; the thesis':
+``z`` person, ``x`` or ``/`` red circle; compared case-insensitively) and that were
 made while the video played: ``t_s`` between the attempt's ``video_start``
 and ``video_end``. Other keys are ignored. The time of a press is the frame
 that was on screen (the ``frame`` column; when it is empty,
@@ -52,7 +52,7 @@ that was on screen (the ``frame`` column; when it is empty,
 
 A target is *in view* at frame ``f`` when its targets table has a row for
 frame ``f``. A press at frame ``f`` *qualifies* for a target of its kind
-(``z`` -> ``person``, ``x`` or ``/`` -> ``circle``) that is in view at ``f``,
+(the protocol's key -> kind: ``z`` -> ``person``, ``x`` or ``/`` -> ``circle``) that is in view at ``f``,
 or whose most recent frame in view ``L < f`` satisfies
 ``(f - L) / fps < grace_s`` (it left view less than the grace period
 earlier; default 1.0 s, reaction time).
@@ -98,6 +98,7 @@ import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Mapping
 
 import numpy as np
 import pandas as pd
@@ -105,6 +106,7 @@ import pandas as pd
 from wisar_common.errors import InputError
 from wisar_common.formats import session as F
 from wisar_common.formats.protocol import Protocol
+from wisar_common.formats.protocol_screens import preset_targets
 from wisar_common.formats.schedule import SCHEDULE_FORMAT, schedule_protocol
 from wisar_common.inputs import read_versioned_json
 from stimuli.stimulus_set import StimulusSet, diff_files, load_targets, set_identity
@@ -135,7 +137,6 @@ PRESS_COLUMNS = (
 #: One row per session folder found (``sessions.csv``).
 SESSION_COLUMNS = ("folder", "run", "status", "agent", "used", "reason", "trials_scored")
 
-KIND_OF_KEY = {**{k: "person" for k in F.PERSON_KEYS}, **{k: "circle" for k in F.CIRCLE_KEYS}}
 _RUN_FOLDER = re.compile(r"^run-(\d+)$")
 
 
@@ -249,8 +250,8 @@ def target_tracks(targets: pd.DataFrame) -> list[TargetTrack]:
     return tracks
 
 
-def match_presses(frames, keys, tracks: list[TargetTrack], *, fps: float,
-                  grace_s: float) -> tuple[list[str], list[str], list[str], dict[str, int]]:
+def match_presses(frames, keys, tracks: list[TargetTrack], *, fps: float, grace_s: float,
+                  kind_of_key: Mapping[str, str] | None = None) -> tuple[list[str], list[str], list[str], dict[str, int]]:
     """The matching rule of this module on plain sequences.
 
     Parameters
@@ -262,6 +263,9 @@ def match_presses(frames, keys, tracks: list[TargetTrack], *, fps: float,
     tracks : list of TargetTrack
     fps, grace_s : float
         Frame rate; grace period in seconds.
+    kind_of_key : mapping of str to str, optional
+        Marking key -> target kind: the protocol's (``Protocol.targets.kind_of_key``); None: the
+        preset ``thesis2009``'s.
 
     Returns
     -------
@@ -276,11 +280,12 @@ def match_presses(frames, keys, tracks: list[TargetTrack], *, fps: float,
     # what was on screen then, in time order -- how a person reading the log
     # would score it -- not the assignment that happens to maximise hits.
     # A trial has a handful of presses and targets, so the double loop is cheap.
+    kind_of_key = preset_targets().kind_of_key if kind_of_key is None else kind_of_key
     grace_frames = grace_s * fps
     hit_press: dict[str, int] = {}
     kinds, outcomes, tids = [], [], []
     for i, (frame, key) in enumerate(zip(frames, keys)):
-        kind = KIND_OF_KEY[key]
+        kind = kind_of_key[key]
         frame = int(frame)
         in_view: list[tuple[int, str]] = []   # (last frame of the current stretch, id)
         in_grace: list[tuple[int, str]] = []  # (frames since it left view, id)
@@ -326,8 +331,8 @@ def _target_rows(tracks: list[TargetTrack], hit_press: dict[str, int], frames, v
     return rows
 
 
-def score_presses(presses: pd.DataFrame, targets: pd.DataFrame, *, fps: float,
-                  grace_s: float = 1.0) -> tuple[pd.DataFrame, pd.DataFrame]:
+def score_presses(presses: pd.DataFrame, targets: pd.DataFrame, *, fps: float, grace_s: float = 1.0,
+                  kind_of_key: Mapping[str, str] | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Match one trial's marking presses to its targets (the rules of this module).
 
     Parameters
@@ -344,6 +349,8 @@ def score_presses(presses: pd.DataFrame, targets: pd.DataFrame, *, fps: float,
         Frames per second of the video (converts frames to seconds).
     grace_s : float
         Grace period after a target leaves view, seconds.
+    kind_of_key : mapping of str to str, optional
+        As in :func:`match_presses`.
 
     Returns
     -------
@@ -362,7 +369,8 @@ def score_presses(presses: pd.DataFrame, targets: pd.DataFrame, *, fps: float,
     presses = presses.sort_values(["frame", "_order"], kind="stable").drop(columns="_order").reset_index(drop=True)
     frames = presses["frame"].to_numpy(dtype=float)
     keys = [str(k).lower() for k in presses["key"]]
-    kinds, outcomes, tids, hit_press = match_presses(frames, keys, tracks, fps=fps, grace_s=grace_s)
+    kinds, outcomes, tids, hit_press = match_presses(frames, keys, tracks, fps=fps, grace_s=grace_s,
+                                                     kind_of_key=kind_of_key)
     presses["kind"], presses["outcome"], presses["target_id"] = kinds, outcomes, tids
     vt = presses["video_t_s"].to_numpy(dtype=float) if "video_t_s" in presses else np.full(len(presses), np.nan)
     return presses, pd.DataFrame(_target_rows(tracks, hit_press, frames, vt, fps), columns=_TARGET_RESULT_COLUMNS)
@@ -492,7 +500,15 @@ def _score_session(folder: Path, schedule_path: Path, schedule: dict, session: d
     key_col = np.array([k.lower() for k in ev["key"].to_numpy(dtype=object)], dtype=object)
     detail = np.array([d.strip().lower() for d in ev["detail"].to_numpy(dtype=object)], dtype=object)
     is_end, is_start = event == "video_end", event == "video_start"
-    is_mark = (event == "key") & np.isin(key_col, list(KIND_OF_KEY))
+    kind_of_key = protocol.targets.kind_of_key
+    for t in trials:  # a target nobody had a key for would count as missed: refused, never scored so
+        unmarkable = sorted({tr.kind for tr in tracks[t["video"]]} - set(protocol.targets.kind_names))
+        if unmarkable:
+            raise InputError(f"{schedule_path}: video {t['video']} has targets of kind {unmarkable[0]!r}, which the "
+                             f"session's protocol {protocol.name!r} gives no key ([[targets]] kinds "
+                             f"{list(protocol.targets.kind_names)}); score these sessions against a set whose "
+                             "targets the protocol names")
+    is_mark = (event == "key") & np.isin(key_col, list(kind_of_key))
     is_tone = event == "tone_onset"
 
     responses = F.read_table(folder / F.RESPONSES_CSV.filename, F.RESPONSES_CSV)
@@ -541,7 +557,7 @@ def _score_session(folder: Path, schedule_path: Path, schedule: dict, session: d
         sel, frames = sel[order], frames[order]
         keys = list(key_col[sel])
         kinds, outcomes, tids, hit_press = match_presses(frames, keys, tracks[t["video"]], fps=video.fps,
-                                                         grace_s=config.grace_s)
+                                                         grace_s=config.grace_s, kind_of_key=kind_of_key)
         targets = _target_rows(tracks[t["video"]], hit_press, frames, video_t[sel], video.fps)
         tones = detail[this & is_tone]
         presented_high, presented_low = int((tones == "high").sum()), int((tones == "low").sum())

@@ -30,6 +30,7 @@ import numpy as np
 import pandas as pd
 
 from wisar_common.errors import InputError
+from wisar_common.formats.protocol import Protocol
 
 #: The columns that are factors of the model, and the subject (random) factor. The fixed part of
 #: the model is the protocol's (``[analysis] fixed``; thesis 3.5: display * task + video + position).
@@ -112,25 +113,6 @@ class Levels:
                     raise InputError(f"{col} {unknown[0]!r} is not a level of protocol {self.name!r} "
                                      f"(its levels are {list(order)}); analyse these sessions with their own "
                                      "protocol")
-
-#: Appendix C, the follow-up questions and their options in the order printed.
-#: Used to order the rows of Tables 3.4-3.6 and to show options nobody chose
-#: (0 %); answers not in these lists are appended, so a reworded form still counts.
-FOLLOWUP_OPTIONS = {
-    "1": ("Yes", "No"),
-    "2": ("Side-By-Side was easiest", "Side-By-Side was slightly easier", "There was no difference",
-          "Combined was slightly easier", "Combined was easiest"),
-    "3": ("Side-By-Side was easiest", "Side-By-Side was slightly easier", "There was no difference",
-          "Combined was slightly easier", "Combined was easiest"),
-    "4": ("Side-By-Side was preferred", "Side-By-Side was slightly preferred", "I have no preference",
-          "Combined was slightly preferred", "Combined was preferred"),
-}
-FOLLOWUP_TITLES = {
-    "1": "Follow-up question 1: did misalignment of the heat overlay cause difficulty?",
-    "2": "Table 3.4: Subject responses to which display method was easier to find objects in.",
-    "3": "Table 3.5: Responses to which display method they felt was easiest to watch.",
-    "4": "Table 3.6: Preferences for display method for a real search scenario.",
-}
 
 FitFunction = Callable[..., object]
 
@@ -522,14 +504,26 @@ def answer_percentages(questionnaire: pd.DataFrame, form: str, item: str,
                          "Percent": [100.0 * counts.get(a, 0) / n if n else float("nan") for a in order]})
 
 
-def followup_tables(questionnaire: pd.DataFrame) -> list[ThesisTable]:
-    """Follow-up question 1 and Tables 3.4-3.6 (follow-up items 2-4) as percentages."""
+def followup_tables(questionnaire: pd.DataFrame, protocol: Protocol | None = None) -> list[ThesisTable]:
+    """A table of answer percentages for each questionnaire item that names one (``table``, ``table_title``
+    in the protocol's ``[screens]``; the thesis: follow-up question 1 and Tables 3.4-3.6, items 2-4).
+
+    Rows are the item's options in the order shown (a Likert item: its point numbers), so an option
+    nobody chose shows 0 %; answers not among them are appended, so a reworded form still counts.
+    ``protocol``: the sessions' (None: the preset ``thesis2009``).
+    """
+    if protocol is None:
+        from stimuli.fusion.modes import read_protocol  # the default design, only when none is given
+
+        protocol = read_protocol()
     out = []
-    for item in ("1", "2", "3", "4"):
-        vals = answer_percentages(questionnaire, "followup", item, FOLLOWUP_OPTIONS[item])
-        shown = vals.assign(Percent=[fmt_percent(p) for p in vals["Percent"]])
-        key = {"1": "followup-1", "2": "3.4", "3": "3.5", "4": "3.6"}[item]
-        out.append(ThesisTable(key=key, title=FOLLOWUP_TITLES[item], table=shown, values=vals))
+    for q in protocol.screens.questionnaires:
+        for item in q.items:
+            if not item.table:
+                continue
+            vals = answer_percentages(questionnaire, q.form, item.key, item.values or item.options)
+            shown = vals.assign(Percent=[fmt_percent(p) for p in vals["Percent"]])
+            out.append(ThesisTable(key=item.table, title=item.table_title, table=shown, values=vals))
     return out
 
 

@@ -393,6 +393,7 @@ def check_set(root: str | Path, *, show_progress: bool = False,
             size = got["visible"].size if "visible" in got else (tuple(cal.visible.image_size) if cal else None)
             n_frames = frames if frames is not None else (got["visible"].frames if "visible" in got else None)
             problems.extend(_check_targets(root / rel, label=label, n_frames=n_frames, size=size))
+            problems.extend(_kind_problems(root / rel, protocol))
 
     # -- against the set's recorded content ---------------------------------------------------
     if not problems:
@@ -436,6 +437,20 @@ def targets_problems(path: str | Path, *, n_frames: int | None, size: tuple[int,
         The field named when the file as a whole is bad.
     """
     return _check_targets(Path(path), label=label, n_frames=n_frames, size=size)
+
+
+def _kind_problems(path: Path, protocol: Protocol) -> list[Problem]:
+    """A target kind of the CSV that the protocol has no keys for (``[[targets]]``): nobody could mark it,
+    so each of its targets would count as missed. (A protocol kind the set lacks is harmless: none to find.)"""
+    try:
+        kinds = load_targets(path)["kind"].astype(str)
+    except InputError:
+        return []  # _check_targets reports it
+    missing = sorted(set(kinds) - set(protocol.targets.kind_names))
+    return [Problem(str(path), "kind", f"targets of kind {k!r} ({int((kinds == k).sum())} rows), which protocol "
+                    f"{protocol.name!r} gives no keys ([[targets]] kinds {list(protocol.targets.kind_names)}): nobody "
+                    f"could mark them; add a [[targets]] entry kind = {k!r}, or use a protocol that has it")
+            for k in missing]
 
 
 def _check_targets(path: Path, *, label: str, n_frames: int | None, size: tuple[int, int] | None) -> list[Problem]:

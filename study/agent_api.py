@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import pandas as pd
 
+from wisar_common.formats.protocol_screens import preset_targets
+
 
 @dataclass(frozen=True)
 class FormItem:
@@ -33,6 +35,15 @@ class FormItem:
         The option that asks for free text ("Yes, explain"), if any.
     free_text : bool
         True for an item that is only free text (Appendix C item 5).
+    kind : {"choice", "likert", "number", "free_text"}
+        The protocol's item type (``wisar_common.formats.protocol_screens.ITEM_TYPES``).
+    values : tuple of str
+        What questionnaire.csv records for each option (a Likert item's point numbers "1".."N");
+        empty: the option's own text. An agent's :class:`FormAnswer` names the option or its value.
+    minimum, maximum : int
+        A ``number`` item's accepted range (whole numbers, inclusive).
+    max_chars : int
+        Most characters of its free text (0: the form's default).
     """
 
     form: str
@@ -41,11 +52,17 @@ class FormItem:
     options: tuple[str, ...] = ()
     text_option: str | None = None
     free_text: bool = False
+    kind: str = "choice"
+    values: tuple[str, ...] = ()
+    minimum: int = 0
+    maximum: int = 0
+    max_chars: int = 0
 
 
 @dataclass(frozen=True)
 class FormAnswer:
-    """An agent's answer to a :class:`FormItem`: the chosen option's text and free text."""
+    """An agent's answer to a :class:`FormItem`: the chosen option's text (or value, or a number item's
+    number as text) and free text."""
 
     answer: str
     text: str = ""
@@ -81,6 +98,9 @@ class TrialContext:
         :class:`PostVideoAnswers` must answer each in ``extra``.
     pitches : tuple of str or None
         The task level's pitches (the protocol's); None: the pitches of ``tones``.
+    target_keys : tuple of (str, tuple of str)
+        The protocol's target kinds and the keys that mark each (``(("person", ("z",)), ("circle",
+        ("x", "/")))`` in the thesis); empty: the preset ``thesis2009``'s.
     """
 
     phase: str
@@ -96,6 +116,13 @@ class TrialContext:
     tones: tuple[dict, ...]
     questions: tuple[tuple[str, int], ...] = ()
     pitches: tuple[str, ...] | None = None
+    target_keys: tuple[tuple[str, tuple[str, ...]], ...] = ()
+
+    def keys_of(self, kind: str) -> tuple[str, ...]:
+        """The keys that mark ``kind`` (empty for a kind the protocol does not have)."""
+        if not self.target_keys:
+            return preset_targets().keys_of(kind)
+        return dict(self.target_keys).get(kind, ())
 
 
 @dataclass(frozen=True)

@@ -22,9 +22,10 @@ import collections
 from typing import Callable, Mapping, Sequence
 
 from wisar_common.errors import InputError
+from wisar_common.formats.protocol_screens import preset_targets
 from study.agent_api import FormAnswer, FormItem, KeyPress, PostVideoAnswers, TrialContext
 from study.interfaces import Agent, Display
-from study.forms import ABORT_KEY, CONTINUE_KEYS, REPEAT_TRAINING, KeyInput, keys_for_choice, keys_for_number
+from study.forms import CONTINUE_KEYS, REPEAT_TRAINING, KeyInput, keys_for_choice, keys_for_number
 
 
 class KeyboardSource:
@@ -80,12 +81,16 @@ class ScriptedSource:
     display : Display or None
         If given, its window events are read too (so the window stays
         responsive) but only the experimenter's abort and "quit" pass through.
+    abort_keys : sequence of str, optional
+        The protocol's abort chord and ``quit`` (``Protocol.targets.abort_keys``); None: the preset's.
     """
 
     keyboard = "script"
 
-    def __init__(self, agent: Agent, *, display: Display | None = None) -> None:
+    def __init__(self, agent: Agent, *, display: Display | None = None,
+                 abort_keys: Sequence[str] | None = None) -> None:
         self.agent = agent
+        self._abort_keys = tuple(preset_targets().abort_keys if abort_keys is None else abort_keys)
         self.name = getattr(agent, "name", type(agent).__name__)
         self._display = display
         self._typed: collections.deque[KeyInput] = collections.deque()
@@ -98,7 +103,7 @@ class ScriptedSource:
     def poll(self, now_s: float) -> list[KeyInput]:
         out: list[KeyInput] = []
         if self._display is not None:
-            out += [k for k in self._display.poll_keys(now_s) if k.key in ("quit", ABORT_KEY)]
+            out += [k for k in self._display.poll_keys(now_s) if k.key in self._abort_keys]
         while self._timed and self._timed[0][0] <= now_s:
             _, key = self._timed.popleft()
             out.append(KeyInput(key=key, char=key if len(key) == 1 else "", t_s=now_s, source="script"))
@@ -164,11 +169,11 @@ class ScriptedSource:
 class OracleAgent:
     """The participant who knows the truth.
 
-    Presses 'z' (person) or 'x' (red circle) ``delay_s`` after each target
+    Presses its kind's first key (the protocol's: 'z' person, 'x' red circle) ``delay_s`` after each target
     first enters view (its first frame in the targets CSV, at ``frame / fps``
     seconds), reports no missed objects, full confidence (0) and the exact
     tone counts it is told were played. Answers the questionnaires with the
-    first option ("No" on Appendix B item 1) and declines to repeat training.
+    first option ("No" on Appendix B item 1; a number item: its minimum) and declines to repeat training.
 
     Parameters
     ----------
@@ -181,6 +186,8 @@ class OracleAgent:
         self.delay_s = float(delay_s)
 
     def answer_form(self, item: FormItem) -> FormAnswer:
+        if item.kind == "number":
+            return FormAnswer(answer=str(item.minimum))
         if item.free_text or not item.options:
             return FormAnswer(answer="", text="")
         return FormAnswer(answer=item.options[0])
@@ -196,7 +203,9 @@ class OracleAgent:
             at = float(row["frame"]) / trial.fps + self.delay_s
             # a target entering in the last half second is pressed just before the end
             at = min(at, duration_s - 0.5 / trial.fps)
-            presses.append(KeyPress(video_t_s=at, key="z" if row["kind"] == "person" else "x"))
+            keys = trial.keys_of(row["kind"])
+            if keys:  # the protocol's first key of the kind (a kind it lacks has none to press)
+                presses.append(KeyPress(video_t_s=at, key=keys[0]))
         return presses
 
     def post_video(self, trial: TrialContext, tones_presented: dict[str, int]) -> PostVideoAnswers:

@@ -9,8 +9,11 @@ same checks (digits only, nothing accepted empty, numbers in range).
 Keys: a choice is made with the number keys (or the up/down arrows), free
 text is typed, Backspace deletes, Enter confirms. Key names are pygame's
 (``"return"``, ``"backspace"``, ``"up"``, ``"z"``, ``"/"``) with
-``"ctrl+"``/``"alt+"``/``"shift+"`` prefixes when Ctrl or Alt is held;
-:data:`ABORT_KEY` is the experimenter's abort.
+``"ctrl+"``/``"alt+"``/``"shift+"`` prefixes when Ctrl or Alt is held; the
+experimenter's abort chord is the protocol's ``keys.abort`` (``ctrl+shift+q``).
+
+The texts are the protocol's ``[screens]`` (:mod:`wisar_common.formats.protocol_screens`);
+:func:`question_form` makes the form of a questionnaire item of any type.
 """
 
 from __future__ import annotations
@@ -18,9 +21,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from study.agent_api import FormAnswer, FormItem
+from wisar_common.formats.protocol_screens import Screens
 
-#: The experimenter's abort key: Ctrl+Shift+Q (no participant key needs Ctrl).
-ABORT_KEY = "ctrl+shift+q"
 CONFIRM_KEYS = ("return",)
 CONTINUE_KEYS = ("space", "return")
 
@@ -80,175 +82,73 @@ always reserved so the layout does not move when it appears, and
     series: tuple[tuple[str, ...], ...] = ()
 
 
-# ---------------------------------------------------------------- texts
+# ---------------------------------------------------------------- texts (the protocol's)
 
-CONSENT = FormItem(
-    form="consent", item="1",
-    question=("Before you start the user study, you need to fill out the Consent Form. The Consent Form "
-              "informs you of possible hazards due to participating in the user study. If you have read and "
-              "signed it and agree to take part, choose \"I agree\". If not, please tell the experimenter."),
-    options=("I agree",))
-
-#: Appendix A, verbatim.
-INSTRUCTIONS_TITLE = "Instructions"
-INSTRUCTIONS = (
-    # Adapted (docs/study.md): the thesis' "You may refer back to them at any time during the study" promised
-    # a way back the software gives only here, on these pages (Backspace goes back a page).
-    "Please read before beginning the User Study. You may page back through them with the Backspace key "
-    "until you start the questionnaire.",
-    "In the area of Wilderness Search and Rescue, aerial video has the potential to help out searchers in "
-    "finding people and objects of interest. This assistance may possibly be amplified by adding additional "
-    "types of cameras such as Infrared cameras that can detect heat.",
-    "This user study is aimed at evaluating methods to display a normal video (we refer to this as a visible "
-    "video) and an infrared video simultaneously. To do this we will show you a number of videos. Some will have "
-    "a Side-By-Side display while others will have a Combined display. The Side-By-Side display will show the "
-    "visible video on the left and the infrared video on the right. The combined display shows the visible video "
-    "with a hot-pink colored overlay that shows where hot objects are in the infrared video. This overlay "
-    "automatically turns on and off at a regular interval to allow the user to see the original color of the "
-    "object as well as see the heat information.",
-    "While watching these videos, we want you to look for two types of targets: (1) a person lying down and (2) "
-    "red circles on the ground. Each video may have a different number of targets and some may not have any. "
-    "These people or circles may show up in the video in a variety of ways. They may be detectible in only one "
-    "of the types of video (visible or infrared) or they may be detectible in both. When you see one of these "
-    "items we ask you to mark the location in the video. This marking is done by pressing the 'z' key when you "
-    "see a Person or pressing the 'x' or '/' key (whichever is easiest to remember) when you see a Red Circle. "
-    "When you press a key, confirmation text shows up at the bottom of the screen showing that the mark was made "
-    "(If no text appears please remark the object). Example images as well as a practice section will be "
-    "provided for you to look at in the user study software before data is collected. The training section "
-    "allows you to go through all of the steps of the user study a few times before performing the actual "
-    "study. After the completion of each video, you will be asked how many objects you feel you did not mark.",
-    "While watching the videos, you will also hear a number of tones played through the headphones. You will "
-    "hear either a single tone repeated multiple times or two different tones repeated a number of times "
-    "(before each video is played we will inform you of whether a single tone will be played or whether two "
-    "different tones will be played). We ask that you count and remember how many times each type of tone is "
-    "played. The tones will be easily discernable as one is a high pitch and the other is a low pitch. At the "
-    "end of the video you will be asked to enter the number of times you heard each type of tone as well as if "
-    "you felt that you missed any.",
-    "Before you start the user study, you will need to fill out the Consent Form, the Usability Test "
-    "Compensation Form as well as the Preliminary Questionnaire. The Consent Form is a generic form used by our "
-    "research group to inform you of possible hazards due to participating in the user study. The Usability "
-    "Test Compensation Form is a form used to compensate you for your time and assistance. The Preliminary "
-    "Questionnaire has a number of questions that we need answered to understand further if there is anything "
-    "that could bias the results of the study. You have already agreed to the Consent Form on the first "
-    "screen; please fill out the Usability Test Compensation Form if you have not already done so, and "
-    "then begin the user study with the Preliminary Questionnaire on the next screens.",
-    "Thank you for your participation in this study.",
-)
-
-#: Appendix A on pages that fit a 1280x720 or smaller window: (paragraph index ranges).
-INSTRUCTION_PAGES = ((0, 3), (3, 4), (4, 7))
-
-_EXPERIENCE = ("Expert", "Average", "Novice")
-
-#: Appendix B, verbatim ("Please check only one choice per question.").
-PRE_TRAINING_TITLE = "Pre-Training Questionnaire"
-PRE_TRAINING_NOTE = "Please check only one choice per question."
-PRE_TRAINING = (
-    FormItem("pre_training", "1",
-             "1. Do you have any physical limitations that may possibly affect your performance in this user study "
-             "(e.g. color-blindness, vision impairment, hearing impairment, impaired motor skills, etc.)?",
-             ("No", "Yes, Explain"), text_option="Yes, Explain"),
-    FormItem("pre_training", "2", "2. How experienced do you feel that you are with using computers?", _EXPERIENCE),
-    FormItem("pre_training", "3", "3. How experienced do you feel that you are with wilderness search and rescue "
-             "tasks?", _EXPERIENCE),
-    FormItem("pre_training", "4", "4. How experienced do you feel that you are with tasks involving searching for "
-             "things on the ground from high up above in the air (aerial searching tasks)?", _EXPERIENCE),
-    FormItem("pre_training", "5", "5. How familiar are you with the research related to this study?",
-             ("Never heard of any of it before this user study.",
-              "I have heard about the research, but I have never seen any of the video display methods before.",
-              "I know about the research, and I have seen the video display methods before.")),
-    FormItem("pre_training", "6", "6. How familiar are you with others' preferences of the display methods that "
-             "you will be presented with in this study?",
-             ("I know nobody else's preferences.", "I know somebody else's preferences.",
-              "I know a couple other people's preferences.", "I know many peoples' preferences.")),
-)
-
-_EASIEST = ("Side-By-Side was easiest", "Side-By-Side was slightly easier", "There was no difference",
-            "Combined was slightly easier", "Combined was easiest")
-
-#: Appendix C, verbatim.
-FOLLOWUP_TITLE = "Follow-up Questions"
-FOLLOWUP_NOTE = "Please check only one choice per question"
-FOLLOWUP = (
-    FormItem("followup", "1", "1. In the combined video there are times when the overlaid heat information does "
-             "not match the exact location of the objects in the visible video. Did this cause any difficulty in "
-             "watching the video or understanding which object was hot?", ("Yes", "No")),
-    FormItem("followup", "2", "2. Which display method do you feel was the easiest to find objects in?", _EASIEST),
-    FormItem("followup", "3", "3. Which display method do you feel was easiest to watch overall?", _EASIEST),
-    FormItem("followup", "4", "4. Which display method would be your preference in a real search situation?",
-             ("Side-By-Side was preferred", "Side-By-Side was slightly preferred", "I have no preference",
-              "Combined was slightly preferred", "Combined was preferred")),
-    FormItem("followup", "5", "5. Any Comments/Concerns about this research (please explain)?", free_text=True),
-)
-
-FORM_TITLES = {"consent": "Consent", "pre_training": PRE_TRAINING_TITLE, "followup": FOLLOWUP_TITLE}
-FORM_NOTES = {"consent": "", "pre_training": PRE_TRAINING_NOTE, "followup": FOLLOWUP_NOTE}
+# Every text the participant reads is the protocol's ``[screens]`` (the preset ``thesis2009``: the
+# thesis' Appendices A-C, wisar_common/formats/protocols/thesis2009.toml); these functions turn them
+# into the forms below.
 
 REPEAT_TRAINING = FormItem("training", "repeat", "You have finished the training section. Would you like to go "
                            "through the training once more before the study starts?",
                            ("Yes, repeat the training", "No, start the study"))
 
-KEY_REMINDER = "Press 'z' when you see a Person, 'x' or '/' when you see a Red Circle."
 
-#: Confirmation text shown at the bottom of the video for about a second.
-CONFIRMATIONS = {"z": "Person marked", "x": "Red circle marked", "/": "Red circle marked"}
-
-
-#: The thesis' tasks by name, for callers that give no pitches (the protocol's task levels give them).
-_THESIS_PITCHES = {"one_tone": ("high",), "two_tone": ("high", "low")}
+def consent_item(screens: Screens) -> FormItem:
+    """The consent screen as a one-option questionnaire item (form ``consent``, item ``1``)."""
+    return FormItem(form="consent", item="1", question=screens.consent_text, options=(screens.consent_agree,))
 
 
-def _pitches(task: str, pitches) -> tuple[str, ...]:
-    if pitches is not None:
-        return tuple(pitches)
-    if task not in _THESIS_PITCHES:
-        raise ValueError(f"task must be 'one_tone' or 'two_tone' (or give its pitches), got {task!r}")
-    return _THESIS_PITCHES[task]
+def questionnaire_items(screens: Screens, form: str) -> tuple[FormItem, ...]:
+    """The items of questionnaire ``form`` (``pre_training``, ``followup``) as :class:`FormItem`, in order."""
+    out = []
+    for it in screens.questionnaire(form).items:
+        out.append(FormItem(form=form, item=it.key, question=it.text,
+                            options=it.options if it.type in ("choice", "likert") else (),
+                            text_option=it.text_option, free_text=it.type == "free_text", kind=it.type,
+                            values=it.values if it.type == "likert" else (),
+                            minimum=it.minimum, maximum=it.maximum, max_chars=it.max_chars))
+    return tuple(out)
 
 
-def tone_announcement(task: str, *, pitches=None) -> tuple[str, tuple[str, ...]]:
+def question_form(item: FormItem, screens: Screens):
+    """The form that asks ``item``: a :class:`ChoiceQuestion` (choice, Likert), :class:`NumberQuestion` or
+    :class:`FreeTextQuestion`, titled with its questionnaire's title and note (the consent: its title)."""
+    if item.form == "consent":
+        title, note = screens.consent_title, ""
+    else:
+        q = screens.questionnaire(item.form)
+        title, note = q.title, q.note
+    name = f"{item.form}:{item.item}"
+    if item.kind == "number":
+        return NumberQuestion(name, item.question, min_value=item.minimum, max_value=item.maximum, title=title,
+                              note=note, max_digits=len(str(item.maximum)))
+    chars = {"max_chars": item.max_chars} if item.max_chars else {}
+    if item.free_text or not item.options:
+        return FreeTextQuestion(item, title=title, **chars)
+    return ChoiceQuestion(item, title=title, note=note, **chars)
+
+
+def tone_announcement(screens: Screens, pitches) -> tuple[str, tuple[str, ...]]:
     """Title and paragraphs of the screen before a video (thesis Appendix A: one tone or two tones).
 
     ``pitches`` are the task level's (``wisar_common.formats.protocol.TaskLevel.pitches``): one
-    pitch is the one-tone text, two the two-tone text, none a video without tones.
+    pitch is the one-tone text, two the two-tone text, none a video without tones; the key
+    reminder closes it.
     """
-    n = len(_pitches(task, pitches))
-    if n == 0:
-        body = ("In the next video there are no tones to count.",)
-    elif n == 1:
-        body = ("In the next video you will hear a single tone, repeated a number of times.",
-                "Count how many times the tone is played.")
-    else:
-        body = ("In the next video you will hear two different tones, a high pitch and a low pitch, each repeated "
-                "a number of times.", "Count how many times each of the two tones is played.")
-    return "Next video", body + (KEY_REMINDER,)
+    return screens.announce_title, screens.announcement(len(tuple(pitches)))
 
 
-#: The one instruction on the screen before a video (its hint line).
-ANNOUNCE_HINT = "Press the space bar when you are ready to start the video."
+def post_video_questions(screens: Screens, task: str, pitches) -> tuple[tuple[str, str, int], ...]:
+    """The post-video numeric questions of ``[screens.post_video]``: (field, question, maximum) in the order asked.
+
+    ``field`` is the responses.csv column. ``pitches`` as in :func:`tone_announcement`: which
+    questions a task gets is the protocol's (the thesis: tone questions for a task with tones only).
+    """
+    return tuple((q.key, q.text, q.max) for q in screens.post_video_for(task, len(tuple(pitches))))
+
+
 #: Keys that go back a page on the instruction pages.
 BACK_KEYS = ("backspace", "left")
-
-
-def post_video_questions(task: str, *, pitches=None) -> tuple[tuple[str, str, int], ...]:
-    """The post-video numeric questions: (field, question, maximum) in the order asked.
-
-    ``field`` is the responses.csv column. Confidences are 0-4 with 0 the most
-    confident (Table 3.2). ``pitches`` as in :func:`tone_announcement`: the tone
-    questions are asked for a task with tones only.
-    """
-    n = len(_pitches(task, pitches))
-    conf = "(0 = very confident, 4 = not confident at all)"
-    qs = [("missed_reported", "How many objects do you feel you saw but did not mark?", 99),
-          ("marked_all_confidence", f"How confident are you that you marked all of the objects in the video? {conf}", 4)]
-    if n == 2:
-        qs += [("high_tones_reported", "How many times did you hear the HIGH pitch tone?", 999),
-               ("low_tones_reported", "How many times did you hear the LOW pitch tone?", 999)]
-    elif n == 1:
-        qs += [("high_tones_reported", "How many times did you hear the tone?", 999)]
-    if n:
-        qs += [("tone_confidence", f"How confident are you that you counted all of the tones? {conf}", 4)]
-    return tuple(qs)
 
 
 # ---------------------------------------------------------------- form logic
@@ -321,8 +221,8 @@ class ChoiceQuestion:
             raise ValueError(f"{item.form} item {item.item} has no options; use FreeTextQuestion")
         self.item = item
         self.name = f"{item.form}:{item.item}"
-        self.title = title or FORM_TITLES.get(item.form, "")
-        self.note = note or FORM_NOTES.get(item.form, "")
+        self.title = title
+        self.note = note
         self.selected: int | None = None
         self._text = _TextBuffer(max_chars)
         self.message = ""
@@ -360,7 +260,7 @@ class ChoiceQuestion:
     def answer(self) -> FormAnswer:
         if not self.done:
             raise RuntimeError(f"{self.name} is not answered yet")
-        opt = self.item.options[self.selected]
+        opt = (self.item.values or self.item.options)[self.selected]  # a Likert item logs the point's number
         return FormAnswer(answer=opt, text=self._text.text.strip() if self._text_selected else "")
 
     def view(self) -> FormView:
@@ -385,7 +285,7 @@ class FreeTextQuestion:
     def __init__(self, item: FormItem, *, title: str = "", note: str = "", max_chars: int = 2000) -> None:
         self.item = item
         self.name = f"{item.form}:{item.item}"
-        self.title = title or FORM_TITLES.get(item.form, "")
+        self.title = title
         self._text = _TextBuffer(max_chars)
         self.message = ""
         self.done = False
@@ -414,14 +314,17 @@ class NumberQuestion:
     """A whole number typed with the digit keys, Backspace to delete, Enter to confirm.
 
     Anything but digits is ignored; Enter is refused while the field is
-    empty or the number is above ``max_value``.
+    empty or the number is outside ``min_value``..``max_value``. ``note`` is shown above the
+    question (a questionnaire's note).
     """
 
-    def __init__(self, name: str, question: str, *, max_value: int, title: str = "After the video",
-                 max_digits: int = 3) -> None:
+    def __init__(self, name: str, question: str, *, max_value: int, title: str = "", max_digits: int = 3,
+                 min_value: int = 0, note: str = "") -> None:
         self.name = name
         self.question = question
         self.title = title
+        self.note = note
+        self.min_value = int(min_value)
         self.max_value = int(max_value)
         self.max_digits = int(max_digits)
         self.digits = ""
@@ -433,8 +336,8 @@ class NumberQuestion:
         if key.key in CONFIRM_KEYS:
             if not self.digits:
                 self.message = "Please type a number first."
-            elif int(self.digits) > self.max_value:
-                self.message = f"Please type a number from 0 to {self.max_value}."
+            elif not self.min_value <= int(self.digits) <= self.max_value:
+                self.message = f"Please type a number from {self.min_value} to {self.max_value}."
             else:
                 self.done = True
         elif key.key == "backspace":
@@ -449,8 +352,14 @@ class NumberQuestion:
             raise RuntimeError(f"{self.name} is not answered yet")
         return int(self.digits)
 
+    @property
+    def answer(self) -> FormAnswer:
+        """The number as a questionnaire answer (questionnaire.csv's ``answer``: its digits)."""
+        return FormAnswer(answer=str(self.value))
+
     def view(self) -> FormView:
-        return FormView(name=self.name, title=self.title, paragraphs=(self.question,), show_text=True,
+        return FormView(name=self.name, title=self.title, paragraphs=tuple(p for p in (self.note, self.question) if p),
+                        show_text=True,
                         text=self.digits, text_label="Your answer:",
                         hint="Type the number, Backspace to correct, Enter to confirm.", message=self.message)
 
@@ -464,7 +373,7 @@ def keys_for_text(text: str) -> list[KeyInput]:
 
 
 def keys_for_choice(item: FormItem, answer: FormAnswer) -> list[KeyInput]:
-    """Key presses that enter ``answer`` into a :class:`ChoiceQuestion` or :class:`FreeTextQuestion` and confirm it.
+    """Key presses that enter ``answer`` into the form of ``item`` (:func:`question_form`) and confirm it.
 
     Raises
     ------
@@ -472,16 +381,22 @@ def keys_for_choice(item: FormItem, answer: FormAnswer) -> list[KeyInput]:
         If the answer is not one of the item's options.
     """
     confirm = KeyInput(key="return", char="\r")
+    if item.kind == "number":
+        return keys_for_number(int(answer.answer))
     if not item.options:
         return keys_for_text(answer.text) + [confirm]
-    if answer.answer not in item.options:
-        raise ValueError(f"{item.form} item {item.item}: answer {answer.answer!r} is not one of {item.options}")
-    idx = item.options.index(answer.answer)
+    logged = item.values or item.options
+    if answer.answer in logged:
+        idx = logged.index(answer.answer)
+    elif answer.answer in item.options:
+        idx = item.options.index(answer.answer)
+    else:
+        raise ValueError(f"{item.form} item {item.item}: answer {answer.answer!r} is not one of {logged}")
     if idx < 9:
         keys = [KeyInput(key=str(idx + 1), char=str(idx + 1))]
     else:
         keys = [KeyInput(key="down")] * (idx + 1)
-    if answer.answer == item.text_option:
+    if item.options[idx] == item.text_option:
         keys += keys_for_text(answer.text or "-")
     return keys + [confirm]
 

@@ -54,12 +54,9 @@ import numpy as np
 
 from wisar_common.errors import InputError
 from stimuli.ir_input import iter_ir_frames
-from wisar_common.formats.session import CIRCLE_KEYS, PERSON_KEYS
-from study.forms import ABORT_KEY, CONFIRMATIONS, KeyInput
+from wisar_common.formats.protocol_screens import preset_targets
+from study.forms import KeyInput
 from study.interfaces import Clock, Display, Frames, KeySource, ToneSink
-
-#: The study's marking keys: only these are ``key`` rows during a video.
-MARKING_KEYS = tuple(PERSON_KEYS) + tuple(CIRCLE_KEYS)
 
 _END = object()
 
@@ -324,7 +321,7 @@ class PlaybackResult:
     frames_shown, frames_dropped : int
     flips : list of (frame, t_s)
     keys : list of (t_s, key, frame)
-        Marking key presses (:data:`MARKING_KEYS`) and the frame on screen at each.
+        Marking key presses (the protocol's ``[[targets]]`` keys) and the frame on screen at each.
     discarded : list of (t_s, key)
         Presses stamped before the first flip (not counted).
     timing : dict
@@ -370,11 +367,11 @@ def key_detail(k: KeyInput) -> str:
 
 def _play_video(*, display: Display, clock: Clock, keys: KeySource, frames: Frames, fps: float, n_frames: int,
                log: Callable[[dict], None], sink: ToneSink | None = None, tones: Sequence[Mapping] = (),
-               confirmations: Mapping[str, str] = CONFIRMATIONS, confirmation_s: float = 1.0,
+               confirmations: Mapping[str, str] | None = None, confirmation_s: float = 1.0,
                poll_interval_s: float = 0.0005, limits: "TimingLimits | None" = None,
-               abort_keys: Sequence[str] = (ABORT_KEY, "quit"),
+               abort_keys: Sequence[str] | None = None,
                on_start: Callable[[float], None] | None = None, screenshot_name: str | None = None,
-               log_flips: bool = True, marking_keys: Sequence[str] = MARKING_KEYS,
+               log_flips: bool = True, marking_keys: Sequence[str] | None = None,
                preroll_s: float = 1.0) -> PlaybackResult:
     """Show ``n_frames`` frames at ``fps`` from one start time, logging flips, drops, keys and tones.
 
@@ -405,8 +402,10 @@ def _play_video(*, display: Display, clock: Clock, keys: KeySource, frames: Fram
         the confirmation text under ``<name>_confirmation``.
     limits : TimingLimits or None
         When the trial counts as past its timing limits (default :class:`TimingLimits`).
-    marking_keys : sequence of str
-        The keys logged as ``key`` rows (others: ``key_other``).
+    confirmations : mapping of str to str, optional
+        Marking key -> the text shown after it; ``marking_keys``: the keys logged as ``key`` rows
+        (others: ``key_other``); ``abort_keys``: what stops the video. The protocol's
+        (``Protocol.targets``); None: the preset ``thesis2009``'s ('z', 'x', '/'; Ctrl+Shift+Q, quit).
     preroll_s : float
         On a real clock, wait at most this long before the first flip for
         ``frames`` to fill its queue (``frames.filled()``), so the video
@@ -421,6 +420,10 @@ def _play_video(*, display: Display, clock: Clock, keys: KeySource, frames: Fram
     """
     res = PlaybackResult()
     limits = limits or TimingLimits()
+    preset = preset_targets()
+    confirmations = preset.confirmations if confirmations is None else confirmations
+    marking_keys = preset.marking_keys if marking_keys is None else marking_keys
+    abort_keys = preset.abort_keys if abort_keys is None else abort_keys
     fps = float(fps)
     virtual = getattr(clock, "name", "") == "virtual"
     frame = frames.get(0)

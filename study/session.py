@@ -29,8 +29,11 @@ attempt that died. Training repeat decisions are kept in session.json
 (``training_repeats``). The session clock continues from the last logged
 ``t_s``.
 
-Abort: the experimenter's :data:`study.forms.ABORT_KEY` (Ctrl+Shift+Q) or
+Abort: the experimenter's chord, the protocol's ``keys.abort`` (Ctrl+Shift+Q), or
 closing the window ends the session as ``aborted`` with all data kept.
+
+Every text shown is the protocol's ``[screens]``, the keys that mark targets and their
+confirmations its ``[[targets]]`` (``wisar_common.formats.protocol_screens``).
 
 Entry point for programs (the simulator runs it in worker processes)::
 
@@ -61,6 +64,7 @@ import numpy as np
 from wisar_common import __version__
 from wisar_common.errors import InputError
 from wisar_common.formats.calibration import load_calibration
+from wisar_common.formats.protocol_screens import POST_VIDEO_COLUMNS, Targets, preset_targets
 from wisar_common.formats.schedule import (ToneConfig, load_schedule, schedule_protocol, tone_task_problem,
                                            write_schedule)
 from wisar_common.formats.session import (CSV_FILES, CSV_VERSION, STATUSES, responses_format, CsvLog, ResumeState, SessionFile, run_folder_state,
@@ -85,9 +89,6 @@ from study.frame_cache import FrameCache, UnseenFrames, UnseenVideoDisplay
 from study.presentation import FrameSource, TimingLimits, key_detail, play_video
 from study.ptb_keyboard import open_keyboard
 from study.schedule import make_schedule, training_pass
-
-ABORT_KEYS = (forms.ABORT_KEY, "quit")
-
 
 @dataclass(frozen=True)
 class SessionConfig:
@@ -275,6 +276,7 @@ class _Runner:
         self.responded: set[tuple[str, str, str]] = set()
         self.attempts: dict[tuple[str, str, str], int] = {}
         self._timing: list[dict] = []
+        self.abort_keys = preset_targets().abort_keys  # the protocol's, once prepare() has read it
 
     # ------------------------------------------------------------------ setup
     def prepare(self) -> None:
@@ -284,6 +286,7 @@ class _Runner:
             raise InputError(f"--run: expected a run number >= 0, got {cfg.run!r}")
         self.folder = Path(cfg.sessions_dir) / session_dir_name(cfg.run)
         self.protocol = self._protocol()
+        self.abort_keys = self.protocol.targets.abort_keys
         self.sset = _check_stimulus_set(Path(cfg.set_path), run_check=cfg.check_set,
                                         show_progress=self.agent is None, protocol=self.protocol)
         self.calibration = load_calibration(self.sset.calibration)
@@ -330,7 +333,7 @@ class _Runner:
             self.source = open_keyboard(cfg.keyboard, self.display, self.clock)
             self.agent_name = "human"
         else:
-            self.source = ScriptedSource(self.agent, display=self.display)
+            self.source = ScriptedSource(self.agent, display=self.display, abort_keys=self.abort_keys)
             self.agent_name = str(getattr(self.agent, "name", cfg.agent))
 
     def _protocol(self):
@@ -442,7 +445,7 @@ class _Runner:
         """
         self.source.hold_until(float("inf"))  # an agent's answer (typed in the screen's hook) waits for the screen
         for k in self.source.poll(self.clock.now()):
-            if k.key in ABORT_KEYS:
+            if k.key in self.abort_keys:
                 raise SessionAborted()
             self._discard(k, phase, name, "pressed before the screen was drawn", **fields)
         draw()
@@ -455,7 +458,7 @@ class _Runner:
     def _screen_key(self, k: KeyInput, phase: str, name: str, onset: float, ready: float, advance_keys,
                     **fields) -> bool:
         """False (and a ``key_discarded`` row) for a press that must not act on the screen."""
-        if k.key in ABORT_KEYS:
+        if k.key in self.abort_keys:
             raise SessionAborted()
         if k.t_s < onset:
             self._discard(k, phase, name, "pressed before the screen was drawn", **fields)
@@ -486,7 +489,7 @@ class _Runner:
                 done = form.handle(k)
                 if done:
                     for rest in keys[j + 1:]:  # typed after the answer: never handed to the next screen
-                        if rest.key in ABORT_KEYS:
+                        if rest.key in self.abort_keys:
                             raise SessionAborted()
                         self._discard(rest, phase, form.name, "pressed after the screen was answered", **fields)
                     return
@@ -516,7 +519,7 @@ class _Runner:
         if key in self.answered:
             return
         self.progress(phase=item.form, item=item.item)
-        form = forms.FreeTextQuestion(item) if item.free_text else forms.ChoiceQuestion(item)
+        form = forms.question_form(item, self.protocol.screens)
         self.source.on_form_item(item)
         self._run_form(form, item.form)
         ans = form.answer
@@ -526,8 +529,8 @@ class _Runner:
 
     def examples(self) -> None:
         self.progress(phase="examples")
-        images = example_images(self.sset, self._pipeline,
-                                descriptions=getattr(self, "target_descriptions", None))
+        images = example_images(self.sset, self._pipeline, descriptions=getattr(self, "target_descriptions", None),
+                                targets=self.protocol.targets)
         self.source.on_text_screen("examples")
         onset, ready = self._show_screen("examples", "examples", lambda: self.display.draw_images(
             "examples", "Example targets", images, "Press the space bar to continue."))
@@ -617,10 +620,12 @@ class _Runner:
                            frames=video.frames, targets=self._targets_for(video),
                            tones=tuple(dict(t) for t in spec["tones"]),
                            questions=tuple((q.key, q.max) for q in self.protocol.questions),
-                           pitches=self.protocol.task(spec["task"]).pitches)
+                           pitches=self.protocol.task(spec["task"]).pitches,
+                           target_keys=tuple((k.kind, k.keys) for k in self.protocol.targets.kinds))
         pitches = self.protocol.task(spec["task"]).pitches
-        title, paras = forms.tone_announcement(spec["task"], pitches=pitches)
-        self.text_screen(f"announce_{spec['task']}", phase, title, paras, hint=forms.ANNOUNCE_HINT, **ids)
+        screens = self.protocol.screens
+        title, paras = forms.tone_announcement(screens, pitches)
+        self.text_screen(f"announce_{spec['task']}", phase, title, paras, hint=screens.announce_hint, **ids)
         self.source.on_video(ctx)
         self.screen(f"video_{spec['display']}", phase, **ids)
         frames = self._frames(video, spec["display"])
@@ -630,8 +635,10 @@ class _Runner:
             res = play_video(display=display, clock=self.clock, keys=self.source, frames=frames, fps=video.fps,
                              n_frames=video.frames, log=lambda row: events.write(dict(base, **row)), sink=self.sink,
                              tones=ctx.tones, confirmation_s=self.config.confirmation_s,
+                             confirmations=self.protocol.targets.confirmations,
+                             marking_keys=self.protocol.targets.marking_keys,
                              on_start=self.source.on_video_start, screenshot_name=f"video_{spec['display']}",
-                             abort_keys=ABORT_KEYS, limits=TimingLimits(self.config.max_dropped_fraction,
+                             abort_keys=self.abort_keys, limits=TimingLimits(self.config.max_dropped_fraction,
                                                                         self.config.max_late_periods))
         finally:
             frames.close()
@@ -651,15 +658,16 @@ class _Runner:
         presented = collections.Counter(p for p, _ in onsets)
         tones_presented = {"high": presented.get("high", 0), "low": presented.get("low", 0)}
         self.source.on_post_video(ctx, tones_presented)
-        answers: dict[str, int | None] = {"low_tones_reported": None, "high_tones_reported": None,
-                                          "tone_confidence": None}
-        for fld, question, max_value in forms.post_video_questions(spec["task"], pitches=pitches):
-            q = forms.NumberQuestion(f"post_video:{fld}", question, max_value=max_value)
+        # a column the protocol does not ask after this task stays empty
+        answers: dict[str, int | None] = dict.fromkeys(POST_VIDEO_COLUMNS)
+        for fld, question, max_value in forms.post_video_questions(screens, spec["task"], pitches):
+            q = forms.NumberQuestion(f"post_video:{fld}", question, max_value=max_value, title=screens.post_video_title)
             self.source.on_number(fld)
             self._run_form(q, phase, **ids)
             answers[fld] = q.value
         for extra in self.protocol.questions:  # the protocol's own post-video questions, after the thesis' ones
-            q = forms.NumberQuestion(f"post_video:{extra.key}", extra.text, max_value=extra.max)
+            q = forms.NumberQuestion(f"post_video:{extra.key}", extra.text, max_value=extra.max,
+                                     title=screens.post_video_title)
             self.source.on_number(extra.key)
             self._run_form(q, phase, **ids)
             answers[extra.key] = q.value
@@ -699,18 +707,17 @@ class _Runner:
 
     # ------------------------------------------------------------------ the whole session
     def run(self) -> None:
-        self.form_item(forms.CONSENT)
-        pre = forms.PRE_TRAINING
+        screens = self.protocol.screens
+        self.form_item(forms.consent_item(screens))
+        pre = forms.questionnaire_items(screens, "pre_training")
         if not any((i.form, i.item) in self.answered for i in pre):
             self.progress(phase="instructions")
-            pages = forms.INSTRUCTION_PAGES
+            pages = screens.instruction_pages
             n = 1
             while n <= len(pages):  # Backspace pages back (Appendix A: "you may refer back to them")
-                a, b = pages[n - 1]
                 forward = self.text_screen(f"instructions_{n}", "instructions",
-                                           f"{forms.INSTRUCTIONS_TITLE} ({n} of {len(pages)})",
-                                           forms.INSTRUCTIONS[a:b], can_go_back=n > 1,
-                                           series=tuple(forms.INSTRUCTIONS[i:j] for i, j in pages))
+                                           f"{screens.instructions_title} ({n} of {len(pages)})",
+                                           pages[n - 1], can_go_back=n > 1, series=pages)
                 n = n + 1 if forward else n - 1
         for item in pre:
             self.form_item(item)
@@ -719,13 +726,10 @@ class _Runner:
         self.training()
         for spec in self.schedule["trials"]:
             self.trial("study", spec, trial_no=int(spec["position"]), pass_no=None)
-        for item in forms.FOLLOWUP:
+        for item in forms.questionnaire_items(screens, "followup"):
             self.form_item(item)
         self.progress(phase="thanks")
-        self.text_screen("thanks", "thanks", "Thank you",
-                         ("Thank you for your participation in this study.",
-                          "Please let the experimenter know that you have finished."),
-                         hint="The experimenter closes this window with the space bar.")
+        self.text_screen("thanks", "thanks", screens.thanks_title, screens.thanks_text, hint=screens.thanks_hint)
 
     def finish(self, status: str) -> None:
         if status not in STATUSES:
@@ -814,25 +818,28 @@ def target_descriptions(stimulus_set: StimulusSet) -> dict[str, str]:
 
 
 def example_images(stimulus_set: StimulusSet, pipeline: FramePipeline, *, margin: float = 1.5, min_px: int = 64,
-                   descriptions: dict[str, str] | None = None) -> list[tuple[str, np.ndarray]]:
-    """Crops of one person and one red circle from the set's videos: visible and combined view.
+                   descriptions: dict[str, str] | None = None,
+                   targets: Targets | None = None) -> list[tuple[str, np.ndarray]]:
+    """Crops of one target of each kind of the protocol (``targets``; None: the preset's person and red
+    circle) from the set's videos: visible and combined view.
 
     Training videos are searched (so study targets are not shown in
     advance; study videos only if no training video has the kind). For each
     kind a target detectable in both videos is preferred (its combined crop
     shows the heat overlay), then the largest box, cropped with ``margin`` times its size around it
     (at least ``min_px`` pixels). Labels: :func:`target_label` (``descriptions``: the set's own,
-    :func:`target_descriptions`).
+    :func:`target_descriptions`; a target with no variant: the kind's ``example`` words).
 
     Returns
     -------
     list of (label, image)
         BGR uint8 crops (H, W, 3); empty for a kind that no video contains.
     """
-    labels = {"person": "a person", "circle": "a red circle"}  # a target with no variant (real footage)
+    targets = preset_targets() if targets is None else targets
+    labels = {k.kind: k.example for k in targets.kinds}  # a target with no variant (real footage)
     out: list[tuple[str, np.ndarray]] = []
     groups = [list(stimulus_set.training_videos), list(stimulus_set.study_videos)]
-    for kind in ("person", "circle"):
+    for kind in targets.kind_names:
         best = None  # (score, video, row) over the training videos, else the study videos
         for videos in groups:
             for v in videos:

@@ -3,6 +3,7 @@
 import pytest
 
 from study import forms
+from tests.helpers import thesis_screens as TS
 from study.agent_api import FormAnswer
 from study.forms import KeyInput, NumberQuestion, ChoiceQuestion, FreeTextQuestion
 
@@ -21,7 +22,7 @@ def k(name, char=None):
 
 
 def test_pre_training_has_the_six_appendix_b_items_with_their_options():
-    items = forms.PRE_TRAINING
+    items = TS.PRE_TRAINING
     assert [i.item for i in items] == ["1", "2", "3", "4", "5", "6"]
     assert items[0].options == ("No", "Yes, Explain") and items[0].text_option == "Yes, Explain"
     for i in items[1:4]:
@@ -33,7 +34,7 @@ def test_pre_training_has_the_six_appendix_b_items_with_their_options():
 
 
 def test_followup_has_four_choice_items_and_free_text_comments_as_appendix_c():
-    items = forms.FOLLOWUP
+    items = TS.FOLLOWUP
     assert [i.item for i in items] == ["1", "2", "3", "4", "5"]
     assert items[0].options == ("Yes", "No")
     assert items[1].options[0] == "Side-By-Side was easiest" and items[1].options[-1] == "Combined was easiest"
@@ -43,10 +44,10 @@ def test_followup_has_four_choice_items_and_free_text_comments_as_appendix_c():
 
 
 def test_instructions_are_appendix_a_and_name_the_marking_keys():
-    text = " ".join(forms.INSTRUCTIONS)
+    text = " ".join(TS.INSTRUCTIONS)
     assert "pressing the 'z' key when you see a Person or pressing the 'x' or '/' key" in text
     assert "confirmation text shows up at the bottom of the screen" in text
-    assert forms.INSTRUCTIONS[-1] == "Thank you for your participation in this study."
+    assert TS.INSTRUCTIONS[-1] == "Thank you for your participation in this study."
 
 
 def test_number_field_accepts_digits_only_and_backspace():
@@ -69,7 +70,7 @@ def test_number_field_refuses_empty_and_out_of_range_then_accepts_a_fix():
 
 
 def test_choice_refuses_enter_until_chosen_and_explain_needs_text():
-    q = ChoiceQuestion(forms.PRE_TRAINING[0])
+    q = ChoiceQuestion(TS.PRE_TRAINING[0])
     q.handle(k("return", "\r"))
     assert not q.done and "choose" in q.view().message
     q.handle(k("2"))  # Yes, Explain
@@ -83,7 +84,7 @@ def test_choice_refuses_enter_until_chosen_and_explain_needs_text():
 
 
 def test_arrows_move_the_choice():
-    q = ChoiceQuestion(forms.PRE_TRAINING[1])
+    q = ChoiceQuestion(TS.PRE_TRAINING[1])
     q.handle(k("down"))
     q.handle(k("down"))
     q.handle(k("down"))  # stops at the last option
@@ -91,7 +92,7 @@ def test_arrows_move_the_choice():
     assert q.handle(k("return", "\r")) and q.answer.answer == "Average"
 
 
-@pytest.mark.parametrize("item", forms.PRE_TRAINING + forms.FOLLOWUP + (forms.CONSENT, forms.REPEAT_TRAINING),
+@pytest.mark.parametrize("item", TS.PRE_TRAINING + TS.FOLLOWUP + (TS.CONSENT, forms.REPEAT_TRAINING),
                          ids=lambda i: f"{i.form}-{i.item}")
 def test_typed_answers_come_back_from_the_form_for_every_option(item):
     answers = [FormAnswer(o, "because" if o == item.text_option else "") for o in item.options] \
@@ -104,7 +105,7 @@ def test_typed_answers_come_back_from_the_form_for_every_option(item):
 
 def test_an_answer_that_is_not_an_option_is_refused():
     with pytest.raises(ValueError, match="not one of"):
-        forms.keys_for_choice(forms.FOLLOWUP[0], FormAnswer("Maybe"))
+        forms.keys_for_choice(TS.FOLLOWUP[0], FormAnswer("Maybe"))
 
 
 @pytest.mark.parametrize("value", [0, 7, 42, 999])
@@ -114,14 +115,15 @@ def test_typed_numbers_come_back(value):
 
 
 def test_post_video_questions_ask_low_tones_only_in_the_two_tone_task():
-    two = [f for f, _, _ in forms.post_video_questions("two_tone")]
-    one = [f for f, _, _ in forms.post_video_questions("one_tone")]
+    two = [f for f, _, _ in forms.post_video_questions(TS.SCREENS, "two_tone", ("high", "low"))]
+    one = [f for f, _, _ in forms.post_video_questions(TS.SCREENS, "one_tone", ("high",))]
     assert two == ["missed_reported", "marked_all_confidence", "high_tones_reported", "low_tones_reported",
                    "tone_confidence"]
     assert one == ["missed_reported", "marked_all_confidence", "high_tones_reported", "tone_confidence"]
-    assert dict((f, m) for f, _, m in forms.post_video_questions("one_tone"))["tone_confidence"] == 4
+    assert dict((f, m) for f, _, m in forms.post_video_questions(TS.SCREENS, "one_tone", ("high",)))["tone_confidence"] == 4
+    assert forms.post_video_questions(TS.SCREENS, "silent", ()) == (
+        ("missed_reported", "How many objects do you feel you saw but did not mark?", 99),
+        ("marked_all_confidence", "How confident are you that you marked all of the objects in the video? "
+                                  "(0 = very confident, 4 = not confident at all)", 4))
 
 
-def test_instruction_pages_show_every_paragraph_of_appendix_a_once_in_order():
-    covered = [i for a, b in forms.INSTRUCTION_PAGES for i in range(a, b)]
-    assert covered == list(range(len(forms.INSTRUCTIONS)))

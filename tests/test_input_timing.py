@@ -18,6 +18,7 @@ import pytest
 
 from study.clock import RealClock, VirtualClock
 from study.forms import KeyInput
+from tests.helpers import thesis_screens as TS
 from tests.helpers.files import rows
 
 WINDOW = (320, 240)
@@ -181,10 +182,12 @@ class _Events:
 
 
 def _runner(presses, *, min_screen_s=0.5, start_s=10.0):
+    from stimuli.fusion.modes import read_protocol
     from study.display import Display
     from study.session import SessionConfig, _Runner
 
     r = _Runner(SessionConfig(run=1, set_path="unused", min_screen_s=min_screen_s))
+    r.protocol = read_protocol()  # the preset's screens (prepare() reads the set's)
     r.display = Display(size=WINDOW)
     r.clock = VirtualClock(offset_s=start_s)
     r.source = _StampedKeys(presses)
@@ -226,7 +229,7 @@ def test_a_double_enter_on_a_form_does_not_skip_the_next_screen():
         r._run_form(q, "study")
         assert q.value == 3
         r.clock.advance(0.05)
-        r.text_screen("announce_one_tone", "study", "Next video", ("one tone",), hint=forms.ANNOUNCE_HINT)
+        r.text_screen("announce_one_tone", "study", "Next video", ("one tone",), hint=TS.SCREENS.announce_hint)
         assert r.clock.now() == pytest.approx(12.0)  # the announcement waited for its own space
     finally:
         r.display.close()
@@ -417,7 +420,7 @@ def test_a_form_keeps_its_layout_when_the_warning_line_or_the_explanation_box_ap
 
     display = Display(size=(1280, 720))
     try:
-        q = forms.ChoiceQuestion(forms.PRE_TRAINING[0])
+        q = forms.ChoiceQuestion(TS.PRE_TRAINING[0])
         h0 = display._layout(q.view(), 27)[1]
         q.handle(KeyInput("return", "\r"))  # refused: the warning line appears
         assert q.view().message
@@ -434,11 +437,11 @@ def test_a_form_keeps_its_layout_when_the_warning_line_or_the_explanation_box_ap
 def test_announcement_and_instruction_wording():
     from study import forms
 
-    title, paras = forms.tone_announcement("two_tone")
+    title, paras = forms.tone_announcement(TS.SCREENS, ("high", "low"))
     text = " ".join(paras)
-    assert "space bar" not in text and forms.ANNOUNCE_HINT.startswith("Press the space bar when you are ready")
-    assert "at any time during the study" not in forms.INSTRUCTIONS[0]
-    assert "already agreed to the Consent Form" in forms.INSTRUCTIONS[5]
+    assert "space bar" not in text and TS.SCREENS.announce_hint.startswith("Press the space bar when you are ready")
+    assert "at any time during the study" not in TS.INSTRUCTIONS[0]
+    assert "already agreed to the Consent Form" in TS.INSTRUCTIONS[5]
 
 
 def test_a_decoder_behind_skips_composing_the_frames_the_player_has_dropped(stim):

@@ -21,7 +21,7 @@ from scipy.special import expit
 
 from wisar_common.errors import InputError
 from study.agent_api import FormItem, TrialContext
-from study.forms import FOLLOWUP as FOLLOWUP_ITEMS, PRE_TRAINING as PRE_TRAINING_ITEMS
+from tests.helpers.thesis_screens import FOLLOWUP as FOLLOWUP_ITEMS, PRE_TRAINING as PRE_TRAINING_ITEMS
 from wisar.simulation.agent import ModelAgent
 from wisar.simulation.fast import simulate_trials
 from wisar.simulation.model import (AVERAGE_SUBJECT, answer_item, distracted, draw_subject, false_alarm_presses,
@@ -440,12 +440,15 @@ def _toml(tmp_path, text):
 
 def test_circle_key_share_is_read_from_the_file(tmp_path, params):
     runs = range(2000)
-    keys = [draw_subject(params, seed=3, run=r).circle_key for r in runs]
+    circle = {"circle": ("x", "/")}
+    keys = [draw_subject(params, seed=3, run=r).key_for("circle", circle) for r in runs]
     share = keys.count("x") / len(keys)
     p = params.subject.circle_key_x_prob
     assert set(keys) == {"x", "/"} and within(share, p, math.sqrt(p * (1 - p)), len(keys))
     always_slash = _toml(tmp_path, "[subject]\ncircle_key_x_prob = 0.0\n")
-    assert {draw_subject(always_slash, seed=3, run=r).circle_key for r in runs} == {"/"}
+    assert {draw_subject(always_slash, seed=3, run=r).key_for("circle", circle) for r in runs} == {"/"}
+    # a kind with one key is pressed with it whichever key the participant prefers
+    assert {draw_subject(always_slash, seed=3, run=r).key_for("person", {"person": ("z",)}) for r in runs} == {"z"}
     # the agent presses the circles with that key
     table = target_table(targets_csv([("c", "circle", "both", 5.0, 3.0, 16)]), fps=30.0)
     subject = draw_subject(always_slash, seed=3, run=1)

@@ -18,6 +18,7 @@ import pytest
 
 from analysis import tables as T
 from tests.helpers.study_tables import model_fit, synthetic_study
+from tests.helpers import thesis_screens as TS
 
 
 @pytest.fixture(scope="module")
@@ -124,7 +125,7 @@ def test_followup_percentages_match_counts_in_appendix_c_order(study):
     q = study[2]
     tabs = {t.key: t for t in T.followup_tables(q)}
     t34 = tabs["3.4"].values
-    assert t34["Response"].tolist() == list(T.FOLLOWUP_OPTIONS["2"])
+    assert t34["Response"].tolist() == list(TS.FOLLOWUP[1].options)
     assert t34["Count"].tolist() == [6, 10, 1, 9, 6]
     np.testing.assert_allclose(t34["Percent"], [18.75, 31.25, 3.125, 28.125, 18.75])
     assert tabs["3.4"].table["Percent"].tolist() == ["18.75%", "31.25%", "3.125%", "28.125%", "18.75%"]
@@ -137,7 +138,7 @@ def test_unknown_answer_is_appended_and_last_answer_counts():
     q = pd.DataFrame([{"run": 1, "form": "followup", "item": "1", "answer": "Yes", "text": "", "t_s": 1.0},
                       {"run": 1, "form": "followup", "item": "1", "answer": "No", "text": "", "t_s": 2.0},
                       {"run": 2, "form": "followup", "item": "1", "answer": "Maybe", "text": "", "t_s": 1.0}])
-    t = T.answer_percentages(q, "followup", "1", T.FOLLOWUP_OPTIONS["1"])
+    t = T.answer_percentages(q, "followup", "1", TS.FOLLOWUP[0].options)
     assert t.values.tolist() == [["Yes", 0, 0.0], ["No", 1, 50.0], ["Maybe", 1, 50.0]]
 
 

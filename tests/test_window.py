@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from study import forms
+from tests.helpers import thesis_screens as TS
 from study.forms import FreeTextQuestion, KeyInput
 
 TYPED = "Café ü 漢 ok"
@@ -41,7 +42,7 @@ def _type_as_x11_does(display, text: str) -> None:
 
 
 def test_accented_and_cjk_text_typed_through_sdl_events_comes_back_from_the_form(display):
-    form = FreeTextQuestion(forms.FOLLOWUP[-1])
+    form = FreeTextQuestion(TS.FOLLOWUP[-1])
     _type_as_x11_does(display, TYPED)
     keys = display.poll_keys(1.0)
     assert [k.char for k in keys] == list(TYPED)  # one press per character: none lost, none doubled
@@ -90,7 +91,7 @@ def test_the_window_s_font_draws_cjk_glyphs_not_empty_boxes(display):
 def test_a_form_with_cjk_text_is_drawn_with_its_glyphs_in_the_screenshot(display, tmp_path):
     import cv2
 
-    form = FreeTextQuestion(forms.FOLLOWUP[-1])
+    form = FreeTextQuestion(TS.FOLLOWUP[-1])
     for k in [KeyInput(c, c) for c in "漢字 かな 한글 Café"]:
         form.handle(k)
     display.draw_form(form.view())
@@ -136,7 +137,7 @@ def test_the_margins_around_a_video_are_black_after_every_kind_of_screen(display
 
 
 def test_a_full_text_box_says_its_limit_instead_of_stopping_silently():
-    item = forms.PRE_TRAINING[0]
+    item = TS.PRE_TRAINING[0]
     q = forms.ChoiceQuestion(item, max_chars=5)
     q.handle(KeyInput("2", "2"))
     for c in "abcde":
@@ -146,31 +147,31 @@ def test_a_full_text_box_says_its_limit_instead_of_stopping_silently():
     assert "at most 5 characters" in q.view().message and q._text.text == "abcde"
     q.handle(KeyInput("backspace"))
     assert q.view().message == ""
-    free = FreeTextQuestion(forms.FOLLOWUP[-1], max_chars=2)
+    free = FreeTextQuestion(TS.FOLLOWUP[-1], max_chars=2)
     for c in "xyz":
         free.handle(KeyInput(c, c))
     assert "at most 2 characters" in free.view().message and "2 of at most 2" in free.view().text_label
 
 
 def test_instruction_pages_are_all_drawn_in_one_font_size(display):
-    pages = forms.INSTRUCTION_PAGES
-    series = tuple(forms.INSTRUCTIONS[a:b] for a, b in pages)
+    pages = TS.INSTRUCTION_PAGES
+    series = pages
     sizes = []
-    for n, (a, b) in enumerate(pages, 1):
-        view = forms.TextScreen(f"p{n}", f"Instructions ({n} of 3)", forms.INSTRUCTIONS[a:b],
+    for n, page in enumerate(pages, 1):
+        view = forms.TextScreen(f"p{n}", f"Instructions ({n} of 3)", page,
                                 can_go_back=n > 1, series=series).view()
         display.draw_form(view)
         sizes.append(min(display._series_px.values()))
         assert display._layout(view, sizes[-1])[1] <= 720 * 0.92  # and each still fits
-    alone = [display._fit_px(forms.TextScreen("x", "Instructions (1 of 3)", forms.INSTRUCTIONS[a:b]).view())
-             for a, b in pages]
+    alone = [display._fit_px(forms.TextScreen("x", "Instructions (1 of 3)", page).view())
+             for page in pages]
     assert len(set(sizes)) == 1 and sizes[0] == min(alone) and len(set(alone)) > 1  # page 3 needed the smaller one
 
 
 def test_the_selection_highlight_is_centred_on_its_text(display):
     from study.display import HIGHLIGHT
 
-    q = forms.ChoiceQuestion(forms.PRE_TRAINING[1])
+    q = forms.ChoiceQuestion(TS.PRE_TRAINING[1])
     q.handle(KeyInput("2", "2"))
     display.draw_form(q.view())
     img = _surface(display)

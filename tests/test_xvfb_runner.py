@@ -314,6 +314,7 @@ import sys
 import numpy as np
 from study import forms
 from study.display import Display, fit_frame
+from tests.helpers import thesis_screens as TS
 
 display = Display(size=(1920, 1080), fullscreen=True, screenshots_dir=sys.argv[1])
 frame = fit_frame(np.full((480, 640, 3), 128, np.uint8), display.video_area)
@@ -331,7 +332,7 @@ for before in ("text", "form", "images", "other_video"):
     display.screenshot(f"video_after_{before}")
     print("shown", before, *display.frame_and_text_rects()[0], flush=True)
     sys.stdin.readline()
-q = forms.FreeTextQuestion(forms.FOLLOWUP[-1])
+q = forms.FreeTextQuestion(TS.FOLLOWUP[-1])
 for c in "漢字 かな 한글 Café ü ok":
     q.handle(forms.KeyInput(c, c))
 display.draw_form(q.view())

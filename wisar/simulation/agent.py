@@ -60,7 +60,8 @@ class ModelAgent:
             rng = rng_for(self.seed, self.run, STREAM_TRIAL, *key)
             self._plans[key] = plan_trial(table, display=trial.display, task=trial.task,
                                           duration_s=trial.frames / trial.fps, subject=self.subject,
-                                          params=self.params, rng=rng)
+                                          params=self.params, rng=rng,
+                                          keys=dict(trial.target_keys) if trial.target_keys else None)
         return self._plans[key]
 
     def plan_video(self, trial: TrialContext) -> Sequence[KeyPress]:

@@ -57,7 +57,7 @@ from scipy.special import ndtr, ndtri
 from wisar_common.errors import InputError
 from stimuli.stimulus_set import DETECTABLE_IN
 from study.agent_api import FormAnswer, FormItem, KeyPress, PostVideoAnswers
-from wisar_common.formats.session import CIRCLE_KEYS, PERSON_KEYS
+from wisar_common.formats.protocol_screens import preset_targets
 from wisar.simulation.params import ParticipantParams
 from wisar.simulation.streams import STREAM_FORM, STREAM_SUBJECT, STREAM_TRAINING, rng_for
 
@@ -79,9 +79,9 @@ class SubjectTraits:
         Multiplier (lognormal with median 1) of reaction times.
     confidence_bias : float
         Added to both latent confidences (positive = less confident).
-    circle_key : str
-        The circle key this participant uses: ``x`` (with probability
-        ``subject.circle_key_x_prob``) or ``/``.
+    second_key : bool
+        Whether this participant presses a target kind's second key where the protocol gives it two
+        (the thesis' red circle: '/' rather than 'x'; probability ``1 - subject.circle_key_x_prob``).
     training_passes : int
         How many times the participant goes through training (>= 1).
     """
@@ -91,8 +91,16 @@ class SubjectTraits:
     tone_error_factor: float
     reaction_factor: float
     confidence_bias: float
-    circle_key: str
+    second_key: bool
     training_passes: int
+
+    def key_for(self, kind: str, keys: Mapping[str, Sequence[str]]) -> str | None:
+        """The key this participant presses for ``kind`` (``keys``: the protocol's kind -> keys), None for a
+        kind without keys."""
+        ks = tuple(keys.get(kind, ()))
+        if not ks:
+            return None
+        return ks[1] if self.second_key and len(ks) > 1 else ks[0]
 
 
 def training_passes(params: ParticipantParams, rng: np.random.Generator) -> int:
@@ -108,7 +116,7 @@ def draw_subject(params: ParticipantParams, *, seed: int, run: int) -> SubjectTr
     s = params.subject
     rng = rng_for(seed, run, STREAM_SUBJECT)
     z = rng.standard_normal(5)
-    key = CIRCLE_KEYS[0] if rng.random() < params.subject.circle_key_x_prob else CIRCLE_KEYS[1]
+    second = not rng.random() < params.subject.circle_key_x_prob
     passes = training_passes(params, rng_for(seed, run, STREAM_TRAINING))
     return SubjectTraits(
         detection_logit=float(s.detection_logit_sd * z[0]),
@@ -116,13 +124,18 @@ def draw_subject(params: ParticipantParams, *, seed: int, run: int) -> SubjectTr
         tone_error_factor=float(math.exp(s.tone_error_log_sd * z[2] - s.tone_error_log_sd ** 2 / 2)),
         reaction_factor=float(math.exp(s.reaction_log_sd * z[3])),
         confidence_bias=float(s.confidence_sd * z[4]),
-        circle_key=key,
+        second_key=second,
         training_passes=passes,
     )
 
 
+def _preset_keys() -> dict[str, tuple[str, ...]]:
+    """The preset ``thesis2009``'s target kind -> keys (person 'z', red circle 'x' or '/')."""
+    return {k.kind: k.keys for k in preset_targets().kinds}
+
+
 #: The average participant (all random effects at their medians), for tests and expectations.
-AVERAGE_SUBJECT = SubjectTraits(0.0, 1.0, 1.0, 1.0, 0.0, CIRCLE_KEYS[0], 1)
+AVERAGE_SUBJECT = SubjectTraits(0.0, 1.0, 1.0, 1.0, 0.0, False, 1)
 
 
 # --------------------------------------------------------------------------- targets and detection
@@ -312,8 +325,8 @@ FALSE_ALARM_REDRAWS = 50
 
 
 def false_alarm_presses(table: pd.DataFrame, *, display: str, task: str, duration_s: float,
-                        subject: SubjectTraits, params: ParticipantParams,
-                        rng: np.random.Generator) -> tuple[list[float], list[str]]:
+                        subject: SubjectTraits, params: ParticipantParams, rng: np.random.Generator,
+                        keys: Mapping[str, Sequence[str]] | None = None) -> tuple[list[float], list[str]]:
     """False-alarm presses of one video: times (seconds) and keys.
 
     The number is Poisson with mean rate_per_min x duration_s / 60 (rate by
@@ -324,8 +337,10 @@ def false_alarm_presses(table: pd.DataFrame, *, display: str, task: str, duratio
     video less ``edge_s`` at each end (less a quarter at each end of a video
     shorter than ``4 * edge_s``), redrawn (up to :data:`FALSE_ALARM_REDRAWS`
     times) while it falls within ``clear_s`` of the in-view span of a target of
-    the same kind, so the scorer cannot take it for a hit.
+    the same kind, so the scorer cannot take it for a hit. ``keys``: the protocol's kind -> keys
+    (:meth:`SubjectTraits.key_for`; None: the preset's); a press of a kind without keys is not made.
     """
+    keys_of = _preset_keys() if keys is None else keys
     fa = params.false_alarms
     rate = params.display_level(display).false_alarms_per_min
     rate *= params.task_level(task).false_alarm_factor
@@ -333,7 +348,7 @@ def false_alarm_presses(table: pd.DataFrame, *, display: str, task: str, duratio
     lam *= trial_factor(fa.trial_cv, rng)
     n = int(rng.poisson(lam))
     times: list[float] = []
-    keys: list[str] = []
+    pressed: list[str] = []
     kinds = table["kind"].to_numpy()
     enter = table["enter_s"].to_numpy(float) - fa.clear_s
     leave = table["leave_s"].to_numpy(float) + fa.clear_s
@@ -347,9 +362,11 @@ def false_alarm_presses(table: pd.DataFrame, *, display: str, task: str, duratio
             if not np.any((a <= t) & (t <= b)):
                 break
             t = float(rng.uniform(lo, hi))
-        times.append(t)
-        keys.append(PERSON_KEYS[0] if kind == "person" else subject.circle_key)
-    return times, keys
+        key = subject.key_for(kind, keys_of)
+        if key is not None:
+            times.append(t)
+            pressed.append(key)
+    return times, pressed
 
 
 #: Presses are due at least this long before the video ends (seconds). Not a parameter: the runner
@@ -378,7 +395,8 @@ def pressable(window_s: np.ndarray, params: ParticipantParams) -> np.ndarray:
 
 
 def plan_trial(table: pd.DataFrame, *, display: str, task: str, duration_s: float,
-               subject: SubjectTraits, params: ParticipantParams, rng: np.random.Generator) -> TrialPlan:
+               subject: SubjectTraits, params: ParticipantParams, rng: np.random.Generator,
+               keys: Mapping[str, Sequence[str]] | None = None) -> TrialPlan:
     """Draw what the participant does during one video (detections, presses, false alarms).
 
     Parameters
@@ -392,7 +410,10 @@ def plan_trial(table: pd.DataFrame, *, display: str, task: str, duration_s: floa
     subject : SubjectTraits
     params : ParticipantParams
     rng : numpy.random.Generator
+    keys : mapping of str to sequence of str, optional
+        The protocol's target kind -> marking keys (``TrialContext.target_keys``); None: the preset's.
     """
+    keys = _preset_keys() if keys is None else keys
     p = detection_probabilities(table, display=display, task=task, subject=subject, params=params)
     detected = rng.random(len(table)) < p
     enter = table["enter_s"].to_numpy(float)
@@ -406,9 +427,9 @@ def plan_trial(table: pd.DataFrame, *, display: str, task: str, duration_s: floa
                               params=params, rng=rng)
         press[idx] = enter[idx] + rt
     fa_s, fa_keys = false_alarm_presses(table, display=display, task=task, duration_s=duration_s,
-                                        subject=subject, params=params, rng=rng)
-    presses = [KeyPress(float(t), PERSON_KEYS[0] if kind == "person" else subject.circle_key)
-               for t, kind in zip(press[idx], kinds[idx])]
+                                        subject=subject, params=params, rng=rng, keys=keys)
+    presses = [KeyPress(float(t), subject.key_for(kind, keys)) for t, kind in zip(press[idx], kinds[idx])
+               if subject.key_for(kind, keys) is not None]
     presses += [KeyPress(t, k) for t, k in zip(fa_s, fa_keys)]
     presses.sort(key=lambda kp: kp.video_t_s)
     table = table.assign(p_detect=p, detected=detected, press_s=press)
@@ -540,20 +561,22 @@ def _draw_option(options: Sequence[str], weights: Sequence[float] | None, rng: n
 def answer_item(item: FormItem, *, seed: int, run: int, params: ParticipantParams) -> FormAnswer:
     """The participant's answer to one questionnaire item.
 
-    Consent: the option containing "agree" (else the first). Items of
+    Consent: its one option, the protocol's ``screens.consent.agree``. Items of
     ``[questionnaire.pre_training]`` / ``[questionnaire.followup]``: drawn with
     those proportions (which must have one value per option on screen);
     follow-up item 4 copies item 2 with ``followup_4_follows_2``. Other items
-    with options: uniform. Free-text items: one of ``comments``. The free text
+    with options (choice, Likert): uniform; a Likert answer is its point's number. Number items:
+    uniform over their range. Free-text items: one of ``comments``. The free text
     of a "Yes, explain" choice: one of ``explain_texts``.
     """
     q = params.questionnaire
     rng = rng_for(seed, run, STREAM_FORM, item.form, item.item)
+    if item.kind == "number":
+        return FormAnswer(answer=str(int(rng.integers(item.minimum, item.maximum + 1))))
     if item.free_text or not item.options:
         return FormAnswer(answer="", text=str(q.comments[int(rng.integers(len(q.comments)))]))
     if item.form == "consent":
-        agree = [o for o in item.options if "agree" in o.lower()]
-        return FormAnswer(answer=agree[0] if agree else item.options[0])
+        return FormAnswer(answer=item.options[0])
     weights = q.proportions(item.form, item.item)
     if weights is not None and len(weights) != len(item.options):
         raise InputError(f"participant parameters: questionnaire.{item.form}.{item.item} has {len(weights)} "
@@ -565,9 +588,9 @@ def answer_item(item: FormItem, *, seed: int, run: int, params: ParticipantParam
             item2 = q.proportions("followup", "2")
             if item2 is not None and len(item2) == len(item.options):
                 choice = _draw_option(item.options, item2, rng_for(seed, run, STREAM_FORM, "followup", "2"))
-    answer = item.options[choice]
+    answer = (item.values or item.options)[choice]
     text = ""
-    if item.text_option is not None and answer == item.text_option:
+    if item.text_option is not None and item.options[choice] == item.text_option:
         text = str(q.explain_texts[int(rng.integers(len(q.explain_texts)))])
     return FormAnswer(answer=answer, text=text)
 

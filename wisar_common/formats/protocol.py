@@ -20,6 +20,7 @@ protocols through ``stimuli.fusion.modes.read_protocol``, which passes the regis
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import math
 import tomllib
@@ -30,6 +31,7 @@ from pathlib import Path
 from typing import Any, Collection, Mapping
 
 from wisar_common.errors import InputError
+from wisar_common.formats.protocol_screens import Screens, Targets, parse_screens, parse_targets
 
 PROTOCOL_FORMAT = "wisar-protocol/1"
 #: The shipped presets: name -> file beside this module.
@@ -42,7 +44,7 @@ PITCHES = ("high", "low")
 COUNTERBALANCING = ("table", "williams")
 
 _TOP_KEYS = {"format", "name", "description", "displays", "tasks", "tones", "design", "training", "analysis",
-             "questions"}
+             "questions", "screens", "targets", "keys"}
 #: responses.csv's own columns: a protocol's post-video question may not take one of these keys.
 _RESERVED_QUESTION_KEYS = {"run", "phase", "trial", "pass", "attempt", "video_id", "number", "display", "task",
                            "missed_reported", "marked_all_confidence", "high_tones_reported", "low_tones_reported",
@@ -244,6 +246,10 @@ class Protocol:
         SHA-256 of ``text`` (UTF-8).
     source : str
         Where it came from (a path or ``preset thesis2009``), for messages.
+    screens : Screens
+        Every text the participant reads (``[screens]``, :mod:`wisar_common.formats.protocol_screens`).
+    targets : Targets
+        The target kinds, their words and keys, and the abort chord (``[[targets]]``, ``[keys]``).
     """
 
     name: str
@@ -264,6 +270,8 @@ class Protocol:
     text: str
     sha256: str
     source: str
+    screens: Screens
+    targets: Targets
 
     @property
     def cells(self) -> tuple[Cell, ...]:
@@ -593,6 +601,9 @@ def parse_protocol(text: str, *, source: str = "protocol", modes: Collection[str
         raise _err(source, "analysis.fixed", f"unknown term {unknown_terms[0]!r}; expected terms of "
                    "display, task, video, position")
     questions = _questions(doc.get("questions", []), source)
+    targets = parse_targets(doc.get("targets"), doc.get("keys"), source=source, preset=_preset_doc())
+    screens = parse_screens(doc.get("screens"), source=source, targets=targets,
+                            tasks={t.key: len(t.pitches) for t in tasks}, preset=_preset_doc()["screens"])
     orders = {}
     for field_name, levels in (("display_order", displays), ("task_order", tasks)):
         keys = [lv.key for lv in levels]
@@ -604,8 +615,14 @@ def parse_protocol(text: str, *, source: str = "protocol", modes: Collection[str
     return Protocol(name=name, description=description, displays=displays, tasks=tasks, tone_config=tone_config,
                     study_videos=n_videos, counterbalancing=kind, table=rows, block_size=len(rows),
                     allow_unbalanced=allow_unbalanced, repeat_offer=repeat_offer, fixed=fixed,
-                    questions=questions, text=text, **orders,
+                    questions=questions, text=text, **orders, screens=screens, targets=targets,
                     sha256=hashlib.sha256(text.encode("utf-8")).hexdigest(), source=source)
+
+
+@functools.lru_cache(maxsize=1)
+def _preset_doc() -> dict[str, Any]:
+    """The preset ``thesis2009`` as parsed TOML: the screens and targets of a file that gives none."""
+    return tomllib.loads(PRESETS[DEFAULT_PROTOCOL].read_text(encoding="utf-8"))
 
 
 def protocol_text(spec: str | Path | None = None) -> tuple[str, str]:
@@ -708,4 +725,11 @@ def describe(protocol: Protocol) -> str:
     for q in p.questions:
         lines.append(f"post-video question {q.key} (0-{q.max}): {q.text}")
     lines.append(f"analysis: fixed terms {p.fixed}; participant as random intercept")
+    lines.append("targets: " + "; ".join(f"{k.kind} ({k.name}) marked with {k.keys_text}, confirmed '{k.confirmation}'"
+                                         for k in p.targets.kinds) + f"; abort {p.targets.abort}")
+    sc = p.screens
+    lines.append(f"screens: consent, {len(sc.instruction_pages)} instruction pages, "
+                 + ", ".join(f"{q.form} questionnaire ({len(q.items)} items: "
+                             + ", ".join(sorted({i.type for i in q.items})) + ")" for q in sc.questionnaires)
+                 + f", {len(sc.post_video)} post-video questions, thank-you")
     return "\n".join(lines)
