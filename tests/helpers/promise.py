@@ -185,6 +185,7 @@ def make_workspace(root: Path) -> WS:
     (root / "empty.csv").write_bytes(b"")
     (root / "latin1.txt").write_bytes(b"caf\xe9 = 1\n")
     (root / "deep.json").write_text("[" * 100_000 + "]" * 100_000)
+    _bad_screen_protocols(root)
     (root / "garbage.mp4").write_bytes(b"\x00not a video" * 100)
     (root / "sync.json").write_text(json.dumps(sync_json()))
     shutil.copyfile(w.vis, root / (NON_UTF8 + ".mp4"))
@@ -739,9 +740,32 @@ def _protocol_init(w: WS) -> list[Case]:
             Case("protocol-init-unknown-preset", ["protocol", "init", w.out / "p.toml", "--from", "thesis2099"], "")]
 
 
+#: Protocols whose screens, targets or keys are bad (``protocol check`` refuses each naming the field):
+#: name -> (the preset's text, its replacement; the field the error names).
+SCREEN_PROTOCOL_EDITS = {
+    "key-two-kinds": (('keys = ["x", "/"]', 'keys = ["x", "z"]'), "targets[1].keys[1]"),
+    "key-in-abort-chord": (('keys = ["z"]', 'keys = ["q"]'), "targets[0].keys[0]"),
+    "duplicate-item-key": (('key = "3"\ntype = "choice"', 'key = "2"\ntype = "choice"'), "screens.pre_training.items[2].key"),
+    "unknown-item-type": (('key = "5"\ntype = "free_text"', 'key = "5"\ntype = "essay"'), "screens.followup.items[4].type"),
+    "missing-consent-text": (('text = "Before you start the user study, you need', 'txt = "Before you start the user study, you need'),
+                             "screens.consent.txt"),
+}
+
+
+def _bad_screen_protocols(root: Path) -> None:
+    from wisar_common.formats.protocol import PRESETS
+
+    text = PRESETS["thesis2009"].read_text(encoding="utf-8")
+    for name, ((old, new), _) in SCREEN_PROTOCOL_EDITS.items():
+        assert old in text, name
+        (root / f"protocol-{name}.toml").write_text(text.replace(old, new, 1), encoding="utf-8")
+
+
 @command("protocol check", base=lambda w: ["protocol", "check", w.root / "nope.toml"])
 def _protocol_check(w: WS) -> list[Case]:
-    return [Case("protocol-check-missing", ["protocol", "check", w.root / "nope.toml"], ""),
+    return [*(Case(f"protocol-check-{name}", ["protocol", "check", w.root / f"protocol-{name}.toml"], field)
+              for name, (_, field) in SCREEN_PROTOCOL_EDITS.items()),
+            Case("protocol-check-missing", ["protocol", "check", w.root / "nope.toml"], ""),
             Case("protocol-check-not-toml", ["protocol", "check", w.afile], ""),
             Case("protocol-check-latin1", ["protocol", "check", w.root / "latin1.txt"], ""),
             Case("protocol-check-a-folder", ["protocol", "check", w.adir], "")]
