@@ -105,8 +105,7 @@ import pandas as pd
 
 from wisar_common.errors import InputError
 from wisar_common.formats import session as F
-from wisar_common.formats.protocol import Protocol
-from wisar_common.formats.protocol_screens import preset_targets
+from wisar_common.formats.protocol import Protocol, preset_targets
 from wisar_common.formats.schedule import SCHEDULE_FORMAT, schedule_protocol
 from wisar_common.inputs import read_versioned_json
 from stimuli.stimulus_set import StimulusSet, diff_files, load_targets, set_identity

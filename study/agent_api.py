@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import pandas as pd
 
-from wisar_common.formats.protocol_screens import preset_targets
+from wisar_common.formats.protocol import preset_targets
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ import collections
 from typing import Callable, Mapping, Sequence
 
 from wisar_common.errors import InputError
-from wisar_common.formats.protocol_screens import preset_targets
+from wisar_common.formats.protocol import preset_targets
 from study.agent_api import FormAnswer, FormItem, KeyPress, PostVideoAnswers, TrialContext
 from study.interfaces import Agent, Display
 from study.forms import CONTINUE_KEYS, REPEAT_TRAINING, KeyInput, keys_for_choice, keys_for_number

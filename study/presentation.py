@@ -54,7 +54,7 @@ import numpy as np
 
 from wisar_common.errors import InputError
 from stimuli.ir_input import iter_ir_frames
-from wisar_common.formats.protocol_screens import preset_targets
+from wisar_common.formats.protocol import preset_targets
 from study.forms import KeyInput
 from study.interfaces import Clock, Display, Frames, KeySource, ToneSink
 

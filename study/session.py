@@ -64,7 +64,8 @@ import numpy as np
 from wisar_common import __version__
 from wisar_common.errors import InputError
 from wisar_common.formats.calibration import load_calibration
-from wisar_common.formats.protocol_screens import POST_VIDEO_COLUMNS, Targets, preset_targets
+from wisar_common.formats.protocol import preset_targets
+from wisar_common.formats.protocol_screens import POST_VIDEO_COLUMNS, Targets
 from wisar_common.formats.schedule import (ToneConfig, load_schedule, schedule_protocol, tone_task_problem,
                                            write_schedule)
 from wisar_common.formats.session import (CSV_FILES, CSV_VERSION, STATUSES, responses_format, CsvLog, ResumeState, SessionFile, run_folder_state,

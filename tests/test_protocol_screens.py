@@ -5,6 +5,13 @@ screens, items and keys are refused with one line naming the field."""
 
 from __future__ import annotations
 
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+
 import pytest
 
 from stimuli.fusion.modes import COMPOSE_MODES, read_protocol
@@ -299,3 +306,58 @@ def test_bad_screens_targets_and_keys_are_refused_with_one_line_naming_the_field
         _parse(text)
     message = str(info.value)
     assert message.startswith("p.toml: ") and expected in message and "\n" not in message, message
+
+
+# ---------------------------------------------------------------------- a real X11 window
+
+_WINDOW_CHILD = r"""
+import json, sys
+from stimuli.fusion.modes import read_protocol
+from study.clock import RealClock
+from study.display import Display
+from study.presentation import play_video
+from study.ptb_keyboard import open_keyboard
+from study.rig_check import PatternFrames
+
+p = read_protocol(sys.argv[1])
+display = Display(size=(1280, 720), screenshots_dir=sys.argv[2])
+clock = RealClock()
+source = open_keyboard("sdl", display, clock)
+log = []
+play_video(display=display, clock=clock, keys=source, frames=PatternFrames(display.size, n_frames=150), fps=30.0,
+           n_frames=150, log=log.append, on_start=lambda t: print("started", flush=True),
+           confirmations=p.targets.confirmations, marking_keys=p.targets.marking_keys,
+           abort_keys=p.targets.abort_keys, screenshot_name="video")
+display.close()
+print(json.dumps([[r["event"], r.get("key")] for r in log if r["event"] in ("key", "key_other")]), flush=True)
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not (shutil.which("Xvfb") and shutil.which("xdotool")), reason="needs Xvfb and xdotool")
+def test_in_a_real_window_the_protocol_s_key_marks_and_shows_its_confirmation(tmp_path):
+    import cv2
+
+    from tests.helpers.xvfb import xvfb_display
+
+    proto = tmp_path / "custom.toml"
+    proto.write_text(CUSTOM, encoding="utf-8")
+    with xvfb_display("1280x720") as name:
+        env = dict(os.environ, DISPLAY=name, SDL_VIDEODRIVER="x11", SDL_AUDIODRIVER="dummy")
+        child = subprocess.Popen([sys.executable, "-c", _WINDOW_CHILD, str(proto), str(tmp_path / "shots")], env=env,
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            assert child.stdout.readline().startswith("started"), child.stderr.read()
+            time.sleep(0.5)
+            for key in ("m", "z"):  # the protocol's person key, then the thesis' (not a marking key here)
+                subprocess.run(["xdotool", "key", key], env=env, check=True, timeout=30)
+                time.sleep(0.6)
+            out, err = child.communicate(timeout=60)
+        finally:
+            if child.poll() is None:
+                child.kill()
+                child.wait(timeout=10)
+    assert json.loads(out.strip().splitlines()[-1]) == [["key", "m"], ["key_other", "z"]], err
+    shot = cv2.imread(str(tmp_path / "shots" / "video_confirmation.png"))
+    band = shot[600:, :, :]  # the confirmation band under the video: white text on black
+    assert shot is not None and ((band > 200).all(axis=2)).sum() > 300

@@ -57,7 +57,7 @@ from scipy.special import ndtr, ndtri
 from wisar_common.errors import InputError
 from stimuli.stimulus_set import DETECTABLE_IN
 from study.agent_api import FormAnswer, FormItem, KeyPress, PostVideoAnswers
-from wisar_common.formats.protocol_screens import preset_targets
+from wisar_common.formats.protocol import preset_targets
 from wisar.simulation.params import ParticipantParams
 from wisar.simulation.streams import STREAM_FORM, STREAM_SUBJECT, STREAM_TRAINING, rng_for
 

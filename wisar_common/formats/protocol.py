@@ -658,6 +658,12 @@ def load_protocol(spec: str | Path | None = None, *, modes: Collection[str] | No
     return parse_protocol(text, source=source, modes=modes)
 
 
+@functools.lru_cache(maxsize=1)
+def preset_targets() -> Targets:
+    """The preset ``thesis2009``'s targets and keys, for callers given none (tests, benchmarks, the rig check)."""
+    return load_protocol(DEFAULT_PROTOCOL).targets
+
+
 def protocol_from_record(record: Mapping[str, Any] | None, *, source: str) -> Protocol:
     """The protocol a schedule.json or session.json carries (``{"name", "sha256", "text"}``).
 

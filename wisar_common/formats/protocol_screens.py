@@ -19,7 +19,6 @@ braces. Each error is one line naming the field.
 
 from __future__ import annotations
 
-import functools
 import string
 from dataclasses import dataclass
 from types import SimpleNamespace
@@ -544,11 +543,3 @@ def parse_targets(targets: Any, keys: Any, *, source: str, preset: Mapping[str, 
             owner[k] = kind
         out.append(TargetKind(kind, texts["name"], texts["example"], tuple(raw), texts["confirmation"]))
     return Targets(tuple(out), abort)
-
-
-@functools.lru_cache(maxsize=1)
-def preset_targets() -> Targets:
-    """The preset ``thesis2009``'s targets and keys, for callers given none (tests, benchmarks, the rig check)."""
-    from wisar_common.formats.protocol import load_protocol  # the protocol module imports this one
-
-    return load_protocol().targets
