@@ -447,7 +447,7 @@ def _kind_problems(path: Path, protocol: Protocol) -> list[Problem]:
     except InputError:
         return []  # _check_targets reports it
     missing = sorted(set(kinds) - set(protocol.targets.kind_names))
-    return [Problem(str(path), "kind", f"targets of kind {k!r} ({int((kinds == k).sum())} rows), which protocol "
+    return [Problem(str(path), "protocol.targets", f"targets of kind {k!r} ({int((kinds == k).sum())} rows), which protocol "
                     f"{protocol.name!r} gives no keys ([[targets]] kinds {list(protocol.targets.kind_names)}): nobody "
                     f"could mark them; add a [[targets]] entry kind = {k!r}, or use a protocol that has it")
             for k in missing]

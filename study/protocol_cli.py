@@ -76,10 +76,12 @@ def _check(args: argparse.Namespace) -> int:
     if args.set:
         from stimuli.check import check_set
 
-        problems = [p for p in check_set(args.set, protocol=protocol) if p.field == "videos"]
+        # the design's videos, and target kinds of the set that the protocol gives no keys
+        problems = [p for p in check_set(args.set, protocol=protocol) if p.field in ("videos", "protocol.targets")]
         if problems:
             raise InputError("; ".join(str(p) for p in problems))
-        print(f"set {args.set}: its study videos are the design's 1-{protocol.study_videos}")
+        print(f"set {args.set}: its study videos are the design's 1-{protocol.study_videos}, and the protocol "
+              f"has keys for every target kind of its videos")
     return 0
 
 

@@ -234,6 +234,9 @@ def test_a_set_with_a_kind_the_protocol_cannot_mark_is_refused_by_check_and_run(
         run_session(SessionConfig(run=1, set_path=short_synth_set, sessions_dir=tmp_path / "s", audio="none",
                                   clock="virtual", protocol=str(proto)))
     assert not (tmp_path / "s" / "run-0001").exists()
+    cli = subprocess.run(["wisar", "protocol", "check", str(proto), "--set", str(short_synth_set)],
+                         capture_output=True, text=True, timeout=300)
+    assert cli.returncode == 2 and "kind 'circle'" in cli.stderr and len(cli.stderr.strip().splitlines()) == 1
     # a kind the protocol has and the set lacks is harmless (nothing of it to find)
     extra = _edit(('[keys]', '[[targets]]\nkind = "vehicle"\nname = "Car"\nexample = "a car"\nkeys = ["c"]\n'
                    'confirmation = "Car marked"\n\n[keys]'))
