@@ -25,7 +25,7 @@ from wisar_common.errors import InputError
 from wisar_common.formats.protocol import preset_targets
 from study.agent_api import FormAnswer, FormItem, KeyPress, PostVideoAnswers, TrialContext
 from study.interfaces import Agent, Display
-from study.forms import CONTINUE_KEYS, REPEAT_TRAINING, KeyInput, keys_for_choice, keys_for_number
+from study.forms import CONTINUE_KEYS, KeyInput, keys_for_choice, keys_for_number
 
 
 class KeyboardSource:
@@ -138,7 +138,8 @@ class ScriptedSource:
 
     def on_repeat_offer(self, passes_done: int) -> None:
         again = bool(self.agent.repeat_training(passes_done))
-        self._typed.extend(keys_for_choice(REPEAT_TRAINING, FormAnswer(REPEAT_TRAINING.options[0 if again else 1])))
+        choice = "1" if again else "2"  # the offer's options: repeat, then start the study (forms.repeat_item)
+        self._typed.extend([KeyInput(key=choice, char=choice), KeyInput(key="return", char="\r")])
 
     def on_video(self, trial: TrialContext) -> None:
         self._plan = sorted(self.agent.plan_video(trial), key=lambda k: k.video_t_s)

@@ -88,9 +88,9 @@ always reserved so the layout does not move when it appears, and
 # thesis' Appendices A-C, wisar_common/formats/protocols/thesis2009.toml); these functions turn them
 # into the forms below.
 
-REPEAT_TRAINING = FormItem("training", "repeat", "You have finished the training section. Would you like to go "
-                           "through the training once more before the study starts?",
-                           ("Yes, repeat the training", "No, start the study"))
+def repeat_item(screens: Screens) -> FormItem:
+    """The offer to repeat the training (form ``training``, item ``repeat``): options yes, then no."""
+    return FormItem("training", "repeat", screens.repeat_text, (screens.repeat_yes, screens.repeat_no))
 
 
 def consent_item(screens: Screens) -> FormItem:

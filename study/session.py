@@ -65,7 +65,7 @@ from wisar_common import __version__
 from wisar_common.errors import InputError
 from wisar_common.formats.calibration import load_calibration
 from wisar_common.formats.protocol import preset_targets
-from wisar_common.formats.protocol_screens import POST_VIDEO_COLUMNS, Targets
+from wisar_common.formats.protocol_screens import POST_VIDEO_COLUMNS, Screens, Targets
 from wisar_common.formats.schedule import (ToneConfig, load_schedule, schedule_protocol, tone_task_problem,
                                            write_schedule)
 from wisar_common.formats.session import (CSV_FILES, CSV_VERSION, STATUSES, responses_format, CsvLog, ResumeState, SessionFile, run_folder_state,
@@ -531,10 +531,10 @@ class _Runner:
     def examples(self) -> None:
         self.progress(phase="examples")
         images = example_images(self.sset, self._pipeline, descriptions=getattr(self, "target_descriptions", None),
-                                targets=self.protocol.targets)
+                                targets=self.protocol.targets, screens=self.protocol.screens)
         self.source.on_text_screen("examples")
         onset, ready = self._show_screen("examples", "examples", lambda: self.display.draw_images(
-            "examples", "Example targets", images, "Press the space bar to continue."))
+            "examples", self.protocol.screens.examples_title, images, self.protocol.screens.examples_hint))
         screen = forms.TextScreen("examples", "", ())
         while True:
             now = self.clock.now()
@@ -697,9 +697,10 @@ class _Runner:
             else:
                 self.progress(phase="training", item="repeat", **{"pass": pass_no})
                 self.source.on_repeat_offer(pass_no)
-                form = forms.ChoiceQuestion(forms.REPEAT_TRAINING, title="Training")
+                offer = forms.repeat_item(self.protocol.screens)
+                form = forms.ChoiceQuestion(offer, title=self.protocol.screens.repeat_title)
                 self._run_form(form, "training", **{"pass": pass_no})
-                again = form.answer.answer == forms.REPEAT_TRAINING.options[0]
+                again = form.answer.answer == offer.options[0]
                 repeats.append(again)
                 self.session.update(training_repeats=repeats)
             if not again:
@@ -820,7 +821,7 @@ def target_descriptions(stimulus_set: StimulusSet) -> dict[str, str]:
 
 def example_images(stimulus_set: StimulusSet, pipeline: FramePipeline, *, margin: float = 1.5, min_px: int = 64,
                    descriptions: dict[str, str] | None = None,
-                   targets: Targets | None = None) -> list[tuple[str, np.ndarray]]:
+                   targets: Targets | None = None, screens: Screens | None = None) -> list[tuple[str, np.ndarray]]:
     """Crops of one target of each kind of the protocol (``targets``; None: the preset's person and red
     circle) from the set's videos: visible and combined view.
 
@@ -829,7 +830,8 @@ def example_images(stimulus_set: StimulusSet, pipeline: FramePipeline, *, margin
     kind a target detectable in both videos is preferred (its combined crop
     shows the heat overlay), then the largest box, cropped with ``margin`` times its size around it
     (at least ``min_px`` pixels). Labels: :func:`target_label` (``descriptions``: the set's own,
-    :func:`target_descriptions`; a target with no variant: the kind's ``example`` words).
+    :func:`target_descriptions`; a target with no variant: the kind's ``example`` words), then the
+    protocol's ``screens.examples`` lines (``screens``; None: the preset's).
 
     Returns
     -------
@@ -837,6 +839,7 @@ def example_images(stimulus_set: StimulusSet, pipeline: FramePipeline, *, margin
         BGR uint8 crops (H, W, 3); empty for a kind that no video contains.
     """
     targets = preset_targets() if targets is None else targets
+    screens = read_protocol().screens if screens is None else screens
     labels = {k.kind: k.example for k in targets.kinds}  # a target with no variant (real footage)
     out: list[tuple[str, np.ndarray]] = []
     groups = [list(stimulus_set.training_videos), list(stimulus_set.study_videos)]
@@ -879,8 +882,8 @@ def example_images(stimulus_set: StimulusSet, pipeline: FramePipeline, *, margin
         y0, y1 = int(max(0, cy - half)), int(min(h, cy + half))
         label = target_label(kind, str(row.get("variant", "") or ""), default=labels[kind],
                              descriptions=descriptions)
-        out.append((f"{label}\nin the visible video", vis[y0:y1, x0:x1].copy()))
-        out.append((f"{label}\nin the combined display", fused[y0:y1, x0:x1].copy()))
+        out.append((f"{label}\n{screens.examples_visible}", vis[y0:y1, x0:x1].copy()))
+        out.append((f"{label}\n{screens.examples_combined}", fused[y0:y1, x0:x1].copy()))
     return out
 
 

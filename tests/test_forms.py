@@ -92,7 +92,7 @@ def test_arrows_move_the_choice():
     assert q.handle(k("return", "\r")) and q.answer.answer == "Average"
 
 
-@pytest.mark.parametrize("item", TS.PRE_TRAINING + TS.FOLLOWUP + (TS.CONSENT, forms.REPEAT_TRAINING),
+@pytest.mark.parametrize("item", TS.PRE_TRAINING + TS.FOLLOWUP + (TS.CONSENT, forms.repeat_item(TS.SCREENS)),
                          ids=lambda i: f"{i.form}-{i.item}")
 def test_typed_answers_come_back_from_the_form_for_every_option(item):
     answers = [FormAnswer(o, "because" if o == item.text_option else "") for o in item.options] \

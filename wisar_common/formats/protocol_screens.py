@@ -40,10 +40,13 @@ _TONE_COLUMNS = {"high_tones_reported", "low_tones_reported", "tone_confidence"}
 ABORT_MODIFIERS = ("ctrl", "alt")
 _PLACEHOLDER_ATTRS = ("name", "keys", "example")
 
-_SCREENS = {"consent", "instructions", "announce", "pre_training", "followup", "post_video", "thanks"}
+_SCREENS = {"consent", "instructions", "examples", "announce", "repeat", "pre_training", "followup", "post_video",
+            "thanks"}
 _FIELDS = {
     "consent": {"title", "text", "agree"},
     "instructions": {"title", "pages"},
+    "examples": {"title", "hint", "visible", "combined"},
+    "repeat": {"title", "text", "yes", "no"},
     "announce": {"title", "no_tones", "one_tone", "two_tones", "reminder", "hint"},
     "questionnaire": {"title", "note", "items"},
     "post_video": {"title", "questions"},
@@ -218,6 +221,12 @@ class Screens:
         Each instruction page's title, followed by `` (n of N)``.
     instruction_pages : tuple of tuple of str
         The pages' paragraphs.
+    examples_title, examples_hint : str
+        The example screen's title and hint line.
+    examples_visible, examples_combined : str
+        The line under a target's label on its visible and on its combined crop.
+    repeat_title, repeat_text, repeat_yes, repeat_no : str
+        The offer to repeat the training after a pass: its title, question and two options.
     announce_title : str
         The screen before a video.
     announce_no_tones, announce_one_tone, announce_two_tones : tuple of str
@@ -240,6 +249,14 @@ class Screens:
     consent_agree: str
     instructions_title: str
     instruction_pages: tuple[tuple[str, ...], ...]
+    examples_title: str
+    examples_hint: str
+    examples_visible: str
+    examples_combined: str
+    repeat_title: str
+    repeat_text: str
+    repeat_yes: str
+    repeat_no: str
     announce_title: str
     announce_no_tones: tuple[str, ...]
     announce_one_tone: tuple[str, ...]
@@ -464,6 +481,8 @@ def parse_screens(screens: Any, *, source: str, targets: Targets, tasks: Mapping
         raise _err(source, "screens.instructions.pages", "missing; expected a list of pages, each a list of "
                    "paragraphs" if pages is None else f"expected a non-empty list of pages, got {pages!r}")
     announce = _table(screens["announce"], "screens.announce", source, _FIELDS["announce"])
+    examples = _table(screens["examples"], "screens.examples", source, _FIELDS["examples"])
+    repeat = _table(screens["repeat"], "screens.repeat", source, _FIELDS["repeat"])
     thanks = _table(screens["thanks"], "screens.thanks", source, _FIELDS["thanks"])
     post_title, post = _post_video(screens["post_video"], t, source, tasks)
     return Screens(
@@ -472,6 +491,14 @@ def parse_screens(screens: Any, *, source: str, targets: Targets, tasks: Mapping
         consent_agree=t.fill(consent.get("agree"), "screens.consent.agree"),
         instructions_title=t.fill(instructions.get("title"), "screens.instructions.title"),
         instruction_pages=tuple(t.paragraphs(p, f"screens.instructions.pages[{i}]") for i, p in enumerate(pages)),
+        examples_title=t.fill(examples.get("title"), "screens.examples.title"),
+        examples_hint=t.fill(examples.get("hint"), "screens.examples.hint"),
+        examples_visible=t.fill(examples.get("visible"), "screens.examples.visible"),
+        examples_combined=t.fill(examples.get("combined"), "screens.examples.combined"),
+        repeat_title=t.fill(repeat.get("title"), "screens.repeat.title"),
+        repeat_text=t.fill(repeat.get("text"), "screens.repeat.text"),
+        repeat_yes=t.fill(repeat.get("yes"), "screens.repeat.yes"),
+        repeat_no=t.fill(repeat.get("no"), "screens.repeat.no"),
         announce_title=t.fill(announce.get("title"), "screens.announce.title"),
         announce_no_tones=t.paragraphs(announce.get("no_tones"), "screens.announce.no_tones"),
         announce_one_tone=t.paragraphs(announce.get("one_tone"), "screens.announce.one_tone"),
