@@ -62,10 +62,6 @@ CSV_VERSION = 2
 #: Session status values in session.json.
 STATUSES = ("running", "completed", "aborted", "interrupted")
 
-#: Keys that mark a target (Appendix A): 'z' person, 'x' or '/' red circle (logged in events.csv ``key``).
-PERSON_KEYS = ("z",)
-CIRCLE_KEYS = ("x", "/")
-
 EVENT_COLUMNS = ("t_s", "event", "phase", "trial", "pass", "attempt", "video_id",
                  "frame", "video_t_s", "key", "detail")
 #: Values of the ``event`` column.
