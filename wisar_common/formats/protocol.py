@@ -20,6 +20,7 @@ protocols through ``stimuli.fusion.modes.read_protocol``, which passes the regis
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import math
 import tomllib
@@ -30,6 +31,7 @@ from pathlib import Path
 from typing import Any, Collection, Mapping
 
 from wisar_common.errors import InputError
+from wisar_common.formats.protocol_screens import Screens, Targets, parse_screens, parse_targets
 
 PROTOCOL_FORMAT = "wisar-protocol/1"
 #: The shipped presets: name -> file beside this module.
@@ -48,7 +50,7 @@ ORDERS = ("random", "fixed", "latin", "williams")
 TRAINING_CELLS = ("spread", "all")
 
 _TOP_KEYS = {"format", "name", "description", "displays", "tasks", "tones", "design", "training", "analysis",
-             "questions"}
+             "questions", "screens", "targets", "keys"}
 #: responses.csv's own columns: a protocol's post-video question may not take one of these keys.
 _RESERVED_QUESTION_KEYS = {"run", "phase", "trial", "pass", "attempt", "video_id", "number", "display", "task",
                            "missed_reported", "marked_all_confidence", "high_tones_reported", "low_tones_reported",
@@ -281,6 +283,10 @@ class Protocol:
         SHA-256 of ``text`` (UTF-8).
     source : str
         Where it came from (a path or ``preset thesis2009``), for messages.
+    screens : Screens
+        Every text the participant reads (``[screens]``, :mod:`wisar_common.formats.protocol_screens`).
+    targets : Targets
+        The target kinds, their words and keys, and the abort chord (``[[targets]]``, ``[keys]``).
     """
 
     name: str
@@ -301,6 +307,8 @@ class Protocol:
     text: str
     sha256: str
     source: str
+    screens: Screens
+    targets: Targets
     # the design's order and training rules (defaults: the thesis')
     training: TrainingRule = TrainingRule()
     order: str = "random"
@@ -712,6 +720,9 @@ def parse_protocol(text: str, *, source: str = "protocol", modes: Collection[str
                    "every participant sees video n at position n, so the two terms are the same; drop one of "
                    "them, or choose another design.order")
     questions = _questions(doc.get("questions", []), source)
+    targets = parse_targets(doc.get("targets"), doc.get("keys"), source=source, preset=_preset_doc())
+    screens = parse_screens(doc.get("screens"), source=source, targets=targets,
+                            tasks={t.key: len(t.pitches) for t in tasks}, preset=_preset_doc()["screens"])
     orders = {}
     for field_name, levels in (("display_order", displays), ("task_order", tasks)):
         keys = [lv.key for lv in levels]
@@ -724,9 +735,15 @@ def parse_protocol(text: str, *, source: str = "protocol", modes: Collection[str
                     study_videos=n_videos, counterbalancing=kind, table=rows,
                     block_size=len(rows) * (len(order_rows) or 1),
                     allow_unbalanced=allow_unbalanced, repeat_offer=repeat_offer, fixed=fixed,
-                    questions=questions, text=text, **orders,
+                    questions=questions, text=text, **orders, screens=screens, targets=targets,
                     sha256=hashlib.sha256(text.encode("utf-8")).hexdigest(), source=source,
                     training=training_rule, order=order_rule, order_rows=order_rows)
+
+
+@functools.lru_cache(maxsize=1)
+def _preset_doc() -> dict[str, Any]:
+    """The preset ``thesis2009`` as parsed TOML: the screens and targets of a file that gives none."""
+    return tomllib.loads(PRESETS[DEFAULT_PROTOCOL].read_text(encoding="utf-8"))
 
 
 def protocol_text(spec: str | Path | None = None) -> tuple[str, str]:
@@ -760,6 +777,12 @@ def load_protocol(spec: str | Path | None = None, *, modes: Collection[str] | No
     """
     text, source = protocol_text(spec)
     return parse_protocol(text, source=source, modes=modes)
+
+
+@functools.lru_cache(maxsize=1)
+def preset_targets() -> Targets:
+    """The preset ``thesis2009``'s targets and keys, for callers given none (tests, benchmarks, the rig check)."""
+    return load_protocol(DEFAULT_PROTOCOL).targets
 
 
 def protocol_from_record(record: Mapping[str, Any] | None, *, source: str) -> Protocol:
@@ -903,6 +926,13 @@ def describe(protocol: Protocol) -> str:
     for q in p.questions:
         lines.append(f"post-video question {q.key} (0-{q.max}): {q.text}")
     lines.append(f"analysis: fixed terms {p.fixed}; participant as random intercept")
+    lines.append("targets: " + "; ".join(f"{k.kind} ({k.name}) marked with {k.keys_text}, confirmed '{k.confirmation}'"
+                                         for k in p.targets.kinds) + f"; abort {p.targets.abort}")
+    sc = p.screens
+    lines.append(f"screens: consent, {len(sc.instruction_pages)} instruction pages, "
+                 + ", ".join(f"{q.form} questionnaire ({len(q.items)} items: "
+                             + ", ".join(sorted({i.type for i in q.items})) + ")" for q in sc.questionnaires)
+                 + f", {len(sc.post_video)} post-video questions, thank-you")
     return "\n".join(lines)
 
 
