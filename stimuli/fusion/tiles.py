@@ -41,6 +41,11 @@ _REMAP_ROW_PIXELS = 32000
 _MAX_STACK_ROWS = 32000
 #: With more than this fraction of the tiles hot, one full-frame pass is cheaper than the tiles.
 _FULL_FRAME_FRACTION = 0.6
+#: ``mode`` of every numpy take into a work buffer: with the default ``"raise"`` numpy buffers ``out`` (a
+#: temporary the size of the result, then a copy: numpy.take's documentation), which made the per-frame
+#: takes 2-10x slower. The indices are the geometry's own (tiles, tile rows, integral-image corners),
+#: always in range, so clipping never changes one.
+_TAKE = "clip"
 #: No hot tile.
 _NO_TILES = np.empty(0, np.intp)
 _NO_TILES.flags.writeable = False
@@ -142,7 +147,7 @@ class _HotTileFuser:
             return _NO_TILES, []
         cv2.integral(hot, sum=self.ir_hot_sum, sdepth=cv2.CV_32S)
         flat = self.ir_hot_sum_flat
-        a, b, c, d = flat.take(self.tile_box, out=self.tile_corners)  # (n,) each
+        a, b, c, d = flat.take(self.tile_box, out=self.tile_corners, mode=_TAKE)  # (n,) each
         # the box sum d - b - c + a is non-zero where d - b != c - a (one subtraction fewer); the method
         # nonzero() of the 1-D array, as np.flatnonzero's wrapper costs as much as the work here
         tiles = np.not_equal(d - b, c - a).nonzero()[0]
@@ -222,13 +227,13 @@ class _HotTileFuser:
             ir_v = self._remap_tiles(ir, tiles)
         else:  # _remap_tiles' one-piece case, inlined
             ir_v = sc.stacked.ir[:k]
-            cv2.remap(ir, g.tile_map_x.take(tiles, axis=0, out=sc.tile_mx[:k]).reshape(1, -1),
-                      g.tile_map_y.take(tiles, axis=0, out=sc.tile_my[:k]).reshape(1, -1), cv2.INTER_LINEAR,
+            cv2.remap(ir, g.tile_map_x.take(tiles, axis=0, out=sc.tile_mx[:k], mode=_TAKE).reshape(1, -1),
+                      g.tile_map_y.take(tiles, axis=0, out=sc.tile_my[:k], mode=_TAKE).reshape(1, -1), cv2.INTER_LINEAR,
                       dst=ir_v.reshape(1, -1), borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        rows = g.tile_rows.take(tiles, axis=0, out=sc.tile_idx[:k]).reshape(-1)
+        rows = g.tile_rows.take(tiles, axis=0, out=sc.tile_idx[:k], mode=_TAKE).reshape(-1)
         flat = sc.tile_vis[:k]
         items = flat.reshape(-1).view(self.row_item)
-        visible.reshape(-1).view(self.row_item).take(rows, out=items)
+        visible.reshape(-1).view(self.row_item).take(rows, out=items, mode=_TAKE)
         hot = _blend(flat, ir_v, t, self.alpha, self.table, flat, sc.stack(k))
         # the output copy after the blend, so the scatter finds it in the cache (see _fused_tiles)
         if out is None:
@@ -293,8 +298,8 @@ class _HotTileFuser:
         """The aligned IR of the tiles ``chunk`` (k,), stacked: (k, th * tw) uint8, a view of scratch."""
         g, sc = self.geo, self.scratch
         k = chunk.size
-        mx = g.tile_map_x.take(chunk, axis=0, out=sc.tile_mx[:k])
-        my = g.tile_map_y.take(chunk, axis=0, out=sc.tile_my[:k])
+        mx = g.tile_map_x.take(chunk, axis=0, out=sc.tile_mx[:k], mode=_TAKE)
+        my = g.tile_map_y.take(chunk, axis=0, out=sc.tile_my[:k], mode=_TAKE)
         dst = sc.stacked.ir[:k]
         pixels = k * mx.shape[1]
         if pixels > _SERIAL_REMAP_PIXELS:
@@ -325,8 +330,8 @@ class _HotTileFuser:
             # The frame seen as a 1-D array of tile rows (tw pixels each, one opaque item): a 1-D take/put
             # gathers and scatters the tiles' pixel rows faster than numpy's 2-index fancy indexing
             # grid[ty, :, tx] (OpenCV has no call for either).
-            rows = g.tile_rows.take(chunk, axis=0, out=sc.tile_idx[:k]).reshape(-1)
-            src.reshape(-1).view(self.row_item).take(rows, out=flat.reshape(-1).view(self.row_item))
+            rows = g.tile_rows.take(chunk, axis=0, out=sc.tile_idx[:k], mode=_TAKE).reshape(-1)
+            src.reshape(-1).view(self.row_item).take(rows, out=flat.reshape(-1).view(self.row_item), mode=_TAKE)
             return flat, rows
         (tw, th), (ntx, _) = g.tile, g.tiles
         ty, tx = np.divmod(chunk, ntx)
