@@ -1,6 +1,9 @@
 """FramePipeline: the IR-to-visible map against the true synthetic mount
 (cv2.projectPoints of far scene points), the sparse fused frame against
-fuse() on the full remap, and the presentation frames."""
+fuse() on the full remap and, on real frames, against Eq. 2.5/2.6 computed
+exactly (bilinear warp in float64, colorsys HSV), and the presentation frames."""
+
+import colorsys
 
 import cv2
 import numpy as np
@@ -10,6 +13,7 @@ from wisar_common.formats.calibration import Calibration, CameraCalibration
 from stimuli.fusion import FramePipeline, fuse
 from stimuli.fusion.geometry import _distort_normalized
 from stimuli.synthetic.mount import DEFAULT_MOUNT, Mount, Camera
+from tests.helpers.real import real_path
 
 
 def calibration_of(mount: Mount) -> Calibration:
@@ -311,3 +315,72 @@ def test_stacked_tiles_remapped_in_several_pieces_stay_exact(monkeypatch):
     ir = random_ir(rng, (320, 240), "blobs")
     assert p.hot_region(ir).mean() > 1000 / (640 * 480)   # more than one piece
     assert np.array_equal(p.fused(vis, ir), fuse(vis, p.aligned_ir(ir)))
+
+
+def bilinear(ir: np.ndarray, map_x: np.ndarray, map_y: np.ndarray) -> np.ndarray:
+    """The IR frame read bilinearly at the maps in float64, 0 outside the frame, unrounded: (H, W)."""
+    h, w = ir.shape
+    mx, my = map_x.astype(np.float64), map_y.astype(np.float64)
+    x0, y0 = np.floor(mx).astype(np.int64), np.floor(my).astype(np.int64)
+    fx, fy = mx - x0, my - y0
+    src = ir.astype(np.float64)
+
+    def at(yy, xx):
+        inside = (xx >= 0) & (xx < w) & (yy >= 0) & (yy < h)
+        return np.where(inside, src[np.clip(yy, 0, h - 1), np.clip(xx, 0, w - 1)], 0.0)
+
+    return ((1 - fx) * (1 - fy) * at(y0, x0) + fx * (1 - fy) * at(y0, x0 + 1)
+            + (1 - fx) * fy * at(y0 + 1, x0) + fx * fy * at(y0 + 1, x0 + 1))
+
+
+def exact_fused(visible: np.ndarray, level: np.ndarray, *, threshold: int, alpha: float,
+                hue_deg: float) -> np.ndarray:
+    """Eq. 2.5/2.6 of an aligned IR image of grey levels without OpenCV: the overlay from colorsys, the blend
+    unrounded, (H, W, 3) float64."""
+    colour = np.array([[255 * c for c in colorsys.hsv_to_rgb((hue_deg % 360) / 360, g / 255, g / 255)][::-1]
+                       for g in range(256)])
+    v = visible.astype(np.float64)
+    return np.where((level > threshold)[..., None], v * (1 - alpha) + colour[level] * alpha, v)
+
+
+def real_pairs():
+    """(name, visible BGR, raw IR, calibration) of real frames at the thesis' and at a current drone's sizes."""
+    from stimuli.calibration.factory import calibration_from_similarity
+
+    # FLIR T420: its own visible image (resized to the thesis' 640x480) and its raw IR with min-max gain (320x240)
+    vis = cv2.resize(cv2.imread(str(real_path("stills", "flir_vis_small.png"))), (640, 480),
+                     interpolation=cv2.INTER_AREA)
+    ir = cv2.imread(str(real_path("stills", "flir_ir8_autogain.png")), cv2.IMREAD_GRAYSCALE)
+    yield "flir_t420", vis, ir, calibration_of(DEFAULT_MOUNT)
+    # LLVIP: a registered night street pair, the IR (decoded as BGR) halved to 640x512 under a 1280x1024 visible
+    llvip = real_path("stills", "llvip")
+    vis = cv2.imread(str(llvip / "Train_LLVIP_vi" / "010001.jpg"))
+    ir = cv2.resize(cv2.imread(str(llvip / "Train_LLVIP_ir" / "010001.jpg")), (640, 512), interpolation=cv2.INTER_AREA)
+    yield "llvip", vis, ir, calibration_from_similarity(2.0, 3.5, -2.25, visible_size=(1280, 1024), ir_size=(640, 512))
+    # the aerial baboons (IR 640x512) under the same street's visible frame: a small hot share
+    aerial = cv2.imread(str(real_path("stills", "flirpy", "baboons_aerial.jpg")), cv2.IMREAD_GRAYSCALE)
+    yield "aerial", vis, aerial, calibration_from_similarity(2.0, 0.0, 0.0, visible_size=(1280, 1024),
+                                                             ir_size=(640, 512))
+
+
+@pytest.mark.parametrize("threshold", [150, "scene", "p90"])
+def test_fused_real_frames_are_the_exact_equations_within_one_grey_level_and_fuse_bit_for_bit(threshold):
+    for name, vis, ir_raw, cal in real_pairs():
+        p = FramePipeline(cal, threshold=threshold)
+        grey = ir_raw if ir_raw.ndim == 2 else cv2.cvtColor(ir_raw, cv2.COLOR_BGR2GRAY)
+        t = p.resolve_threshold(ir_raw)
+        aligned = p.aligned_ir(ir_raw)
+        expected = fuse(vis, aligned, threshold=t)
+        share = (aligned > t).mean()
+        assert 0.0001 < share < 0.95, (name, threshold, share)   # something is painted, and not all
+        got = p.fused(vis, ir_raw)
+        assert np.array_equal(got, expected), name
+        inplace = vis.copy()
+        assert p.fused(inplace, ir_raw, out=inplace) is inplace and np.array_equal(inplace, expected), name
+        out = np.empty_like(vis)
+        assert p.fused(vis, ir_raw, out=out) is out and np.array_equal(out, expected), name
+        # the warp: the exact bilinear value rounded to nearest (a half either way; OpenCV computes in float32)
+        assert np.abs(aligned - bilinear(grey, *p.maps)).max() <= 0.5 + 1e-4, name
+        # Eq. 2.5/2.6 on it: within one grey level of the real-valued equations
+        err = np.abs(got - exact_fused(vis, aligned, threshold=t, alpha=p.alpha, hue_deg=p.hue_deg))
+        assert err.max() <= 1.0 and err.mean() < 0.3, (name, threshold, err.max(), err.mean())

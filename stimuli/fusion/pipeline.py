@@ -256,7 +256,8 @@ class FramePipeline:
         """The visible pixels :meth:`fused` resamples and blends for this IR frame.
 
         Every visible pixel whose aligned IR value is above the threshold is
-        in it (tiles whose IR footprint holds a hot IR pixel).
+        in it: the tiles with a hot IR pixel in their IR footprint (or next to
+        it, for the few footprints smaller than the largest).
 
         Returns
         -------

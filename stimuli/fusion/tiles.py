@@ -6,9 +6,11 @@ is decided at IR resolution: a bilinear sample is never brighter than its
 four source pixels, so a visible pixel can be hot only if one of the IR
 pixels around its map position is. The visible frame is split into tiles
 (:mod:`stimuli.fusion.geometry` precomputes for each tile the IR pixel box its
-map reads from), and per frame the hot IR pixels in each box are counted (an
-integral image of the thresholded raw IR frame). Only the hot tiles are
-remapped and blended, stacked into one image so that each step is one OpenCV
+map reads from), and per frame the thresholded raw IR frame is dilated by the
+largest box, so that one byte per tile says whether a hot pixel lies in the
+window of that size at the corner of its box (larger than the box for the few
+smaller boxes: a tile more, never one less). Only the hot tiles are remapped
+and blended, stacked into one image so that each step is one OpenCV
 call (the cv2.remap of a pixel does not depend on where it sits, so the result
 is the full remap's); the rest of the frame is a plain copy, or untouched when
 fusing in place. The tiles' visible pixels are gathered and scattered as whole
@@ -121,17 +123,22 @@ class _HotTileFuser:
         self.scratch = _Scratch(geo.vis_size, geo.tile, min(ntx * nty, self.stack_tiles))
         w, h = geo.ir_size
         self.ir_hot = np.empty((h, w), np.uint8)            # per frame: the thresholded raw IR frame
-        self.ir_hot_sum = np.empty((h + 1, w + 1), np.int32)  # and its integral image
+        self.ir_hot_sum = np.empty((h + 1, w + 1), np.int32)  # and its integral image (for the strips)
         self.ir_hot_sum_flat = self.ir_hot_sum.reshape(-1)    # (a view: cv2.integral writes into the buffer)
         # a tile row (tw BGR pixels) as one opaque item, for 1-D take/put
         self.row_item = np.dtype((np.void, 3 * tw))
         # Set up once what hot_tiles reads per frame (at 640x480 a frame's Python overhead is a third of its
-        # time): the tiles' and the strips' integral-image corners apart, contiguous, and their output buffer.
+        # time): each tile's window in the dilated hot mask, the strips' integral-image corners, the buffers.
         n_tiles = ntx * nty
         self.n_tiles = n_tiles
-        self.tile_box = np.ascontiguousarray(geo.box_index[:, :n_tiles])
+        kernel, window = _tile_windows(geo.box_index[:, :n_tiles], geo.ir_size)
+        self.hot_kernel = kernel
+        self.tile_window = window
+        # the dilated hot mask, flat, with one cell more that is never hot (the window of unseen tiles)
+        self.ir_near_flat = np.zeros(h * w + 1, np.uint8)
+        self.ir_near = self.ir_near_flat[: h * w].reshape(h, w)
+        self.tile_hot = np.empty(n_tiles, np.uint8)
         self.strip_box = np.ascontiguousarray(geo.box_index[:, n_tiles:])
-        self.tile_corners = np.empty(self.tile_box.shape, np.int32)
         self.full_frame_tiles = _FULL_FRAME_FRACTION * n_tiles
         self.one_chunk_layout = not geo.undistort_visible and ntx * tw == geo.vis_size[0]
         self.tile_pixels = tw * th
@@ -145,15 +152,18 @@ class _HotTileFuser:
         hot = cv2.compare(ir, t, cv2.CMP_GT, dst=self.ir_hot)
         if not cv2.countNonZero(hot):
             return _NO_TILES, []
-        cv2.integral(hot, sum=self.ir_hot_sum, sdepth=cv2.CV_32S)
-        flat = self.ir_hot_sum_flat
-        a, b, c, d = flat.take(self.tile_box, out=self.tile_corners, mode=_TAKE)  # (n,) each
-        # the box sum d - b - c + a is non-zero where d - b != c - a (one subtraction fewer); the method
-        # nonzero() of the 1-D array, as np.flatnonzero's wrapper costs as much as the work here
-        tiles = np.not_equal(d - b, c - a).nonzero()[0]
+        # A tile can be hot only if its IR box holds a hot pixel; every box fits in the kernel's window at
+        # its top-left corner, so the mask dilated by the kernel (anchored there) is non-zero at that corner
+        # for every such tile (and for a few whose box, smaller than the kernel, is only near one). One
+        # dilation and one take of a byte per tile: half the time of the boxes' sums from an integral image.
+        cv2.dilate(hot, self.hot_kernel, dst=self.ir_near, anchor=(0, 0))
+        # the method nonzero() of the 1-D array, as np.flatnonzero's wrapper costs as much as the work here
+        tiles = self.ir_near_flat.take(self.tile_window, out=self.tile_hot, mode=_TAKE).nonzero()[0]
         if not self.strip_box.shape[1]:
             return tiles, []
-        a, b, c, d = flat.take(self.strip_box)
+        # the strips (right and bottom remainders, rare): their boxes' sums, non-zero where d - b != c - a
+        cv2.integral(hot, sum=self.ir_hot_sum, sdepth=cv2.CV_32S)
+        a, b, c, d = self.ir_hot_sum_flat.take(self.strip_box)
         strips = self.geo.strips
         return tiles, [strips[i] for i in np.flatnonzero(np.not_equal(d - b, c - a)).tolist()]
 
@@ -347,3 +357,35 @@ class _HotTileFuser:
         (tw, th), (ntx, _) = g.tile, g.tiles
         ty, tx = np.divmod(chunk, ntx)
         _tile_grid(base, g)[ty, :, tx] = flat.reshape(-1, th, tw, 3)
+
+
+def _tile_windows(box_index: np.ndarray, ir_size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """The dilation kernel and each tile's window that together answer "is a hot IR pixel in its box".
+
+    Parameters
+    ----------
+    box_index : ndarray, (4, n) intp
+        The tiles' boxes as flat integral-image corners (a, b, c, d) in an image of (h + 1, w + 1)
+        (:attr:`stimuli.fusion.geometry._Geometry.box_index`).
+    ir_size : tuple of int
+        (w, h) of the IR frame, pixels.
+
+    Returns
+    -------
+    kernel : ndarray, (ky, kx) uint8
+        All ones, as wide and as high as the largest box, IR pixels.
+    window : ndarray, (n,) intp
+        Flat index into the (h, w) mask dilated by ``kernel`` anchored at its top-left corner: the box's
+        top-left pixel, whose dilated value is the maximum over the kernel-sized window holding the box;
+        ``h * w`` (one past the mask, a cell that is never hot) for a box that is empty (a tile the IR
+        camera does not see).
+    """
+    w, h = ir_size
+    y0, x0 = np.divmod(box_index[0], w + 1)
+    x1 = box_index[1] % (w + 1)
+    y1 = box_index[2] // (w + 1)
+    empty = (x1 <= x0) | (y1 <= y0)
+    kx = int(max(1, (x1 - x0)[~empty].max(initial=1)))
+    ky = int(max(1, (y1 - y0)[~empty].max(initial=1)))
+    window = np.where(empty, h * w, y0 * w + x0).astype(np.intp)
+    return np.ones((ky, kx), np.uint8), window
