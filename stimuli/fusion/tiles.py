@@ -6,9 +6,9 @@ is decided at IR resolution: a bilinear sample is never brighter than its
 four source pixels, so a visible pixel can be hot only if one of the IR
 pixels around its map position is. The visible frame is split into tiles
 (:mod:`stimuli.fusion.geometry` precomputes for each tile the IR pixel box its
-map reads from), and per frame the thresholded raw IR frame is dilated by the
-largest box, so that one byte per tile says whether a hot pixel lies in the
-window of that size at the corner of its box (larger than the box for the few
+map reads from), and per frame the raw IR frame is dilated (a maximum filter)
+by the largest box, so that one byte per tile says whether a hot pixel lies in
+the window of that size at the corner of its box (larger than the box for the few
 smaller boxes: a tile more, never one less). Only the hot tiles are remapped
 and blended, stacked into one image so that each step is one OpenCV
 call (the cv2.remap of a pixel does not depend on where it sits, so the result
@@ -122,26 +122,37 @@ class _HotTileFuser:
         self.stack_tiles = max(1, min(_MAX_STACK_ROWS, _STACK_PIXELS // (tw * th)))
         self.scratch = _Scratch(geo.vis_size, geo.tile, min(ntx * nty, self.stack_tiles))
         w, h = geo.ir_size
-        self.ir_hot = np.empty((h, w), np.uint8)            # per frame: the thresholded raw IR frame
-        self.ir_hot_sum = np.empty((h + 1, w + 1), np.int32)  # and its integral image (for the strips)
+        self.ir_hot = np.empty((h, w), np.uint8)            # for the strips: the thresholded raw IR frame
+        self.ir_hot_sum = np.empty((h + 1, w + 1), np.int32)  # and its integral image
         self.ir_hot_sum_flat = self.ir_hot_sum.reshape(-1)    # (a view: cv2.integral writes into the buffer)
         # a tile row (tw BGR pixels) as one opaque item, for 1-D take/put
         self.row_item = np.dtype((np.void, 3 * tw))
         # Set up once what hot_tiles reads per frame (at 640x480 a frame's Python overhead is a third of its
-        # time): each tile's window in the dilated hot mask, the strips' integral-image corners, the buffers.
+        # time): each tile's window in the dilated IR frame, the strips' integral-image corners, the buffers.
         n_tiles = ntx * nty
         self.n_tiles = n_tiles
         kernel, window = _tile_windows(geo.box_index[:, :n_tiles], geo.ir_size)
         self.hot_kernel = kernel
         self.tile_window = window
-        # the dilated hot mask, flat, with one cell more that is never hot (the window of unseen tiles)
+        # the dilated IR frame, flat, with one cell more that is never hot (0: the window of unseen tiles)
         self.ir_near_flat = np.zeros(h * w + 1, np.uint8)
         self.ir_near = self.ir_near_flat[: h * w].reshape(h, w)
-        self.tile_hot = np.empty(n_tiles, np.uint8)
+        self.tile_near = np.empty(n_tiles, np.uint8)
+        self.tile_hot = np.empty(n_tiles, bool)
         self.strip_box = np.ascontiguousarray(geo.box_index[:, n_tiles:])
         self.full_frame_tiles = _FULL_FRAME_FRACTION * n_tiles
         self.one_chunk_layout = not geo.undistort_visible and ntx * tw == geo.vis_size[0]
         self.tile_pixels = tw * th
+        # one-row views of the stacked buffers, for the one-chunk path (cv2.remap of one row stays on one
+        # thread, see _remap_tiles); the colours' int32 buffer also as 4 bytes per pixel (B, G, R, 0)
+        sc = self.scratch
+        self.row_mx, self.row_my = sc.tile_mx.reshape(1, -1), sc.tile_my.reshape(1, -1)
+        st = sc.stacked
+        self.row_ir, self.row_mask = st.ir.reshape(1, -1), st.mask.reshape(1, -1)
+        self.row_packed, self.row_colour = st.packed.reshape(1, -1), st.colour.reshape(1, -1, 3)
+        self.row_bgra = st.packed.view(np.uint8).reshape(1, -1, 4)
+        self.row_vis = sc.tile_vis.reshape(1, -1, 3)
+        self.tile_items = sc.tile_vis.reshape(-1).view(self.row_item)
 
     # ------------------------------------------------------------ which tiles
 
@@ -149,19 +160,19 @@ class _HotTileFuser:
         """Indices of the whole tiles (row-major) and the strips that can hold hot pixels (``ir > t``)."""
         if t >= 255:
             return _NO_TILES, []
-        hot = cv2.compare(ir, t, cv2.CMP_GT, dst=self.ir_hot)
-        if not cv2.countNonZero(hot):
-            return _NO_TILES, []
-        # A tile can be hot only if its IR box holds a hot pixel; every box fits in the kernel's window at
-        # its top-left corner, so the mask dilated by the kernel (anchored there) is non-zero at that corner
-        # for every such tile (and for a few whose box, smaller than the kernel, is only near one). One
-        # dilation and one take of a byte per tile: half the time of the boxes' sums from an integral image.
-        cv2.dilate(hot, self.hot_kernel, dst=self.ir_near, anchor=(0, 0))
+        # A tile can be hot only if its IR box holds a pixel above t; every box fits in the kernel's window at
+        # its top-left corner, so the IR frame dilated by the kernel (a maximum filter anchored there) is above
+        # t at that corner for every such tile (and for a few whose box, smaller than the kernel, is only near
+        # such a pixel). One dilation and one byte per tile: half the time of the boxes' sums from an
+        # integral image of the thresholded frame, and no full-frame threshold.
+        cv2.dilate(ir, self.hot_kernel, dst=self.ir_near, anchor=(0, 0))
+        near = self.ir_near_flat.take(self.tile_window, out=self.tile_near, mode=_TAKE)
         # the method nonzero() of the 1-D array, as np.flatnonzero's wrapper costs as much as the work here
-        tiles = self.ir_near_flat.take(self.tile_window, out=self.tile_hot, mode=_TAKE).nonzero()[0]
+        tiles = np.greater(near, t, out=self.tile_hot).nonzero()[0]
         if not self.strip_box.shape[1]:
             return tiles, []
         # the strips (right and bottom remainders, rare): their boxes' sums, non-zero where d - b != c - a
+        hot = cv2.compare(ir, t, cv2.CMP_GT, dst=self.ir_hot)
         cv2.integral(hot, sum=self.ir_hot_sum, sdepth=cv2.CV_32S)
         a, b, c, d = self.ir_hot_sum_flat.take(self.strip_box)
         strips = self.geo.strips
@@ -233,18 +244,26 @@ class _HotTileFuser:
         inlined (no chunk loop, no layout tests: a frame's Python overhead is about a third of its time)."""
         sc, g = self.scratch, self.geo
         k = tiles.size
-        if k * self.tile_pixels > _REMAP_ROW_PIXELS:
-            ir_v = self._remap_tiles(ir, tiles)
-        else:  # _remap_tiles' one-piece case, inlined
-            ir_v = sc.stacked.ir[:k]
-            cv2.remap(ir, g.tile_map_x.take(tiles, axis=0, out=sc.tile_mx[:k], mode=_TAKE).reshape(1, -1),
-                      g.tile_map_y.take(tiles, axis=0, out=sc.tile_my[:k], mode=_TAKE).reshape(1, -1), cv2.INTER_LINEAR,
-                      dst=ir_v.reshape(1, -1), borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        n = k * self.tile_pixels
+        if n > _REMAP_ROW_PIXELS:
+            ir_v = self._remap_tiles(ir, tiles).reshape(1, n)
+        else:  # _remap_tiles' one-piece case, inlined, on the one-row views of the buffers
+            g.tile_map_x.take(tiles, axis=0, out=sc.tile_mx[:k], mode=_TAKE)
+            g.tile_map_y.take(tiles, axis=0, out=sc.tile_my[:k], mode=_TAKE)
+            ir_v = self.row_ir[:, :n]
+            cv2.remap(ir, self.row_mx[:, :n], self.row_my[:, :n], cv2.INTER_LINEAR, dst=ir_v,
+                      borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         rows = g.tile_rows.take(tiles, axis=0, out=sc.tile_idx[:k], mode=_TAKE).reshape(-1)
-        flat = sc.tile_vis[:k]
-        items = flat.reshape(-1).view(self.row_item)
+        items = self.tile_items[: rows.size]
         visible.reshape(-1).view(self.row_item).take(rows, out=items, mode=_TAKE)
-        hot = _blend(flat, ir_v, t, self.alpha, self.table, flat, sc.stack(k))
+        # _blend inlined on the one-row views (the same calls; no test for "nothing hot": then the scatter
+        # below writes back the pixels it read)
+        flat = self.row_vis[:, :n]
+        mask = cv2.compare(ir_v, t, cv2.CMP_GT, dst=self.row_mask[:, :n])
+        cv2.LUT(ir_v, self.table, dst=self.row_packed[:, :n])
+        o = cv2.cvtColor(self.row_bgra[:, :n], cv2.COLOR_BGRA2BGR, dst=self.row_colour[:, :n])
+        cv2.addWeighted(flat, 1.0 - self.alpha, o, self.alpha, 0.0, dst=o)
+        cv2.copyTo(o, mask, flat)
         # the output copy after the blend, so the scatter finds it in the cache (see _fused_tiles)
         if out is None:
             base = visible.copy()
@@ -252,11 +271,10 @@ class _HotTileFuser:
             base = visible
         else:
             base = _shown(g, visible, out)
-        if hot:
-            if base.flags.c_contiguous:
-                base.reshape(-1).view(self.row_item).put(rows, items)
-            else:
-                self._scatter(base, tiles, flat, None)
+        if base.flags.c_contiguous:
+            base.reshape(-1).view(self.row_item).put(rows, items)
+        else:
+            self._scatter(base, tiles, sc.tile_vis[:k], None)
         return base
 
     def _fused_tiles(self, visible: np.ndarray, ir: np.ndarray, t: int, tiles: np.ndarray,
@@ -375,10 +393,10 @@ def _tile_windows(box_index: np.ndarray, ir_size: tuple[int, int]) -> tuple[np.n
     kernel : ndarray, (ky, kx) uint8
         All ones, as wide and as high as the largest box, IR pixels.
     window : ndarray, (n,) intp
-        Flat index into the (h, w) mask dilated by ``kernel`` anchored at its top-left corner: the box's
-        top-left pixel, whose dilated value is the maximum over the kernel-sized window holding the box;
-        ``h * w`` (one past the mask, a cell that is never hot) for a box that is empty (a tile the IR
-        camera does not see).
+        Flat index into the (h, w) IR frame dilated by ``kernel`` anchored at its top-left corner: the
+        box's top-left pixel, whose dilated value is the maximum over the kernel-sized window holding the
+        box; ``h * w`` (one past the frame, a cell that holds 0, never hot) for a box that is empty (a tile
+        the IR camera does not see).
     """
     w, h = ir_size
     y0, x0 = np.divmod(box_index[0], w + 1)
