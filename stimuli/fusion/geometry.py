@@ -15,7 +15,7 @@ and distort with the IR camera's K and dist. With
 visible frame. Visible pixels whose ray the IR camera does not see get 0
 (never hot).
 
-Tiles: the visible frame is cut into whole tiles of about 8 x 4 IR pixels
+Tiles: the visible frame is cut into whole tiles of about 4 x 4 IR pixels
 from the top-left corner (the rest, if the sizes do not divide, into two
 strips); for each tile and strip :class:`_Geometry` keeps the box of IR
 pixels its bilinear samples read, which :mod:`stimuli.fusion.tiles` uses to
@@ -36,7 +36,7 @@ from wisar_common.formats.calibration import Calibration
 #: IR frame, so the bilinear footprint reads only the constant border (0).
 _OUTSIDE = np.float32(-1000.0)
 #: Tile size in IR pixels (x, y): the fastest in benchmarks/fusion.py.
-_TILE_IR_PIXELS = (8, 4)
+_TILE_IR_PIXELS = (4, 4)
 #: Visible pixels whose map is computed at once (bounds the float64 intermediates).
 _MAP_CHUNK_PIXELS = 262144
 

@@ -158,7 +158,7 @@ class _HotTileFuser:
 
     def hot_tiles(self, ir: np.ndarray, t: int) -> tuple[np.ndarray, list[tuple[int, int, int, int]]]:
         """Indices of the whole tiles (row-major) and the strips that can hold hot pixels (``ir > t``)."""
-        if t >= 255:
+        if t >= 255 or ir.max() <= t:  # nothing hot: the maximum costs a seventh of the dilation
             return _NO_TILES, []
         # A tile can be hot only if its IR box holds a pixel above t; every box fits in the kernel's window at
         # its top-left corner, so the IR frame dilated by the kernel (a maximum filter anchored there) is above
