@@ -516,8 +516,7 @@ def threshold_tallies(root: str | Path, *, threshold=None) -> list[tuple[str, "P
         pipe.reset()
         tally = PaintedTally()
         for ir in iter_ir_frames(v.ir):
-            tally.add(*pipe.painted(ir))
             # the window advances as in a session, where every frame is shown once
-            pipe.advance(ir)
+            tally.add(*pipe.painted(ir, advance=True))
         out.append((v.id, tally))
     return out

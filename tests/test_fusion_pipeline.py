@@ -384,3 +384,24 @@ def test_fused_real_frames_are_the_exact_equations_within_one_grey_level_and_fus
         # Eq. 2.5/2.6 on it: within one grey level of the real-valued equations
         err = np.abs(got - exact_fused(vis, aligned, threshold=t, alpha=p.alpha, hue_deg=p.hue_deg))
         assert err.max() <= 1.0 and err.mean() < 0.3, (name, threshold, err.max(), err.mean())
+
+
+def test_painted_with_advance_is_painted_then_advance_and_sees_the_window_fused_uses(pipeline):
+    # a scene window of 5 frames over a sequence whose gain drifts: painted(advance=True) gives what
+    # painted() gives and leaves the window as advance() does, and its t is the one fused then uses
+    rng = np.random.default_rng(23)
+    frames = [np.clip(random_ir(rng, (320, 240), "blobs").astype(int) + 12 * k - 30, 0, 255).astype(np.uint8)
+              for k in range(8)]
+    one, two, fusing = (pipeline.replace(threshold="scene:3:5") for _ in range(3))
+    vis = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    ts = set()
+    for ir in frames:
+        got = one.painted(ir, advance=True)
+        assert got == two.painted(ir)
+        two.advance(ir)
+        t = fusing.resolve_threshold(ir)
+        assert got[1] == t
+        fusing.fused(vis, ir)
+        ts.add(t)
+    assert len(ts) > 1   # the window moved t
+    assert list(one._scene_window) == list(two._scene_window) == list(fusing._scene_window)

@@ -144,10 +144,12 @@ class FramePipeline:
             return scene_threshold(med, sigma, k)
         return threshold_for_frame(ir, spec)
 
-    def painted(self, ir_raw: np.ndarray) -> tuple[float, int, float]:
-        """What the threshold paints of this raw IR frame, without advancing the scene window.
+    def painted(self, ir_raw: np.ndarray, *, advance: bool = False) -> tuple[float, int, float]:
+        """What the threshold paints of this raw IR frame; the scene window advanced only with ``advance``.
 
-        Call it before :meth:`fused` for the same frame: it sees the same window.
+        Call it before :meth:`fused` for the same frame: it sees the same window. ``advance=True``
+        then adds the frame to the window as :meth:`advance` would (for a pass that does not fuse, such
+        as ``wisar check``), from the statistics computed here once.
 
         Returns
         -------
@@ -163,10 +165,13 @@ class FramePipeline:
         scene = scene_parameters(self._threshold)
         if scene and self._scene_window is not None:
             # the window's statistics once, for t and the unclamped value alike (what _scene_or_adaptive does)
-            stats = [scene_statistics(ir), *self._scene_window]
+            own = scene_statistics(ir)
+            stats = [own, *self._scene_window]
             med = float(statistics.median(m for m, _ in stats))
             sigma = float(statistics.median(v for _, v in stats))
             t = scene_threshold(med, sigma, scene[0])
+            if advance:
+                self._scene_window.append(own)
             return float(np.count_nonzero(ir > t)) / ir.size, t, med + scene[0] * sigma
         grey, t = self._frame_threshold(ir, ir_raw, update=False)
         wanted = float(t)
