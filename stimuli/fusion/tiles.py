@@ -259,7 +259,8 @@ class _HotTileFuser:
         # _blend inlined on the one-row views (the same calls; no test for "nothing hot": then the scatter
         # below writes back the pixels it read)
         flat = self.row_vis[:, :n]
-        mask = cv2.compare(ir_v, t, cv2.CMP_GT, dst=self.row_mask[:, :n])
+        # I > t as 255 (cv2.threshold: the same mask as cv2.compare(CMP_GT), a microsecond less a call)
+        mask = cv2.threshold(ir_v, t, 255, cv2.THRESH_BINARY, dst=self.row_mask[:, :n])[1]
         cv2.LUT(ir_v, self.table, dst=self.row_packed[:, :n])
         o = cv2.cvtColor(self.row_bgra[:, :n], cv2.COLOR_BGRA2BGR, dst=self.row_colour[:, :n])
         cv2.addWeighted(flat, 1.0 - self.alpha, o, self.alpha, 0.0, dst=o)
