@@ -49,6 +49,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from wisar_common.formats.calibration import Calibration, CameraCalibration  # noqa: E402
 from stimuli.fusion import THESIS_FUSION, FramePipeline  # noqa: E402
 from stimuli.synthetic.mount import DEFAULT_MOUNT  # noqa: E402
+from tests.helpers.bilinear import bilinear  # noqa: E402
 
 THRESHOLD = THESIS_FUSION.threshold
 ALPHA = THESIS_FUSION.alpha
@@ -97,18 +98,7 @@ def ir_frame(size: tuple[int, int], hot_fraction: float, layout: str, rng: np.ra
 
 def numpy_fused(visible: np.ndarray, ir: np.ndarray, map_x: np.ndarray, map_y: np.ndarray) -> np.ndarray:
     """Eq. 2.5/2.6 written straightforwardly per pixel in numpy (float64)."""
-    h, w = ir.shape
-    x0, y0 = np.floor(map_x).astype(np.int64), np.floor(map_y).astype(np.int64)
-    fx, fy = map_x - x0, map_y - y0
-    irf = ir.astype(np.float64)
-
-    def at(yy, xx):
-        inside = (xx >= 0) & (xx < w) & (yy >= 0) & (yy < h)
-        return np.where(inside, irf[np.clip(yy, 0, h - 1), np.clip(xx, 0, w - 1)], 0.0)
-
-    i = ((1 - fx) * (1 - fy) * at(y0, x0) + fx * (1 - fy) * at(y0, x0 + 1)
-         + (1 - fx) * fy * at(y0 + 1, x0) + fx * fy * at(y0 + 1, x0 + 1))
-    i = np.rint(i)
+    i = np.rint(bilinear(ir, map_x, map_y))
     s = v = i / 255.0
     hh = (HUE_DEG % 360.0) / 60.0
     sector = int(hh) % 6

@@ -13,6 +13,7 @@ from wisar_common.formats.calibration import Calibration, CameraCalibration
 from stimuli.fusion import FramePipeline, fuse
 from stimuli.fusion.geometry import _distort_normalized
 from stimuli.synthetic.mount import DEFAULT_MOUNT, Mount, Camera
+from tests.helpers.bilinear import bilinear
 from tests.helpers.real import real_path
 
 
@@ -315,22 +316,6 @@ def test_stacked_tiles_remapped_in_several_pieces_stay_exact(monkeypatch):
     ir = random_ir(rng, (320, 240), "blobs")
     assert p.hot_region(ir).mean() > 1000 / (640 * 480)   # more than one piece
     assert np.array_equal(p.fused(vis, ir), fuse(vis, p.aligned_ir(ir)))
-
-
-def bilinear(ir: np.ndarray, map_x: np.ndarray, map_y: np.ndarray) -> np.ndarray:
-    """The IR frame read bilinearly at the maps in float64, 0 outside the frame, unrounded: (H, W)."""
-    h, w = ir.shape
-    mx, my = map_x.astype(np.float64), map_y.astype(np.float64)
-    x0, y0 = np.floor(mx).astype(np.int64), np.floor(my).astype(np.int64)
-    fx, fy = mx - x0, my - y0
-    src = ir.astype(np.float64)
-
-    def at(yy, xx):
-        inside = (xx >= 0) & (xx < w) & (yy >= 0) & (yy < h)
-        return np.where(inside, src[np.clip(yy, 0, h - 1), np.clip(xx, 0, w - 1)], 0.0)
-
-    return ((1 - fx) * (1 - fy) * at(y0, x0) + fx * (1 - fy) * at(y0, x0 + 1)
-            + (1 - fx) * fy * at(y0 + 1, x0) + fx * fy * at(y0 + 1, x0 + 1))
 
 
 def exact_fused(visible: np.ndarray, level: np.ndarray, *, threshold: int, alpha: float,
