@@ -261,12 +261,20 @@ def test_many_hot_tiles_are_processed_in_chunks_exactly(monkeypatch):
     assert np.array_equal(p.fused(vis, ir), fuse(vis, p.aligned_ir(ir)))
 
 
-def test_every_visible_pixel_reads_only_ir_pixels_inside_its_tiles_box(pipeline):
+@pytest.mark.parametrize("mount", ["default", "widest"])
+def test_every_visible_pixel_reads_only_ir_pixels_inside_its_tiles_box(mount):
     # Hot IR pixels on a lattice of step 7, over all 49 offsets, so that every
     # IR pixel is hot once: wherever the remap gives a visible pixel any of its
-    # heat, that pixel's tile must be in the region the pipeline processes.
-    w, h = pipeline.ir_size
-    any_heat = pipeline.replace(threshold=0)
+    # heat, that pixel's tile must be in the region the pipeline processes. The
+    # widest lens has tiles at its edges whose boxes are larger than the others'.
+    from stimuli.fusion.tiles import _tile_windows
+    from stimuli.synthetic.mount import mount_preset
+
+    any_heat = FramePipeline(calibration_of(mount_preset(mount)), threshold=0)
+    g = any_heat._geo
+    extra = _tile_windows(g.box_index[:, : g.tiles[0] * g.tiles[1]], g.ir_size)[2]
+    assert (extra.size > 0) == (mount == "widest")
+    w, h = any_heat.ir_size
     for dx in range(7):
         for dy in range(7):
             ir = np.zeros((h, w), np.uint8)
@@ -390,3 +398,28 @@ def test_painted_with_advance_is_painted_then_advance_and_sees_the_window_fused_
         ts.add(t)
     assert len(ts) > 1   # the window moved t
     assert list(one._scene_window) == list(two._scene_window) == list(fusing._scene_window)
+
+
+def test_a_hot_pixel_in_the_far_corner_of_a_box_larger_than_the_kernel_makes_its_tile_hot():
+    # The widest lens: tiles at the edges read IR boxes larger than the dilation's kernel; a single hot
+    # pixel at the far corner of such a box, outside the kernel's window at its near corner, must still
+    # put the tile into the region (its further windows).
+    from stimuli.fusion.tiles import _tile_windows
+    from stimuli.synthetic.mount import mount_preset
+
+    p = FramePipeline(calibration_of(mount_preset("widest")), threshold=0)
+    g = p._geo
+    (tw, th), (ntx, nty) = g.tile, g.tiles
+    w, h = g.ir_size
+    kernel, _, _, extra_tile = _tile_windows(g.box_index[:, : ntx * nty], g.ir_size)
+    big = np.unique(extra_tile)
+    assert big.size >= 4
+    for i in big[:: max(1, big.size // 12)].tolist():
+        a, b, c, _ = g.box_index[:, i]
+        y0, x0 = divmod(int(a), w + 1)
+        x1, y1 = int(b) % (w + 1), int(c) // (w + 1)
+        assert x1 - x0 > kernel.shape[1] or y1 - y0 > kernel.shape[0]
+        ir = np.zeros((h, w), np.uint8)
+        ir[y1 - 1, x1 - 1] = 255
+        ty, tx = divmod(i, ntx)
+        assert p.hot_region(ir)[ty * th:(ty + 1) * th, tx * tw:(tx + 1) * tw].all(), i

@@ -262,7 +262,7 @@ class FramePipeline:
 
         Every visible pixel whose aligned IR value is above the threshold is
         in it: the tiles with a hot IR pixel in their IR footprint (or next to
-        it, for the few footprints smaller than the largest).
+        it, for footprints smaller than nearly all).
 
         Returns
         -------

@@ -7,9 +7,10 @@ four source pixels, so a visible pixel can be hot only if one of the IR
 pixels around its map position is. The visible frame is split into tiles
 (:mod:`stimuli.fusion.geometry` precomputes for each tile the IR pixel box its
 map reads from), and per frame the raw IR frame is dilated (a maximum filter)
-by the largest box, so that one byte per tile says whether a hot pixel lies in
-the window of that size at the corner of its box (larger than the box for the few
-smaller boxes: a tile more, never one less). Only the hot tiles are remapped
+by the size of nearly all boxes, so that one byte per tile says whether a hot
+pixel lies in the window of that size at the corner of its box (larger than
+the box for the smaller boxes: a tile more, never one less; the few larger
+boxes have a byte for each window of a grid that covers them). Only the hot tiles are remapped
 and blended, stacked into one image so that each step is one OpenCV
 call (the cv2.remap of a pixel does not depend on where it sits, so the result
 is the full remap's); the rest of the frame is a plain copy, or untouched when
@@ -131,9 +132,8 @@ class _HotTileFuser:
         # time): each tile's window in the dilated IR frame, the strips' integral-image corners, the buffers.
         n_tiles = ntx * nty
         self.n_tiles = n_tiles
-        kernel, window = _tile_windows(geo.box_index[:, :n_tiles], geo.ir_size)
-        self.hot_kernel = kernel
-        self.tile_window = window
+        self.hot_kernel, self.tile_window, self.extra_window, self.extra_tile = _tile_windows(
+            geo.box_index[:, :n_tiles], geo.ir_size)
         # the dilated IR frame, flat, with one cell more that is never hot (0: the window of unseen tiles)
         self.ir_near_flat = np.zeros(h * w + 1, np.uint8)
         self.ir_near = self.ir_near_flat[: h * w].reshape(h, w)
@@ -160,15 +160,18 @@ class _HotTileFuser:
         """Indices of the whole tiles (row-major) and the strips that can hold hot pixels (``ir > t``)."""
         if t >= 255 or ir.max() <= t:  # nothing hot: the maximum costs a seventh of the dilation
             return _NO_TILES, []
-        # A tile can be hot only if its IR box holds a pixel above t; every box fits in the kernel's window at
-        # its top-left corner, so the IR frame dilated by the kernel (a maximum filter anchored there) is above
-        # t at that corner for every such tile (and for a few whose box, smaller than the kernel, is only near
-        # such a pixel). One dilation and one byte per tile: half the time of the boxes' sums from an
+        # A tile can be hot only if its IR box holds a pixel above t; nearly every box fits in the kernel's
+        # window at its top-left corner, so the IR frame dilated by the kernel (a maximum filter anchored there)
+        # is above t at that corner for every such tile (and for a few whose box, smaller than the kernel, is
+        # only near such a pixel). One dilation and one byte per tile: half the time of the boxes' sums from an
         # integral image of the thresholded frame, and no full-frame threshold.
         cv2.dilate(ir, self.hot_kernel, dst=self.ir_near, anchor=(0, 0))
         near = self.ir_near_flat.take(self.tile_window, out=self.tile_near, mode=_TAKE)
+        hot_tile = np.greater(near, t, out=self.tile_hot)
+        if self.extra_window.size:  # the few boxes larger than the kernel: their further windows
+            hot_tile[self.extra_tile[self.ir_near_flat.take(self.extra_window) > t]] = True
         # the method nonzero() of the 1-D array, as np.flatnonzero's wrapper costs as much as the work here
-        tiles = np.greater(near, t, out=self.tile_hot).nonzero()[0]
+        tiles = hot_tile.nonzero()[0]
         if not self.strip_box.shape[1]:
             return tiles, []
         # the strips (right and bottom remainders, rare): their boxes' sums, non-zero where d - b != c - a
@@ -378,8 +381,9 @@ class _HotTileFuser:
         _tile_grid(base, g)[ty, :, tx] = flat.reshape(-1, th, tw, 3)
 
 
-def _tile_windows(box_index: np.ndarray, ir_size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """The dilation kernel and each tile's window that together answer "is a hot IR pixel in its box".
+def _tile_windows(box_index: np.ndarray, ir_size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                                          np.ndarray]:
+    """The dilation kernel and each tile's windows that together answer "is a hot IR pixel in its box".
 
     Parameters
     ----------
@@ -392,19 +396,32 @@ def _tile_windows(box_index: np.ndarray, ir_size: tuple[int, int]) -> tuple[np.n
     Returns
     -------
     kernel : ndarray, (ky, kx) uint8
-        All ones, as wide and as high as the largest box, IR pixels.
+        All ones, as wide and as high as 99 % of the boxes, IR pixels (a few boxes at the edges of a
+        strongly distorted lens are larger: they get more windows).
     window : ndarray, (n,) intp
         Flat index into the (h, w) IR frame dilated by ``kernel`` anchored at its top-left corner: the
-        box's top-left pixel, whose dilated value is the maximum over the kernel-sized window holding the
-        box; ``h * w`` (one past the frame, a cell that holds 0, never hot) for a box that is empty (a tile
+        box's top-left pixel, whose dilated value is the maximum over the kernel-sized window there;
+        ``h * w`` (one past the frame, a cell that holds 0, never hot) for a box that is empty (a tile
         the IR camera does not see).
+    extra_window, extra_tile : ndarray, (m,) intp
+        The further windows of the boxes larger than the kernel (the kernel-sized windows at
+        ``x0, x0 + kx, ..., x1 - kx`` by ``y0, y0 + ky, ..., y1 - ky`` cover the box), and their tiles.
     """
     w, h = ir_size
     y0, x0 = np.divmod(box_index[0], w + 1)
     x1 = box_index[1] % (w + 1)
     y1 = box_index[2] // (w + 1)
     empty = (x1 <= x0) | (y1 <= y0)
-    kx = int(max(1, (x1 - x0)[~empty].max(initial=1)))
-    ky = int(max(1, (y1 - y0)[~empty].max(initial=1)))
+    bw, bh = (x1 - x0)[~empty], (y1 - y0)[~empty]
+    kx = int(np.ceil(np.percentile(bw, 99))) if bw.size else 1
+    ky = int(np.ceil(np.percentile(bh, 99))) if bh.size else 1
     window = np.where(empty, h * w, y0 * w + x0).astype(np.intp)
-    return np.ones((ky, kx), np.uint8), window
+    extra_window, extra_tile = [], []
+    for i in np.flatnonzero(~empty & ((x1 - x0 > kx) | (y1 - y0 > ky))).tolist():
+        xs = sorted({*range(int(x0[i]), int(x1[i]) - kx, kx), max(int(x0[i]), int(x1[i]) - kx)})
+        ys = sorted({*range(int(y0[i]), int(y1[i]) - ky, ky), max(int(y0[i]), int(y1[i]) - ky)})
+        extra = [y * w + x for y in ys for x in xs if (x, y) != (x0[i], y0[i])]
+        extra_window += extra
+        extra_tile += [i] * len(extra)
+    return (np.ones((ky, kx), np.uint8), window, np.array(extra_window, np.intp),
+            np.array(extra_tile, np.intp))
