@@ -1,6 +1,9 @@
 """FramePipeline: the IR-to-visible map against the true synthetic mount
 (cv2.projectPoints of far scene points), the sparse fused frame against
-fuse() on the full remap, and the presentation frames."""
+fuse() on the full remap and, on real frames, against Eq. 2.5/2.6 computed
+exactly (bilinear warp in float64, colorsys HSV), and the presentation frames."""
+
+import colorsys
 
 import cv2
 import numpy as np
@@ -10,6 +13,8 @@ from wisar_common.formats.calibration import Calibration, CameraCalibration
 from stimuli.fusion import FramePipeline, fuse
 from stimuli.fusion.geometry import _distort_normalized
 from stimuli.synthetic.mount import DEFAULT_MOUNT, Mount, Camera
+from tests.helpers.bilinear import bilinear
+from tests.helpers.real import real_path
 
 
 def calibration_of(mount: Mount) -> Calibration:
@@ -256,12 +261,20 @@ def test_many_hot_tiles_are_processed_in_chunks_exactly(monkeypatch):
     assert np.array_equal(p.fused(vis, ir), fuse(vis, p.aligned_ir(ir)))
 
 
-def test_every_visible_pixel_reads_only_ir_pixels_inside_its_tiles_box(pipeline):
+@pytest.mark.parametrize("mount", ["default", "widest"])
+def test_every_visible_pixel_reads_only_ir_pixels_inside_its_tiles_box(mount):
     # Hot IR pixels on a lattice of step 7, over all 49 offsets, so that every
     # IR pixel is hot once: wherever the remap gives a visible pixel any of its
-    # heat, that pixel's tile must be in the region the pipeline processes.
-    w, h = pipeline.ir_size
-    any_heat = pipeline.replace(threshold=0)
+    # heat, that pixel's tile must be in the region the pipeline processes. The
+    # widest lens has tiles at its edges whose boxes are larger than the others'.
+    from stimuli.fusion.tiles import _tile_windows
+    from stimuli.synthetic.mount import mount_preset
+
+    any_heat = FramePipeline(calibration_of(mount_preset(mount)), threshold=0)
+    g = any_heat._geo
+    extra = _tile_windows(g.box_index[:, : g.tiles[0] * g.tiles[1]], g.ir_size)[2]
+    assert (extra.size > 0) == (mount == "widest")
+    w, h = any_heat.ir_size
     for dx in range(7):
         for dy in range(7):
             ir = np.zeros((h, w), np.uint8)
@@ -311,3 +324,102 @@ def test_stacked_tiles_remapped_in_several_pieces_stay_exact(monkeypatch):
     ir = random_ir(rng, (320, 240), "blobs")
     assert p.hot_region(ir).mean() > 1000 / (640 * 480)   # more than one piece
     assert np.array_equal(p.fused(vis, ir), fuse(vis, p.aligned_ir(ir)))
+
+
+def exact_fused(visible: np.ndarray, level: np.ndarray, *, threshold: int, alpha: float,
+                hue_deg: float) -> np.ndarray:
+    """Eq. 2.5/2.6 of an aligned IR image of grey levels without OpenCV: the overlay from colorsys, the blend
+    unrounded, (H, W, 3) float64."""
+    colour = np.array([[255 * c for c in colorsys.hsv_to_rgb((hue_deg % 360) / 360, g / 255, g / 255)][::-1]
+                       for g in range(256)])
+    v = visible.astype(np.float64)
+    return np.where((level > threshold)[..., None], v * (1 - alpha) + colour[level] * alpha, v)
+
+
+def real_pairs():
+    """(name, visible BGR, raw IR, calibration) of real frames at the thesis' and at a current drone's sizes."""
+    from stimuli.calibration.factory import calibration_from_similarity
+
+    # FLIR T420: its own visible image (resized to the thesis' 640x480) and its raw IR with min-max gain (320x240)
+    vis = cv2.resize(cv2.imread(str(real_path("stills", "flir_vis_small.png"))), (640, 480),
+                     interpolation=cv2.INTER_AREA)
+    ir = cv2.imread(str(real_path("stills", "flir_ir8_autogain.png")), cv2.IMREAD_GRAYSCALE)
+    yield "flir_t420", vis, ir, calibration_of(DEFAULT_MOUNT)
+    # LLVIP: a registered night street pair, the IR (decoded as BGR) halved to 640x512 under a 1280x1024 visible
+    llvip = real_path("stills", "llvip")
+    vis = cv2.imread(str(llvip / "Train_LLVIP_vi" / "010001.jpg"))
+    ir = cv2.resize(cv2.imread(str(llvip / "Train_LLVIP_ir" / "010001.jpg")), (640, 512), interpolation=cv2.INTER_AREA)
+    yield "llvip", vis, ir, calibration_from_similarity(2.0, 3.5, -2.25, visible_size=(1280, 1024), ir_size=(640, 512))
+    # the aerial baboons (IR 640x512) under the same street's visible frame: a small hot share
+    aerial = cv2.imread(str(real_path("stills", "flirpy", "baboons_aerial.jpg")), cv2.IMREAD_GRAYSCALE)
+    yield "aerial", vis, aerial, calibration_from_similarity(2.0, 0.0, 0.0, visible_size=(1280, 1024),
+                                                             ir_size=(640, 512))
+
+
+@pytest.mark.parametrize("threshold", [150, "scene", "p90"])
+def test_fused_real_frames_are_the_exact_equations_within_one_grey_level_and_fuse_bit_for_bit(threshold):
+    for name, vis, ir_raw, cal in real_pairs():
+        p = FramePipeline(cal, threshold=threshold)
+        grey = ir_raw if ir_raw.ndim == 2 else cv2.cvtColor(ir_raw, cv2.COLOR_BGR2GRAY)
+        t = p.resolve_threshold(ir_raw)
+        aligned = p.aligned_ir(ir_raw)
+        expected = fuse(vis, aligned, threshold=t)
+        share = (aligned > t).mean()
+        assert 0.0001 < share < 0.95, (name, threshold, share)   # something is painted, and not all
+        got = p.fused(vis, ir_raw)
+        assert np.array_equal(got, expected), name
+        inplace = vis.copy()
+        assert p.fused(inplace, ir_raw, out=inplace) is inplace and np.array_equal(inplace, expected), name
+        out = np.empty_like(vis)
+        assert p.fused(vis, ir_raw, out=out) is out and np.array_equal(out, expected), name
+        # the warp: the exact bilinear value rounded to nearest (a half either way; OpenCV computes in float32)
+        assert np.abs(aligned - bilinear(grey, *p.maps)).max() <= 0.5 + 1e-4, name
+        # Eq. 2.5/2.6 on it: within one grey level of the real-valued equations
+        err = np.abs(got - exact_fused(vis, aligned, threshold=t, alpha=p.alpha, hue_deg=p.hue_deg))
+        assert err.max() <= 1.0 and err.mean() < 0.3, (name, threshold, err.max(), err.mean())
+
+
+def test_painted_with_advance_is_painted_then_advance_and_sees_the_window_fused_uses(pipeline):
+    # a scene window of 5 frames over a sequence whose gain drifts: painted(advance=True) gives what
+    # painted() gives and leaves the window as advance() does, and its t is the one fused then uses
+    rng = np.random.default_rng(23)
+    frames = [np.clip(random_ir(rng, (320, 240), "blobs").astype(int) + 12 * k - 30, 0, 255).astype(np.uint8)
+              for k in range(8)]
+    one, two, fusing = (pipeline.replace(threshold="scene:3:5") for _ in range(3))
+    vis = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    ts = set()
+    for ir in frames:
+        got = one.painted(ir, advance=True)
+        assert got == two.painted(ir)
+        two.advance(ir)
+        t = fusing.resolve_threshold(ir)
+        assert got[1] == t
+        fusing.fused(vis, ir)
+        ts.add(t)
+    assert len(ts) > 1   # the window moved t
+    assert list(one._scene_window) == list(two._scene_window) == list(fusing._scene_window)
+
+
+def test_a_hot_pixel_in_the_far_corner_of_a_box_larger_than_the_kernel_makes_its_tile_hot():
+    # The widest lens: tiles at the edges read IR boxes larger than the dilation's kernel; a single hot
+    # pixel at the far corner of such a box, outside the kernel's window at its near corner, must still
+    # put the tile into the region (its further windows).
+    from stimuli.fusion.tiles import _tile_windows
+    from stimuli.synthetic.mount import mount_preset
+
+    p = FramePipeline(calibration_of(mount_preset("widest")), threshold=0)
+    g = p._geo
+    (tw, th), (ntx, nty) = g.tile, g.tiles
+    w, h = g.ir_size
+    kernel, _, _, extra_tile = _tile_windows(g.box_index[:, : ntx * nty], g.ir_size)
+    big = np.unique(extra_tile)
+    assert big.size >= 4
+    for i in big[:: max(1, big.size // 12)].tolist():
+        a, b, c, _ = g.box_index[:, i]
+        y0, x0 = divmod(int(a), w + 1)
+        x1, y1 = int(b) % (w + 1), int(c) // (w + 1)
+        assert x1 - x0 > kernel.shape[1] or y1 - y0 > kernel.shape[0]
+        ir = np.zeros((h, w), np.uint8)
+        ir[y1 - 1, x1 - 1] = 255
+        ty, tx = divmod(i, ntx)
+        assert p.hot_region(ir)[ty * th:(ty + 1) * th, tx * tw:(tx + 1) * tw].all(), i

@@ -6,9 +6,12 @@ is decided at IR resolution: a bilinear sample is never brighter than its
 four source pixels, so a visible pixel can be hot only if one of the IR
 pixels around its map position is. The visible frame is split into tiles
 (:mod:`stimuli.fusion.geometry` precomputes for each tile the IR pixel box its
-map reads from), and per frame the hot IR pixels in each box are counted (an
-integral image of the thresholded raw IR frame). Only the hot tiles are
-remapped and blended, stacked into one image so that each step is one OpenCV
+map reads from), and per frame the raw IR frame is dilated (a maximum filter)
+by the size of nearly all boxes, so that one byte per tile says whether a hot
+pixel lies in the window of that size at the corner of its box (larger than
+the box for the smaller boxes: a tile more, never one less; the few larger
+boxes have a byte for each window of a grid that covers them). Only the hot tiles are remapped
+and blended, stacked into one image so that each step is one OpenCV
 call (the cv2.remap of a pixel does not depend on where it sits, so the result
 is the full remap's); the rest of the frame is a plain copy, or untouched when
 fusing in place. The tiles' visible pixels are gathered and scattered as whole
@@ -41,6 +44,11 @@ _REMAP_ROW_PIXELS = 32000
 _MAX_STACK_ROWS = 32000
 #: With more than this fraction of the tiles hot, one full-frame pass is cheaper than the tiles.
 _FULL_FRAME_FRACTION = 0.6
+#: ``mode`` of every numpy take into a work buffer: with the default ``"raise"`` numpy buffers ``out`` (a
+#: temporary the size of the result, then a copy: numpy.take's documentation), which made the per-frame
+#: takes 2-10x slower. The indices are the geometry's own (tiles, tile rows, integral-image corners),
+#: always in range, so clipping never changes one.
+_TAKE = "clip"
 #: No hot tile.
 _NO_TILES = np.empty(0, np.intp)
 _NO_TILES.flags.writeable = False
@@ -115,40 +123,61 @@ class _HotTileFuser:
         self.stack_tiles = max(1, min(_MAX_STACK_ROWS, _STACK_PIXELS // (tw * th)))
         self.scratch = _Scratch(geo.vis_size, geo.tile, min(ntx * nty, self.stack_tiles))
         w, h = geo.ir_size
-        self.ir_hot = np.empty((h, w), np.uint8)            # per frame: the thresholded raw IR frame
+        self.ir_hot = np.empty((h, w), np.uint8)            # for the strips: the thresholded raw IR frame
         self.ir_hot_sum = np.empty((h + 1, w + 1), np.int32)  # and its integral image
         self.ir_hot_sum_flat = self.ir_hot_sum.reshape(-1)    # (a view: cv2.integral writes into the buffer)
         # a tile row (tw BGR pixels) as one opaque item, for 1-D take/put
         self.row_item = np.dtype((np.void, 3 * tw))
         # Set up once what hot_tiles reads per frame (at 640x480 a frame's Python overhead is a third of its
-        # time): the tiles' and the strips' integral-image corners apart, contiguous, and their output buffer.
+        # time): each tile's window in the dilated IR frame, the strips' integral-image corners, the buffers.
         n_tiles = ntx * nty
         self.n_tiles = n_tiles
-        self.tile_box = np.ascontiguousarray(geo.box_index[:, :n_tiles])
+        self.hot_kernel, self.tile_window, self.extra_window, self.extra_tile = _tile_windows(
+            geo.box_index[:, :n_tiles], geo.ir_size)
+        # the dilated IR frame, flat, with one cell more that is never hot (0: the window of unseen tiles)
+        self.ir_near_flat = np.zeros(h * w + 1, np.uint8)
+        self.ir_near = self.ir_near_flat[: h * w].reshape(h, w)
+        self.tile_near = np.empty(n_tiles, np.uint8)
+        self.tile_hot = np.empty(n_tiles, bool)
         self.strip_box = np.ascontiguousarray(geo.box_index[:, n_tiles:])
-        self.tile_corners = np.empty(self.tile_box.shape, np.int32)
         self.full_frame_tiles = _FULL_FRAME_FRACTION * n_tiles
         self.one_chunk_layout = not geo.undistort_visible and ntx * tw == geo.vis_size[0]
         self.tile_pixels = tw * th
+        # one-row views of the stacked buffers, for the one-chunk path (cv2.remap of one row stays on one
+        # thread, see _remap_tiles); the colours' int32 buffer also as 4 bytes per pixel (B, G, R, 0)
+        sc = self.scratch
+        self.row_mx, self.row_my = sc.tile_mx.reshape(1, -1), sc.tile_my.reshape(1, -1)
+        st = sc.stacked
+        self.row_ir, self.row_mask = st.ir.reshape(1, -1), st.mask.reshape(1, -1)
+        self.row_packed, self.row_colour = st.packed.reshape(1, -1), st.colour.reshape(1, -1, 3)
+        self.row_bgra = st.packed.view(np.uint8).reshape(1, -1, 4)
+        self.row_vis = sc.tile_vis.reshape(1, -1, 3)
+        self.tile_items = sc.tile_vis.reshape(-1).view(self.row_item)
 
     # ------------------------------------------------------------ which tiles
 
     def hot_tiles(self, ir: np.ndarray, t: int) -> tuple[np.ndarray, list[tuple[int, int, int, int]]]:
         """Indices of the whole tiles (row-major) and the strips that can hold hot pixels (``ir > t``)."""
-        if t >= 255:
+        if t >= 255 or ir.max() <= t:  # nothing hot: the maximum costs a seventh of the dilation
             return _NO_TILES, []
-        hot = cv2.compare(ir, t, cv2.CMP_GT, dst=self.ir_hot)
-        if not cv2.countNonZero(hot):
-            return _NO_TILES, []
-        cv2.integral(hot, sum=self.ir_hot_sum, sdepth=cv2.CV_32S)
-        flat = self.ir_hot_sum_flat
-        a, b, c, d = flat.take(self.tile_box, out=self.tile_corners)  # (n,) each
-        # the box sum d - b - c + a is non-zero where d - b != c - a (one subtraction fewer); the method
-        # nonzero() of the 1-D array, as np.flatnonzero's wrapper costs as much as the work here
-        tiles = np.not_equal(d - b, c - a).nonzero()[0]
+        # A tile can be hot only if its IR box holds a pixel above t; nearly every box fits in the kernel's
+        # window at its top-left corner, so the IR frame dilated by the kernel (a maximum filter anchored there)
+        # is above t at that corner for every such tile (and for a few whose box, smaller than the kernel, is
+        # only near such a pixel). One dilation and one byte per tile: half the time of the boxes' sums from an
+        # integral image of the thresholded frame, and no full-frame threshold.
+        cv2.dilate(ir, self.hot_kernel, dst=self.ir_near, anchor=(0, 0))
+        near = self.ir_near_flat.take(self.tile_window, out=self.tile_near, mode=_TAKE)
+        hot_tile = np.greater(near, t, out=self.tile_hot)
+        if self.extra_window.size:  # the few boxes larger than the kernel: their further windows
+            hot_tile[self.extra_tile[self.ir_near_flat.take(self.extra_window) > t]] = True
+        # the method nonzero() of the 1-D array, as np.flatnonzero's wrapper costs as much as the work here
+        tiles = hot_tile.nonzero()[0]
         if not self.strip_box.shape[1]:
             return tiles, []
-        a, b, c, d = flat.take(self.strip_box)
+        # the strips (right and bottom remainders, rare): their boxes' sums, non-zero where d - b != c - a
+        hot = cv2.compare(ir, t, cv2.CMP_GT, dst=self.ir_hot)
+        cv2.integral(hot, sum=self.ir_hot_sum, sdepth=cv2.CV_32S)
+        a, b, c, d = self.ir_hot_sum_flat.take(self.strip_box)
         strips = self.geo.strips
         return tiles, [strips[i] for i in np.flatnonzero(np.not_equal(d - b, c - a)).tolist()]
 
@@ -218,18 +247,27 @@ class _HotTileFuser:
         inlined (no chunk loop, no layout tests: a frame's Python overhead is about a third of its time)."""
         sc, g = self.scratch, self.geo
         k = tiles.size
-        if k * self.tile_pixels > _REMAP_ROW_PIXELS:
-            ir_v = self._remap_tiles(ir, tiles)
-        else:  # _remap_tiles' one-piece case, inlined
-            ir_v = sc.stacked.ir[:k]
-            cv2.remap(ir, g.tile_map_x.take(tiles, axis=0, out=sc.tile_mx[:k]).reshape(1, -1),
-                      g.tile_map_y.take(tiles, axis=0, out=sc.tile_my[:k]).reshape(1, -1), cv2.INTER_LINEAR,
-                      dst=ir_v.reshape(1, -1), borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        rows = g.tile_rows.take(tiles, axis=0, out=sc.tile_idx[:k]).reshape(-1)
-        flat = sc.tile_vis[:k]
-        items = flat.reshape(-1).view(self.row_item)
-        visible.reshape(-1).view(self.row_item).take(rows, out=items)
-        hot = _blend(flat, ir_v, t, self.alpha, self.table, flat, sc.stack(k))
+        n = k * self.tile_pixels
+        if n > _REMAP_ROW_PIXELS:
+            ir_v = self._remap_tiles(ir, tiles).reshape(1, n)
+        else:  # _remap_tiles' one-piece case, inlined, on the one-row views of the buffers
+            g.tile_map_x.take(tiles, axis=0, out=sc.tile_mx[:k], mode=_TAKE)
+            g.tile_map_y.take(tiles, axis=0, out=sc.tile_my[:k], mode=_TAKE)
+            ir_v = self.row_ir[:, :n]
+            cv2.remap(ir, self.row_mx[:, :n], self.row_my[:, :n], cv2.INTER_LINEAR, dst=ir_v,
+                      borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        rows = g.tile_rows.take(tiles, axis=0, out=sc.tile_idx[:k], mode=_TAKE).reshape(-1)
+        items = self.tile_items[: rows.size]
+        visible.reshape(-1).view(self.row_item).take(rows, out=items, mode=_TAKE)
+        # _blend inlined on the one-row views (the same calls; no test for "nothing hot": then the scatter
+        # below writes back the pixels it read)
+        flat = self.row_vis[:, :n]
+        # I > t as 255 (cv2.threshold: the same mask as cv2.compare(CMP_GT), a microsecond less a call)
+        mask = cv2.threshold(ir_v, t, 255, cv2.THRESH_BINARY, dst=self.row_mask[:, :n])[1]
+        cv2.LUT(ir_v, self.table, dst=self.row_packed[:, :n])
+        o = cv2.cvtColor(self.row_bgra[:, :n], cv2.COLOR_BGRA2BGR, dst=self.row_colour[:, :n])
+        cv2.addWeighted(flat, 1.0 - self.alpha, o, self.alpha, 0.0, dst=o)
+        cv2.copyTo(o, mask, flat)
         # the output copy after the blend, so the scatter finds it in the cache (see _fused_tiles)
         if out is None:
             base = visible.copy()
@@ -237,11 +275,10 @@ class _HotTileFuser:
             base = visible
         else:
             base = _shown(g, visible, out)
-        if hot:
-            if base.flags.c_contiguous:
-                base.reshape(-1).view(self.row_item).put(rows, items)
-            else:
-                self._scatter(base, tiles, flat, None)
+        if base.flags.c_contiguous:
+            base.reshape(-1).view(self.row_item).put(rows, items)
+        else:
+            self._scatter(base, tiles, sc.tile_vis[:k], None)
         return base
 
     def _fused_tiles(self, visible: np.ndarray, ir: np.ndarray, t: int, tiles: np.ndarray,
@@ -293,8 +330,8 @@ class _HotTileFuser:
         """The aligned IR of the tiles ``chunk`` (k,), stacked: (k, th * tw) uint8, a view of scratch."""
         g, sc = self.geo, self.scratch
         k = chunk.size
-        mx = g.tile_map_x.take(chunk, axis=0, out=sc.tile_mx[:k])
-        my = g.tile_map_y.take(chunk, axis=0, out=sc.tile_my[:k])
+        mx = g.tile_map_x.take(chunk, axis=0, out=sc.tile_mx[:k], mode=_TAKE)
+        my = g.tile_map_y.take(chunk, axis=0, out=sc.tile_my[:k], mode=_TAKE)
         dst = sc.stacked.ir[:k]
         pixels = k * mx.shape[1]
         if pixels > _SERIAL_REMAP_PIXELS:
@@ -325,8 +362,8 @@ class _HotTileFuser:
             # The frame seen as a 1-D array of tile rows (tw pixels each, one opaque item): a 1-D take/put
             # gathers and scatters the tiles' pixel rows faster than numpy's 2-index fancy indexing
             # grid[ty, :, tx] (OpenCV has no call for either).
-            rows = g.tile_rows.take(chunk, axis=0, out=sc.tile_idx[:k]).reshape(-1)
-            src.reshape(-1).view(self.row_item).take(rows, out=flat.reshape(-1).view(self.row_item))
+            rows = g.tile_rows.take(chunk, axis=0, out=sc.tile_idx[:k], mode=_TAKE).reshape(-1)
+            src.reshape(-1).view(self.row_item).take(rows, out=flat.reshape(-1).view(self.row_item), mode=_TAKE)
             return flat, rows
         (tw, th), (ntx, _) = g.tile, g.tiles
         ty, tx = np.divmod(chunk, ntx)
@@ -342,3 +379,49 @@ class _HotTileFuser:
         (tw, th), (ntx, _) = g.tile, g.tiles
         ty, tx = np.divmod(chunk, ntx)
         _tile_grid(base, g)[ty, :, tx] = flat.reshape(-1, th, tw, 3)
+
+
+def _tile_windows(box_index: np.ndarray, ir_size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                                          np.ndarray]:
+    """The dilation kernel and each tile's windows that together answer "is a hot IR pixel in its box".
+
+    Parameters
+    ----------
+    box_index : ndarray, (4, n) intp
+        The tiles' boxes as flat integral-image corners (a, b, c, d) in an image of (h + 1, w + 1)
+        (:attr:`stimuli.fusion.geometry._Geometry.box_index`).
+    ir_size : tuple of int
+        (w, h) of the IR frame, pixels.
+
+    Returns
+    -------
+    kernel : ndarray, (ky, kx) uint8
+        All ones, as wide and as high as 99 % of the boxes, IR pixels (a few boxes at the edges of a
+        strongly distorted lens are larger: they get more windows).
+    window : ndarray, (n,) intp
+        Flat index into the (h, w) IR frame dilated by ``kernel`` anchored at its top-left corner: the
+        box's top-left pixel, whose dilated value is the maximum over the kernel-sized window there;
+        ``h * w`` (one past the frame, a cell that holds 0, never hot) for a box that is empty (a tile
+        the IR camera does not see).
+    extra_window, extra_tile : ndarray, (m,) intp
+        The further windows of the boxes larger than the kernel (the kernel-sized windows at
+        ``x0, x0 + kx, ..., x1 - kx`` by ``y0, y0 + ky, ..., y1 - ky`` cover the box), and their tiles.
+    """
+    w, h = ir_size
+    y0, x0 = np.divmod(box_index[0], w + 1)
+    x1 = box_index[1] % (w + 1)
+    y1 = box_index[2] // (w + 1)
+    empty = (x1 <= x0) | (y1 <= y0)
+    bw, bh = (x1 - x0)[~empty], (y1 - y0)[~empty]
+    kx = int(np.ceil(np.percentile(bw, 99))) if bw.size else 1
+    ky = int(np.ceil(np.percentile(bh, 99))) if bh.size else 1
+    window = np.where(empty, h * w, y0 * w + x0).astype(np.intp)
+    extra_window, extra_tile = [], []
+    for i in np.flatnonzero(~empty & ((x1 - x0 > kx) | (y1 - y0 > ky))).tolist():
+        xs = sorted({*range(int(x0[i]), int(x1[i]) - kx, kx), max(int(x0[i]), int(x1[i]) - kx)})
+        ys = sorted({*range(int(y0[i]), int(y1[i]) - ky, ky), max(int(y0[i]), int(y1[i]) - ky)})
+        extra = [y * w + x for y in ys for x in xs if (x, y) != (x0[i], y0[i])]
+        extra_window += extra
+        extra_tile += [i] * len(extra)
+    return (np.ones((ky, kx), np.uint8), window, np.array(extra_window, np.intp),
+            np.array(extra_tile, np.intp))
