@@ -54,8 +54,8 @@ def test_the_jackknife_standard_errors_of_rotation_and_w_match_their_monte_carlo
         rvecs.append(np.degrees(cv2.Rodrigues(R @ mount.R_ir_to_visible.T)[0].ravel()))
         q = K_v @ R @ np.linalg.inv(K_i) @ P
         maps.append(q[:2] / q[2])
-        rot_se.append(unc["rotation_se_deg"])
-        w_se.append(unc["W_se_px"])
+        rot_se.append(unc["jackknife_rotation_se_deg"])  # the jackknife itself, before the small-sample factor
+        w_se.append(unc["jackknife_W_se_px"])
     mc_rot = float(np.sqrt(np.sum(np.var(rvecs, axis=0))))
     mc_w = float(np.sqrt(np.sum(np.var(maps, axis=0), axis=0)).max())
     print("jackknife / Monte Carlo: rotation", np.mean(rot_se) / mc_rot, "W", np.mean(w_se) / mc_w)
@@ -82,7 +82,11 @@ def test_the_thesis_mount_method_takes_its_uncertainty_from_the_other_pairs_rota
                             K, np.zeros(5), method="thesis")
     devs = np.degrees([cv2.Rodrigues(p.rotation @ base.T)[0].ravel() for p in pairs])
     expected = np.sqrt(np.sum(np.var(devs, axis=0, ddof=1)) / len(pairs))
-    assert unc["rotation_se_deg"] == pytest.approx(expected, rel=0.02)
+    assert unc["jackknife_rotation_se_deg"] == pytest.approx(expected, rel=0.02)
+    # reported: times t(0.975, 11) / z(0.975) = 2.2010 / 1.9600 (the tables' values), so that 2 reported
+    # standard errors hold 95 % with 12 pairs
+    assert unc["small_sample_factor"] == pytest.approx(2.2010 / 1.9600, abs=1e-4)
+    assert unc["rotation_se_deg"] == pytest.approx(2.2010 / 1.9600 * expected, rel=0.02)
     assert "ir_principal_point_se_px" not in unc  # the cameras are not refitted
     assert rotation_angle_deg(R @ base.T) < 0.1
 

@@ -106,6 +106,34 @@ def test_curved_wire_detection_finds_every_grid_and_crossings_near_the_truth(wid
     assert straight_fail >= 3  # where straight Hough lines fail or land over a pixel off
 
 
+def test_a_faint_widest_lens_ir_grid_tilted_towards_a_corner_is_found_by_the_second_try():
+    """The widest lens, a rig 0.71 m away tilted 29 degrees towards the left (the pose of the benchmark's
+    widest seed 4 pair09): its left vertical IR wires are faint on a warm background and break into pieces
+    below the ridge threshold. Without the second try (``faint_frac=0``) the grid is refused with 7 of 8
+    vertical wires; with it every crossing is found within 0.5 px of the truth (measured 0.16 px)."""
+    from stimuli.synthetic.rig import RigGeometry, _ray_map, render_pair
+
+    mount = mount_preset("widest")
+    rig = RigGeometry(rows=6, cols=8, spacing_m=0.08, wire_extension_m=0.064, wire_width_visible_m=0.0024,
+                      wire_width_ir_m=0.0032)
+    R = np.array([[0.868132753009531, 0.18676151093938587, 0.4598539563641163],
+                  [-0.06282790644449684, 0.9604022326165331, -0.2714409802461304],
+                  [-0.49233949397127835, 0.20675514411210244, 0.8454904689346234]])
+    pose = {"R": R, "t_m": np.array([-0.3465199640352242, -0.0693104575396822, 0.7952928403798893])}
+    opts = RenderOptions(supersample_visible=1, supersample_ir=3, wire_profile="round", noise_scale=1.2,
+                         wire_extension_frac=0.8)
+    _, ir = render_pair(np.random.default_rng(0), mount, rig, pose, rays_visible=_ray_map(mount.visible, 1),
+                        rays_ir=_ray_map(mount.ir, 3), supersample_visible=1, supersample_ir=3, dark_wires=False,
+                        opts=opts)
+    with pytest.raises(GridNotFound, match="found 6 horizontal and 7 vertical wires, expected 6 and 8"):
+        detect_grid(ir, rows=6, cols=8, polarity="bright", opts=ExtractOptions(faint_frac=0.0))
+    det = detect_grid(ir, rows=6, cols=8, polarity="bright")
+    pts_ir = mount.visible_to_ir_points(rig.object_points().reshape(-1, 3) @ R.T + pose["t_m"])
+    true = cv2.projectPoints(np.ascontiguousarray(pts_ir).reshape(-1, 1, 3), np.zeros(3), np.zeros(3), mount.ir.K,
+                             mount.ir.dist)[0].reshape(6, 8, 2)
+    assert np.linalg.norm(det.points - true, axis=2).max() < 0.5
+
+
 def test_rig_plane_refinement_recovers_the_crossings_from_a_model_that_is_pixels_off(wide_set):
     folder, truth = wide_set
     m = truth["mount"]["visible"]

@@ -64,6 +64,15 @@ class ExtractOptions:
         Follow each wire from its Hough line as a curve (``stimuli.calibration.wires``), so that
         wires bent by a wide-angle lens are counted once and their crossings found on them; False:
         straight Hough lines only (the thesis).
+    faint_frac : float
+        With ``follow_wires``: when the grid is not found, it is sought once more with the thinned
+        ridge pixels above this fraction of the threshold inside the rig's box (grown by
+        ``faint_grow_px``) as the Hough transform's and the followers' pixels, not only those of the
+        largest connected structure above the threshold: a faint IR wire (a rig tilted towards a
+        corner, on a bright background) breaks into pieces below the threshold that the rig's
+        structure does not reach. Only images refused otherwise are retried, so no grid found
+        without it changes (0: no second try).
+    faint_grow_px : int
     """
 
     ridge_sigma_px: float = 1.0
@@ -73,6 +82,8 @@ class ExtractOptions:
     min_crossing_deg: float = 45.0
     duplicate_frac: float = 0.4
     follow_wires: bool = True
+    faint_frac: float = 0.5
+    faint_grow_px: int = 4
 
 
 @dataclass(frozen=True)
@@ -393,22 +404,36 @@ def _detect_with(grey: np.ndarray, ridge: np.ndarray, polarity: str, *, rows: in
         raise GridNotFound("no wires found")
     biggest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
     mask = np.where(labels == biggest, 255, 0).astype(np.uint8)
-    thin = np.where((labels == biggest) & ridge_centre_mask(ridge), 255, 0).astype(np.uint8)
+    centre = ridge_centre_mask(ridge)
+    thin = np.where((labels == biggest) & centre, 255, 0).astype(np.uint8)
     x0, y0 = stats[biggest, cv2.CC_STAT_LEFT], stats[biggest, cv2.CC_STAT_TOP]
     bw, bh = stats[biggest, cv2.CC_STAT_WIDTH], stats[biggest, cv2.CC_STAT_HEIGHT]
     if bw < 3 * cols or bh < 3 * rows:
         raise GridNotFound(f"no rig found (largest wire structure is only {bw} x {bh} px)")
     min_votes = max(8, int(0.15 * min(bw, bh)))
-    lines = _hough(thin, opts, min_votes)[:4000]
-    horiz = [ln for ln in lines if ln.is_horizontal]
-    vert = [ln for ln in lines if not ln.is_horizontal]
     # wire spacing from the rig's extent; wires run half a spacing past the last crossing
     gap_h = opts.duplicate_frac * bh / rows
     gap_v = opts.duplicate_frac * bw / cols
-    horiz = merge_duplicates(horiz, span=(x0, x0 + bw), min_gap_px=gap_h)
-    vert = merge_duplicates(vert, span=(y0, y0 + bh), min_gap_px=gap_v)
+
+    def seeds(pixels):
+        lines = _hough(pixels, opts, min_votes)[:4000]
+        return (merge_duplicates([ln for ln in lines if ln.is_horizontal], span=(x0, x0 + bw), min_gap_px=gap_h),
+                merge_duplicates([ln for ln in lines if not ln.is_horizontal], span=(y0, y0 + bh), min_gap_px=gap_v))
+
+    horiz, vert = seeds(thin)
     if opts.follow_wires:
-        return _detect_curves(grey, ridge, thin, polarity, horiz, vert, rows=rows, cols=cols, opts=opts,
+        try:
+            return _detect_curves(grey, ridge, thin, polarity, horiz, vert, rows=rows, cols=cols, opts=opts,
+                                  box=(x0, y0, bw, bh), gaps=(gap_h, gap_v), peak=peak)
+        except GridNotFound:
+            if not opts.faint_frac > 0:
+                raise
+        # the second try: the faint pieces of wire in the rig's box too (ExtractOptions.faint_frac)
+        g = opts.faint_grow_px
+        faint = np.zeros_like(thin)
+        box = (slice(max(0, y0 - g), y0 + bh + g), slice(max(0, x0 - g), x0 + bw + g))
+        faint[box] = np.where(centre[box] & (ridge[box] > opts.faint_frac * opts.threshold_frac * peak), 255, 0)
+        return _detect_curves(grey, ridge, faint, polarity, *seeds(faint), rows=rows, cols=cols, opts=opts,
                               box=(x0, y0, bw, bh), gaps=(gap_h, gap_v), peak=peak)
     n_h, n_v = _count_strong(horiz, rows), _count_strong(vert, cols)
     if n_h != rows or n_v != cols:

@@ -24,7 +24,7 @@ from wisar_common.formats.calibration import Calibration, CameraCalibration
 from stimuli.calibration.homography import (decompose_homography, rotation_angle_deg, rotation_mean,
                                             select_solution)
 from stimuli.calibration.iterative import IterativeOptions, refine_in_rig_plane
-from stimuli.calibration.refine import RefineOptions, refine_grid
+from stimuli.calibration.refine import RefineOptions, crossing_noise_var, refine_grid
 from wisar_common.errors import InputError
 from wisar_common.progress import progress
 
@@ -70,14 +70,15 @@ class CalibrationOptions:
     k3_gain : float
         Relative drop of the RMS that justifies k3 under ``dist_model="auto"``.
     iterative : IterativeOptions
-    pair_rms_mads : float
-        A pair is left out when its per-pair RMS in either camera exceeds the median over the
-        pairs by more than this many scaled MADs (1.4826 MAD, the robust standard deviation) ...
-    pair_rms_ratio : float
-        ... and is also more than this many times the median (so a set of uniformly good pairs
-        loses none to the rounding of a tiny MAD; 3 rather than 2: a faint, noisy IR image of a
-        distant rig on the widest lens refines 2.8 times the median off, 0.15 px, and keeping it
-        improved the mount rotation there, 0.046 -> 0.026 deg; a bent image measured 5 times) ...
+    pair_noise_alpha : float
+        A pair is left out when its per-pair RMS in either camera is improbably far above what the
+        noise of its own images predicts (``refine.crossing_noise_var``, scaled by the fit's own
+        chi-square over the other pairs): with this false-alarm probability over all the pairs and
+        both cameras (Bonferroni), ...
+    pair_noise_model_sd : float
+        ... allowing for the noise prediction's own error, the standard deviation of
+        log(RMS / prediction) over good pairs (0.20 measured on 400 pair-cameras of the benchmark's
+        widest and Mount A sets, both cameras), on top of the chi-square spread of the RMS ...
     pair_rms_floor_px : float
         ... and above this absolute RMS, pixels (a pair 0.05 px off when the others are 0.02 px
         off does the calibration no harm).
@@ -115,8 +116,8 @@ class CalibrationOptions:
     dist_model: str = "auto"
     k3_gain: float = 0.1
     iterative: IterativeOptions = IterativeOptions()
-    pair_rms_mads: float = 6.0
-    pair_rms_ratio: float = 3.0
+    pair_noise_alpha: float = 0.01
+    pair_noise_model_sd: float = 0.2
     pair_rms_floor_px: float = 0.1
     ir_line_offsets: tuple = (0,)
     ir_background_px: int = 9
@@ -456,6 +457,7 @@ def _detect_pair(p: PairResult, vis: np.ndarray, ir: np.ndarray, rows: int, cols
                 p.weights[cam] = (wire_weights_median(grey, det.polarity, size_px=median_px)
                                   if median_px else wire_weights(grey, det.polarity))
             continue
+        p.weights[cam] = det.weights  # for the residual rule's noise (cleared after the calibration)
         ref = refine_grid(det.weights, det.points, opts=ropts)
         setattr(p, f"refined_{cam}", ref.points)
         setattr(p, f"valid_{cam}", ref.converged.copy())
@@ -674,6 +676,14 @@ def mount_uncertainty(used: list[PairResult], obj: np.ndarray, sizes: dict, R: n
     (Efron and Tibshirani, "An Introduction to the Bootstrap", ch. 11). Written out rather than taken
     from a library: neither OpenCV's ``stereoCalibrate`` nor scipy reports the uncertainty of this fit.
 
+    The jackknife's variance is itself estimated from the n pairs, so the error over it follows
+    Student's t with n - 1 degrees of freedom (Tukey's jackknife interval), not the normal
+    distribution a reader of "+/- 2 standard errors" assumes. Every standard error reported is
+    therefore the jackknife's times t(0.975, n - 1) / z(0.975) (``small_sample_factor``: 1.09 for 16
+    pairs, 1.14 for 10, 1.04 for 30), so that 2 reported standard errors hold the 95 % they promise
+    with few pairs too; the plain jackknife's are kept (``jackknife_rotation_se_deg``,
+    ``jackknife_W_se_px``).
+
     Measured against the Monte-Carlo spread of the joint fit over 30 draws of independent crossing
     noise (Mount A, 10 pairs): the rotation's standard error 1.05 times the spread, W's 1.44 times
     (on the safe side). On the 28 rendered benchmark sets (``benchmarks/calibration.py``, four
@@ -732,15 +742,21 @@ def mount_uncertainty(used: list[PairResult], obj: np.ndarray, sizes: dict, R: n
         dev = samples - samples.mean(axis=0)
         return np.sqrt((n - 1) / n * np.sum(dev ** 2, axis=(0, 1)))
 
+    from scipy.stats import norm, t
+
+    factor = float(t.ppf(0.975, n - 1) / norm.ppf(0.975))  # Student's t with n - 1 degrees of freedom
     w_se = se(np.array(mapped))
     worst = int(np.argmax(w_se))
+    rot_se = float(se(np.array(rvecs)[..., None])[0])
     out = {"method": "jackknife over the pairs used", "pairs": n,
-           "rotation_se_deg": float(se(np.array(rvecs)[..., None])[0]),
-           "W_se_px": float(w_se[worst]), "W_se_worst_at_ir_px": [float(P[0, worst]), float(P[1, worst])]}
+           "rotation_se_deg": factor * rot_se, "W_se_px": factor * float(w_se[worst]),
+           "W_se_worst_at_ir_px": [float(P[0, worst]), float(P[1, worst])],
+           "small_sample_factor": factor, "jackknife_rotation_se_deg": rot_se,
+           "jackknife_W_se_px": float(w_se[worst])}
     if method == "refined":
         def per_coordinate(samples) -> list[float]:
             d = np.array(samples) - np.mean(samples, axis=0)
-            return [float(v) for v in np.sqrt((n - 1) / n * np.sum(d ** 2, axis=0))]
+            return [float(factor * v) for v in np.sqrt((n - 1) / n * np.sum(d ** 2, axis=0))]
 
         out["ir_principal_point_se_px"] = per_coordinate(pps)
         out["visible_principal_point_se_px"] = per_coordinate(vis_pps)
@@ -830,28 +846,108 @@ def _iterate_control_points(pairs, obj, sizes, rows, cols, spacing_m, rig_dir, o
             final = True
 
 
+def _pair_noise(pairs, options: CalibrationOptions) -> dict:
+    """Each used pair's expected squared crossing error from its images' noise, cam -> (rows, cols) px^2,
+    keyed by the pair's name (``refine.crossing_noise_var`` with the band and windows of the rounds
+    that refined the crossings)."""
+    it = options.iterative
+    out = {}
+    for p in pairs:
+        if not p.used:
+            continue
+        out[p.name] = {}
+        for cam, ropts, band in (("visible", options.refine_visible, it.band_visible_px),
+                                 ("ir", options.refine_ir, it.band_ir_px)):
+            if options.points_method == "iterative":
+                kw = {"band_px": band if band > 0 else ropts.band_px, "window_frac": it.window_frac,
+                      "window_px": (ropts.window_px[0], it.max_window_px)}
+            else:
+                kw = {"band_px": ropts.band_px, "window_frac": ropts.window_frac, "window_px": ropts.window_px}
+            out[p.name][cam] = crossing_noise_var(p.weights[cam], getattr(p, f"refined_{cam}"), **kw)[0]
+    return out
+
+
+def residual_noise_limit(n_crossings: int, n_pairs: int, *, alpha: float, model_sd: float) -> float:
+    """How many times its predicted noise a pair's RMS may be before the rule leaves it out.
+
+    Under the noise model a pair's sum of squared residuals over n crossings is the predicted variance
+    times a chi-square of 2 n - 6 degrees of freedom (two coordinates per crossing, the pose's six
+    taken by the fit), so log(RMS / prediction) has the standard deviation 1 / sqrt(2 (2 n - 6)); the
+    prediction's own error adds ``model_sd`` to it. The limit is exp(z sd) with z the standard normal's
+    1 - alpha / (2 n_pairs) quantile (both cameras of every pair tested at once).
+
+    Returns
+    -------
+    float
+        The largest accepted RMS / predicted RMS.
+    """
+    from statistics import NormalDist
+
+    dof = max(1, 2 * n_crossings - 6)
+    z = NormalDist().inv_cdf(1.0 - alpha / (2 * max(1, n_pairs)))
+    return float(np.exp(z * np.sqrt(model_sd ** 2 + 1.0 / (2.0 * dof))))
+
+
+def residual_noise_rule(rms: np.ndarray, n: np.ndarray, expected: np.ndarray, *, alpha: float,
+                        model_sd: float) -> tuple[np.ndarray, np.ndarray]:
+    """Each pair's predicted RMS and how many times that its RMS may be (the residual rule of one camera).
+
+    The prediction of pair k is its images' noise (``expected``, the sum of its crossings' predicted
+    squared errors) scaled by the fit's own chi-square over the *other* pairs,
+    c^2 = sum_j!=k n_j rms_j^2 / sum_j!=k expected_j, so a bad pair does not raise the yardstick it
+    is judged by; the limit is ``residual_noise_limit``.
+
+    Parameters
+    ----------
+    rms : ndarray, shape (m,)
+        Each pair's RMS off the fitted lens model, pixels.
+    n : ndarray of int, shape (m,)
+        Its crossings.
+    expected : ndarray, shape (m,)
+        Sum over its crossings of the predicted squared error, px^2 (``refine.crossing_noise_var``).
+    alpha, model_sd : float
+        As ``residual_noise_limit``.
+
+    Returns
+    -------
+    predicted : ndarray, shape (m,)
+        Pixels.
+    limits : ndarray, shape (m,)
+        The largest accepted rms / predicted.
+    """
+    rms, n, expected = np.asarray(rms, float), np.asarray(n), np.asarray(expected, float)
+    ssr = n * rms ** 2
+    scale = np.sqrt((np.nansum(ssr) - ssr) / (expected.sum() - expected))
+    predicted = scale * np.sqrt(expected / np.maximum(n, 1))
+    limits = np.array([residual_noise_limit(int(k), rms.size, alpha=alpha, model_sd=model_sd) for k in n])
+    return predicted, limits
+
+
 def _leave_out_by_residual(pairs, obj, sizes, rows, cols, rig_dir, options: CalibrationOptions, cams: dict) -> dict:
-    """Leave out the pairs whose per-pair RMS, in either camera, is far above the others' (median +
-    ``pair_rms_mads`` scaled MADs and ``pair_rms_ratio`` x median), one worst pair at a time,
+    """Leave out the pairs whose per-pair RMS, in either camera, is improbably far above the noise of
+    its own images (``_pair_noise``; the noise's scale is the fit's chi-square over the other pairs,
+    the limit ``residual_noise_limit``) and above ``pair_rms_floor_px``, one worst pair at a time,
     recalibrating after each. Returns the cameras of the last fit."""
+    noise = _pair_noise(pairs, options)
     for _ in range(len(pairs)):
         used = _require_pairs(pairs, rows, cols, rig_dir)
         if len(used) <= MIN_PAIRS:
             break
-        worst, worst_score, why = None, 0.0, ""
+        worst, worst_score, why = None, 1.0, ""
         for cam in ("visible", "ir"):
-            r = np.array([getattr(p, f"rms_{cam}_px") for p in used])
-            med = float(np.nanmedian(r))
-            mad = 1.4826 * float(np.nanmedian(np.abs(r - med)))
-            limit = max(med + options.pair_rms_mads * mad, options.pair_rms_ratio * med, options.pair_rms_floor_px)
-            for p, v in zip(used, r):
-                if v > limit and v / limit > worst_score:
-                    worst, worst_score = p, v / limit
-                    why = (f"{cam}: its crossings are {v:.3f} px RMS off the fitted lens model, far above the "
-                           f"other pairs (median {med:.3f} px, limit {limit:.3f} px = max(median + "
-                           f"{options.pair_rms_mads:g} robust SD, {options.pair_rms_ratio:g} x median, "
-                           f"{options.pair_rms_floor_px:g} px)); "
-                           f"left out and the calibration redone")
+            n = np.array([int(getattr(p, f"valid_{cam}").sum()) for p in used])
+            rms = np.array([getattr(p, f"rms_{cam}_px") for p in used])
+            expected = np.array([float(noise[p.name][cam][getattr(p, f"valid_{cam}")].sum()) for p in used])
+            predicted, limits = residual_noise_rule(rms, n, expected, alpha=options.pair_noise_alpha,
+                                                    model_sd=options.pair_noise_model_sd)
+            for p, v, pred, limit in zip(used, rms, predicted, limits):
+                score = v / (limit * pred)
+                if v > options.pair_rms_floor_px and score > worst_score:
+                    worst, worst_score = p, score
+                    why = (f"{cam}: its crossings are {v:.3f} px RMS off the fitted lens model, {v / pred:.1f} times "
+                           f"what the noise of its images predicts ({pred:.3f} px; the limit is {limit:.1f} times, "
+                           f"a false alarm rate of {options.pair_noise_alpha:g} over the pairs, and "
+                           f"{options.pair_rms_floor_px:g} px); left out and the calibration redone")
         if worst is None:
             break
         worst.used, worst.reason, worst.left_out_by_residual = False, why, True

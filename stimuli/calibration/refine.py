@@ -249,3 +249,109 @@ def refine_grid(weights: np.ndarray, points: np.ndarray, *, opts: RefineOptions 
             out[i, j], iters[i, j], conv[i, j] = refine_crossing(weights, p, dir_h, dir_v,
                                                                 half_window_px=half, opts=opts)
     return RefineResult(points=out, iterations=iters, converged=conv)
+
+
+def _band_pixels(points: np.ndarray, u: np.ndarray, reach: int, half_band: int):
+    """Pixel coordinates (n, 2R+1, 2B) along each line through ``points`` (n, 2) with direction ``u`` (n, 2):
+    for every pixel column (row) within ``reach`` of the point, the ``2 half_band`` pixel rows (columns)
+    around the line, each pixel once."""
+    horiz = np.abs(u[:, 0]) >= np.abs(u[:, 1])
+    along = np.arange(-reach, reach + 1, dtype=np.float64)
+    across = np.arange(-half_band + 1, half_band + 1, dtype=np.float64)
+    # along-axis coordinate a (x for a horizontal-ish line, y otherwise) and across-axis b
+    pa = np.where(horiz, points[:, 0], points[:, 1])
+    pb = np.where(horiz, points[:, 1], points[:, 0])
+    slope = np.where(horiz, u[:, 1] / np.where(horiz, u[:, 0], 1.0), u[:, 0] / np.where(horiz, 1.0, u[:, 1]))
+    a = np.round(pa)[:, None] + along[None, :]
+    b_line = pb[:, None] + (a - pa[:, None]) * slope[:, None]
+    b = np.floor(b_line)[:, :, None] + across[None, None, :]
+    a = np.broadcast_to(a[:, :, None], b.shape)
+    x = np.where(horiz[:, None, None], a, b)
+    y = np.where(horiz[:, None, None], b, a)
+    return x, y
+
+
+def crossing_noise_var(weights: np.ndarray, points: np.ndarray, *, band_px: float, window_frac: float = 0.8,
+                       window_px: tuple[float, float] = (4.0, 40.0)) -> tuple[np.ndarray, float]:
+    """Expected squared error of each refined crossing from the noise of the image, px^2.
+
+    Each wire in a crossing's window is placed by the weighted mean of its pixels' distances d_i
+    across it (the M step, Eq. 3.1-3.3), delta = sum(w_i d_i) / sum(w_i). Noise of standard deviation
+    sigma on every weight moves it by d delta / d w_i = (d_i - delta) / sum(w), so
+    var(delta) = sigma^2 sum((d_i - delta)^2) / sum(w)^2 (the delta method), and the crossing of
+    two wires with unit normals n_a, n_b moves by N^-1 (delta_a, delta_b), N = [n_a; n_b]. sigma comes
+    from the image: away from the rig the weights are the background above its median, clipped at 0,
+    so their mean square is sigma^2 / 2 (noise and what the median leaves of the scene's texture,
+    which moves a wire as noise does). Written by
+    hand: no library gives the noise of this estimator. Checked against the Monte-Carlo spread of
+    :func:`refine_crossing` (``tests/test_calibration_noise.py``).
+
+    Parameters
+    ----------
+    weights : ndarray, shape (H, W)
+        Wire intensity above the background (as the refinement fits it).
+    points : ndarray, shape (rows, cols, 2)
+        The refined crossings (x, y), pixels.
+    band_px : float
+        The E-M band: pixels within it of a wire are that wire's.
+    window_frac, window_px : float, (float, float)
+        Window half-size: this fraction of the distance to the nearest crossing, clipped to
+        ``window_px`` (min, max) pixels.
+
+    Returns
+    -------
+    var : ndarray, shape (rows, cols)
+        E |crossing error|^2, px^2 (both coordinates together).
+    sigma : float
+        The noise of the weights, grey levels.
+    """
+    w = np.asarray(weights, dtype=np.float32)
+    h_img, w_img = w.shape
+    P = np.asarray(points, dtype=np.float64)
+    rows, cols = P.shape[:2]
+    jn, jp = np.maximum(np.arange(cols) - 1, 0), np.minimum(np.arange(cols) + 1, cols - 1)
+    i_n, ip = np.maximum(np.arange(rows) - 1, 0), np.minimum(np.arange(rows) + 1, rows - 1)
+    dirs = (P[:, jp] - P[:, jn], P[ip] - P[i_n])  # along the horizontal, the vertical wire
+    near = np.full((rows, cols), np.inf)  # distance to the nearest crossing, as refine_grid's windows
+    d_h = np.linalg.norm(P[:, 1:] - P[:, :-1], axis=2)
+    near[:, 1:], near[:, :-1] = np.minimum(near[:, 1:], d_h), np.minimum(near[:, :-1], d_h)
+    d_v = np.linalg.norm(P[1:] - P[:-1], axis=2)
+    near[1:], near[:-1] = np.minimum(near[1:], d_v), np.minimum(near[:-1], d_v)
+    half = np.clip(window_frac * near, *window_px).ravel()
+    c = P.reshape(-1, 2)
+    normals = []
+    for u in dirs:
+        u = u.reshape(-1, 2)
+        n = np.stack([-u[:, 1], u[:, 0]], axis=1)
+        normals.append(n / np.linalg.norm(n, axis=1, keepdims=True))
+    reach = int(np.ceil(half.max()))
+    half_band = int(np.ceil(band_px * np.sqrt(2.0))) + 1  # the band's extent along a pixel axis
+    # sigma from the image outside the rig (grown by the largest wire spacing): there the weights are
+    # the background above its median, clipped at 0 (a tight grid's cells hold too few such pixels:
+    # its wires lift the median of every cell)
+    grow = float(max(np.nanmax(d_h), np.nanmax(d_v)))
+    (x0, y0), (x1, y1) = c.min(axis=0) - grow, c.max(axis=0) + grow
+    sub = w[::2, ::2]
+    ys, xs = np.mgrid[0:h_img:2, 0:w_img:2]
+    outside = (xs < x0) | (xs > x1) | (ys < y0) | (ys > y1)
+    bg = (sub[outside] if outside.sum() >= 500 else sub.ravel()).astype(np.float64)
+    sigma = float(np.sqrt(2.0 * np.mean(bg ** 2)))
+    var = []
+    for k, n in enumerate(normals):
+        x, y = _band_pixels(c, dirs[k].reshape(-1, 2), reach, half_band)
+        ok = (x >= 0) & (x < w_img) & (y >= 0) & (y < h_img)
+        ok &= (np.abs(x - c[:, 0, None, None]) <= half[:, None, None]) & \
+            (np.abs(y - c[:, 1, None, None]) <= half[:, None, None])
+        dx, dy = x - c[:, 0, None, None], y - c[:, 1, None, None]
+        d = n[:, 0, None, None] * dx + n[:, 1, None, None] * dy
+        m = normals[1 - k]
+        d_other = m[:, 0, None, None] * dx + m[:, 1, None, None] * dy
+        ok &= (np.abs(d) <= band_px) & (np.abs(d) < np.abs(d_other))
+        wv = np.where(ok, w[np.clip(y, 0, h_img - 1).astype(int), np.clip(x, 0, w_img - 1).astype(int)], 0.0)
+        sw = np.maximum(wv.sum(axis=(1, 2)), 1e-9)
+        mu = (wv * d).sum(axis=(1, 2)) / sw
+        spread = (np.where(ok, (d - mu[:, None, None]) ** 2, 0.0)).sum(axis=(1, 2))
+        var.append(sigma ** 2 * spread / sw ** 2)
+    Ni = np.linalg.inv(np.stack(normals, axis=1))  # (n, 2, 2): crossing shift = N^-1 (delta_a, delta_b)
+    total = np.einsum("nij,nj,nij->n", Ni, np.stack(var, axis=1), Ni)
+    return total.reshape(rows, cols), sigma
