@@ -145,3 +145,14 @@ def test_pair_coverage_counts_the_ir_crossings_per_ninth_of_the_image_and_the_ri
     assert cov["distance_m"] == [1.5, 1.5]
     assert cov["ir_parts_without_crossings"] == ["top edge", "left edge", "right edge", "bottom-left corner",
                                                  "bottom edge", "bottom-right corner"]
+
+
+@pytest.mark.parametrize("dof", [3, 4, 9, 15, 19, 29, 200])
+def test_the_small_sample_factors_t_quantile_is_scipys(dof):
+    """The expansion of Student's t quantile (Abramowitz and Stegun 26.7.5) against scipy's exact one: within
+    0.15 % at 3 degrees of freedom (the fewest the jackknife allows: 4 pairs), 1e-6 from 15 on."""
+    from scipy.stats import t
+
+    from stimuli.calibration.pipeline import student_t_975
+
+    assert student_t_975(dof) == pytest.approx(t.ppf(0.975, dof), rel=1.5e-3 if dof < 15 else 1e-6)

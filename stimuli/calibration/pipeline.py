@@ -13,6 +13,7 @@ import re
 from collections import Counter
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from statistics import NormalDist
 
 import cv2
 import numpy as np
@@ -665,6 +666,20 @@ def _joint_refinement(used: list[PairResult], obj: np.ndarray, K_v, dist_v, K_i,
     return R, K_v2, d_v2, K_i2, d_i2, rms(K_v2, d_v2, A), rms(K_i2, d_i2, B), T.ravel()
 
 
+def student_t_975(dof: int) -> float:
+    """The 0.975 quantile of Student's t with ``dof`` degrees of freedom.
+
+    Abramowitz and Stegun 26.7.5, the expansion in 1 / dof about the normal quantile z, to the fourth
+    order: within 0.12 % of the exact quantile at 3 degrees of freedom, 5e-7 at 15. Written out
+    because ``scipy.stats`` takes 0.8 s of CPU to import, a fifth of the calibration's time budget.
+    """
+    z = NormalDist().inv_cdf(0.975)
+    g = ((z ** 3 + z) / 4, (5 * z ** 5 + 16 * z ** 3 + 3 * z) / 96,
+         (3 * z ** 7 + 19 * z ** 5 + 17 * z ** 3 - 15 * z) / 384,
+         (79 * z ** 9 + 776 * z ** 7 + 1482 * z ** 5 - 1920 * z ** 3 - 945 * z) / 92160)
+    return float(z + sum(gk / dof ** (k + 1) for k, gk in enumerate(g)))
+
+
 def mount_uncertainty(used: list[PairResult], obj: np.ndarray, sizes: dict, R: np.ndarray, K_v, dist_v, K_i, dist_i,
                       *, method: str = "refined", k3: bool = False, grid: tuple[int, int] = (17, 13)) -> dict:
     """Standard errors of the mount rotation and of W, by the jackknife over the pairs.
@@ -742,9 +757,7 @@ def mount_uncertainty(used: list[PairResult], obj: np.ndarray, sizes: dict, R: n
         dev = samples - samples.mean(axis=0)
         return np.sqrt((n - 1) / n * np.sum(dev ** 2, axis=(0, 1)))
 
-    from scipy.stats import norm, t
-
-    factor = float(t.ppf(0.975, n - 1) / norm.ppf(0.975))  # Student's t with n - 1 degrees of freedom
+    factor = student_t_975(n - 1) / NormalDist().inv_cdf(0.975)  # Student's t with n - 1 degrees of freedom
     w_se = se(np.array(mapped))
     worst = int(np.argmax(w_se))
     rot_se = float(se(np.array(rvecs)[..., None])[0])
@@ -881,8 +894,6 @@ def residual_noise_limit(n_crossings: int, n_pairs: int, *, alpha: float, model_
     float
         The largest accepted RMS / predicted RMS.
     """
-    from statistics import NormalDist
-
     dof = max(1, 2 * n_crossings - 6)
     z = NormalDist().inv_cdf(1.0 - alpha / (2 * max(1, n_pairs)))
     return float(np.exp(z * np.sqrt(model_sd ** 2 + 1.0 / (2.0 * dof))))
