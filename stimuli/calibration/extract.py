@@ -70,8 +70,11 @@ class ExtractOptions:
         ``faint_grow_px``) as the Hough transform's and the followers' pixels, not only those of the
         largest connected structure above the threshold: a faint IR wire (a rig tilted towards a
         corner, on a bright background) breaks into pieces below the threshold that the rig's
-        structure does not reach. Only images refused otherwise are retried, so no grid found
-        without it changes (0: no second try).
+        structure does not reach. Only a polarity refused otherwise is retried, and before the
+        other polarity is tried (a visible rig of dark wires refused among its faint pieces gave,
+        from its bright flanks, a grid 2.7 px RMS off the truth; the second try of the dark
+        wires, 0.13 px), so no grid found without it in the stronger polarity changes (0: no
+        second try).
     faint_grow_px : int
     """
 

@@ -702,9 +702,10 @@ def mount_uncertainty(used: list[PairResult], obj: np.ndarray, sizes: dict, R: n
     Measured against the Monte-Carlo spread of the joint fit over 30 draws of independent crossing
     noise (Mount A, 10 pairs): the rotation's standard error 1.05 times the spread, W's 1.44 times
     (on the safe side). On the 28 rendered benchmark sets (``benchmarks/calibration.py``, four
-    mounts, seeds 0-6), whose crossings' errors are not independent, the error over its standard
-    error has an RMS of 0.92 (rotation) and 1.15 (W); on 14 Mount A sets (16 and 24 pairs) the
-    rotation error was 0.3-2.8 standard errors (RMS 1.3).
+    mounts, seeds 0-6), whose crossings' errors are not independent, the error over its reported
+    standard error (with the small-sample factor) has an RMS of 0.80 (rotation) and 1.01 (W), and
+    is within 2 of them on 27 of the 28 sets for each (docs/calibration.md, "Judged as an
+    estimator").
 
     Parameters
     ----------
