@@ -695,7 +695,7 @@ def mount_uncertainty(used: list[PairResult], obj: np.ndarray, sizes: dict, R: n
     Student's t with n - 1 degrees of freedom (Tukey's jackknife interval), not the normal
     distribution a reader of "+/- 2 standard errors" assumes. Every standard error reported is
     therefore the jackknife's times t(0.975, n - 1) / z(0.975) (``small_sample_factor``: 1.09 for 16
-    pairs, 1.14 for 10, 1.04 for 30), so that 2 reported standard errors hold the 95 % they promise
+    pairs, 1.15 for 10, 1.04 for 30), so that 2 reported standard errors hold the 95 % they promise
     with few pairs too; the plain jackknife's are kept (``jackknife_rotation_se_deg``,
     ``jackknife_W_se_px``).
 
