@@ -51,6 +51,9 @@ def register(subparsers) -> None:
     cal.add_argument("--dist-model", choices=("auto", "k1k2", "k1k2k3"), default="auto",
                      help="lens model: k1k2 (Bouguet default), k1k2k3, or auto (default: k3 only when it "
                           "lowers a camera's RMS by over 10 %%; k1k2 with --mount-method thesis)")
+    cal.add_argument("--workers", type=positive_int, default=None, metavar="N",
+                     help="processes for the per-pair work (default: one per CPU; 1: all in this process); the "
+                          "result is the same with any number")
     from stimuli.calibration.factory_cli import add_factory_options
 
     add_factory_options(cal)
@@ -154,7 +157,8 @@ def _calibrate(args) -> int:
                                   exclude=[e for e in args.exclude.split(",") if e.strip()],
                                   report_dir=report_stage, show_progress=True,
                                   options=CalibrationOptions(mount_method=args.mount_method, points=args.points,
-                                                             dist_model=args.dist_model))
+                                                             dist_model=args.dist_model),
+                                  workers=args.workers)
         with atomic_file(out, inputs=inputs) as tmp:
             save_calibration(result.calibration, tmp)
     print(result.summary())

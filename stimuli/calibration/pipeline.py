@@ -25,6 +25,7 @@ from stimuli.calibration.homography import (decompose_homography, rotation_angle
                                             select_solution)
 from stimuli.calibration.iterative import IterativeOptions, refine_in_rig_plane
 from stimuli.calibration.refine import RefineOptions, refine_grid
+from stimuli.calibration.workers import STORE, PairWorkers, default_workers
 from wisar_common.errors import InputError
 from wisar_common.progress import progress
 
@@ -466,9 +467,39 @@ def _detect_pair(p: PairResult, vis: np.ndarray, ir: np.ndarray, rows: int, cols
     p.used = True
 
 
+def _read_and_detect(p: PairResult, rows: int, cols: int, opts: CalibrationOptions, detect: bool,
+                     local: bool) -> tuple[PairResult, tuple, Exception | None]:
+    """One pair's first task (``workers.PairWorkers``): read both images and, when ``detect``, find the grids.
+
+    Returns the pair, its image sizes ((width, height) visible, IR; the caller checks them in pair
+    order, as the serial loop did before detecting) and the exception detection raised, if any (raised
+    by the caller after that check). In a helper process (not ``local``) the pair's wire weights stay
+    in ``workers.STORE`` for the rig-plane rounds instead of travelling back.
+    """
+    vis, ir = _read_image(p.visible_path), _read_image(p.ir_path)
+    shapes = ((vis.shape[1], vis.shape[0]), (ir.shape[1], ir.shape[0]))
+    failure = None
+    if detect:
+        try:
+            _detect_pair(p, vis, ir, rows, cols, opts)
+        except Exception as exc:  # noqa: BLE001 - raised by the caller at this pair's turn
+            failure = exc
+    if not local:
+        STORE[p.name], p.weights = p.weights, {}
+    return p, shapes, failure
+
+
+def _refine_task(name: str, weights: np.ndarray | None, cam: str, K, dist, rvec, tvec, kwargs: dict):
+    """``refine_in_rig_plane`` on one image of a pair, with its wire weights from ``workers.STORE`` when
+    ``weights`` is None (the pair is owned by this helper process)."""
+    w = STORE[name][cam] if weights is None else weights
+    return refine_in_rig_plane(w, K, dist, rvec, tvec, **kwargs)
+
+
 def calibrate_folder(rig_dir, *, rows: int = 7, cols: int = 9, spacing_m: float = 0.1, exclude=(),
                      report_dir=None, show_progress: bool = True,
-                     options: CalibrationOptions = CalibrationOptions()) -> CalibrationResult:
+                     options: CalibrationOptions = CalibrationOptions(), workers: int | None = None
+                     ) -> CalibrationResult:
     """Calibrate the visible + IR mount from a folder of rig image pairs.
 
     Parameters
@@ -486,6 +517,10 @@ def calibrate_folder(rig_dir, *, rows: int = 7, cols: int = 9, spacing_m: float 
     show_progress : bool
         Progress bar on stderr.
     options : CalibrationOptions
+    workers : int, optional
+        Processes for the per-pair work (finding the grids, the rig-plane rounds, the jackknife;
+        ``stimuli.calibration.workers``): default one per CPU, 1 the serial path. The result is
+        the same, bit for bit, with any number.
 
     Returns
     -------
@@ -495,8 +530,19 @@ def calibrate_folder(rig_dir, *, rows: int = 7, cols: int = 9, spacing_m: float 
     ------
     InputError
         Empty folder, unmatched or unreadable image, unknown excluded name, images of
-        different sizes, or fewer than 3 usable pairs (e.g. wrong --rows/--cols).
+        different sizes, or fewer than 3 usable pairs (e.g. wrong --rows/--cols), or ``workers``
+        not a whole number >= 1.
     """
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise InputError(f"--workers must be a whole number of processes, 1 or more, got {workers!r}; "
+                         f"1 calibrates in this process alone")
+    with PairWorkers(default_workers() if workers is None else workers) as pool:
+        return _calibrate_folder(rig_dir, rows=rows, cols=cols, spacing_m=spacing_m, exclude=exclude,
+                                 report_dir=report_dir, show_progress=show_progress, options=options, pool=pool)
+
+
+def _calibrate_folder(rig_dir, *, rows: int, cols: int, spacing_m: float, exclude, report_dir, show_progress: bool,
+                      options: CalibrationOptions, pool: PairWorkers) -> CalibrationResult:
     if rows < 3 or cols < 3:
         raise InputError(f"--rows and --cols must be at least 3, got {rows} x {cols}")
     if not spacing_m > 0:
@@ -510,18 +556,21 @@ def calibrate_folder(rig_dir, *, rows: int = 7, cols: int = 9, spacing_m: float 
                          f"pairs are {', '.join(sorted(names))}")
     pairs = [PairResult(n, v, i) for n, v, i in found]
     sizes: dict[str, tuple[int, int]] = {}
-    items = progress(pairs, desc="detecting rig grids") if show_progress else pairs
-    for p in items:
-        vis, ir = _read_image(p.visible_path), _read_image(p.ir_path)
-        for cam, img, path in (("visible", vis, p.visible_path), ("ir", ir, p.ir_path)):
-            size = (img.shape[1], img.shape[0])
+    # every pair read and its grids found by the process that owns it; the results taken in pair order
+    items = pool.map(_read_and_detect, [(k, (p, rows, cols, options, p.name not in exclude, pool.is_local(k)))
+                                        for k, p in enumerate(pairs)])
+    items = progress(items, total=len(pairs), desc="detecting rig grids") if show_progress else items
+    for k, (p, shapes, failure) in enumerate(items):
+        pairs[k] = p
+        for cam, size, path in (("visible", shapes[0], p.visible_path), ("ir", shapes[1], p.ir_path)):
             if sizes.setdefault(cam, size) != size:
                 raise InputError(f"{path}: image is {size[0]}x{size[1]} but the first {cam} image is "
                                  f"{sizes[cam][0]}x{sizes[cam][1]}; all {cam} images must come from one camera")
         if p.name in exclude:
             p.reason = "excluded by --exclude"
             continue
-        _detect_pair(p, vis, ir, rows, cols, options)
+        if failure is not None:
+            raise failure
 
     if options.mount_method not in ("refined", "thesis"):
         raise InputError(f"mount_method must be 'refined' or 'thesis', got {options.mount_method!r}")
@@ -541,13 +590,13 @@ def calibrate_folder(rig_dir, *, rows: int = 7, cols: int = 9, spacing_m: float 
                                          it=replace(it, wire_degree=0, final_wire_degree=0,
                                                     tol_px=max(it.tol_px, it.window_tol_px) if it.wire_degree > 0
                                                     else it.tol_px), capture_first=True,
-                                         show_progress=show_progress)
+                                         show_progress=show_progress, pool=pool)
         cams = _fit_cameras(pairs, obj, sizes, rows, cols, rig_dir, options)
     cams = _leave_out_by_residual(pairs, obj, sizes, rows, cols, rig_dir, options, cams)
     if options.points_method == "iterative" and it.wire_degree > 0:
         # then the whole wires, on the pairs kept, from the converged windows' model
         rounds += _iterate_control_points(pairs, obj, sizes, rows, cols, spacing_m, rig_dir, options, cams, it=it,
-                                          capture_first=False, show_progress=show_progress)
+                                          capture_first=False, show_progress=show_progress, pool=pool)
         cams = _fit_cameras(pairs, obj, sizes, rows, cols, rig_dir, options)
     for p in pairs:
         p.weights.clear()
@@ -600,7 +649,8 @@ def calibrate_folder(rig_dir, *, rows: int = 7, cols: int = 9, spacing_m: float 
         else:
             try:
                 unc = mount_uncertainty(used, obj, sizes, R_mount, K_v, dist_v, K_i, dist_i,
-                                        method=options.mount_method, k3=bool(cams["visible"][3] or cams["ir"][3]))
+                                        method=options.mount_method, k3=bool(cams["visible"][3] or cams["ir"][3]),
+                                        pool=pool)
                 unc["coverage"] = pair_coverage(used, obj.reshape(-1, 3), sizes["ir"])
                 unc["advice"] = uncertainty_advice(unc, w_warn_px=options.w_uncertainty_warn_px,
                                                    rotation_warn_deg=options.rotation_uncertainty_warn_deg)
@@ -663,8 +713,15 @@ def _joint_refinement(used: list[PairResult], obj: np.ndarray, K_v, dist_v, K_i,
     return R, K_v2, d_v2, K_i2, d_i2, rms(K_v2, d_v2, A), rms(K_i2, d_i2, B), T.ravel()
 
 
+def _leave_one_out_fit(used: list[PairResult], k: int, obj: np.ndarray, K_v, dist_v, K_i, dist_i, sizes: dict,
+                       k3: bool):
+    """The joint refinement without pair ``k`` of ``used`` (one jackknife fit, a task of ``workers.PairWorkers``)."""
+    return _joint_refinement(used[:k] + used[k + 1:], obj, K_v, dist_v, K_i, dist_i, sizes, k3=k3, with_rms=False)
+
+
 def mount_uncertainty(used: list[PairResult], obj: np.ndarray, sizes: dict, R: np.ndarray, K_v, dist_v, K_i, dist_i,
-                      *, method: str = "refined", k3: bool = False, grid: tuple[int, int] = (17, 13)) -> dict:
+                      *, method: str = "refined", k3: bool = False, grid: tuple[int, int] = (17, 13),
+                      pool: PairWorkers | None = None) -> dict:
     """Standard errors of the mount rotation and of W, by the jackknife over the pairs.
 
     The mount is fitted again with each pair left out in turn (``"refined"``: the joint refinement of
@@ -696,6 +753,8 @@ def mount_uncertainty(used: list[PairResult], obj: np.ndarray, sizes: dict, R: n
         The joint refinement frees k3 (as in the full fit).
     grid : (int, int)
         Points across and down the IR image where W's error is taken.
+    pool : PairWorkers, optional
+        Processes for the leave-one-out fits (default: this one alone; the same numbers either way).
 
     Returns
     -------
@@ -712,11 +771,13 @@ def mount_uncertainty(used: list[PairResult], obj: np.ndarray, sizes: dict, R: n
     xs, ys = np.meshgrid(np.linspace(0, sizes["ir"][0] - 1, grid[0]), np.linspace(0, sizes["ir"][1] - 1, grid[1]))
     P = np.stack([xs.ravel(), ys.ravel(), np.ones(xs.size)])
     rvecs, mapped, pps, vis_pps, focals = [], [], [], [], []
+    if method == "refined":
+        fits = (pool or PairWorkers(1)).map(_leave_one_out_fit, [(k, (used, k, obj, K_v, dist_v, K_i, dist_i, sizes,
+                                                                     k3)) for k in range(n)])
     for k in range(n):
         rest = used[:k] + used[k + 1:]
         if method == "refined":
-            R_k, K_vk, _, K_ik, *_ = _joint_refinement(rest, obj, K_v, dist_v, K_i, dist_i, sizes, k3=k3,
-                                                       with_rms=False)
+            R_k, K_vk, _, K_ik, *_ = next(fits)
         else:
             R_k, K_vk, K_ik = rotation_mean([p.rotation for p in rest]), K_v, K_i
         rvecs.append(np.degrees(cv2.Rodrigues(R_k @ R.T)[0].ravel()))
@@ -787,12 +848,13 @@ def _fit_cameras(pairs, obj, sizes, rows, cols, rig_dir, options: CalibrationOpt
 
 def _iterate_control_points(pairs, obj, sizes, rows, cols, spacing_m, rig_dir, options: CalibrationOptions,
                             cams: dict, *, it: IterativeOptions, capture_first: bool,
-                            show_progress: bool = False) -> int:
+                            show_progress: bool = False, pool: PairWorkers | None = None) -> int:
     """Fronto-parallel refinement rounds (``stimuli.calibration.iterative``) with the options ``it``
     (its ``wire_degree``: 0 windows round each crossing, > 0 whole wires) until the crossings move
     less than ``it.tol_px`` (RMS), then one round with whole wires of ``it.final_wire_degree`` when
     that is > 0; ``capture_first``: the first round starts with the wide capture band (the model
-    may still be pixels off). Returns the number of rounds."""
+    may still be pixels off); ``pool``: the processes that own the pairs (default: this one).
+    Returns the number of rounds."""
     # each camera's E-M options in these rounds: its own, with the rig-plane band when one is set
     refine = {cam: replace(ropts, band_px=band) if band > 0 else ropts
               for cam, ropts, band in (("visible", options.refine_visible, it.band_visible_px),
@@ -803,14 +865,16 @@ def _iterate_control_points(pairs, obj, sizes, rows, cols, spacing_m, rig_dir, o
         rnd += 1
         moved = []
         used = _require_pairs(pairs, rows, cols, rig_dir)
+        # every image refined by the process that owns its pair (pool), the results taken in pair order
+        tasks = [(k, (p.name, p.weights.get(cam), cam, cams[cam][1], cams[cam][2], *p.poses[cam],
+                      dict(rows=rows, cols=cols, spacing_m=spacing_m, refine=ropts, capture=capture_first and rnd == 1,
+                           opts=fin if final and cam in it.final_wire_cameras else it)))
+                 for k, p in enumerate(pairs) if p.used for cam, ropts in refine.items()]
+        results = (pool or PairWorkers(1)).map(_refine_task, tasks)
         for p in (progress(used, desc=f"refining on the rig plane, round {rnd}") if show_progress else used):
-            for cam, ropts in refine.items():
-                _, K, dist, _ = cams[cam]
-                rvec, tvec = p.poses[cam]
+            for cam in refine:
                 old = getattr(p, f"refined_{cam}")
-                new, conv = refine_in_rig_plane(p.weights[cam], K, dist, rvec, tvec, rows=rows, cols=cols,
-                                                spacing_m=spacing_m, refine=ropts, capture=capture_first and rnd == 1,
-                                                opts=fin if final and cam in it.final_wire_cameras else it)
+                new, conv = next(results)
                 moved.append(np.linalg.norm(new - old, axis=2)[conv])
                 setattr(p, f"refined_{cam}", np.where(conv[..., None], new, old))
                 setattr(p, f"valid_{cam}", conv.copy())

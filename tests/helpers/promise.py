@@ -507,6 +507,13 @@ def _calibrate(w: WS) -> list[Case]:
         Case("calibrate-rig-dir-missing", ["calibrate", w.root / "nope", "--out", w.out / "c.json"], ""),
         Case("calibrate-rig-dir-a-file", ["calibrate", w.afile, "--out", w.out / "c.json"], ""),
         Case("calibrate-rig-dir-empty", ["calibrate", w.adir, "--out", w.out / "c.json"], ""),
+        Case("calibrate-workers-zero", ["calibrate", w.adir, "--out", w.out / "c.json", "--workers", "0"], "--workers"),
+        Case("calibrate-workers-negative", ["calibrate", w.adir, "--out", w.out / "c.json", "--workers", "-2"],
+             "--workers"),
+        Case("calibrate-workers-word", ["calibrate", w.adir, "--out", w.out / "c.json", "--workers", "all"],
+             "--workers"),
+        Case("calibrate-workers-fraction", ["calibrate", w.adir, "--out", w.out / "c.json", "--workers", "1.5"],
+             "--workers"),
         Case("calibrate-rig-image-non-utf8", ["calibrate", w.root / "rig-non-utf8", "--out", w.out / "c.json"],
              "not UTF-8", subprocess=True),
     ]

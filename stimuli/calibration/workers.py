@@ -1,0 +1,141 @@
+"""The calibration's per-pair work on several cores, with the serial path's results bit for bit.
+
+Finding a pair's grids (``pipeline._detect_pair``), refining its crossings on the rig plane
+(``iterative.refine_in_rig_plane``) and each leave-one-out fit of the jackknife depend on that pair
+(or that fit) alone, so :class:`PairWorkers` runs them in parallel: task ``k`` belongs to slot
+``k % n``, slot 0 being the calling process and slots 1 .. n-1 helper processes (each a
+``ProcessPoolExecutor`` of one process, so a task always goes to the process that owns it). A pair's
+wire-weight images, made while its grids are found, stay in the process that owns the pair
+(:data:`STORE` in a helper) for every refinement round, so only a few hundred numbers per pair and
+round cross a pipe. The caller consumes the results in task order, so everything that follows (the
+moves, the pairs rejected, the order of the points) happens as in the serial loop. Every process
+runs OpenCV with one thread while the helpers work: the cores are the helpers', and OpenCV's own
+pool on top of them would only oversubscribe them.
+
+The helpers are started by the ``forkserver`` method where there is one (Linux; a fork of a small
+server process that has imported the calibration once, never of the caller with its threads), else
+``spawn``.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any, Callable, Iterator, Sequence
+
+import cv2
+
+#: In a helper process: what the pairs it owns keep between tasks (pair name -> {camera -> wire weights}).
+STORE: dict[str, dict] = {}
+
+
+def default_workers() -> int:
+    """The processes a calibration uses by default: one per CPU this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _init_helper() -> None:
+    cv2.setNumThreads(1)
+
+
+def _context():
+    if "forkserver" in multiprocessing.get_all_start_methods():
+        ctx = multiprocessing.get_context("forkserver")
+        # the server imports the calibration once; each helper is then a cheap fork of it (only
+        # effective while no forkserver runs yet in this process)
+        ctx.set_forkserver_preload(["stimuli.calibration.pipeline"])
+        return ctx
+    return multiprocessing.get_context("spawn")
+
+
+class PairWorkers:
+    """``n`` processes for the per-pair tasks of one calibration: this one and ``n - 1`` helpers.
+
+    The helpers start with the first :meth:`map` that has work for them and stop at :meth:`close`
+    (or the end of a ``with`` block). ``n = 1`` runs everything here, the serial path.
+
+    Parameters
+    ----------
+    n : int
+        Processes, at least 1.
+    """
+
+    def __init__(self, n: int):
+        if n < 1:
+            raise ValueError(f"PairWorkers needs at least 1 process, got {n}")
+        self.n = int(n)
+        self._helpers: list[ProcessPoolExecutor] = []
+        self._threads: int | None = None
+
+    def is_local(self, k: int) -> bool:
+        """Whether task (pair) ``k`` runs in this process."""
+        return k % self.n == 0
+
+    def _start(self, count: int) -> None:
+        want = min(self.n, count) - 1
+        if len(self._helpers) >= want:
+            return
+        if self._threads is None:
+            self._threads = cv2.getNumThreads()
+            cv2.setNumThreads(1)
+        ctx = _context()
+        while len(self._helpers) < want:
+            self._helpers.append(ProcessPoolExecutor(1, mp_context=ctx, initializer=_init_helper))
+
+    def map(self, fn: Callable[..., Any], tasks: Sequence[tuple[int, tuple]]) -> Iterator[Any]:
+        """``fn(*args)`` for every ``(k, args)`` of ``tasks``, in slot ``k % n``; the results in task order.
+
+        ``fn`` must be a module-level function (the helpers get it by name) and ``args`` picklable.
+        This process runs its own tasks while the helpers run theirs; a task's exception is raised
+        when its result's turn comes. Consume the iterator fully (or close the workers) before the
+        next map.
+        """
+        tasks = list(tasks)
+        if self.n > 1:
+            self._start(max((k for k, _ in tasks), default=-1) + 1)
+        futures = {i: self._helpers[k % self.n - 1].submit(fn, *args)
+                   for i, (k, args) in enumerate(tasks) if not self.is_local(k)}
+        local = [i for i, (k, _) in enumerate(tasks) if self.is_local(k)]
+        done: dict[int, tuple[bool, Any]] = {}
+        nxt = 0  # the next local task not run yet
+
+        def run_local(i: int) -> None:
+            try:
+                done[i] = (True, fn(*tasks[i][1]))
+            except Exception as exc:  # raised at its turn, as the serial loop would
+                done[i] = (False, exc)
+
+        for i in range(len(tasks)):
+            if i in futures:
+                # this process's own later tasks while the helper still works on this one
+                while nxt < len(local) and not futures[i].done():
+                    run_local(local[nxt])
+                    nxt += 1
+                yield futures.pop(i).result()
+                continue
+            while i not in done:
+                run_local(local[nxt])
+                nxt += 1
+            ok, value = done.pop(i)
+            if not ok:
+                raise value
+            yield value
+
+    def close(self) -> None:
+        """Stop the helpers (what they keep goes with them) and give OpenCV back its threads."""
+        for h in self._helpers:
+            h.shutdown(wait=True, cancel_futures=True)
+        self._helpers = []
+        if self._threads is not None:
+            cv2.setNumThreads(self._threads)
+            self._threads = None
+
+    def __enter__(self) -> "PairWorkers":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -1,0 +1,72 @@
+"""The calibration's per-pair work on several processes (stimuli/calibration/workers.py): the same
+calibration.json, byte for byte, as the serial path, and the serial path's errors."""
+
+from __future__ import annotations
+
+import operator
+import shutil
+
+import numpy as np
+import pytest
+
+from stimuli.calibration.pipeline import calibrate_folder
+from stimuli.calibration.workers import PairWorkers
+from wisar.cli import main
+from wisar_common.errors import InputError
+
+
+def test_calibration_json_is_byte_identical_with_1_2_and_3_worker_processes(rig_set, tmp_path, capsys):
+    folder = rig_set(pairs=8, seed=21)[0]
+    texts = {}
+    for n in (1, 2, 3):  # 3: more processes than this machine's cores, pairs owned by slots 0, 1, 2
+        out = tmp_path / f"cal_{n}.json"
+        assert main(["calibrate", str(folder), "--out", str(out), "--workers", str(n)]) == 0
+        texts[n] = out.read_bytes()
+    summary = capsys.readouterr().out
+    assert "8 used" in summary
+    assert texts[2] == texts[1]
+    assert texts[3] == texts[1]
+
+
+def test_pair_workers_yield_in_task_order_and_raise_a_failed_task_at_its_turn():
+    tasks = [(k, (float(k), float(4 - k))) for k in range(9)]  # task 4 divides by zero (slot 4 % 2 = 0, here)
+    with PairWorkers(2) as pool:
+        got = []
+        with pytest.raises(ZeroDivisionError):
+            for value in pool.map(operator.truediv, tasks):
+                got.append(value)
+        assert got == [k / (4 - k) for k in range(4)]
+        # a helper's exception too (task 1 is slot 1's), and the pool still works afterwards
+        with pytest.raises(ZeroDivisionError):
+            list(pool.map(operator.truediv, [(0, (1.0, 1.0)), (1, (1.0, 0.0))]))
+        assert list(pool.map(operator.mul, [(k, (k, 3)) for k in range(5)])) == [0, 3, 6, 9, 12]
+    with pytest.raises(ValueError, match="at least 1"):
+        PairWorkers(0)
+
+
+def test_an_unreadable_image_of_a_pair_in_a_helper_process_gives_the_serial_error(rig_set, tmp_path):
+    folder = tmp_path / "rig"
+    shutil.copytree(rig_set(pairs=8, seed=21)[0], folder)
+    bad = sorted(folder.glob("*_ir.png"))[3]  # pair 3: slot 1 of 2
+    bad.write_bytes(b"not a png")
+    errors = []
+    for n in (1, 2):
+        with pytest.raises(InputError) as info:
+            calibrate_folder(folder, show_progress=False, workers=n)
+        errors.append(str(info.value))
+    assert errors[0] == errors[1]
+    assert bad.name in errors[0] and "unreadable image" in errors[0]
+
+
+@pytest.mark.parametrize("bad", [0, -1, 1.5, "2", True])
+def test_calibrate_folder_refuses_a_worker_count_that_is_not_a_whole_number_from_1(tmp_path, bad):
+    with pytest.raises(InputError, match="--workers"):
+        calibrate_folder(tmp_path, show_progress=False, workers=bad)
+
+
+def test_default_workers_calibrate_a_set_as_the_serial_path_does(rig_set):
+    folder = rig_set(pairs=8, seed=21)[0]
+    a = calibrate_folder(folder, show_progress=False, workers=1).calibration
+    b = calibrate_folder(folder, show_progress=False).calibration
+    np.testing.assert_array_equal(a.W_ir_to_visible, b.W_ir_to_visible)
+    assert a.extra == b.extra and a.pairs == b.pairs
