@@ -160,13 +160,16 @@ def ridge_maps(grey: np.ndarray, sigma_px: float) -> tuple[np.ndarray, np.ndarra
     return np.maximum(0, -(half_tr - root)) * s2, np.maximum(0, half_tr + root) * s2
 
 
-def ridge_centre_mask(ridge: np.ndarray) -> np.ndarray:
+def ridge_centre_mask(ridge: np.ndarray, within: np.ndarray | None = None) -> np.ndarray:
     """Non-maximum suppression across the ridge: True where ``ridge`` is a local maximum
     along the direction of its strongest curvature (the wire's normal), like Canny's thinning.
 
     Parameters
     ----------
     ridge : ndarray, shape (H, W)
+    within : ndarray of bool, shape (H, W), optional
+        Only these pixels can be True (the direction and the comparison are taken there only;
+        the same answer there as without it).
 
     Returns
     -------
@@ -177,17 +180,19 @@ def ridge_centre_mask(ridge: np.ndarray) -> np.ndarray:
     gxx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3)
     gyy = cv2.Sobel(g, cv2.CV_32F, 0, 2, ksize=3)
     gxy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3)
-    # direction of the most negative curvature of the ridge map = across the wire
-    angle = 0.5 * np.arctan2(2 * gxy, gxx - gyy) + np.pi / 2
+    # pixel by pixel (only those ``within``): the direction of the most negative curvature of the
+    # ridge map = across the wire
+    ys, xs = np.nonzero(np.ones(g.shape, dtype=bool) if within is None else within)
+    angle = 0.5 * np.arctan2(2 * gxy[ys, xs], gxx[ys, xs] - gyy[ys, xs]) + np.pi / 2
     sector = np.round(angle / (np.pi / 4)).astype(int) % 4  # 0: x, 1: diagonal, 2: y, 3: anti-diagonal
     p = np.pad(g, 1, mode="edge")
-    c = p[1:-1, 1:-1]
-    neighbours = {0: (p[1:-1, 2:], p[1:-1, :-2]), 1: (p[2:, 2:], p[:-2, :-2]),
-                  2: (p[2:, 1:-1], p[:-2, 1:-1]), 3: (p[2:, :-2], p[:-2, 2:])}
+    # the two neighbours (dy, dx) along each sector's direction
+    step = np.array([[(0, 1), (0, -1)], [(1, 1), (-1, -1)], [(1, 0), (-1, 0)], [(1, -1), (-1, 1)]])[sector]
+    c = g[ys, xs]
+    a = p[ys + 1 + step[:, 0, 0], xs + 1 + step[:, 0, 1]]
+    b = p[ys + 1 + step[:, 1, 0], xs + 1 + step[:, 1, 1]]
     keep = np.zeros(g.shape, dtype=bool)
-    for k, (a, b) in neighbours.items():
-        sel = sector == k
-        keep |= sel & (c >= a) & (c >= b)
+    keep[ys, xs] = (c >= a) & (c >= b)
     return keep
 
 
@@ -326,12 +331,14 @@ def merge_duplicates(lines: list[Line], *, span: tuple[float, float], min_gap_px
     s = np.sin([ln.theta for ln in lines])[:, None]
     pos = (rho - ts[None, :] * c) / s if lines[0].is_horizontal else (rho - ts[None, :] * s) / c
     # greedy, strongest first: keep the strongest remaining line, drop every line within the gap of it
+    # (the remaining lines kept compacted, so each step compares only with those still in the running)
     kept: list[int] = []
-    alive = np.ones(len(lines), dtype=bool)
-    while alive.any():
-        k = int(np.argmax(alive))
+    alive = np.arange(len(lines))
+    while alive.size:
+        k = int(alive[0])
         kept.append(k)
-        alive &= np.max(np.abs(pos - pos[k]), axis=1) >= min_gap_px
+        far = np.max(np.abs(pos[alive] - pos[k]), axis=1) >= min_gap_px
+        alive = alive[far]
     return [lines[k] for k in kept]
 
 
@@ -392,8 +399,9 @@ def _detect_with(grey: np.ndarray, ridge: np.ndarray, polarity: str, *, rows: in
     if n < 2:
         raise GridNotFound("no wires found")
     biggest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    mask = np.where(labels == biggest, 255, 0).astype(np.uint8)
-    thin = np.where((labels == biggest) & ridge_centre_mask(ridge), 255, 0).astype(np.uint8)
+    rig = labels == biggest
+    mask = np.where(rig, 255, 0).astype(np.uint8)
+    thin = np.where(ridge_centre_mask(ridge, within=rig), 255, 0).astype(np.uint8)
     x0, y0 = stats[biggest, cv2.CC_STAT_LEFT], stats[biggest, cv2.CC_STAT_TOP]
     bw, bh = stats[biggest, cv2.CC_STAT_WIDTH], stats[biggest, cv2.CC_STAT_HEIGHT]
     if bw < 3 * cols or bh < 3 * rows:

@@ -380,49 +380,61 @@ def refine_in_rig_plane(weights: np.ndarray, K: np.ndarray, dist: np.ndarray, rv
     allpts = np.concatenate(coords).reshape(-1, 1, 2)
     if len(allpts) == 0:  # no wire anywhere near the prediction (a blank or foreign image)
         return pred, np.zeros((rows, cols), dtype=bool)
-    und = cv2.undistortPoints(allpts, K, dist, criteria=crit).reshape(-1, 2)
+    # a pixel in the overlap of neighbouring windows (a third of them) is mapped once: undistortPoints
+    # treats every point on its own, so the same numbers for a third less of its time
+    _, first, inverse = np.unique(allpts[:, 0, 1] * w_img + allpts[:, 0, 0], return_index=True, return_inverse=True)
+    und = cv2.undistortPoints(allpts[first], K, dist, criteria=crit).reshape(-1, 2)[inverse.ravel()]
     hom = np.column_stack([und, np.ones(len(und))]) @ to_rig.T
     plane = hom[:, :2] / hom[:, 2:3]
     out = pred.copy()
     conv = np.zeros((rows, cols), dtype=bool)
     found = np.zeros((rows, cols, 2))
-    offset = 0
     whole = opts.wire_degree > 0 and not capture
-    pool = []  # per converged window: (pixel keys, X, Y, weight, scale), for the whole-wire fit
-    for k, n in enumerate(counts):
-        i, j = divmod(k, cols)
-        seg = slice(offset, offset + n)
-        offset += n
-        if n == 0:
-            continue
-        wv = wts[k]
-        scale = mean_d[i, j] / spacing_m  # image pixels per metre on the rig, here
-        u = (plane[seg, 0] - j * spacing_m) * scale
-        v = (plane[seg, 1] - i * spacing_m) * scale
-        keep = (np.abs(u) <= 0.8 * mean_d[i, j]) & (np.abs(v) <= 0.8 * mean_d[i, j])
-        u, v, wk = u[keep], v[keep], wv[keep]
-        keys = (allpts[seg, 0, 1] * w_img + allpts[seg, 0, 0])[keep]
-        XY = plane[seg][keep]
-        c, ok = np.zeros(2), True
-        if whole:
-            # the whole wires start from the model's prediction (hundredths of a pixel off by now):
-            # a window only has to hold what the per-crossing E-M would need to start, four pixels
-            # in the band of each predicted wire; whether the crossing holds is judged on the
-            # whole wires' result below
-            da, db = np.abs(v), np.abs(u)
-            ok = (np.count_nonzero((da <= refine.band_px) & (da < db)) >= 4
-                  and np.count_nonzero((db <= refine.band_px) & (db < da)) >= 4)
-        else:
+    # every window's pixels in the window's own (u, v) at once (pixel by pixel the arithmetic of a
+    # loop over the windows, so the same numbers, without some 20 NumPy calls per window)
+    win = np.repeat(np.arange(len(counts)), counts)  # the window of every mapped pixel
+    w_i, w_j = np.divmod(win, cols)
+    scale_px = (mean_d / spacing_m).ravel()[win]  # image pixels per metre on the rig, at its window
+    u_all = (plane[:, 0] - w_j * spacing_m) * scale_px
+    v_all = (plane[:, 1] - w_i * spacing_m) * scale_px
+    lim = (0.8 * mean_d).ravel()[win]
+    keep = (np.abs(u_all) <= lim) & (np.abs(v_all) <= lim)
+    wts_all = np.concatenate(wts)
+    if whole:
+        # the whole wires start from the model's prediction (hundredths of a pixel off by now):
+        # a window only has to hold what the per-crossing E-M would need to start, four pixels
+        # in the band of each predicted wire; whether the crossing holds is judged on the
+        # whole wires' result below
+        da, db = np.abs(v_all), np.abs(u_all)
+        n_a = np.bincount(win[keep & (da <= refine.band_px) & (da < db)], minlength=rows * cols)
+        n_b = np.bincount(win[keep & (db <= refine.band_px) & (db < da)], minlength=rows * cols)
+        ok = ((n_a >= 4) & (n_b >= 4)).reshape(rows, cols)
+        found[ok] = np.stack([(jj * spacing_m)[ok], (ii * spacing_m)[ok]], axis=-1)
+        conv[ok] = True
+        sel = keep & ok.ravel()[win]  # the pixels of the windows taken, in window order
+        pool = [((allpts[:, 0, 1] * w_img + allpts[:, 0, 0])[sel], plane[sel, 0], plane[sel, 1], wts_all[sel],
+                 scale_px[sel])]
+    else:
+        offset = 0
+        for k, n in enumerate(counts):
+            i, j = divmod(k, cols)
+            seg = slice(offset, offset + n)
+            offset += n
+            if n == 0:
+                continue
+            kp = keep[seg]
+            u, v, wk = u_all[seg][kp], v_all[seg][kp], wts_all[seg][kp]
+            scale = scale_px[seg.start]
+            c, ok = np.zeros(2), True
             if capture:
                 c, ok = _em_axis_crossing(u, v, wk, c, band_px=refine.band_px * opts.capture_band_factor,
                                           half_px=half[i, j], max_iter=refine.max_iter, tol_px=refine.tol_px)
             if ok:
                 c, ok = _em_axis_crossing(u, v, wk, c, band_px=refine.band_px, half_px=half[i, j],
                                           max_iter=refine.max_iter, tol_px=refine.tol_px)
-        if ok:
-            found[i, j] = (j * spacing_m + c[0] / scale, i * spacing_m + c[1] / scale)
-            conv[i, j] = True
-            pool.append((keys, XY[:, 0], XY[:, 1], wk, np.full(len(wk), scale)))
+            if ok:
+                found[i, j] = (j * spacing_m + c[0] / scale, i * spacing_m + c[1] / scale)
+                conv[i, j] = True
     if whole and conv.any():
         found = _whole_wire_crossings(pool, found, conv, rows=rows, cols=cols, spacing_m=spacing_m,
                                       band_px=refine.band_px, degree=opts.wire_degree, max_iter=refine.max_iter,
