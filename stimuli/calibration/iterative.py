@@ -347,15 +347,23 @@ def refine_in_rig_plane(weights: np.ndarray, K: np.ndarray, dist: np.ndarray, rv
     # every window's pixels, mapped onto the rig plane in one call
     band_first = refine.band_px * (opts.capture_band_factor if capture else 1.0)
     reach = band_first + (opts.capture_reach_px if capture else 1.5)
-    coords, wts = [], []
+    # each window's bounds and its two predicted wires' directions for all windows at once, as plain
+    # numbers (the same values as element by element: NumPy's per-call cost dominated this loop)
+    rad = np.ceil(half).astype(int).tolist()
+    centre = np.rint(pred).astype(int).tolist()  # round half to even, as round()
+    d_h = pred[:, np.minimum(np.arange(cols) + 1, cols - 1)] - pred[:, np.maximum(np.arange(cols) - 1, 0)]
+    d_v = pred[np.minimum(np.arange(rows) + 1, rows - 1)] - pred[np.maximum(np.arange(rows) - 1, 0)]
+    lim_h = (reach * np.hypot(d_h[..., 0], d_h[..., 1])).tolist()
+    lim_v = (reach * np.hypot(d_v[..., 0], d_v[..., 1])).tolist()
+    d_h, d_v, pred_l = d_h.tolist(), d_v.tolist(), pred.tolist()
+    xs_l, ys_l, wts = [], [], []
     for i in range(rows):
         for j in range(cols):
-            r = int(np.ceil(half[i, j]))
-            cx, cy = int(round(pred[i, j, 0])), int(round(pred[i, j, 1]))
+            r = rad[i][j]
+            cx, cy = centre[i][j]
             x0, x1 = max(cx - r, 0), min(cx + r, w_img - 1)
             y0, y1 = max(cy - r, 0), min(cy + r, h_img - 1)
             if x1 - x0 < 3 or y1 - y0 < 3:
-                coords.append(np.empty((0, 2)))
                 wts.append(np.empty(0))
                 continue
             patch = weights[y0:y1 + 1, x0:x1 + 1].astype(np.float64)
@@ -363,21 +371,20 @@ def refine_in_rig_plane(weights: np.ndarray, K: np.ndarray, dist: np.ndarray, rv
             # only pixels with weight near the two predicted wires can enter the E-M: map only them.
             # The wires are taken as straight through the window here (a wide lens bends them by
             # a few tenths of a pixel over it), with ``reach`` pixels to spare.
-            dx = np.arange(x0, x1 + 1) - pred[i, j, 0]  # (w,), broadcast against dy (h, 1)
-            dy = (np.arange(y0, y1 + 1) - pred[i, j, 1])[:, None]
-            near = wv > 0
-            d_h = pred[i, min(j + 1, cols - 1)] - pred[i, max(j - 1, 0)]
-            d_v = pred[min(i + 1, rows - 1), j] - pred[max(i - 1, 0), j]
-            on_h = np.abs(d_h[0] * dy - d_h[1] * dx) <= reach * np.hypot(*d_h)
-            on_v = np.abs(d_v[0] * dy - d_v[1] * dx) <= reach * np.hypot(*d_v)
-            near &= on_h | on_v
+            px, py = pred_l[i][j]
+            dx = np.arange(x0, x1 + 1) - px  # (w,), broadcast against dy (h, 1)
+            dy = (np.arange(y0, y1 + 1) - py)[:, None]
+            (hx, hy), (vx, vy) = d_h[i][j], d_v[i][j]
+            near = (wv > 0) & ((np.abs(hx * dy - hy * dx) <= lim_h[i][j]) | (np.abs(vx * dy - vy * dx) <= lim_v[i][j]))
             ys, xs = np.nonzero(near)
-            coords.append(np.stack([xs + x0, ys + y0], axis=1).astype(np.float64))
+            xs_l.append(xs + x0)
+            ys_l.append(ys + y0)
             wts.append(wv[ys, xs])
-    counts = [len(c) for c in coords]
+    counts = [len(w) for w in wts]
     # OpenCV's iterative inverse; 20 rounds bring k1 = -0.4 at the image corner to 1e-8 of a pixel
     crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 20, 1e-10)
-    allpts = np.concatenate(coords).reshape(-1, 1, 2)
+    allpts = (np.stack([np.concatenate(xs_l), np.concatenate(ys_l)], axis=1).astype(np.float64) if xs_l
+              else np.empty((0, 2))).reshape(-1, 1, 2)
     if len(allpts) == 0:  # no wire anywhere near the prediction (a blank or foreign image)
         return pred, np.zeros((rows, cols), dtype=bool)
     # a pixel in the overlap of neighbouring windows (a third of them) is mapped once: undistortPoints
