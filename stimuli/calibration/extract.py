@@ -478,7 +478,7 @@ def _detect_curves(grey, ridge, thin, polarity, horiz, vert, *, rows, cols, opts
     x0, y0, bw, bh = box
     ys, xs = np.nonzero(thin)
     strength = ridge[ys, xs].astype(np.float64)
-    tangent = ridge_tangent(grey, opts.ridge_sigma_px)[ys, xs].astype(np.float64)
+    tangent = ridge_tangent(grey, opts.ridge_sigma_px, at=(ys, xs)).astype(np.float64)
     xs, ys = xs.astype(np.float64), ys.astype(np.float64)
     families = []
     for seeds, expected, gap in ((horiz, rows, gaps[0]), (vert, cols, gaps[1])):
@@ -532,13 +532,21 @@ def _drop_crossing_curves(curves: list) -> list:
         d = a.position(ts) - b.position(ts)
         return bool(d.min() < 0 < d.max())
 
-    while len(curves) > 1:
-        counts = [sum(cross(c, q) for q in curves if q is not c) for c in curves]
-        worst = max(range(len(curves)), key=lambda k: (counts[k], -curves[k].support))
+    # whether two curves cross does not change as others are dropped: each pair is judged once
+    # (the judgement is symmetric), then the counts are taken over the curves left
+    n = len(curves)
+    crosses = np.zeros((n, n), dtype=bool)
+    for a in range(n):
+        for b in range(a + 1, n):
+            crosses[a, b] = crosses[b, a] = cross(curves[a], curves[b])
+    left = list(range(n))
+    while len(left) > 1:
+        counts = crosses[np.ix_(left, left)].sum(axis=1)
+        worst = max(range(len(left)), key=lambda k: (counts[k], -curves[left[k]].support))
         if counts[worst] == 0:
             break
-        curves.pop(worst)
-    return curves
+        left.pop(worst)
+    return [curves[k] for k in left]
 
 
 def _count_strong_support(curves: list, expected: int) -> int:

@@ -57,18 +57,23 @@ class WireCurve:
         return np.polyval(np.polyder(self.coeffs), np.asarray(t, dtype=np.float64) - self.s0)
 
 
-def ridge_tangent(grey: np.ndarray, sigma_px: float) -> np.ndarray:
+def ridge_tangent(grey: np.ndarray, sigma_px: float, at: tuple | None = None) -> np.ndarray:
     """Direction along the ridge at every pixel, radians in (-pi/2, pi/2]: the eigenvector of the
     smoothed image's Hessian with the eigenvalue of smaller magnitude (either wire polarity).
 
+    ``at``: (rows, columns) index arrays, shape (N,) each: the direction at those pixels only (the
+    same values as the whole map's there, without the work for every other pixel).
+
     Returns
     -------
-    ndarray, shape (H, W), float32
+    ndarray, shape (H, W) (or (N,) with ``at``), float32
     """
     g = cv2.GaussianBlur(grey, (0, 0), sigma_px)
     dxx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3)
     dyy = cv2.Sobel(g, cv2.CV_32F, 0, 2, ksize=3)
     dxy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3)
+    if at is not None:
+        dxx, dyy, dxy = dxx[at], dyy[at], dxy[at]
     theta_max = 0.5 * np.arctan2(2 * dxy, dxx - dyy)  # eigenvector of the algebraically larger eigenvalue
     half_tr = (dxx + dyy) / 2
     root = np.sqrt(((dxx - dyy) / 2) ** 2 + dxy ** 2)
