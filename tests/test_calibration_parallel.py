@@ -4,13 +4,19 @@ calibration.json, byte for byte, as the serial path, and the serial path's error
 from __future__ import annotations
 
 import operator
+import os
 import shutil
+import signal
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
 
 from stimuli.calibration.pipeline import calibrate_folder
 from stimuli.calibration.workers import PairWorkers
+from tests.helpers.env import headless_env
 from wisar.cli import main
 from wisar_common.errors import InputError
 
@@ -70,3 +76,20 @@ def test_default_workers_calibrate_a_set_as_the_serial_path_does(rig_set):
     b = calibrate_folder(folder, show_progress=False).calibration
     np.testing.assert_array_equal(a.W_ir_to_visible, b.W_ir_to_visible)
     assert a.extra == b.extra and a.pairs == b.pairs
+
+
+def test_ctrl_c_during_a_parallel_calibration_exits_130_with_one_line_and_no_helper_traceback(rig_set, tmp_path):
+    folder = rig_set(pairs=8, seed=21)[0]
+    out = tmp_path / "cal.json"
+    proc = subprocess.Popen([sys.executable, "-m", "wisar.cli", "calibrate", str(folder), "--out", str(out),
+                             "--workers", "2"], env=headless_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    for line in proc.stderr:  # until the first rig-plane round starts: the helper runs its pairs' tasks
+        if line.startswith("refining on the rig plane"):
+            break
+    os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C reaches the whole process group, as from a terminal
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err, err
+    assert err.strip().splitlines()[-1] == "wisar calibrate: interrupted"
+    assert not out.exists()

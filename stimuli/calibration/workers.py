@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
+import threading
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any, Callable, Iterator, Sequence
 
@@ -40,6 +42,11 @@ def default_workers() -> int:
 
 def _init_helper() -> None:
     cv2.setNumThreads(1)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # only the calling process answers Ctrl-C (see _start)
+
+
+def _main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
 
 
 def _context():
@@ -83,8 +90,18 @@ class PairWorkers:
             self._threads = cv2.getNumThreads()
             cv2.setNumThreads(1)
         ctx = _context()
-        while len(self._helpers) < want:
-            self._helpers.append(ProcessPoolExecutor(1, mp_context=ctx, initializer=_init_helper))
+        # Ctrl-C reaches every process of the terminal's group: the fork server and the helpers start
+        # with it ignored (a process keeps an ignored SIGINT through exec and Python's start-up), so
+        # only this process stops, and stops them (close); one pressed while they start is lost
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if _main_thread() else None
+        try:
+            while len(self._helpers) < want:
+                pool = ProcessPoolExecutor(1, mp_context=ctx, initializer=_init_helper)
+                pool.submit(int).result()  # started (the fork server too) before Ctrl-C counts again
+                self._helpers.append(pool)
+        finally:
+            if previous is not None:
+                signal.signal(signal.SIGINT, previous)
 
     def map(self, fn: Callable[..., Any], tasks: Sequence[tuple[int, tuple]]) -> Iterator[Any]:
         """``fn(*args)`` for every ``(k, args)`` of ``tasks``, in slot ``k % n``; the results in task order.
