@@ -174,13 +174,16 @@ def ridge_maps(grey: np.ndarray, sigma_px: float) -> tuple[np.ndarray, np.ndarra
     return np.maximum(0, -(half_tr - root)) * s2, np.maximum(0, half_tr + root) * s2
 
 
-def ridge_centre_mask(ridge: np.ndarray) -> np.ndarray:
+def ridge_centre_mask(ridge: np.ndarray, within: np.ndarray | None = None) -> np.ndarray:
     """Non-maximum suppression across the ridge: True where ``ridge`` is a local maximum
     along the direction of its strongest curvature (the wire's normal), like Canny's thinning.
 
     Parameters
     ----------
     ridge : ndarray, shape (H, W)
+    within : ndarray of bool, shape (H, W), optional
+        Only these pixels can be True (the direction and the comparison are taken there only;
+        the same answer there as without it).
 
     Returns
     -------
@@ -191,17 +194,19 @@ def ridge_centre_mask(ridge: np.ndarray) -> np.ndarray:
     gxx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3)
     gyy = cv2.Sobel(g, cv2.CV_32F, 0, 2, ksize=3)
     gxy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3)
-    # direction of the most negative curvature of the ridge map = across the wire
-    angle = 0.5 * np.arctan2(2 * gxy, gxx - gyy) + np.pi / 2
+    # pixel by pixel (only those ``within``): the direction of the most negative curvature of the
+    # ridge map = across the wire
+    ys, xs = np.nonzero(np.ones(g.shape, dtype=bool) if within is None else within)
+    angle = 0.5 * np.arctan2(2 * gxy[ys, xs], gxx[ys, xs] - gyy[ys, xs]) + np.pi / 2
     sector = np.round(angle / (np.pi / 4)).astype(int) % 4  # 0: x, 1: diagonal, 2: y, 3: anti-diagonal
     p = np.pad(g, 1, mode="edge")
-    c = p[1:-1, 1:-1]
-    neighbours = {0: (p[1:-1, 2:], p[1:-1, :-2]), 1: (p[2:, 2:], p[:-2, :-2]),
-                  2: (p[2:, 1:-1], p[:-2, 1:-1]), 3: (p[2:, :-2], p[:-2, 2:])}
+    # the two neighbours (dy, dx) along each sector's direction
+    step = np.array([[(0, 1), (0, -1)], [(1, 1), (-1, -1)], [(1, 0), (-1, 0)], [(1, -1), (-1, 1)]])[sector]
+    c = g[ys, xs]
+    a = p[ys + 1 + step[:, 0, 0], xs + 1 + step[:, 0, 1]]
+    b = p[ys + 1 + step[:, 1, 0], xs + 1 + step[:, 1, 1]]
     keep = np.zeros(g.shape, dtype=bool)
-    for k, (a, b) in neighbours.items():
-        sel = sector == k
-        keep |= sel & (c >= a) & (c >= b)
+    keep[ys, xs] = (c >= a) & (c >= b)
     return keep
 
 
@@ -340,12 +345,14 @@ def merge_duplicates(lines: list[Line], *, span: tuple[float, float], min_gap_px
     s = np.sin([ln.theta for ln in lines])[:, None]
     pos = (rho - ts[None, :] * c) / s if lines[0].is_horizontal else (rho - ts[None, :] * s) / c
     # greedy, strongest first: keep the strongest remaining line, drop every line within the gap of it
+    # (the remaining lines kept compacted, so each step compares only with those still in the running)
     kept: list[int] = []
-    alive = np.ones(len(lines), dtype=bool)
-    while alive.any():
-        k = int(np.argmax(alive))
+    alive = np.arange(len(lines))
+    while alive.size:
+        k = int(alive[0])
         kept.append(k)
-        alive &= np.max(np.abs(pos - pos[k]), axis=1) >= min_gap_px
+        far = np.max(np.abs(pos[alive] - pos[k]), axis=1) >= min_gap_px
+        alive = alive[far]
     return [lines[k] for k in kept]
 
 
@@ -406,9 +413,9 @@ def _detect_with(grey: np.ndarray, ridge: np.ndarray, polarity: str, *, rows: in
     if n < 2:
         raise GridNotFound("no wires found")
     biggest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    mask = np.where(labels == biggest, 255, 0).astype(np.uint8)
-    centre = ridge_centre_mask(ridge)
-    thin = np.where((labels == biggest) & centre, 255, 0).astype(np.uint8)
+    rig = labels == biggest
+    mask = np.where(rig, 255, 0).astype(np.uint8)
+    thin = np.where(ridge_centre_mask(ridge, within=rig), 255, 0).astype(np.uint8)
     x0, y0 = stats[biggest, cv2.CC_STAT_LEFT], stats[biggest, cv2.CC_STAT_TOP]
     bw, bh = stats[biggest, cv2.CC_STAT_WIDTH], stats[biggest, cv2.CC_STAT_HEIGHT]
     if bw < 3 * cols or bh < 3 * rows:
@@ -435,6 +442,9 @@ def _detect_with(grey: np.ndarray, ridge: np.ndarray, polarity: str, *, rows: in
         g = opts.faint_grow_px
         faint = np.zeros_like(thin)
         box = (slice(max(0, y0 - g), y0 + bh + g), slice(max(0, x0 - g), x0 + bw + g))
+        in_box = np.zeros(ridge.shape, dtype=bool)
+        in_box[box] = True
+        centre = ridge_centre_mask(ridge, within=in_box)
         faint[box] = np.where(centre[box] & (ridge[box] > opts.faint_frac * opts.threshold_frac * peak), 255, 0)
         return _detect_curves(grey, ridge, faint, polarity, *seeds(faint), rows=rows, cols=cols, opts=opts,
                               box=(x0, y0, bw, bh), gaps=(gap_h, gap_v), peak=peak)
@@ -498,7 +508,7 @@ def _detect_curves(grey, ridge, thin, polarity, horiz, vert, *, rows, cols, opts
     x0, y0, bw, bh = box
     ys, xs = np.nonzero(thin)
     strength = ridge[ys, xs].astype(np.float64)
-    tangent = ridge_tangent(grey, opts.ridge_sigma_px)[ys, xs].astype(np.float64)
+    tangent = ridge_tangent(grey, opts.ridge_sigma_px, at=(ys, xs)).astype(np.float64)
     xs, ys = xs.astype(np.float64), ys.astype(np.float64)
     families = []
     for seeds, expected, gap in ((horiz, rows, gaps[0]), (vert, cols, gaps[1])):
@@ -552,13 +562,21 @@ def _drop_crossing_curves(curves: list) -> list:
         d = a.position(ts) - b.position(ts)
         return bool(d.min() < 0 < d.max())
 
-    while len(curves) > 1:
-        counts = [sum(cross(c, q) for q in curves if q is not c) for c in curves]
-        worst = max(range(len(curves)), key=lambda k: (counts[k], -curves[k].support))
+    # whether two curves cross does not change as others are dropped: each pair is judged once
+    # (the judgement is symmetric), then the counts are taken over the curves left
+    n = len(curves)
+    crosses = np.zeros((n, n), dtype=bool)
+    for a in range(n):
+        for b in range(a + 1, n):
+            crosses[a, b] = crosses[b, a] = cross(curves[a], curves[b])
+    left = list(range(n))
+    while len(left) > 1:
+        counts = crosses[np.ix_(left, left)].sum(axis=1)
+        worst = max(range(len(left)), key=lambda k: (counts[k], -curves[left[k]].support))
         if counts[worst] == 0:
             break
-        curves.pop(worst)
-    return curves
+        left.pop(worst)
+    return [curves[k] for k in left]
 
 
 def _count_strong_support(curves: list, expected: int) -> int:
