@@ -147,6 +147,8 @@ def test_a_thin_wire_keeps_its_sub_pixel_position_through_the_render(profile):
 
 @pytest.mark.parametrize("profile", ["flat", "round", "gaussian"])
 def test_the_blurred_wire_profile_is_the_profile_convolved_with_the_point_spread(profile):
+    from scipy.signal import fftconvolve
+
     from stimuli.synthetic.rig import _blurred_profile, _profile_value
 
     width, sigma = 1.0, 0.3  # the narrowest blur against the width that the renderer draws (0.35 px, 1.8 px)
@@ -155,7 +157,8 @@ def test_the_blurred_wire_profile_is_the_profile_convolved_with_the_point_spread
     # oracle: the unblurred profile on a fine grid, convolved numerically with the sampled Gaussian
     prof = _profile_value(fine.astype(np.float32), np.full(fine.shape, np.float32(step)), width, profile)
     gauss = np.exp(-0.5 * (fine / sigma) ** 2)
-    numeric = np.convolve(prof.astype(np.float64), gauss / gauss.sum(), mode="same")
+    # by FFT: the same sums as np.convolve to 1e-15, in 0.04 s instead of its 6.4e9 products (tens of s)
+    numeric = fftconvolve(prof.astype(np.float64), gauss / gauss.sum(), mode="same")
     d = np.linspace(-1.5, 1.5, 61)
     expect = np.interp(d, fine, numeric)
     got = _blurred_profile(d.astype(np.float32), np.full(d.shape, np.float32(sigma)), width, profile)
