@@ -32,12 +32,30 @@ def _pair(fv, fi, offset_s, *, ir_true_fps=None, vis_start=12.0):
     return vis, ir
 
 
+@pytest.fixture(scope="module")
+def visible_motion(flyover):
+    """``get(fps, frames)``: the visible camera's motion signal over its first ``frames`` frames, rendered once per
+    module (the pairs below share that camera, only the IR's start and rate differ; the render is deterministic)."""
+    made = {}
+
+    def get(fps, frames):
+        if (fps, frames) not in made:
+            vis, _ = _pair(fps, fps, 0.0)
+            sig = motion_signal(flyover.frames(vis, frames), fps=fps)
+            for a in (sig.shift_px, sig.response):
+                a.setflags(write=False)  # shared: a test that changed it in place would fail, not spoil the next
+            made[fps, frames] = sig
+        return made[fps, frames]
+
+    return get
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("fv, fi, offset_s", [(30, 30, 7.3), (30, 30, -10.0), (30, 9, -9.6), (30, 9, 10.0),
                                               (25, 30, 3.05), (25, 30, -0.41)])
-def test_sync_finds_the_offset_within_one_frame_for_60_s_recordings(flyover, fv, fi, offset_s):
-    vis, ir = _pair(fv, fi, offset_s)
-    sv = motion_signal(flyover.frames(vis, 60 * fv), fps=fv)
+def test_sync_finds_the_offset_within_one_frame_for_60_s_recordings(visible_motion, flyover, fv, fi, offset_s):
+    _, ir = _pair(fv, fi, offset_s)
+    sv = visible_motion(fv, 60 * fv)
     si = motion_signal(flyover.frames(ir, 60 * fi), fps=fi)
     t0 = time.perf_counter()
     r = estimate_offset(sv, si)
@@ -52,10 +70,10 @@ def test_sync_finds_the_offset_within_one_frame_for_60_s_recordings(flyover, fv,
 
 
 @pytest.mark.slow
-def test_sync_measures_a_clock_that_runs_1000_ppm_fast(flyover):
+def test_sync_measures_a_clock_that_runs_1000_ppm_fast(visible_motion, flyover):
     # the IR camera's container says 9 fps, its frames really come at 9.009 fps on the visible clock
-    vis, ir = _pair(30, 9, 2.0, ir_true_fps=9.009)
-    r = estimate_offset(motion_signal(flyover.frames(vis, 1800), fps=30),
+    _, ir = _pair(30, 9, 2.0, ir_true_fps=9.009)
+    r = estimate_offset(visible_motion(30, 1800),
                         motion_signal(flyover.frames(ir, 540), fps=9.0))
     assert r.ir_fps_measured == pytest.approx(9.009, abs=0.003)
     assert abs(r.offset_s - 2.0) < 1 / 30
