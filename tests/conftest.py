@@ -24,10 +24,36 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 SLOW_DATA = ("short_synth_set", "reduced_demo", "rig_set", "unseen_rig_set")
 
 
+#: The modules that take longest in the whole suite, longest first (their summed test durations under
+#: ``-n auto --dist loadfile``). They run first so that the workers finish together: xdist hands out whole
+#: modules, and a long module handed out last (xdist's own order is "most tests first", which put the
+#: real-window and live modules of one to three tests at the end) keeps one worker busy while the other has
+#: nothing left. The other modules follow in their usual order. Re-measure with ``--durations=0`` when a
+#: module grows or shrinks a lot; a module missing here is only scheduled later, never left out.
+LONGEST_FIRST = (
+    "test_live_stream.py", "test_sync.py", "test_calibration_e2e.py", "test_calibration_wide.py", "test_power.py",
+    "test_bad_input.py", "test_simulate.py", "test_synth.py", "test_promise.py", "test_annotate.py",
+    "test_xvfb_runner.py", "test_calibration_full_set.py", "test_input_timing.py", "test_annotate_x11.py",
+    "test_runner.py", "test_live_x11.py", "test_calibration_uncertainty.py", "test_runner_resume.py",
+    "test_frame_cache.py", "test_check.py",
+)
+
+
+def pytest_configure(config):
+    if hasattr(config.option, "loadscopereorder"):  # pytest-xdist: keep the order below, not "most tests first"
+        config.option.loadscopereorder = False
+
+
+def _module_rank(item) -> int:
+    name = item.nodeid.split("::", 1)[0].rsplit("/", 1)[-1]
+    return LONGEST_FIRST.index(name) if name in LONGEST_FIRST else len(LONGEST_FIRST)
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
         if any(name in item.fixturenames for name in SLOW_DATA):
             item.add_marker(pytest.mark.slow)
+    items.sort(key=_module_rank)  # stable: each module's tests keep their order and stay together
 
 
 @pytest.fixture(scope="session")

@@ -63,3 +63,18 @@ def test_other_parameters_are_another_item_and_a_repeat_request_is_not_made_agai
     b = cache.get("item", lambda f: f, size=4)
     again = DataCache(_Factory(tmp_path)).get("item", lambda f: 1 / 0, size=3)  # loaded: the maker never runs
     assert a != b and again == a and cache.made == ["item", "item"]
+
+
+def test_the_modules_run_first_exist_and_each_module_stays_in_one_piece(request):
+    """conftest.LONGEST_FIRST names test modules that exist (a renamed module would silently lose its place),
+    and the reordered collection keeps every module's tests together (xdist's --dist loadfile needs that)."""
+    from tests import conftest
+
+    here = Path(__file__).parent
+    assert [m for m in conftest.LONGEST_FIRST if not (here / m).is_file()] == []
+    assert len(set(conftest.LONGEST_FIRST)) == len(conftest.LONGEST_FIRST)
+    modules = [item.nodeid.split("::", 1)[0] for item in request.session.items]
+    runs = [m for k, m in enumerate(modules) if k == 0 or m != modules[k - 1]]
+    assert len(runs) == len(set(runs)), "a module's tests are split"
+    ranked = [m.rsplit("/", 1)[-1] for m in runs if m.rsplit("/", 1)[-1] in conftest.LONGEST_FIRST]
+    assert ranked == [m for m in conftest.LONGEST_FIRST if any(r.endswith("/" + m) for r in runs)]

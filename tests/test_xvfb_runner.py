@@ -213,7 +213,8 @@ def _rows_so_far(path):
 def test_a_whole_session_typed_from_outside_loses_no_key_and_no_screen_is_skipped(xvfb, tmp_path, short_synth_set):
     """`wisar run` as a participant would use it, in a fullscreen X11 window, every key from xdotool.
 
-    Each screen is answered ``min_screen_s`` + 0.1 s after its ``screen`` row appears; on top of that the
+    Each screen is answered ``min_screen_s`` + 0.05 s after its ``screen`` row appears (the row is written
+    with the screen's onset once it is drawn, so that is always past the minimum); on top of that the
     keys that are easy to lose or mistake are typed: three quick spaces on the first instructions page, a double
     Enter on the last question after each video, Ctrl alone and 'z'/'x' presses during each video.
     """
@@ -221,7 +222,7 @@ def test_a_whole_session_typed_from_outside_loses_no_key_and_no_screen_is_skippe
 
     stim = short_synth_set
     sessions = tmp_path / "sessions"
-    min_s = 0.3
+    min_s = 0.2  # 73 screens besides the videos: each waited for ``min_s`` + 0.05 s
     env = dict(os.environ, DISPLAY=xvfb, SDL_VIDEODRIVER="x11", SDL_AUDIODRIVER="dummy", PYGAME_HIDE_SUPPORT_PROMPT="1")
     child = subprocess.Popen([sys.executable, "-m", "wisar.cli", "run", "--run", "1", "--set", str(stim),
                               "--sessions", str(sessions), "--fullscreen", "--audio", "none",
@@ -245,7 +246,7 @@ def test_a_whole_session_typed_from_outside_loses_no_key_and_no_screen_is_skippe
                 xdo = Xdo(env)
             name = screens[handled]["detail"]
             handled += 1
-            time.sleep(min_s + 0.1)
+            time.sleep(min_s + 0.05)
             if name == "instructions_1":
                 for _ in range(3):
                     xdo.key("space")
