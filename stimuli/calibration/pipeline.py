@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import re
 from collections import Counter
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from statistics import NormalDist
@@ -852,10 +853,12 @@ def _fit_cameras(pairs, obj, sizes, rows, cols, rig_dir, options: CalibrationOpt
         used = _require_pairs(pairs, rows, cols, rig_dir)
         changed = False
         final = attempt == 3  # the last round only calibrates
-        for cam in ("visible", "ir"):
-            model = (models or {}).get(cam, options.dist_method)
-            rms, K, dist, residuals, k3 = _calibrate_camera(used, cam, obj, sizes[cam], dist_model=model,
-                                                            k3_gain=options.k3_gain)
+        # the two cameras' fits at once: each reads and sets only its own camera's crossings and
+        # poses, and OpenCV lets go of the GIL while it fits (the same numbers as one after the other)
+        with ThreadPoolExecutor(2) as threads:
+            fits = list(threads.map(lambda cam: _calibrate_camera(used, cam, obj, sizes[cam], dist_model=(
+                models or {}).get(cam, options.dist_method), k3_gain=options.k3_gain), ("visible", "ir")))
+        for cam, (rms, K, dist, residuals, k3) in zip(("visible", "ir"), fits):
             cams[cam] = (rms, K, dist, k3)
             limit = max(options.outlier_px, 5 * rms)
             for p, res in zip(used, residuals):

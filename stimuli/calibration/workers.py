@@ -20,6 +20,7 @@ server process that has imported the calibration once, never of the caller with 
 from __future__ import annotations
 
 import multiprocessing
+from multiprocessing import forkserver
 import os
 import signal
 import threading
@@ -77,45 +78,73 @@ class PairWorkers:
         self.n = int(n)
         self._helpers: list[ProcessPoolExecutor] = []
         self._threads: int | None = None
+        self._submitter: threading.Thread | None = None  # starts the helpers (the first map with work for them)
 
     def is_local(self, k: int) -> bool:
         """Whether task (pair) ``k`` runs in this process."""
         return k % self.n == 0
 
-    def _start(self, count: int) -> None:
+    def _start(self, count: int) -> bool:
+        """Make ready for ``count`` tasks' helpers; True when the helpers still have to be started
+        (by :meth:`_spawn`, which may run in another thread: the fork server is running by then)."""
         want = min(self.n, count) - 1
         if len(self._helpers) >= want:
-            return
+            return False
         if self._threads is None:
             self._threads = cv2.getNumThreads()
             cv2.setNumThreads(1)
         ctx = _context()
         # Ctrl-C reaches every process of the terminal's group: the fork server and the helpers start
-        # with it ignored (a process keeps an ignored SIGINT through exec and Python's start-up), so
-        # only this process stops, and stops them (close); one pressed while they start is lost
+        # with it ignored (a process keeps an ignored SIGINT through exec and Python's start-up, and
+        # the fork server gives its own to every helper it forks), so only this process stops, and
+        # stops them (close)
         previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if _main_thread() else None
         try:
-            while len(self._helpers) < want:
-                pool = ProcessPoolExecutor(1, mp_context=ctx, initializer=_init_helper)
-                pool.submit(int).result()  # started (the fork server too) before Ctrl-C counts again
-                self._helpers.append(pool)
+            if ctx.get_start_method() == "forkserver":
+                # only the fork and exec of the server here; its imports (some 0.6 s) run on their
+                # own while this process starts on its own tasks (the helpers wait for them in _spawn)
+                forkserver.ensure_running()
+                return True
+            self._spawn(want)  # spawn: every helper a new interpreter, started with Ctrl-C ignored
+            return False
         finally:
             if previous is not None:
                 signal.signal(signal.SIGINT, previous)
+
+    def _spawn(self, want: int) -> None:
+        ctx = _context()
+        while len(self._helpers) < want:
+            pool = ProcessPoolExecutor(1, mp_context=ctx, initializer=_init_helper)
+            pool.submit(int).result()  # started before the next one (and before close can stop it)
+            self._helpers.append(pool)
 
     def map(self, fn: Callable[..., Any], tasks: Sequence[tuple[int, tuple]]) -> Iterator[Any]:
         """``fn(*args)`` for every ``(k, args)`` of ``tasks``, in slot ``k % n``; the results in task order.
 
         ``fn`` must be a module-level function (the helpers get it by name) and ``args`` picklable.
-        This process runs its own tasks while the helpers run theirs; a task's exception is raised
-        when its result's turn comes. Consume the iterator fully (or close the workers) before the
-        next map.
+        This process runs its own tasks while the helpers run theirs (and, the first time, while they
+        start); a task's exception is raised when its result's turn comes. Consume the iterator fully
+        (or close the workers) before the next map.
         """
         tasks = list(tasks)
-        if self.n > 1:
-            self._start(max((k for k, _ in tasks), default=-1) + 1)
-        futures = {i: self._helpers[k % self.n - 1].submit(fn, *args)
-                   for i, (k, args) in enumerate(tasks) if not self.is_local(k)}
+        remote = [i for i, (k, _) in enumerate(tasks) if not self.is_local(k)]
+        futures: dict[int, Any] = {}
+        failed: list[BaseException] = []
+
+        def submit() -> None:
+            try:
+                self._spawn(min(self.n, max(k for k, _ in tasks) + 1) - 1)
+                for i in remote:
+                    futures[i] = self._helpers[tasks[i][0] % self.n - 1].submit(fn, *tasks[i][1])
+            except BaseException as exc:  # raised in this process at the first helper task's turn
+                failed.append(exc)
+
+        if remote and self._start(max(k for k, _ in tasks) + 1):
+            # the helpers start (and get their tasks) in a thread while this process runs its own tasks
+            self._submitter = threading.Thread(target=submit, name="wisar-calibration-helpers", daemon=True)
+            self._submitter.start()
+        else:
+            submit()
         local = [i for i, (k, _) in enumerate(tasks) if self.is_local(k)]
         done: dict[int, tuple[bool, Any]] = {}
         nxt = 0  # the next local task not run yet
@@ -126,12 +155,19 @@ class PairWorkers:
             except Exception as exc:  # raised at its turn, as the serial loop would
                 done[i] = (False, exc)
 
+        def waiting(i: int) -> bool:
+            starting = self._submitter is not None and self._submitter.is_alive()
+            return starting or not futures[i].done()
+
         for i in range(len(tasks)):
-            if i in futures:
-                # this process's own later tasks while the helper still works on this one
-                while nxt < len(local) and not futures[i].done():
+            if not self.is_local(tasks[i][0]):
+                # this process's own later tasks while the helper still starts or works on this one
+                while nxt < len(local) and not failed and waiting(i):
                     run_local(local[nxt])
                     nxt += 1
+                self._join_submitter()
+                if failed:
+                    raise failed[0]
                 yield futures.pop(i).result()
                 continue
             while i not in done:
@@ -142,8 +178,14 @@ class PairWorkers:
                 raise value
             yield value
 
+    def _join_submitter(self) -> None:
+        if self._submitter is not None:
+            self._submitter.join()
+            self._submitter = None
+
     def close(self) -> None:
         """Stop the helpers (what they keep goes with them) and give OpenCV back its threads."""
+        self._join_submitter()
         for h in self._helpers:
             h.shutdown(wait=True, cancel_futures=True)
         self._helpers = []
