@@ -557,3 +557,35 @@ def test_in_the_whole_wire_rounds_a_crossing_whose_window_holds_no_wire_is_not_t
     # the other crossings, some with a blank stretch of their wires, as where no wire is blank (0.032 px: the
     # sub-pixel bias of the pixel-rows test above at this offset)
     assert err.max() < 0.045, err.max()
+
+
+def test_every_windows_em_at_once_finds_known_crossings_and_stops_as_one_window_at_a_time():
+    from stimuli.calibration.iterative import _em_axis_crossing, _em_axis_crossings
+
+    rng = np.random.default_rng(11)
+    truth = [(0.4, -0.3, 0.05, -0.08), (-1.1, 0.7, -0.2, 0.1), (0.0, 0.0, 0.0, 0.0),
+             (5.5, 5.5, 0.0, 0.0),   # wires far off the start, outside the window's half size (4 px)
+             (0.2, 0.1, 0.03, 0.02)]  # this one left with 3 points on a wire: not converged
+    us, vs, ws, ks = [], [], [], []
+    for k, (cu, cv, su, sv) in enumerate(truth):
+        t = np.linspace(-8, 8, 161)
+        n = 3 if k == 4 else t.size  # the u-wire's points (v = cv + su (u - cu)) and the v-wire's
+        u = np.concatenate([t[:n], cu + sv * (t - cv)])
+        v = np.concatenate([cv + su * (t[:n] - cu), t])
+        us += [u]
+        vs += [v]
+        ws += [rng.uniform(0.5, 2.0, u.size)]
+        ks += [np.full(u.size, k)]
+    u, v, w, win = (np.concatenate(a) for a in (us, vs, ws, ks))
+    half = np.full(len(truth), 4.0)
+    c, ok = _em_axis_crossings(u, v, w, win, np.zeros((len(truth), 2)), np.ones(len(truth), bool), band_px=1.5,
+                               half_px=half, max_iter=30, tol_px=1e-6)
+    assert ok.tolist() == [True, True, True, False, False]
+    for k, (cu, cv, _, _) in enumerate(truth[:3]):  # the two noise-free wires cross at (cu, cv)
+        np.testing.assert_allclose(c[k], [cu, cv], atol=1e-9)
+    for k in range(len(truth)):  # and where the window's own E-M stops, converged or not
+        s = win == k
+        ck, okk = _em_axis_crossing(u[s], v[s], w[s], np.zeros(2), band_px=1.5, half_px=4.0, max_iter=30,
+                                    tol_px=1e-6)
+        assert okk == ok[k]
+        np.testing.assert_allclose(c[k], ck, atol=1e-9)

@@ -211,6 +211,89 @@ def _em_axis_crossing(u: np.ndarray, v: np.ndarray, w: np.ndarray, start: np.nda
     return np.array([cx, cy]), False
 
 
+def _em_axis_crossings(u: np.ndarray, v: np.ndarray, w: np.ndarray, win: np.ndarray, start: np.ndarray,
+                       todo: np.ndarray, *, band_px: float, half_px: np.ndarray, max_iter: int,
+                       tol_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """``_em_axis_crossing`` on every window at once: the same E-M steps and stopping rules per window,
+    its sums by ``np.bincount`` over all windows' points (a different order of the additions than
+    one window's dot products, so the same crossings to the last bits; a loop over the windows
+    paid some 15 NumPy calls per window and iteration).
+
+    Parameters
+    ----------
+    u, v, w : ndarray, shape (N,)
+        Every window's points in its own (u, v) (image pixels from its predicted crossing) and weights.
+    win : ndarray of int, shape (N,)
+        The window of each point, 0 .. M - 1.
+    start : ndarray, shape (M, 2)
+        Each window's starting crossing, (u, v) pixels.
+    todo : ndarray of bool, shape (M,)
+        The windows to run (the others are returned as not converged, at ``start``).
+    band_px : float
+    half_px : ndarray, shape (M,)
+        Each window's half size: a crossing farther from its origin has not converged.
+    max_iter : int
+    tol_px : float
+
+    Returns
+    -------
+    crossings : ndarray, shape (M, 2)
+        (u, v) pixels: where each window's E-M stopped (as ``_em_axis_crossing`` returns it).
+    converged : ndarray of bool, shape (M,)
+    """
+    m = len(start)
+    c = np.array(start, dtype=np.float64)
+    la = np.stack([np.zeros(m), np.ones(m), c[:, 1]], axis=1)  # along u: v = start_v
+    lb = np.stack([np.ones(m), np.zeros(m), c[:, 0]], axis=1)  # along v: u = start_u
+    ok = np.zeros(m, dtype=bool)
+    active = todo.copy()
+    for _ in range(max_iter):
+        if not active.any():
+            break
+        on = active[win]
+        pu, pv, pw, pk = u[on], v[on], w[on], win[on]
+        A, B = la[pk], lb[pk]
+        da = np.abs(A[:, 0] * pu + A[:, 1] * pv - A[:, 2])
+        db = np.abs(B[:, 0] * pu + B[:, 1] * pv - B[:, 2])
+        sels = ((da <= band_px) & (da < db), (db <= band_px) & (db < da))
+        lines = []
+        enough = active.copy()
+        for sel in sels:
+            k, uu, vv, ww = pk[sel], pu[sel], pv[sel], pw[sel]
+            enough &= np.bincount(k, minlength=m) >= 4
+            with np.errstate(invalid="ignore", divide="ignore"):
+                sw = np.bincount(k, ww, m)
+                um, vm = np.bincount(k, ww * uu, m) / sw, np.bincount(k, ww * vv, m) / sw
+                du, dv = uu - um[k], vv - vm[k]
+                suu, suv, svv = (np.bincount(k, ww * du * du, m), np.bincount(k, ww * du * dv, m),
+                                 np.bincount(k, ww * dv * dv, m))
+                by_u = suu >= svv  # Eq. 3.2 (v = beta u + eps) where u spreads more, else Eq. 3.3
+                beta = np.where(by_u, suv / suu, suv / svv)
+                a = np.where(by_u, -beta, 1.0)
+                b = np.where(by_u, 1.0, -beta)
+                cc = np.where(by_u, vm - beta * um, um - beta * vm)
+                n = np.sqrt(a * a + b * b)
+            lines.append(np.stack([a / n, b / n, cc / n], axis=1))
+        active &= enough  # too few points on a line: not converged, at the last crossing
+        new_a, new_b = lines
+        with np.errstate(invalid="ignore", divide="ignore"):
+            det = new_a[:, 0] * new_b[:, 1] - new_a[:, 1] * new_b[:, 0]
+            singular = np.abs(det) < 1e-12
+            active &= ~singular
+            nx = (new_a[:, 2] * new_b[:, 1] - new_a[:, 1] * new_b[:, 2]) / det
+            ny = (new_a[:, 0] * new_b[:, 2] - new_a[:, 2] * new_b[:, 0]) / det
+        step = np.where(active)[0]
+        la[step], lb[step] = new_a[step], new_b[step]
+        nxy = np.stack([nx, ny], axis=1)[step]
+        out = np.hypot(nxy[:, 0], nxy[:, 1]) > half_px[step]
+        moved = np.hypot(nxy[:, 0] - c[step, 0], nxy[:, 1] - c[step, 1])
+        c[step] = nxy
+        settled = ~out & (moved < tol_px)
+        ok[step[settled]] = True
+        active[step[out | settled]] = False
+    return c, ok
+
+
 def _whole_wire_crossings(pool, found, conv, *, rows, cols, spacing_m, band_px, degree, max_iter, tol_px,
                           exclude_junctions=False):
     """The thesis' E-M weighted regression on the pixels of whole wires, on the rig plane.
@@ -422,26 +505,22 @@ def refine_in_rig_plane(weights: np.ndarray, K: np.ndarray, dist: np.ndarray, rv
         pool = [((allpts[:, 0, 1] * w_img + allpts[:, 0, 0])[sel], plane[sel, 0], plane[sel, 1], wts_all[sel],
                  scale_px[sel])]
     else:
-        offset = 0
-        for k, n in enumerate(counts):
-            i, j = divmod(k, cols)
-            seg = slice(offset, offset + n)
-            offset += n
-            if n == 0:
-                continue
-            kp = keep[seg]
-            u, v, wk = u_all[seg][kp], v_all[seg][kp], wts_all[seg][kp]
-            scale = scale_px[seg.start]
-            c, ok = np.zeros(2), True
-            if capture:
-                c, ok = _em_axis_crossing(u, v, wk, c, band_px=refine.band_px * opts.capture_band_factor,
-                                          half_px=half[i, j], max_iter=refine.max_iter, tol_px=refine.tol_px)
-            if ok:
-                c, ok = _em_axis_crossing(u, v, wk, c, band_px=refine.band_px, half_px=half[i, j],
-                                          max_iter=refine.max_iter, tol_px=refine.tol_px)
-            if ok:
-                found[i, j] = (j * spacing_m + c[0] / scale, i * spacing_m + c[1] / scale)
-                conv[i, j] = True
+        # every window's E-M at once (the capture pass first when asked), on its points in the window
+        n_win = rows * cols
+        pts = keep & (np.asarray(counts)[win] > 0)
+        u, v, wk, kw = u_all[pts], v_all[pts], wts_all[pts], win[pts]
+        c, ok = np.zeros((n_win, 2)), np.asarray(counts) > 0
+        half_w = half.ravel()
+        if capture:
+            c, ok = _em_axis_crossings(u, v, wk, kw, c, ok, band_px=refine.band_px * opts.capture_band_factor,
+                                       half_px=half_w, max_iter=refine.max_iter, tol_px=refine.tol_px)
+        c, ok = _em_axis_crossings(u, v, wk, kw, c, ok, band_px=refine.band_px, half_px=half_w,
+                                   max_iter=refine.max_iter, tol_px=refine.tol_px)
+        scale_w = (mean_d / spacing_m).ravel()
+        ok = ok.reshape(rows, cols)
+        cs = (c / scale_w[:, None]).reshape(rows, cols, 2)
+        found[ok] = np.stack([(jj * spacing_m)[ok] + cs[..., 0][ok], (ii * spacing_m)[ok] + cs[..., 1][ok]], axis=-1)
+        conv[ok] = True
     if whole and conv.any():
         found = _whole_wire_crossings(pool, found, conv, rows=rows, cols=cols, spacing_m=spacing_m,
                                       band_px=refine.band_px, degree=opts.wire_degree, max_iter=refine.max_iter,
