@@ -362,9 +362,9 @@ def _whole_wire_crossings(pool, found, conv, *, rows, cols, spacing_m, band_px, 
         for (idx, off, pw, wpw, n_w), c, s in zip(fams, coef, sel):
             # every wire's weighted least squares at once, by its normal equations (a bincount per
             # moment rather than a solver call per wire: this runs some 10^3 times a calibration)
-            i_s = idx[s]
-            mom = np.stack([np.bincount(i_s, weights=q[s], minlength=n_w) for q in wpw], axis=1)
-            rhs = np.stack([np.bincount(i_s, weights=q[s] * off[s], minlength=n_w) for q in wpw[:nd]], axis=1)
+            i_s, wpw_s, off_s = idx[s], wpw[:, s], off[s]  # the pixels taken, selected once
+            mom = np.stack([np.bincount(i_s, weights=q, minlength=n_w) for q in wpw_s], axis=1)
+            rhs = np.stack([np.bincount(i_s, weights=q * off_s, minlength=n_w) for q in wpw_s[:nd]], axis=1)
             enough = np.bincount(i_s, minlength=n_w) > 4 * nd
             if enough.any():
                 c[enough] = np.linalg.solve(mom[enough][:, pairs_pq], rhs[enough][..., None])[..., 0]

@@ -50,11 +50,21 @@ class WireCurve:
 
     def position(self, t: np.ndarray | float) -> np.ndarray:
         """y at x = t for a horizontal wire, x at y = t for a vertical one (as ``Line.position``)."""
-        return np.polyval(self.coeffs, np.asarray(t, dtype=np.float64) - self.s0)
+        return _polyval(self.coeffs, np.asarray(t, dtype=np.float64) - self.s0)
 
     def slope(self, t: np.ndarray | float) -> np.ndarray:
         """d(position)/dt."""
-        return np.polyval(np.polyder(self.coeffs), np.asarray(t, dtype=np.float64) - self.s0)
+        return _polyval(np.polyder(self.coeffs), np.asarray(t, dtype=np.float64) - self.s0)
+
+
+def _polyval(coeffs: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``np.polyval(coeffs, x)`` for float64 ``x``: its Horner steps, the same operations in the same
+    order (so bit for bit), without its wrapper's checks, which were half of its time over the
+    some 3 x 10^4 calls of a calibration's wire following."""
+    y = x * 0.0 + coeffs[0]  # np.polyval's first step, zeros_like(x) * x + coeffs[0]
+    for c in coeffs[1:]:
+        y = y * x + c
+    return y
 
 
 def ridge_tangent(grey: np.ndarray, sigma_px: float, at: tuple | None = None) -> np.ndarray:
@@ -147,8 +157,8 @@ def follow_wire(line, xs: np.ndarray, ys: np.ndarray, strength: np.ndarray, tang
         full = 1 if extent < 40 else max_degree
         deg = min(full, 1 + r)
         coeffs = np.polyfit(s - s0, o, deg, w=np.sqrt(w))
-        new_sel = (np.abs(o_all - np.polyval(coeffs, s_all - s0)) <= band_px) & \
-            along(np.polyval(np.polyder(coeffs), s_all - s0))
+        new_sel = (np.abs(o_all - _polyval(coeffs, s_all - s0)) <= band_px) & \
+            along(_polyval(np.polyder(coeffs), s_all - s0))
         if np.array_equal(new_sel, sel) and deg == full:
             break
         sel = new_sel
