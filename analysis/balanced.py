@@ -36,7 +36,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
 
 from analysis.mixed import _type3_contrasts, model_design, parse_fixed
 
@@ -117,6 +116,8 @@ class BalancedTests:
         q = lb.shape[0]
         with np.errstate(divide="ignore", invalid="ignore"):
             f = np.einsum("ik,ij,jk->k", lb, self.middle[term], lb) / (q * sigma2)
+        from scipy import stats  # imported here: about 1 s at import time, for every `wisar` command
+
         p = stats.f.sf(f, q, den)
         out = {"F": f, "num_df": np.full(f.shape, q), "den_df": den, "p": p, "boundary": boundary}
         return {k: v[0] for k, v in out.items()} if one else out

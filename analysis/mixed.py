@@ -65,7 +65,6 @@ from functools import cached_property
 
 import numpy as np
 import pandas as pd
-from scipy import optimize, stats
 
 from analysis import ddf as _ddf
 
@@ -518,6 +517,8 @@ class MixedFit:
                                "(residual variance ~ 0); check the data")
         if i == 0 and self._dcrit_dgamma(0.0) >= 0.0:
             return 0.0
+        from scipy import optimize  # imported where used: every `wisar` command imports this module
+
         lo, hi = grid[max(i - 1, 0)] ** 2, grid[i + 1] ** 2
         f_lo, f_hi = self._dcrit_dgamma(lo), self._dcrit_dgamma(hi)
         if f_lo < 0.0 < f_hi:
@@ -645,6 +646,8 @@ class MixedFit:
             Columns ``name, estimate, se, df, t, p`` (two-sided p), one row per
             coefficient in model-matrix order.
         """
+        from scipy import stats  # imported where used: about 1 s, and every `wisar` command imports this module
+
         est, se, dfs = self._contrast_rows(np.eye(len(self.beta)), "satterthwaite")
         t = est / se
         return pd.DataFrame({"name": list(self.coef_names), "estimate": est, "se": se,
@@ -664,6 +667,8 @@ class MixedFit:
         DataFrame
             Columns ``term, num_df, den_df, F, p``, one row per term in model order.
         """
+        from scipy import stats  # imported where used: about 1 s, and every `wisar` command imports this module
+
         self._check_ddf(ddf)
         rows = []
         for term, l_mat in self._type3.items():
@@ -741,6 +746,8 @@ class MixedFit:
         facs = self._spec_factors(spec)
         combos, l_mat = self._lsmean_matrix(facs)
         est, se, dfs = self._contrast_rows(l_mat, ddf)
+        from scipy import stats  # imported where used: about 1 s, and every `wisar` command imports this module
+
         half = stats.t.ppf(0.5 + level / 2.0, dfs) * se
         out = pd.DataFrame(combos, columns=facs)
         out["lsmean"], out["se"], out["df"] = est, se, dfs
@@ -778,6 +785,8 @@ class MixedFit:
         l_mat = np.array([l_means[i] - l_means[j] for i, j in pairs_idx])
         est, se, dfs = self._contrast_rows(l_mat, ddf)
         t = est / se
+        from scipy import stats  # imported where used: about 1 s, and every `wisar` command imports this module
+
         p_raw = 2.0 * stats.t.sf(np.abs(t), dfs)
         k = len(combos)
         if k <= 2 or adjust == "none":

@@ -3,13 +3,14 @@
 import cv2
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
 
 from stimuli.calibration.homography import (decompose_homography, normalise_homography, rotation_angle_deg,
                                             rotation_mean, select_solution)
 
 
 def _random_rtn(rng, *, small=False):
+    from scipy.spatial.transform import Rotation  # imported where used, not at collection (scipy.spatial: about 0.5 s)
+
     if small:  # a mount: a few degrees of rotation, a sideways baseline, the plane facing the cameras
         R = Rotation.from_rotvec(rng.normal(0, 0.04, 3)).as_matrix()
         n = np.array([rng.normal(0, 0.3), rng.normal(0, 0.3), 1.0])
@@ -57,6 +58,8 @@ def test_selection_refuses_when_no_normal_faces_the_camera():
 
 @pytest.mark.parametrize("spread_rad", [0.01, 0.2, 1.0])
 def test_rotation_mean_equals_scipy_chordal_mean(spread_rad):
+    from scipy.spatial.transform import Rotation  # imported where used, not at collection (scipy.spatial: about 0.5 s)
+
     rng = np.random.default_rng(7)
     base = Rotation.from_rotvec([0.02, -0.04, 0.01])
     rots = base * Rotation.from_rotvec(rng.normal(0, spread_rad, (15, 3)))
@@ -67,6 +70,8 @@ def test_rotation_mean_equals_scipy_chordal_mean(spread_rad):
 
 
 def test_rotation_mean_of_one_rotation_is_itself_and_angle_is_its_angle():
+    from scipy.spatial.transform import Rotation  # imported where used, not at collection (scipy.spatial: about 0.5 s)
+
     R = Rotation.from_rotvec([0.0, 0.0, np.deg2rad(3.0)]).as_matrix()
     np.testing.assert_allclose(rotation_mean([R]), R, atol=1e-12)
     assert rotation_angle_deg(R) == pytest.approx(3.0)

@@ -5,7 +5,6 @@ to pair (the synthetic numbers are the oracle: which pair was corrupted is known
 
 import numpy as np
 import pytest
-from scipy.stats import chi2, norm
 
 from stimuli.calibration.extract import wire_weights_median
 from stimuli.calibration.pipeline import residual_noise_limit, residual_noise_rule
@@ -58,6 +57,8 @@ def test_the_limit_is_the_normal_quantile_of_the_noise_and_the_noise_models_spre
     the model's spread it approaches the chi-square limit of the RMS, sqrt(chi2(1 - alpha / (2 pairs), dof) /
     dof) (scipy's chi-square is the oracle), from the safe side: 5.9 % above it with 20 crossings, 2.3 % with
     48, 0.1 % with 1000 (the normal approximation of log chi-square)."""
+    from scipy.stats import chi2, norm  # imported here, not at collection: scipy.stats takes about 1 s to import
+
     z = norm.ppf(1 - 0.01 / 32)
     assert residual_noise_limit(48, 16, alpha=0.01, model_sd=0.2) == pytest.approx(
         np.exp(z * np.sqrt(0.04 + 1 / (2 * 90))), rel=1e-9)

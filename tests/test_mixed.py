@@ -13,7 +13,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from statsmodels.stats.multitest import multipletests
 
 from analysis.mixed import fit_mixed, parse_fixed
 
@@ -219,6 +218,8 @@ def test_default_factors_are_the_non_numeric_columns():
 
 
 def test_holm_and_bonferroni_adjustments_match_statsmodels_multipletests():
+    from statsmodels.stats.multitest import multipletests  # imported here: statsmodels imports scipy.stats
+
     _, fit = _fit("ergoStool")
     raw = fit.pairs("Type", adjust="none")["p"].to_numpy()
     for method in ["holm", "bonferroni"]:

@@ -16,7 +16,6 @@ import math
 import numpy as np
 import pandas as pd
 import pytest
-from scipy import stats
 from scipy.special import expit
 
 from wisar_common.errors import InputError
@@ -271,6 +270,8 @@ def test_tone_errors_rise_with_two_tone_task_and_side_by_side(params):
         p = getattr(t, f"error_prob_{task}") * (t.side_by_side_factor if display == "side_by_side" else 1.0)
         # E[min(p m, cap)] for m ~ gamma(shape, scale), written with scipy.stats.gamma:
         # p E[m; m < a] + cap P(m >= a), a = cap / p, and E[m; m < a] = shape scale F_{shape+1}(a)
+        from scipy import stats  # imported here, not at collection: scipy.stats takes about 1 s to import
+
         a = t.max_prob / p
         mean = p * shape * scale * stats.gamma.cdf(a, shape + 1, scale=scale) + t.max_prob * stats.gamma.sf(
             a, shape, scale=scale)
@@ -329,6 +330,8 @@ def test_post_video_answers_are_in_range_and_follow_the_trial(params):
         marked[plan.n_missed].append(ans.marked_all_confidence)
     assert min(len(marked[0]), len(marked[1])) > 80
     # a trial with a missed target leaves the participant less sure (higher = less confident)
+    from scipy import stats  # imported here, not at collection: scipy.stats takes about 1 s to import
+
     t = stats.ttest_ind(marked[1], marked[0], equal_var=False, alternative="greater")
     assert t.pvalue < 1e-3
 
@@ -341,6 +344,8 @@ def test_questionnaire_answers_follow_table_3_4_and_item_4_copies_item_2(params)
     a4 = [answer_item(item4, seed=0, run=r, params=params).answer for r in range(n)]
     observed = np.array([a2.count(o) for o in item2.options])
     expected = np.array(params.questionnaire.proportions("followup", "2")) * n
+    from scipy import stats  # imported here, not at collection: scipy.stats takes about 1 s to import
+
     assert stats.chisquare(observed, expected).pvalue > 1e-4
     same = np.mean([item2.options.index(x) == item4.options.index(y) for x, y in zip(a2, a4)])
     f = params.questionnaire.followup_4_follows_2

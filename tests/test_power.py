@@ -13,7 +13,6 @@ import dataclasses
 import numpy as np
 import pandas as pd
 import pytest
-from scipy import stats
 
 from wisar_common.errors import InputError
 from wisar.simulation.fast import draw_study, simulate_trials, study_design
@@ -73,6 +72,8 @@ def _same_distribution_p(a, b):
                 table = table[:-1]
             if len(table) < 2:
                 continue
+            from scipy import stats  # imported here, not at collection: scipy.stats takes about 1 s to import
+
             worst = min(worst, stats.chi2_contingency(table.T)[1])
     return worst
 

@@ -25,7 +25,6 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from scipy import stats
 
 from analysis.mixed import fit_mixed
 from analysis.tables import FACTORS
@@ -297,6 +296,8 @@ def estimate_power(*, runs: int, reps: int, params_path=None, set_path=None, dur
                          "mean_side_by_side": float(means.get("side_by_side", math.nan))})
     per_rep = pd.DataFrame(rows)
     table = []
+    from scipy import stats  # imported here: about 1 s at import time, for every `wisar` command
+
     z = stats.norm.ppf(0.975)
     for resp, g in per_rep.groupby("response", sort=False):
         fitted = g["p"].notna()

@@ -38,7 +38,6 @@ from typing import Mapping, Sequence
 
 import numpy as np
 import pandas as pd
-from scipy import stats
 
 from analysis.balanced import BalancedTests, balanced_tests
 from analysis.mixed import fit_mixed
@@ -455,6 +454,8 @@ class PowerCurve:
 
 def wilson_interval(k: np.ndarray, n: np.ndarray, *, level: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
     """Wilson score interval of a binomial proportion ``k / n`` (arrays; NaN where n = 0)."""
+    from scipy import stats  # imported here: about 1 s at import time, for every `wisar` command
+
     z = stats.norm.ppf(0.5 + level / 2)
     k, n = np.asarray(k, float), np.asarray(n, float)
     with np.errstate(divide="ignore", invalid="ignore"):
