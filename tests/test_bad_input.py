@@ -1,4 +1,4 @@
-"""Bad input and failing disks, from the outside: every writing command run as a subprocess.
+"""Bad input and failing disks, from the outside: every writing command, as a user runs it.
 
 Each row of :data:`CASES` is one case: how to prepare it, the command line,
 and a piece of the one error line it must print. Every case must
@@ -13,6 +13,16 @@ To add a case, add a row: ``Case(id, argv, expect, setup=...)``, where
 ``argv`` and ``setup`` take the workspace (:class:`WS`). Cases that need a
 read-only or a full disk use a small tmpfs and run only as root (CI runs as
 root); elsewhere they are skipped.
+
+A case runs ``wisar.cli.main`` in the test's process with file descriptors 1
+and 2 caught (tests/helpers/promise_runner.py ``run_case``: FFmpeg's own output
+is caught too, a traceback is reported as one), about 2 CPU-s cheaper than a
+process of its own each. The cases marked ``process`` run as real ``python -m
+wisar.cli`` processes instead: at least one per command, so that the exit
+status of the real entry point is proved for each, and the decoding of damaged
+videos, which could crash a process. The tests after the table run ``check``
+and ``analyze`` in-process the same way, except the still image named .mp4;
+the ``wisar run`` sessions and the rig check run as processes.
 """
 
 from __future__ import annotations
@@ -73,6 +83,21 @@ class Case:
     setup: Callable[[WS], None] | None = None
     needs_mount: bool = False
     absent: str = ""  # text that must not appear on stderr (e.g. a misleading old message)
+    process: bool = False  # run as a real `python -m wisar.cli` process, not in the test's process
+
+
+def wisar_in_process(*args, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    """``wisar args`` run by ``wisar.cli.main`` in this process, its fds 1 and 2 caught, as a CompletedProcess."""
+    from contextlib import redirect_stderr, redirect_stdout
+
+    from tests.helpers.promise_runner import run_case
+
+    argv = list(map(str, args))
+    # pytest's capture replaces sys.stdout/sys.stderr: point them back at fds 1 and 2, which run_case catches
+    with open(1, "w", closefd=False) as out, open(2, "w", closefd=False) as err, redirect_stdout(out), \
+            redirect_stderr(err):
+        r = run_case(argv, Path.cwd() if cwd is None else cwd, timeout_s=120.0)
+    return subprocess.CompletedProcess(["wisar", *argv], r["rc"], r["stdout"], r["stderr"])
 
 
 def wisar(*args, timeout: float = 300) -> subprocess.CompletedProcess:
@@ -163,7 +188,7 @@ def _hardlink_ir(w: WS) -> None:
 CASES = [
     # -- fuse ------------------------------------------------------------------------------------------
     Case("fuse-out-is-visible-input", lambda w: ["fuse", *_fuse_files(w), "--out", _v(w, "v1_visible.mp4")],
-         "is the input"),
+         "is the input", process=True),
     Case("fuse-out-is-ir-input-in-set", lambda w: ["fuse", w.set, "v1", "--out", _v(w, "v1_ir.mp4")],
          "is the input"),
     Case("fuse-out-is-another-video-of-the-set",
@@ -177,14 +202,14 @@ CASES = [
     Case("fuse-30fps-with-15fps", lambda w: ["fuse", *_fuse_files(w, ir=w.p("ir15.mp4")), "--out", w.p("o.mp4")],
          "runs at 30 fps but"),
     Case("fuse-png-named-mp4", lambda w: ["fuse", *_fuse_files(w, visible=w.p("still.mp4")), "--out", w.p("o.mp4")],
-         "is a PNG image", absent="-9223372036854775808"),
+         "is a PNG image", absent="-9223372036854775808", process=True),
     Case("fuse-truncated-mp4",
          lambda w: ["fuse", *_fuse_files(w, visible=w.p("truncated.mp4")), "--out", w.p("o.mp4")],
-         "damaged", absent="moov atom not found"),
+         "damaged", absent="moov atom not found", process=True),
     # -- run -------------------------------------------------------------------------------------------
     Case("run-sessions-is-a-file", lambda w: ["run", "--run", 5, "--set", w.set, "--sessions", w.p("afile"),
                                               "--agent", "oracle", "--clock", "virtual", "--audio", "none"],
-         "is a file"),
+         "is a file", process=True),
     Case("run-sessions-under-a-file", lambda w: ["run", "--run", 5, "--set", w.set, "--sessions", w.p("afile", "s"),
                                                  "--agent", "oracle", "--clock", "virtual", "--audio", "none"],
          "is a file"),
@@ -206,15 +231,15 @@ CASES = [
     # -- simulate --------------------------------------------------------------------------------------
     Case("simulate-sessions-is-a-file", lambda w: ["simulate", "--runs", "2-3", "--set", w.set, "--sessions",
                                                    w.p("afile")],
-         "is a file"),
+         "is a file", process=True),
     Case("simulate-sessions-read-only", lambda w: ["simulate", "--runs", "2-3", "--set", w.set, "--sessions",
                                                    w.ro / "s"],
          "read-only", needs_mount=True),
     # -- demo ------------------------------------------------------------------------------------------
-    Case("demo-out-is-a-file", lambda w: ["demo", "--out", w.p("afile")], "is a file", absent="not empty"),
+    Case("demo-out-is-a-file", lambda w: ["demo", "--out", w.p("afile")], "is a file", absent="not empty", process=True),
     # -- analyze ---------------------------------------------------------------------------------------
     Case("analyze-out-is-a-file", lambda w: ["analyze", w.sessions, "--set", w.set, "--out", w.p("afile")],
-         "is a file"),
+         "is a file", process=True),
     Case("analyze-out-under-a-file", lambda w: ["analyze", w.sessions, "--set", w.set, "--out", w.p("afile", "r")],
          "is a file"),
     Case("analyze-out-read-only", lambda w: ["analyze", w.sessions, "--set", w.set, "--out", w.ro / "rep"],
@@ -224,7 +249,7 @@ CASES = [
          "is the input"),
     # -- synth -----------------------------------------------------------------------------------------
     Case("synth-onto-empty-file", lambda w: ["synth", w.p("emptyfile"), "--duration-s", 3],
-         "is a file", absent="not empty"),
+         "is a file", absent="not empty", process=True),
     Case("synth-onto-a-full-disk", lambda w: ["synth", w.full / "newset", "--duration-s", 3, "--workers", 1,
                                               "--calibration", w.set / "calibration.json"],
          "the disk is full", needs_mount=True),
@@ -232,12 +257,12 @@ CASES = [
     # -- rig render, calibrate -------------------------------------------------------------------------
     Case("rig-render-bad-rows-leaves-no-folder", lambda w: ["rig", "render", w.p("newrig"), "--pairs", 1,
                                                             "--rows", 100, "--cols", 100],
-         ""),
+         "", process=True),
     Case("rig-render-over-existing-rig", lambda w: ["rig", "render", w.rig, "--pairs", 1], "already holds files"),
     Case("calibrate-out-read-only", lambda w: ["calibrate", w.rig, "--out", w.ro / "c.json"], "read-only",
          needs_mount=True),
     Case("calibrate-out-is-a-rig-image", lambda w: ["calibrate", w.rig, "--out", w.rig / "pair00_visible.png"],
-         "is the input"),
+         "is the input", process=True),
     Case("calibrate-report-read-only", lambda w: ["calibrate", w.rig, "--out", w.p("c.json"), "--report",
                                                   w.ro / "report"], "read-only", needs_mount=True),
 ]
@@ -275,7 +300,7 @@ def test_bad_input_exits_2_with_one_line_and_leaves_nothing_behind(ws, case):
     if case.setup is not None:
         case.setup(ws)
     before = _snapshot(ws.root)
-    proc = wisar(*case.argv(ws))
+    proc = wisar(*case.argv(ws)) if case.process else wisar_in_process(*case.argv(ws), cwd=ws.root)
     assert proc.returncode == 2, (proc.returncode, proc.stderr)
     assert_one_error_line(proc, case.expect, absent=case.absent)
     after = _snapshot(ws.root)
@@ -309,7 +334,7 @@ def test_check_refuses_manifest_paths_that_leave_the_set(ws, tmp_path):
         _write_manifest(s, m)
 
     s = _broken_set(ws, tmp_path, edit)
-    proc = wisar("check", s, "--quiet")
+    proc = wisar_in_process("check", s, "--quiet")
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert "leads outside the set folder" in proc.stderr
     assert "absolute path '/etc/hostname'" in proc.stderr
@@ -321,7 +346,7 @@ def test_check_negative_frames_says_positive_not_0_to_minus_6(ws, tmp_path):
         m["videos"][0]["frames"] = -5
         _write_manifest(s, m)
 
-    proc = wisar("check", _broken_set(ws, tmp_path, edit), "--quiet")
+    proc = wisar_in_process("check", _broken_set(ws, tmp_path, edit), "--quiet")
     assert proc.returncode == 2
     assert "must be a positive integer, got -5" in proc.stderr
     assert "0 to -6" not in proc.stderr
@@ -334,7 +359,7 @@ def test_check_reports_every_bad_calibration_field_not_only_the_first(ws, tmp_pa
         c["W_ir_to_visible"][0][0] = float("nan")
         (s / "calibration.json").write_text(json.dumps(c).replace("NaN", "NaN"))
 
-    proc = wisar("check", _broken_set(ws, tmp_path, edit), "--quiet")
+    proc = wisar_in_process("check", _broken_set(ws, tmp_path, edit), "--quiet")
     assert proc.returncode == 2, proc.stderr
     assert "field 'ir.K'" in proc.stderr and "field 'W_ir_to_visible'" in proc.stderr, proc.stderr
 
@@ -345,10 +370,10 @@ def test_check_names_a_video_whose_content_changed_since_it_was_recorded(ws, tmp
         shutil.copyfile(s / "videos" / "v3_visible.mp4", s / "videos" / "v2_visible.mp4")
 
     s = _broken_set(ws, tmp_path, edit)
-    proc = wisar("check", s, "--quiet")
+    proc = wisar_in_process("check", s, "--quiet")
     assert proc.returncode == 2, proc.stderr
     assert "videos/v2_visible.mp4 changed" in proc.stderr
-    ok = wisar("check", s, "--quiet", "--record")
+    ok = wisar_in_process("check", s, "--quiet", "--record")
     assert ok.returncode == 0, ok.stderr
 
 
@@ -363,8 +388,8 @@ def test_check_warns_about_one_target_id_in_two_videos(ws, tmp_path):
         tb.to_csv(s / b, index=False)
 
     s = _broken_set(ws, tmp_path, edit)
-    wisar("check", s, "--quiet", "--record")
-    proc = wisar("check", s, "--quiet")
+    wisar_in_process("check", s, "--quiet", "--record")
+    proc = wisar_in_process("check", s, "--quiet")
     assert "warning:" in proc.stderr and "is used in videos" in proc.stderr, proc.stderr
 
 
@@ -394,7 +419,7 @@ def test_resume_against_a_set_with_the_same_manifest_but_other_targets_is_refuse
 
     record_identity(load_set(other))  # a set of its own, checked and recorded: only the session can tell
     assert (other / "manifest.json").read_bytes() == (ws.set / "manifest.json").read_bytes()
-    proc = wisar(*_run_args(ws, 1, sessions, "--resume", set_path=other))
+    proc = wisar_in_process(*_run_args(ws, 1, sessions, "--resume", set_path=other))
     assert proc.returncode == 2
     line = assert_one_error_line(proc, "not the stimulus set")
     assert "targets/v1_targets.csv changed" in line
@@ -482,7 +507,7 @@ def test_analyze_skips_unusable_sessions_with_their_reason_and_strict_stops(ws, 
     shutil.copytree(sessions / "run-0001", sessions / "run-0004")
     (sessions / "run-0004" / "events.csv").unlink()
     out = tmp_path / "report"
-    proc = wisar("analyze", sessions, "--set", ws.set, "--out", out)
+    proc = wisar_in_process("analyze", sessions, "--set", ws.set, "--out", out)
     assert proc.returncode == 0, proc.stderr
     for folder, why in (("run-0002", "empty folder"), ("run-0003", "not valid JSON"),
                         ("run-0004", "events.csv: file not found")):
@@ -491,7 +516,7 @@ def test_analyze_skips_unusable_sessions_with_their_reason_and_strict_stops(ws, 
     assert list(table.loc[table["used"], "folder"]) == ["run-0001"]
     assert all(table.loc[~table["used"], "reason"].str.startswith("skipped: "))
     assert "empty folder" in (out / "report.md").read_text()
-    strict = wisar("analyze", sessions, "--set", ws.set, "--out", tmp_path / "r2", "--strict")
+    strict = wisar_in_process("analyze", sessions, "--set", ws.set, "--out", tmp_path / "r2", "--strict")
     assert strict.returncode == 2
     assert_one_error_line(strict, "--strict")
     assert not (tmp_path / "r2").exists()
@@ -504,7 +529,7 @@ def test_analyze_refuses_a_session_whose_stimuli_changed_naming_the_file(ws, tmp
         t.write_text("\n".join(lines[:-1]) + "\n")
 
     other = _broken_set(ws, tmp_path, edit)
-    proc = wisar("analyze", ws.sessions, "--set", other, "--out", tmp_path / "rep")
+    proc = wisar_in_process("analyze", ws.sessions, "--set", other, "--out", tmp_path / "rep")
     assert proc.returncode == 2
     line = assert_one_error_line(proc, "targets/v1_targets.csv changed")
     assert "no session can be used" in line
@@ -522,7 +547,7 @@ def test_a_torn_last_responses_row_is_reported_not_scored_as_blank_answers(ws, t
     torn_trial = last[2]
     resp.write_text("\n".join(lines[:-1] + [",".join(last[:-3])]) + "\n")
     out = tmp_path / "report"
-    proc = wisar("analyze", sessions, "--set", ws.set, "--out", out)
+    proc = wisar_in_process("analyze", sessions, "--set", ws.set, "--out", out)
     assert proc.returncode == 0, proc.stderr
     assert f"line {len(lines)} is torn" in proc.stderr and f"study trial {torn_trial}" in proc.stderr
     table = pd.read_csv(out / "sessions.csv", keep_default_na=False)
@@ -541,7 +566,7 @@ def test_check_reports_every_bad_value_of_a_targets_file(ws, tmp_path):
         df.loc[1, "w"] = "wide"
         df.to_csv(t, index=False)
 
-    proc = wisar("check", _broken_set(ws, tmp_path, edit), "--quiet")
+    proc = wisar_in_process("check", _broken_set(ws, tmp_path, edit), "--quiet")
     assert proc.returncode == 2
     kind = [ln for ln in proc.stderr.splitlines() if "field 'kind'" in ln]
     assert len(kind) == 1 and "'cat'" in kind[0] and "'dog'" in kind[0] and "2 rows" in kind[0], proc.stderr
