@@ -257,8 +257,9 @@ CASES = [
     # -- rig render, calibrate -------------------------------------------------------------------------
     Case("rig-render-bad-rows-leaves-no-folder", lambda w: ["rig", "render", w.p("newrig"), "--pairs", 1,
                                                             "--rows", 100, "--cols", 100],
-         "", process=True),
-    Case("rig-render-over-existing-rig", lambda w: ["rig", "render", w.rig, "--pairs", 1], "already holds files"),
+         ""),
+    Case("rig-render-over-existing-rig", lambda w: ["rig", "render", w.rig, "--pairs", 1], "already holds files",
+         process=True),
     Case("calibrate-out-read-only", lambda w: ["calibrate", w.rig, "--out", w.ro / "c.json"], "read-only",
          needs_mount=True),
     Case("calibrate-out-is-a-rig-image", lambda w: ["calibrate", w.rig, "--out", w.rig / "pair00_visible.png"],
