@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pandas as pd
@@ -24,20 +25,25 @@ from study.annotate_window import AnnotateWindow, layout  # noqa: E402
 
 VIS = Camera((640, 480), 1.0, 0.0, start_s=0.0, fps=30)
 IR = Camera((320, 240), 2.2, 3.0, start_s=0.0, fps=30, ir=True)
+#: The smooth set's cameras start 11 s into the flight and it ends at 49 s (1140 frames): the two targets are in
+#: view of either camera between 11.5 s and 48.5 s only, so every frame that shows one is kept and the empty
+#: flight before and after (a third of the footage, the fixture's main cost) is not rendered.
+SMOOTH_VIS, SMOOTH_IR = replace(VIS, start_s=11.0), replace(IR, start_s=11.0)
+SMOOTH_FRAMES = 1140
 TARGETS = (GroundTarget("p1", (1100, 640), (15, 9), "person", "white_blanket", hot=True),
            GroundTarget("c1", (1900, 560), (12, 12), "circle", "red_cold", hot=False, visible_grey=40))
 
 
-def _truth_rows(fly, target):
-    frames = [k for k in range(1800) if fly.in_view(VIS, target, k)]
-    return {k: fly.box(VIS, target, k) for k in frames}
+def _truth_rows(fly, target, cam=SMOOTH_VIS, n_frames=SMOOTH_FRAMES):
+    frames = [k for k in range(n_frames) if fly.in_view(cam, target, k)]
+    return {k: fly.box(cam, target, k) for k in frames}
 
 
 @pytest.fixture(scope="module")
 def smooth_set(tmp_path_factory):
     # a smooth flyover: straight at 40 px/s with one slow sideways swing, no wobble
     fly = Flyover(make_texture(seed=3), Path2D(wobble_px=0, wobble_deg=0, curve_px=30, seed=3), TARGETS)
-    root = write_footage_set(tmp_path_factory.mktemp("set") / "s", fly, VIS, IR, frames=1800)
+    root = write_footage_set(tmp_path_factory.mktemp("set") / "s", fly, SMOOTH_VIS, SMOOTH_IR, frames=SMOOTH_FRAMES)
     return root, fly
 
 
@@ -142,8 +148,7 @@ def test_two_targets_on_5_key_frames_give_boxes_within_3_px_of_the_truth_and_che
 def test_tracker_fill_follows_a_wobbling_flight_where_linear_interpolation_cannot(tmp_path):
     fly = Flyover(make_texture(seed=4), Path2D(wobble_px=8, wobble_deg=1.0, seed=4), TARGETS[:1])
     root = write_footage_set(tmp_path / "s", fly, VIS, IR, frames=600)
-    truth = _truth_rows(fly, TARGETS[0])
-    truth = {k: v for k, v in truth.items() if k < 600}
+    truth = _truth_rows(fly, TARGETS[0], VIS, 600)
     win, source = _open(root)
     try:
         frames = sorted(truth)
@@ -255,7 +260,7 @@ def test_undo_enter_leave_delete_and_quit_keys(smooth_set, tmp_path):
         # a scrub on the timeline
         x, y, w, h = win.lay.timeline
         win.handle(pygame.event.Event(pygame.MOUSEBUTTONDOWN, button=1, pos=(x + w // 2, y + h // 2)))
-        assert abs(win.frame - 900) <= 2
+        assert abs(win.frame - SMOOTH_FRAMES // 2) <= 2
         win.render()
         press(win, pygame.K_ESCAPE)
         assert win.running and "Esc again" in win.message
@@ -324,7 +329,7 @@ def test_pair_source_gives_the_same_frame_after_a_seek_as_in_sequence(smooth_set
     root, _ = smooth_set
     vis = root / "videos/v1_visible.mp4"
     ir = root / "videos/v1_ir.mkv"
-    wanted = [700, 13, 14, 1799, 0, 901, 350]
+    wanted = [700, 13, 14, SMOOTH_FRAMES - 1, 0, 901, 350]
     seq_v, seq_i = {}, {}
     for k, f in enumerate(iter_frames(vis)):
         if k in wanted:

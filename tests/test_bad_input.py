@@ -236,7 +236,8 @@ CASES = [
                                                    w.ro / "s"],
          "read-only", needs_mount=True),
     # -- demo ------------------------------------------------------------------------------------------
-    Case("demo-out-is-a-file", lambda w: ["demo", "--out", w.p("afile")], "is a file", absent="not empty", process=True),
+    Case("demo-out-is-a-file", lambda w: ["demo", "--out", w.p("afile")], "is a file", absent="not empty",
+         process=True),
     # -- analyze ---------------------------------------------------------------------------------------
     Case("analyze-out-is-a-file", lambda w: ["analyze", w.sessions, "--set", w.set, "--out", w.p("afile")],
          "is a file", process=True),
