@@ -227,18 +227,33 @@ def steady():
     return Flyover(make_texture(seed=3), Path2D(speed_px_s=40.0, wobble_px=0.0, wobble_deg=0.0, seed=3))
 
 
+@pytest.fixture(scope="module")
+def steady_visible(steady):
+    """(camera, cues without appearance, cues with it) of the steady flight's visible camera: 20 s from 5 s, made
+    once per module (the cases below differ only in the IR's start and rate; the render is deterministic)."""
+    vis = Camera((640, 480), 1.0, 0.0, start_s=5.0, fps=30)
+    vf = list(steady.frames(vis, 600))
+    cues = _cues(vf, vis.size, vis.size, 30, appearance=False), _cues(vf, vis.size, vis.size, 30)
+    for c in cues:  # shared: a test that changed them in place would fail, not spoil the next
+        for part in (c.motion, c.scene):
+            for value in vars(part).values() if part is not None else ():
+                if isinstance(value, np.ndarray):
+                    value.setflags(write=False)
+    return (vis, *cues)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("fi, offset_frames", [(30, 37), (30, -52), (9, 61)])
-def test_a_steady_survey_flight_is_synchronised_by_appearance_with_the_calibration(steady, fi, offset_frames):
+def test_a_steady_survey_flight_is_synchronised_by_appearance_with_the_calibration(steady, steady_visible, fi,
+                                                                                  offset_frames):
     # the cuts of issue 25: 20 s at 30/30 fps shifted by +37 and -52 visible frames, and with the IR at 9 fps by +61
     offset_s = offset_frames / 30
-    vis = Camera((640, 480), 1.0, 0.0, start_s=5.0, fps=30)
+    vis, vis_motion_only, vis_cues = steady_visible
     ir = Camera((320, 240), 2.2, 3.0, start_s=5.0 + offset_s, fps=fi, ir=True)
-    vf, irf = list(steady.frames(vis, 600)), list(steady.frames(ir, 20 * fi))
+    irf = list(steady.frames(ir, 20 * fi))
     with pytest.raises(InputError, match="no cue decides the offset.*global motion: .*appearance: not tried"):
-        estimate_offset(_cues(vf, vis.size, vis.size, 30, appearance=False),
-                        _cues(irf, ir.size, vis.size, fi, appearance=False))
-    r = estimate_offset(_cues(vf, vis.size, vis.size, 30), _cues(irf, ir.size, vis.size, fi, _W(vis, ir, steady.path)))
+        estimate_offset(vis_motion_only, _cues(irf, ir.size, vis.size, fi, appearance=False))
+    r = estimate_offset(vis_cues, _cues(irf, ir.size, vis.size, fi, _W(vis, ir, steady.path)))
     assert abs(r.offset_s - offset_s) < 1 / 30, (r.offset_s, offset_s)
     assert r.cue == "appearance"
     assert [c.name for c in r.cues] == ["global motion", "local motion", "appearance"]
