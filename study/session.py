@@ -412,7 +412,9 @@ class _Runner:
             d["ended_at"] = None
         self._timing = list(d["timing"])
         self.session.save()
-        self.reserve = DiskReserve(self.folder)  # freed on a full disk, so session.json can still say so
+        # freed on a full disk, so session.json can still say so: an atomic replace needs room for a
+        # second copy of it, which carries the protocol's text (some 20 kB for the thesis preset)
+        self.reserve = DiskReserve(self.folder, nbytes=16 * 1024 + self.session.path.stat().st_size)
         self.event("session_resume" if self.resume else "session_start", phase="",
                    detail=f"previous_status={previous}" if self.resume else f"agent={self.agent_name}")
 

@@ -457,7 +457,9 @@ def test_a_full_disk_stops_the_session_as_interrupted_and_resume_completes_once_
     from tests.helpers.files import rows
 
     disk = tmp_path / "disk"
-    _mount_tmpfs(disk, size="64k")  # room to start; full during training
+    # room to start (schedule.json and session.json carry the protocol text, some 23 kB each, and the
+    # runner holds a reserve of one more session.json); full during training
+    _mount_tmpfs(disk, size="160k")
     try:
         sessions = disk / "sessions"
         proc = wisar(*_run_args(ws, 7, sessions))
