@@ -468,6 +468,7 @@ def test_escape_cancels_the_tracker_and_changes_nothing(tmp_path, monkeypatch):
         source.close()
 
 
+@pytest.mark.slow  # over 1 s of CPU (CONTRIBUTING: the fast suite)
 def test_the_whole_key_list_shows_at_1280x720_however_long_the_status_message(tmp_path):
     from study.annotate_window import HELP
 

@@ -463,6 +463,7 @@ def _thin_ir_wires_refined_through_the_true_model(image_of):
     return np.linalg.norm(pts - true, axis=2).ravel()
 
 
+@pytest.mark.slow  # over 1 s of CPU (CONTRIBUTING: the fast suite)
 def test_thin_ir_wires_are_found_to_hundredths_when_the_image_holds_their_sub_pixel_position_not_when_averaged_first():
     from stimuli.synthetic.rig import wire_coverage
 

@@ -356,6 +356,7 @@ def real_pairs():
                                                              ir_size=(640, 512))
 
 
+@pytest.mark.slow  # over 1 s of CPU (CONTRIBUTING: the fast suite)
 @pytest.mark.parametrize("threshold", [150, "scene", "p90"])
 def test_fused_real_frames_are_the_exact_equations_within_one_grey_level_and_fuse_bit_for_bit(threshold):
     for name, vis, ir_raw, cal in real_pairs():

@@ -545,6 +545,7 @@ def test_the_rig_check_names_each_failed_limit_and_by_how_much(capsys):
     assert report["display"]["framebuffer_acceleration"] == "0"  # the X11 shared-memory surface (docs/study.md)
 
 
+@pytest.mark.slow  # over 1 s of CPU (CONTRIBUTING: the fast suite)
 def test_a_video_waits_for_its_decoding_lead_before_the_first_flip_and_discards_keys_meanwhile():
     """A frame source that is slow to warm up (a loaded machine) delays the start instead of dropping frames."""
     from study.display import Display

@@ -163,6 +163,7 @@ def test_tones_keep_count_gap_margins_and_pitches_per_task(stim_set):
     assert min(first) < lim.first_onset_s + 1.0 and max(last) > lim.last_onset_s - 1.0
 
 
+@pytest.mark.slow  # over 1 s of CPU (CONTRIBUTING: the fast suite)
 def test_two_tone_pitches_are_fair_coin_flips_with_both_present():
     rng = np.random.default_rng(3)
     splits, orders = Counter(), set()
@@ -204,6 +205,7 @@ def test_a_video_too_short_for_the_tones_is_refused_naming_it(tmp_path):
         make_schedule(1, s)
 
 
+@pytest.mark.slow  # over 1 s of CPU (CONTRIBUTING: the fast suite)
 def test_training_passes_show_each_video_display_and_task_once_in_random_order(stim_set):
     sch = make_schedule(5, stim_set)
     assert sch["training"] == training_pass(sch, 1, stim_set)
