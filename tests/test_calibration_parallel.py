@@ -15,7 +15,7 @@ import pytest
 
 from stimuli.calibration.pipeline import calibrate_folder
 from stimuli.calibration.workers import PairWorkers
-from tests.helpers.env import headless_env
+from tests.helpers.env import ctrl_c_as_in_a_terminal, headless_env
 from wisar.cli import main
 from wisar_common.errors import InputError
 
@@ -82,7 +82,8 @@ def test_ctrl_c_during_a_parallel_calibration_exits_130_with_one_line_and_no_hel
     out = tmp_path / "cal.json"
     proc = subprocess.Popen([sys.executable, "-m", "wisar.cli", "calibrate", str(folder), "--out", str(out),
                              "--workers", "2"], env=headless_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
+                            text=True, start_new_session=True,
+                            preexec_fn=ctrl_c_as_in_a_terminal)
     for line in proc.stderr:  # until the first rig-plane round starts: the helper runs its pairs' tasks
         if line.startswith("refining on the rig plane"):
             break

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.helpers.env import headless_env
+from tests.helpers.env import ctrl_c_as_in_a_terminal, headless_env
 from tests.helpers.promise import REGISTRY, all_cases, leaf_commands, make_workspace, number_cases, subparser
 from tests.helpers.promise_runner import diff, snapshot
 
@@ -258,7 +258,8 @@ def test_power_interrupted_leaves_no_out_folder_and_no_worker_traceback(tmp_path
     out = tmp_path / "pw"
     proc = subprocess.Popen([sys.executable, "-m", "wisar.cli", "power", "--runs", "8-64:4", "--reps", "400", "--jobs",
                              "2", "--out", str(out)], env=headless_env(), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=ctrl_c_as_in_a_terminal)
     deadline = time.monotonic() + 120
     while not _children(proc.pid) and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.2)
