@@ -71,9 +71,9 @@ def add_fusion_options(p: argparse.ArgumentParser, *, default_note: str) -> None
     t = THESIS_FUSION
     p.add_argument("--threshold", default=None, metavar="T",
                    help=f"when an IR pixel is hot: a grey level 0-255 (thesis: {t.threshold}), 'otsu', a percentile "
-                        "'pNN' (e.g. p99; saturated pixels stay hot), 'scene[:K[:N]]' (median + K robust SDs over N "
-                        "frames, e.g. scene:4:15), 'local[:K]' (each pixel against its surround; for "
-                        "auto-gained real IR) or a temperature 'NNC' for radiometric IR (e.g. 30C); "
+                        "'pNN' (e.g. p99; saturated pixels stay hot), 'scene[:K[:N]]' (each pixel against its "
+                        "surround, K spreads; for auto-gained real IR), 'global[:K[:N]]' (one level per frame: median "
+                        "+ K spreads over N frames) or a temperature 'NNC' for radiometric IR (e.g. 30C); "
                         f"default: {default_note}")
     p.add_argument("--alpha", default=None, metavar="A", help=f"overlay opacity 0-1 (thesis: {t.alpha:g})")
     p.add_argument("--hue", default=None, metavar="DEG",
@@ -263,16 +263,18 @@ def run_fuse(args: argparse.Namespace) -> int:
                     raise InputError(f"{short} ended after {frames} frames but {other} goes on; the visible and "
                                      f"IR videos must have the same number of frames (trim one)")
                 t0 = time.perf_counter()
-                tally.add(*pipeline.painted(ir))
-                if args.mode == "fused":
-                    if flicker is None or flicker.frame_shows_overlay(frames, fps):
-                        frame = pipeline.fused(visible, ir, out=visible)
-                    else:
+                if args.mode == "fused" and (flicker is None or flicker.frame_shows_overlay(frames, fps)):
+                    # the threshold's statistics once per frame, for the overlay and the tally alike
+                    frame, painted = pipeline.fused_painted(visible, ir, out=visible)
+                    tally.add(*painted)
+                else:  # no overlay on this frame: what it would paint, and the scene window moves on
+                    tally.add(*pipeline.painted(ir, advance=True))
+                    if args.mode == "fused":
                         frame = pipeline.shown_visible(visible)
-                elif args.mode == "side_by_side":
-                    frame = pipeline.side_by_side(visible, ir)
-                else:
-                    frame = pipeline.checkerboard(visible, ir, squares=args.squares)
+                    elif args.mode == "side_by_side":
+                        frame = pipeline.side_by_side(visible, ir)
+                    else:
+                        frame = pipeline.checkerboard(visible, ir, squares=args.squares)
                 fuse_s += time.perf_counter() - t0
                 writer.write(np.ascontiguousarray(frame))
                 frames += 1

@@ -593,7 +593,7 @@ def propose_ir(target: Target, source: PairSource, pipeline, *, threshold: int |
         Of the set's calibration; maps the visible box into the raw IR frame.
     threshold : int or str
         Grey level; hot means above it (strict), as the fusion's Eq. 2.5. An
-        adaptive option (``"scene"``, ``"local"``, ``"pNN"``, ``"otsu"``) is resolved on
+        adaptive option (``"scene"``, ``"global"``, ``"pNN"``, ``"otsu"``) is resolved on
         each sampled IR frame by ``pipeline.thresholded`` (the pipeline
         must have been made with that threshold).
     samples : int
@@ -623,7 +623,7 @@ def propose_ir(target: Target, source: PairSource, pipeline, *, threshold: int |
         ih, iw = ir.shape
         x0, y0 = np.floor(ir_pts[ok].min(axis=0)).astype(int)
         x1, y1 = np.ceil(ir_pts[ok].max(axis=0)).astype(int)
-        # an adaptive threshold on the grey it applies to (the per-pixel 'local' rule's frame is not ir)
+        # an adaptive threshold on the grey it applies to (the per-pixel 'scene' rule's frame is not ir)
         grey, t = (ir, threshold) if isinstance(threshold, int) else pipeline.thresholded(ir)
         patch = grey[max(0, y0):min(ih, y1 + 1), max(0, x0):min(iw, x1 + 1)]
         if patch.size == 0:

@@ -378,7 +378,8 @@ def test_the_ir_proposal_uses_the_sets_fusion_threshold(smooth_set, tmp_path):
     assert proposal(255) == (255, False)   # nothing in 8-bit IR is above 255
     spec, hot = proposal("scene")          # resolved on each sampled frame by the set's pipeline
     assert spec.startswith("scene") and hot is True
-    assert proposal("local") == ("local:4", True)  # per pixel: on the frame the rule applies to
+    assert proposal("local") == ("scene:4:1", True)  # the rule's old name; per pixel, on its own frame
+    assert proposal("global") == ("global:4:1", True)
     manifest["fusion"] = THESIS_FUSION.replace(threshold="30C").to_dict()
     (copy / "manifest.json").write_text(json.dumps(manifest))
     with pytest.raises(InputError, match="fusion.threshold"):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from wisar_common.formats.calibration import Calibration, CameraCalibration, save_calibration
-from stimuli.fusion import Flicker, FramePipeline
+from stimuli.fusion import Flicker, FramePipeline, PaintedTally
 from stimuli.video import VideoWriter, iter_frames
 from wisar.cli import main
 
@@ -86,6 +86,35 @@ def test_fuse_flicker_leaves_the_off_frames_plain(pair, capsys):
     assert [f.frame_shows_overlay(n, FPS) for n in range(6)] == [True, True, False, True, True, False]
     for n, (g, v, i) in enumerate(zip(got, vis, ir)):
         assert np.array_equal(g, p.fused(v, i) if f.frame_shows_overlay(n, FPS) else v)
+
+
+@pytest.mark.parametrize("threshold", ["scene", "scene:4:3"])
+def test_fuse_with_the_scene_threshold_computes_its_statistics_once_a_frame(pair, capsys, monkeypatch, threshold):
+    # wisar fuse tallies what the threshold paints and fuses each frame: one computation of the rule a
+    # frame (it was two: painted() and then fused()), the same frames and the same tally as apart
+    import stimuli.fusion.equations as equations
+    import stimuli.fusion.pipeline as pipeline_module
+
+    tmp, vis, ir = pair
+    calls = []
+    real = equations._scene_level
+    monkeypatch.setattr(equations, "_scene_level", lambda *a, **k: calls.append(1) or real(*a, **k))
+    real_stats = pipeline_module.frame_statistics
+    monkeypatch.setattr(pipeline_module, "frame_statistics", lambda ir: calls.append(2) or real_stats(ir))
+    rc, out, err = run(capsys, *explicit(tmp, tmp / "scene.mkv", "--threshold", threshold, "--flicker", "0.2,0.1"))
+    assert rc == 0, err
+    assert calls.count(1) == 6 and calls.count(2) == (6 if threshold == "scene:4:3" else 0)
+    p = FramePipeline(small_calibration(), threshold=threshold)
+    f = Flicker(0.2, 0.1)
+    tally = PaintedTally()
+    for n, (g, v, i) in enumerate(zip(iter_frames(tmp / "scene.mkv"), vis, ir)):
+        tally.add(*p.painted(i))
+        if f.frame_shows_overlay(n, FPS):
+            assert np.array_equal(g, p.fused(v, i))
+        else:  # no overlay: the frame as shown, and the window moves on
+            assert np.array_equal(g, p.shown_visible(v))
+            p.advance(i)
+    assert f"threshold: {tally.summary()}" in out
 
 
 def test_fuse_side_by_side_and_checkerboard_modes(pair, capsys):

@@ -357,13 +357,15 @@ def real_pairs():
 
 
 @pytest.mark.slow  # over 1 s of CPU (CONTRIBUTING: the fast suite)
-@pytest.mark.parametrize("threshold", [150, "scene", "p90"])
+@pytest.mark.parametrize("threshold", [150, "scene", "global", "p90"])
 def test_fused_real_frames_are_the_exact_equations_within_one_grey_level_and_fuse_bit_for_bit(threshold):
     for name, vis, ir_raw, cal in real_pairs():
         p = FramePipeline(cal, threshold=threshold)
-        grey = ir_raw if ir_raw.ndim == 2 else cv2.cvtColor(ir_raw, cv2.COLOR_BGR2GRAY)
-        t = p.resolve_threshold(ir_raw)
-        aligned = p.aligned_ir(ir_raw)
+        # the frame the threshold applies to: the IR frame's grey itself, or for the per-pixel scene rule
+        # that grey with the pixels it leaves cool lowered to t
+        grey, t = p.thresholded(ir_raw)
+        assert t == p.resolve_threshold(ir_raw)
+        aligned = p.aligned_ir(grey)
         expected = fuse(vis, aligned, threshold=t)
         share = (aligned > t).mean()
         assert 0.0001 < share < 0.95, (name, threshold, share)   # something is painted, and not all
@@ -399,6 +401,25 @@ def test_painted_with_advance_is_painted_then_advance_and_sees_the_window_fused_
         ts.add(t)
     assert len(ts) > 1   # the window moved t
     assert list(one._scene_window) == list(two._scene_window) == list(fusing._scene_window)
+
+
+@pytest.mark.parametrize("threshold", ["scene:3:5", "global:3:5", "scene", 150, "p90"])
+def test_fused_painted_is_painted_then_fused_from_one_computation_of_the_threshold(pipeline, threshold):
+    # what wisar fuse calls once per frame: the frame fused() gives and the (share, t, wanted) painted()
+    # gives before it, the window advanced once
+    rng = np.random.default_rng(29)
+    frames = [np.clip(random_ir(rng, (320, 240), "blobs").astype(int) + 12 * k - 30, 0, 255).astype(np.uint8)
+              for k in range(6)]
+    both, apart = (pipeline.replace(threshold=threshold) for _ in range(2))
+    vis = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    for ir in frames:
+        frame, got = both.fused_painted(vis, ir)
+        grey, t = apart.thresholded(ir)  # before fused() adds this frame to the window
+        assert got[0] == pytest.approx((grey > t).mean()) and got[1] == t
+        assert got == apart.painted(ir)
+        assert np.array_equal(frame, apart.fused(vis, ir))
+    if both._scene_window is not None:
+        assert list(both._scene_window) == list(apart._scene_window) and len(both._scene_window) == 5
 
 
 def test_a_hot_pixel_in_the_far_corner_of_a_box_larger_than_the_kernel_makes_its_tile_hot():

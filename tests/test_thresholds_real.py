@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from tests.helpers.real import real_path
-from stimuli.fusion import (SCENE_K, FramePipeline, parse_threshold, scene_statistics, threshold_for_frame)
+from stimuli.fusion import (GLOBAL_K, SCENE_K, FramePipeline, hot_grey, parse_threshold, scene_statistics,
+                            threshold_for_frame)
 from stimuli.ir_input import IrGain, IrInput, Planck
 
 def _data() -> Path:
@@ -39,7 +40,8 @@ def raw(name: str) -> np.ndarray:
 
 
 def painted(ir: np.ndarray, threshold) -> np.ndarray:
-    return ir > threshold_for_frame(ir, threshold)
+    grey, t = hot_grey(ir, threshold)
+    return grey > t
 
 
 def gained(counts: np.ndarray, lo_pct: float, hi_pct: float) -> np.ndarray:
@@ -83,8 +85,8 @@ def test_scene_threshold_paints_the_baboons_and_under_5_percent_of_the_aerial_fr
     n, labels = cv2.connectedComponents(hot.astype(np.uint8))
     in_box = {int(v) for v in np.unique(labels[y0:y1, x0:x1])} - {0}
     assert len(in_box) >= 5                      # 5 of the 7 baboons (two are cooler, see docs/fusion.md)
-    assert hot.mean() < 0.05 and hot.mean() < 0.002  # measured 0.05 %
-    assert hot[y0:y1, x0:x1].sum() >= 40
+    assert hot.mean() < 0.05 and hot.mean() < 0.002  # measured 0.05 % (0.05 % with 'global' too)
+    assert hot[y0:y1, x0:x1].sum() >= 35            # measured 41 (41)
 
 
 def test_fixed_and_otsu_thresholds_paint_the_ground_of_an_auto_gained_frame():
@@ -100,7 +102,7 @@ def test_fixed_and_otsu_thresholds_paint_the_ground_of_an_auto_gained_frame():
 def test_scene_threshold_on_a_radiometric_frame_paints_the_hot_spot_only():
     ir = gained(raw("t420_raw.png"), 0, 100)
     hot = painted(ir, "scene")
-    assert 0 < hot.mean() < 0.05                     # 1.9 % measured (the lamp and its warm arms)
+    assert 0 < hot.mean() < 0.05                     # 0.16 % measured (the lamp; 'global' 0.09 %)
     ys, xs = np.nonzero(ir == ir.max())
     assert hot[ys, xs].all()                         # the hottest pixels are painted
 
@@ -126,7 +128,7 @@ def test_percentile_below_the_top_level_paints_at_most_its_share():
 
 # ---------------------------------------------------------------- the window
 
-def test_scene_window_keeps_a_gain_flicker_from_flashing_the_overlay(tmp_path):
+def test_global_window_keeps_a_gain_flicker_from_flashing_the_overlay(tmp_path):
     """One frame in 10 with a brighter gain (+40 levels): per frame its own threshold follows it,
     but a 1-frame threshold on the steady frames' statistics would paint a third of the frame."""
     from stimuli.synthetic.flyover import calibration_from_mount
@@ -136,7 +138,7 @@ def test_scene_window_keeps_a_gain_flicker_from_flashing_the_overlay(tmp_path):
     cal = calibration_from_mount()
     vis = np.zeros((cal.visible.image_size[1], cal.visible.image_size[0], 3), np.uint8)
     flash = cv2.add(ir, 40)
-    window = FramePipeline(cal, threshold="scene:4:15")
+    window = FramePipeline(cal, threshold="global:4:15")
     steady_t = window.resolve_threshold(ir)
     for _ in range(10):
         window.fused(vis, ir)
@@ -144,9 +146,33 @@ def test_scene_window_keeps_a_gain_flicker_from_flashing_the_overlay(tmp_path):
     # the window's median statistics barely move: the flash frame gets (nearly) the steady threshold ...
     assert abs(t_flash - steady_t) <= 5
     # ... while the flash's own statistics would have moved it by the full 40 levels
-    assert abs(threshold_for_frame(flash, "scene") - threshold_for_frame(ir, "scene")) >= 35
+    assert abs(threshold_for_frame(flash, "global") - threshold_for_frame(ir, "global")) >= 35
     window.reset()
-    assert window.resolve_threshold(flash) == threshold_for_frame(flash, "scene")
+    assert window.resolve_threshold(flash) == threshold_for_frame(flash, "global")
+
+
+def test_scene_rule_paints_the_same_pixels_through_a_gain_step_without_a_window():
+    # the per-pixel rule compares each pixel with its own background, which the gain moves with it: the
+    # flash frame (+40 levels) paints the steady frame's pixels, with a window of frames or without
+    base = cv2.resize(grey("baboons_aerial.jpg"), (320, 240), interpolation=cv2.INTER_AREA)
+    flash = cv2.add(base, 40)
+    assert flash.max() < 255                     # no pixel clipped by the step
+    steady = painted(base, "scene")
+    assert steady.sum() >= 10
+    for spec in ("scene", "scene:4:15"):
+        pipe = FramePipeline(calibration_from_similarity_1(base), threshold=spec)
+        for _ in range(10):
+            pipe.painted(base, advance=True)
+        grey_f, t = pipe.thresholded(flash)
+        assert np.array_equal(grey_f > t, steady), spec
+
+
+def calibration_from_similarity_1(ir: np.ndarray):
+    """The identity calibration of a registered pair of ``ir``'s size."""
+    from stimuli.calibration.factory import calibration_from_similarity
+
+    size = (ir.shape[1], ir.shape[0])
+    return calibration_from_similarity(1.0, 0.0, 0.0, visible_size=size, ir_size=size)
 
 
 def test_parse_threshold_scene_and_temperature_forms():
@@ -154,7 +180,8 @@ def test_parse_threshold_scene_and_temperature_forms():
     assert parse_threshold("SCENE:3.5") == "scene:3.5:1"
     assert parse_threshold("scene:4:15") == "scene:4:15"
     assert parse_threshold("30C") == "30C" and parse_threshold("36.5 c") == "36.5C"
-    for bad in ("scene:0", "scene:4:0", "scene:-1", "scene:4:100000", "C", "30F"):
+    assert parse_threshold("global") == f"global:{GLOBAL_K:g}:1" and parse_threshold("Global:3:5") == "global:3:5"
+    for bad in ("scene:0", "scene:4:0", "scene:-1", "scene:4:100000", "global:0", "global:4:0", "C", "30F"):
         with pytest.raises(ValueError, match="threshold must be"):
             parse_threshold(bad)
 
@@ -223,9 +250,10 @@ def _tally(rel: str, threshold: str):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("rel, k", list(PEOPLE))
-def test_scene_threshold_paints_the_people_of_real_recordings_and_little_else(rel, k):
+def test_global_threshold_paints_the_people_of_three_real_frames_and_little_else(rel, k):
+    # the frame-wide rule (the scene rule before issue 25) where it works: the three frames below
     ir = _recording(rel)[k]
-    hot = painted(ir, "scene")
+    hot = painted(ir, "global")
     x0, y0, x1, y1 = PEOPLE[(rel, k)]
     inside = int(hot[y0:y1, x0:x1].sum())
     assert inside >= 50                       # the people are painted (measured 102, 69 and 8439 pixels)
@@ -238,39 +266,39 @@ def test_scene_threshold_paints_the_people_of_real_recordings_and_little_else(re
     ("tno_fel/Tree_sequence/thermal", 0.4, 0.5), ("m3svd/infrared/0113_1714.mp4", 0.1, 0.1),
     ("m3svd/infrared/0117_1605.mp4", 2.0, 3.5), ("m3svd/infrared/0117_1620.mp4", 3.5, 5.0),
     ("m3svd/infrared/1230_1202.mp4", 0.1, 0.5)])
-def test_scene_threshold_paints_at_most_the_measured_share_of_every_frame_of_real_recordings(rel, mean_pct, max_pct):
+def test_global_threshold_paints_at_most_the_measured_share_of_every_frame_of_real_recordings(rel, mean_pct, max_pct):
     # docs/fusion.md's table: the old median + 4 MAD rule painted 9-15 % of these M3SVD frames (the
     # skewed warm tail of walls and smoke), the warm-tail spread at most 4.7 %
-    _, tally = _tally(rel, "scene")
+    _, tally = _tally(rel, "global")
     assert 100 * tally.mean_share <= mean_pct and 100 * tally.max_share <= max_pct, tally.summary()
     assert not [w for w in tally.warnings() if "more than" in w]
 
 
 @pytest.mark.slow
-def test_close_up_people_fill_more_than_the_promised_share_and_are_warned_about():
-    # M3SVD 0111_1716: people climbing stairs a few metres from the camera cover 4-6 % of the frame
-    from stimuli.fusion import PaintedTally
-
-    tally = PaintedTally()
-    for f in _recording("m3svd/infrared/0111_1716.mp4"):
-        tally.add(float((f > threshold_for_frame(f, "scene")).mean()), threshold_for_frame(f, "scene"), 0.0)
+def test_global_threshold_paints_close_up_people_whole_over_the_promised_share_and_is_warned_about():
+    # M3SVD 0111_1716: people climbing stairs a few metres from the camera cover 4-6 % of the frame; the
+    # frame-wide rule paints them whole, is warned about, and the scene rule paints 0.67-1.75 % (below)
+    _, tally = _tally("m3svd/infrared/0111_1716.mp4", "global")
     assert tally.mean_share > 0.05
     assert any("more than 5 %" in w for w in tally.warnings())
 
 
-def test_the_t420_solar_panel_frame_asks_for_a_threshold_above_every_grey_level_and_warns():
-    # the FLIR T420 frame of FLIR8383.jpg, min-max gained: median + 4 sigma is 353 grey levels, so only the
-    # pixels the gain put at 255 are painted; the tally says so
-    from stimuli.fusion import PaintedTally
-    from stimuli.calibration.factory import calibration_from_similarity
+@pytest.mark.parametrize("rule", ["scene", "global"])
+def test_the_t420_solar_panel_frame_asks_for_a_threshold_above_every_grey_level_and_warns(rule):
+    # the FLIR T420 frame of FLIR8383.jpg, min-max gained: 'global' asks for median + 4 sigma = 353 grey
+    # levels, 'scene' for at least 270 everywhere (its lowest per-pixel threshold), so only the pixels the gain
+    # put at 255 are painted; the tally says so
+    from stimuli.fusion import PaintedTally, local_threshold_map
 
     ir = cv2.imread(str(real_path("stills", "flir_ir8_autogain.png")), cv2.IMREAD_GRAYSCALE)
-    size = (ir.shape[1], ir.shape[0])
-    pipe = FramePipeline(calibration_from_similarity(1.0, 0.0, 0.0, visible_size=size, ir_size=size),
-                         threshold="scene")
+    pipe = FramePipeline(calibration_from_similarity_1(ir), threshold=rule)
     share, t, wanted = pipe.painted(ir)
-    med, sigma = scene_statistics(ir)
-    assert t == 254 and wanted == pytest.approx(med + SCENE_K * sigma) and wanted > 255
+    if rule == "global":
+        med, sigma = scene_statistics(ir)
+        assert wanted == pytest.approx(med + GLOBAL_K * sigma)
+    else:  # every pixel's threshold is clamped to the top level: the map is 254 everywhere
+        assert (local_threshold_map(ir, SCENE_K) == 254).all()
+    assert t == 254 and wanted > 255
     assert share == pytest.approx((ir == 255).mean())
     tally = PaintedTally()
     tally.add(share, t, wanted)
@@ -302,11 +330,11 @@ def test_fusion_of_a_registered_real_pair_paints_the_people_and_leaves_the_rest_
                          threshold="scene")
     fused = pipe.fused(vis.copy(), ir)
     changed = np.any(fused != vis, axis=2)
-    hot = ir > threshold_for_frame(ir, "scene")
+    hot = painted(ir, "scene")
     x0, y0, x1, y1 = PEOPLE[("m3svd/infrared/0117_1620.mp4", k)]
     # the overlay lies where the IR is hot (bilinear warp of an identity: the same pixels, up to edges)
     assert (changed & ~hot).mean() < 0.002 and (hot & ~changed).mean() < 0.002
-    assert changed[y0:y1, x0:x1].sum() > 0.8 * changed.sum()
+    assert changed[y0:y1, x0:x1].sum() > 0.6 * changed.sum()   # measured 70 % (the rest: the window grille)
 
 
 @pytest.mark.slow
@@ -338,7 +366,7 @@ def test_wisar_fuse_warns_when_the_threshold_asks_for_more_than_every_grey_level
     assert len(warn) == 1 and "above every grey level" in warn[0] and "on 5 of 5 frames" in warn[0]
 
 
-# ------------------------------------------- the local rule on real recordings (../shared/real/video)
+# ------------------------------------------- the scene rule on real recordings (../shared/real/video)
 
 #: People boxes (x0, y0, x1, y1), IR pixels, judged by eye on the IR frames (with a 10-pixel grid drawn over
 #: them) and checked against the visible frames; every warm person of the frame in view. 0113_1714: four
@@ -362,45 +390,42 @@ LOCAL_PEOPLE = {
 #: and 150 (the warm wall, a door frame, a parked scooter).
 PERSON_FREE = [("m3svd/infrared/0117_1605.mp4", 0), ("m3svd/infrared/0117_1620.mp4", 50),
                ("m3svd/infrared/1230_1202.mp4", 100), ("m3svd/infrared/1230_1202.mp4", 150)]
-#: The promise of docs/fusion.md for 'local' on these recordings: at most this share of any frame painted,
+#: The promise of docs/fusion.md for 'scene' on these recordings: at most this share of any frame painted,
 #: and of a frame without a person, %.
 LOCAL_MAX_PCT = 3.0
 LOCAL_PERSON_FREE_MAX_PCT = 0.5
 
 
 def _local_hot(ir: np.ndarray) -> np.ndarray:
-    from stimuli.fusion import hot_grey
-
-    grey, t = hot_grey(ir, "local")
-    return grey > t
+    return painted(ir, "scene")
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("rel, k", list(LOCAL_PEOPLE))
-def test_local_threshold_paints_every_person_of_the_annotated_real_frames(rel, k):
+def test_scene_threshold_paints_every_person_of_the_annotated_real_frames(rel, k):
     ir = _recording(rel)[k]
     hot = _local_hot(ir)
     inside = np.zeros_like(hot)
     for x0, y0, x1, y1 in LOCAL_PEOPLE[(rel, k)]:
         inside[y0:y1, x0:x1] = True
-        assert hot[y0:y1, x0:x1].sum() >= 20, (x0, y0, x1, y1)   # measured 21-2242 pixels a person
-    assert hot[inside].sum() >= 0.5 * hot.sum()                  # most of what is painted (54-100 %)
+        assert hot[y0:y1, x0:x1].sum() >= 20, (x0, y0, x1, y1)   # measured 35-2244 pixels a person
+    assert hot[inside].sum() >= 0.4 * hot.sum()                  # much of what is painted (46-100 %)
     assert hot[~inside].mean() < 0.006                           # the rest: under 0.6 % of the frame
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("rel, k", PERSON_FREE)
-def test_local_threshold_paints_almost_nothing_on_real_frames_without_a_person(rel, k):
+def test_scene_threshold_paints_almost_nothing_on_real_frames_without_a_person(rel, k):
     import cv2 as _cv2
 
     ir = _recording(rel)[k]
     hot = _local_hot(ir)
-    assert 100 * hot.mean() <= LOCAL_PERSON_FREE_MAX_PCT          # measured 0.08-0.39 %
+    assert 100 * hot.mean() <= LOCAL_PERSON_FREE_MAX_PCT          # measured 0.09-0.40 %
     n, _, stats, _ = _cv2.connectedComponentsWithStats(hot.astype(np.uint8), connectivity=8)
-    assert n == 1 or stats[1:, _cv2.CC_STAT_AREA].max() < 0.002 * hot.size  # no wall: the largest 512 px
+    assert n == 1 or stats[1:, _cv2.CC_STAT_AREA].max() < 0.002 * hot.size  # no wall: the largest 472 px
     # the frame-wide rule paints the warm building strip and the grille (2.4 % and 1.3 % measured)
     if "1230_1202" not in rel:
-        assert (ir > threshold_for_frame(ir, "scene")).mean() > 2 * hot.mean()
+        assert painted(ir, "global").mean() > 2 * hot.mean()
 
 
 @pytest.mark.slow
@@ -408,21 +433,21 @@ def test_local_threshold_paints_almost_nothing_on_real_frames_without_a_person(r
                                  "m3svd/infrared/0117_1605.mp4", "m3svd/infrared/0117_1620.mp4",
                                  "m3svd/infrared/1230_1202.mp4", "tno_fel/Nato_camp_sequence/thermal",
                                  "tno_fel/Duine_sequence/thermal", "tno_fel/Tree_sequence/thermal"])
-def test_local_threshold_paints_at_most_the_promised_share_of_every_frame_of_real_recordings(rel):
-    frames, tally = _tally(rel, "local")
+def test_scene_threshold_paints_at_most_the_promised_share_of_every_frame_of_real_recordings(rel):
+    frames, tally = _tally(rel, "scene")
     assert tally.frames == len(frames)
     assert tally.total_share == pytest.approx(sum(float(_local_hot(f).mean()) for f in frames))  # the equations'
     assert 100 * tally.max_share <= LOCAL_MAX_PCT, tally.summary()   # measured at most 2.85 % (0117_1620)
     assert tally.blank_frames < tally.frames and not tally.warnings(), tally.summary()
 
 
-def test_local_threshold_paints_the_baboons_and_nothing_on_the_featureless_stills():
+def test_scene_threshold_paints_the_baboons_and_nothing_on_the_featureless_stills():
     ir = grey("baboons_aerial.jpg")
     hot = _local_hot(ir)
     x0, y0, x1, y1 = BABOONS
     n, labels = cv2.connectedComponents(hot.astype(np.uint8))
     assert len({int(v) for v in np.unique(labels[y0:y1, x0:x1])} - {0}) >= 5   # 5 of the 7, as 'scene'
-    assert hot.mean() < 0.002                                                 # measured 0.06 %
+    assert hot.mean() < 0.002                                                 # measured 0.05 %
     for name in ("duo_pro_r_raw.png", "radiometric_16bit.png"):               # featureless, min-max gained:
         flat = gained(raw(name), 0, 100)                                      # only the one pixel the gain
         assert np.array_equal(_local_hot(flat), flat == 255) and (flat == 255).sum() == 1  # put at 255
@@ -432,3 +457,39 @@ def test_local_threshold_paints_the_baboons_and_nothing_on_the_featureless_still
     assert hot[ys, xs].all() and hot.mean() < 0.005                          # the lamp: 0.17 %
     clipped = gained(raw("t420_raw.png"), 1, 99)
     assert _local_hot(clipped)[clipped == 255].all()                         # the tie rule: saturated is hot
+
+
+#: The seven people of LLVIP Train 010004 (IR 1280x1024, a night street seen from above), boxes (x0, y0, x1, y1)
+#: in IR pixels from the blobs above grey level 150, looked at: the walker at the top right, the two on the
+#: left, the pair, the one beside them and the crouching one at the bottom.
+LLVIP_010004_PEOPLE = [(1128, 0, 1231, 141), (250, 140, 350, 356), (177, 360, 280, 635), (956, 420, 1130, 748),
+                       (848, 500, 926, 770), (290, 830, 445, 1024)]
+
+
+def _llvip(name: str) -> np.ndarray:
+    return cv2.imread(str(real_path("stills", "llvip", name)), cv2.IMREAD_GRAYSCALE)
+
+
+def test_scene_threshold_paints_the_people_of_a_night_street_whose_mad_is_its_range():
+    # LLVIP 010004: a dark street and a lit plinth; the frame's 1.4826 MAD (44 grey levels) is their
+    # difference, not noise: a spread floored at it hid all seven people ('global' still does), the scene
+    # rule's floor at most 8 times the frame's typical texture paints every one and nothing else
+    ir = _llvip("Train_LLVIP_ir/010004.jpg")
+    assert 1.4826 * np.median(np.abs(ir.astype(int) - np.median(ir))) > 40
+    hot = painted(ir, "scene")
+    inside = np.zeros_like(hot)
+    for x0, y0, x1, y1 in LLVIP_010004_PEOPLE:
+        inside[y0:y1, x0:x1] = True
+        assert hot[y0:y1, x0:x1].sum() >= 100, (x0, y0, x1, y1)   # measured 301-2706 pixels a box
+    assert hot[~inside].sum() <= 0.01 * hot.sum() and 0 < hot.mean() < 0.005  # on the people: 99.5 % of 0.40 %
+    assert not painted(ir, "global").any()
+
+
+def test_scene_threshold_paints_something_on_every_llvip_still_and_little():
+    # every LLVIP frame has pedestrians (the data set's selection); 'global' paints nothing on 31 of the 44
+    from pathlib import Path as _P
+
+    files = sorted(_P(real_path("stills", "llvip")).glob("*_ir/*.jpg"))
+    assert len(files) == 44
+    shares = [float(painted(cv2.imread(str(f), cv2.IMREAD_GRAYSCALE), "scene").mean()) for f in files]
+    assert min(shares) > 0 and max(shares) < 0.01                   # measured 0.003-0.52 %, mean 0.15 %

@@ -9,7 +9,7 @@ The package, from the bottom up:
   0.5 s / 0.5 s), the one place they are written; standard library only.
 - :mod:`stimuli.fusion.equations`: Eq. 2.5 / 2.6 on aligned frames (:func:`heat_colour_table`,
   :func:`heat_overlay`, :func:`fuse`) and the grey level a threshold resolves to on a frame
-  (:func:`threshold_for_frame`, :func:`scene_statistics`; the per-pixel :func:`local_hot_grey`).
+  (:func:`threshold_for_frame`, :func:`scene_statistics`; the per-pixel scene rule :func:`local_hot_grey`).
 - :mod:`stimuli.fusion.geometry`: the lens models, the remap maps and the tile layout of a calibration.
 - :mod:`stimuli.fusion.tiles`: the accelerator that resamples and blends only the tiles that can be hot.
 - :mod:`stimuli.fusion.pipeline`: :class:`FramePipeline`, the frames a calibrated mount shows.
@@ -24,22 +24,22 @@ from __future__ import annotations
 
 import importlib
 
-from stimuli.fusion.settings import (LOCAL_K, SCENE_K, SCENE_MAX_WINDOW, THESIS_FUSION, Flicker, FusionSettings,
-                                     ThresholdSpec, celsius_threshold, local_parameter, parse_threshold,
+from stimuli.fusion.settings import (GLOBAL_K, SCENE_K, SCENE_MAX_WINDOW, THESIS_FUSION, Flicker, FusionSettings,
+                                     ThresholdSpec, celsius_threshold, global_parameters, parse_threshold,
                                      scene_parameters)
 
 #: The public names of the modules that need numpy and OpenCV, loaded by :func:`__getattr__`.
 _LAZY = {
-    **dict.fromkeys(("LOCAL_KSIZE", "LOCAL_STEP", "MAD_TO_SIGMA", "SCENE_SUBSAMPLE_PIXELS", "SCENE_TAIL_QUANTILE",
-                     "SCENE_TAIL_Z", "as_grey", "fuse", "grey_histogram", "heat_colour_table", "heat_overlay", "hot_grey",
-                     "local_hot_grey", "local_threshold_map", "scene_statistics", "scene_threshold",
+    **dict.fromkeys(("LOCAL_KSIZE", "LOCAL_STEP", "MAD_TO_SIGMA", "SCENE_SAMPLE_PIXELS", "SCENE_SUBSAMPLE_PIXELS",
+                     "SCENE_TAIL_QUANTILE", "SCENE_TAIL_Z", "as_grey", "frame_statistics", "fuse", "grey_histogram",
+                     "heat_colour_table", "heat_overlay", "hot_grey", "local_hot_grey", "local_threshold_map", "scene_statistics", "scene_threshold",
                      "threshold_for_frame"), "stimuli.fusion.equations"),
     "FramePipeline": "stimuli.fusion.pipeline",
     **dict.fromkeys(("MAX_PAINTED_SHARE", "PaintedTally"), "stimuli.fusion.painted"),
 }
 
-__all__ = ["LOCAL_K", "SCENE_K", "SCENE_MAX_WINDOW", "THESIS_FUSION", "Flicker", "FusionSettings", "ThresholdSpec",
-           "celsius_threshold", "local_parameter", "parse_threshold", "scene_parameters", *_LAZY]
+__all__ = ["GLOBAL_K", "SCENE_K", "SCENE_MAX_WINDOW", "THESIS_FUSION", "Flicker", "FusionSettings", "ThresholdSpec",
+           "celsius_threshold", "global_parameters", "parse_threshold", "scene_parameters", *_LAZY]
 
 
 def __getattr__(name: str) -> object:

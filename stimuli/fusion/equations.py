@@ -31,7 +31,7 @@ from typing import Protocol
 import cv2
 import numpy as np
 
-from stimuli.fusion.settings import THESIS_FUSION, ThresholdSpec, _check_alpha, _check_hue, local_parameter, \
+from stimuli.fusion.settings import THESIS_FUSION, ThresholdSpec, _check_alpha, _check_hue, global_parameters, \
     parse_threshold, scene_parameters
 
 
@@ -62,6 +62,14 @@ LOCAL_STEP = (16, 4)
 LOCAL_KSIZE = 5
 #: Standard deviation per unit of mean absolute deviation for normal data (sqrt(pi / 2)).
 MEAN_ABS_TO_SIGMA = 1.2533141
+#: The scene rule's spread is at least the frame's robust standard deviation, or this many times the frame's
+#: median local texture where that is less (measured on the real stills and recordings, docs/fusion.md).
+SCENE_NOISE_TEXTURES = 8.0
+#: Sub-levels per grey level of the scene rule's texture (its deviations are averaged as 16-bit integers).
+_TEXTURE_SCALE = 16
+#: The scene rule's frame-wide statistics are counted on every n-th row and column, n the largest with at
+#: least this many pixels left (640x480: every 4th, 19200 pixels; 360x270: every 2nd).
+SCENE_SAMPLE_PIXELS = 16384
 
 
 # ---------------------------------------------------------------- frames
@@ -137,12 +145,13 @@ def grey_histogram(ir: np.ndarray) -> np.ndarray:
     return cv2.calcHist([ir], [0], None, [256], [0, 256]).ravel().astype(np.int64)
 
 
-def _median_and_mad(ir: np.ndarray) -> tuple[np.ndarray, int, int]:
-    """(histogram, lower median, MAD) of a (H, W) uint8 frame, counted on every second row of a large one.
+def _median_and_mad(ir: np.ndarray, subsample: bool = True) -> tuple[np.ndarray, int, int]:
+    """(histogram, lower median, MAD) of a (H, W) uint8 frame, counted on every second row of a large one
+    (with ``subsample``; else on every pixel).
 
     The MAD's histogram of deviations d is ``hist[m + d] + hist[m - d]``: O(pixels) + O(256).
     """
-    sample = ir[::2] if ir.size >= SCENE_SUBSAMPLE_PIXELS else ir
+    sample = ir[::2] if subsample and ir.size >= SCENE_SUBSAMPLE_PIXELS else ir
     hist = grey_histogram(sample)
     need = (int(sample.size) + 1) // 2
     med = int(np.searchsorted(np.cumsum(hist), need))
@@ -210,8 +219,105 @@ def _work(work: dict | None, name: str, shape: tuple[int, ...]) -> np.ndarray | 
     return buf
 
 
-def local_threshold_map(ir: np.ndarray, k: float, work: dict | None = None) -> np.ndarray:
-    """The local rule's threshold of every pixel: ``max(B + k max(s, s_local), m + k/2 s_scene)``, (H, W) uint8.
+def frame_statistics(ir: np.ndarray) -> tuple[int, float, float]:
+    """(m, s, s_warm): the frame-wide statistics of the scene rule, from a regular sample of the frame.
+
+    Parameters
+    ----------
+    ir : ndarray, (H, W) uint8
+
+    Returns
+    -------
+    median : int
+        The lower median grey level of the sample.
+    sigma : float
+        The robust standard deviation ``1.4826 * max(MAD, 1)``, grey levels.
+    sigma_warm : float
+        The larger of ``sigma`` and the warm tail's ``(Q90 - median) / 1.2816``, grey levels
+        (:func:`scene_statistics`' spread).
+
+    Notes
+    -----
+    The sample is every n-th row and column, n the largest that leaves at least
+    :data:`SCENE_SAMPLE_PIXELS` pixels (every 4th at 640x480): a regular grid is an unbiased sample
+    of the grey levels, and its 256-bin histogram costs a tenth of the whole frame's.
+    """
+    n = max(1, math.isqrt(int(ir.size) // SCENE_SAMPLE_PIXELS))
+    sample = np.ascontiguousarray(ir[::n, ::n]) if n > 1 else ir
+    hist, med, mad = _median_and_mad(sample, subsample=False)
+    return med, MAD_TO_SIGMA * max(mad, 1), _scene_sigma(hist, med, mad)
+
+
+def _scene_hot(ir: np.ndarray, k: float, work: dict | None = None,
+               stats: tuple[float, float, float] | None = None) -> tuple[np.ndarray, int, int, float]:
+    """The scene rule on one frame: (grey, t, painted pixels, the rule's lowest value before the clamp).
+
+    ``stats``: (m, s, s_warm) to use instead of the frame's own :func:`frame_statistics` (a window of
+    frames). See :func:`local_threshold_map` and :func:`local_hot_grey`.
+    """
+    level, wanted, lowest = _scene_level(ir, k, work, stats, skip_if_cool=True)
+    if level is None:  # no pixel above the lowest threshold of the frame: nothing hot, no full-size map
+        return ir, lowest, 0, wanted
+    hot = cv2.compare(ir, level, cv2.CMP_GT, dst=_work(work, "hot", ir.shape))
+    grey = _work(work, "grey", ir.shape)
+    count = cv2.countNonZero(hot)
+    if not count:
+        t = int(cv2.minMaxLoc(level)[0])
+        return cv2.min(ir, t, dst=grey), t, 0, wanted
+    t = int(cv2.minMaxLoc(ir, hot)[0]) - 1
+    grey = cv2.min(ir, t, dst=grey)
+    cv2.copyTo(ir, hot, grey)
+    return grey, t, count, wanted
+
+
+def _scene_level(ir: np.ndarray, k: float, work: dict | None, stats: tuple[float, float, float] | None,
+                 skip_if_cool: bool = False) -> tuple[np.ndarray | None, float, int]:
+    """(T, wanted, lowest): :func:`local_threshold_map`, the lowest value of the rule before its 0-254 clamp,
+    and the lowest threshold of the frame; T is None with ``skip_if_cool`` when no pixel is above that."""
+    h, w = ir.shape
+    sx, sy = LOCAL_STEP
+    gw, gh = max(1, w // sx), max(1, h // sy)
+    cw, ch = min(w, gw * sx), min(h, gh * sy)
+    core = ir[:ch, :cw]
+    if cw == gw * sx and ch == gh * sy:
+        # Background and texture from every second pixel of every second row (cv2.INTER_NEAREST at half
+        # size): the cells are whole there too, the four full-size passes cost a quarter, and a pixel's
+        # deviation from its background is the frame's own (2 x 2 means would halve a white noise's).
+        fine = cv2.resize(core, (cw // 2, ch // 2), interpolation=cv2.INTER_NEAREST)
+    else:  # a frame smaller than one cell: its own pixels
+        fine = core
+    small = cv2.resize(fine, (gw, gh), interpolation=cv2.INTER_AREA)
+    bg_small = cv2.medianBlur(small, LOCAL_KSIZE)
+    bg = cv2.resize(bg_small, (fine.shape[1], fine.shape[0]), interpolation=cv2.INTER_LINEAR)
+    # the deviations in 1/16 grey levels (16-bit), so that the cells' mean keeps a texture of 1-2 levels
+    # from rounding to a whole level (a white noise of 2 levels has a mean deviation of 1.6)
+    dev16 = cv2.multiply(cv2.absdiff(fine, bg, dst=bg), _TEXTURE_SCALE, dtype=cv2.CV_16U)
+    dev = cv2.resize(dev16, (gw, gh), interpolation=cv2.INTER_AREA)
+    texture = cv2.medianBlur(dev, LOCAL_KSIZE)
+    s_local = texture.astype(np.float32) * np.float32(MEAN_ABS_TO_SIGMA / _TEXTURE_SCALE)
+    med, sigma, sigma_warm = frame_statistics(ir) if stats is None else stats
+    # The spread's floor: the frame's robust standard deviation, but at most SCENE_NOISE_TEXTURES times the
+    # frame's typical local texture: the MAD of a frame of a few large regions at different levels (a
+    # dark street and a lit wall, LLVIP) is their difference, not the noise, and hid every person there.
+    typical = float(np.median(texture)) * MEAN_ABS_TO_SIGMA / _TEXTURE_SCALE
+    noise = max(MAD_TO_SIGMA, min(sigma, SCENE_NOISE_TEXTURES * typical))
+    floor = np.float32(med + k / 2 * sigma_warm)  # the frame-wide rule at K / 2
+    rule = np.maximum(bg_small + np.float32(k) * np.maximum(s_local, np.float32(noise)), floor)
+    wanted = float(rule.min())
+    t_small = np.floor(np.minimum(rule, np.float32(254.0))).astype(np.uint8)
+    # the bilinear upsampling never goes below the grid's lowest level
+    lowest = int(min(254.0, math.floor(wanted)))
+    if skip_if_cool and int(cv2.minMaxLoc(ir)[1]) <= lowest:
+        return None, wanted, lowest
+    t = cv2.resize(t_small, (cw, ch), dst=_work(work, "t", (ch, cw)), interpolation=cv2.INTER_LINEAR)
+    if (cw, ch) != (w, h):
+        t = cv2.copyMakeBorder(t, 0, h - ch, 0, w - cw, cv2.BORDER_REPLICATE)
+    return t, wanted, lowest
+
+
+def local_threshold_map(ir: np.ndarray, k: float, work: dict | None = None,
+                        stats: tuple[float, float, float] | None = None) -> np.ndarray:
+    """The scene rule's threshold of every pixel: ``max(B + k max(s, s_local), m + k/2 s_warm)``, (H, W) uint8.
 
     Parameters
     ----------
@@ -222,6 +328,9 @@ def local_threshold_map(ir: np.ndarray, k: float, work: dict | None = None) -> n
         Work buffers kept between calls (a :class:`FramePipeline` keeps one): the frame-size
         arrays are written into them instead of allocated (allocating and freeing a few frames'
         worth of memory every frame made the fused frame several times slower, measured).
+    stats : tuple of float, optional
+        (m, s, s_warm) instead of the frame's own :func:`frame_statistics` (the medians of a window
+        of frames, ``scene:K:N``).
 
     Returns
     -------
@@ -238,44 +347,29 @@ def local_threshold_map(ir: np.ndarray, k: float, work: dict | None = None) -> n
     background. s is the frame's robust standard deviation
     ``1.4826 max(MAD, 1)`` (the floor keeps a flat frame from painting its
     noise); s_local is the median, over the same window, of the cells' mean
-    absolute deviation from B, times sqrt(pi/2) (a standard deviation for
-    normal data): the background's own texture, so that the bright windows of
-    a warm facade or a grille are not painted where a person on smooth ground
-    is. And a hot pixel must be warm for the frame too: above the frame-wide
-    ``scene`` rule at K / 2 (m the median, s_scene :func:`scene_statistics`'
-    spread), so that a pole or a door frame only a little warmer than the dark
-    ground beside it is not painted (on M3SVD 1230_1202's frames without a
-    person this cut the painted share from 0.35 % to 0.08 %, docs/fusion.md).
-    At most 254 (the tie rule). T is computed on the grid, clipped to 0-254 and floored (I is an
-    integer, so ``I > T`` is unchanged), then resized bilinearly
-    (``cv2.INTER_LINEAR``, rounded). The grid covers the largest part of the
-    frame that is a whole number of cells (``cv2.INTER_AREA``'s fast path);
-    the last ``H mod 4`` rows and ``W mod 16`` columns take the threshold of
-    their neighbours (``cv2.BORDER_REPLICATE``). ``benchmarks/fusion.py
-    --thresholds`` gives its cost against ``scene`` (docs/fusion.md).
+    absolute deviation from B (measured on the frame at half resolution), times
+    sqrt(pi/2) (a standard deviation for normal data): the background's own
+    texture, so that the bright windows of a warm facade or a grille are not
+    painted where a person on smooth ground is. And a hot pixel must be warm for
+    the frame too: above the frame-wide ``global`` rule at K / 2 (m the median,
+    s_warm :func:`scene_statistics`' warm-side spread; m, s and s_warm from
+    :func:`frame_statistics`' sample), so that a pole or a door frame only a
+    little warmer than the dark ground beside it is not painted (on M3SVD
+    1230_1202's frames without a person this cut the painted share from 0.35 % to
+    0.08 %, docs/fusion.md). At most 254 (the tie rule). T is computed on the
+    grid, clipped to 0-254 and floored (I is an integer, so ``I > T`` is
+    unchanged), then resized bilinearly (``cv2.INTER_LINEAR``, rounded). The grid
+    covers the largest part of the frame that is a whole number of cells
+    (``cv2.INTER_AREA``'s fast path); the last ``H mod 4`` rows and ``W mod 16``
+    columns take the threshold of their neighbours (``cv2.BORDER_REPLICATE``).
+    ``benchmarks/fusion.py --thresholds`` gives its cost against a fixed
+    threshold (docs/fusion.md).
     """
-    h, w = ir.shape
-    gw, gh = max(1, w // LOCAL_STEP[0]), max(1, h // LOCAL_STEP[1])
-    cw, ch = min(w, gw * LOCAL_STEP[0]), min(h, gh * LOCAL_STEP[1])
-    core = ir[:ch, :cw]
-    small = cv2.resize(core, (gw, gh), interpolation=cv2.INTER_AREA)
-    bg_small = cv2.medianBlur(small, LOCAL_KSIZE)
-    bg = cv2.resize(bg_small, (cw, ch), dst=_work(work, "bg", (ch, cw)), interpolation=cv2.INTER_LINEAR)
-    dev = cv2.resize(cv2.absdiff(core, bg, dst=bg), (gw, gh), interpolation=cv2.INTER_AREA)
-    s_local = cv2.medianBlur(dev, LOCAL_KSIZE).astype(np.float32) * np.float32(MEAN_ABS_TO_SIGMA)
-    hist, med, mad = _median_and_mad(ir)
-    spread = np.maximum(s_local, np.float32(MAD_TO_SIGMA * max(mad, 1)))
-    floor = med + k / 2 * _scene_sigma(hist, med, mad)  # the frame-wide rule at K / 2
-    t_small = np.floor(np.minimum(np.maximum(bg_small + np.float32(k) * spread, np.float32(floor)),
-                                  254.0)).astype(np.uint8)
-    t = cv2.resize(t_small, (cw, ch), dst=_work(work, "t", (ch, cw)), interpolation=cv2.INTER_LINEAR)
-    if (cw, ch) != (w, h):
-        t = cv2.copyMakeBorder(t, 0, h - ch, 0, w - cw, cv2.BORDER_REPLICATE)
-    return t
+    return _scene_level(ir, k, work, stats)[0]
 
 
 def local_hot_grey(ir: np.ndarray, k: float, work: dict | None = None) -> tuple[np.ndarray, int]:
-    """(grey, t) of the local rule: ``grey > t`` is exactly the pixels with ``ir > local_threshold_map(ir, k)``.
+    """(grey, t) of the scene rule: ``grey > t`` is exactly the pixels with ``ir > local_threshold_map(ir, k)``.
 
     ``work``: as :func:`local_threshold_map`'s (``grey`` is then one of its buffers, valid until the
     next call).
@@ -291,15 +385,7 @@ def local_hot_grey(ir: np.ndarray, k: float, work: dict | None = None) -> tuple[
         lowered to it, so a bilinear warp of ``grey`` crosses t between a hot pixel and its cool
         neighbour, as it crosses a fixed threshold (a cool pixel of 0 would paint a fringe).
     """
-    level = local_threshold_map(ir, k, work)
-    hot = cv2.compare(ir, level, cv2.CMP_GT, dst=_work(work, "hot", ir.shape))
-    grey = _work(work, "grey", ir.shape)
-    if not cv2.countNonZero(hot):
-        t = int(cv2.minMaxLoc(level)[0])
-        return cv2.min(ir, t, dst=grey), t
-    t = int(cv2.minMaxLoc(ir, hot)[0]) - 1
-    grey = cv2.min(ir, t, dst=grey)
-    cv2.copyTo(ir, hot, grey)
+    grey, t, _, _ = _scene_hot(ir, k, work)
     return grey, t
 
 
@@ -307,11 +393,12 @@ def hot_grey(ir: np.ndarray, threshold: ThresholdSpec, work: dict | None = None)
     """(grey frame, t) such that ``grey > t`` is the pixels ``threshold`` makes hot on ``ir`` (H, W) uint8.
 
     ``ir`` itself and :func:`threshold_for_frame` for a frame-wide grey level;
-    :func:`local_hot_grey`'s for the per-pixel ``"local:K"`` (with ``work``, its buffers).
+    :func:`local_hot_grey`'s for the per-pixel ``"scene:K:N"`` (on this frame alone; with ``work``,
+    its buffers).
     """
-    k = None if type(threshold) is int else local_parameter(threshold)
-    if k is not None:
-        return local_hot_grey(ir, k, work)
+    scene = None if type(threshold) is int else scene_parameters(threshold)
+    if scene is not None:
+        return local_hot_grey(ir, scene[0], work)
     return ir, threshold_for_frame(ir, threshold)
 
 
@@ -341,12 +428,13 @@ def threshold_for_frame(ir: np.ndarray, threshold: ThresholdSpec) -> int:
     if spec == "otsu":
         t, _ = cv2.threshold(ir, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
         return int(t)
-    if spec.startswith("scene:"):
-        k, _ = scene_parameters(spec)
+    if spec.startswith("global:"):
+        k, _ = global_parameters(spec)
         return scene_threshold(*scene_statistics(ir), k)
-    if spec.startswith("local:"):
-        raise ValueError(f"threshold {spec!r} is per pixel (the local rule has no single grey level); "
-                         f"use hot_grey(ir, {spec!r}) for the frame whose > t is the hot pixels")
+    if spec.startswith("scene:"):
+        raise ValueError(f"threshold {spec!r} is per pixel (the scene rule has no single grey level); "
+                         f"use hot_grey(ir, {spec!r}) for the frame whose > t is the hot pixels, or 'global' "
+                         f"for one grey level per frame")
     if spec.endswith("C"):
         raise ValueError(f"threshold {spec!r} is a temperature: it needs radiometric IR input (a stimulus set "
                          f"with an 'ir_input' that has 'planck' or 'linear'); use a grey level, 'scene' or 'pNN' "

@@ -18,11 +18,12 @@ import cv2
 import numpy as np
 
 from wisar_common.formats.calibration import Calibration
-from stimuli.fusion.equations import (_check_bgr, _packed_table, _prepare_out, _same_or_separate, as_grey,
-                                      hot_grey, scene_statistics, scene_threshold, threshold_for_frame)
+from stimuli.fusion.equations import (_check_bgr, _packed_table, _prepare_out, _same_or_separate, _scene_hot,
+                                      as_grey, frame_statistics, scene_statistics, scene_threshold,
+                                      threshold_for_frame)
 from stimuli.fusion.geometry import _build_geometry, _ir_max_radius, _shown, _shown_to_ir
 from stimuli.fusion.settings import (THESIS_FUSION, ThresholdSpec, _check_alpha, _check_hue, celsius_threshold,
-                                     parse_threshold, scene_parameters)
+                                     global_parameters, parse_threshold, scene_parameters)
 from stimuli.fusion.tiles import _HotTileFuser
 
 if TYPE_CHECKING:  # only for annotations: stimuli.ir_input imports stimuli.fusion
@@ -85,9 +86,12 @@ class FramePipeline:
         """The per-pipeline state beside the shared geometry: work buffers, masks, the scene window."""
         self._fuser = _HotTileFuser(self._geo, self._alpha, _packed_table(self._hue_deg))
         self._checker_masks: dict[int, np.ndarray] = {}
-        self._local_work: dict[str, np.ndarray] = {}  # the local threshold's frame-size buffers
-        scene = scene_parameters(self._threshold)
-        self._scene_window: deque | None = deque(maxlen=scene[1]) if scene and scene[1] > 1 else None
+        self._local_work: dict[str, np.ndarray] = {}  # the scene threshold's frame-size buffers
+        self._scene = scene_parameters(self._threshold)    # (K, N) of the scene rule, or None
+        self._global = global_parameters(self._threshold)  # (K, N) of the frame-wide rule, or None
+        relative = self._scene or self._global
+        # the last N frames' statistics ((m, s, s_warm) for scene, (m, s_warm) for global)
+        self._scene_window: deque | None = deque(maxlen=relative[1]) if relative and relative[1] > 1 else None
 
     def replace(self, *, threshold: ThresholdSpec | None = None, alpha: float | None = None,
                 hue_deg: float | None = None) -> "FramePipeline":
@@ -120,74 +124,82 @@ class FramePipeline:
         """(grey frame, t) for this frame: t fixed, adaptive on ``ir``, over the scene window, or a temperature's.
 
         For a temperature the grey frame is :meth:`stimuli.ir_input.IrInput.temperature_grey`'s, whose
-        ``I > t`` is exactly the pixels warmer than it; for the per-pixel ``local:K`` it is
+        ``I > t`` is exactly the pixels warmer than it; for the per-pixel ``scene:K:N`` it is
         :func:`~stimuli.fusion.equations.local_hot_grey`'s.
+        """
+        grey, t, _, _ = self._paint(ir, ir_raw, update=update)
+        return grey, t
+
+    def _paint(self, ir: np.ndarray, ir_raw: np.ndarray, *, update: bool) -> tuple[np.ndarray, int, int | None, float]:
+        """(grey, t, painted pixels or None when not counted yet, the rule's value before the 0-254 clamp).
+
+        The statistics of an adaptive rule are computed once here, for the overlay and for what it
+        paints alike; ``update`` adds them to the window of a rule over N frames.
         """
         spec = self._threshold
         if type(spec) is int:
-            return ir, spec
+            return ir, spec, None, float(spec)
+        if self._scene is not None:
+            k, _ = self._scene
+            stats = None
+            if self._scene_window is not None:
+                own = frame_statistics(ir)
+                window = [*self._scene_window, own]
+                if update:
+                    self._scene_window.append(own)
+                # statistics.median: for a short window np.median's call overhead is more than the work
+                stats = tuple(float(statistics.median(v[i] for v in window)) for i in range(3))
+            return _scene_hot(ir, k, self._local_work, stats)
         celsius = celsius_threshold(spec)
         if celsius is not None:
-            return self._ir_input.temperature_grey(ir, ir_raw, celsius)
-        if spec.startswith("local:"):
-            return hot_grey(ir, spec, self._local_work)
-        return ir, self._scene_or_adaptive(ir, spec, update=update)
-
-    def _scene_or_adaptive(self, ir: np.ndarray, spec: ThresholdSpec, *, update: bool) -> int:
-        if self._scene_window is not None:
-            k, _ = scene_parameters(spec)
+            grey, t = self._ir_input.temperature_grey(ir, ir_raw, celsius)
+            return grey, t, None, float(t)
+        if self._global is not None:
+            k, _ = self._global
             stats = scene_statistics(ir)
-            window = list(self._scene_window) + [stats]
-            if update:
-                self._scene_window.append(stats)
-            if len(window) == 1:
-                return scene_threshold(stats[0], stats[1], k)
-            # statistics.median: for a short window np.median's call overhead is more than the work
-            med = float(statistics.median(m for m, _ in window))
-            sigma = float(statistics.median(v for _, v in window))
-            return scene_threshold(med, sigma, k)
-        return threshold_for_frame(ir, spec)
+            if self._scene_window is not None:
+                window = [*self._scene_window, stats]
+                if update:
+                    self._scene_window.append(stats)
+                stats = (float(statistics.median(m for m, _ in window)),
+                         float(statistics.median(v for _, v in window)))
+            wanted = float(stats[0]) + k * float(stats[1])
+            return ir, scene_threshold(stats[0], stats[1], k), None, wanted
+        t = threshold_for_frame(ir, spec)
+        return ir, t, None, float(t)
 
     def painted(self, ir_raw: np.ndarray, *, advance: bool = False) -> tuple[float, int, float]:
         """What the threshold paints of this raw IR frame; the scene window advanced only with ``advance``.
 
-        Call it before :meth:`fused` for the same frame: it sees the same window. ``advance=True``
-        then adds the frame to the window as :meth:`advance` would (for a pass that does not fuse, such
-        as ``wisar check``), from the statistics computed here once.
+        For a frame that is also fused, :meth:`fused_painted` gives both from one computation of the
+        threshold. ``advance=True`` adds the frame to the window as :meth:`fused` would (for a pass
+        that does not fuse, such as ``wisar check``), from the statistics computed here once.
 
         Returns
         -------
         share : float
-            Fraction of the IR frame's pixels with I > t (0-1).
+            Fraction of the IR frame's pixels painted (0-1).
         threshold : int
-            t for this frame.
+            t for this frame (for the per-pixel ``scene`` rule, one less than its coolest painted pixel).
         wanted : float
-            The rule's own value before t is clamped to 0-254 (``median + K sigma``
-            for ``scene``, else t): above 254 only saturated pixels are painted.
+            The rule's own value before t is clamped to 0-254 (``median + K sigma`` for ``global``,
+            the lowest per-pixel threshold for ``scene``, else t): above 254 only saturated pixels
+            are painted.
         """
-        ir = self._grey(ir_raw)
-        scene = scene_parameters(self._threshold)
-        if scene and self._scene_window is not None:
-            # the window's statistics once, for t and the unclamped value alike (what _scene_or_adaptive does)
-            own = scene_statistics(ir)
-            stats = [own, *self._scene_window]
-            med = float(statistics.median(m for m, _ in stats))
-            sigma = float(statistics.median(v for _, v in stats))
-            t = scene_threshold(med, sigma, scene[0])
-            if advance:
-                self._scene_window.append(own)
-            return float(np.count_nonzero(ir > t)) / ir.size, t, med + scene[0] * sigma
-        grey, t = self._frame_threshold(ir, ir_raw, update=False)
-        wanted = float(t)
-        if scene:  # a window of one frame: the frame's own statistics
-            m, v = scene_statistics(ir)
-            wanted = float(m) + scene[0] * float(v)
-        return float(np.count_nonzero(grey > t)) / grey.size, int(t), wanted
+        grey, t, count, wanted = self._paint(self._grey(ir_raw), ir_raw, update=advance)
+        return self._share(grey, t, count), int(t), wanted
+
+    @staticmethod
+    def _share(grey: np.ndarray, t: int, count: int | None) -> float:
+        if count is None:
+            count = cv2.countNonZero(cv2.compare(grey, t, cv2.CMP_GT))
+        return float(count) / grey.size
 
     def advance(self, ir_raw: np.ndarray) -> None:
         """Add this frame to the scene window as :meth:`fused` would, without fusing (a no-op for other thresholds)."""
         if self._scene_window is not None:
-            self._scene_window.append(scene_statistics(self._grey(ir_raw)))
+            ir = self._grey(ir_raw)
+            self._scene_window.append(frame_statistics(ir) if self._scene is not None else scene_statistics(ir))
 
     # read-only options
     calibration = property(lambda self: self._geo.calibration)
@@ -248,7 +260,7 @@ class FramePipeline:
     def resolve_threshold(self, ir_raw: np.ndarray) -> int:
         """The grey level t :meth:`fused` would use for this raw IR frame now (the window is not updated).
 
-        For the per-pixel ``local:K``, one less than the coolest painted pixel's level (when none is,
+        For the per-pixel ``scene:K:N``, one less than the coolest painted pixel's level (when none is,
         the frame's lowest threshold): the hot pixels are those of :meth:`thresholded`'s frame above it.
         """
         return self._frame_threshold(self._grey(ir_raw), ir_raw, update=False)[1]
@@ -257,7 +269,7 @@ class FramePipeline:
         """(grey, t): the raw IR frame as (h, w) uint8 grey whose pixels above t are the ones :meth:`fused` paints.
 
         The frame's own grey and :meth:`resolve_threshold` for a frame-wide threshold; for a temperature or
-        ``local:K``, the grey frame that threshold is applied to (the window is not updated; a copy, not
+        ``scene:K:N``, the grey frame that threshold is applied to (the window is not updated; a copy, not
         the pipeline's work buffer).
         """
         grey, t = self._frame_threshold(self._grey(ir_raw), ir_raw, update=False)
@@ -320,11 +332,25 @@ class FramePipeline:
             if visible.shape == (H, W, 3) and ir_raw.shape == (h, w) and visible.dtype == np.uint8 \
                     and ir_raw.dtype == np.uint8:
                 return self._fuser.fused(visible, ir_raw, spec, None)
+        return self.fused_painted(visible, ir_raw, out=out)[0]
+
+    def fused_painted(self, visible: np.ndarray, ir_raw: np.ndarray, *,
+                      out: np.ndarray | None = None) -> tuple[np.ndarray, tuple[float, int, float]]:
+        """:meth:`fused` and :meth:`painted` of the same frame, the threshold computed once.
+
+        Returns
+        -------
+        frame : ndarray, (H, W, 3) uint8
+            :meth:`fused`'s frame (the scene window advanced, as by :meth:`fused`).
+        painted : tuple
+            (share, t, wanted) as :meth:`painted` returns them before the window advances.
+        """
         visible, ir = self._inputs(visible, ir_raw)
         if out is not None:
             out = _same_or_separate(_prepare_out(out, visible), visible)
-        ir, t = self._frame_threshold(ir, ir_raw, update=True)
-        return self._fuser.fused(visible, ir, t, out)
+        grey, t, count, wanted = self._paint(ir, ir_raw, update=True)
+        frame = self._fuser.fused(visible, grey, t, out)
+        return frame, (self._share(grey, t, count), int(t), wanted)
 
     def side_by_side(self, visible: np.ndarray, ir_raw: np.ndarray) -> np.ndarray:
         """Fig. 3.1: visible on the left, IR on the right, at one height, aspect kept.

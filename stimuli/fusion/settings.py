@@ -21,29 +21,33 @@ Thresholds
   254, so the saturated pixels are hot (a strict ``I > 255`` would hide the
   hottest target of the frame). This is the only case where more than
   100 - NN % of the pixels are painted: exactly the pixels at 255.
-- ``"scene"``, ``"scene:K"`` or ``"scene:K:N"``: relative to the scene,
-  ``t = floor(m + K * s)`` with m the median grey level and s the
-  background's spread on its warm side: the larger of the robust standard
-  deviation ``1.4826 * max(MAD, 1)`` (MAD, the median absolute deviation from
-  m, is at least one grey level so a flat frame does not paint its noise)
-  and ``(Q90 - m) / 1.2816`` (a skewed background's warm tail); all from the
-  frame's 256-bin histogram (the lower median and percentile, ``inverted_cdf``). K defaults to
-  :data:`SCENE_K` = 4 (measured on real frames, ``docs/fusion.md``). With N > 1
-  frames, m and s are the medians of the last N frames' values (a
-  :class:`~stimuli.fusion.FramePipeline` keeps them; call its ``reset`` at the
-  start of each video), so a flicker of the camera's gain does not flash the
-  overlay. t is at most 254 (the tie rule above: a saturated pixel is hot).
-- ``"local"`` or ``"local:K"``: relative to the pixel's own surround, per
-  pixel: hot when ``I > B + K * max(s, s_local)`` and ``I > m + K/2 * s_scene``, with B the local
-  background (a median over a window of 80 x 20 IR pixels, wider than a
-  person, so that a wall, a roof or a warm strip of building is background
-  and a compact warm body stands out), s the
-  frame's robust standard deviation ``1.4826 * max(MAD, 1)``, s_local the
-  background's own texture there, and m + K/2 s_scene the ``scene`` rule at half
-  its K (a hot pixel is warm for the frame as well). K defaults to :data:`LOCAL_K` = 4 (measured
-  on the real recordings, ``docs/fusion.md``). Computed at reduced
-  resolution (:func:`stimuli.fusion.equations.local_hot_grey`); the threshold
-  is per pixel, so it has no single grey level t. At most 254 (the tie rule).
+- ``"scene"``, ``"scene:K"`` or ``"scene:K:N"``: relative to the scene around each pixel (the rule
+  for auto-gained and real footage): a pixel is hot when ``I > B + K * max(s, s_local)`` and
+  ``I > m + K/2 * s_warm``, with B the local background (a median over a window of 80 x 20 IR
+  pixels, wider than a person, so that a wall, a roof, a skyline or a warm strip of building is
+  background and a compact warm body stands out), s the frame's robust standard deviation
+  ``1.4826 * max(MAD, 1)`` (MAD, the median absolute deviation from the median m, at least one grey
+  level so a flat frame does not paint its noise), s_local the background's own texture there,
+  and ``m + K/2 * s_warm`` the frame-wide ``global`` rule at half its K (a hot pixel is warm for the
+  frame as well; s_warm as in ``global``). K defaults to :data:`SCENE_K` = 4 (measured on the real
+  recordings and stills, ``docs/fusion.md``). With N > 1 frames, m, s and s_warm are the medians of
+  the last N frames' values (a :class:`~stimuli.fusion.FramePipeline` keeps them; call its
+  ``reset`` at the start of each video); the background B is the frame's own, so a change of the
+  camera's gain moves a pixel and its background together. Computed at reduced resolution
+  (:func:`stimuli.fusion.equations.local_hot_grey`); the threshold is per pixel, and the single
+  grey level t the overlay code works with is one less than the coolest painted pixel (nothing
+  cooler is painted). At most 254 (the tie rule). ``"local"`` and ``"local:K"`` (the name of
+  this rule before issue 25 made it ``scene``) are read as ``"scene:K:1"``.
+- ``"global"``, ``"global:K"`` or ``"global:K:N"``: one grey level for the whole frame (the
+  ``scene`` rule before issue 25), ``t = floor(m + K * s_warm)`` with m the median grey level and
+  s_warm the background's spread on its warm side: the larger of ``1.4826 * max(MAD, 1)`` and
+  ``(Q90 - m) / 1.2816`` (a skewed background's warm tail); all from the frame's 256-bin
+  histogram (the lower median and percentile, ``inverted_cdf``). K defaults to
+  :data:`GLOBAL_K` = 4 (the baboons of ../shared/real/stills/flirpy, ``docs/fusion.md``); with N > 1
+  frames, m and s_warm are the medians of the last N frames' values. Good on a fixed-gain or
+  featureless background; on auto-gained real recordings, whose walls and skylines are as warm
+  as the people, it paints the walls and misses the people (``docs/fusion.md``). t is at most
+  254 (the tie rule above).
 - ``"NNC"`` such as ``"30C"`` or ``"36.5C"``: a temperature in degrees
   Celsius, for radiometric IR input only (``stimuli.ir_input``): a pixel is
   hot when its temperature exceeds it (resolved per frame to the grey level
@@ -61,21 +65,22 @@ import re
 from dataclasses import dataclass, fields, replace as _dc_replace
 from typing import Union
 
-#: A threshold option: a grey level 0-255, ``"otsu"``, ``"pNN"``, ``"scene:K:N"``, ``"local:K"`` or ``"NNC"``.
+#: A threshold option: a grey level 0-255, ``"otsu"``, ``"pNN"``, ``"scene:K:N"``, ``"global:K:N"`` or ``"NNC"``.
 ThresholdSpec = Union[int, str]
 
 _PERCENTILE_RE = re.compile(r"^p(\d+(?:\.\d+)?)$")
 _SCENE_RE = re.compile(r"^scene(?::(\d+(?:\.\d+)?))?(?::(\d+))?$")
 _LOCAL_RE = re.compile(r"^local(?::(\d+(?:\.\d+)?))?$")
+_GLOBAL_RE = re.compile(r"^global(?::(\d+(?:\.\d+)?))?(?::(\d+))?$")
 _CELSIUS_RE = re.compile(r"^(-?\d+(?:\.\d+)?)\s*(?:c|degc|°c)$")
-#: Default K of the scene-relative threshold (median + K robust standard deviations), from the real
-#: frames of ../shared/real/stills/flirpy (docs/fusion.md): K = 4 paints 5 of the 7 baboons of the aerial frame and
-#: 0.05 % of it; K = 3 paints 1.15 % (ground texture), K = 5 fewer baboons.
-SCENE_K = 4.0
-#: Default K of the local threshold (local background + K spreads), from the real recordings of
+#: Default K of the scene-relative threshold (local background + K spreads), from the real recordings of
 #: ../shared/real/video (docs/fusion.md): K = 4 paints every person annotated there; K = 5 misses the
 #: walking person of TNO Duine frame 10 (14 pixels), K = 6 the nearest of the pier's people on M3SVD 0113_1714.
-LOCAL_K = 4.0
+SCENE_K = 4.0
+#: Default K of the frame-wide threshold (median + K warm-side spreads), from the real frames of
+#: ../shared/real/stills/flirpy (docs/fusion.md): K = 4 paints 5 of the 7 baboons of the aerial frame and
+#: 0.05 % of it; K = 3 paints 1.15 % (ground texture), K = 5 fewer baboons.
+GLOBAL_K = 4.0
 #: Longest temporal window of the scene-relative threshold, frames.
 SCENE_MAX_WINDOW = 600
 
@@ -95,16 +100,17 @@ def parse_threshold(value: object) -> ThresholdSpec:
     value : int or str
         A grey level 0-255 (an int, or a string of digits such as ``"150"``),
         ``"otsu"``, ``"pNN"`` with 0 <= NN <= 100 (``"p99"``, ``"p99.5"``),
-        ``"scene"`` / ``"scene:K"`` / ``"scene:K:N"`` (K > 0 robust standard
-        deviations above the median, over N >= 1 frames), ``"local"`` /
-        ``"local:K"`` (K > 0 spreads above the local background), or a temperature
-        ``"NNC"`` (degrees Celsius, e.g. ``"30C"``; radiometric input only).
+        ``"scene"`` / ``"scene:K"`` / ``"scene:K:N"`` (K > 0 spreads above the pixel's local
+        background, the frame-wide part over N >= 1 frames; ``"local[:K]"`` is read as
+        ``"scene:K:1"``), ``"global"`` / ``"global:K"`` / ``"global:K:N"`` (K > 0 warm-side spreads
+        above the frame's median, over N >= 1 frames), or a temperature ``"NNC"`` (degrees
+        Celsius, e.g. ``"30C"``; radiometric input only).
 
     Returns
     -------
     int or str
         The grey level as an int, or the lower-case adaptive option
-        (``"scene:4:1"``, ``"local:4"``, ``"30C"``: K, N and the temperature spelled out).
+        (``"scene:4:1"``, ``"global:4:15"``, ``"30C"``: K, N and the temperature spelled out).
 
     Raises
     ------
@@ -112,7 +118,7 @@ def parse_threshold(value: object) -> ThresholdSpec:
         Naming what came and what was expected.
     """
     expected = ("a grey level 0-255 (e.g. 150), 'otsu', a percentile 'pNN' (e.g. 'p99'), "
-                "'scene[:K[:N]]' (e.g. 'scene:4:15'), 'local[:K]' (e.g. 'local:4') or a temperature "
+                "'scene[:K[:N]]' (e.g. 'scene:4:15'), 'global[:K[:N]]' (e.g. 'global:4') or a temperature "
                 "'NNC' (e.g. '30C')")
     if isinstance(value, bool):
         raise ValueError(f"threshold must be {expected}, got {value!r}")
@@ -129,40 +135,38 @@ def parse_threshold(value: object) -> ThresholdSpec:
         m = _PERCENTILE_RE.match(text)
         if m and 0 <= float(m.group(1)) <= 100:
             return "p" + m.group(1)
-        m = _SCENE_RE.match(text)
-        if m:
-            k = float(m.group(1)) if m.group(1) else SCENE_K
-            n = int(m.group(2)) if m.group(2) else 1
-            if k > 0 and 1 <= n <= SCENE_MAX_WINDOW:
-                return f"scene:{k:g}:{n}"
-            raise ValueError(f"threshold must be {expected}, got {value!r} (K must be > 0 and N 1-{SCENE_MAX_WINDOW})")
-        m = _LOCAL_RE.match(text)
-        if m:
-            k = float(m.group(1)) if m.group(1) else LOCAL_K
-            if k > 0:
-                return f"local:{k:g}"
-            raise ValueError(f"threshold must be {expected}, got {value!r} (K must be > 0)")
+        for pattern, name, default_k in ((_SCENE_RE, "scene", SCENE_K), (_GLOBAL_RE, "global", GLOBAL_K),
+                                         (_LOCAL_RE, "scene", SCENE_K)):
+            m = pattern.match(text)
+            if m:
+                k = float(m.group(1)) if m.group(1) else default_k
+                n = int(m.group(2)) if m.lastindex and m.lastindex >= 2 and m.group(2) else 1
+                if k > 0 and 1 <= n <= SCENE_MAX_WINDOW:
+                    return f"{name}:{k:g}:{n}"
+                raise ValueError(f"threshold must be {expected}, got {value!r} (K must be > 0 and N "
+                                 f"1-{SCENE_MAX_WINDOW})")
         m = _CELSIUS_RE.match(text)
         if m and -273.15 < float(m.group(1)) < 2000:
             return f"{float(m.group(1)):g}C"
     raise ValueError(f"threshold must be {expected}, got {value!r}")
 
 
-def scene_parameters(threshold: ThresholdSpec) -> tuple[float, int] | None:
-    """(K, N) of a scene-relative threshold, None for another kind."""
+def _relative_parameters(threshold: ThresholdSpec, name: str) -> tuple[float, int] | None:
     spec = parse_threshold(threshold)
-    if isinstance(spec, str) and spec.startswith("scene:"):
+    if isinstance(spec, str) and spec.startswith(name + ":"):
         _, k, n = spec.split(":")
         return float(k), int(n)
     return None
 
 
-def local_parameter(threshold: ThresholdSpec) -> float | None:
-    """K of a local threshold (``"local:K"``), None for another kind."""
-    spec = parse_threshold(threshold)
-    if isinstance(spec, str) and spec.startswith("local:"):
-        return float(spec.split(":")[1])
-    return None
+def scene_parameters(threshold: ThresholdSpec) -> tuple[float, int] | None:
+    """(K, N) of a scene-relative (local-contrast) threshold, None for another kind."""
+    return _relative_parameters(threshold, "scene")
+
+
+def global_parameters(threshold: ThresholdSpec) -> tuple[float, int] | None:
+    """(K, N) of a frame-wide ``global`` threshold, None for another kind."""
+    return _relative_parameters(threshold, "global")
 
 
 def celsius_threshold(threshold: ThresholdSpec) -> float | None:

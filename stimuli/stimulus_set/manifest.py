@@ -26,7 +26,7 @@ A stimulus set is a folder::
 Version 2 (``"format": "wisar-stimuli/2"``) adds two optional fields:
 
 - ``"fusion"``: the combined display's settings for this set's footage,
-  ``{"threshold": 150 | "otsu" | "p99" | "scene:4:15" | "local:4" | "30C", "alpha": 0.5,
+  ``{"threshold": 150 | "otsu" | "p99" | "scene:4:15" | "global:4" | "30C", "alpha": 0.5,
   "hue_deg": 300, "flicker_on_s": 0.5, "flicker_off_s": 0.5}`` (any field
   missing takes the thesis value; :class:`stimuli.fusion.FusionSettings`);
 - ``"ir_input"``: what the IR frames are (8- or 16-bit, the gain to 8-bit,
