@@ -84,8 +84,18 @@ def test_keys_switch_modes_and_step_every_setting_within_its_range():
     assert [apply_key(s, k).mode for k in "12345"] == ["combined", "side_by_side", "checkerboard", "visible", "ir"]
     assert apply_key(s, "up").threshold == 155 and apply_key(s, "down").threshold == 145
     assert apply_key(s, "a").threshold == "scene:4:15"
-    scene = LiveSettings(threshold="scene")
-    assert apply_key(scene, "up", resolved_threshold=61).threshold == 66  # stepped from the level it gave
+    frame_wide = LiveSettings(threshold="global")
+    assert apply_key(frame_wide, "up", resolved_threshold=61).threshold == 66  # stepped from the level it gave
+    # the per-pixel scene rule has no single level to step from: Up / Down step its K, the rule and N kept
+    scene = LiveSettings(threshold="scene:4:15")
+    assert apply_key(scene, "up", resolved_threshold=61).threshold == "scene:4.5:15"
+    assert apply_key(apply_key(scene, "down"), "down").threshold == "scene:3:15"
+    low = LiveSettings(threshold="scene:0.5")
+    assert apply_key(low, "down").threshold == "scene:0.5:1" and apply_key(low, "a").threshold == 150
+    line = status_line(scene, resolved_threshold=137, lag_note="", refine_note="", stopped=[], recording="")
+    assert "threshold scene:4:15 (paints only above 137)" in line
+    line = status_line(frame_wide, resolved_threshold=61, lag_note="", refine_note="", stopped=[], recording="")
+    assert "threshold global:4:1 (= 61)" in line
     assert apply_key(LiveSettings(alpha=0.98), "right").alpha == 1.0
     assert apply_key(LiveSettings(hue_deg=350), ".").hue_deg == 5.0
     assert apply_key(s, "f").flicker_enabled is False
@@ -113,6 +123,65 @@ def test_the_combined_view_is_wisar_fuse_s_overlay_and_flickers():
     assert np.array_equal(compose(pipe, s, vis, ir, 0.7), vis)  # flicker's off half
     assert compose(pipe, replace_mode(s, "side_by_side"), vis, ir, 0).shape == (48, 128, 3)
     assert np.array_equal(compose(pipe, replace_mode(s, "ir"), vis, ir, 0)[:, :, 1], pipe.aligned_ir(ir))
+
+
+class _StillReader:
+    """A stream that has delivered one frame and goes on (what LiveApp reads of a StreamReader)."""
+
+    def __init__(self, image: np.ndarray, text: str) -> None:
+        from stimuli.live.sources import Frame
+
+        self.frames = [Frame(0, 0.0, image)]
+        self.on_frame = None
+        self.fps, self.received, self.reconnects, self.received_since_open, self.replay_skipped = 30.0, 1, 0, 1, 0
+        self.spec = SourceSpec.parse(text)
+
+    def history(self):
+        return self.frames
+
+    def newest_index(self) -> int:
+        return 0
+
+    def is_stopped(self, now_s=None) -> bool:
+        return False
+
+    def close(self) -> None:
+        pass
+
+
+def test_up_and_down_under_the_scene_rule_step_its_k_on_a_real_frame():
+    # the live engine on M3SVD 0117_1620 frame 150 (four people walking in smoke) with --threshold scene:
+    # Up makes the rule stricter (K 4 -> 4.5: fewer pixels painted, a subset), Down looser, 'a' back; the
+    # status line says what t is, the frame is what wisar fuse paints at that K
+    from stimuli.live.app import LiveApp, LiveOptions
+    from stimuli.video import iter_frames
+
+    vis_path, ir_path = need_m3svd("0117_1620")
+    k = 150
+    vis = next(f for n, f in enumerate(iter_frames(vis_path)) if n == k)
+    ir = next(f for n, f in enumerate(iter_frames(ir_path, grey=True)) if n == k)
+    base = FramePipeline(identity_calibration())
+    settings = LiveSettings(threshold="scene", option_threshold="scene", flicker_off_s=0.0, lag_auto=False)
+    app = LiveApp(_StillReader(vis, "v.mp4"), _StillReader(ir, "i.mp4"), base, settings, LiveOptions())
+    try:
+        painted = {}
+        for key, spec in ((None, "scene:4:1"), ("up", "scene:4.5:1"), ("down", "scene:4:1"), ("down", "scene:3.5:1"),
+                          ("a", "scene:4:1")):
+            if key:
+                app.key(key)
+            frame, info = app.render()
+            assert app.settings.threshold == spec
+            expected = FramePipeline(identity_calibration(), threshold=spec)
+            assert np.array_equal(frame, expected.fused(vis, ir))
+            grey, t = expected.thresholded(ir)
+            assert app.resolved_threshold == t and f"threshold {spec} (paints only above {t})" in info["status"]
+            painted.setdefault(spec, np.any(frame != vis, axis=2))
+        stricter, default, looser = painted["scene:4.5:1"], painted["scene:4:1"], painted["scene:3.5:1"]
+        assert 0 < stricter.sum() < default.sum() < looser.sum()
+        assert not (stricter & ~default).any() and not (default & ~looser).any()
+        assert app.stats()["settings"]["threshold"] == "scene:4:1"
+    finally:
+        app.close()
 
 
 def replace_mode(s: LiveSettings, mode: str) -> LiveSettings:

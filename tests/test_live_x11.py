@@ -99,3 +99,69 @@ def test_the_live_window_shows_the_overlay_and_obeys_keys(tmp_path):
     assert s["settings"]["alpha"] == pytest.approx(0.65) and s["settings"]["mode"] == "combined"
     assert s["streams"]["visible"]["shown"] > 50
     assert s["ended"] == "closed by the viewer"
+
+
+def test_up_and_down_step_the_scene_rules_k_in_the_live_window(tmp_path):
+    # --threshold scene on frame 150 of M3SVD 0117_1620 (four people walking in smoke) streamed as a still:
+    # Up four times (K 4 -> 6) paints less of the window, Down six times (K 6 -> 3) more, each a subset of
+    # the next; the settings end at scene:3:1
+    import cv2
+
+    from stimuli.video import VideoWriter, iter_frames
+
+    src_vis, src_ir = need_m3svd("0117_1620")
+    frame = {name: next(f for n, f in enumerate(iter_frames(path)) if n == 150)
+             for name, path in (("vis", src_vis), ("ir", src_ir))}
+    vis, ir = tmp_path / "still_vis.mkv", tmp_path / "still_ir.mkv"
+    for name, path in (("vis", vis), ("ir", ir)):
+        with VideoWriter(path, fps=30, size=(640, 480)) as w:
+            for _ in range(30):
+                w.write(frame[name])
+    cal = tmp_path / "cal.json"
+    assert wisar("calibrate", "--from-similarity", "1,0,0", "--visible-size", "640x480", "--ir-size", "640x480",
+                 "--out", str(cal)).returncode == 0
+    stats = tmp_path / "stats.json"
+    with xvfb_display("1920x1080") as display, udp_pair_sender(vis, ir, 42870, 42871):
+        env = {**os.environ, "DISPLAY": display, "SDL_VIDEODRIVER": "x11"}
+        app = subprocess.Popen([sys.executable, "-m", "wisar.cli", "live", "--visible", "udp://127.0.0.1:42870",
+                                "--ir", "udp://127.0.0.1:42871", "--calibration", str(cal), "--threshold", "scene",
+                                "--flicker", "off", "--ir-lag-ms", "0", "--duration-s", "120", "--stats", str(stats)],
+                               env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            for _ in range(3):
+                assert app.stdout.readline(), app.stderr.read()
+            wid = ""
+            for _ in range(150):
+                res = _xdo(display, "search", "--pid", app.pid)
+                wid = res.stdout.split()[0] if res.stdout.split() else ""
+                if wid or app.poll() is not None:
+                    break
+                time.sleep(0.2)
+            assert wid, "no window"
+            time.sleep(3)
+
+            def painted(name):
+                video = _shot(display, tmp_path / f"{name}.png")[:1000, 240:1680]
+                b, g, r = (video[:, :, k].astype(int) for k in range(3))
+                return (r - g > 50) & (b - g > 50)
+
+            k4 = painted("k4")
+            for _ in range(4):
+                _xdo(display, "key", "--window", wid, "Up")
+            time.sleep(2)
+            k6 = painted("k6")
+            for _ in range(6):
+                _xdo(display, "key", "--window", wid, "Down")
+            time.sleep(2)
+            k3 = painted("k3")
+            _xdo(display, "key", "--window", wid, "q")
+            out, err = app.communicate(timeout=60)
+        finally:
+            if app.poll() is None:
+                app.kill()
+    assert app.returncode == 0, err
+    assert 0 < k6.mean() < k4.mean() < k3.mean() < 0.05, (k6.mean(), k4.mean(), k3.mean())
+    # each stricter K paints within what the looser one paints (2-pixel slack for the picture's scaling)
+    grown = {name: cv2.dilate(m.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0 for name, m in (("k4", k4), ("k3", k3))}
+    assert (k6 & ~grown["k4"]).sum() <= 0.01 * k6.sum() and (k4 & ~grown["k3"]).sum() <= 0.01 * k4.sum()
+    assert json.loads(stats.read_text())["settings"]["threshold"] == "scene:3:1"

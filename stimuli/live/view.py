@@ -11,13 +11,17 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
-from stimuli.fusion.settings import Flicker, ThresholdSpec, parse_threshold
+from stimuli.fusion.settings import Flicker, ThresholdSpec, parse_threshold, scene_parameters
 
 #: The display modes, in the order of the number keys 1-5.
 MODES = ("combined", "side_by_side", "checkerboard", "visible", "ir")
 MODE_NAMES = {"combined": "combined", "side_by_side": "side by side", "checkerboard": "checkerboard",
               "visible": "visible only", "ir": "IR only"}
 THRESHOLD_STEP = 5
+#: Up / Down under the per-pixel scene rule: its K (spreads above the local background) +/- this much, the
+#: rule kept (a grey level stepped from the coolest painted pixel would be a fixed threshold on
+#: auto-gained IR, painting walls and sky); at least SCENE_K_STEP.
+SCENE_K_STEP = 0.5
 ALPHA_STEP = 0.05
 HUE_STEP_DEG = 15.0
 FLICKER_FACTOR = 1.25
@@ -26,7 +30,7 @@ LAG_STEP_S = 0.010
 HELP = (
     ("1-5", "combined (heat overlay) / side by side / checkerboard / visible only / IR only"),
     ("m", "next display mode"),
-    ("Up / Down", f"threshold +/- {THRESHOLD_STEP} grey levels"),
+    ("Up / Down", f"threshold +/- {THRESHOLD_STEP} grey levels (scene: its K +/- {SCENE_K_STEP:g})"),
     ("a", "threshold back to the option's (e.g. scene)"),
     ("Right / Left", f"opacity +/- {ALPHA_STEP:g}"),
     (". / ,", f"hue +/- {HUE_STEP_DEG:g} degrees"),
@@ -103,14 +107,22 @@ def apply_key(s: LiveSettings, key: str, *, resolved_threshold: int | None = Non
               refine_available: bool = False) -> LiveSettings:
     """The settings after key ``key`` (pygame's key name: ``"up"``, ``"1"``, ``"f11"``, ``"shift+f"``).
 
-    ``resolved_threshold`` is the grey level the current threshold gave on the last frame (an
-    adaptive threshold is stepped from there). Unknown keys change nothing.
+    ``resolved_threshold`` is the grey level the current threshold gave on the last frame (a
+    frame-wide adaptive threshold, ``global``, ``pNN``, ``otsu``, is stepped from there to a fixed
+    grey level). The per-pixel ``scene:K:N`` stays the scene rule: Up and Down step its K by
+    :data:`SCENE_K_STEP` (at least that), as the rule has no single grey level to step from.
+    Unknown keys change nothing.
     """
     if key in tuple("12345"):
         return replace(s, mode=MODES[int(key) - 1])
     if key == "m":
         return replace(s, mode=MODES[(MODES.index(s.mode) + 1) % len(MODES)])
     if key in ("up", "down"):
+        scene = scene_parameters(s.threshold) if isinstance(s.threshold, str) else None
+        if scene is not None:
+            k, n = scene
+            k = max(SCENE_K_STEP, k + (SCENE_K_STEP if key == "up" else -SCENE_K_STEP))
+            return replace(s, threshold=f"scene:{k:g}:{n}")
         base = s.threshold if isinstance(s.threshold, int) else resolved_threshold
         if base is None:
             return s
@@ -179,9 +191,15 @@ def compose(pipeline, s: LiveSettings, visible: np.ndarray, ir_raw: np.ndarray, 
 
 def status_line(s: LiveSettings, *, resolved_threshold: int | None, lag_note: str, refine_note: str,
                 stopped: list[str], recording: str) -> str:
-    """One line: mode, threshold (and the grey level it gave), opacity, hue, flicker, lag, refinement, streams."""
+    """One line: mode, threshold (and the grey level it gave), opacity, hue, flicker, lag, refinement, streams.
+
+    For the per-pixel scene rule the grey level is one less than the coolest pixel it painted on the last
+    frame: ``scene:4:1 (paints only above 137)``.
+    """
     thr = str(s.threshold)
-    if not isinstance(s.threshold, int) and resolved_threshold is not None:
+    if isinstance(s.threshold, str) and scene_parameters(s.threshold) and resolved_threshold is not None:
+        thr += f" (paints only above {resolved_threshold})"
+    elif not isinstance(s.threshold, int) and resolved_threshold is not None:
         thr += f" (= {resolved_threshold})"
     if not s.flicker_enabled or s.flicker_off_s == 0:
         flick = "flicker off"
