@@ -17,12 +17,12 @@ same frames (medians over many frames):
 - ``numpy``: the straightforward per-pixel numpy implementation of the same
   equations (bilinear warp, HSV, blend in float64), fewer frames.
 
-``--thresholds`` (issue 11) times instead, on the real 640x512 aerial IR frame of
-../shared/real/stills/flirpy with a 1280x1024 visible frame, the whole ``fused`` call with a
-fixed threshold (150) and with the scene-relative one (``scene``, and
-``scene:4:15`` over a 15-frame window), interleaved frame by frame so both see
-the same load, and reports the added time per frame against the bar of
-0.2 ms; plus ``threshold_for_frame`` alone.
+``--thresholds`` (issues 11, 25) times instead, on the real 640x512 aerial IR frame of
+../shared/real/stills/flirpy with a 1280x1024 visible frame and on the real M3SVD 0117_1620 pair, the
+whole ``fused`` call with fixed thresholds and with the adaptive ones (``global``, ``scene``, each
+also over a 15-frame window), interleaved frame by frame so all see the same load, wall and CPU time
+and their ratios to the fixed path; ``global``'s added time against the bar of 0.2 ms; plus each
+threshold alone (:func:`bench_thresholds`).
 
 The default run prints the ratios and the bars of issue 3 (640x480 + 320x240: <= 0.3 ms;
 3840x2160 + 640x512: <= 12 ms with 5 % of the IR pixels hot, <= 35 ms with
@@ -184,53 +184,68 @@ def bench_size(name: str, cal: Calibration, *, frames: int, numpy_frames: int, t
 
 
 def bench_thresholds(*, frames: int, threads: list[int], bar_ms: float = 0.2) -> list[str]:
-    """Added cost of the scene-relative threshold over a fixed one, per 640x512 IR frame (same run)."""
+    """Cost of the adaptive thresholds against a fixed one, per frame, in the same run (CPU and wall time).
+
+    On the real 640x512 aerial IR frame with a 1280x1024 visible frame, and on the real M3SVD 0117_1620
+    pair (640x480, registered, 60 frames), whole ``fused`` calls interleaved frame by frame so every
+    variant sees the same load: a fixed threshold at the level ``global`` finds (the same pixels as
+    ``global``: the difference is its statistics), the thesis' 150, ``global`` (bar: + ``bar_ms``),
+    ``global:4:15``, ``scene`` and ``scene:4:15`` (no bar: their ratio to the fixed path), and each
+    threshold's computation alone.
+    """
     from stimuli.calibration.factory import calibration_from_similarity
-    from stimuli.fusion import LOCAL_K, local_hot_grey, threshold_for_frame
+    from stimuli.fusion import SCENE_K, local_hot_grey, threshold_for_frame
+    from stimuli.video import iter_frames
 
     # the real frames live beside the project, never in it (../shared/real/README.md)
-    src = Path(__file__).resolve().parents[2] / "shared" / "real" / "stills" / "flirpy" / "baboons_aerial.jpg"
+    real = Path(__file__).resolve().parents[2] / "shared" / "real"
+    src = real / "stills" / "flirpy" / "baboons_aerial.jpg"
     ir = cv2.imread(str(src), cv2.IMREAD_GRAYSCALE)
     if ir is None:
         raise SystemExit(f"--thresholds needs the real aerial frame {src} (../shared/real); it is absent")
     assert ir.shape == (512, 640)
-    cal = calibration_from_similarity(2.0, 0.0, 0.0, visible_size=(1280, 1024), ir_size=(640, 512))
-    vis = np.random.default_rng(1).integers(0, 256, (1024, 1280, 3), dtype=np.uint8)
-    level = threshold_for_frame(ir, "scene")
-    # "fixed": a fixed threshold at the level the scene threshold finds on this frame, so both paint the
-    # same pixels and the difference is the cost of the statistics alone (150 paints 20x more here)
-    pipes = {spec: FramePipeline(cal, threshold=spec) for spec in (level, "scene", "scene:4:15", "local")}
-    print(f"\n== thresholds: IR 640x512 (real aerial frame, {100 * (ir > 150).mean():.2f} % above 150, "
-          f"{100 * (ir > threshold_for_frame(ir, 'scene')).mean():.2f} % above the scene threshold), visible 1280x1024")
+    sets = [("aerial still, IR 640x512, visible 1280x1024",
+             calibration_from_similarity(2.0, 0.0, 0.0, visible_size=(1280, 1024), ir_size=(640, 512)),
+             [np.random.default_rng(1).integers(0, 256, (1024, 1280, 3), dtype=np.uint8)], [ir])]
+    clip = real / "video" / "m3svd"
+    if (clip / "infrared" / "0117_1620.mp4").is_file():
+        irs = [f for n, f in enumerate(iter_frames(clip / "infrared" / "0117_1620.mp4", grey=True)) if n % 10 == 0]
+        vis = [f for n, f in enumerate(iter_frames(clip / "visible" / "0117_1620.mp4")) if n % 10 == 0]
+        sets.append(("M3SVD 0117_1620, IR = visible 640x480", calibration_from_similarity(
+            1.0, 0.0, 0.0, visible_size=(640, 480), ir_size=(640, 480)), vis, irs))
     failures = []
-    for nt in threads:
-        cv2.setNumThreads(nt)
-        times: dict[str, list[float]] = {k: [] for k in ("fixed", "scene", "scene:4:15", "local", "t fixed", "t scene",
-                                                   "t local")}
-        for k in range(frames):  # interleaved: every variant sees the same moment's load
-            for label, fn in (("fixed", lambda: pipes[level].fused(vis, ir)),
-                              ("scene", lambda: pipes["scene"].fused(vis, ir)),
-                              ("scene:4:15", lambda: pipes["scene:4:15"].fused(vis, ir)),
-                              ("t fixed", lambda: threshold_for_frame(ir, 150)),
-                              ("t scene", lambda: threshold_for_frame(ir, "scene")),
-                              ("local", lambda: pipes["local"].fused(vis, ir)),  # per pixel: no bar, a ratio
-                              ("t local", lambda: local_hot_grey(ir, LOCAL_K))):
-                t0 = time.perf_counter()
-                fn()
-                times[label].append(time.perf_counter() - t0)
-        med = {k: 1e3 * statistics.median(v) for k, v in times.items()}
-        added = med["scene"] - med["fixed"]
-        added_w = med["scene:4:15"] - med["fixed"]
-        ok = added <= bar_ms and added_w <= bar_ms
-        if not ok:
-            failures.append(f"thresholds threads={nt}: scene adds {added:.3f} ms, scene:4:15 {added_w:.3f} ms "
-                            f"> {bar_ms} ms")
-        print(f"   threads={nt}: fused fixed ({level}) {med['fixed']:.3f} ms | scene {med['scene']:.3f} ms "
-              f"(+{added:.3f}, x{med['scene'] / med['fixed']:.2f}) | scene:4:15 {med['scene:4:15']:.3f} ms "
-              f"(+{added_w:.3f}) | threshold alone: fixed {med['t fixed']:.4f} ms, scene "
-              f"{med['t scene']:.3f} ms  bar +{bar_ms} ms: {'PASS' if ok else 'FAIL'}")
-        print(f"   threads={nt}: local {med['local']:.3f} ms (x{med['local'] / med['scene']:.2f} scene's fused), "
-              f"its threshold alone {med['t local']:.3f} ms (x{med['t local'] / med['t scene']:.2f} scene's)")
+    for title, cal, vis_frames, ir_frames in sets:
+        level = int(np.median([threshold_for_frame(f, "global") for f in ir_frames]))
+        specs = {"fixed": level, "150": 150, "global": "global", "global:4:15": "global:4:15", "scene": "scene",
+                 "scene:4:15": "scene:4:15"}
+        pipes = {name: FramePipeline(cal, threshold=spec) for name, spec in specs.items()}
+        print(f"\n== thresholds: {title}, {len(ir_frames)} frame(s); fixed = {level} (the level 'global' finds)")
+        for nt in threads:
+            cv2.setNumThreads(nt)
+            wall: dict[str, list[float]] = {}
+            cpu: dict[str, list[float]] = {}
+            calls = {name: (lambda p: (lambda v, f: p.fused(v, f)))(pipe) for name, pipe in pipes.items()}
+            calls["t global"] = lambda v, f: threshold_for_frame(f, "global")
+            calls["t scene"] = lambda v, f: local_hot_grey(f, SCENE_K)
+            for k in range(frames):  # interleaved: every variant sees the same moment's load
+                v, f = vis_frames[k % len(vis_frames)], ir_frames[k % len(ir_frames)]
+                for label, fn in calls.items():
+                    t0, c0 = time.perf_counter(), time.thread_time()
+                    fn(v, f)
+                    wall.setdefault(label, []).append(time.perf_counter() - t0)
+                    cpu.setdefault(label, []).append(time.thread_time() - c0)
+            med = {k: 1e3 * statistics.median(v) for k, v in wall.items()}
+            mcpu = {k: 1e3 * statistics.mean(v) for k, v in cpu.items()}  # thread_time ticks: the mean
+            added = med["global"] - med["fixed"]
+            ok = added <= bar_ms
+            if not ok:
+                failures.append(f"thresholds {title} threads={nt}: global adds {added:.3f} ms > {bar_ms} ms")
+            line = " | ".join(f"{k} {med[k]:.3f} ms (x{med[k] / med['fixed']:.2f}; CPU {mcpu[k]:.3f} ms, "
+                              f"x{mcpu[k] / mcpu['fixed']:.2f})" for k in specs)
+            print(f"   threads={nt}: fused: {line}")
+            print(f"   threads={nt}: threshold alone: global {med['t global']:.3f} ms (CPU {mcpu['t global']:.3f}), "
+                  f"scene {med['t scene']:.3f} ms (CPU {mcpu['t scene']:.3f}); global adds +{added:.3f} ms, "
+                  f"bar +{bar_ms} ms: {'PASS' if ok else 'FAIL'}")
     return failures
 
 

@@ -3,6 +3,7 @@ the overlay seen in a screenshot, modes and the help overlay switched by keys, q
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -41,51 +42,70 @@ def magenta_fraction(bgr: np.ndarray) -> float:
     return float(np.mean((r - g > 50) & (b - g > 50)))
 
 
-def test_the_live_window_shows_the_overlay_and_obeys_keys(tmp_path):
-    vis, ir = need_m3svd()
+def _registered_calibration(tmp_path) -> str:
+    """The identity calibration of M3SVD's registered 640x480 pairs, written by ``wisar calibrate``."""
     cal = tmp_path / "cal.json"
     assert wisar("calibrate", "--from-similarity", "1,0,0", "--visible-size", "640x480", "--ir-size", "640x480",
                  "--out", str(cal)).returncode == 0
-    stats = tmp_path / "stats.json"
-    with xvfb_display("1920x1080") as display, udp_pair_sender(vis, ir, 42860, 42861):
-        env = {**os.environ, "DISPLAY": display, "SDL_VIDEODRIVER": "x11"}
-        # p97: the warmest 3 % of the IR painted on every frame, flicker off: the overlay in every screenshot
-        app = subprocess.Popen([sys.executable, "-m", "wisar.cli", "live", "--visible", "udp://127.0.0.1:42860",
-                                "--ir", "udp://127.0.0.1:42861", "--calibration", str(cal), "--threshold", "p97",
-                                "--flicker", "off", "--ir-lag-ms", "0", "--duration-s", "120",
-                                "--stats", str(stats)],
-                               env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        try:
-            for _ in range(3):
-                assert app.stdout.readline(), app.stderr.read()
-            wid = ""
-            for _ in range(150):
-                res = _xdo(display, "search", "--pid", app.pid)
-                wid = res.stdout.split()[0] if res.stdout.split() else ""
-                if wid or app.poll() is not None:
-                    break
-                time.sleep(0.2)
-            assert wid, "no window"
-            time.sleep(3)
-            combined = _shot(display, tmp_path / "combined.png")
-            _xdo(display, "key", "--window", wid, "4")  # visible only
-            time.sleep(2)
-            visible = _shot(display, tmp_path / "visible.png")
-            _xdo(display, "key", "--window", wid, "2")  # side by side
-            time.sleep(2)
-            side = _shot(display, tmp_path / "side.png")
-            _xdo(display, "key", "--window", wid, "1")
-            _xdo(display, "key", "--window", wid, "h")  # the help overlay
-            time.sleep(2)
-            helped = _shot(display, tmp_path / "help.png")
-            for _ in range(3):
-                _xdo(display, "key", "--window", wid, "Right")  # opacity 0.5 -> 0.65
-            _xdo(display, "key", "--window", wid, "h")
-            _xdo(display, "key", "--window", wid, "q")
-            out, err = app.communicate(timeout=60)
-        finally:
-            if app.poll() is None:
-                app.kill()
+    return str(cal)
+
+
+@contextlib.contextmanager
+def _live_window(display: str, port: int, cal: str, stats, threshold: str):
+    """``wisar live`` of the UDP streams on ``port`` (visible) and ``port + 1`` (IR) with ``threshold``, flicker
+    off, in the X11 ``display``, once its window is up: yields (the process, the window's id); killed at the
+    end if still running (:func:`_quit` ends it as a viewer does)."""
+    env = {**os.environ, "DISPLAY": display, "SDL_VIDEODRIVER": "x11"}
+    args = ["--visible", f"udp://127.0.0.1:{port}", "--ir", f"udp://127.0.0.1:{port + 1}", "--calibration", cal,
+            "--threshold", threshold, "--flicker", "off", "--ir-lag-ms", "0", "--duration-s", "120",
+            "--stats", str(stats)]
+    app = subprocess.Popen([sys.executable, "-m", "wisar.cli", "live", *args], env=env, stdout=subprocess.PIPE,
+                           stderr=subprocess.PIPE, text=True)
+    for _ in range(3):
+        assert app.stdout.readline(), app.stderr.read()
+    wid = ""
+    for _ in range(150):
+        res = _xdo(display, "search", "--pid", app.pid)
+        wid = res.stdout.split()[0] if res.stdout.split() else ""
+        if wid or app.poll() is not None:
+            break
+        time.sleep(0.2)
+    try:
+        assert wid, "no window"
+        yield app, wid
+    finally:
+        if app.poll() is None:
+            app.kill()
+
+
+def _quit(display: str, wid: str, app: subprocess.Popen) -> tuple[str, str]:
+    """Press q in the window: the process's (stdout, stderr) once it has ended."""
+    _xdo(display, "key", "--window", wid, "q")
+    return app.communicate(timeout=60)
+
+
+def test_the_live_window_shows_the_overlay_and_obeys_keys(tmp_path):
+    vis, ir = need_m3svd()
+    cal, stats = _registered_calibration(tmp_path), tmp_path / "stats.json"
+    # p97: the warmest 3 % of the IR painted on every frame, flicker off: the overlay in every screenshot
+    with xvfb_display("1920x1080") as display, udp_pair_sender(vis, ir, 42860, 42861), \
+            _live_window(display, 42860, cal, stats, "p97") as (app, wid):
+        time.sleep(3)
+        combined = _shot(display, tmp_path / "combined.png")
+        _xdo(display, "key", "--window", wid, "4")  # visible only
+        time.sleep(2)
+        visible = _shot(display, tmp_path / "visible.png")
+        _xdo(display, "key", "--window", wid, "2")  # side by side
+        time.sleep(2)
+        side = _shot(display, tmp_path / "side.png")
+        _xdo(display, "key", "--window", wid, "1")
+        _xdo(display, "key", "--window", wid, "h")  # the help overlay
+        time.sleep(2)
+        helped = _shot(display, tmp_path / "help.png")
+        for _ in range(3):
+            _xdo(display, "key", "--window", wid, "Right")  # opacity 0.5 -> 0.65
+        _xdo(display, "key", "--window", wid, "h")
+        out, err = _quit(display, wid, app)
     assert app.returncode == 0, err
     video = combined[:1000, 240:1680]  # the 640x480 picture fitted to 1440x1080, above the status line
     assert 0.01 < magenta_fraction(video) < 0.10, magenta_fraction(video)  # about the warmest 3 %
@@ -117,48 +137,26 @@ def test_up_and_down_step_the_scene_rules_k_in_the_live_window(tmp_path):
         with VideoWriter(path, fps=30, size=(640, 480)) as w:
             for _ in range(30):
                 w.write(frame[name])
-    cal = tmp_path / "cal.json"
-    assert wisar("calibrate", "--from-similarity", "1,0,0", "--visible-size", "640x480", "--ir-size", "640x480",
-                 "--out", str(cal)).returncode == 0
-    stats = tmp_path / "stats.json"
-    with xvfb_display("1920x1080") as display, udp_pair_sender(vis, ir, 42870, 42871):
-        env = {**os.environ, "DISPLAY": display, "SDL_VIDEODRIVER": "x11"}
-        app = subprocess.Popen([sys.executable, "-m", "wisar.cli", "live", "--visible", "udp://127.0.0.1:42870",
-                                "--ir", "udp://127.0.0.1:42871", "--calibration", str(cal), "--threshold", "scene",
-                                "--flicker", "off", "--ir-lag-ms", "0", "--duration-s", "120", "--stats", str(stats)],
-                               env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        try:
-            for _ in range(3):
-                assert app.stdout.readline(), app.stderr.read()
-            wid = ""
-            for _ in range(150):
-                res = _xdo(display, "search", "--pid", app.pid)
-                wid = res.stdout.split()[0] if res.stdout.split() else ""
-                if wid or app.poll() is not None:
-                    break
-                time.sleep(0.2)
-            assert wid, "no window"
-            time.sleep(3)
+    cal, stats = _registered_calibration(tmp_path), tmp_path / "stats.json"
+    with xvfb_display("1920x1080") as display, udp_pair_sender(vis, ir, 42870, 42871), \
+            _live_window(display, 42870, cal, stats, "scene") as (app, wid):
+        time.sleep(3)
 
-            def painted(name):
-                video = _shot(display, tmp_path / f"{name}.png")[:1000, 240:1680]
-                b, g, r = (video[:, :, k].astype(int) for k in range(3))
-                return (r - g > 50) & (b - g > 50)
+        def painted(name):
+            video = _shot(display, tmp_path / f"{name}.png")[:1000, 240:1680]
+            b, g, r = (video[:, :, k].astype(int) for k in range(3))
+            return (r - g > 50) & (b - g > 50)
 
-            k4 = painted("k4")
-            for _ in range(4):
-                _xdo(display, "key", "--window", wid, "Up")
-            time.sleep(2)
-            k6 = painted("k6")
-            for _ in range(6):
-                _xdo(display, "key", "--window", wid, "Down")
-            time.sleep(2)
-            k3 = painted("k3")
-            _xdo(display, "key", "--window", wid, "q")
-            out, err = app.communicate(timeout=60)
-        finally:
-            if app.poll() is None:
-                app.kill()
+        k4 = painted("k4")
+        for _ in range(4):
+            _xdo(display, "key", "--window", wid, "Up")
+        time.sleep(2)
+        k6 = painted("k6")
+        for _ in range(6):
+            _xdo(display, "key", "--window", wid, "Down")
+        time.sleep(2)
+        k3 = painted("k3")
+        out, err = _quit(display, wid, app)
     assert app.returncode == 0, err
     assert 0 < k6.mean() < k4.mean() < k3.mean() < 0.05, (k6.mean(), k4.mean(), k3.mean())
     # each stricter K paints within what the looser one paints (2-pixel slack for the picture's scaling)

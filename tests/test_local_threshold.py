@@ -187,3 +187,12 @@ def test_local_paints_the_warm_people_of_the_synthetic_set_and_little_else(short
                 found += bool(box.any())
         assert painted < scene, v.id      # measured 25-43 % of the frame-wide rule's pixels
     assert seen >= 20 and found >= 0.9 * seen, (found, seen)
+
+
+def test_the_texture_median_is_numpys_median():
+    from stimuli.fusion.equations import _median
+
+    rng = np.random.default_rng(5)
+    for shape in [(120, 40), (3, 5), (1, 1), (2, 1)]:
+        a = rng.integers(0, 4000, shape).astype(np.uint16)
+        assert _median(a) == float(np.median(a)), shape

@@ -162,7 +162,7 @@ def _median_and_mad(ir: np.ndarray, subsample: bool = True) -> tuple[np.ndarray,
 
 
 def scene_statistics(ir: np.ndarray) -> tuple[int, float]:
-    """(m, s) of the scene-relative threshold: the median grey level and the background's spread on its warm side.
+    """(m, s) of the frame-wide ``global`` threshold: the median grey level and the background's spread on its warm side.
 
     Parameters
     ----------
@@ -220,24 +220,10 @@ def _work(work: dict | None, name: str, shape: tuple[int, ...]) -> np.ndarray | 
 
 
 def frame_statistics(ir: np.ndarray) -> tuple[int, float, float]:
-    """(m, s, s_warm): the frame-wide statistics of the scene rule, from a regular sample of the frame.
+    """(m, s, s_warm) of a (H, W) uint8 frame for the scene rule: the lower median grey level, the robust
+    standard deviation ``1.4826 * max(MAD, 1)`` and the larger of s and the warm tail's
+    ``(Q90 - median) / 1.2816`` (:func:`scene_statistics`' spread), grey levels, from a regular sample.
 
-    Parameters
-    ----------
-    ir : ndarray, (H, W) uint8
-
-    Returns
-    -------
-    median : int
-        The lower median grey level of the sample.
-    sigma : float
-        The robust standard deviation ``1.4826 * max(MAD, 1)``, grey levels.
-    sigma_warm : float
-        The larger of ``sigma`` and the warm tail's ``(Q90 - median) / 1.2816``, grey levels
-        (:func:`scene_statistics`' spread).
-
-    Notes
-    -----
     The sample is every n-th row and column, n the largest that leaves at least
     :data:`SCENE_SAMPLE_PIXELS` pixels (every 4th at 640x480): a regular grid is an unbiased sample
     of the grey levels, and its 256-bin histogram costs a tenth of the whole frame's.
@@ -299,7 +285,7 @@ def _scene_level(ir: np.ndarray, k: float, work: dict | None, stats: tuple[float
     # The spread's floor: the frame's robust standard deviation, but at most SCENE_NOISE_TEXTURES times the
     # frame's typical local texture: the MAD of a frame of a few large regions at different levels (a
     # dark street and a lit wall, LLVIP) is their difference, not the noise, and hid every person there.
-    typical = float(np.median(texture)) * MEAN_ABS_TO_SIGMA / _TEXTURE_SCALE
+    typical = _median(texture) * MEAN_ABS_TO_SIGMA / _TEXTURE_SCALE
     noise = max(MAD_TO_SIGMA, min(sigma, SCENE_NOISE_TEXTURES * typical))
     floor = np.float32(med + k / 2 * sigma_warm)  # the frame-wide rule at K / 2
     rule = np.maximum(bg_small + np.float32(k) * np.maximum(s_local, np.float32(noise)), floor)
@@ -313,6 +299,16 @@ def _scene_level(ir: np.ndarray, k: float, work: dict | None, stats: tuple[float
     if (cw, ch) != (w, h):
         t = cv2.copyMakeBorder(t, 0, h - ch, 0, w - cw, cv2.BORDER_REPLICATE)
     return t, wanted, lowest
+
+
+def _median(values: np.ndarray) -> float:
+    """``np.median`` of a small array from one partition (np.median's own checks cost more than its work here)."""
+    flat = values.reshape(-1)
+    k = flat.size // 2
+    if flat.size % 2:
+        return float(np.partition(flat, k)[k])
+    part = np.partition(flat, (k - 1, k))
+    return (float(part[k - 1]) + float(part[k])) / 2
 
 
 def local_threshold_map(ir: np.ndarray, k: float, work: dict | None = None,
@@ -410,8 +406,9 @@ def threshold_for_frame(ir: np.ndarray, threshold: ThresholdSpec) -> int:
     ir : ndarray, (H, W) uint8
         The frame an adaptive threshold is computed on.
     threshold : int or str
-        See :func:`parse_threshold`. A scene threshold uses this frame alone
-        (its window N is applied by :class:`FramePipeline`); a temperature
+        See :func:`parse_threshold`. A ``global`` threshold uses this frame alone
+        (its window N is applied by :class:`FramePipeline`); the per-pixel
+        ``scene`` rule has no single grey level (:func:`hot_grey`), and a temperature
         threshold cannot be resolved here (it needs the IR input's gain, see
         :meth:`stimuli.ir_input.IrInput.grey_threshold`).
 
@@ -523,7 +520,7 @@ def fuse(visible: np.ndarray, ir_aligned: np.ndarray, *, threshold: ThresholdSpe
     ir_aligned : ndarray, (H, W) uint8, or (H, W, 3) BGR uint8
         IR frame I, already aligned to ``visible`` (same H and W).
     threshold : int or str
-        t (strict, I > t), or ``"otsu"`` / ``"pNN"`` computed on ``ir_aligned``.
+        t (strict, I > t), or ``"otsu"`` / ``"pNN"`` / ``"global"`` / ``"scene"`` computed on ``ir_aligned``.
     alpha : float
         Overlay opacity, 0-1.
     hue_deg : float
