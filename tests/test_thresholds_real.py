@@ -393,7 +393,7 @@ PERSON_FREE = [("m3svd/infrared/0117_1605.mp4", 0), ("m3svd/infrared/0117_1620.m
 #: The promise of docs/fusion.md for 'scene' on these recordings: at most this share of any frame painted,
 #: and of a frame without a person, %.
 LOCAL_MAX_PCT = 3.0
-LOCAL_PERSON_FREE_MAX_PCT = 0.5
+LOCAL_PERSON_FREE_MAX_PCT = 0.45
 
 
 def _local_hot(ir: np.ndarray) -> np.ndarray:
@@ -422,7 +422,7 @@ def test_scene_threshold_paints_almost_nothing_on_real_frames_without_a_person(r
     hot = _local_hot(ir)
     assert 100 * hot.mean() <= LOCAL_PERSON_FREE_MAX_PCT          # measured 0.09-0.40 %
     n, _, stats, _ = _cv2.connectedComponentsWithStats(hot.astype(np.uint8), connectivity=8)
-    assert n == 1 or stats[1:, _cv2.CC_STAT_AREA].max() < 0.002 * hot.size  # no wall: the largest 472 px
+    assert n == 1 or stats[1:, _cv2.CC_STAT_AREA].max() < 0.0016 * hot.size  # no wall: the largest 472 px
     # the frame-wide rule paints the warm building strip and the grille (2.4 % and 1.3 % measured)
     if "1230_1202" not in rel:
         assert painted(ir, "global").mean() > 2 * hot.mean()

@@ -74,8 +74,9 @@ _LOCAL_RE = re.compile(r"^local(?::(\d+(?:\.\d+)?))?$")
 _GLOBAL_RE = re.compile(r"^global(?::(\d+(?:\.\d+)?))?(?::(\d+))?$")
 _CELSIUS_RE = re.compile(r"^(-?\d+(?:\.\d+)?)\s*(?:c|degc|°c)$")
 #: Default K of the scene-relative threshold (local background + K spreads), from the real recordings of
-#: ../shared/real/video (docs/fusion.md): K = 4 paints every person annotated there; K = 5 misses the
-#: walking person of TNO Duine frame 10 (14 pixels), K = 6 the nearest of the pier's people on M3SVD 0113_1714.
+#: ../shared/real/video (docs/fusion.md): K = 4 paints every person annotated there (35-2244 pixels each);
+#: K = 5 keeps 14 pixels of the walking person of TNO Duine frame 10, K = 6 none, and 1-7 of each of the
+#: pier's people on M3SVD 0113_1714.
 SCENE_K = 4.0
 #: Default K of the frame-wide threshold (median + K warm-side spreads), from the real frames of
 #: ../shared/real/stills/flirpy (docs/fusion.md): K = 4 paints 5 of the 7 baboons of the aerial frame and
