@@ -102,6 +102,13 @@ class IterativeOptions:
         0.45 px off the pixel centres: 0.012-0.062 px RMS with the nearer-line rule, 0-0.033 px
         without the junctions; on the 28 benchmark sets, with the bands above, the median rotation
         error fell from 0.022 to 0.016 deg and the median W error from 0.17 to 0.14 px.)
+    stop_on_predicted : bool
+        Stop the rounds also when the movement the next round is expected to make (this round's
+        times the ratio of the last two rounds' movements, the window rounds' for the first
+        whole-wire round) is below the tolerance: that round would only confirm the convergence.
+        On the default 20-pair set the window rounds move 0.11 then 0.007 px (a ratio of 0.06) and
+        the whole wires 0.024 px, so their second round (0.001 px, some 10 % of a calibration's CPU)
+        is left out. False: every stage runs until a round moves less than the tolerance.
     """
 
     max_rounds: int = 6
@@ -117,6 +124,7 @@ class IterativeOptions:
     band_visible_px: float = 1.75
     band_ir_px: float = 2.25
     exclude_junctions: bool = True
+    stop_on_predicted: bool = True
 
 
 def _neighbour_distances(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
