@@ -89,6 +89,10 @@ class ExtractOptions:
     faint_grow_px: int = 4
 
 
+#: The wire follower seeds from the first 3 n + 6 merged Hough lines of a family of n wires.
+_SEEDS_PER_WIRE, _SEEDS_EXTRA = 3, 6
+
+
 @dataclass(frozen=True)
 class Line:
     """An image line x cos(theta) + y sin(theta) = rho, with its Hough votes."""
@@ -311,13 +315,24 @@ def remove_line_offsets(grey: np.ndarray, weights: np.ndarray, *, axes: tuple = 
     return g
 
 
-def _hough(mask: np.ndarray, opts: ExtractOptions, min_votes: int) -> list[Line]:
+def _hough_rows(mask: np.ndarray, opts: ExtractOptions, min_votes: int) -> np.ndarray:
+    """The Hough lines of ``mask`` as rows (rho, theta, votes), float64 shape (N, 3), by decreasing votes
+    (ties in OpenCV's order), float64 as ``Line`` holds them; a ``Line`` is made only for the lines
+    kept (of some 4000 per image most are merged away)."""
     res = cv2.HoughLinesWithAccumulator(mask, opts.hough_rho_px, np.deg2rad(opts.hough_theta_deg), min_votes)
     if res is None:
-        return []
+        return np.empty((0, 3))
     res = res.reshape(-1, 3)
     order = np.argsort(-res[:, 2], kind="stable")
-    return [Line(float(r), float(t), float(v)) for r, t, v in res[order]]
+    return res[order].astype(np.float64)
+
+
+def _is_horizontal(theta: np.ndarray) -> np.ndarray:
+    """``Line.is_horizontal`` of every angle of ``theta`` (radians, shape (N,)), bool (N,): by ``math`` on
+    each distinct angle (a few hundred on the accumulator's grid), so the same answers bit for bit."""
+    distinct, inverse = np.unique(theta, return_inverse=True)
+    flags = np.array([abs(math.sin(t)) >= abs(math.cos(t)) for t in distinct.tolist()], dtype=bool)
+    return flags[inverse.ravel()]
 
 
 def merge_duplicates(lines: list[Line], *, span: tuple[float, float], min_gap_px: float) -> list[Line]:
@@ -339,21 +354,32 @@ def merge_duplicates(lines: list[Line], *, span: tuple[float, float], min_gap_px
     """
     if not lines:
         return []
+    rows = np.array([[ln.rho, ln.theta, ln.votes] for ln in lines])
+    return [lines[k] for k in _merge_duplicate_rows(rows, lines[0].is_horizontal, span=span, min_gap_px=min_gap_px)]
+
+
+def _merge_duplicate_rows(rows: np.ndarray, horizontal: bool, *, span: tuple[float, float], min_gap_px: float,
+                          limit: int | None = None) -> list[int]:
+    """``merge_duplicates`` on Hough rows (rho, theta, votes), shape (N, 3), all of one family: the indices
+    of the lines kept, in order; with ``limit``, only the first ``limit`` of them (the greedy choice of
+    each depends only on those before it, so they are the same as without it)."""
+    if len(rows) == 0:
+        return []
     ts = np.array([span[0], (span[0] + span[1]) / 2, span[1]])
-    rho = np.array([ln.rho for ln in lines])[:, None]
-    c = np.cos([ln.theta for ln in lines])[:, None]
-    s = np.sin([ln.theta for ln in lines])[:, None]
-    pos = (rho - ts[None, :] * c) / s if lines[0].is_horizontal else (rho - ts[None, :] * s) / c
+    rho = rows[:, 0][:, None]
+    c = np.cos(rows[:, 1])[:, None]
+    s = np.sin(rows[:, 1])[:, None]
+    pos = (rho - ts[None, :] * c) / s if horizontal else (rho - ts[None, :] * s) / c
     # greedy, strongest first: keep the strongest remaining line, drop every line within the gap of it
     # (the remaining lines kept compacted, so each step compares only with those still in the running)
     kept: list[int] = []
-    alive = np.arange(len(lines))
-    while alive.size:
+    alive = np.arange(len(rows))
+    while alive.size and (limit is None or len(kept) < limit):
         k = int(alive[0])
         kept.append(k)
         far = np.max(np.abs(pos[alive] - pos[k]), axis=1) >= min_gap_px
         alive = alive[far]
-    return [lines[k] for k in kept]
+    return kept
 
 
 def _choose_polarity(grey: np.ndarray, opts: ExtractOptions) -> list[tuple[str, np.ndarray]]:
@@ -426,9 +452,16 @@ def _detect_with(grey: np.ndarray, ridge: np.ndarray, polarity: str, *, rows: in
     gap_v = opts.duplicate_frac * bw / cols
 
     def seeds(pixels):
-        lines = _hough(pixels, opts, min_votes)[:4000]
-        return (merge_duplicates([ln for ln in lines if ln.is_horizontal], span=(x0, x0 + bw), min_gap_px=gap_h),
-                merge_duplicates([ln for ln in lines if not ln.is_horizontal], span=(y0, y0 + bh), min_gap_px=gap_v))
+        # each family's merged lines (merge_duplicates), a Line made only for those kept; the wire
+        # follower seeds from the first 3 n + 6 of them alone, so with it the merging stops there
+        lines = _hough_rows(pixels, opts, min_votes)[:4000]
+        out = []
+        for flag, span, gap, n in ((True, (x0, x0 + bw), gap_h, rows), (False, (y0, y0 + bh), gap_v, cols)):
+            fam = lines[_is_horizontal(lines[:, 1]) == flag]
+            keep = _merge_duplicate_rows(fam, flag, span=span, min_gap_px=gap,
+                                         limit=_SEEDS_PER_WIRE * n + _SEEDS_EXTRA if opts.follow_wires else None)
+            out.append([Line(float(r), float(t), float(v)) for r, t, v in fam[keep]])
+        return tuple(out)
 
     horiz, vert = seeds(thin)
     if opts.follow_wires:
@@ -512,7 +545,8 @@ def _detect_curves(grey, ridge, thin, polarity, horiz, vert, *, rows, cols, opts
     xs, ys = xs.astype(np.float64), ys.astype(np.float64)
     families = []
     for seeds, expected, gap in ((horiz, rows, gaps[0]), (vert, cols, gaps[1])):
-        curves = [c for c in (follow_wire(ln, xs, ys, strength, tangent) for ln in seeds[:3 * expected + 6])
+        curves = [c for c in (follow_wire(ln, xs, ys, strength, tangent)
+                              for ln in seeds[:_SEEDS_PER_WIRE * expected + _SEEDS_EXTRA])
                   if c is not None]
         curves = merge_curves(curves, min_gap_px=gap)
         families.append(_drop_crossing_curves(curves))
