@@ -17,6 +17,7 @@ Pixel coordinates are (x, y) = (column, row).
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import cv2
@@ -65,6 +66,27 @@ def _polyval(coeffs: np.ndarray, x: np.ndarray) -> np.ndarray:
     for c in coeffs[1:]:
         y = y * x + c
     return y
+
+
+def _polyfit(x: np.ndarray, y: np.ndarray, deg: int, w: np.ndarray) -> np.ndarray:
+    """``np.polyfit(x, y, deg, w=w)`` for 1-D float64 arrays: its steps (Vandermonde matrix weighted,
+    columns scaled to unit norm, ``lstsq`` with its ``rcond``, the scale undone), so bit for bit,
+    without its argument checks and copies, which were a third of its time over the some 5000 fits
+    of a calibration's wire following. Warns as it does when the fit is rank-deficient.
+
+    Returns
+    -------
+    ndarray, shape (deg + 1,)
+        Coefficients, highest power first.
+    """
+    lhs = np.vander(x, deg + 1)
+    lhs *= w[:, np.newaxis]
+    scale = np.sqrt((lhs * lhs).sum(axis=0))
+    lhs /= scale
+    c, _, rank, _ = np.linalg.lstsq(lhs, y * w, len(x) * np.finfo(x.dtype).eps)
+    if rank != deg + 1:
+        warnings.warn("Polyfit may be poorly conditioned", np.exceptions.RankWarning, stacklevel=2)
+    return c / scale
 
 
 def ridge_tangent(grey: np.ndarray, sigma_px: float, at: tuple | None = None) -> np.ndarray:
@@ -146,19 +168,21 @@ def follow_wire(line, xs: np.ndarray, ys: np.ndarray, strength: np.ndarray, tang
     line_slope = -c / sn if horiz else -sn / c  # dy/dx or dx/dy of the Hough line
     sel = (np.abs(o_all - o_pred) <= band_px) & along(np.full(s_all.shape, line_slope))
     for r in range(rounds):
-        if sel.sum() < 10:
+        if np.count_nonzero(sel) < 10:
             return None
         s, o, w = s_all[sel], o_all[sel], strength[sel]
-        s0 = float(0.5 * (s.min() + s.max()))
-        extent = float(s.max() - s.min())
+        lo, hi = s.min(), s.max()
+        s0 = float(0.5 * (lo + hi))
+        extent = float(hi - lo)
         # the degree rises by one per round up to max_degree (a short run stays straight); the loop
         # ends early only once that degree is reached, so a wire whose straight fit already picks
         # a stable set of pixels still gets its bend
         full = 1 if extent < 40 else max_degree
         deg = min(full, 1 + r)
-        coeffs = np.polyfit(s - s0, o, deg, w=np.sqrt(w))
-        new_sel = (np.abs(o_all - _polyval(coeffs, s_all - s0)) <= band_px) & \
-            along(_polyval(np.polyder(coeffs), s_all - s0))
+        coeffs = _polyfit(s - s0, o, deg, np.sqrt(w))
+        t_all = s_all - s0
+        new_sel = (np.abs(o_all - _polyval(coeffs, t_all)) <= band_px) & \
+            along(_polyval(coeffs[:-1] * np.arange(deg, 0, -1), t_all))  # np.polyder's product
         if np.array_equal(new_sel, sel) and deg == full:
             break
         sel = new_sel
