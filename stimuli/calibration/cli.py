@@ -123,6 +123,10 @@ def _render(args) -> int:
 
 
 def _calibrate(args) -> int:
+    if args.rig_dir is not None and args.from_points is None and args.from_similarity is None:
+        from stimuli.calibration.workers import start_early
+
+        start_early(args.workers)  # the helpers' imports beside this process's own
     from stimuli.calibration.factory_cli import run_factory
     from wisar_common.formats.calibration import save_calibration
     from stimuli.calibration.pipeline import CalibrationOptions, calibrate_folder

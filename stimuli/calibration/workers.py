@@ -27,8 +27,6 @@ import threading
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any, Callable, Iterator, Sequence
 
-import cv2
-
 #: In a helper process: what the pairs it owns keep between tasks (pair name -> {camera -> wire weights}).
 STORE: dict[str, dict] = {}
 
@@ -42,6 +40,8 @@ def default_workers() -> int:
 
 
 def _init_helper() -> None:
+    import cv2
+
     cv2.setNumThreads(1)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # only the calling process answers Ctrl-C (see _start)
 
@@ -58,6 +58,33 @@ def _context():
         ctx.set_forkserver_preload(["stimuli.calibration.pipeline"])
         return ctx
     return multiprocessing.get_context("spawn")
+
+
+def _ignoring_sigint(start: Callable[[], Any]) -> Any:
+    """``start()`` with Ctrl-C ignored (in the main thread), so what it starts inherits the ignored SIGINT."""
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if _main_thread() else None
+    try:
+        return start()
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+
+
+def start_early(n: int | None) -> None:
+    """Start the fork server now, for a calibration of ``n`` processes (None: ``default_workers()``).
+
+    Its imports (some 0.4 s of CPU, the calibration's own) then run on the second core while this
+    process makes its own, instead of after them, when the first :meth:`PairWorkers.map` needs a
+    helper: until the server is ready the helper's pairs wait (the pairs are the processes' by
+    number, so this process cannot take them over). Nothing happens with one process or without
+    the ``forkserver`` method. Call it before importing the calibration (this module imports no
+    OpenCV or NumPy); the fork server stops with this process.
+    """
+    if (default_workers() if n is None else n) < 2:
+        return
+    ctx = _context()
+    if ctx.get_start_method() == "forkserver":
+        _ignoring_sigint(forkserver.ensure_running)
 
 
 class PairWorkers:
@@ -90,6 +117,8 @@ class PairWorkers:
         want = min(self.n, count) - 1
         if len(self._helpers) >= want:
             return False
+        import cv2  # here, not at the top: start_early runs before this process has imported OpenCV
+
         if self._threads is None:
             self._threads = cv2.getNumThreads()
             cv2.setNumThreads(1)
@@ -98,18 +127,14 @@ class PairWorkers:
         # with it ignored (a process keeps an ignored SIGINT through exec and Python's start-up, and
         # the fork server gives its own to every helper it forks), so only this process stops, and
         # stops them (close)
-        previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if _main_thread() else None
-        try:
-            if ctx.get_start_method() == "forkserver":
-                # only the fork and exec of the server here; its imports (some 0.6 s) run on their
-                # own while this process starts on its own tasks (the helpers wait for them in _spawn)
-                forkserver.ensure_running()
-                return True
-            self._spawn(want)  # spawn: every helper a new interpreter, started with Ctrl-C ignored
-            return False
-        finally:
-            if previous is not None:
-                signal.signal(signal.SIGINT, previous)
+        if ctx.get_start_method() == "forkserver":
+            # only the fork and exec of the server here (nothing when start_early ran it); its imports
+            # (some 0.6 s) run on their own while this process starts on its own tasks (the helpers
+            # wait for them in _spawn)
+            _ignoring_sigint(forkserver.ensure_running)
+            return True
+        _ignoring_sigint(lambda: self._spawn(want))  # spawn: every helper a new interpreter, Ctrl-C ignored
+        return False
 
     def _spawn(self, want: int) -> None:
         ctx = _context()
@@ -190,6 +215,8 @@ class PairWorkers:
             h.shutdown(wait=True, cancel_futures=True)
         self._helpers = []
         if self._threads is not None:
+            import cv2
+
             cv2.setNumThreads(self._threads)
             self._threads = None
 
