@@ -29,7 +29,6 @@ set of points with x cos(theta) + y sin(theta) = rho.
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass, field
 
 import cv2
@@ -305,14 +304,35 @@ def remove_line_offsets(grey: np.ndarray, weights: np.ndarray, *, axes: tuple = 
         num = cv2.GaussianBlur(g * bgf, ksize, sigmaX=sx, sigmaY=sy)
         den = cv2.GaussianBlur(bgf, ksize, sigmaX=sx, sigmaY=sy)
         d = g - num / np.maximum(den, 1e-3)
-        masked = np.where(background & (den > 0.2), d, np.nan)
-        counts = np.isfinite(masked).sum(axis=axis)
-        with warnings.catch_warnings():  # a line without background pixels is handled below
-            warnings.simplefilter("ignore", RuntimeWarning)
-            off = np.nanmedian(masked, axis=axis)
+        use = background & (den > 0.2)
+        counts = use.sum(axis=axis)
+        off = _line_medians(np.where(use, d, np.inf), counts, axis=axis)
         off = np.where(counts >= 8, off, 0.0).astype(np.float32)  # too few background pixels: leave the line
         g = g - (off[None, :] if axis == 0 else off[:, None])
     return g
+
+
+def _line_medians(values: np.ndarray, counts: np.ndarray, *, axis: int) -> np.ndarray:
+    """The median of every line of ``values`` (columns for ``axis`` 0, rows for 1) over its first
+    ``counts`` values in order, the others being +inf: ``np.nanmedian`` of the line with NaN for the
+    inf, the same values (the middle value, or the two middle ones added and halved in the array's
+    own dtype, as ``np.nanmedian`` takes them), without its masked-array path for lines under 600
+    values (two thirds of ``remove_line_offsets``' time). A line with no value gets +inf.
+
+    Parameters
+    ----------
+    values : ndarray, shape (H, W)
+        Finite where used, +inf elsewhere.
+    counts : ndarray of int, shape (W,) for axis 0 or (H,) for axis 1
+        The finite values of each line.
+    """
+    srt = np.sort(values, axis=axis)
+    if axis == 1:
+        srt = srt.T
+    h = counts // 2
+    lo = np.take_along_axis(srt, np.where(counts % 2 == 1, h, np.maximum(h - 1, 0))[None, :], axis=0)[0]
+    hi = np.take_along_axis(srt, np.minimum(h, srt.shape[0] - 1)[None, :], axis=0)[0]
+    return (lo + hi) / values.dtype.type(2)
 
 
 def _hough_rows(mask: np.ndarray, opts: ExtractOptions, min_votes: int) -> np.ndarray:

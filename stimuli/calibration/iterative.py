@@ -360,6 +360,7 @@ def _whole_wire_crossings(pool, found, conv, *, rows, cols, spacing_m, band_px, 
     jj, ii = np.meshgrid(np.arange(cols), np.arange(rows))
     pairs_pq = np.add.outer(np.arange(nd), np.arange(nd))
     cross = found.copy()
+    k_median = float(np.median(k))  # the pixels' local scale, the same in every iteration
     for _ in range(max_iter):
         res = [(off - np.einsum("dn,nd->n", pw[:nd], c[idx])) * k for (idx, off, pw, _, _), c in zip(fams, coef)]
         a0, a1 = np.abs(res[0]), np.abs(res[1])
@@ -383,7 +384,7 @@ def _whole_wire_crossings(pool, found, conv, *, rows, cols, spacing_m, band_px, 
             cy = ii * spacing_m + _horner(ch, cx / span_u - 0.5)
             cx = jj * spacing_m + _horner(cv, cy / span_v - 0.5)
         new = np.stack([cx, cy], axis=-1)
-        moved = float(np.abs(new - cross).max()) * float(np.median(k))
+        moved = float(np.abs(new - cross).max()) * k_median
         cross = new
         if moved < tol_px:
             break
