@@ -402,10 +402,11 @@ def _merge_duplicate_rows(rows: np.ndarray, horizontal: bool, *, span: tuple[flo
     return kept
 
 
-def _choose_polarity(grey: np.ndarray, opts: ExtractOptions) -> list[tuple[str, np.ndarray]]:
+def _choose_polarity(grey: np.ndarray, opts: ExtractOptions) -> list[tuple[str, np.ndarray, float]]:
+    """Both polarities, the stronger first: (polarity, ridge map, its 99.8th percentile)."""
     bright, dark = ridge_maps(grey, opts.ridge_sigma_px)
     pb, pd = np.percentile(bright, 99.8), np.percentile(dark, 99.8)
-    order = [("bright", bright), ("dark", dark)]
+    order = [("bright", bright, float(pb)), ("dark", dark, float(pd))]
     return order if pb >= pd else order[::-1]
 
 
@@ -437,11 +438,11 @@ def detect_grid(image: np.ndarray, *, rows: int, cols: int, polarity: str = "aut
         candidates = _choose_polarity(grey, opts)
     else:
         b, d = ridge_maps(grey, opts.ridge_sigma_px)
-        candidates = [(polarity, b if polarity == "bright" else d)]
+        candidates = [(polarity, b if polarity == "bright" else d, None)]
     first_error: GridNotFound | None = None
-    for pol, ridge in candidates:
+    for pol, ridge, peak in candidates:
         try:
-            return _detect_with(grey, ridge, pol, rows=rows, cols=cols, opts=opts)
+            return _detect_with(grey, ridge, pol, rows=rows, cols=cols, opts=opts, peak=peak)
         except GridNotFound as exc:
             first_error = first_error or exc
     assert first_error is not None
@@ -449,9 +450,10 @@ def detect_grid(image: np.ndarray, *, rows: int, cols: int, polarity: str = "aut
 
 
 def _detect_with(grey: np.ndarray, ridge: np.ndarray, polarity: str, *, rows: int, cols: int,
-                 opts: ExtractOptions) -> GridDetection:
+                 opts: ExtractOptions, peak: float | None = None) -> GridDetection:
+    """The grid in one polarity's ridge map; ``peak``: its 99.8th percentile when already taken."""
     h, w = grey.shape
-    peak = float(np.percentile(ridge, 99.8))
+    peak = float(np.percentile(ridge, 99.8)) if peak is None else peak
     if not peak > 0:
         raise GridNotFound("no wires found (the image is flat)")
     mask = (ridge > opts.threshold_frac * peak).astype(np.uint8)

@@ -259,7 +259,8 @@ def _em_axis_crossings(u: np.ndarray, v: np.ndarray, w: np.ndarray, win: np.ndar
         if not active.any():
             break
         on = active[win]
-        pu, pv, pw, pk = u[on], v[on], w[on], win[on]
+        # every point still in the running (the first iterations): the arrays as they are, not copies
+        pu, pv, pw, pk = (u, v, w, win) if on.all() else (u[on], v[on], w[on], win[on])
         A, B = la[pk], lb[pk]
         da = np.abs(A[:, 0] * pu + A[:, 1] * pv - A[:, 2])
         db = np.abs(B[:, 0] * pu + B[:, 1] * pv - B[:, 2])
