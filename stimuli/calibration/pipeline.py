@@ -408,13 +408,16 @@ def _calibrate_camera(pairs: list[PairResult], cam: str, obj: np.ndarray, size: 
         objs.append(obj[valid].astype(np.float32).reshape(-1, 1, 3))
         imgs.append(pts[valid].astype(np.float32).reshape(-1, 1, 2))
     crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-12)
-    # the Bouguet toolbox default: k1, k2, p1, p2 (no 6th-order term)
-    fit = cv2.calibrateCamera(objs, imgs, size, None, None, flags=cv2.CALIB_FIX_K3, criteria=crit)
-    k3 = False
-    if dist_model in ("auto", "k1k2k3"):
-        free = cv2.calibrateCamera(objs, imgs, size, None, None, flags=0, criteria=crit)
-        if dist_model == "k1k2k3" or free[0] < (1.0 - k3_gain) * fit[0]:
-            fit, k3 = free, True
+    if dist_model == "k1k2k3":  # k3 free, without the fit "auto" compares it with
+        fit, k3 = cv2.calibrateCamera(objs, imgs, size, None, None, flags=0, criteria=crit), True
+    else:
+        # the Bouguet toolbox default: k1, k2, p1, p2 (no 6th-order term)
+        fit = cv2.calibrateCamera(objs, imgs, size, None, None, flags=cv2.CALIB_FIX_K3, criteria=crit)
+        k3 = False
+        if dist_model == "auto":
+            free = cv2.calibrateCamera(objs, imgs, size, None, None, flags=0, criteria=crit)
+            if free[0] < (1.0 - k3_gain) * fit[0]:
+                fit, k3 = free, True
     rms, K, dist, rvecs, tvecs = fit
     residuals = []
     for p, o, im, rv, tv in zip(pairs, objs, imgs, rvecs, tvecs):
