@@ -85,3 +85,23 @@ def test_a_grid_half_a_spacing_off_the_wires_is_still_refused():
     ridge, pts = _grid_ridge(6, 8, 20, (30, 30))
     with pytest.raises(GridNotFound, match="48 of 48 grid crossings are not on a wire"):
         _check_crossings(pts + 10.0, ridge, threshold=10.0)
+
+
+def test_the_written_out_fits_and_angles_equal_numpys_bit_for_bit():
+    # the wire follower's polyfit, np.polyder's product and the crossing angle written out for speed
+    # (issue 29): the same numbers as NumPy's own functions on random weighted data and curves
+    from stimuli.calibration.wires import _polyfit, crossing_angle_deg
+
+    rng = np.random.default_rng(3)
+    for deg in (1, 2, 3):
+        x = rng.uniform(-80, 80, 300)
+        y = 0.001 * x ** 2 + rng.normal(0, 0.5, 300)
+        w = np.sqrt(rng.uniform(0.1, 9.0, 300))
+        assert np.array_equal(_polyfit(x, y, deg, w), np.polyfit(x, y, deg, w=w))
+    for _ in range(200):
+        h = WireCurve(True, rng.normal(0, [1e-6, 1e-3, 0.3, 100]), float(rng.uniform(0, 600)), (0.0, 1.0), 1.0)
+        v = WireCurve(False, rng.normal(0, [1e-6, 1e-3, 0.3, 100]), float(rng.uniform(0, 400)), (0.0, 1.0), 1.0)
+        pt = rng.uniform(0, 500, 2)
+        a, b = np.array([1.0, float(h.slope(pt[0]))]), np.array([float(v.slope(pt[1])), 1.0])
+        ref = np.degrees(np.arccos(min(1.0, abs(a @ b) / (np.linalg.norm(a) * np.linalg.norm(b)))))
+        assert crossing_angle_deg(h, v, pt) == pytest.approx(ref, abs=1e-12)

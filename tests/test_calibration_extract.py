@@ -1,5 +1,7 @@
 """Grid extraction: duplicate merging, the 45-degree rule, the (i, j) order, refusals."""
 
+import warnings
+
 import cv2
 import numpy as np
 import pytest
@@ -83,3 +85,28 @@ def test_image_without_a_rig_is_refused():
     img = np.clip(rng.normal(120, 3, (240, 320)), 0, 255).astype(np.uint8)
     with pytest.raises(GridNotFound):
         detect_grid(img, rows=7, cols=9)
+
+
+def test_line_medians_equal_numpys_nanmedian_and_merging_stops_after_the_lines_asked_for():
+    # remove_line_offsets' medians and the seeds' merging, made faster for issue 29, against NumPy
+    # and against the merging without a limit
+    from stimuli.calibration.extract import _line_medians, _merge_duplicate_rows
+
+    rng = np.random.default_rng(4)
+    vals = rng.normal(0, 3, (240, 650)).astype(np.float32)
+    use = rng.uniform(size=vals.shape) > 0.3
+    use[:, 5] = False  # a line without any value
+    use[:, 6] = use[:, 6] & (np.arange(240) < 7)  # and one with few
+    nan = np.where(use, vals, np.nan)
+    for axis in (0, 1):
+        counts = use.sum(axis=axis)
+        with warnings.catch_warnings():  # the all-NaN column
+            warnings.simplefilter("ignore", RuntimeWarning)
+            ref = np.nanmedian(nan, axis=axis)
+        got = _line_medians(np.where(use, vals, np.inf), counts, axis=axis)
+        assert np.array_equal(got[counts > 0], ref[counts > 0])
+    rows = np.column_stack([rng.uniform(0, 400, 500), np.full(500, np.pi / 2) + rng.normal(0, 0.01, 500),
+                            np.sort(rng.uniform(10, 100, 500))[::-1]])
+    full = _merge_duplicate_rows(rows, True, span=(0.0, 300.0), min_gap_px=6.0)
+    assert len(full) > 12
+    assert _merge_duplicate_rows(rows, True, span=(0.0, 300.0), min_gap_px=6.0, limit=12) == full[:12]

@@ -556,6 +556,7 @@ def _check_crossings(pts: np.ndarray, ridge: np.ndarray, *, threshold: float) ->
 
 def _detect_curves(grey, ridge, thin, polarity, horiz, vert, *, rows, cols, opts, box, gaps, peak) -> GridDetection:
     """The grid from wires followed as curves (``wires.follow_wire``) seeded by the merged Hough lines."""
+    from stimuli.calibration.wires import _horner
     from stimuli.calibration.wires import crossing_angle_deg as curve_angle_deg
     from stimuli.calibration.wires import curve_crossing, follow_wire, merge_curves, ridge_tangent
 
@@ -589,7 +590,8 @@ def _detect_curves(grey, ridge, thin, polarity, horiz, vert, *, rows, cols, opts
     pts = np.empty((rows, cols, 2))
     for i, a in enumerate(horiz_c):
         for j, b in enumerate(vert_c):
-            start = np.array([float(b.position(a.position(xc))), float(a.position(xc))])
+            ya = _horner([float(c) for c in a.coeffs], float(xc) - float(a.s0))  # a.position(xc), b.position(ya)
+            start = (_horner([float(c) for c in b.coeffs], ya - float(b.s0)), ya)
             pts[i, j] = curve_crossing(a, b, start)
             ang = curve_angle_deg(a, b, pts[i, j])
             if ang < opts.min_crossing_deg:

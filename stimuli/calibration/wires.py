@@ -17,6 +17,7 @@ Pixel coordinates are (x, y) = (column, row).
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass
 
@@ -229,27 +230,27 @@ def merge_curves(curves: list[WireCurve], *, min_gap_px: float) -> list[WireCurv
     return kept
 
 
+def _horner(coeffs, t: float) -> float:
+    """``np.polyval(coeffs, t)`` for a scalar in Python floats: the same Horner steps (bit for bit) without
+    NumPy's per-call overhead (this runs some 10^5 times per calibration on scalars)."""
+    acc = 0.0
+    for c in coeffs:
+        acc = acc * t + c
+    return acc
+
+
 def curve_crossing(h: WireCurve, v: WireCurve, start: np.ndarray, *, iterations: int = 30) -> np.ndarray:
     """Crossing (x, y) of a horizontal curve y = h(x) and a vertical one x = v(y).
 
     Fixed-point iteration x <- v(y), y <- h(x) from ``start``; it contracts because both
     slopes are below 1 in magnitude (wires within 45 degrees of their axis).
     """
-    # Horner's rule in Python floats, the same arithmetic as np.polyval (bit for bit) without its
-    # per-call overhead: this runs some 10^5 times per calibration on scalars
     ch, cv = [float(c) for c in h.coeffs], [float(c) for c in v.coeffs]
     h0, v0 = float(h.s0), float(v.s0)
-
-    def horner(coeffs, t):
-        acc = 0.0
-        for c in coeffs:
-            acc = acc * t + c
-        return acc
-
     x, y = float(start[0]), float(start[1])
     for _ in range(iterations):
-        x_new = horner(cv, y - v0)
-        y_new = horner(ch, x_new - h0)
+        x_new = _horner(cv, y - v0)
+        y_new = _horner(ch, x_new - h0)
         if abs(x_new - x) < 1e-6 and abs(y_new - y) < 1e-6:
             return np.array([x_new, y_new])
         x, y = x_new, y_new
@@ -257,8 +258,14 @@ def curve_crossing(h: WireCurve, v: WireCurve, start: np.ndarray, *, iterations:
 
 
 def crossing_angle_deg(h: WireCurve, v: WireCurve, point: np.ndarray) -> float:
-    """Angle between the two curves' tangents at ``point``, degrees in [0, 90]."""
-    a = np.array([1.0, float(h.slope(point[0]))])
-    b = np.array([float(v.slope(point[1])), 1.0])
-    c = abs(a @ b) / (np.linalg.norm(a) * np.linalg.norm(b))
-    return float(np.degrees(np.arccos(min(1.0, c))))
+    """Angle between the two curves' tangents at ``point``, degrees in [0, 90].
+
+    In Python floats (``WireCurve.slope``'s arithmetic; the angle to the last bits of NumPy's), as it
+    runs for every crossing of every image."""
+    def slope(c: WireCurve, t: float) -> float:
+        n = len(c.coeffs) - 1
+        return _horner([float(a) * (n - k) for k, a in enumerate(c.coeffs[:-1])], t - float(c.s0))  # np.polyder
+
+    sh, sv = slope(h, float(point[0])), slope(v, float(point[1]))
+    c = abs(sv + sh) / (math.sqrt(1.0 + sh * sh) * math.sqrt(sv * sv + 1.0))
+    return math.degrees(math.acos(min(1.0, c)))
