@@ -29,7 +29,6 @@ set of points with x cos(theta) + y sin(theta) = rho.
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass, field
 
 import cv2
@@ -87,6 +86,10 @@ class ExtractOptions:
     follow_wires: bool = True
     faint_frac: float = 0.5
     faint_grow_px: int = 4
+
+
+#: The wire follower seeds from the first 3 n + 6 merged Hough lines of a family of n wires.
+_SEEDS_PER_WIRE, _SEEDS_EXTRA = 3, 6
 
 
 @dataclass(frozen=True)
@@ -301,23 +304,55 @@ def remove_line_offsets(grey: np.ndarray, weights: np.ndarray, *, axes: tuple = 
         num = cv2.GaussianBlur(g * bgf, ksize, sigmaX=sx, sigmaY=sy)
         den = cv2.GaussianBlur(bgf, ksize, sigmaX=sx, sigmaY=sy)
         d = g - num / np.maximum(den, 1e-3)
-        masked = np.where(background & (den > 0.2), d, np.nan)
-        counts = np.isfinite(masked).sum(axis=axis)
-        with warnings.catch_warnings():  # a line without background pixels is handled below
-            warnings.simplefilter("ignore", RuntimeWarning)
-            off = np.nanmedian(masked, axis=axis)
+        use = background & (den > 0.2)
+        counts = use.sum(axis=axis)
+        off = _line_medians(np.where(use, d, np.inf), counts, axis=axis)
         off = np.where(counts >= 8, off, 0.0).astype(np.float32)  # too few background pixels: leave the line
         g = g - (off[None, :] if axis == 0 else off[:, None])
     return g
 
 
-def _hough(mask: np.ndarray, opts: ExtractOptions, min_votes: int) -> list[Line]:
+def _line_medians(values: np.ndarray, counts: np.ndarray, *, axis: int) -> np.ndarray:
+    """The median of every line of ``values`` (columns for ``axis`` 0, rows for 1) over its first
+    ``counts`` values in order, the others being +inf: ``np.nanmedian`` of the line with NaN for the
+    inf, the same values (the middle value, or the two middle ones added and halved in the array's
+    own dtype, as ``np.nanmedian`` takes them), without its masked-array path for lines under 600
+    values (two thirds of ``remove_line_offsets``' time). A line with no value gets +inf.
+
+    Parameters
+    ----------
+    values : ndarray, shape (H, W)
+        Finite where used, +inf elsewhere.
+    counts : ndarray of int, shape (W,) for axis 0 or (H,) for axis 1
+        The finite values of each line.
+    """
+    srt = np.sort(values, axis=axis)
+    if axis == 1:
+        srt = srt.T
+    h = counts // 2
+    lo = np.take_along_axis(srt, np.where(counts % 2 == 1, h, np.maximum(h - 1, 0))[None, :], axis=0)[0]
+    hi = np.take_along_axis(srt, np.minimum(h, srt.shape[0] - 1)[None, :], axis=0)[0]
+    return (lo + hi) / values.dtype.type(2)
+
+
+def _hough_rows(mask: np.ndarray, opts: ExtractOptions, min_votes: int) -> np.ndarray:
+    """The Hough lines of ``mask`` as rows (rho, theta, votes), float64 shape (N, 3), by decreasing votes
+    (ties in OpenCV's order), float64 as ``Line`` holds them; a ``Line`` is made only for the lines
+    kept (of some 4000 per image most are merged away)."""
     res = cv2.HoughLinesWithAccumulator(mask, opts.hough_rho_px, np.deg2rad(opts.hough_theta_deg), min_votes)
     if res is None:
-        return []
+        return np.empty((0, 3))
     res = res.reshape(-1, 3)
     order = np.argsort(-res[:, 2], kind="stable")
-    return [Line(float(r), float(t), float(v)) for r, t, v in res[order]]
+    return res[order].astype(np.float64)
+
+
+def _is_horizontal(theta: np.ndarray) -> np.ndarray:
+    """``Line.is_horizontal`` of every angle of ``theta`` (radians, shape (N,)), bool (N,): by ``math`` on
+    each distinct angle (a few hundred on the accumulator's grid), so the same answers bit for bit."""
+    distinct, inverse = np.unique(theta, return_inverse=True)
+    flags = np.array([abs(math.sin(t)) >= abs(math.cos(t)) for t in distinct.tolist()], dtype=bool)
+    return flags[inverse.ravel()]
 
 
 def merge_duplicates(lines: list[Line], *, span: tuple[float, float], min_gap_px: float) -> list[Line]:
@@ -339,27 +374,39 @@ def merge_duplicates(lines: list[Line], *, span: tuple[float, float], min_gap_px
     """
     if not lines:
         return []
+    rows = np.array([[ln.rho, ln.theta, ln.votes] for ln in lines])
+    return [lines[k] for k in _merge_duplicate_rows(rows, lines[0].is_horizontal, span=span, min_gap_px=min_gap_px)]
+
+
+def _merge_duplicate_rows(rows: np.ndarray, horizontal: bool, *, span: tuple[float, float], min_gap_px: float,
+                          limit: int | None = None) -> list[int]:
+    """``merge_duplicates`` on Hough rows (rho, theta, votes), shape (N, 3), all of one family: the indices
+    of the lines kept, in order; with ``limit``, only the first ``limit`` of them (the greedy choice of
+    each depends only on those before it, so they are the same as without it)."""
+    if len(rows) == 0:
+        return []
     ts = np.array([span[0], (span[0] + span[1]) / 2, span[1]])
-    rho = np.array([ln.rho for ln in lines])[:, None]
-    c = np.cos([ln.theta for ln in lines])[:, None]
-    s = np.sin([ln.theta for ln in lines])[:, None]
-    pos = (rho - ts[None, :] * c) / s if lines[0].is_horizontal else (rho - ts[None, :] * s) / c
+    rho = rows[:, 0][:, None]
+    c = np.cos(rows[:, 1])[:, None]
+    s = np.sin(rows[:, 1])[:, None]
+    pos = (rho - ts[None, :] * c) / s if horizontal else (rho - ts[None, :] * s) / c
     # greedy, strongest first: keep the strongest remaining line, drop every line within the gap of it
     # (the remaining lines kept compacted, so each step compares only with those still in the running)
     kept: list[int] = []
-    alive = np.arange(len(lines))
-    while alive.size:
+    alive = np.arange(len(rows))
+    while alive.size and (limit is None or len(kept) < limit):
         k = int(alive[0])
         kept.append(k)
         far = np.max(np.abs(pos[alive] - pos[k]), axis=1) >= min_gap_px
         alive = alive[far]
-    return [lines[k] for k in kept]
+    return kept
 
 
-def _choose_polarity(grey: np.ndarray, opts: ExtractOptions) -> list[tuple[str, np.ndarray]]:
+def _choose_polarity(grey: np.ndarray, opts: ExtractOptions) -> list[tuple[str, np.ndarray, float]]:
+    """Both polarities, the stronger first: (polarity, ridge map, its 99.8th percentile)."""
     bright, dark = ridge_maps(grey, opts.ridge_sigma_px)
     pb, pd = np.percentile(bright, 99.8), np.percentile(dark, 99.8)
-    order = [("bright", bright), ("dark", dark)]
+    order = [("bright", bright, float(pb)), ("dark", dark, float(pd))]
     return order if pb >= pd else order[::-1]
 
 
@@ -391,11 +438,11 @@ def detect_grid(image: np.ndarray, *, rows: int, cols: int, polarity: str = "aut
         candidates = _choose_polarity(grey, opts)
     else:
         b, d = ridge_maps(grey, opts.ridge_sigma_px)
-        candidates = [(polarity, b if polarity == "bright" else d)]
+        candidates = [(polarity, b if polarity == "bright" else d, None)]
     first_error: GridNotFound | None = None
-    for pol, ridge in candidates:
+    for pol, ridge, peak in candidates:
         try:
-            return _detect_with(grey, ridge, pol, rows=rows, cols=cols, opts=opts)
+            return _detect_with(grey, ridge, pol, rows=rows, cols=cols, opts=opts, peak=peak)
         except GridNotFound as exc:
             first_error = first_error or exc
     assert first_error is not None
@@ -403,9 +450,10 @@ def detect_grid(image: np.ndarray, *, rows: int, cols: int, polarity: str = "aut
 
 
 def _detect_with(grey: np.ndarray, ridge: np.ndarray, polarity: str, *, rows: int, cols: int,
-                 opts: ExtractOptions) -> GridDetection:
+                 opts: ExtractOptions, peak: float | None = None) -> GridDetection:
+    """The grid in one polarity's ridge map; ``peak``: its 99.8th percentile when already taken."""
     h, w = grey.shape
-    peak = float(np.percentile(ridge, 99.8))
+    peak = float(np.percentile(ridge, 99.8)) if peak is None else peak
     if not peak > 0:
         raise GridNotFound("no wires found (the image is flat)")
     mask = (ridge > opts.threshold_frac * peak).astype(np.uint8)
@@ -426,9 +474,16 @@ def _detect_with(grey: np.ndarray, ridge: np.ndarray, polarity: str, *, rows: in
     gap_v = opts.duplicate_frac * bw / cols
 
     def seeds(pixels):
-        lines = _hough(pixels, opts, min_votes)[:4000]
-        return (merge_duplicates([ln for ln in lines if ln.is_horizontal], span=(x0, x0 + bw), min_gap_px=gap_h),
-                merge_duplicates([ln for ln in lines if not ln.is_horizontal], span=(y0, y0 + bh), min_gap_px=gap_v))
+        # each family's merged lines (merge_duplicates), a Line made only for those kept; the wire
+        # follower seeds from the first 3 n + 6 of them alone, so with it the merging stops there
+        lines = _hough_rows(pixels, opts, min_votes)[:4000]
+        out = []
+        for flag, span, gap, n in ((True, (x0, x0 + bw), gap_h, rows), (False, (y0, y0 + bh), gap_v, cols)):
+            fam = lines[_is_horizontal(lines[:, 1]) == flag]
+            keep = _merge_duplicate_rows(fam, flag, span=span, min_gap_px=gap,
+                                         limit=_SEEDS_PER_WIRE * n + _SEEDS_EXTRA if opts.follow_wires else None)
+            out.append([Line(float(r), float(t), float(v)) for r, t, v in fam[keep]])
+        return tuple(out)
 
     horiz, vert = seeds(thin)
     if opts.follow_wires:
@@ -501,6 +556,7 @@ def _check_crossings(pts: np.ndarray, ridge: np.ndarray, *, threshold: float) ->
 
 def _detect_curves(grey, ridge, thin, polarity, horiz, vert, *, rows, cols, opts, box, gaps, peak) -> GridDetection:
     """The grid from wires followed as curves (``wires.follow_wire``) seeded by the merged Hough lines."""
+    from stimuli.calibration.wires import _horner
     from stimuli.calibration.wires import crossing_angle_deg as curve_angle_deg
     from stimuli.calibration.wires import curve_crossing, follow_wire, merge_curves, ridge_tangent
 
@@ -512,7 +568,8 @@ def _detect_curves(grey, ridge, thin, polarity, horiz, vert, *, rows, cols, opts
     xs, ys = xs.astype(np.float64), ys.astype(np.float64)
     families = []
     for seeds, expected, gap in ((horiz, rows, gaps[0]), (vert, cols, gaps[1])):
-        curves = [c for c in (follow_wire(ln, xs, ys, strength, tangent) for ln in seeds[:3 * expected + 6])
+        curves = [c for c in (follow_wire(ln, xs, ys, strength, tangent)
+                              for ln in seeds[:_SEEDS_PER_WIRE * expected + _SEEDS_EXTRA])
                   if c is not None]
         curves = merge_curves(curves, min_gap_px=gap)
         families.append(_drop_crossing_curves(curves))
@@ -533,7 +590,8 @@ def _detect_curves(grey, ridge, thin, polarity, horiz, vert, *, rows, cols, opts
     pts = np.empty((rows, cols, 2))
     for i, a in enumerate(horiz_c):
         for j, b in enumerate(vert_c):
-            start = np.array([float(b.position(a.position(xc))), float(a.position(xc))])
+            ya = _horner([float(c) for c in a.coeffs], float(xc) - float(a.s0))  # a.position(xc), b.position(ya)
+            start = (_horner([float(c) for c in b.coeffs], ya - float(b.s0)), ya)
             pts[i, j] = curve_crossing(a, b, start)
             ang = curve_angle_deg(a, b, pts[i, j])
             if ang < opts.min_crossing_deg:

@@ -17,6 +17,8 @@ Pixel coordinates are (x, y) = (column, row).
 
 from __future__ import annotations
 
+import math
+import warnings
 from dataclasses import dataclass
 
 import cv2
@@ -65,6 +67,27 @@ def _polyval(coeffs: np.ndarray, x: np.ndarray) -> np.ndarray:
     for c in coeffs[1:]:
         y = y * x + c
     return y
+
+
+def _polyfit(x: np.ndarray, y: np.ndarray, deg: int, w: np.ndarray) -> np.ndarray:
+    """``np.polyfit(x, y, deg, w=w)`` for 1-D float64 arrays: its steps (Vandermonde matrix weighted,
+    columns scaled to unit norm, ``lstsq`` with its ``rcond``, the scale undone), so bit for bit,
+    without its argument checks and copies, which were a third of its time over the some 5000 fits
+    of a calibration's wire following. Warns as it does when the fit is rank-deficient.
+
+    Returns
+    -------
+    ndarray, shape (deg + 1,)
+        Coefficients, highest power first.
+    """
+    lhs = np.vander(x, deg + 1)
+    lhs *= w[:, np.newaxis]
+    scale = np.sqrt((lhs * lhs).sum(axis=0))
+    lhs /= scale
+    c, _, rank, _ = np.linalg.lstsq(lhs, y * w, len(x) * np.finfo(x.dtype).eps)
+    if rank != deg + 1:
+        warnings.warn("Polyfit may be poorly conditioned", np.exceptions.RankWarning, stacklevel=2)
+    return c / scale
 
 
 def ridge_tangent(grey: np.ndarray, sigma_px: float, at: tuple | None = None) -> np.ndarray:
@@ -146,19 +169,21 @@ def follow_wire(line, xs: np.ndarray, ys: np.ndarray, strength: np.ndarray, tang
     line_slope = -c / sn if horiz else -sn / c  # dy/dx or dx/dy of the Hough line
     sel = (np.abs(o_all - o_pred) <= band_px) & along(np.full(s_all.shape, line_slope))
     for r in range(rounds):
-        if sel.sum() < 10:
+        if np.count_nonzero(sel) < 10:
             return None
         s, o, w = s_all[sel], o_all[sel], strength[sel]
-        s0 = float(0.5 * (s.min() + s.max()))
-        extent = float(s.max() - s.min())
+        lo, hi = s.min(), s.max()
+        s0 = float(0.5 * (lo + hi))
+        extent = float(hi - lo)
         # the degree rises by one per round up to max_degree (a short run stays straight); the loop
         # ends early only once that degree is reached, so a wire whose straight fit already picks
         # a stable set of pixels still gets its bend
         full = 1 if extent < 40 else max_degree
         deg = min(full, 1 + r)
-        coeffs = np.polyfit(s - s0, o, deg, w=np.sqrt(w))
-        new_sel = (np.abs(o_all - _polyval(coeffs, s_all - s0)) <= band_px) & \
-            along(_polyval(np.polyder(coeffs), s_all - s0))
+        coeffs = _polyfit(s - s0, o, deg, np.sqrt(w))
+        t_all = s_all - s0
+        new_sel = (np.abs(o_all - _polyval(coeffs, t_all)) <= band_px) & \
+            along(_polyval(coeffs[:-1] * np.arange(deg, 0, -1), t_all))  # np.polyder's product
         if np.array_equal(new_sel, sel) and deg == full:
             break
         sel = new_sel
@@ -205,27 +230,27 @@ def merge_curves(curves: list[WireCurve], *, min_gap_px: float) -> list[WireCurv
     return kept
 
 
+def _horner(coeffs, t: float) -> float:
+    """``np.polyval(coeffs, t)`` for a scalar in Python floats: the same Horner steps (bit for bit) without
+    NumPy's per-call overhead (this runs some 10^5 times per calibration on scalars)."""
+    acc = 0.0
+    for c in coeffs:
+        acc = acc * t + c
+    return acc
+
+
 def curve_crossing(h: WireCurve, v: WireCurve, start: np.ndarray, *, iterations: int = 30) -> np.ndarray:
     """Crossing (x, y) of a horizontal curve y = h(x) and a vertical one x = v(y).
 
     Fixed-point iteration x <- v(y), y <- h(x) from ``start``; it contracts because both
     slopes are below 1 in magnitude (wires within 45 degrees of their axis).
     """
-    # Horner's rule in Python floats, the same arithmetic as np.polyval (bit for bit) without its
-    # per-call overhead: this runs some 10^5 times per calibration on scalars
     ch, cv = [float(c) for c in h.coeffs], [float(c) for c in v.coeffs]
     h0, v0 = float(h.s0), float(v.s0)
-
-    def horner(coeffs, t):
-        acc = 0.0
-        for c in coeffs:
-            acc = acc * t + c
-        return acc
-
     x, y = float(start[0]), float(start[1])
     for _ in range(iterations):
-        x_new = horner(cv, y - v0)
-        y_new = horner(ch, x_new - h0)
+        x_new = _horner(cv, y - v0)
+        y_new = _horner(ch, x_new - h0)
         if abs(x_new - x) < 1e-6 and abs(y_new - y) < 1e-6:
             return np.array([x_new, y_new])
         x, y = x_new, y_new
@@ -233,8 +258,14 @@ def curve_crossing(h: WireCurve, v: WireCurve, start: np.ndarray, *, iterations:
 
 
 def crossing_angle_deg(h: WireCurve, v: WireCurve, point: np.ndarray) -> float:
-    """Angle between the two curves' tangents at ``point``, degrees in [0, 90]."""
-    a = np.array([1.0, float(h.slope(point[0]))])
-    b = np.array([float(v.slope(point[1])), 1.0])
-    c = abs(a @ b) / (np.linalg.norm(a) * np.linalg.norm(b))
-    return float(np.degrees(np.arccos(min(1.0, c))))
+    """Angle between the two curves' tangents at ``point``, degrees in [0, 90].
+
+    In Python floats (``WireCurve.slope``'s arithmetic; the angle to the last bits of NumPy's), as it
+    runs for every crossing of every image."""
+    def slope(c: WireCurve, t: float) -> float:
+        n = len(c.coeffs) - 1
+        return _horner([float(a) * (n - k) for k, a in enumerate(c.coeffs[:-1])], t - float(c.s0))  # np.polyder
+
+    sh, sv = slope(h, float(point[0])), slope(v, float(point[1]))
+    c = abs(sv + sh) / (math.sqrt(1.0 + sh * sh) * math.sqrt(sv * sv + 1.0))
+    return math.degrees(math.acos(min(1.0, c)))
