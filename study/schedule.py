@@ -187,9 +187,13 @@ def make_schedule(run: int, stimulus_set, *, seed: int | None = None,
         code = protocol.table[row][video.number - 1]
         cell = protocol.cell(code)
         display, task = cell.display, cell.task
-        tones = make_tones(video.duration_s, task, rng, config=tone_config, video_id=video.id, protocol=protocol)
-        trials.append({"position": position, "video_id": video.id, "number": video.number, "code": code,
-                       "display": display, "task": task, "tones": tones})
+        config = protocol.trial_tone_config(dict(cell.factors), tone_config) if cell.factors else tone_config
+        tones = make_tones(video.duration_s, task, rng, config=config, video_id=video.id, protocol=protocol)
+        trial = {"position": position, "video_id": video.id, "number": video.number, "code": code,
+                 "display": display, "task": task, "tones": tones}
+        if cell.factors:  # the extra factors' levels (a protocol with [[factors]]; the thesis has none)
+            trial["factors"] = dict(cell.factors)
+        trials.append(trial)
     schedule = {
         "format": SCHEDULE_FORMAT,
         "run": run,
@@ -285,7 +289,8 @@ def training_pass(schedule: Mapping[str, Any], pass_index: int, stimulus_set, *,
     displays, tasks, rule = protocol.display_keys, protocol.task_keys, protocol.training
     rng = np.random.default_rng(np.random.SeedSequence([seed, _TRAINING_STREAM, int(pass_index)]))
     shown = _training_videos(stimulus_set, protocol, rng)
-    need = len(protocol.cells) if rule.cells == "all" else max(len(displays), len(tasks))
+    need = len(protocol.cells) if rule.cells == "all" else \
+        max(len(displays), len(tasks), *(len(f.levels) for f in protocol.factors))
     if rule.trials is not None and rule.trials < len(shown):
         raise InputError(f"{stimulus_set.manifest_path}: protocol {protocol.name!r} training.trials = {rule.trials} "
                          f"cannot show the set's {len(shown)} training videos once per pass; raise it or name the "
@@ -298,15 +303,26 @@ def training_pass(schedule: Mapping[str, Any], pass_index: int, stimulus_set, *,
         cells = [protocol.cells[i % len(protocol.cells)] for i in range(n)]
         cells = [cells[int(i)] for i in rng.permutation(n)]
         shown_displays, shown_tasks = [c.display for c in cells], [c.task for c in cells]
+        shown_levels = [dict(c.factors) for c in cells]
     else:
         shown_displays = [displays[i % len(displays)] for i in range(n)]
         shown_tasks = [tasks[i % len(tasks)] for i in range(n)]
         shown_displays = [shown_displays[int(i)] for i in rng.permutation(n)]
         shown_tasks = [shown_tasks[int(i)] for i in rng.permutation(n)]
+        shown_levels = [{} for _ in range(n)]
+        for f in protocol.factors:  # each extra factor's levels spread evenly too, shuffled on their own
+            keys = [f.levels[i % len(f.levels)].key for i in range(n)]
+            for levels, i in zip(shown_levels, rng.permutation(n)):
+                levels[f.key] = keys[int(i)]
     out = []
-    for index, (video, display, task) in enumerate(zip(shown, shown_displays, shown_tasks), start=1):
-        tones = make_tones(video.duration_s, task, rng, config=config, video_id=video.id, protocol=protocol)
-        out.append({"index": index, "video_id": video.id, "display": display, "task": task, "tones": tones})
+    for index, (video, display, task, levels) in enumerate(zip(shown, shown_displays, shown_tasks, shown_levels),
+                                                           start=1):
+        trial_config = protocol.trial_tone_config(levels, config) if levels else config
+        tones = make_tones(video.duration_s, task, rng, config=trial_config, video_id=video.id, protocol=protocol)
+        item = {"index": index, "video_id": video.id, "display": display, "task": task, "tones": tones}
+        if levels:
+            item["factors"] = levels
+        out.append(item)
     return out
 
 
@@ -330,10 +346,13 @@ def schedule_summary(schedule: Mapping[str, Any]) -> str:
         onsets = " ".join(f"{t['onset_s']:.2f}{'H' if t['pitch'] == 'high' else 'L'}" for t in tones)
         code = item.get("code", "--")
         number = item.get("number") if item.get("number") is not None else "-"
+        levels = "".join(f"{item.get('factors', {}).get(f, ''):<10}" for f in factor_keys)
         return (f"{label:<12}{item['video_id']:<10}{number!s:<4}{code:<5}{item['display']:<14}{item['task']:<10}"
-                f"high {n_high} low {n_low}  at {onsets}")
+                f"{levels}high {n_high} low {n_low}  at {onsets}")
 
-    lines.append(f"{'trial':<12}{'video':<10}{'no':<4}{'code':<5}{'display':<14}{'task':<10}tones (s)")
+    factor_keys = schedule_protocol(s).factor_keys if s.get("protocol") else ()
+    lines.append(f"{'trial':<12}{'video':<10}{'no':<4}{'code':<5}{'display':<14}{'task':<10}"
+                 + "".join(f"{f:<10}" for f in factor_keys) + "tones (s)")
     for item in s["training"]:
         lines.append(row(f"training {item['index']}", item))
     for item in s["trials"]:

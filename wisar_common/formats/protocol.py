@@ -41,7 +41,7 @@ DEFAULT_PROTOCOL = "thesis2009"
 #: Tone pitches; a task plays some of them.
 PITCHES = ("high", "low")
 #: Ways of counterbalancing (``design.counterbalancing``).
-COUNTERBALANCING = ("table", "williams")
+COUNTERBALANCING = ("table", "williams", "latin")
 #: Order rules of the study videos (``design.order``): a random permutation per participant (seeded by
 #: the run), the set's numbering, or positions rotated per run by a Latin square / a Williams design.
 ORDERS = ("random", "fixed", "latin", "williams")
@@ -49,8 +49,8 @@ ORDERS = ("random", "fixed", "latin", "williams")
 #: spread evenly (independently), or every display x task cell.
 TRAINING_CELLS = ("spread", "all")
 
-_TOP_KEYS = {"format", "name", "description", "displays", "tasks", "tones", "design", "training", "analysis",
-             "questions", "screens", "targets", "keys"}
+_TOP_KEYS = {"format", "name", "description", "displays", "tasks", "factors", "tones", "design", "training",
+             "analysis", "questions", "screens", "targets", "keys"}
 #: responses.csv's own columns: a protocol's post-video question may not take one of these keys.
 _RESERVED_QUESTION_KEYS = {"run", "phase", "trial", "pass", "attempt", "video_id", "number", "display", "task",
                            "missed_reported", "marked_all_confidence", "high_tones_reported", "low_tones_reported",
@@ -62,6 +62,16 @@ _DESIGN_KEYS = {"study_videos", "counterbalancing", "order", "table", "allow_unb
 _TRAINING_KEYS = {"repeat_offer", "videos", "cells", "trials"}
 _ANALYSIS_KEYS = {"fixed", "display_order", "task_order"}
 _FUSION_KEYS = {"threshold", "alpha", "hue_deg", "flicker_on_s", "flicker_off_s"}
+#: The tone settings a factor level may override: those that shape a trial's tone schedule (drawn into
+#: schedule.json per trial); the pitches' sound (frequencies, length, loudness) is the session's, ``[tones]``.
+TONE_OVERRIDE_KEYS = ("count_min", "count_max", "min_gap_s")
+#: What a factor level's ``overrides`` may set: the combined display's fusion settings and the tone schedule's.
+OVERRIDE_KEYS = tuple(sorted(_FUSION_KEYS)) + TONE_OVERRIDE_KEYS
+_FACTOR_KEYS = {"key", "label", "levels"}
+_FACTOR_LEVEL_KEYS = {"key", "code", "label", "colour", "overrides"}
+#: Names a factor may not take: the model's other terms and the columns beside it in the session files.
+_RESERVED_FACTOR_KEYS = {"display", "task", "video", "position", "run", "participant", "cell", "code", "phase",
+                         "trial", "pass", "attempt", "number", "video_id"}
 
 
 @dataclass(frozen=True)
@@ -199,6 +209,58 @@ class TaskLevel:
 
 
 @dataclass(frozen=True)
+class FactorLevel:
+    """One level of an extra factor (``[[factors.levels]]``).
+
+    Attributes
+    ----------
+    key, code, label, colour : str
+        As a display level's: the name in files and tables, one character of the cell code, the name in
+        reports, the report colour ``#rrggbb``.
+    overrides : tuple of (str, float)
+        The per-trial settings this level sets (:data:`OVERRIDE_KEYS`): the combined display's fusion
+        settings (``threshold``, ``alpha``, ``hue_deg``, ``flicker_on_s``, ``flicker_off_s``) and the tone
+        schedule's (``count_min``, ``count_max``, ``min_gap_s``); empty: the session's own.
+    """
+
+    key: str
+    code: str
+    label: str
+    colour: str
+    overrides: tuple[tuple[str, float], ...] = ()
+
+    @property
+    def fusion(self) -> tuple[tuple[str, float], ...]:
+        """The fusion-setting overrides (for :func:`study.composer.combined_settings`)."""
+        return tuple((k, v) for k, v in self.overrides if k in _FUSION_KEYS)
+
+    @property
+    def tones(self) -> dict[str, float]:
+        """The tone-schedule overrides (:class:`ToneConfig` fields)."""
+        return {k: v for k, v in self.overrides if k in TONE_OVERRIDE_KEYS}
+
+
+@dataclass(frozen=True)
+class Factor:
+    """An extra factor crossed with display and task (``[[factors]]``): its levels override per-trial settings."""
+
+    key: str
+    label: str
+    levels: tuple[FactorLevel, ...]
+
+    @property
+    def level_keys(self) -> tuple[str, ...]:
+        return tuple(lv.key for lv in self.levels)
+
+    def level(self, key: str) -> FactorLevel:
+        """The level ``key``; :class:`InputError` naming an unknown one (never a fallback)."""
+        for lv in self.levels:
+            if lv.key == key:
+                return lv
+        raise InputError(f"level {key!r} is not a level of factor {self.key!r}; its levels are {list(self.level_keys)}")
+
+
+@dataclass(frozen=True)
 class Question:
     """A post-video question the protocol adds after the built-in ones (thesis Appendix B).
 
@@ -234,11 +296,14 @@ class TrainingRule:
 
 @dataclass(frozen=True)
 class Cell:
-    """One condition cell: a display level x a task level; ``code`` is the design table's code."""
+    """One condition cell: a display level x a task level (x a level of each extra factor); ``code`` is the
+    design table's code (a character per factor: display, task, then the ``[[factors]]`` in order)."""
 
     display: str
     task: str
     code: str
+    #: (factor key, level key) per extra factor, in the protocol's order; empty without ``[[factors]]``.
+    factors: tuple[tuple[str, str], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -253,7 +318,7 @@ class Protocol:
     tone_config : ToneConfig
     study_videos : int
         The set's study videos are numbered 1..study_videos.
-    counterbalancing : {"table", "williams"}
+    counterbalancing : {"table", "williams", "latin"}
     table : tuple of tuple of str
         The design's rows (given, or generated for ``williams``): run ``r`` uses row
         ``r % len(table)``; the cell of video number ``n`` is ``table[row][n - 1]``.
@@ -313,11 +378,54 @@ class Protocol:
     training: TrainingRule = TrainingRule()
     order: str = "random"
     order_rows: tuple[tuple[int, ...], ...] = ()
+    #: The extra factors (``[[factors]]``), crossed with display and task; empty in the thesis.
+    factors: tuple[Factor, ...] = ()
 
     @property
     def cells(self) -> tuple[Cell, ...]:
-        """Every display x task cell, displays outer, in the file's order."""
-        return tuple(Cell(d.key, t.key, d.code + t.code) for d, t in product(self.displays, self.tasks))
+        """Every display x task (x factor level) cell, displays outer, in the file's order."""
+        return _cells(self.displays, self.tasks, self.factors)
+
+    @property
+    def factor_keys(self) -> tuple[str, ...]:
+        return tuple(f.key for f in self.factors)
+
+    def factor(self, key: str) -> Factor:
+        """The extra factor ``key``; :class:`InputError` naming an unknown one."""
+        for f in self.factors:
+            if f.key == key:
+                return f
+        raise InputError(f"factor {key!r} is not a factor of protocol {self.name!r}; its factors are "
+                         f"{list(self.factor_keys)}")
+
+    def factor_levels(self, levels: Mapping[str, str] | None) -> tuple[FactorLevel, ...]:
+        """The :class:`FactorLevel` of each extra factor named in ``levels`` (factor key -> level key).
+
+        Raises
+        ------
+        InputError
+            For a factor missing from ``levels``, one the protocol does not have, or an unknown level.
+        """
+        levels = dict(levels or {})
+        extra = sorted(set(levels) - set(self.factor_keys))
+        if extra:
+            raise InputError(f"factor {extra[0]!r} is not a factor of protocol {self.name!r}; its factors are "
+                             f"{list(self.factor_keys)}")
+        missing = [f.key for f in self.factors if f.key not in levels]
+        if missing:
+            raise InputError(f"no level of factor {missing[0]!r} given (protocol {self.name!r} crosses its "
+                             f"factors {list(self.factor_keys)} with display and task)")
+        return tuple(f.level(levels[f.key]) for f in self.factors)
+
+    def trial_tone_config(self, levels: Mapping[str, str] | None, base: ToneConfig | None = None) -> ToneConfig:
+        """The tone settings of a trial at ``levels`` (factor key -> level key): ``base`` (default ``[tones]``)
+        with the levels' tone overrides."""
+        base = self.tone_config if base is None else base
+        over = {k: v for lv in self.factor_levels(levels) for k, v in lv.tones.items()}
+        if not over:
+            return base
+        over = {k: int(v) if k in ("count_min", "count_max") else v for k, v in over.items()}
+        return ToneConfig.from_dict(dict(base.to_dict(), **over))
 
     @property
     def display_keys(self) -> tuple[str, ...]:
@@ -426,6 +534,16 @@ def balance_of(table, codes) -> Balance:
     return Balance(per_row, per_column, tuple(problems))
 
 
+def _cells(displays, tasks, factors) -> tuple[Cell, ...]:
+    """The product of the levels: display outer, then task, then each extra factor in order."""
+    out = []
+    for combo in product(displays, tasks, *(f.levels for f in factors)):
+        d, t, rest = combo[0], combo[1], combo[2:]
+        out.append(Cell(d.key, t.key, "".join(lv.code for lv in combo),
+                        tuple((f.key, lv.key) for f, lv in zip(factors, rest))))
+    return tuple(out)
+
+
 def williams_rows(n: int) -> list[list[int]]:
     """A Williams design over ``n`` treatments: rows of treatment indices 0..n-1.
 
@@ -493,20 +611,12 @@ def _levels(doc: Mapping, name: str, source: str, modes: Collection[str] | None)
         seen_codes[code] = i
         label = _text(item, "label", where, source)
         if name == "displays":
-            colour = _text(item, "colour", where, source)
-            if len(colour) != 7 or colour[0] != "#" or any(ch not in "0123456789abcdefABCDEF" for ch in colour[1:]):
-                raise _err(source, f"{where}.colour", f"expected a colour '#rrggbb', got {colour!r}")
+            colour = _colour(item, where, source)
             mode = _text(item, "mode", where, source)
             if modes is not None and mode not in modes:
                 raise _err(source, f"{where}.mode", f"unknown compose mode {mode!r}; expected one of {sorted(modes)}")
-            fusion = item.get("fusion", {})
-            if not isinstance(fusion, dict):
-                raise _err(source, f"{where}.fusion", f"expected a table of fusion settings, got {fusion!r}")
-            _unknown(fusion, _FUSION_KEYS, f"{where}.fusion", source)
-            for k, v in fusion.items():
-                if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
-                    raise _err(source, f"{where}.fusion.{k}", f"expected a number, got {v!r}")
-            out.append(DisplayLevel(key, code, label, colour, mode, tuple((k, float(v)) for k, v in fusion.items())))
+            fusion = _number_map(item.get("fusion", {}), _FUSION_KEYS, f"{where}.fusion", source)
+            out.append(DisplayLevel(key, code, label, colour, mode, fusion))
         else:
             pitches = item.get("pitches")
             if not isinstance(pitches, list) or any(p not in PITCHES for p in pitches) or \
@@ -515,6 +625,89 @@ def _levels(doc: Mapping, name: str, source: str, modes: Collection[str] | None)
                            f"expected a list of distinct pitches out of {list(PITCHES)} (may be empty), got {pitches!r}")
             out.append(TaskLevel(key, code, label, tuple(pitches)))
     return tuple(out)
+
+
+def _number_map(value: Any, keys, field: str, source: str) -> tuple[tuple[str, float], ...]:
+    """A table of numbers whose names are out of ``keys`` (a level's ``fusion`` or ``overrides``)."""
+    if not isinstance(value, dict):
+        raise _err(source, field, f"expected a table of settings, got {value!r}")
+    _unknown(value, set(keys), field, source)
+    for k, v in value.items():
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+            raise _err(source, f"{field}.{k}", f"expected a number, got {v!r}")
+    return tuple((k, float(v)) for k, v in value.items())
+
+
+def _factors(items: Any, displays, tasks, source: str) -> tuple[Factor, ...]:
+    """``[[factors]]``: each an extra factor whose levels override per-trial settings (docs/protocols.md)."""
+    if not isinstance(items, list):
+        raise _err(source, "factors", f"expected [[factors]] tables, got {items!r}")
+    out, seen = [], {}
+    for i, item in enumerate(items):
+        where = f"factors[{i}]"
+        if not isinstance(item, dict):
+            raise _err(source, where, f"expected a table, got {item!r}")
+        _unknown(item, _FACTOR_KEYS, where, source)
+        key = _text(item, "key", where, source)
+        if not key.isidentifier() or key in _RESERVED_FACTOR_KEYS | _RESERVED_QUESTION_KEYS:
+            raise _err(source, f"{where}.key", f"expected a new name of letters, digits and '_' (not a model term "
+                       f"or a column of the session files: {sorted(_RESERVED_FACTOR_KEYS)}), got {key!r}")
+        if key in seen:
+            raise _err(source, f"{where}.key", f"duplicate key {key!r} (also factors[{seen[key]}])")
+        seen[key] = i
+        label = _text(item, "label", where, source)
+        levels_in = item.get("levels")
+        if not isinstance(levels_in, list) or len(levels_in) < 2:
+            raise _err(source, f"{where}.levels", f"expected two or more [[factors.levels]] tables, got {levels_in!r}")
+        levels, keys, codes = [], {}, {}
+        for j, lv in enumerate(levels_in):
+            lw = f"{where}.levels[{j}]"
+            if not isinstance(lv, dict):
+                raise _err(source, lw, f"expected a table, got {lv!r}")
+            _unknown(lv, _FACTOR_LEVEL_KEYS, lw, source)
+            lkey = _text(lv, "key", lw, source)
+            if not lkey.isidentifier():
+                raise _err(source, f"{lw}.key", f"expected a name of letters, digits and '_', got {lkey!r}")
+            if lkey in keys:
+                raise _err(source, f"{lw}.key", f"duplicate key {lkey!r} (also {where}.levels[{keys[lkey]}])")
+            keys[lkey] = j
+            code = _text(lv, "code", lw, source)
+            if len(code) != 1 or not code.isalnum():
+                raise _err(source, f"{lw}.code", f"expected one letter or digit, got {code!r}")
+            if code in codes:
+                raise _err(source, f"{lw}.code", f"duplicate code {code!r} (also {where}.levels[{codes[code]}])")
+            codes[code] = j
+            llabel = _text(lv, "label", lw, source)
+            colour = _colour(lv, lw, source)
+            overrides = _number_map(lv.get("overrides", {}), OVERRIDE_KEYS, f"{lw}.overrides", source)
+            for k, v in overrides:
+                if k in _FUSION_KEYS:
+                    if not any(d.mode == "combined" for d in displays):
+                        raise _err(source, f"{lw}.overrides.{k}", "a fusion setting, but no display level has "
+                                   "mode = \"combined\", so it can apply to no trial; add a combined display level "
+                                   "or remove the override")
+                    both = [d.key for d in displays if any(dk == k for dk, _ in d.fusion)]
+                    if both:
+                        raise _err(source, f"{lw}.overrides.{k}", f"also set by display level {both[0]!r}'s fusion; "
+                                   "set it in one place")
+                elif not any(t.pitches for t in tasks):
+                    raise _err(source, f"{lw}.overrides.{k}", "a tone setting, but no task level plays tones, so "
+                               "it can apply to no trial; remove the override")
+                elif k in ("count_min", "count_max") and (v != int(v) or v < 2):
+                    raise _err(source, f"{lw}.overrides.{k}", f"expected a whole number of tones >= 2, got {v!r}")
+            levels.append(FactorLevel(lkey, code, llabel, colour, overrides))
+        if not any(lv.overrides for lv in levels):
+            raise _err(source, f"{where}.levels", f"no level of factor {key!r} overrides anything, so its levels "
+                       "cannot differ on screen or in sound; give a level overrides")
+        out.append(Factor(key, label, tuple(levels)))
+    return tuple(out)
+
+
+def _colour(item: Mapping, where: str, source: str) -> str:
+    colour = _text(item, "colour", where, source)
+    if len(colour) != 7 or colour[0] != "#" or any(ch not in "0123456789abcdefABCDEF" for ch in colour[1:]):
+        raise _err(source, f"{where}.colour", f"expected a colour '#rrggbb', got {colour!r}")
+    return colour
 
 
 def _questions(items: Any, source: str) -> tuple[Question, ...]:
@@ -564,7 +757,8 @@ def _order_rule(design: Mapping, n_videos: int, source: str) -> tuple[str, tuple
     return order, rows
 
 
-def _training_rule(training: Mapping, n_displays: int, n_tasks: int, source: str) -> TrainingRule:
+def _training_rule(training: Mapping, n_displays: int, n_tasks: int, source: str, *,
+                   factor_levels=()) -> TrainingRule:
     """``[training]``'s ``videos``, ``cells`` and ``trials`` (``repeat_offer`` is read beside it)."""
     videos = training.get("videos", "all")
     if isinstance(videos, list):
@@ -586,8 +780,10 @@ def _training_rule(training: Mapping, n_displays: int, n_tasks: int, source: str
     trials = training.get("trials")
     if trials is not None:
         trials = _int(trials, "training.trials", source, minimum=1)
-        need = n_displays * n_tasks if cells == "all" else max(n_displays, n_tasks)
-        what = "display x task cell" if cells == "all" else "display and task level"
+        need = math.prod((n_displays, n_tasks, *factor_levels)) if cells == "all" else \
+            max(n_displays, n_tasks, *factor_levels)
+        what = ("display x task cell" if cells == "all" else "display and task level") if not factor_levels \
+            else ("cell" if cells == "all" else "level of every factor")
         if trials < need:
             raise _err(source, "training.trials", f"{trials} trials cannot show each {what} once per pass "
                        f"(training.cells = {cells!r}); expected at least {need}")
@@ -639,6 +835,7 @@ def parse_protocol(text: str, *, source: str = "protocol", modes: Collection[str
     description = _text(doc, "description", "", source, required=False)
     displays = _levels(doc, "displays", source, modes)
     tasks = _levels(doc, "tasks", source, modes)
+    factors = _factors(doc.get("factors", []), displays, tasks, source)
     tones = doc.get("tones", {})
     if not isinstance(tones, dict):
         raise _err(source, "tones", f"expected a table of tone settings, got {tones!r}")
@@ -652,7 +849,7 @@ def parse_protocol(text: str, *, source: str = "protocol", modes: Collection[str
         raise _err(source, "design", "missing; expected a [design] table")
     _unknown(design, _DESIGN_KEYS, "design", source)
     n_videos = _int(design.get("study_videos"), "design.study_videos", source, minimum=1)
-    codes = [d.code + t.code for d, t in product(displays, tasks)]
+    codes = [c.code for c in _cells(displays, tasks, factors)]
     if n_videos < len(codes):
         raise _err(source, "design.study_videos",
                    f"{n_videos} videos are too few for the design's {len(codes)} cells {codes}; "
@@ -679,14 +876,22 @@ def parse_protocol(text: str, *, source: str = "protocol", modes: Collection[str
                     raise _err(source, f"design.table[{i}][{j}]", f"unknown cell code {code!r}; expected one of {codes}")
         rows = tuple(tuple(row) for row in table)
     else:
+        what = {"williams": "Williams design", "latin": "Latin square"}[kind]
         if "table" in design:
-            raise _err(source, "design.table", "given with counterbalancing = 'williams', which generates it; "
+            raise _err(source, "design.table", f"given with counterbalancing = '{kind}', which generates it; "
                        "remove one of them")
         if n_videos % len(codes):
-            raise _err(source, "design.study_videos", f"a Williams design over {len(codes)} cells needs a multiple "
+            raise _err(source, "design.study_videos", f"a {what} over {len(codes)} cells needs a multiple "
                        f"of {len(codes)} videos, got {n_videos}")
-        rows = tuple(tuple(codes[w[(n - 1) % len(codes)]] for n in range(1, n_videos + 1))
-                     for w in williams_rows(len(codes)))
+        # latin: the cyclic square, row i = cells i, i+1, ... (each cell in each column once per len(codes) rows)
+        squares = williams_rows(len(codes)) if kind == "williams" else \
+            [[(i + j) % len(codes) for j in range(len(codes))] for i in range(len(codes))]
+        rows = tuple(tuple(codes[w[(n - 1) % len(codes)]] for n in range(1, n_videos + 1)) for w in squares)
+    for i, f in enumerate(factors):
+        for j, lv in enumerate(f.levels):
+            if not any(code[2 + i] == lv.code for row in rows for code in row):
+                raise _err(source, f"factors[{i}].levels[{j}]", f"level {lv.key!r} of factor {f.key!r} is never "
+                           "scheduled by design.table; every level must appear")
     never = [c for c in codes if not any(c in row for row in rows)]
     if never:
         raise _err(source, "design.table", f"cell {never[0]} is never scheduled; every cell {codes} must appear")
@@ -702,24 +907,30 @@ def parse_protocol(text: str, *, source: str = "protocol", modes: Collection[str
     repeat_offer = training.get("repeat_offer", True)
     if not isinstance(repeat_offer, bool):
         raise _err(source, "training.repeat_offer", f"expected true or false, got {repeat_offer!r}")
-    training_rule = _training_rule(training, len(displays), len(tasks), source)
+    training_rule = _training_rule(training, len(displays), len(tasks), source,
+                                   factor_levels=[len(f.levels) for f in factors])
     analysis = doc.get("analysis", {})
     if not isinstance(analysis, dict):
         raise _err(source, "analysis", f"expected a table, got {analysis!r}")
     _unknown(analysis, _ANALYSIS_KEYS, "analysis", source)
-    fixed = analysis.get("fixed", "display * task + video + position")
+    fixed = analysis.get("fixed", " * ".join(("display", "task") + tuple(f.key for f in factors)) + " + video + position")
     if not isinstance(fixed, str) or not fixed.strip():
         raise _err(source, "analysis.fixed", f"expected a model formula's fixed part, got {fixed!r}")
     terms = {t.strip() for part in fixed.replace("*", "+").replace(":", "+").split("+") for t in [part] if t.strip()}
-    unknown_terms = sorted(terms - {"display", "task", "video", "position"})
+    known_terms = ("display", "task") + tuple(f.key for f in factors) + ("video", "position")
+    unknown_terms = sorted(terms - set(known_terms))
     if unknown_terms:
         raise _err(source, "analysis.fixed", f"unknown term {unknown_terms[0]!r}; expected terms of "
-                   "display, task, video, position")
+                   + ", ".join(known_terms))
     if order_rule == "fixed" and {"video", "position"} <= terms:
         raise _err(source, "analysis.fixed", "has both 'video' and 'position', but with design.order = 'fixed' "
                    "every participant sees video n at position n, so the two terms are the same; drop one of "
                    "them, or choose another design.order")
     questions = _questions(doc.get("questions", []), source)
+    for i, q in enumerate(questions):
+        if q.key in {f.key for f in factors}:
+            raise _err(source, f"questions[{i}].key", f"{q.key!r} is also a factor's key (a column of responses.csv); "
+                       "rename one of them")
     targets = parse_targets(doc.get("targets"), doc.get("keys"), source=source, preset=_preset_doc())
     screens = parse_screens(doc.get("screens"), source=source, targets=targets,
                             tasks={t.key: len(t.pitches) for t in tasks}, preset=_preset_doc()["screens"])
@@ -737,7 +948,7 @@ def parse_protocol(text: str, *, source: str = "protocol", modes: Collection[str
                     allow_unbalanced=allow_unbalanced, repeat_offer=repeat_offer, fixed=fixed,
                     questions=questions, text=text, **orders, screens=screens, targets=targets,
                     sha256=hashlib.sha256(text.encode("utf-8")).hexdigest(), source=source,
-                    training=training_rule, order=order_rule, order_rows=order_rows)
+                    training=training_rule, order=order_rule, order_rows=order_rows, factors=factors)
 
 
 @functools.lru_cache(maxsize=1)
@@ -808,7 +1019,8 @@ def balance_text(protocol: Protocol) -> str:
     codes = [c.code for c in protocol.cells]
     bal = protocol.balance()
     width = max(4, max(len(c) for c in codes) + 2)
-    lines = [f"protocol {protocol.name}: {len(protocol.displays)} displays x {len(protocol.tasks)} tasks = "
+    by_factor = "".join(f" x {len(f.levels)} {f.key}" for f in protocol.factors)
+    lines = [f"protocol {protocol.name}: {len(protocol.displays)} displays x {len(protocol.tasks)} tasks{by_factor} = "
              f"{len(codes)} cells, {protocol.study_videos} study videos, counterbalancing {protocol.counterbalancing}, "
              f"block size {protocol.block_size} runs",
              "", "design table (row = run % block size; column = video number):",
@@ -823,10 +1035,29 @@ def balance_text(protocol: Protocol) -> str:
               "video" + "".join(c.rjust(width) for c in codes)]
     for j, counts in enumerate(bal.per_column):
         lines.append(f"{j + 1:<5}" + "".join(str(counts[c]).rjust(width) for c in codes))
+    lines += _factor_balance_lines(protocol)
     lines.append("")
     lines.append("balanced" if bal.balanced else "UNBALANCED:\n  " + "\n  ".join(bal.problems))
     lines += ["", position_text(protocol)]
     return "\n".join(lines)
+
+
+def _factor_balance_lines(protocol: Protocol) -> list[str]:
+    """Per extra factor: how often each participant (row) and each video over a block sees each of its levels."""
+    lines = []
+    for k, f in enumerate(protocol.factors):
+        pos = 2 + k  # the factor's character in a cell code
+        width = max(6, max(len(lv.key) for lv in f.levels) + 2)
+        head = "".join(lv.key.rjust(width) for lv in f.levels)
+        lines += ["", f"factor {f.key} per participant (row): how often each level is seen", "row  " + head]
+        for i, row in enumerate(protocol.table):
+            n = Counter(code[pos] for code in row)
+            lines.append(f"{i:<5}" + "".join(str(n[lv.code]).rjust(width) for lv in f.levels))
+        lines += [f"factor {f.key} per block of {len(protocol.table)} runs: video x level counts", "video" + head]
+        for j, col in enumerate(zip(*protocol.table)):
+            n = Counter(code[pos] for code in col)
+            lines.append(f"{j + 1:<5}" + "".join(str(n[lv.code]).rjust(width) for lv in f.levels))
+    return lines
 
 
 @dataclass(frozen=True)
@@ -917,6 +1148,11 @@ def describe(protocol: Protocol) -> str:
     lines.append("tasks:")
     for t in p.tasks:
         lines.append(f"  {t.code}  {t.key:<16}{t.label:<20}pitches {', '.join(t.pitches) or 'none (no tones)'}")
+    for f in p.factors:
+        lines.append(f"factor {f.key} ({f.label}; the cell code's character {3 + p.factors.index(f)}):")
+        for lv in f.levels:
+            over = ", ".join(f"{k} {v:g}" for k, v in lv.overrides) or "no overrides (the session's settings)"
+            lines.append(f"  {lv.code}  {lv.key:<16}{lv.label:<20}{over}  colour {lv.colour}")
     tc = p.tone_config
     lines.append(f"tones: {tc.count_min}-{tc.count_max} per video, at least {tc.min_gap_s:g} s apart, "
                  f"high {tc.high_hz:g} Hz, low {tc.low_hz:g} Hz, {tc.tone_duration_s:g} s each")
@@ -947,7 +1183,9 @@ def training_words(protocol: Protocol) -> str:
     videos = {True: "every training video"}.get(rule.videos == "all") or (
         f"{rule.videos} training video(s) drawn per pass" if isinstance(rule.videos, int)
         else "the training videos " + ", ".join(rule.videos))
-    cells = ("every display x task cell equally often" if rule.cells == "all"
+    cells = (("every cell equally often" if protocol.factors else "every display x task cell equally often")
+             if rule.cells == "all"
+             else "every level of every factor spread evenly" if protocol.factors
              else "every display and every task level spread evenly")
     trials = f"{rule.trials} trials per pass" if rule.trials else "as few trials per pass as show them all"
     return f"{videos}, {cells}, {trials}"

@@ -19,6 +19,8 @@ Fields (``docs/formats.md`` has an example)::
       "tone_config": {ToneConfig fields},
       "training": [{"index", "video_id", "display", "task", "tones"}, ...],   (training pass 1)
       "trials": [{"position", "video_id", "number", "code", "display", "task", "tones"}, ...],  (N study videos)
+                (with the protocol's [[factors]], every training and study trial also has
+                 "factors": {factor key: level key, ...})
       "protocol": {"name": str, "sha256": hex, "text": the protocol file's text}
     }
 
@@ -56,6 +58,9 @@ SET_KEYS = ("name", "manifest_sha256")
 TRIAL_KEYS = ("position", "video_id", "number", "code", "display", "task", "tones")
 #: The fields of each training trial (``training``, pass 1).
 TRAINING_KEYS = ("index", "video_id", "display", "task", "tones")
+#: The field of each training and study trial of a protocol with extra factors (``[[factors]]``): factor key ->
+#: level key. Absent from the trials of a protocol without them (the thesis).
+FACTORS_KEY = "factors"
 #: The fields of each tone.
 TONE_KEYS = ("onset_s", "pitch")
 
@@ -196,8 +201,31 @@ def validate_schedule(data: Mapping[str, Any], *, source: str = "schedule") -> N
             if item["display"] not in displays or item["task"] not in tasks:
                 raise InputError(f"{source}: {name}[{i}]: display/task must be one of {displays} / {tasks} "
                                  f"(protocol {protocol.name!r}), got {item['display']!r} / {item['task']!r}")
+            _check_factors(item, protocol, f"{source}: {name}[{i}]")
             for j, tone in enumerate(item["tones"]):
                 if not isinstance(tone, dict) or tone.get("pitch") not in PITCHES or \
                         not isinstance(tone.get("onset_s"), (int, float)):
                     raise InputError(f"{source}: {name}[{i}].tones[{j}]: expected "
                                      f"{{'onset_s': seconds, 'pitch': one of {PITCHES}}}, got {tone!r}")
+
+
+def _check_factors(item: Mapping[str, Any], protocol: Protocol, where: str) -> None:
+    """A trial's ``factors``: exactly the protocol's extra factors, each at one of its levels; and a study
+    trial's ``code`` is the cell of its display, task and levels."""
+    levels = item.get(FACTORS_KEY)
+    if not protocol.factors:
+        if levels is not None:
+            raise InputError(f"{where}: has 'factors' {levels!r}, but protocol {protocol.name!r} has no [[factors]]")
+        return
+    if not isinstance(levels, dict):
+        raise InputError(f"{where} lacks 'factors' (protocol {protocol.name!r} has the factors "
+                         f"{list(protocol.factor_keys)}: expected {{factor: level, ...}}), got {levels!r}")
+    try:
+        protocol.factor_levels(levels)
+    except InputError as exc:
+        raise InputError(f"{where}: factors: {exc}") from None
+    if "code" in item:
+        cell = protocol.cell(item["code"]) if item["code"] in {c.code for c in protocol.cells} else None
+        if cell is None or (cell.display, cell.task, dict(cell.factors)) != (item["display"], item["task"], levels):
+            raise InputError(f"{where}: code {item['code']!r} is not the cell of display {item['display']!r}, task "
+                             f"{item['task']!r} and factors {levels!r} (protocol {protocol.name!r})")

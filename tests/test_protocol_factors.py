@@ -1,0 +1,206 @@
+"""Extra factors (``[[factors]]``): a protocol's third (fourth, ...) factor crossed with display and task,
+whose levels override per-trial settings (the combined display's fusion settings, the tone schedule).
+
+Oracles: the definitions of a balanced design (each participant sees each cell equally often; over a
+block each video is in each cell equally often), counted on the schedules ``make_schedule`` writes; the
+protocol's own overrides read back from what the schedule and the composer get.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+from pathlib import Path
+
+import pytest
+
+from stimuli.fusion.modes import COMPOSE_MODES
+from stimuli.stimulus_set import load_set
+from study.schedule import make_schedule, schedule_summary, training_pass
+from wisar_common.errors import InputError
+from wisar_common.formats.protocol import balance_text, describe, parse_protocol
+from wisar_common.formats.schedule import validate_schedule
+
+DATA = Path(__file__).resolve().parent / "data"
+OPACITY_TEXT = (DATA / "protocols" / "opacity.toml").read_text(encoding="utf-8")
+
+
+def _parse(text, **kw):
+    return parse_protocol(text, source="p.toml", modes=COMPOSE_MODES, **kw)
+
+
+def _edit(old, new, text=OPACITY_TEXT):
+    assert old in text, old
+    return text.replace(old, new, 1)
+
+
+def _set(root: Path, n_study: int, n_training: int = 2) -> object:
+    videos = [{"id": f"v{n}", "role": "study", "number": n, "visible": f"v{n}_vis.mp4", "ir": f"v{n}_ir.mp4",
+               "fps": 30.0, "frames": 1800, "targets": f"v{n}.csv"} for n in range(1, n_study + 1)]
+    videos += [{"id": f"t{k}", "role": "training", "number": None, "visible": f"t{k}_vis.mp4", "ir": f"t{k}_ir.mp4",
+                "fps": 30.0, "frames": 900, "targets": f"t{k}.csv"} for k in range(1, n_training + 1)]
+    root.mkdir(parents=True)
+    (root / "manifest.json").write_text(json.dumps({"format": "wisar-stimuli/1", "name": "factors",
+                                                    "calibration": "calibration.json", "videos": videos}))
+    return load_set(root)
+
+
+@pytest.fixture(scope="module")
+def eight(tmp_path_factory):
+    return _set(tmp_path_factory.mktemp("eight") / "set", 8)
+
+
+# ---------------------------------------------------------------------- the protocol
+
+def test_a_factor_makes_cells_of_three_characters_and_the_williams_rows_run_over_the_product():
+    p = _parse(OPACITY_TEXT)
+    assert p.factor_keys == ("opacity",)
+    assert [c.code for c in p.cells] == ["SHf", "SHs", "SLf", "SLs", "CHf", "CHs", "CLf", "CLs"]
+    assert p.cell("CLs").factors == (("opacity", "strong"),)
+    assert p.factor("opacity").level("faint").overrides == (("alpha", 0.25),)
+    assert p.block_size == 8 and len(p.table) == 8
+    bal = p.balance()
+    assert bal.balanced
+    assert all(set(r.values()) == {1} for r in bal.per_row) and all(set(c.values()) == {1} for c in bal.per_column)
+    assert p.fixed == "display * task * opacity + video + position"
+
+
+def test_a_latin_square_over_the_product_is_balanced_too():
+    p = _parse(_edit('counterbalancing = "williams"', 'counterbalancing = "latin"'))
+    assert p.counterbalancing == "latin" and p.block_size == 8 and p.balance().balanced
+    assert p.table[1] == p.table[0][1:] + p.table[0][:1]  # the cyclic square
+
+
+def test_an_explicit_table_takes_codes_with_a_character_per_factor():
+    rows = [["SHf", "SHs", "SLf", "SLs", "CHf", "CHs", "CLf", "CLs"][k:] + ["SHf", "SHs", "SLf", "SLs", "CHf", "CHs",
+                                                                            "CLf", "CLs"][:k] for k in range(8)]
+    table = "table = [\n" + "".join(f"  {json.dumps(r)},\n" for r in rows) + "]\n"
+    p = _parse(_edit('counterbalancing = "williams"', 'counterbalancing = "table"\n' + table))
+    assert p.table[3][0] == "SLs" and p.block_size == 8 and p.balance().balanced
+    with pytest.raises(InputError, match=r"design.table\[0\]\[0\]: unknown cell code 'SH'"):
+        _parse(_edit('counterbalancing = "williams"', 'counterbalancing = "table"\n'
+                     + table.replace('"SHf"', '"SH"', 1)))
+
+
+def test_check_and_show_print_the_factor_per_participant_and_per_block():
+    p = _parse(OPACITY_TEXT)
+    text = balance_text(p)
+    assert "2 displays x 2 tasks x 2 opacity = 8 cells" in text and "block size 8 runs" in text
+    per_row = text.split("factor opacity per participant (row): how often each level is seen\n", 1)[1]
+    lines = per_row.splitlines()
+    assert lines[0].split() == ["row", "faint", "strong"]
+    assert [ln.split() for ln in lines[1:9]] == [[str(i), "4", "4"] for i in range(8)]
+    per_block = text.split("factor opacity per block of 8 runs: video x level counts\n", 1)[1].splitlines()
+    assert [ln.split() for ln in per_block[1:9]] == [[str(v), "4", "4"] for v in range(1, 9)]
+    shown = describe(p)
+    assert "factor opacity (Overlay Opacity; the cell code's character 3):" in shown
+    assert "f  faint           Faint               alpha 0.25" in shown
+
+
+BAD = [
+    ("key = \"opacity\"\nlabel", "key = \"display\"\nlabel", r"factors\[0\]\.key: expected a name .* got 'display'"),
+    ("code = \"s\"\nlabel = \"Strong\"", "code = \"f\"\nlabel = \"Strong\"",
+     r"factors\[0\]\.levels\[1\]\.code: duplicate code 'f' \(also factors\[0\]\.levels\[0\]\)"),
+    ("key = \"strong\"", "key = \"faint\"", r"factors\[0\]\.levels\[1\]\.key: duplicate key 'faint'"),
+    ("overrides = { alpha = 0.25 }", "overrides = { opacity = 0.25 }",
+     r"factors\[0\]\.levels\[0\]\.overrides\.opacity: unknown field; expected some of \['alpha'"),
+    ("overrides = { alpha = 0.25 }", "overrides = { alpha = \"faint\" }",
+     r"factors\[0\]\.levels\[0\]\.overrides\.alpha: expected a number, got 'faint'"),
+    ("mode = \"combined\"", "mode = \"visible\"",
+     r"factors\[0\]\.levels\[0\]\.overrides\.alpha: a fusion setting, but no display level has mode = \"combined\""),
+    ("mode = \"combined\"", "mode = \"combined\"\nfusion = { alpha = 0.5 }",
+     r"factors\[0\]\.levels\[0\]\.overrides\.alpha: also set by display level 'combined'"),
+    ("overrides = { alpha = 0.9 }", "overrides = { count_min = 2.5 }",
+     r"levels\[1\]\.overrides\.count_min: expected a whole number of tones >= 2"),
+    ("overrides = { alpha = 0.25 }", "", r"no level of factor 'opacity' overrides anything|"),
+    ("study_videos = 8", "study_videos = 4", r"design.study_videos: 4 videos are too few for the design's 8 cells"),
+    ("study_videos = 8", "study_videos = 12", r"a Williams design over 8 cells needs a multiple of 8 videos, got 12"),
+    ("[[factors.levels]]\nkey = \"strong\"", "[[factors.levelz]]\nkey = \"strong\"",
+     r"factors\[0\]\.levelz: unknown field"),
+]
+
+
+@pytest.mark.parametrize("old,new,expected", BAD, ids=[b[2][:40] for b in BAD])
+def test_a_bad_factor_is_refused_with_one_line_naming_the_field(old, new, expected):
+    text = _edit(old, new)
+    if old == "overrides = { alpha = 0.25 }" and new == "":
+        text = _edit("overrides = { alpha = 0.9 }", "", text)
+        expected = r"factors\[0\]\.levels: no level of factor 'opacity' overrides anything"
+    with pytest.raises(InputError, match=expected) as info:
+        _parse(text)
+    assert "\n" not in str(info.value) and str(info.value).startswith("p.toml: ")
+
+
+def test_a_factor_level_the_table_never_schedules_is_refused_naming_the_level():
+    rows = [["SHf", "SLf", "CHf", "CLf"] * 2] * 2
+    table = "table = [\n" + "".join(f"  {json.dumps(r)},\n" for r in rows) + "]\n"
+    text = _edit('counterbalancing = "williams"', 'counterbalancing = "table"\nallow_unbalanced = true\n' + table)
+    with pytest.raises(InputError, match=r"p.toml: factors\[0\]\.levels\[1\]: level 'strong' of factor 'opacity' "
+                                         r"is never scheduled"):
+        _parse(text)
+
+
+def test_analysis_fixed_may_name_the_factor_and_refuses_an_unknown_term():
+    p = _parse(OPACITY_TEXT + '\n[analysis]\nfixed = "display * task + opacity + video + position"\n')
+    assert p.fixed == "display * task + opacity + video + position"
+    with pytest.raises(InputError, match=r"analysis.fixed: unknown term 'opacty'; expected terms of display, task, "
+                                         r"opacity, video, position"):
+        _parse(OPACITY_TEXT + '\n[analysis]\nfixed = "display * task * opacty"\n')
+
+
+# ---------------------------------------------------------------------- schedule.json
+
+def test_every_trial_of_a_schedule_names_its_level_and_a_block_balances_the_factor(eight):
+    p = _parse(OPACITY_TEXT)
+    block = [make_schedule(run, eight, protocol=p) for run in range(p.block_size)]
+    for s in block:
+        validate_schedule(s, source="s")
+        for t in s["trials"]:
+            assert t["factors"] == dict(p.cell(t["code"]).factors)
+        assert collections.Counter(t["factors"]["opacity"] for t in s["trials"]) == {"faint": 4, "strong": 4}
+        assert {t["factors"]["opacity"] for t in s["training"]} == {"faint", "strong"}  # spread over training
+    per_video = collections.Counter((t["number"], t["display"], t["task"], t["factors"]["opacity"])
+                                    for s in block for t in s["trials"])
+    assert len(per_video) == 8 * 8 and set(per_video.values()) == {1}
+    assert "opacity" in schedule_summary(block[0]).splitlines()[1]
+
+
+def test_the_schedule_refuses_a_trial_without_its_level_or_with_an_unknown_one(eight):
+    p = _parse(OPACITY_TEXT)
+    s = make_schedule(0, eight, protocol=p)
+    bad = json.loads(json.dumps(s))
+    bad["trials"][2]["factors"]["opacity"] = "medium"
+    with pytest.raises(InputError, match=r"s: trials\[2\]: factors: level 'medium' is not a level of factor 'opacity'"):
+        validate_schedule(bad, source="s")
+    bad = json.loads(json.dumps(s))
+    del bad["training"][0]["factors"]
+    with pytest.raises(InputError, match=r"s: training\[0\] lacks 'factors'"):
+        validate_schedule(bad, source="s")
+    bad = json.loads(json.dumps(s))
+    t = bad["trials"][0]
+    t["factors"]["opacity"] = "strong" if t["factors"]["opacity"] == "faint" else "faint"
+    with pytest.raises(InputError, match=r"s: trials\[0\]: code '...' is not the cell of display"):
+        validate_schedule(bad, source="s")
+
+
+def test_a_tone_override_sets_the_number_of_tones_of_that_levels_trials(eight):
+    text = _edit("overrides = { alpha = 0.9 }", "overrides = { count_min = 2, count_max = 2 }")
+    p = _parse(text)
+    s = make_schedule(3, eight, protocol=p)
+    for t in s["trials"] + s["training"]:
+        if t["factors"]["opacity"] == "strong":
+            assert len(t["tones"]) == 2
+        else:
+            assert 4 <= len(t["tones"]) <= 9
+    assert p.trial_tone_config({"opacity": "strong"}).count_max == 2
+    with pytest.raises(InputError, match="no level of factor 'opacity' given"):
+        p.trial_tone_config({})
+
+
+def test_training_cells_all_shows_every_cell_of_the_product(eight):
+    p = _parse(OPACITY_TEXT + "\n[training]\ncells = \"all\"\n")
+    s = make_schedule(0, eight, protocol=p)
+    assert len(s["training"]) == 8
+    assert {(t["display"], t["task"], t["factors"]["opacity"]) for t in s["training"]} == \
+        {(c.display, c.task, dict(c.factors)["opacity"]) for c in p.cells}
+    assert training_pass(s, 2, eight, protocol=p) == training_pass(s, 2, eight, protocol=p)
