@@ -98,7 +98,7 @@ def test_check_and_show_print_the_factor_per_participant_and_per_block():
 
 
 BAD = [
-    ("key = \"opacity\"\nlabel", "key = \"display\"\nlabel", r"factors\[0\]\.key: expected a name .* got 'display'"),
+    ("key = \"opacity\"\nlabel", "key = \"display\"\nlabel", r"factors\[0\]\.key: expected a new name .* got 'display'"),
     ("code = \"s\"\nlabel = \"Strong\"", "code = \"f\"\nlabel = \"Strong\"",
      r"factors\[0\]\.levels\[1\]\.code: duplicate code 'f' \(also factors\[0\]\.levels\[0\]\)"),
     ("key = \"strong\"", "key = \"faint\"", r"factors\[0\]\.levels\[1\]\.key: duplicate key 'faint'"),
