@@ -101,6 +101,9 @@ class TrialContext:
     target_keys : tuple of (str, tuple of str)
         The protocol's target kinds and the keys that mark each (``(("person", ("z",)), ("circle",
         ("x", "/")))`` in the thesis); empty: the preset ``thesis2009``'s.
+    factors : tuple of (str, str)
+        The trial's level of each extra factor of the protocol (``[[factors]]``), ``(factor, level)``;
+        empty without them.
     """
 
     phase: str
@@ -117,6 +120,7 @@ class TrialContext:
     questions: tuple[tuple[str, int], ...] = ()
     pitches: tuple[str, ...] | None = None
     target_keys: tuple[tuple[str, tuple[str, ...]], ...] = ()
+    factors: tuple[tuple[str, str], ...] = ()
 
     def keys_of(self, kind: str) -> tuple[str, ...]:
         """The keys that mark ``kind`` (empty for a kind the protocol does not have)."""

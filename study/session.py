@@ -68,7 +68,7 @@ from wisar_common.formats.protocol import preset_targets
 from wisar_common.formats.protocol_screens import POST_VIDEO_COLUMNS, Screens, Targets
 from wisar_common.formats.schedule import (ToneConfig, load_schedule, schedule_protocol, tone_task_problem,
                                            write_schedule)
-from wisar_common.formats.session import (CSV_FILES, CSV_VERSION, STATUSES, responses_format, CsvLog, ResumeState, SessionFile, run_folder_state,
+from wisar_common.formats.session import (CSV_FILES, STATUSES, csv_version_for, responses_format, CsvLog, ResumeState, SessionFile, run_folder_state,
                                           session_dir_name, session_json_damaged, trial_key)
 from wisar_common.inputs import sha256_file
 from wisar_common.outputs import errno_text, os_error
@@ -348,6 +348,29 @@ class _Runner:
         self.fusion, self._pipeline, self._flicker = self._level_pipeline(())
         # a display level with fusion settings of its own gets its own pipeline (the others share the session's)
         self._level_pipelines = {d.key: self._level_pipeline(d.fusion)[1:] for d in self.protocol.displays if d.fusion}
+        # an extra factor's levels with fusion overrides: a pipeline per (display level, those overrides), made
+        # when a trial first needs it (_trial_pipeline); a command-line setting may not undo what a level varies
+        self._factor_pipelines: dict = {}
+        cfg = self.config
+        for f in self.protocol.factors:
+            for lv in f.levels:
+                for k, _ in lv.fusion:
+                    if getattr(cfg, k) is not None:
+                        raise InputError(f"--{k.replace('_', '-')}: protocol {self.protocol.name!r}'s factor "
+                                         f"{f.key!r} sets {k} per trial (level {lv.key!r}); leave the option out")
+
+    def _trial_pipeline(self, display: str, levels) -> tuple[FramePipeline, Flicker]:
+        """The pipeline and flicker of a trial of display level ``display`` at the extra factors' ``levels``
+        (:class:`wisar_common.formats.protocol.FactorLevel`s): the display level's fusion settings, then the
+        factor levels' fusion overrides (the protocol keeps them apart), then the session's options."""
+        level = self.protocol.display(display)
+        fusion = tuple(kv for lv in levels for kv in lv.fusion)
+        if not fusion or level.mode != "combined":
+            return self._level_pipelines.get(level.key, (self._pipeline, self._flicker))
+        key = (level.key, fusion)
+        if key not in self._factor_pipelines:
+            self._factor_pipelines[key] = self._level_pipeline(level.fusion + fusion)[1:]
+        return self._factor_pipelines[key]
 
     def _level_pipeline(self, level_fusion) -> tuple[FusionSettings, FramePipeline, Flicker]:
         cfg = self.config
@@ -383,7 +406,7 @@ class _Runner:
                 "run": cfg.run, "status": "running", "software_version": __version__,
                 "started_at": _now_iso(), "ended_at": None})
             self.session.save()  # at once: from here on the folder is a session that --resume can continue
-        formats = dict(CSV_FILES, responses=responses_format(self.protocol.questions))
+        formats = dict(CSV_FILES, responses=responses_format(self.protocol.questions, self.protocol.factors))
         self.logs = {name: CsvLog.open(self.folder, fmt) for name, fmt in formats.items()}
         d = self.session.data
         previous = d.get("status")
@@ -392,7 +415,7 @@ class _Runner:
         d.update({"run": cfg.run, "status": "running", "agent": self.agent_name, "clock": self.clock.name,
                   "audio": self.sink.name,
                   "fusion": self.fusion.to_dict(), "ir_input": self.sset.ir_input_settings().to_dict(),
-                  "protocol": self.protocol.to_record(), "csv_version": CSV_VERSION,
+                  "protocol": self.protocol.to_record(), "csv_version": csv_version_for(self.protocol),
                   "ir_input_description": self.sset.ir_input_settings().describe(),
                   "set": {"name": self.sset.name, "path": str(self.sset.root),
                           "manifest_sha256": self.sset.manifest_sha256(),
@@ -559,10 +582,11 @@ class _Runner:
             self._targets[video.id] = _read_targets(video.targets)
         return self._targets[video.id]
 
-    def _composer(self, display: str, fps: float) -> Callable:
-        """The composer of display level ``display`` of the protocol (its mode, its pipeline)."""
+    def _composer(self, display: str, fps: float, levels=()) -> Callable:
+        """The composer of display level ``display`` of the protocol (its mode, its pipeline) at the extra
+        factors' ``levels``."""
         level = self.protocol.display(display)
-        pipeline, flicker = self._level_pipelines.get(level.key, (self._pipeline, self._flicker))
+        pipeline, flicker = self._trial_pipeline(display, levels)
         return frame_composer(level.mode, pipeline, flicker, fps=fps, size=self.display.video_area, fit_only=True)
 
     def _unseen(self) -> bool:
@@ -576,14 +600,14 @@ class _Runner:
             self._cal_sha = sha256_file(self.sset.calibration)
         return self._cal_sha
 
-    def _frames(self, video, display_mode: str) -> interfaces.Frames:
+    def _frames(self, video, display_mode: str, levels=()) -> interfaces.Frames:
         """The trial's frames: none when nobody sees them (:meth:`_unseen`: one black frame of the composed
         size), from the shared frame cache, or composed now (:class:`FrameSource`).
 
         The cache (``run_session(frame_cache=)``) serves only the virtual clock, where no frame is ever
         dropped and so every trial of a video composes the same frames (:mod:`study.frame_cache`).
         """
-        compose = self._composer(display_mode, video.fps)
+        compose = self._composer(display_mode, video.fps, levels)
         if self._unseen():
             # the composed frame's shape, from one blank pair of the calibration's sizes (nothing decoded)
             (W, H), (w, h) = self._pipeline.visible_size, self._pipeline.ir_size
@@ -592,7 +616,7 @@ class _Runner:
         if self.frame_cache is not None and self.clock.name == "virtual":
             # the level's own pipeline and flicker (a level may carry fusion settings of its own)
             level = self.protocol.display(display_mode)
-            pipeline, flicker = self._level_pipelines.get(level.key, (self._pipeline, self._flicker))
+            pipeline, flicker = self._trial_pipeline(display_mode, levels)
             key = self.frame_cache.key(
                 visible=video.visible, ir=video.ir, n_frames=video.frames, display=display_mode, fps=video.fps,
                 area=tuple(self.display.video_area), fusion=(level.mode, flicker.on_s, flicker.off_s),
@@ -616,6 +640,9 @@ class _Runner:
         if attempt > 1:
             self.event("trial_interrupted", **dict(base, attempt=attempt - 1),
                        detail="resumed: the video is shown again from its start")
+        # the extra factors' levels of this trial (an unknown or missing level: an error naming it)
+        levels = self.protocol.factor_levels(spec.get("factors")) if self.protocol.factors or "factors" in spec else ()
+        factor_columns = {f.key: lv.key for f, lv in zip(self.protocol.factors, levels)}
         self.attempts[key] = attempt
         self.progress(phase=phase, trial=trial_no, **{"pass": pass_no}, attempt=attempt, video_id=video.id)
         ctx = TrialContext(phase=phase, trial=trial_no, training_pass=pass_no, video_id=video.id,
@@ -624,14 +651,15 @@ class _Runner:
                            tones=tuple(dict(t) for t in spec["tones"]),
                            questions=tuple((q.key, q.max) for q in self.protocol.questions),
                            pitches=self.protocol.task(spec["task"]).pitches,
-                           target_keys=tuple((k.kind, k.keys) for k in self.protocol.targets.kinds))
+                           target_keys=tuple((k.kind, k.keys) for k in self.protocol.targets.kinds),
+                           factors=tuple(factor_columns.items()))
         pitches = self.protocol.task(spec["task"]).pitches
         screens = self.protocol.screens
         title, paras = forms.tone_announcement(screens, pitches)
         self.text_screen(f"announce_{spec['task']}", phase, title, paras, hint=screens.announce_hint, **ids)
         self.source.on_video(ctx)
         self.screen(f"video_{spec['display']}", phase, **ids)
-        frames = self._frames(video, spec["display"])
+        frames = self._frames(video, spec["display"], levels)
         events = self.logs["events"]
         try:
             display = UnseenVideoDisplay(self.display) if self._unseen() else self.display
@@ -640,7 +668,8 @@ class _Runner:
                              tones=ctx.tones, confirmation_s=self.config.confirmation_s,
                              confirmations=self.protocol.targets.confirmations,
                              marking_keys=self.protocol.targets.marking_keys,
-                             on_start=self.source.on_video_start, screenshot_name=f"video_{spec['display']}",
+                             on_start=self.source.on_video_start,
+                             screenshot_name="_".join((f"video_{spec['display']}", *factor_columns.values())),
                              abort_keys=self.abort_keys, limits=TimingLimits(self.config.max_dropped_fraction,
                                                                         self.config.max_late_periods))
         finally:
@@ -676,7 +705,7 @@ class _Runner:
             answers[extra.key] = q.value
         self.logs["responses"].write(dict(
             run=self.config.run, phase=phase, trial=trial_no, attempt=attempt, video_id=video.id,
-            number=video.number, display=spec["display"], task=spec["task"], t_s=self.clock.now(),
+            number=video.number, display=spec["display"], task=spec["task"], **factor_columns, t_s=self.clock.now(),
             frames_shown=timing["frames_shown"], frames_dropped=timing["frames_dropped"],
             late_max_ms=round(timing["late_max_ms"], 3), timing_ok=int(timing["timing_ok"]),
             **{"pass": pass_no}, **answers))

@@ -214,8 +214,8 @@ def test_a_session_written_before_protocols_and_csv_versions_stays_readable():
 
 
 def test_a_session_of_a_newer_csv_version_is_refused_naming_the_field(tmp_path):
-    with pytest.raises(InputError, match="field 'csv_version' must be a CSV format version 1-2"):
-        S.validate_session({"status": "completed", "csv_version": 3}, tmp_path / "session.json")
+    with pytest.raises(InputError, match="field 'csv_version' must be a CSV format version 1-3"):
+        S.validate_session({"status": "completed", "csv_version": 4}, tmp_path / "session.json")
 
 
 def test_the_responses_format_puts_protocol_questions_before_t_s():
@@ -459,7 +459,7 @@ def test_a_session_of_another_protocol_shows_its_modes_and_asks_its_questions(sh
                                        clock="virtual", window_size=(320, 240), protocol=str(path)),
                          agent=OracleAgent())
     session = json.loads((folder / "session.json").read_text())
-    assert session["status"] == "completed" and session["csv_version"] == S.CSV_VERSION
+    assert session["status"] == "completed" and session["csv_version"] == S.CSV_VERSION_NO_FACTORS == 2
     assert session["protocol"]["text"] == VISIBLE_IR
     assert session["protocol"]["sha256"] == hashlib.sha256(VISIBLE_IR.encode()).hexdigest()
     sched = json.loads((folder / "schedule.json").read_text())

@@ -204,3 +204,86 @@ def test_training_cells_all_shows_every_cell_of_the_product(eight):
     assert {(t["display"], t["task"], t["factors"]["opacity"]) for t in s["training"]} == \
         {(c.display, c.task, dict(c.factors)["opacity"]) for c in p.cells}
     assert training_pass(s, 2, eight, protocol=p) == training_pass(s, 2, eight, protocol=p)
+
+
+# ---------------------------------------------------------------------- the runner and the session files
+
+def _first_shown(schedule, display, level):
+    """The video of the first trial (training pass 1, then the study) shown at ``display`` and opacity ``level``."""
+    for t in schedule["training"] + schedule["trials"]:
+        if t["display"] == display and t["factors"]["opacity"] == level:
+            return t["video_id"]
+    raise AssertionError(f"no {display} trial at {level}")
+
+
+def _composed_first_frame(stim, video_id, alpha, size):
+    """Frame 0 of ``video_id`` as the combined display composes it at overlay opacity ``alpha``."""
+    from stimuli.fusion import FramePipeline
+    from study.composer import combined_settings, frame_composer
+    from study.presentation import FrameSource
+    from wisar_common.formats.calibration import load_calibration
+
+    video = stim.video(video_id)
+    fusion = combined_settings(stim, level_fusion=(("alpha", alpha),))
+    pipe = FramePipeline(load_calibration(stim.calibration), ir_input=stim.ir_input_settings()).replace(
+        threshold=fusion.threshold, alpha=fusion.alpha, hue_deg=fusion.hue_deg)
+    from stimuli.fusion import Flicker
+    compose = frame_composer("combined", pipe, Flicker(fusion.flicker_on_s, fusion.flicker_off_s), fps=video.fps,
+                             size=size, fit_only=True)
+    src = FrameSource(video.visible, video.ir, compose=compose, n_frames=video.frames, reserve_cpu=False)
+    try:
+        return src.get(0)
+    finally:
+        src.close()
+
+
+def test_an_oracle_session_applies_each_trials_level_and_logs_it(short_synth_set, tmp_path):
+    import cv2
+
+    from study.agents import OracleAgent
+    from study.display import confirmation_band_px
+    from study.session import SessionConfig, run_session
+    from tests.helpers.files import header, rows
+    from wisar_common.formats import session as S
+
+    path = tmp_path / "opacity.toml"
+    path.write_text(OPACITY_TEXT, encoding="utf-8")
+    shots = tmp_path / "shots"
+    folder = run_session(SessionConfig(run=5, set_path=short_synth_set, sessions_dir=tmp_path / "s", audio="none",
+                                       clock="virtual", window_size=(320, 240), protocol=str(path),
+                                       screenshots_dir=shots), agent=OracleAgent())
+    session = json.loads((folder / "session.json").read_text())
+    assert session["status"] == "completed" and session["csv_version"] == S.CSV_VERSION == 3
+    assert header(folder / "responses.csv")[7:10] == ["display", "task", "opacity"]
+    sched = json.loads((folder / "schedule.json").read_text())
+    study = [r for r in rows(folder / "responses.csv") if r["phase"] == "study"]
+    by_position = {t["position"]: t for t in sched["trials"]}
+    assert [r["opacity"] for r in study] == [by_position[int(r["trial"])]["factors"]["opacity"] for r in study]
+    assert collections.Counter(r["opacity"] for r in study) == {"faint": 4, "strong": 4}
+    # the combined display's screenshots at each level are the frames composed at that level's alpha, not the other's
+    stim = load_set(short_synth_set)
+    size = (320, 240 - confirmation_band_px(240))
+    for level, alpha, other in (("faint", 0.25, 0.9), ("strong", 0.9, 0.25)):
+        shot = cv2.imread(str(shots / f"video_combined_{level}.png"))
+        video_id = _first_shown(sched, "combined", level)
+        scores = {a: float(cv2.matchTemplate(shot, _composed_first_frame(stim, video_id, a, size),
+                                             cv2.TM_SQDIFF_NORMED).min()) for a in (alpha, other)}
+        assert scores[alpha] < 1e-4 < scores[other], (level, scores)
+    assert (shots / "video_side_by_side_faint.png").is_file()
+    # the table's level reached the composer: an unknown level in the schedule is an error naming it
+    bad = json.loads((folder / "schedule.json").read_text())
+    bad["trials"][0]["factors"]["opacity"] = "medium"
+    with pytest.raises(InputError, match="level 'medium' is not a level of factor 'opacity'"):
+        validate_schedule(bad, source="schedule.json")
+
+
+def test_a_command_line_setting_the_factor_varies_is_refused_naming_the_option(short_synth_set, tmp_path):
+    from study.agents import OracleAgent
+    from study.session import SessionConfig, run_session
+
+    path = tmp_path / "opacity.toml"
+    path.write_text(OPACITY_TEXT, encoding="utf-8")
+    with pytest.raises(InputError, match=r"--alpha: protocol 'opacity-2x2x2'\'s factor 'opacity' sets alpha per trial"):
+        run_session(SessionConfig(run=0, set_path=short_synth_set, sessions_dir=tmp_path / "s", audio="none",
+                                  clock="virtual", window_size=(320, 240), protocol=str(path), alpha=0.5),
+                    agent=OracleAgent())

@@ -56,8 +56,17 @@ from wisar_common.outputs import write_json_atomic
 SESSION_FORMAT = "wisar-session/1"
 #: The version of the session's CSV files, recorded in session.json ``csv_version``. 1: before the
 #: protocol file (no ``csv_version`` field); 2: responses.csv may carry the protocol's post-video
-#: questions as extra columns before ``t_s``. A reader reads every version up to this one.
-CSV_VERSION = 2
+#: questions as extra columns before ``t_s``; 3: responses.csv of a protocol with extra factors
+#: (``[[factors]]``) has a column per factor (its level) after ``task`` (a session of a protocol without
+#: them is written as version 2, unchanged). A reader reads every version up to this one.
+CSV_VERSION = 3
+#: The version a session of a protocol without extra factors writes (its files are those of version 2).
+CSV_VERSION_NO_FACTORS = 2
+
+
+def csv_version_for(protocol) -> int:
+    """The ``csv_version`` a session of ``protocol`` writes: 3 with extra factors, 2 without."""
+    return CSV_VERSION if getattr(protocol, "factors", ()) else CSV_VERSION_NO_FACTORS
 
 #: Session status values in session.json.
 STATUSES = ("running", "completed", "aborted", "interrupted")
@@ -505,16 +514,20 @@ def validate_session(data: Mapping[str, Any], path: str | os.PathLike) -> None:
                          f"reads those), got {version!r}; a newer wisar wrote it: analyse it with that version")
 
 
-def responses_format(questions=()) -> CsvFormat:
-    """responses.csv's format with a protocol's post-video questions (their keys) as extra columns before ``t_s``.
+def responses_format(questions=(), factors=()) -> CsvFormat:
+    """responses.csv's format with a protocol's post-video questions (their keys) as extra columns before ``t_s``
+    and its extra factors (their keys: the trial's level, text) after ``task``.
 
     Old sessions (``csv_version`` 1, no extra columns) read with it too: :func:`read_table` needs
     only the columns of :data:`RESPONSES_CSV`, and the extra ones are kept when present.
     """
     keys = tuple(q.key if hasattr(q, "key") else str(q) for q in questions)
-    if not keys:
+    factor_keys = tuple(f.key if hasattr(f, "key") else str(f) for f in factors)
+    if not keys and not factor_keys:
         return RESPONSES_CSV
-    return CsvFormat(RESPONSES_CSV.filename, RESPONSE_COLUMNS[:-1] + keys + RESPONSE_COLUMNS[-1:],
+    at = RESPONSE_COLUMNS.index("task") + 1
+    columns = RESPONSE_COLUMNS[:at] + factor_keys + RESPONSE_COLUMNS[at:]
+    return CsvFormat(RESPONSES_CSV.filename, columns[:-1] + keys + columns[-1:],
                      RESPONSES_CSV.numeric + keys, RESPONSES_CSV.fsync)
 
 
