@@ -287,3 +287,88 @@ def test_a_command_line_setting_the_factor_varies_is_refused_naming_the_option(s
         run_session(SessionConfig(run=0, set_path=short_synth_set, sessions_dir=tmp_path / "s", audio="none",
                                   clock="virtual", window_size=(320, 240), protocol=str(path), alpha=0.5),
                     agent=OracleAgent())
+
+
+# ---------------------------------------------------------------------- the simulated participant
+
+PARAMS = DATA / "params" / "opacity.toml"
+
+
+def test_participant_parameters_per_factor_level_and_a_missing_level_refused_by_name(tmp_path):
+    from wisar.simulation.params import check_levels, load_params
+
+    p = _parse(OPACITY_TEXT)
+    params = load_params(PARAMS)
+    check_levels(params, p)
+    strong = params.factor_level("opacity", "strong")
+    assert (strong.detection_logit, strong.false_alarm_factor) == (0.8, 1.6)
+    with pytest.raises(InputError, match=r"no parameters for level 'faint' of factor 'opacity'; add a "
+                                         r"\[levels\.opacity\.faint\] table"):
+        check_levels(load_params(), p)
+    half = tmp_path / "half.toml"
+    half.write_text(PARAMS.read_text().split("[levels.opacity.strong]")[0] + "[levels.opacity.strong]\n"
+                    "detection_logit = 0.8\n", encoding="utf-8")
+    with pytest.raises(InputError, match=r"'levels.opacity.strong' lacks 'reaction_factor'"):
+        load_params(half)
+
+
+def _opacity_inputs():
+    from wisar.simulation.profiles import ProfileSet, schedule_trials, thesis_like_videos
+
+    videos = thesis_like_videos(duration_s=60.0, n_videos=8)
+    return videos, schedule_trials(ProfileSet(videos), protocol=_parse(OPACITY_TEXT))
+
+
+def test_the_models_per_trial_and_vectorised_paths_give_the_factors_effects_alike():
+    # model.py's functions (simulate_trials, the agent's path) and fast.py's vectorised draws, per opacity level:
+    # the same means within their standard errors, and the strong level's false alarms 1.6 x the faint's
+    import numpy as np
+    import pandas as pd
+
+    from wisar.simulation.fast import draw_study, simulate_trials, study_design
+    from wisar.simulation.params import load_params
+
+    params = load_params(PARAMS)
+    videos, schedule = _opacity_inputs()
+    runs = range(8)
+    agent = pd.concat([simulate_trials(params, runs=runs, seed=s, videos=videos, schedule=schedule)
+                       for s in range(25)], ignore_index=True)
+    design = study_design(params, runs=runs, videos=videos, schedule=schedule)
+    assert list(design.trials.columns) == ["run", "video", "number", "position", "display", "task", "opacity"]
+    assert (design.trials["opacity"].to_numpy() == agent.loc[:len(design.trials) - 1, "opacity"].to_numpy()).all()
+    fast = pd.concat([design.trials.assign(**draw_study(design, np.random.default_rng([1, rep])))
+                      for rep in range(25)], ignore_index=True)
+    for resp in ("false_positives", "hits", "miscounted_tones"):
+        for level in ("faint", "strong"):
+            a = agent.loc[agent["opacity"] == level, resp]
+            b = fast.loc[fast["opacity"] == level, resp]
+            se = np.sqrt(a.var() / len(a) + b.var() / len(b))
+            assert abs(a.mean() - b.mean()) < 4 * se, (resp, level)
+    for frame in (agent, fast):
+        fp = frame.groupby("opacity")["false_positives"].mean()
+        assert 1.3 < fp["strong"] / fp["faint"] < 2.0  # 1.6 set
+        hits = frame.groupby("opacity")["hits"].mean()
+        assert hits["strong"] > hits["faint"]
+    # the model's false-alarm rate of a trial is the display's x the task's x the level's, exactly
+    from wisar.simulation.model import tone_error_probability
+    from wisar.simulation.model import draw_subject
+
+    subject = draw_subject(params, seed=0, run=0)
+    base = tone_error_probability(display="combined", task="two_tone", subject=subject, params=params)
+    strong = tone_error_probability(display="combined", task="two_tone", subject=subject, params=params,
+                                    factors=(("opacity", "strong"),))
+    assert strong == pytest.approx(min(base * 1.3, params.tones.max_prob))
+
+
+def test_a_simulated_session_of_the_factor_protocol_through_the_runner(short_synth_set, tmp_path):
+    from study.session import SessionConfig, run_session
+    from tests.helpers.files import rows
+    from wisar.simulation.agent import make_model_agent
+
+    path = tmp_path / "opacity.toml"
+    path.write_text(OPACITY_TEXT, encoding="utf-8")
+    folder = run_session(SessionConfig(run=2, set_path=short_synth_set, sessions_dir=tmp_path / "s", audio="none",
+                                       clock="virtual", window_size=(320, 240), protocol=str(path)),
+                         agent=make_model_agent(run=2, seed=0, params_path=PARAMS))
+    study = [r for r in rows(folder / "responses.csv") if r["phase"] == "study"]
+    assert len(study) == 8 and {r["opacity"] for r in study} == {"faint", "strong"}

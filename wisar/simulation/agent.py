@@ -61,7 +61,8 @@ class ModelAgent:
             self._plans[key] = plan_trial(table, display=trial.display, task=trial.task,
                                           duration_s=trial.frames / trial.fps, subject=self.subject,
                                           params=self.params, rng=rng,
-                                          keys=dict(trial.target_keys) if trial.target_keys else None)
+                                          keys=dict(trial.target_keys) if trial.target_keys else None,
+                                          factors=trial.factors)
         return self._plans[key]
 
     def plan_video(self, trial: TrialContext) -> Sequence[KeyPress]:
@@ -72,7 +73,8 @@ class ModelAgent:
         key = _trial_keys(trial)
         tones = tone_reports(tones_presented, display=trial.display, task=trial.task, subject=self.subject,
                              params=self.params, rng=rng_for(self.seed, self.run, STREAM_TONES, *key),
-                             pitches=trial.pitches if trial.pitches is not None else scheduled_pitches(trial.tones))
+                             pitches=trial.pitches if trial.pitches is not None else scheduled_pitches(trial.tones),
+                             factors=trial.factors)
         position = trial.trial if trial.phase == "study" else 1
         return post_video_answers(plan, tones, display=trial.display, task=trial.task, position=position,
                                   subject=self.subject, params=self.params,

@@ -68,20 +68,23 @@ def simulate_trials(params: ParticipantParams, *, runs: Sequence[int], seed: int
             vid = by_id[trial["video_id"]]
             key = (PHASE_CODES["study"], 0, int(trial["position"]), vid.video_id)
             display, task = trial["display"], trial["task"]
+            factors = tuple(trial.get("factors", {}).items())  # the extra factors' levels, the protocol's order
             plan = plan_trial(tables[vid.video_id], display=display, task=task, duration_s=vid.duration_s,
-                              subject=subject, params=params, rng=rng_for(seed, run, STREAM_TRIAL, *key))
+                              subject=subject, params=params, rng=rng_for(seed, run, STREAM_TRIAL, *key),
+                              factors=factors)
             pitches = scheduled_pitches(trial["tones"])
             presented = {p: 0 for p in pitches}
             for tone in trial["tones"]:
                 if float(tone["onset_s"]) < vid.duration_s:
                     presented[tone["pitch"]] += 1
             tones = tone_reports(presented, display=display, task=task, subject=subject, params=params,
-                                 rng=rng_for(seed, run, STREAM_TONES, *key), pitches=pitches)
+                                 rng=rng_for(seed, run, STREAM_TONES, *key), pitches=pitches, factors=factors)
             answers = post_video_answers(plan, tones, display=display, task=task, position=int(trial["position"]),
                                          subject=subject, params=params, rng=rng_for(seed, run, STREAM_POST, *key))
             rows.append({
                 "run": run, "video": vid.video_id, "number": vid.number, "position": int(trial["position"]),
-                "display": display, "task": task, "targets": len(plan.targets), "hits": plan.n_detected,
+                "display": display, "task": task, **dict(factors), "targets": len(plan.targets),
+                "hits": plan.n_detected,
                 "misses": plan.n_missed, "false_positives": len(plan.false_alarm_s),
                 "tones_presented": sum(presented.values()), "miscounted_tones": tones.miscounted,
                 "missed_reported": answers.missed_reported,
@@ -168,21 +171,30 @@ def study_design(params: ParticipantParams, *, runs: Sequence[int], videos: Sequ
     tables = {v.video_id: target_table(v.targets, fps=v.fps) for v in videos}
     cache: dict[tuple, tuple] = {}
     rows, run_idx, two, pos, ntar, nh, nl, dur = [], [], [], [], [], [], [], []
+    factor_keys: tuple[str, ...] = ()
     fa_rate, tone_p, tone_base = [], [], []
     p_trial, p_logit, p_time, p_dis, p_ok = [], [], [], [], []
     for i, run in enumerate(runs):
         for trial in schedule(int(run)):
             vid = by_id[trial["video_id"]]
             display, task = trial["display"], trial["task"]
+            factors = tuple(trial.get("factors", {}).items())  # the extra factors' levels, the protocol's order
+            factor_keys = tuple(k for k, _ in factors)
             t = len(rows)
-            rows.append((int(run), vid.video_id, vid.number, int(trial["position"]), display, task))
+            rows.append((int(run), vid.video_id, vid.number, int(trial["position"]), display, task,
+                         *(lv for _, lv in factors)))
             run_idx.append(i)
             d_level, t_level = params.display_level(display), params.task_level(task)
             two_pitches = len(scheduled_pitches(trial["tones"])) == 2
             two.append(two_pitches)
             # the same products, in the same order, as false_alarm_presses and tone_error_probability
-            fa_rate.append(d_level.false_alarms_per_min * t_level.false_alarm_factor)
-            tone_p.append(t_level.tone_error_prob * d_level.tone_error_factor)
+            if factors:
+                effect = params.factor_effect(factors)
+                fa_rate.append(d_level.false_alarms_per_min * t_level.false_alarm_factor * effect.false_alarm_factor)
+                tone_p.append(t_level.tone_error_prob * d_level.tone_error_factor * effect.tone_error_factor)
+            else:
+                fa_rate.append(d_level.false_alarms_per_min * t_level.false_alarm_factor)
+                tone_p.append(t_level.tone_error_prob * d_level.tone_error_factor)
             tone_base.append(d_level.tone_base(task, display=display))
             pos.append(int(trial["position"]))
             dur.append(vid.duration_s)
@@ -190,10 +202,10 @@ def study_design(params: ParticipantParams, *, runs: Sequence[int], videos: Sequ
             low = sum(1 for tone in trial["tones"] if tone["pitch"] == "low" and float(tone["onset_s"]) < vid.duration_s)
             nh.append(high)
             nl.append(low if two_pitches else 0)
-            key = (vid.video_id, display, task)
+            key = (vid.video_id, display, task, factors)
             if key not in cache:
                 table = tables[vid.video_id]
-                logit, pt, pd_ = detection_terms(table, display=display, task=task, params=params)
+                logit, pt, pd_ = detection_terms(table, display=display, task=task, params=params, factors=factors)
                 window = press_windows_s(table, duration_s=vid.duration_s, params=params)
                 cache[key] = (logit, pt, pd_, pressable(window, params))
             logit, pt, pd_, ok = cache[key]
@@ -206,7 +218,7 @@ def study_design(params: ParticipantParams, *, runs: Sequence[int], videos: Sequ
     cat = (lambda parts, dtype: np.concatenate(parts).astype(dtype) if parts else np.zeros(0, dtype))
     return StudyDesign(
         params=params, runs=np.asarray(list(runs), dtype=int),
-        trials=pd.DataFrame(rows, columns=["run", "video", "number", "position", "display", "task"]),
+        trials=pd.DataFrame(rows, columns=["run", "video", "number", "position", "display", "task", *factor_keys]),
         trial_run=np.asarray(run_idx, int), two_tone=np.asarray(two, bool), fa_rate=np.asarray(fa_rate, float),
         tone_error_prob=np.asarray(tone_p, float), tone_base=np.asarray(tone_base, float),
         position=np.asarray(pos, int), n_targets=np.asarray(ntar, int), n_high=np.asarray(nh, int),

@@ -208,7 +208,7 @@ def logistic(x: np.ndarray) -> np.ndarray:
 
 
 def detection_probabilities(table: pd.DataFrame, *, display: str, task: str,
-                            subject: SubjectTraits, params: ParticipantParams) -> np.ndarray:
+                            subject: SubjectTraits, params: ParticipantParams, factors=()) -> np.ndarray:
     """P(detect) of each target of :func:`target_table`, shape (n_targets,).
 
     P = logistic(notice logit) x logistic(view_slope * ln(view_s / half_view_s))
@@ -216,13 +216,18 @@ def detection_probabilities(table: pd.DataFrame, *, display: str, task: str,
     """
     if len(table) == 0:
         return np.zeros(0)
-    logit, p_time, p_distract = detection_terms(table, display=display, task=task, params=params)
+    logit, p_time, p_distract = detection_terms(table, display=display, task=task, params=params, factors=factors)
     return logistic(logit + subject.detection_logit) * p_time * (1.0 - p_distract)
 
 
 def detection_terms(table: pd.DataFrame, *, display: str, task: str,
-                    params: ParticipantParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                    params: ParticipantParams, factors=()) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The parts of :func:`detection_probabilities` that do not depend on the subject.
+
+    ``factors``: the trial's levels of the protocol's extra factors, ``(factor, level)`` pairs
+    (``TrialContext.factors``); their ``detection_logit`` shifts add to the display's and the task's
+    (:meth:`~wisar.simulation.params.ParticipantParams.factor_effect`). The same holds for the
+    ``factors`` of the reaction, false-alarm and tone functions below (their factors multiply).
 
     Returns ``(logit, p_time, p_distract)``, each shape (n_targets,): the
     notice log-odds without the subject's skill, P(enough time) and
@@ -243,6 +248,8 @@ def detection_terms(table: pd.DataFrame, *, display: str, task: str,
     logit += np.array([d.variant_shift(v) for v in table["variant"]])
     logit += d.size_logit_per_log * np.log(np.maximum(table["size_px"].to_numpy(float), 1e-3) / d.reference_size_px)
     logit += params.task_level(task).detection_logit
+    if factors:
+        logit += params.factor_effect(factors).detection_logit
     view_s = np.maximum(table["view_s"].to_numpy(float), 1e-6)
     p_time = logistic(d.view_slope_per_log * np.log(view_s / d.half_view_s))
     hot = np.isin(where, ("ir", "both"))
@@ -253,7 +260,7 @@ def detection_terms(table: pd.DataFrame, *, display: str, task: str,
 
 
 def reaction_times_s(n: int, *, display: str, task: str, limit_s: np.ndarray, subject: SubjectTraits,
-                     params: ParticipantParams, rng: np.random.Generator) -> np.ndarray:
+                     params: ParticipantParams, rng: np.random.Generator, factors=()) -> np.ndarray:
     """Lognormal reaction times (seconds after the target enters view), truncated at ``limit_s``.
 
     Drawn by inverse CDF from the lognormal restricted to ``(0, limit_s]``, so
@@ -269,6 +276,8 @@ def reaction_times_s(n: int, *, display: str, task: str, limit_s: np.ndarray, su
     median = r.median_s * subject.reaction_factor
     median *= params.display_level(display).reaction_factor
     median *= params.task_level(task).reaction_factor
+    if factors:
+        median *= params.factor_effect(factors).reaction_factor
     mu, sd = math.log(median), max(r.log_sd, 1e-9)
     limit_s = np.asarray(limit_s, float)
     top = ndtr((np.log(limit_s) - mu) / sd)
@@ -326,7 +335,8 @@ FALSE_ALARM_REDRAWS = 50
 
 def false_alarm_presses(table: pd.DataFrame, *, display: str, task: str, duration_s: float,
                         subject: SubjectTraits, params: ParticipantParams, rng: np.random.Generator,
-                        keys: Mapping[str, Sequence[str]] | None = None) -> tuple[list[float], list[str]]:
+                        keys: Mapping[str, Sequence[str]] | None = None,
+                        factors=()) -> tuple[list[float], list[str]]:
     """False-alarm presses of one video: times (seconds) and keys.
 
     The number is Poisson with mean rate_per_min x duration_s / 60 (rate by
@@ -344,6 +354,8 @@ def false_alarm_presses(table: pd.DataFrame, *, display: str, task: str, duratio
     fa = params.false_alarms
     rate = params.display_level(display).false_alarms_per_min
     rate *= params.task_level(task).false_alarm_factor
+    if factors:
+        rate *= params.factor_effect(factors).false_alarm_factor
     lam = rate * subject.false_alarm_factor * duration_s / 60.0
     lam *= trial_factor(fa.trial_cv, rng)
     n = int(rng.poisson(lam))
@@ -396,7 +408,7 @@ def pressable(window_s: np.ndarray, params: ParticipantParams) -> np.ndarray:
 
 def plan_trial(table: pd.DataFrame, *, display: str, task: str, duration_s: float,
                subject: SubjectTraits, params: ParticipantParams, rng: np.random.Generator,
-               keys: Mapping[str, Sequence[str]] | None = None) -> TrialPlan:
+               keys: Mapping[str, Sequence[str]] | None = None, factors=()) -> TrialPlan:
     """Draw what the participant does during one video (detections, presses, false alarms).
 
     Parameters
@@ -412,9 +424,11 @@ def plan_trial(table: pd.DataFrame, *, display: str, task: str, duration_s: floa
     rng : numpy.random.Generator
     keys : mapping of str to sequence of str, optional
         The protocol's target kind -> marking keys (``TrialContext.target_keys``); None: the preset's.
+    factors : sequence of (str, str), optional
+        The trial's levels of the protocol's extra factors (``TrialContext.factors``).
     """
     keys = _preset_keys() if keys is None else keys
-    p = detection_probabilities(table, display=display, task=task, subject=subject, params=params)
+    p = detection_probabilities(table, display=display, task=task, subject=subject, params=params, factors=factors)
     detected = rng.random(len(table)) < p
     enter = table["enter_s"].to_numpy(float)
     kinds = table["kind"].to_numpy()
@@ -424,10 +438,10 @@ def plan_trial(table: pd.DataFrame, *, display: str, task: str, duration_s: floa
     idx = np.flatnonzero(detected)
     if len(idx):
         rt = reaction_times_s(len(idx), display=display, task=task, limit_s=limit[idx], subject=subject,
-                              params=params, rng=rng)
+                              params=params, rng=rng, factors=factors)
         press[idx] = enter[idx] + rt
     fa_s, fa_keys = false_alarm_presses(table, display=display, task=task, duration_s=duration_s,
-                                        subject=subject, params=params, rng=rng, keys=keys)
+                                        subject=subject, params=params, rng=rng, keys=keys, factors=factors)
     presses = [KeyPress(float(t), subject.key_for(kind, keys)) for t, kind in zip(press[idx], kinds[idx])
                if subject.key_for(kind, keys) is not None]
     presses += [KeyPress(t, k) for t, k in zip(fa_s, fa_keys)]
@@ -454,7 +468,7 @@ class ToneOutcome:
 
 
 def tone_error_probability(*, display: str, task: str, subject: SubjectTraits, params: ParticipantParams,
-                           factor: float = 1.0) -> float:
+                           factor: float = 1.0, factors=()) -> float:
     """Probability that one tone is mis-handled (see ``[tones]`` in the parameters).
 
     ``factor`` is the trial's multiplier (:func:`trial_factor`); the result is
@@ -463,6 +477,8 @@ def tone_error_probability(*, display: str, task: str, subject: SubjectTraits, p
     t = params.tones
     p = params.task_level(task).tone_error_prob
     p *= params.display_level(display).tone_error_factor
+    if factors:
+        p *= params.factor_effect(factors).tone_error_factor
     return float(min(p * subject.tone_error_factor * factor, t.max_prob))
 
 
@@ -474,7 +490,7 @@ def scheduled_pitches(tones) -> tuple[str, ...]:
 
 def tone_reports(presented: Mapping[str, int], *, display: str, task: str, subject: SubjectTraits,
                  params: ParticipantParams, rng: np.random.Generator,
-                 pitches: tuple[str, ...] | None = None) -> ToneOutcome:
+                 pitches: tuple[str, ...] | None = None, factors=()) -> ToneOutcome:
     """Draw the counts reported after a trial from the tones actually presented.
 
     The trial's error probability is :func:`tone_error_probability` with a
@@ -488,7 +504,7 @@ def tone_reports(presented: Mapping[str, int], *, display: str, task: str, subje
     """
     t = params.tones
     p_err = tone_error_probability(display=display, task=task, subject=subject, params=params,
-                                   factor=trial_factor(t.trial_cv, rng))
+                                   factor=trial_factor(t.trial_cv, rng), factors=factors)
     if pitches is None:
         pitches = ("high", "low") if task == "two_tone" else ("high",)
     if len(pitches) == 2:

@@ -224,7 +224,33 @@ class TaskLevelParams:
     tone_error_prob: float
 
 
-#: The keys of ``[levels.display.<key>]`` and ``[levels.task.<key>]`` (levels beyond the thesis').
+@dataclass(frozen=True)
+class FactorLevelParams:
+    """What one level of an extra factor (a protocol's ``[[factors]]``) does to the simulated participant.
+
+    A table ``[levels.<factor>.<level>]`` of the ``--params`` file; the effects of a trial's levels
+    combine with the display's and the task's (shifts add, factors multiply).
+
+    Attributes
+    ----------
+    detection_logit : float
+        Notice log-odds shift of every target (0: none).
+    reaction_factor : float
+        Multiplies the median reaction time (1: none).
+    false_alarm_factor : float
+        Multiplies the false-alarm rate (1: none).
+    tone_error_factor : float
+        Multiplies the probability of mis-handling a tone (1: none).
+    """
+
+    detection_logit: float
+    reaction_factor: float
+    false_alarm_factor: float
+    tone_error_factor: float
+
+
+#: The keys of ``[levels.display.<key>]`` and ``[levels.task.<key>]`` (levels beyond the thesis'); any
+#: other ``[levels.<factor>.<key>]`` is a level of an extra factor (:class:`FactorLevelParams`).
 _LEVEL_FIELDS = {"display": DisplayLevelParams, "task": TaskLevelParams}
 
 
@@ -278,6 +304,29 @@ class ParticipantParams:
                          f"[levels.display.{key}] table with {', '.join(f.name for f in dataclasses.fields(DisplayLevelParams))} "
                          "to the --params file (docs/simulation.md)")
 
+    def factor_level(self, factor: str, key: str) -> FactorLevelParams:
+        """The parameters of level ``key`` of the extra factor ``factor``; :class:`InputError` naming a level
+        without any (extra factors have no defaults)."""
+        own = self._own_level(factor, key)
+        if own is None:
+            raise InputError(f"participant parameters: no parameters for level {key!r} of factor {factor!r}; add a "
+                             f"[levels.{factor}.{key}] table with "
+                             f"{', '.join(f.name for f in dataclasses.fields(FactorLevelParams))} to the --params file "
+                             "(docs/simulation.md)")
+        return own
+
+    def factor_effect(self, levels) -> FactorLevelParams:
+        """The combined effect of a trial's extra-factor ``levels`` (``(factor, level)`` pairs): the
+        detection shifts summed, the factors multiplied, in the given order."""
+        shift, reaction, fa, tone = 0.0, 1.0, 1.0, 1.0
+        for factor, key in levels:
+            lv = self.factor_level(factor, key)
+            shift += lv.detection_logit
+            reaction *= lv.reaction_factor
+            fa *= lv.false_alarm_factor
+            tone *= lv.tone_error_factor
+        return FactorLevelParams(shift, reaction, fa, tone)
+
     def task_level(self, key: str) -> TaskLevelParams:
         """The parameters of task level ``key``; :class:`InputError` naming a level without any."""
         own = self._own_level("task", key)
@@ -302,6 +351,9 @@ def check_levels(params: ParticipantParams, protocol) -> None:
         level = params.display_level(display)
         for task in protocol.task_keys:
             level.tone_base(task, display=display)
+    for factor in getattr(protocol, "factors", ()):
+        for lv in factor.levels:
+            params.factor_level(factor.key, lv.key)
 
 
 def _levels(data: Any, path: Path) -> tuple[tuple[str, str, Any], ...]:
@@ -310,10 +362,10 @@ def _levels(data: Any, path: Path) -> tuple[tuple[str, str, Any], ...]:
         raise InputError(f"{path}: 'levels' must be a table [levels.display.<key>] / [levels.task.<key>], got {data!r}")
     out = []
     for kind, tables in data.items():
-        if kind not in _LEVEL_FIELDS or not isinstance(tables, dict):
-            raise InputError(f"{path}: unknown section [levels.{kind}]; expected [levels.display.<key>] or "
-                             "[levels.task.<key>]")
-        cls = _LEVEL_FIELDS[kind]
+        if not isinstance(tables, dict) or not all(isinstance(v, dict) for v in tables.values()):
+            raise InputError(f"{path}: [levels.{kind}] must hold level tables: expected [levels.display.<key>], "
+                             "[levels.task.<key>] or [levels.<factor>.<level>] (a protocol's extra factor)")
+        cls = _LEVEL_FIELDS.get(kind, FactorLevelParams)
         names = [f.name for f in dataclasses.fields(cls)]
         for key, values in tables.items():
             where = f"levels.{kind}.{key}"
