@@ -86,6 +86,52 @@ def plot_lsmeans(models: ModelSet, path: str | Path, *, dpi: int = 100) -> Path:
     return _save(fig, path, dpi)
 
 
+def plot_factor_lsmeans(models: ModelSet, factor: str, path: str | Path, *, dpi: int = 100) -> Path:
+    """LS means (+-1 SE) of each modelled response by the levels of the extra factor ``factor``.
+
+    In each panel the x axis is the factor's levels (the protocol's order and labels); the large
+    markers are the factor's LS means, the small ones beside them the display x factor LS means in
+    the display levels' colours. The panel title carries the factor's p value.
+    """
+    from analysis.tables import p_text
+
+    lv = models.levels or Levels.default()
+    order, labels = lv.order_of(factor), lv.labels_of(factor)
+    colours = {x.key: x.colour for f in lv.factors if f.key == factor for x in f.levels}
+    responses = [r for r in RESPONSES if r in models and factor in models[r].lsmeans]
+    n = max(1, len(responses))
+    cols = min(3, n)
+    rows = int(np.ceil(n / cols))
+    fig = _figure(4.0 * cols, 3.2 * rows)
+    for i, resp in enumerate(responses):
+        ax = fig.add_subplot(rows, cols, i + 1)
+        m = models[resp]
+        e = m.lsmeans[factor].set_index(factor)
+        cross = m.lsmeans.get(f"display:{factor}")
+        cross = cross.set_index(["display", factor]) if cross is not None else None
+        for j, level in enumerate(order):
+            if level not in e.index:
+                continue
+            ax.errorbar([j], [e.loc[level, "lsmean"]], yerr=[e.loc[level, "se"]], fmt="o", ms=9, capsize=5,
+                        color=colours[level], label=f"{factor} LS mean" if j == 0 else None)
+            for k, disp in enumerate(lv.display_order):
+                if cross is None or (disp, level) not in cross.index:
+                    continue
+                ax.errorbar([j + 0.22 + 0.1 * k], [cross.loc[(disp, level), "lsmean"]],
+                            yerr=[cross.loc[(disp, level), "se"]], fmt="s", ms=5, capsize=3,
+                            color=lv.display_colours[disp], label=lv.display_labels[disp] if j == 0 else None)
+        ax.set_xticks(range(len(order)), [labels[x] for x in order])
+        ax.set_xlim(-0.5, len(order) - 0.3)
+        ax.set_title(f"{RESPONSES[resp]}\n({factor} {p_text(m.p(factor))})", fontsize=10)
+        ax.set_ylabel("LS mean (+-1 SE)")
+        ax.grid(axis="y", alpha=0.3)
+        if i == 0:
+            ax.legend(fontsize=7, loc="best")
+    if not responses:
+        fig.add_subplot(1, 1, 1).text(0.5, 0.5, f"no response has a model with {factor}", ha="center", va="center")
+    return _save(fig, path, dpi)
+
+
 def plot_detection_per_video(per_video: pd.DataFrame, path: str | Path, *, video_p: float | None = None,
                              dpi: int = 100, levels: Levels | None = None) -> Path:
     """Observed detection rate (%) per study video, one bar per display method.

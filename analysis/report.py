@@ -249,8 +249,8 @@ def write_outputs(scoring: ScoringResult, out: str | Path, *, ddf: str = "satter
     lsm = T.lsmeans_long(models)
     csv("anova", anova)
     csv("lsmeans", lsm)
-    if len(levels.display_order) > 2 or len(levels.task_order) > 2:
-        csv("pairs", T.pairs_long(models))  # more than two levels: which pairs differ (Tukey)
+    if len(levels.display_order) > 2 or len(levels.task_order) > 2 or levels.factors:
+        csv("pairs", T.pairs_long(models))  # more than two levels or extra factors: which pairs differ (Tukey)
     csv("targets", per_target)
 
     figs = {
@@ -260,6 +260,9 @@ def write_outputs(scoring: ScoringResult, out: str | Path, *, ddf: str = "satter
         "detection_per_target": plots.plot_detection_per_target(per_target, fig_dir / "detection_per_target.png",
                                                                 levels=levels),
         "followup": plots.plot_followup(follow, fig_dir / "followup.png"),
+        # an extra factor's LS means (a protocol with [[factors]])
+        **{f"factor_{f.key}": plots.plot_factor_lsmeans(models, f.key, fig_dir / f"factor_{f.key}.png")
+           for f in levels.factors},
     }
     files.update({f"figure_{k}": v for k, v in figs.items()})
 
@@ -293,7 +296,9 @@ def _build_report(scoring, models, thesis, per_video, per_target, detection, bal
     if scoring.protocol is not None:
         rep.p(f"Design: protocol {scoring.protocol.name} (sha256 {scoring.protocol.sha256[:12]}...), read from the "
               f"sessions' schedule.json; displays {', '.join(levels.display_labels[d] for d in levels.display_order)}; "
-              f"tasks {', '.join(levels.task_labels[t] for t in levels.task_order)}.")
+              f"tasks {', '.join(levels.task_labels[t] for t in levels.task_order)}"
+              + "".join(f"; {f.label.lower()} ({f.key}) {', '.join(x.label for x in f.levels)}" for f in levels.factors)
+              + ".")
     if fusion_note:
         rep.p(fusion_note)
     excluded = s[~s["used"]]
@@ -360,6 +365,15 @@ def _build_report(scoring, models, thesis, per_video, per_target, detection, bal
             rep.table(t.table, t.title)
             rep.p(f"{t.p_term}: {_p_sentence(models['tone_confidence'], t.p_term)}.")
 
+    for f in levels.factors:
+        rep.h(2, f"Factor: {f.label}")
+        for t in T.factor_lsmeans_tables(models):
+            if t.key.startswith(f"{f.key}:"):
+                rep.table(t.table, t.title)
+                rep.p(f"{f.key}: {_p_sentence(models[t.key.split(':', 1)[1]], f.key)}.")
+        rep.figure(figs[f"factor_{f.key}"], f"LS means (+-1 SE) of each response by {f.label.lower()} (large "
+                                            f"markers) and by display x {f.key} (small markers).")
+
     rep.h(2, "All responses")
     if models.models:
         rep.table(T.main_effects_table(models), "LS means (SE) by display and task, and p values of each term")
@@ -382,10 +396,12 @@ def _build_report(scoring, models, thesis, per_video, per_target, detection, bal
 
     rep.h(2, "Schedule balance")
     times = {1: "once", 2: "twice"}.get(levels.per_run, f"{levels.per_run} times")
-    rep.p(f"Balanced: every participant saw each video once and each display x task combination {times}, and "
-          "every video x display x task combination was seen equally often." if balance.ok else
+    cross = " x ".join(("display", "task", *levels.factor_keys))
+    rep.p(f"Balanced: every participant saw each video once and each {cross} combination {times}, and "
+          f"every video x {cross} combination was seen equally often." if balance.ok else
           "NOT balanced: " + "; ".join(balance.problems) + ".")
-    rep.table(balance.cells, "Showings per video and display / task", index=True)
+    rep.table(balance.cells, "Showings per video and " + " / ".join(("display", "task", *levels.factor_keys)),
+              index=True)
 
     rep.h(2, "Sessions")
     rep.table(scoring.sessions, "Session folders found")

@@ -133,6 +133,19 @@ PRESS_COLUMNS = (
     "outcome", "target_id",
 )
 
+
+
+def with_factor_columns(columns, protocol: Protocol | None) -> list[str]:
+    """``columns`` with a column per extra factor of ``protocol`` (``[[factors]]``: the trial's level) after
+    ``task``; unchanged without factors (the thesis)."""
+    columns = list(columns)
+    keys = list(protocol.factor_keys) if protocol is not None else []
+    if not keys:
+        return columns
+    at = columns.index("task") + 1
+    return columns[:at] + keys + columns[at:]
+
+
 #: One row per session folder found (``sessions.csv``).
 SESSION_COLUMNS = ("folder", "run", "status", "agent", "used", "reason", "trials_scored")
 
@@ -460,8 +473,10 @@ def _schedule_trials(path: Path, schedule: dict, study_set: StimulusSet) -> list
             raise InputError(f"{where}: task must be one of {list(protocol.task_keys)} (protocol "
                              f"{protocol.name!r}), got {t['task']!r}")
         number = t.get("number", study_set.video(t["video_id"]).number)
+        levels = protocol.factor_levels(t.get("factors")) if protocol.factors or "factors" in t else ()
         out.append({"position": int(t["position"]), "video": t["video_id"], "number": int(number),
-                    "display": t["display"], "task": t["task"]})
+                    "display": t["display"], "task": t["task"],
+                    **{f.key: lv.key for f, lv in zip(protocol.factors, levels)}})
     return out
 
 
@@ -583,7 +598,8 @@ def _score_session(folder: Path, schedule_path: Path, schedule: dict, session: d
             h[tr["kind"]] += tr["hit"]
         fp = {k: sum(1 for kd, o in zip(kinds, outcomes) if kd == k and o == "false_positive")
               for k in ("person", "circle")}
-        ident = {"run": run, **{k: t[k] for k in ("video", "number", "position", "display", "task")}}
+        ident = {"run": run, **{k: t[k] for k in ("video", "number", "position", "display", "task",
+                                                  *protocol.factor_keys)}}
         trial_rows.append({
             **ident, "attempt": int(attempt),
             "person_targets": n["person"], "circle_targets": n["circle"], "targets": n["person"] + n["circle"],
@@ -715,14 +731,16 @@ def score_study(sessions_dir: str | Path, study_set: StimulusSet, *,
                           for sha, (p, runs) in protocols.items())
         raise InputError(f"{Path(sessions_dir)}: sessions of {len(protocols)} different protocols in one analysis: "
                          f"{named}; analyse each protocol's sessions from their own folder")
-    trials = pd.DataFrame(trial_rows, columns=list(TRIAL_COLUMNS))
-    detections = pd.DataFrame(dets, columns=list(DETECTION_COLUMNS))
-    press_df = pd.DataFrame(presses, columns=list(PRESS_COLUMNS))
+    used_protocol = next(iter(protocols.values()))[0] if protocols else None
+    trials = pd.DataFrame(trial_rows, columns=with_factor_columns(TRIAL_COLUMNS, used_protocol))
+    detections = pd.DataFrame(dets, columns=with_factor_columns(DETECTION_COLUMNS, used_protocol))
+    press_df = pd.DataFrame(presses, columns=with_factor_columns(PRESS_COLUMNS, used_protocol))
     quest = (pd.concat(quests, ignore_index=True)[list(F.QUESTIONNAIRE_COLUMNS)] if quests
              else pd.DataFrame(columns=list(F.QUESTIONNAIRE_COLUMNS)))
     if len(quest):
         quest["run"] = quest["run"].astype(int)
-    schedule_df = pd.DataFrame(sched, columns=["run", "position", "video", "number", "display", "task"])
+    schedule_df = pd.DataFrame(sched, columns=with_factor_columns(
+        ["run", "position", "video", "number", "display", "task"], used_protocol))
     return ScoringResult(trials=trials, detections=detections, presses=press_df, questionnaire=quest,
                          schedule=schedule_df, sessions=pd.DataFrame(sessions, columns=list(SESSION_COLUMNS)),
-                         notes=tuple(notes), protocol=next(iter(protocols.values()))[0] if protocols else None)
+                         notes=tuple(notes), protocol=used_protocol)

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass, field
+from itertools import product
 from typing import Callable
 
 import numpy as np
@@ -74,6 +75,9 @@ class Levels:
         Runs in one balanced block of the design.
     name : str
         The protocol's name.
+    factors : tuple of wisar_common.formats.protocol.Factor
+        The protocol's extra factors (``[[factors]]``), each a column of ``trials`` and a factor of the
+        model; their levels in the file's order are the tables' order. Empty in the thesis.
     """
 
     display_order: tuple[str, ...]
@@ -85,6 +89,37 @@ class Levels:
     per_run: int
     block_size: int
     name: str
+    factors: tuple = ()
+
+    @property
+    def factor_keys(self) -> tuple[str, ...]:
+        return tuple(f.key for f in self.factors)
+
+    @property
+    def model_factors(self) -> tuple[str, ...]:
+        """The model's factor columns: :data:`FACTORS` and the extra factors."""
+        return FACTORS + self.factor_keys
+
+    def order_of(self, column: str) -> tuple[str, ...]:
+        """The level keys of ``column`` (``display``, ``task`` or an extra factor) in table order."""
+        if column == "display":
+            return self.display_order
+        if column == "task":
+            return self.task_order
+        return next(f.level_keys for f in self.factors if f.key == column)
+
+    def labels_of(self, column: str) -> dict:
+        """Level key -> label of ``column``."""
+        if column == "display":
+            return self.display_labels
+        if column == "task":
+            return self.task_labels
+        return {lv.key: lv.label for f in self.factors if f.key == column for lv in f.levels}
+
+    def name_of(self, column: str) -> str:
+        """The column's name in tables: ``Display Method``, ``Secondary Task`` or the factor's label."""
+        return {"display": "Display Method", "task": "Secondary Task"}.get(column) or next(
+            f.label for f in self.factors if f.key == column)
 
     @classmethod
     def of(cls, protocol) -> "Levels":
@@ -94,7 +129,7 @@ class Levels:
                    task_labels={t.key: t.label for t in protocol.tasks},
                    display_colours={d.key: d.colour for d in protocol.displays}, fixed=protocol.fixed,
                    per_run=protocol.study_videos // len(protocol.cells), block_size=protocol.block_size,
-                   name=protocol.name)
+                   name=protocol.name, factors=tuple(getattr(protocol, "factors", ())))
 
     @staticmethod
     @functools.lru_cache(maxsize=1)
@@ -105,8 +140,13 @@ class Levels:
         return Levels.of(read_protocol())
 
     def check(self, trials: pd.DataFrame) -> None:
-        """Refuse rows whose display or task is not a level (an unknown level is never dropped)."""
-        for col, order in (("display", self.display_order), ("task", self.task_order)):
+        """Refuse rows whose display, task or extra factor is not a level (an unknown level is never dropped)."""
+        missing = [f for f in self.factor_keys if f not in trials]
+        if missing:
+            raise InputError(f"no column {missing[0]!r}: protocol {self.name!r} has the factor {missing[0]!r}, but the "
+                             "trials do not name its level; score the sessions of that protocol")
+        for col, order in (("display", self.display_order), ("task", self.task_order),
+                           *((f.key, f.level_keys) for f in self.factors)):
             if col in trials:
                 unknown = sorted(set(trials[col].astype(str)) - set(order))
                 if unknown:
@@ -231,9 +271,10 @@ def fit_responses(trials: pd.DataFrame, *, responses=tuple(RESPONSES), fixed: st
     fixed = fixed or levels.fixed
     fit = fit or _fit_function()
     models, skipped = {}, {}
+    factors = levels.model_factors
     for resp in responses:
         data = trials.dropna(subset=[resp]).copy()
-        for col in FACTORS:
+        for col in factors:
             data[col] = data[col].astype(str)
         data[resp] = data[resp].astype(float)
         if data[SUBJECT].nunique() < 2:
@@ -243,11 +284,15 @@ def fit_responses(trials: pd.DataFrame, *, responses=tuple(RESPONSES), fixed: st
             skipped[resp] = f"constant ({data[resp].iloc[0] if len(data) else 'no values'}): nothing to test"
             continue
         try:
-            m = fit(data, resp, fixed, SUBJECT, factors=list(FACTORS))
+            m = fit(data, resp, fixed, SUBJECT, factors=list(factors))
             anova = m.anova(ddf=ddf).reset_index(drop=True)
-            specs = LSMEAN_SPECS + EXTRA_LSMEAN_SPECS.get(resp, ())
+            # an extra factor: its LS means and its cross with the display (if the model has the factor)
+            extra = tuple(s for f in levels.factor_keys for s in (f, f"display:{f}")
+                          if _in_model(fixed, s.split(":")))
+            specs = LSMEAN_SPECS + extra + EXTRA_LSMEAN_SPECS.get(resp, ())
             lsm = {spec: m.lsmeans(spec, ddf=ddf).reset_index(drop=True) for spec in specs}
-            pairs = {f: m.pairs(f, ddf=ddf).reset_index(drop=True) for f in ("display", "task")}
+            pairs = {f: m.pairs(f, ddf=ddf).reset_index(drop=True)
+                     for f in ("display", "task", *(f for f in levels.factor_keys if _in_model(fixed, [f])))}
             vc = dict(m.variance_components)
         except Exception as exc:  # a report with one response missing beats no report; the note says why
             skipped[resp] = f"model failed: {type(exc).__name__}: {exc}"
@@ -255,6 +300,12 @@ def fit_responses(trials: pd.DataFrame, *, responses=tuple(RESPONSES), fixed: st
         models[resp] = ResponseModel(response=resp, n=len(data), anova=anova, lsmeans=lsm, pairs=pairs,
                                      variance_components=vc)
     return ModelSet(models=models, skipped=skipped, ddf=ddf, fixed=fixed, levels=levels)
+
+
+def _in_model(fixed: str, columns) -> bool:
+    """Whether every column is a term of the fixed part ``fixed`` (so its LS means exist)."""
+    terms = {t.strip() for part in fixed.replace("*", "+").replace(":", "+").split("+") for t in [part]}
+    return all(c in terms for c in columns)
 
 
 def anova_long(models: ModelSet) -> pd.DataFrame:
@@ -267,12 +318,13 @@ def anova_long(models: ModelSet) -> pd.DataFrame:
 def lsmeans_long(models: ModelSet) -> pd.DataFrame:
     """Every response's LS means: ``response, spec, display, task, video, lsmean, se, df, lower, upper``
     (``lsmeans.csv``; the factor columns not in a row's ``spec`` are empty)."""
-    cols = ["response", "spec", "display", "task", "video", "lsmean", "se", "df", "lower", "upper"]
+    keys = list(_levels(models).factor_keys)
+    cols = ["response", "spec", "display", "task", *keys, "video", "lsmean", "se", "df", "lower", "upper"]
     parts = []
     for r, m in models.models.items():
         for spec, df in m.lsmeans.items():
             d = df.copy()
-            for c in ("display", "task", "video"):
+            for c in ("display", "task", *keys, "video"):
                 if c not in d:
                     d[c] = ""
             parts.append(d.assign(response=r, spec=spec))
@@ -323,7 +375,7 @@ def pairs_long(models: ModelSet) -> pd.DataFrame:
 
 
 def _ordered(df: pd.DataFrame, cols: list[str], levels: Levels) -> pd.DataFrame:
-    orders = {"display": levels.display_order, "task": levels.task_order}
+    orders = {c: levels.order_of(c) for c in cols}
     key = {c: df[c].map({v: i for i, v in enumerate(orders[c])}) for c in cols}
     return df.assign(**{f"_{c}": key[c] for c in cols}).sort_values([f"_{c}" for c in cols]).drop(
         columns=[f"_{c}" for c in cols]).reset_index(drop=True)
@@ -342,8 +394,7 @@ def lsmeans_table(models: ModelSet, response: str, spec: str, *, key: str, title
     vals = _ordered(m.lsmeans[spec].copy(), cols, lv)
     label = f"Least Squares Means (Std. Error) of {RESPONSES.get(response, response)}"
     out = pd.DataFrame({
-        **({"Display Method": vals["display"].map(lv.display_labels)} if "display" in cols else {}),
-        **({"Secondary Task": vals["task"].map(lv.task_labels)} if "task" in cols else {}),
+        **{lv.name_of(c): vals[c].map(lv.labels_of(c)) for c in cols},
         label: [fmt_est(a, b) for a, b in zip(vals["lsmean"], vals["se"])],
     })
     term = p_term or spec
@@ -362,6 +413,14 @@ def thesis_lsmeans_tables(models: ModelSet) -> list[ThesisTable]:
          "Table 3.3: Tone-count confidence (0 = most confident, 4 = least) by display method."),
     ]
     return [lsmeans_table(models, r, s, key=k, title=t) for k, r, s, t in specs if r in models]
+
+
+def factor_lsmeans_tables(models: ModelSet) -> list[ThesisTable]:
+    """Per extra factor of the protocol and modelled response: the factor's LS means (SE) with its p value."""
+    lv = _levels(models)
+    return [lsmeans_table(models, r, f.key, key=f"{f.key}:{r}",
+                          title=f"{RESPONSES.get(r, r)} by {f.label.lower()}; p of {f.key}")
+            for f in lv.factors for r, m in models.models.items() if f.key in m.lsmeans]
 
 
 def main_effects_table(models: ModelSet) -> pd.DataFrame:
@@ -384,6 +443,12 @@ def main_effects_table(models: ModelSet) -> pd.DataFrame:
         for lv in levels.task_order:
             row[levels.task_labels[lv]] = fmt_est(t.loc[lv, "lsmean"], t.loc[lv, "se"]) if lv in t.index else ""
         row["p task"] = fmt_p(m.p("task"))
+        for f in levels.factors:
+            e = m.lsmeans[f.key].set_index(f.key) if f.key in m.lsmeans else None
+            for key in f.level_keys:
+                row[f.level(key).label] = fmt_est(e.loc[key, "lsmean"], e.loc[key, "se"]) \
+                    if e is not None and key in e.index else ""
+            row[f"p {f.key}"] = fmt_p(m.p(f.key)) if f.key in set(m.anova["term"]) else "n/a"
         for term in ("display:task", "video", "position"):
             row[f"p {term}"] = fmt_p(m.p(term)) if term in set(m.anova["term"]) else "n/a"
         rows.append(row)
@@ -581,23 +646,26 @@ def balance_check(schedule: pd.DataFrame, levels: Levels | None = None) -> Balan
     """
     levels = levels or Levels.default()
     levels.check(schedule)
-    dl, tl = levels.display_labels, levels.task_labels
-    s = schedule.assign(condition=[f"{dl[d]} / {tl[t]}" for d, t in zip(schedule["display"], schedule["task"])])
-    conds = [f"{dl[d]} / {tl[t]}" for d in levels.display_order for t in levels.task_order]
+    cols = ["display", "task", *levels.factor_keys]
+    labels = [levels.labels_of(c) for c in cols]
+    s = schedule.assign(condition=[" / ".join(lab[v] for lab, v in zip(labels, vals))
+                                   for vals in zip(*(schedule[c] for c in cols))])
+    conds = [" / ".join(lab[v] for lab, v in zip(labels, vals))
+             for vals in product(*(levels.order_of(c) for c in cols))]
     cells = pd.crosstab(s["video"], s["condition"]).reindex(columns=conds, fill_value=0)
     per_run = pd.crosstab(s["run"], s["condition"]).reindex(columns=conds, fill_value=0)
     problems = []
     bad_runs = per_run.index[(per_run != levels.per_run).any(axis=1)].tolist()
     times = {1: "once", 2: "twice"}.get(levels.per_run, f"{levels.per_run} times")
     if bad_runs:
-        problems.append(f"runs without each display x task combination exactly {times}: {bad_runs}")
+        problems.append(f"runs without each {' x '.join(cols)} combination exactly {times}: {bad_runs}")
     n_videos = s["video"].nunique()
     per_video = s.groupby("run")["video"].agg(["nunique", "size"])
     bad = per_video.index[(per_video["nunique"] != per_video["size"]) | (per_video["size"] != n_videos)].tolist()
     if bad:
         problems.append(f"runs that did not see each of the {n_videos} videos exactly once: {bad}")
     if cells.to_numpy().size and cells.to_numpy().min() != cells.to_numpy().max():
-        problems.append(f"video x display x task combinations seen unequally often "
+        problems.append(f"video x {' x '.join(cols)} combinations seen unequally often "
                         f"({cells.to_numpy().min()} to {cells.to_numpy().max()} times); the design of protocol "
                         f"{levels.name} balances them over each block of {levels.block_size} consecutive runs")
     return BalanceCheck(ok=not problems, problems=tuple(problems), cells=cells, per_run=per_run)

@@ -372,3 +372,102 @@ def test_a_simulated_session_of_the_factor_protocol_through_the_runner(short_syn
                          agent=make_model_agent(run=2, seed=0, params_path=PARAMS))
     study = [r for r in rows(folder / "responses.csv") if r["phase"] == "study"]
     assert len(study) == 8 and {r["opacity"] for r in study} == {"faint", "strong"}
+
+
+# ---------------------------------------------------------------------- the analysis, power and the docs' example
+
+def test_the_balance_check_and_the_levels_count_and_refuse_the_factors_levels():
+    import pandas as pd
+
+    from analysis.tables import Levels, balance_check
+
+    p = _parse(OPACITY_TEXT)
+    levels = Levels.of(p)
+    sched = pd.DataFrame([{"run": r, "video": f"v{n}", "display": p.cell(code).display, "task": p.cell(code).task,
+                           "opacity": dict(p.cell(code).factors)["opacity"]}
+                          for r in range(8) for n, code in enumerate(p.table[r], start=1)])
+    bal = balance_check(sched, levels)
+    assert bal.ok and bal.cells.shape == (8, 8) and set(bal.cells.to_numpy().ravel()) == {1}
+    assert "Combined / Two Tone / Strong" in bal.cells.columns
+    short = balance_check(sched[sched["run"] < 5], levels)
+    assert not short.ok and "video x display x task x opacity combinations seen unequally often" in short.problems[0]
+    with pytest.raises(InputError, match="opacity 'medium' is not a level of protocol 'opacity-2x2x2'"):
+        levels.check(sched.assign(opacity="medium"))
+    with pytest.raises(InputError, match="no column 'opacity'"):
+        levels.check(sched.drop(columns="opacity"))
+
+
+def _docs_example():
+    docs = (Path(__file__).resolve().parents[1] / "docs" / "protocols.md").read_text(encoding="utf-8")
+    part = docs.split("#### Worked example: overlay opacity", 1)[1].split("\n## ", 1)[0]
+    blocks = [b.split("```", 1)[0] for b in part.split("```toml\n")[1:]]
+    commands = part.split("```sh\n", 1)[1].split("```", 1)[0].strip().splitlines()
+    return blocks[0], blocks[1], commands
+
+
+def test_the_docs_example_is_the_tests_protocol_and_parameters():
+    protocol, params, _ = _docs_example()
+    assert protocol == OPACITY_TEXT and params == PARAMS.read_text(encoding="utf-8")
+
+
+@pytest.mark.slow
+def test_the_docs_opacity_example_runs_as_written(tmp_path):
+    # every command of docs/protocols.md's example, in order, from a new folder; only the set's videos are
+    # 3 s long and use the mount's true calibration (the commands are otherwise as written), and the power
+    # curve has fewer replications, so that the test takes a minute rather than ten
+    import csv
+    import subprocess
+    import sys
+
+    from stimuli.synthetic.flyover import calibration_from_mount
+    from tests.helpers.env import headless_env
+    from wisar_common.formats.calibration import save_calibration
+
+    protocol, params, commands = _docs_example()
+    (tmp_path / "opacity.toml").write_text(protocol, encoding="utf-8")
+    (tmp_path / "opacity_params.toml").write_text(params, encoding="utf-8")
+    save_calibration(calibration_from_mount(), tmp_path / "cal.json")
+    out = {}
+    for line in commands:
+        args = line.split()
+        assert args[0] == "wisar", line
+        if args[1] == "synth":
+            args = [a if a != "20" else "3" for a in args] + ["--calibration", "cal.json", "--workers", "2"]
+        if args[1] == "power":
+            args[args.index("--reps") + 1] = "4"
+            args[args.index("--runs") + 1] = "8-16:8"
+        res = subprocess.run([sys.executable, "-m", "wisar.cli", *args[1:]], cwd=tmp_path, capture_output=True,
+                             text=True, env=headless_env(), timeout=900)
+        assert res.returncode == 0, (line, res.stderr[-2000:])
+        out[args[1]] = res.stdout
+    assert "2 displays x 2 tasks x 2 opacity = 8 cells" in out["protocol"] and "\nbalanced\n" in out["protocol"]
+    assert "opacity" in out["schedule"].splitlines()[1] or '"factors"' in out["schedule"]
+    with open(tmp_path / "oracle" / "run-0000" / "responses.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert {r["opacity"] for r in rows if r["phase"] == "study"} == {"faint", "strong"}
+    with open(tmp_path / "report" / "anova.csv", newline="") as fh:
+        anova = list(csv.DictReader(fh))
+    terms = {(r["response"], r["term"]) for r in anova}
+    for term in ("opacity", "display:opacity", "task:opacity", "display:task:opacity"):
+        assert ("false_positives", term) in terms, term
+    report = (tmp_path / "report" / "report.md").read_text(encoding="utf-8")
+    assert "## Factor: Overlay Opacity" in report and (tmp_path / "report" / "figures" / "factor_opacity.png").is_file()
+    with open(tmp_path / "report" / "trials.csv", newline="") as fh:
+        trials = list(csv.DictReader(fh))
+    assert len(trials) == 64 and {r["opacity"] for r in trials} == {"faint", "strong"}
+    with open(tmp_path / "power" / "power_curve.csv", newline="") as fh:
+        curve = list(csv.DictReader(fh))
+    assert sorted({int(r["n_runs"]) for r in curve}) == [8, 16]
+
+
+def test_power_plans_a_factor_protocol_in_multiples_of_its_block(tmp_path):
+    from wisar.simulation.power import power_curve
+
+    p = _parse(OPACITY_TEXT)
+    curve = power_curve([8, 16], reps=3, params_path=PARAMS, duration_s=20.0, protocol=p, show_progress=False)
+    assert sorted(set(curve.table["n_runs"])) == [8, 16]
+    assert curve.table["power"].between(0, 1).all()
+    with pytest.raises(InputError, match="--runs: 12 is not a multiple of 8 \\(the protocol.s block size\\)"):
+        from wisar.simulation.power import parse_study_sizes
+
+        parse_study_sizes("8-20:4", block_size=p.block_size)

@@ -251,6 +251,7 @@ class PowerChunk:
     stop: int
     fixed: str  # the model's fixed part (the protocol's [analysis] fixed)
     levels: tuple[str, ...]  # the display levels whose means are kept ([analysis] display_order)
+    factors: tuple[str, ...] = _FACTORS  # the model's factor columns (and the protocol's extra factors)
 
 
 def replication_rng(seed: int, n_runs: int, rep: int) -> np.random.Generator:
@@ -290,19 +291,20 @@ def run_chunk(chunk: PowerChunk) -> dict:
             out["p"][i, fast], out["F"][i, fast], out["den_df"][i, fast] = res["p"], res["F"], res["den_df"]
             out["closed_form"][i, fast] = True
         for j in np.flatnonzero(varies & ~fast):
-            p, f, den = _reml_display_test(design.trials, y[:, j], chunk.fixed)
+            p, f, den = _reml_display_test(design.trials, y[:, j], chunk.fixed, chunk.factors)
             out["p"][i, j], out["F"][i, j], out["den_df"][i, j] = p, f, den
     out.update(n_runs=design.n_runs, start=chunk.start, stop=chunk.stop)
     return out
 
 
-def _reml_display_test(trials: pd.DataFrame, y: np.ndarray, fixed: str) -> tuple[float, float, float]:
+def _reml_display_test(trials: pd.DataFrame, y: np.ndarray, fixed: str,
+                       factors=_FACTORS) -> tuple[float, float, float]:
     """p, F, df of the display term from the REML fit (the general path)."""
     data = trials.assign(__y=y)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            fit = fit_mixed(data, "__y", fixed, "run", factors=list(_FACTORS))
+            fit = fit_mixed(data, "__y", fixed, "run", factors=list(factors))
             row = fit.anova().set_index("term").loc["display"]
         return float(row["p"]), float(row["F"]), float(row["den_df"])
     except (ValueError, np.linalg.LinAlgError, RuntimeError):
@@ -530,10 +532,11 @@ def power_curve(sizes: Sequence[int], *, reps: int = 1000, params=None, params_p
         chunk_reps = max(10, min(250, math.ceil(reps * len(sizes) / (4 * max(engine_workers, 2)) / len(sizes))))
     for n in sizes:
         design = study_design(prm, runs=range(first_run, first_run + n), videos=videos, schedule=schedule)
-        tests = balanced_tests(design.trials, protocol.fixed, "run", factors=list(_FACTORS))
+        tests = balanced_tests(design.trials, protocol.fixed, "run", factors=[*_FACTORS, *protocol.factor_keys])
         for start in range(0, reps, chunk_reps):
             chunks.append(PowerChunk(design, tests, responses, int(seed), start, min(reps, start + chunk_reps),
-                                     protocol.fixed, tuple(protocol.display_order)))
+                                     protocol.fixed, tuple(protocol.display_order),
+                                     (*_FACTORS, *protocol.factor_keys)))
     desc = f"wisar power: {len(sizes)} study sizes x {reps} studies"
     if scheduler is not None:
         results = _run_dask(chunks, scheduler, show_progress, desc)
