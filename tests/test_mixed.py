@@ -1,7 +1,7 @@
 """analysis.mixed against R: lme4 1.1-31 + lmerTest 3.1-3 + emmeans 1.8.4-1 + pbkrtest 0.5.2.
 
 Every expected number comes from tests/data/r_golden/golden_<name>.json, made by
-``Rscript tests/data/r_golden/make_golden.R`` (R 4.2.2) from the CSV files next
+``Rscript tests/data/r_golden/make_golden.R`` and ``make_golden_factors.R`` (R 4.2.2) from the CSV files next
 to it; the R call that produced each table is stored in the JSON (``r_code``).
 Tolerance: relative 1e-4, on estimates, SEs, variances, F, df, p.
 """
@@ -31,6 +31,9 @@ CASES = {
     "sleepstudy": "sleepstudy.csv",  # lme4::sleepstudy
     "boundary": "boundary.csv",  # singular fit: subject variance 0
     "study_singular_detection_rate": "study_singular.csv",  # the study's model at a singular fit (the demo's detection rate)
+    # a protocol with an extra factor ([[factors]]): display * task * opacity + video + position (make_golden_factors.R)
+    "study_opacity_false_positives": "study_opacity.csv",
+    "study_opacity_miscounted_tones": "study_opacity.csv",
 }
 DDFS = ["satterthwaite", "kenward-roger"]
 

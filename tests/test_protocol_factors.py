@@ -471,3 +471,34 @@ def test_power_plans_a_factor_protocol_in_multiples_of_its_block(tmp_path):
         from wisar.simulation.power import parse_study_sizes
 
         parse_study_sizes("8-20:4", block_size=p.block_size)
+
+
+def test_the_analysis_of_a_three_factor_study_gives_rs_ls_means_and_anova():
+    # analysis.tables.fit_responses with the protocol's default fixed terms on 16 simulated participants of the
+    # opacity protocol, against lme4 + lmerTest + emmeans (tests/data/r_golden/make_golden_factors.R)
+    import numpy as np
+    import pandas as pd
+
+    from analysis.tables import Levels, fit_responses, lsmeans_long
+
+    gold = DATA / "r_golden"
+    trials = pd.read_csv(gold / "study_opacity.csv")
+    models = fit_responses(trials, responses=("false_positives", "miscounted_tones"),
+                           levels=Levels.of(_parse(OPACITY_TEXT)))
+    for resp in ("false_positives", "miscounted_tones"):
+        golden = json.loads((gold / f"golden_study_opacity_{resp}.json").read_text())
+        assert golden["fixed"] == models.fixed == "display * task * opacity + video + position"
+        r_anova = pd.DataFrame(golden["anova"]["satterthwaite"]).set_index("term")
+        ours = models[resp].anova.set_index("term")
+        for term in ("opacity", "display:opacity", "task:opacity", "display:task:opacity"):
+            np.testing.assert_allclose(ours.loc[term, ["F", "den_df", "p"]].to_numpy(float),
+                                       r_anova.loc[term, ["F", "den_df", "p"]].to_numpy(float), rtol=1e-4)
+        r_lsm = pd.DataFrame(golden["lsmeans"]["opacity"]["satterthwaite"]).set_index("opacity")
+        ours = models[resp].lsmeans["opacity"].set_index("opacity")
+        np.testing.assert_allclose(ours.loc[["faint", "strong"], ["lsmean", "se", "df"]].to_numpy(float),
+                                   r_lsm.loc[["faint", "strong"], ["lsmean", "se", "df"]].to_numpy(float), rtol=1e-4)
+        r_pairs = pd.DataFrame(golden["pairs"]["opacity"]["satterthwaite"])
+        np.testing.assert_allclose(models[resp].pairs["opacity"][["estimate", "se", "p"]].to_numpy(float),
+                                   r_pairs[["estimate", "se", "p"]].to_numpy(float), rtol=1e-4)
+    long = lsmeans_long(models)
+    assert "opacity" in long.columns and set(long["spec"]) >= {"opacity", "display:opacity"}
