@@ -38,6 +38,26 @@ def _save(fig, path: Path, dpi: int) -> Path:
     return path
 
 
+def _panels(n: int):
+    """A figure of ``n`` panels (at least one), three to a row: ``(figure, generator of axes)``."""
+    n = max(1, n)
+    cols = min(3, n)
+    rows = int(np.ceil(n / cols))
+    fig = _figure(4.0 * cols, 3.2 * rows)
+    return fig, (fig.add_subplot(rows, cols, i + 1) for i in range(n))
+
+
+def _finish_panel(ax, ticks: list[str], title: str, *, legend: bool) -> None:
+    """An LS-means panel's axes: one x tick per level, the title, the y label and grid, the legend once."""
+    ax.set_xticks(range(len(ticks)), ticks)
+    ax.set_xlim(-0.5, len(ticks) - 0.3)
+    ax.set_title(title, fontsize=10)
+    ax.set_ylabel("LS mean (+-1 SE)")
+    ax.grid(axis="y", alpha=0.3)
+    if legend:
+        ax.legend(fontsize=7, loc="best")
+
+
 def plot_lsmeans(models: ModelSet, path: str | Path, *, dpi: int = 100) -> Path:
     """LS means with +-1 SE error bars, one panel per modelled response.
 
@@ -52,12 +72,8 @@ def plot_lsmeans(models: ModelSet, path: str | Path, *, dpi: int = 100) -> Path:
     lv = models.levels or Levels.default()
     order = lv.display_order
     responses = [r for r in RESPONSES if r in models]
-    n = max(1, len(responses))
-    cols = min(3, n)
-    rows = int(np.ceil(n / cols))
-    fig = _figure(4.0 * cols, 3.2 * rows)
-    for i, resp in enumerate(responses):
-        ax = fig.add_subplot(rows, cols, i + 1)
+    fig, panels = _panels(len(responses))
+    for i, (resp, ax) in enumerate(zip(responses, panels)):
         m = models[resp]
         d = m.lsmeans["display"].set_index("display")
         dt = m.lsmeans["display:task"].set_index(["display", "task"])
@@ -74,13 +90,8 @@ def plot_lsmeans(models: ModelSet, path: str | Path, *, dpi: int = 100) -> Path:
                             fmt=_TASK_MARKERS[k % len(_TASK_MARKERS)], ms=5, capsize=3, color=colour,
                             mfc=colour if k == 0 else "white",
                             label=f"{lv.task_labels[task]}" if j == 0 else None)
-        ax.set_xticks(range(len(order)), [lv.display_labels[x] for x in order])
-        ax.set_xlim(-0.5, len(order) - 0.3)
-        ax.set_title(f"{RESPONSES[resp]}\n(display {p_text(m.p('display'))})", fontsize=10)
-        ax.set_ylabel("LS mean (+-1 SE)")
-        ax.grid(axis="y", alpha=0.3)
-        if i == 0:
-            ax.legend(fontsize=7, loc="best")
+        _finish_panel(ax, [lv.display_labels[x] for x in order],
+                      f"{RESPONSES[resp]}\n(display {p_text(m.p('display'))})", legend=i == 0)
     if not responses:
         fig.add_subplot(1, 1, 1).text(0.5, 0.5, "no response could be modelled", ha="center", va="center")
     return _save(fig, path, dpi)
@@ -99,12 +110,8 @@ def plot_factor_lsmeans(models: ModelSet, factor: str, path: str | Path, *, dpi:
     order, labels = lv.order_of(factor), lv.labels_of(factor)
     colours = {x.key: x.colour for f in lv.factors if f.key == factor for x in f.levels}
     responses = [r for r in RESPONSES if r in models and factor in models[r].lsmeans]
-    n = max(1, len(responses))
-    cols = min(3, n)
-    rows = int(np.ceil(n / cols))
-    fig = _figure(4.0 * cols, 3.2 * rows)
-    for i, resp in enumerate(responses):
-        ax = fig.add_subplot(rows, cols, i + 1)
+    fig, panels = _panels(len(responses))
+    for i, (resp, ax) in enumerate(zip(responses, panels)):
         m = models[resp]
         e = m.lsmeans[factor].set_index(factor)
         cross = m.lsmeans.get(f"display:{factor}")
@@ -120,13 +127,8 @@ def plot_factor_lsmeans(models: ModelSet, factor: str, path: str | Path, *, dpi:
                 ax.errorbar([j + 0.22 + 0.1 * k], [cross.loc[(disp, level), "lsmean"]],
                             yerr=[cross.loc[(disp, level), "se"]], fmt="s", ms=5, capsize=3,
                             color=lv.display_colours[disp], label=lv.display_labels[disp] if j == 0 else None)
-        ax.set_xticks(range(len(order)), [labels[x] for x in order])
-        ax.set_xlim(-0.5, len(order) - 0.3)
-        ax.set_title(f"{RESPONSES[resp]}\n({factor} {p_text(m.p(factor))})", fontsize=10)
-        ax.set_ylabel("LS mean (+-1 SE)")
-        ax.grid(axis="y", alpha=0.3)
-        if i == 0:
-            ax.legend(fontsize=7, loc="best")
+        _finish_panel(ax, [labels[x] for x in order], f"{RESPONSES[resp]}\n({factor} {p_text(m.p(factor))})",
+                      legend=i == 0)
     if not responses:
         fig.add_subplot(1, 1, 1).text(0.5, 0.5, f"no response has a model with {factor}", ha="center", va="center")
     return _save(fig, path, dpi)

@@ -20,6 +20,7 @@ from study.schedule import make_schedule, schedule_summary, training_pass
 from wisar_common.errors import InputError
 from wisar_common.formats.protocol import balance_text, describe, parse_protocol
 from wisar_common.formats.schedule import validate_schedule
+from tests.test_protocol_design import _set  # a manifest-only set of N study videos
 
 DATA = Path(__file__).resolve().parent / "data"
 OPACITY_TEXT = (DATA / "protocols" / "opacity.toml").read_text(encoding="utf-8")
@@ -32,17 +33,6 @@ def _parse(text, **kw):
 def _edit(old, new, text=OPACITY_TEXT):
     assert old in text, old
     return text.replace(old, new, 1)
-
-
-def _set(root: Path, n_study: int, n_training: int = 2) -> object:
-    videos = [{"id": f"v{n}", "role": "study", "number": n, "visible": f"v{n}_vis.mp4", "ir": f"v{n}_ir.mp4",
-               "fps": 30.0, "frames": 1800, "targets": f"v{n}.csv"} for n in range(1, n_study + 1)]
-    videos += [{"id": f"t{k}", "role": "training", "number": None, "visible": f"t{k}_vis.mp4", "ir": f"t{k}_ir.mp4",
-                "fps": 30.0, "frames": 900, "targets": f"t{k}.csv"} for k in range(1, n_training + 1)]
-    root.mkdir(parents=True)
-    (root / "manifest.json").write_text(json.dumps({"format": "wisar-stimuli/1", "name": "factors",
-                                                    "calibration": "calibration.json", "videos": videos}))
-    return load_set(root)
 
 
 @pytest.fixture(scope="module")

@@ -597,19 +597,7 @@ def _levels(doc: Mapping, name: str, source: str, modes: Collection[str] | None)
         if not isinstance(item, dict):
             raise _err(source, where, f"expected a table, got {item!r}")
         _unknown(item, _LEVEL_KEYS[name], where, source)
-        key = _text(item, "key", where, source)
-        if not key.isidentifier():
-            raise _err(source, f"{where}.key", f"expected a name of letters, digits and '_', got {key!r}")
-        if key in seen_keys:
-            raise _err(source, f"{where}.key", f"duplicate key {key!r} (also {name}[{seen_keys[key]}])")
-        seen_keys[key] = i
-        code = _text(item, "code", where, source)
-        if len(code) != 1 or not code.isalnum():
-            raise _err(source, f"{where}.code", f"expected one letter or digit, got {code!r}")
-        if code in seen_codes:
-            raise _err(source, f"{where}.code", f"duplicate code {code!r} (also {name}[{seen_codes[code]}])")
-        seen_codes[code] = i
-        label = _text(item, "label", where, source)
+        key, code, label = _key_code_label(item, where, name, i, seen_keys, seen_codes, source)
         if name == "displays":
             colour = _colour(item, where, source)
             mode = _text(item, "mode", where, source)
@@ -625,6 +613,25 @@ def _levels(doc: Mapping, name: str, source: str, modes: Collection[str] | None)
                            f"expected a list of distinct pitches out of {list(PITCHES)} (may be empty), got {pitches!r}")
             out.append(TaskLevel(key, code, label, tuple(pitches)))
     return tuple(out)
+
+
+def _key_code_label(item: Mapping, where: str, table: str, index: int, seen_keys: dict, seen_codes: dict,
+                    source: str) -> tuple[str, str, str]:
+    """A level's ``key`` (a name, unique in ``table``), ``code`` (one letter or digit, unique) and ``label``;
+    records the key and code in ``seen_keys`` / ``seen_codes`` (value -> index)."""
+    key = _text(item, "key", where, source)
+    if not key.isidentifier():
+        raise _err(source, f"{where}.key", f"expected a name of letters, digits and '_', got {key!r}")
+    if key in seen_keys:
+        raise _err(source, f"{where}.key", f"duplicate key {key!r} (also {table}[{seen_keys[key]}])")
+    seen_keys[key] = index
+    code = _text(item, "code", where, source)
+    if len(code) != 1 or not code.isalnum():
+        raise _err(source, f"{where}.code", f"expected one letter or digit, got {code!r}")
+    if code in seen_codes:
+        raise _err(source, f"{where}.code", f"duplicate code {code!r} (also {table}[{seen_codes[code]}])")
+    seen_codes[code] = index
+    return key, code, _text(item, "label", where, source)
 
 
 def _number_map(value: Any, keys, field: str, source: str) -> tuple[tuple[str, float], ...]:
@@ -665,19 +672,7 @@ def _factors(items: Any, displays, tasks, source: str) -> tuple[Factor, ...]:
             if not isinstance(lv, dict):
                 raise _err(source, lw, f"expected a table, got {lv!r}")
             _unknown(lv, _FACTOR_LEVEL_KEYS, lw, source)
-            lkey = _text(lv, "key", lw, source)
-            if not lkey.isidentifier():
-                raise _err(source, f"{lw}.key", f"expected a name of letters, digits and '_', got {lkey!r}")
-            if lkey in keys:
-                raise _err(source, f"{lw}.key", f"duplicate key {lkey!r} (also {where}.levels[{keys[lkey]}])")
-            keys[lkey] = j
-            code = _text(lv, "code", lw, source)
-            if len(code) != 1 or not code.isalnum():
-                raise _err(source, f"{lw}.code", f"expected one letter or digit, got {code!r}")
-            if code in codes:
-                raise _err(source, f"{lw}.code", f"duplicate code {code!r} (also {where}.levels[{codes[code]}])")
-            codes[code] = j
-            llabel = _text(lv, "label", lw, source)
+            lkey, code, llabel = _key_code_label(lv, lw, f"{where}.levels", j, keys, codes, source)
             colour = _colour(lv, lw, source)
             overrides = _number_map(lv.get("overrides", {}), OVERRIDE_KEYS, f"{lw}.overrides", source)
             for k, v in overrides:
