@@ -492,3 +492,32 @@ def test_the_analysis_of_a_three_factor_study_gives_rs_ls_means_and_anova():
                                    r_pairs[["estimate", "se", "p"]].to_numpy(float), rtol=1e-4)
     long = lsmeans_long(models)
     assert "opacity" in long.columns and set(long["spec"]) >= {"opacity", "display:opacity"}
+
+
+def test_a_factor_session_interrupted_mid_study_resumes_with_each_trials_level(short_synth_set, tmp_path):
+    from study.agents import OracleAgent
+    from study.session import SessionConfig, run_session
+    from tests.helpers.files import rows
+
+    class Interrupted(OracleAgent):
+        def plan_video(self, trial):  # Ctrl+C before the fourth study video
+            if trial.phase == "study" and trial.trial == 4:
+                raise KeyboardInterrupt
+            return super().plan_video(trial)
+
+    path = tmp_path / "opacity.toml"
+    path.write_text(OPACITY_TEXT, encoding="utf-8")
+    cfg = SessionConfig(run=6, set_path=short_synth_set, sessions_dir=tmp_path / "s", audio="none", clock="virtual",
+                        window_size=(320, 240), protocol=str(path))
+    with pytest.raises(KeyboardInterrupt):
+        run_session(cfg, agent=Interrupted())
+    folder = tmp_path / "s" / "run-0006"
+    assert [r["opacity"] for r in rows(folder / "responses.csv") if r["phase"] == "study"]  # some rows before
+    run_session(SessionConfig(**{**cfg.__dict__, "resume": True}), agent=OracleAgent())
+    sched = json.loads((folder / "schedule.json").read_text())
+    level = {t["position"]: t["factors"]["opacity"] for t in sched["trials"]}
+    study = [r for r in rows(folder / "responses.csv") if r["phase"] == "study"]
+    assert sorted(int(r["trial"]) for r in study) == list(range(1, 9))
+    assert all(r["opacity"] == level[int(r["trial"])] for r in study)
+    session = json.loads((folder / "session.json").read_text())
+    assert session["status"] == "completed" and session["csv_version"] == 3 and len(session["resumes"]) == 1
