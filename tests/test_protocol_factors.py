@@ -309,6 +309,7 @@ def _opacity_inputs():
     return videos, schedule_trials(ProfileSet(videos), protocol=_parse(OPACITY_TEXT))
 
 
+@pytest.mark.slow  # seconds of CPU: simulated studies
 def test_the_models_per_trial_and_vectorised_paths_give_the_factors_effects_alike():
     # model.py's functions (simulate_trials, the agent's path) and fast.py's vectorised draws, per opacity level:
     # the same means within their standard errors, and the strong level's false alarms 1.6 x the faint's
@@ -450,6 +451,7 @@ def test_the_docs_opacity_example_runs_as_written(tmp_path):
     assert sorted({int(r["n_runs"]) for r in curve}) == [8, 16]
 
 
+@pytest.mark.slow  # seconds of CPU: simulated studies
 def test_power_plans_a_factor_protocol_in_multiples_of_its_block(tmp_path):
     from wisar.simulation.power import power_curve
 
