@@ -12,8 +12,9 @@ text is typed, Backspace deletes, Enter confirms. Key names are pygame's
 ``"ctrl+"``/``"alt+"``/``"shift+"`` prefixes when Ctrl or Alt is held; the
 experimenter's abort chord is the protocol's ``keys.abort`` (``ctrl+shift+q``).
 
-The texts are the protocol's ``[screens]`` (:mod:`wisar_common.formats.protocol_screens`);
-:func:`question_form` makes the form of a questionnaire item of any type.
+The texts are the protocol's ``[screens]`` (:mod:`wisar_common.formats.protocol_screens`), the
+forms' own hint lines, labels and warnings its ``[screens.forms]`` (each form's ``texts``; None:
+the preset's); :func:`question_form` makes the form of a questionnaire item of any type.
 """
 
 from __future__ import annotations
@@ -21,7 +22,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from study.agent_api import FormAnswer, FormItem
-from wisar_common.formats.protocol_screens import Screens
+from wisar_common.formats.protocol import preset_screens
+from wisar_common.formats.protocol_screens import FormTexts, Screens
 
 CONFIRM_KEYS = ("return",)
 CONTINUE_KEYS = ("space", "return")
@@ -84,6 +86,11 @@ always reserved so the layout does not move when it appears, and
 
 # ---------------------------------------------------------------- texts (the protocol's)
 
+def _texts(texts: FormTexts | None) -> FormTexts:
+    """``texts``, or the preset's ``[screens.forms]`` for a form made without a protocol (tests, the rig check)."""
+    return preset_screens().forms if texts is None else texts
+
+
 # Every text the participant reads is the protocol's ``[screens]`` (the preset ``thesis2009``: the
 # thesis' Appendices A-C, wisar_common/formats/protocols/thesis2009.toml); these functions turn them
 # into the forms below.
@@ -121,11 +128,11 @@ def question_form(item: FormItem, screens: Screens):
     name = f"{item.form}:{item.item}"
     if item.kind == "number":
         return NumberQuestion(name, item.question, min_value=item.minimum, max_value=item.maximum, title=title,
-                              note=note, max_digits=len(str(item.maximum)))
+                              note=note, max_digits=len(str(item.maximum)), texts=screens.forms)
     chars = {"max_chars": item.max_chars} if item.max_chars else {}
     if item.free_text or not item.options:
-        return FreeTextQuestion(item, title=title, **chars)
-    return ChoiceQuestion(item, title=title, note=note, **chars)
+        return FreeTextQuestion(item, title=title, texts=screens.forms, **chars)
+    return ChoiceQuestion(item, title=title, note=note, texts=screens.forms, **chars)
 
 
 def tone_announcement(screens: Screens, pitches) -> tuple[str, tuple[str, ...]]:
@@ -154,14 +161,19 @@ BACK_KEYS = ("backspace", "left")
 # ---------------------------------------------------------------- form logic
 
 class TextScreen:
-    """A page of text left with the space bar or Enter (``series``: every page's paragraphs, see :class:`FormView`)."""
+    """A page of text left with the space bar or Enter (``series``: every page's paragraphs, see :class:`FormView`).
+
+    ``hint``: its hint line (None: ``texts.continue_hint``), followed by ``texts.back_hint`` with ``can_go_back``.
+    """
 
     def __init__(self, name: str, title: str, paragraphs: tuple[str, ...], *,
-                 hint: str = "Press the space bar to continue.", can_go_back: bool = False,
-                 series: tuple[tuple[str, ...], ...] = ()) -> None:
+                 hint: str | None = None, can_go_back: bool = False,
+                 series: tuple[tuple[str, ...], ...] = (), texts: FormTexts | None = None) -> None:
         self.name = name
+        texts = _texts(texts)
+        hint = texts.continue_hint if hint is None else hint
         if can_go_back:
-            hint = f"{hint} Press Backspace to go back a page."
+            hint = f"{hint} {texts.back_hint}"
         self._view = FormView(name=name, title=title, paragraphs=tuple(paragraphs), hint=hint,
                               series=tuple(tuple(p) for p in series))
         self.can_go_back = can_go_back
@@ -181,9 +193,10 @@ class TextScreen:
 
 
 class _TextBuffer:
-    def __init__(self, max_chars: int) -> None:
+    def __init__(self, max_chars: int, texts: FormTexts) -> None:
         self.text = ""
         self.max_chars = max_chars
+        self.texts = texts
         self.refused = False  # the last character typed did not fit
 
     def feed(self, key: KeyInput) -> bool:
@@ -203,8 +216,7 @@ class _TextBuffer:
     @property
     def full_message(self) -> str:
         """The warning shown when a character was refused: the limit, so typing never stops silently."""
-        return (f"The text box is full: at most {self.max_chars} characters (Backspace deletes)."
-                if self.refused else "")
+        return self.texts.text_full.format(max_chars=self.max_chars) if self.refused else ""
 
 
 class ChoiceQuestion:
@@ -216,7 +228,8 @@ class ChoiceQuestion:
     nothing is chosen, or the text option is chosen with an empty text.
     """
 
-    def __init__(self, item: FormItem, *, title: str = "", note: str = "", max_chars: int = 500) -> None:
+    def __init__(self, item: FormItem, *, title: str = "", note: str = "", max_chars: int = 500,
+                 texts: FormTexts | None = None) -> None:
         if not item.options:
             raise ValueError(f"{item.form} item {item.item} has no options; use FreeTextQuestion")
         self.item = item
@@ -224,7 +237,8 @@ class ChoiceQuestion:
         self.title = title
         self.note = note
         self.selected: int | None = None
-        self._text = _TextBuffer(max_chars)
+        self.texts = _texts(texts)
+        self._text = _TextBuffer(max_chars, self.texts)
         self.message = ""
         self.done = False
 
@@ -237,9 +251,9 @@ class ChoiceQuestion:
         self.message = ""
         if key.key in CONFIRM_KEYS:
             if self.selected is None:
-                self.message = "Please choose an answer first (press its number)."
+                self.message = self.texts.choose_first
             elif self._text_selected and not self._text.text.strip():
-                self.message = "Please explain in the text box before pressing Enter."
+                self.message = self.texts.explain_first
             else:
                 self.done = True
             return self.done
@@ -267,26 +281,28 @@ class ChoiceQuestion:
         return FormView(name=self.name, title=self.title, paragraphs=tuple(p for p in (self.note, self.item.question) if p),
                         options=self.item.options, selected=self.selected, show_text=self._text_selected,
                         text=self._text.text,
-                        text_label=f"Please explain ({len(self._text.text)} of at most {self._text.max_chars} characters):",
+                        text_label=self.texts.explain_label.format(count=len(self._text.text),
+                                                                   max_chars=self._text.max_chars),
                         text_reserved=self.item.text_option is not None, hint=self._hint(), message=self.message)
 
     def _hint(self) -> str:
         if self._text_selected:
-            return ("Type your explanation in the box (number keys type digits there); "
-                    "the up/down arrows change the answer; Enter confirms.")
+            return self.texts.explain_hint
         if self.item.text_option is not None:
-            return "Press the number of your answer (or use the up/down arrows), then Enter."
-        return "Press the number of your answer, then Enter."
+            return self.texts.choice_text_option_hint
+        return self.texts.choice_hint
 
 
 class FreeTextQuestion:
     """A free-text item (Appendix C item 5). Enter confirms; an empty answer is allowed (comments are optional)."""
 
-    def __init__(self, item: FormItem, *, title: str = "", note: str = "", max_chars: int = 2000) -> None:
+    def __init__(self, item: FormItem, *, title: str = "", note: str = "", max_chars: int = 2000,
+                 texts: FormTexts | None = None) -> None:
         self.item = item
         self.name = f"{item.form}:{item.item}"
         self.title = title
-        self._text = _TextBuffer(max_chars)
+        self.texts = _texts(texts)
+        self._text = _TextBuffer(max_chars, self.texts)
         self.message = ""
         self.done = False
 
@@ -306,8 +322,9 @@ class FreeTextQuestion:
     def view(self) -> FormView:
         return FormView(name=self.name, title=self.title, paragraphs=(self.item.question,), show_text=True,
                         text=self._text.text, message=self.message,
-                        text_label=f"{len(self._text.text)} of at most {self._text.max_chars} characters:",
-                        hint="Type your comments (or nothing), then press Enter.")
+                        text_label=self.texts.free_text_label.format(count=len(self._text.text),
+                                                                     max_chars=self._text.max_chars),
+                        hint=self.texts.free_text_hint)
 
 
 class NumberQuestion:
@@ -319,8 +336,9 @@ class NumberQuestion:
     """
 
     def __init__(self, name: str, question: str, *, max_value: int, title: str = "", max_digits: int = 3,
-                 min_value: int = 0, note: str = "") -> None:
+                 min_value: int = 0, note: str = "", texts: FormTexts | None = None) -> None:
         self.name = name
+        self.texts = _texts(texts)
         self.question = question
         self.title = title
         self.note = note
@@ -335,9 +353,9 @@ class NumberQuestion:
         self.message = ""
         if key.key in CONFIRM_KEYS:
             if not self.digits:
-                self.message = "Please type a number first."
+                self.message = self.texts.number_empty
             elif not self.min_value <= int(self.digits) <= self.max_value:
-                self.message = f"Please type a number from {self.min_value} to {self.max_value}."
+                self.message = self.texts.number_range.format(min=self.min_value, max=self.max_value)
             else:
                 self.done = True
         elif key.key == "backspace":
@@ -360,8 +378,8 @@ class NumberQuestion:
     def view(self) -> FormView:
         return FormView(name=self.name, title=self.title, paragraphs=tuple(p for p in (self.note, self.question) if p),
                         show_text=True,
-                        text=self.digits, text_label="Your answer:",
-                        hint="Type the number, Backspace to correct, Enter to confirm.", message=self.message)
+                        text=self.digits, text_label=self.texts.number_label,
+                        hint=self.texts.number_hint, message=self.message)
 
 
 # ---------------------------------------------------------------- typing answers

@@ -513,7 +513,7 @@ class _Runner:
         """Show a text page until space/Enter (True) or, with ``can_go_back``, Backspace (False)."""
         self.source.on_text_screen(name)
         screen = forms.TextScreen(name, title, tuple(paragraphs), can_go_back=can_go_back, series=series,
-                                  **({"hint": hint} if hint else {}))
+                                  hint=hint or None, texts=self.protocol.screens.forms)
         self._run_form(screen, phase, **fields)
         return not screen.back
 
@@ -664,13 +664,14 @@ class _Runner:
         # a column the protocol does not ask after this task stays empty
         answers: dict[str, int | None] = dict.fromkeys(POST_VIDEO_COLUMNS)
         for fld, question, max_value in forms.post_video_questions(screens, spec["task"], pitches):
-            q = forms.NumberQuestion(f"post_video:{fld}", question, max_value=max_value, title=screens.post_video_title)
+            q = forms.NumberQuestion(f"post_video:{fld}", question, max_value=max_value, title=screens.post_video_title,
+                                     texts=screens.forms)
             self.source.on_number(fld)
             self._run_form(q, phase, **ids)
             answers[fld] = q.value
         for extra in self.protocol.questions:  # the protocol's own post-video questions, after the thesis' ones
             q = forms.NumberQuestion(f"post_video:{extra.key}", extra.text, max_value=extra.max,
-                                     title=screens.post_video_title)
+                                     title=screens.post_video_title, texts=screens.forms)
             self.source.on_number(extra.key)
             self._run_form(q, phase, **ids)
             answers[extra.key] = q.value
@@ -700,7 +701,8 @@ class _Runner:
                 self.progress(phase="training", item="repeat", **{"pass": pass_no})
                 self.source.on_repeat_offer(pass_no)
                 offer = forms.repeat_item(self.protocol.screens)
-                form = forms.ChoiceQuestion(offer, title=self.protocol.screens.repeat_title)
+                form = forms.ChoiceQuestion(offer, title=self.protocol.screens.repeat_title,
+                                            texts=self.protocol.screens.forms)
                 self._run_form(form, "training", **{"pass": pass_no})
                 again = form.answer.answer == offer.options[0]
                 repeats.append(again)

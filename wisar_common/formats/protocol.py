@@ -785,6 +785,12 @@ def preset_targets() -> Targets:
     return load_protocol(DEFAULT_PROTOCOL).targets
 
 
+@functools.lru_cache(maxsize=1)
+def preset_screens() -> Screens:
+    """The preset ``thesis2009``'s screens, for callers given none (a form made outside a session, tests)."""
+    return load_protocol(DEFAULT_PROTOCOL).screens
+
+
 def protocol_from_record(record: Mapping[str, Any] | None, *, source: str) -> Protocol:
     """The protocol a schedule.json or session.json carries (``{"name", "sha256", "text"}``).
 

@@ -2,7 +2,7 @@
 
 What the participant reads and answers -- the consent, the instruction pages, the screen before a
 video, the pre-training and follow-up questionnaires (choice, number, Likert and free-text items),
-the post-video questions, the thank-you page -- and what the participant looks for and presses:
+the post-video questions, the thank-you page, the forms' own hint lines -- and what the participant looks for and presses:
 the target kinds with their words, the keys that mark each kind, the confirmation text after a
 press, and the experimenter's abort chord. ``wisar_common.formats.protocol`` parses the rest of
 the file and calls :func:`parse_screens` and :func:`parse_targets`; ``docs/protocols.md``
@@ -10,7 +10,8 @@ describes every field.
 
 A file without ``[screens]`` (or without ``[[targets]]``) gets the preset ``thesis2009``'s (the
 thesis' Appendices A-C and its keys); a file with ``[screens]`` must give every screen, so a
-translated study never shows a forgotten English page.
+translated study never shows a forgotten English page -- except ``[screens.forms]`` (the forms'
+hint lines, added later), which a file written before it lacks and then gets the preset's.
 
 Texts may name a target kind's words with placeholders, ``{person.name}``, ``{person.keys}``
 (``'z'``, or ``'x' or '/'`` for two keys) and ``{person.example}``; ``{{`` and ``}}`` are literal
@@ -41,7 +42,16 @@ ABORT_MODIFIERS = ("ctrl", "alt")
 _PLACEHOLDER_ATTRS = ("name", "keys", "example")
 
 _SCREENS = {"consent", "instructions", "examples", "announce", "repeat", "pre_training", "followup", "post_video",
-            "thanks"}
+            "thanks", "forms"}
+#: ``[screens.forms]``: the hint lines, labels and warnings of the forms (``study.forms``), each with the
+#: placeholders it may hold (filled in when it is shown: a number typed, a text box's size, a range).
+FORM_TEXT_PLACEHOLDERS = {
+    "continue_hint": (), "back_hint": (),
+    "choice_hint": (), "choice_text_option_hint": (), "explain_hint": (), "explain_label": ("count", "max_chars"),
+    "choose_first": (), "explain_first": (), "text_full": ("max_chars",),
+    "free_text_hint": (), "free_text_label": ("count", "max_chars"),
+    "number_label": (), "number_hint": (), "number_empty": (), "number_range": ("min", "max"),
+}
 _FIELDS = {
     "consent": {"title", "text", "agree"},
     "instructions": {"title", "pages"},
@@ -51,6 +61,7 @@ _FIELDS = {
     "questionnaire": {"title", "note", "items"},
     "post_video": {"title", "questions"},
     "thanks": {"title", "text", "hint"},
+    "forms": set(FORM_TEXT_PLACEHOLDERS),
 }
 _ITEM_FIELDS = {
     "choice": {"key", "type", "text", "options", "text_option", "max_chars", "table", "table_title"},
@@ -210,6 +221,54 @@ class PostVideoQuestion:
 
 
 @dataclass(frozen=True)
+class FormTexts:
+    """The forms' own lines (``[screens.forms]``): hints under a form, labels of its text box, warnings.
+
+    Each is a text as the participant reads it; those with placeholders (:data:`FORM_TEXT_PLACEHOLDERS`)
+    are templates filled with :meth:`str.format` when shown (``{{``/``}}`` already literal in the others).
+
+    Attributes
+    ----------
+    continue_hint : str
+        A text page's hint (the instruction pages): how to go on.
+    back_hint : str
+        Added after it on a page that can go back.
+    choice_hint, choice_text_option_hint : str
+        A choice item's hint; the second for an item with an option that asks for an explanation.
+    explain_hint : str
+        The hint while that option is chosen and its text box takes the typing.
+    explain_label : str
+        The label of its text box (``{count}`` characters typed of at most ``{max_chars}``).
+    choose_first, explain_first : str
+        Why Enter was refused: nothing chosen yet; the explanation is empty.
+    text_full : str
+        A text box is full (at most ``{max_chars}`` characters).
+    free_text_hint, free_text_label : str
+        A free-text item's hint and the label of its box (``{count}``, ``{max_chars}``).
+    number_label, number_hint : str
+        A number item's (and a post-video question's) label of its field and hint.
+    number_empty, number_range : str
+        Why Enter was refused: no number typed; the number is not ``{min}``..``{max}``.
+    """
+
+    continue_hint: str
+    back_hint: str
+    choice_hint: str
+    choice_text_option_hint: str
+    explain_hint: str
+    explain_label: str
+    choose_first: str
+    explain_first: str
+    text_full: str
+    free_text_hint: str
+    free_text_label: str
+    number_label: str
+    number_hint: str
+    number_empty: str
+    number_range: str
+
+
+@dataclass(frozen=True)
 class Screens:
     """Every text the participant reads (``[screens]``), placeholders filled in.
 
@@ -242,6 +301,8 @@ class Screens:
         In the order asked.
     thanks_title, thanks_hint : str
     thanks_text : tuple of str
+    forms : FormTexts
+        The forms' own hint lines, labels and warnings (``[screens.forms]``).
     """
 
     consent_title: str
@@ -269,6 +330,7 @@ class Screens:
     thanks_title: str
     thanks_text: tuple[str, ...]
     thanks_hint: str
+    forms: FormTexts
 
     def questionnaire(self, form: str) -> Questionnaire:
         for q in self.questionnaires:
@@ -330,6 +392,23 @@ class _Texts:
                 raise _err(self.source, field, f"unknown placeholder {{{name}}}{self.origin}; expected one of "
                            f"{known} (a [[targets]] kind's words) or {{{{ }}}} for literal braces")
         return value.format_map(self.words)
+
+    def template(self, value: Any, field: str, names: tuple[str, ...]) -> str:
+        """A text whose only placeholders are ``names`` (filled when shown); without ``names``, the text itself."""
+        if not isinstance(value, str) or not value.strip():
+            raise _err(self.source, field, "missing; expected a text" if value is None
+                       else f"expected a non-empty text, got {value!r}")
+        try:
+            parts = list(string.Formatter().parse(value))
+        except ValueError as exc:
+            raise _err(self.source, field, f"a brace without its pair ({exc}); write {{{{ and }}}} for literal "
+                       "braces") from None
+        for _, name, spec, conv in parts:
+            if name is not None and (name not in names or spec or conv):
+                allowed = " or ".join(f"{{{n}}}" for n in names) if names else "no placeholder"
+                raise _err(self.source, field, f"unknown placeholder {{{name}}}{self.origin}; this text takes "
+                           f"{allowed} ({{{{ }}}} for literal braces)")
+        return value if names else value.format()
 
     def paragraphs(self, value: Any, field: str) -> tuple[str, ...]:
         if not isinstance(value, list) or not value:
@@ -469,7 +548,7 @@ def parse_screens(screens: Any, *, source: str, targets: Targets, tasks: Mapping
     if screens is None:
         screens, origin = preset, " (the file has no [screens], so these are the thesis2009 preset's screens)"
     screens = _table(screens, "screens", source, _SCREENS)
-    for name in sorted(_SCREENS):
+    for name in sorted(_SCREENS - {"forms"}):  # [screens.forms] came later: a file without it gets the preset's
         if name not in screens:
             raise _err(source, f"screens.{name}", f"missing; expected a [screens.{name}] table (every screen of "
                        "a protocol with [screens] is given; see docs/protocols.md)")
@@ -485,6 +564,7 @@ def parse_screens(screens: Any, *, source: str, targets: Targets, tasks: Mapping
     repeat = _table(screens["repeat"], "screens.repeat", source, _FIELDS["repeat"])
     thanks = _table(screens["thanks"], "screens.thanks", source, _FIELDS["thanks"])
     post_title, post = _post_video(screens["post_video"], t, source, tasks)
+    form_texts = _table(screens.get("forms", preset["forms"]), "screens.forms", source, _FIELDS["forms"])
     return Screens(
         consent_title=t.fill(consent.get("title"), "screens.consent.title"),
         consent_text=t.fill(consent.get("text"), "screens.consent.text"),
@@ -509,7 +589,9 @@ def parse_screens(screens: Any, *, source: str, targets: Targets, tasks: Mapping
         post_video_title=post_title, post_video=post,
         thanks_title=t.fill(thanks.get("title"), "screens.thanks.title"),
         thanks_text=t.paragraphs(thanks.get("text"), "screens.thanks.text"),
-        thanks_hint=t.fill(thanks.get("hint"), "screens.thanks.hint"))
+        thanks_hint=t.fill(thanks.get("hint"), "screens.thanks.hint"),
+        forms=FormTexts(**{f: t.template(form_texts.get(f), f"screens.forms.{f}", names)
+                           for f, names in FORM_TEXT_PLACEHOLDERS.items()}))
 
 
 def _key_name(value: Any, field: str, source: str) -> str:
