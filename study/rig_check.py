@@ -8,6 +8,8 @@ measures the flips (:func:`study.presentation.flip_stats`) while the high
 and the low tone play through the session's audio stream, in turn every
 0.6 s (:func:`check_tones`: the stream's load on the machine is part of
 what is measured, as in a session), and names each limit that failed (:func:`rig_failures`; docs/study.md, "Timing").
+The keys are the protocol's (``[[targets]]`` marking keys and their confirmations, ``[keys]`` abort),
+so the experimenter tries on this keyboard the keys the participant will press.
 """
 
 from __future__ import annotations
@@ -20,6 +22,8 @@ import cv2
 import numpy as np
 
 from wisar_common.formats.calibration import load_calibration
+from wisar_common.formats.protocol import preset_targets
+from wisar_common.formats.protocol_screens import Targets
 from stimuli.fusion import Flicker, FramePipeline
 from stimuli.stimulus_set import load_set
 from study.agents import KeyboardSource
@@ -96,14 +100,16 @@ def check_tones(video_s: float, *, gap_s: float = 0.6) -> list[dict]:
 def rig_check(*, set_path: str | Path | None = None, fullscreen: bool = False,
               window_size: tuple[int, int] = (1280, 720), audio: str = "auto", seconds: float = 5.0,
               clock: Clock | None = None,
-              screen_size: tuple[int, int] = (1920, 1080)) -> dict:
+              screen_size: tuple[int, int] = (1920, 1080), targets: Targets | None = None) -> dict:
     """The pre-session rig check (``wisar run --check``).
 
     Shows ``seconds`` of video at its frame rate on this display (the first
     study video of ``set_path`` in the combined display, or a test pattern
     at 30 fps) while the high and the low tone play through the session's
     audio path (:func:`check_tones`), measures the flip timing and the tones'
-    onsets, and shows the numbers on screen.
+    onsets, and shows the numbers on screen. A press of a marking key of ``targets`` (the protocol's
+    ``[[targets]]``; None: the preset's) shows its confirmation as in a session, and is reported; its
+    abort chord (``[keys]``) ends the video.
 
     Returns
     -------
@@ -111,12 +117,15 @@ def rig_check(*, set_path: str | Path | None = None, fullscreen: bool = False,
         :func:`flip_stats` fields, ``display`` (driver, size), ``audio`` (the
         :func:`study.audio.wait_for_tones` report of the tones played during the video, or None for
         ``none``), and
+        ``keys`` (the marking keys pressed during the video: ``{"key", "kind", "video_t_s"}``; also
+        on screen), ``aborted`` (the abort chord ended the video),
         ``failed`` (one sentence per failed limit: which limit, the measured
         value, by how much; also on screen), ``limits`` and ``ok`` (nothing
         failed: no dropped frame, flip-interval SD <= 1 ms, no frame more
         than 2 periods late, every tone played).
     """
     clock = clock or RealClock()
+    targets = preset_targets() if targets is None else targets
     display = Display(size=window_size, fullscreen=fullscreen, screen_size=screen_size)
     try:
         if set_path is not None:
@@ -141,10 +150,16 @@ def rig_check(*, set_path: str | Path | None = None, fullscreen: bool = False,
         # the tones play during the video, as in a session: the audio stream's load is in the timing measured
         sink = open_sink(audio, now=clock.now)
         tones = check_tones(n / fps)
+        pressed: list[dict] = []
+        kind_of = targets.kind_of_key
         try:
             sink.start()
             res = play_video(display=display, clock=clock, keys=keys, frames=frames, fps=fps, n_frames=n,
-                             log=lambda row: None, sink=sink, tones=tones)
+                             log=lambda row: pressed.append({"key": row["key"], "kind": kind_of[row["key"]],
+                                                             "video_t_s": row["video_t_s"]})
+                             if row["event"] == "key" else None, sink=sink, tones=tones,
+                             confirmations=targets.confirmations, marking_keys=targets.marking_keys,
+                             abort_keys=targets.abort_keys)
             tone = None
             if audio != "none":
                 scheduled = [(p, res.start_s + t) for t, p in sorted((d["onset_s"], d["pitch"]) for d in tones)]
@@ -155,6 +170,8 @@ def rig_check(*, set_path: str | Path | None = None, fullscreen: bool = False,
         stats = flip_stats(res, fps=fps)
         stats.update({"source": source_name, "display": describe_display(display)})
         stats["audio"] = tone
+        stats["keys"] = pressed
+        stats["aborted"] = bool(res.aborted)
         if tone is not None:  # the tones that sounded while the video was on screen (all of them)
             tone["during_video"] = sum(res.start_s <= t["logged_s"] <= res.end_s for t in tone["tones"])
         failed = rig_failures(stats, tone, fps=fps)
@@ -171,6 +188,8 @@ def rig_check(*, set_path: str | Path | None = None, fullscreen: bool = False,
                  f"Flip interval: mean {stats['interval_mean_ms']:.2f} ms, SD {stats['interval_sd_ms']:.3f} ms, "
                  f"max {stats['interval_max_ms']:.2f} ms.",
                  "Tones: " + ("none (--audio none)" if tone is None else _tones_line(tone)),
+                 "Keys: " + (", ".join(f"{p['key']} ({p['kind']})" for p in pressed) or "no marking key pressed")
+                 + (f"; the video was stopped with {targets.abort}" if res.aborted else ""),
                  f"Lateness: median {stats['late_median_ms']:.2f} ms, max {stats['late_max_ms']:.2f} ms.") + \
             (("RIG OK",) if stats["ok"] else
              tuple(f"FAILED: {f}" for f in failed) + ("RIG NOT OK: see docs/study.md, 'Timing'",))

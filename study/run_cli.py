@@ -169,11 +169,15 @@ def _next_run(args: argparse.Namespace) -> int:
 
 
 def _rig_check(args: argparse.Namespace) -> int:
+    from stimuli.fusion.modes import read_protocol
+    from stimuli.stimulus_set import load_set
     from study.rig_check import rig_check
 
+    # the protocol's keys (its [[targets]] and [keys]; the set's protocol without --protocol)
+    protocol = read_protocol(args.protocol, stimulus_set=load_set(args.set) if args.set else None)
     report = rig_check(set_path=Path(args.set) if args.set else None, fullscreen=args.fullscreen,
                        window_size=args.window, audio=args.audio, seconds=args.check_seconds,
-                       screen_size=args.screen_size)
+                       screen_size=args.screen_size, targets=protocol.targets)
     if args.audio == "none":
         # the study needs its tones: a check that played none has not checked the rig
         report["ok"] = False
