@@ -210,11 +210,14 @@ class PowerResult:
     alpha : float
     table : pandas.DataFrame
         One row per response: ``response, power, ci_low, ci_high, significant,
-        fitted, mean_combined, mean_side_by_side, median_p`` (``power`` = the
+        fitted, mean_<level>..., median_p, ratio...`` (``power`` = the
         share of fitted replications with the display term's p < alpha,
-        with a 95 % Wilson interval).
+        with a 95 % Wilson interval; a mean per display level of the protocol's ``[analysis]
+        display_order`` and the ratios over the first, named as ``wisar power``'s,
+        :func:`wisar.simulation.power.mean_columns`; the thesis: ``mean_combined,
+        mean_side_by_side``, ``ratio`` = side-by-side / combined).
     per_rep : pandas.DataFrame
-        ``rep, response, p, mean_combined, mean_side_by_side``.
+        ``rep, response, p, mean_<level>...`` (the thesis: ``mean_combined, mean_side_by_side``).
     """
 
     runs: int
@@ -226,7 +229,8 @@ class PowerResult:
 
 def estimate_power(*, runs: int, reps: int, params_path=None, set_path=None, duration_s: float = 60.0,
                    seed: int = 0, alpha: float = 0.05, first_run: int = 0,
-                   responses=("false_positives", "miscounted_tones"), show_progress: bool = True) -> PowerResult:
+                   responses=("false_positives", "miscounted_tones"), show_progress: bool = True,
+                   protocol=None) -> PowerResult:
     """How often a simulated study of ``runs`` participants finds the display effect (reference path, no pixels).
 
     The route ``wisar power`` took before the power curve (and the baseline its
@@ -240,7 +244,7 @@ def estimate_power(*, runs: int, reps: int, params_path=None, set_path=None, dur
     -- the participant model's own functions, no runner, no pixels, a
     detected target taken as a hit and a false alarm as a false positive --
     and fits ``response ~ display * task + video + position + (1 | run)``
-    (the thesis preset's ``[analysis] fixed``) with ``analysis.mixed.fit_mixed``; the display
+    (the protocol's ``[analysis] fixed``; the thesis preset's here) with ``analysis.mixed.fit_mixed``; the display
     effect is found when the Type III F test of ``display`` (Satterthwaite)
     has p < ``alpha``.
 
@@ -265,13 +269,19 @@ def estimate_power(*, runs: int, reps: int, params_path=None, set_path=None, dur
     responses : sequence of str
         Columns of the trials table to test.
     show_progress : bool
+    protocol : Protocol or None
+        The design (levels, schedules, model); None: the preset ``thesis2009``. Each of its levels
+        needs participant parameters (refused by name otherwise).
     """
     if runs < 2:
         raise InputError(f"--runs: a mixed model needs at least 2 participants, got {runs}")
     params = load_params(params_path)
     from stimuli.fusion.modes import read_protocol
+    from wisar.simulation.power import mean_columns
 
-    protocol = read_protocol()  # the thesis' design: the reference route of the thesis' power estimate
+    protocol = read_protocol() if protocol is None else protocol
+    check_levels(params, protocol)
+    mean_cols, ratio_cols = mean_columns(protocol)
     videos, schedule = study_inputs(set_path=set_path, duration_s=duration_s, protocol=protocol)
     rows = []
     it = range(reps)
@@ -292,8 +302,7 @@ def estimate_power(*, runs: int, reps: int, params_path=None, set_path=None, dur
                 except (ValueError, np.linalg.LinAlgError):
                     p = math.nan  # counted as not fitted; the table reports how many were
             rows.append({"rep": rep, "response": resp, "p": p,
-                         "mean_combined": float(means.get("combined", math.nan)),
-                         "mean_side_by_side": float(means.get("side_by_side", math.nan))})
+                         **{c: float(means.get(c[len("mean_"):], math.nan)) for c in mean_cols}})
     per_rep = pd.DataFrame(rows)
     table = []
     from scipy import stats  # imported here: about 1 s at import time, for every `wisar` command
@@ -312,7 +321,9 @@ def estimate_power(*, runs: int, reps: int, params_path=None, set_path=None, dur
         else:
             phat = lo = hi = math.nan
         table.append({"response": resp, "power": phat, "ci_low": lo, "ci_high": hi, "significant": k,
-                      "fitted": n, "mean_combined": g["mean_combined"].mean(),
-                      "mean_side_by_side": g["mean_side_by_side"].mean(),
+                      "fitted": n, **{c: g[c].mean() for c in mean_cols},
                       "median_p": float(g["p"].median()) if n else math.nan})
-    return PowerResult(runs=runs, reps=reps, alpha=alpha, table=pd.DataFrame(table), per_rep=per_rep)
+    table = pd.DataFrame(table)
+    for ratio, level in zip(ratio_cols, mean_cols[1:]):  # each level over the reference, as wisar power's
+        table[ratio] = table[level] / table[mean_cols[0]]
+    return PowerResult(runs=runs, reps=reps, alpha=alpha, table=table, per_rep=per_rep)
