@@ -94,7 +94,8 @@ class TrialContext:
         The scheduled tones ``{"onset_s": float, "pitch": "high" | "low"}``,
         onsets in seconds from the first frame.
     questions : tuple of (str, int)
-        The protocol's own post-video questions, ``(key, max)``: the agent's
+        The protocol's own post-video questions asked after this trial (the new columns of its
+        ``[screens.post_video]`` list), ``(key, max)``: the agent's
         :class:`PostVideoAnswers` must answer each in ``extra``.
     pitches : tuple of str or None
         The task level's pitches (the protocol's); None: the pitches of ``tones``.

@@ -12,8 +12,9 @@ offer to repeat it, as often as wanted -> 6. the 8 study trials of
 
 A trial: a screen saying whether one or two tones will play (space to
 start), the video (side-by-side, or combined: fused and flickering with the
-set's settings, by default ``stimuli.fusion.THESIS_FUSION``), then the post-video questions (objects not
-marked, confidence, tone counts, confidence; digits + Enter).
+set's settings, by default ``stimuli.fusion.THESIS_FUSION``), then the post-video questions, the one list of
+the protocol's ``[screens.post_video]`` (the thesis: objects not marked, confidence, tone counts,
+confidence; digits + Enter), each answer in its responses.csv column.
 
 Data (``docs/formats.md``): the folder ``run-NNNN`` is created exclusively;
 ``schedule.json`` is written before the first screen; ``session.json`` is
@@ -383,7 +384,7 @@ class _Runner:
                 "run": cfg.run, "status": "running", "software_version": __version__,
                 "started_at": _now_iso(), "ended_at": None})
             self.session.save()  # at once: from here on the folder is a session that --resume can continue
-        formats = dict(CSV_FILES, responses=responses_format(self.protocol.questions))
+        formats = dict(CSV_FILES, responses=responses_format(self.protocol.screens.post_video_columns))
         self.logs = {name: CsvLog.open(self.folder, fmt) for name, fmt in formats.items()}
         d = self.session.data
         previous = d.get("status")
@@ -618,14 +619,16 @@ class _Runner:
                        detail="resumed: the video is shown again from its start")
         self.attempts[key] = attempt
         self.progress(phase=phase, trial=trial_no, **{"pass": pass_no}, attempt=attempt, video_id=video.id)
+        pitches = self.protocol.task(spec["task"]).pitches
+        # the one list of post-video questions (the protocol's [screens.post_video]): those of this task
+        asked = self.protocol.screens.post_video_for(spec["task"], len(pitches))
         ctx = TrialContext(phase=phase, trial=trial_no, training_pass=pass_no, video_id=video.id,
                            number=video.number, display=spec["display"], task=spec["task"], fps=video.fps,
                            frames=video.frames, targets=self._targets_for(video),
                            tones=tuple(dict(t) for t in spec["tones"]),
-                           questions=tuple((q.key, q.max) for q in self.protocol.questions),
-                           pitches=self.protocol.task(spec["task"]).pitches,
+                           questions=tuple((q.key, q.max) for q in asked if q.new_column),
+                           pitches=pitches,
                            target_keys=tuple((k.kind, k.keys) for k in self.protocol.targets.kinds))
-        pitches = self.protocol.task(spec["task"]).pitches
         screens = self.protocol.screens
         title, paras = forms.tone_announcement(screens, pitches)
         self.text_screen(f"announce_{spec['task']}", phase, title, paras, hint=screens.announce_hint, **ids)
@@ -662,19 +665,13 @@ class _Runner:
         tones_presented = {"high": presented.get("high", 0), "low": presented.get("low", 0)}
         self.source.on_post_video(ctx, tones_presented)
         # a column the protocol does not ask after this task stays empty
-        answers: dict[str, int | None] = dict.fromkeys(POST_VIDEO_COLUMNS)
-        for fld, question, max_value in forms.post_video_questions(screens, spec["task"], pitches):
-            q = forms.NumberQuestion(f"post_video:{fld}", question, max_value=max_value, title=screens.post_video_title,
-                                     texts=screens.forms)
-            self.source.on_number(fld)
-            self._run_form(q, phase, **ids)
-            answers[fld] = q.value
-        for extra in self.protocol.questions:  # the protocol's own post-video questions, after the thesis' ones
-            q = forms.NumberQuestion(f"post_video:{extra.key}", extra.text, max_value=extra.max,
+        answers: dict[str, int | None] = dict.fromkeys(POST_VIDEO_COLUMNS + screens.post_video_columns)
+        for question in asked:
+            q = forms.NumberQuestion(f"post_video:{question.key}", question.text, max_value=question.max,
                                      title=screens.post_video_title, texts=screens.forms)
-            self.source.on_number(extra.key)
+            self.source.on_number(question.key)
             self._run_form(q, phase, **ids)
-            answers[extra.key] = q.value
+            answers[question.key] = q.value
         self.logs["responses"].write(dict(
             run=self.config.run, phase=phase, trial=trial_no, attempt=attempt, video_id=video.id,
             number=video.number, display=spec["display"], task=spec["task"], t_s=self.clock.now(),

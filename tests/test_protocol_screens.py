@@ -281,8 +281,9 @@ BAD = {
     "post-video question twice for a task": (_edit(('key = "tone_confidence"', 'key = "high_tones_reported"')),
                                              "screens.post_video.questions[5].key: duplicate key 'high_tones_reported' "
                                              "for task"),
-    "post-video unknown column": (_edit(('key = "missed_reported"', 'key = "effort"')),
-                                  "screens.post_video.questions[0].key: expected one of responses.csv's answer columns"),
+    "post-video question on a column that is no answer": (_edit(('key = "missed_reported"', 'key = "timing_ok"')),
+                                                          "screens.post_video.questions[0].key: expected one of "
+                                                          "responses.csv's answer columns"),
     "post-video question with a range of 0": (_edit(('max = 99', 'max = 0')),
                                               "screens.post_video.questions[0].max: expected a whole number from 1 to 999"),
     "post-video unknown task": (_edit(('tones = [1, 2]', 'tones = [1, 2]\ntasks = ["three_tone"]')),

@@ -51,11 +51,6 @@ TRAINING_CELLS = ("spread", "all")
 
 _TOP_KEYS = {"format", "name", "description", "displays", "tasks", "tones", "design", "training", "analysis",
              "questions", "screens", "targets", "keys"}
-#: responses.csv's own columns: a protocol's post-video question may not take one of these keys.
-_RESERVED_QUESTION_KEYS = {"run", "phase", "trial", "pass", "attempt", "video_id", "number", "display", "task",
-                           "missed_reported", "marked_all_confidence", "high_tones_reported", "low_tones_reported",
-                           "tone_confidence", "frames_shown", "frames_dropped", "late_max_ms", "timing_ok", "t_s"}
-_QUESTION_KEYS = {"key", "text", "max"}
 _LEVEL_KEYS = {"displays": {"key", "code", "label", "colour", "mode", "fusion"},
                "tasks": {"key", "code", "label", "pitches"}}
 _DESIGN_KEYS = {"study_videos", "counterbalancing", "order", "table", "allow_unbalanced"}
@@ -200,9 +195,11 @@ class TaskLevel:
 
 @dataclass(frozen=True)
 class Question:
-    """A post-video question the protocol adds after the built-in ones (thesis Appendix B).
+    """A responses.csv column of the protocol's own: a post-video question whose key is not built in.
 
-    The answer is a whole number 0..``max``, written to responses.csv in the column ``key``.
+    The answer is a whole number 0..``max``, written to responses.csv in the column ``key``. Derived
+    from the one list of post-video questions (``Screens.post_video``: ``[screens.post_video]``,
+    and the older ``[[questions]]`` appended to it); the first question of each such key.
     """
 
     key: str
@@ -274,7 +271,8 @@ class Protocol:
     fixed : str
         The mixed model's fixed part (a formula).
     questions : tuple of Question
-        Post-video questions asked after the built-in ones (responses.csv columns).
+        The responses.csv columns the post-video questions add (``screens.post_video_columns``),
+        each with its first question; which questions are asked is ``screens.post_video``.
     display_order, task_order : tuple of str
         The order of the levels in tables and figures (``[analysis]``; default the file's order).
     text : str
@@ -517,27 +515,6 @@ def _levels(doc: Mapping, name: str, source: str, modes: Collection[str] | None)
     return tuple(out)
 
 
-def _questions(items: Any, source: str) -> tuple[Question, ...]:
-    if not isinstance(items, list):
-        raise _err(source, "questions", f"expected [[questions]] tables, got {items!r}")
-    out, seen = [], {}
-    for i, item in enumerate(items):
-        where = f"questions[{i}]"
-        if not isinstance(item, dict):
-            raise _err(source, where, f"expected a table, got {item!r}")
-        _unknown(item, _QUESTION_KEYS, where, source)
-        key = _text(item, "key", where, source)
-        if not key.isidentifier() or key in _RESERVED_QUESTION_KEYS:
-            raise _err(source, f"{where}.key", f"expected a new column name of letters, digits and '_' (not one of "
-                       f"responses.csv's own columns), got {key!r}")
-        if key in seen:
-            raise _err(source, f"{where}.key", f"duplicate key {key!r} (also questions[{seen[key]}])")
-        seen[key] = i
-        text = _text(item, "text", where, source)
-        out.append(Question(key, text, _int(item.get("max"), f"{where}.max", source, minimum=1)))
-    return tuple(out)
-
-
 def _int(value: Any, field: str, source: str, *, minimum: int) -> int:
     if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
         raise _err(source, field, f"expected a whole number >= {minimum}, got {value!r}")
@@ -719,10 +696,15 @@ def parse_protocol(text: str, *, source: str = "protocol", modes: Collection[str
         raise _err(source, "analysis.fixed", "has both 'video' and 'position', but with design.order = 'fixed' "
                    "every participant sees video n at position n, so the two terms are the same; drop one of "
                    "them, or choose another design.order")
-    questions = _questions(doc.get("questions", []), source)
     targets = parse_targets(doc.get("targets"), doc.get("keys"), source=source, preset=_preset_doc())
     screens = parse_screens(doc.get("screens"), source=source, targets=targets,
-                            tasks={t.key: len(t.pitches) for t in tasks}, preset=_preset_doc()["screens"])
+                            tasks={t.key: t.pitches for t in tasks}, preset=_preset_doc()["screens"],
+                            questions=doc.get("questions"))
+    first = {}
+    for q in screens.post_video:  # the columns the one list of post-video questions adds
+        if q.new_column:
+            first.setdefault(q.key, Question(q.key, q.text, q.max))
+    questions = tuple(first.values())
     orders = {}
     for field_name, levels in (("display_order", displays), ("task_order", tasks)):
         keys = [lv.key for lv in levels]

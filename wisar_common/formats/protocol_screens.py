@@ -31,12 +31,17 @@ from wisar_common.errors import InputError
 ITEM_TYPES = ("choice", "number", "likert", "free_text")
 #: The questionnaires, in the order a session asks them (``wisar_common.formats.session.FORMS`` without consent).
 QUESTIONNAIRES = ("pre_training", "followup")
-#: responses.csv's own answer columns: the post-video questions of ``[screens.post_video]`` fill these
-#: (a protocol's new columns are ``[[questions]]``).
+#: responses.csv's own answer columns: post-video questions of ``[screens.post_video]`` with these keys fill
+#: them; a question with another key adds its own column (before ``t_s``, in the order of the list).
 POST_VIDEO_COLUMNS = ("missed_reported", "marked_all_confidence", "high_tones_reported", "low_tones_reported",
                       "tone_confidence")
 #: The post-video columns that count tones (asked only for a task that plays tones).
 _TONE_COLUMNS = {"high_tones_reported", "low_tones_reported", "tone_confidence"}
+#: The pitch each tone-count column counts (asked only after a task that plays it).
+COUNTED_PITCH = {"high_tones_reported": "high", "low_tones_reported": "low"}
+#: responses.csv's columns that are not answers: a post-video question may not take one of these keys.
+RESERVED_COLUMNS = ("run", "phase", "trial", "pass", "attempt", "video_id", "number", "display", "task",
+                    "frames_shown", "frames_dropped", "late_max_ms", "timing_ok", "t_s")
 #: Modifiers an abort chord must start with (no participant key needs them, so typing never aborts).
 ABORT_MODIFIERS = ("ctrl", "alt")
 _PLACEHOLDER_ATTRS = ("name", "keys", "example")
@@ -203,7 +208,8 @@ class Questionnaire:
 
 @dataclass(frozen=True)
 class PostVideoQuestion:
-    """A post-video question of ``[screens.post_video]``, a whole number 0..``max`` in responses.csv column ``key``.
+    """A post-video question of ``[screens.post_video]``, a whole number 0..``max`` in responses.csv column ``key``
+    (one of :data:`POST_VIDEO_COLUMNS`, or a column of the protocol's own: :attr:`new_column`).
 
     ``tones``: the numbers of tone pitches of the tasks it is asked for (empty: every task);
     ``tasks``: the task levels it is asked for (empty: every task). Both given: both must hold.
@@ -218,6 +224,11 @@ class PostVideoQuestion:
     def asked(self, task: str, n_pitches: int) -> bool:
         """Whether it is asked after a video of task level ``task`` that plays ``n_pitches`` pitches."""
         return (not self.tones or n_pitches in self.tones) and (not self.tasks or task in self.tasks)
+
+    @property
+    def new_column(self) -> bool:
+        """Whether its answers go to a responses.csv column of the protocol's own (not a built-in answer column)."""
+        return self.key not in POST_VIDEO_COLUMNS
 
 
 @dataclass(frozen=True)
@@ -346,6 +357,11 @@ class Screens:
     def post_video_for(self, task: str, n_pitches: int) -> tuple[PostVideoQuestion, ...]:
         """The post-video questions asked after a video of ``task`` (``n_pitches`` pitches), in order."""
         return tuple(q for q in self.post_video if q.asked(task, n_pitches))
+
+    @property
+    def post_video_columns(self) -> tuple[str, ...]:
+        """The responses.csv columns the post-video questions add (keys not built in), in the list's order."""
+        return tuple(dict.fromkeys(q.key for q in self.post_video if q.new_column))
 
 
 # ---------------------------------------------------------------- parsing
@@ -499,21 +515,29 @@ def _questionnaire(form: str, data: Any, texts: _Texts, source: str) -> Question
                          texts.fill(data.get("note"), f"{where}.note", required=False), tuple(out))
 
 
-def _post_video(data: Any, texts: _Texts, source: str, tasks: Mapping[str, int]) -> tuple[str, tuple]:
+def _post_video(data: Any, texts: _Texts, source: str, tasks: Mapping[str, tuple[str, ...]],
+                older: Any = None) -> tuple[str, tuple]:
     where = "screens.post_video"
     data = _table(data, where, source, _FIELDS["post_video"])
     items = data.get("questions")
     if not isinstance(items, list):
         raise _err(source, f"{where}.questions", f"missing; expected [[{where}.questions]] tables" if items is None
                    else f"expected [[{where}.questions]] tables, got {items!r}")
-    out = []
-    for i, q in enumerate(items):
-        w = f"{where}.questions[{i}]"
-        q = _table(q, w, source, _POST_FIELDS)
+    if older is not None and not isinstance(older, list):
+        raise _err(source, "questions", f"expected [[questions]] tables, got {older!r}")
+    # [[questions]], the form before one list (protocol copies in older sessions have it): appended, asked
+    # after every video; its keys are new columns
+    places = [(f"{where}.questions[{i}]", q, True) for i, q in enumerate(items)] + \
+        [(f"questions[{i}]", q, False) for i, q in enumerate(older or [])]
+    out, where_of = [], []
+    for w, q, own in places:
+        q = _table(q, w, source, _POST_FIELDS if own else {"key", "text", "max"})
         key = q.get("key")
-        if key not in POST_VIDEO_COLUMNS:
-            raise _err(source, f"{w}.key", f"expected one of responses.csv's answer columns {list(POST_VIDEO_COLUMNS)}"
-                       f", got {key!r} (a new column is a [[questions]] table)")
+        if not isinstance(key, str) or not key.isidentifier() or key in RESERVED_COLUMNS \
+                or (not own and key in POST_VIDEO_COLUMNS):
+            built_in = f"one of responses.csv's answer columns {list(POST_VIDEO_COLUMNS)} or " if own else ""
+            raise _err(source, f"{w}.key", f"expected {built_in}a new column name of letters, digits and '_' (not "
+                       f"one of responses.csv's own columns {list(RESERVED_COLUMNS)}), got {key!r}")
         text = texts.fill(q.get("text"), f"{w}.text")
         top = _whole(q.get("max"), f"{w}.max", source, minimum=1, maximum=999)
         tones = q.get("tones", [])
@@ -524,25 +548,34 @@ def _post_video(data: Any, texts: _Texts, source: str, tasks: Mapping[str, int])
             bad = next((t for t in on if t not in tasks), on) if isinstance(on, list) else on
             raise _err(source, f"{w}.tasks", f"unknown task level {bad!r}; expected some of {list(tasks)}")
         question = PostVideoQuestion(key, text, top, tuple(tones), tuple(on))
-        for task, n in tasks.items():
+        for task, pitches in tasks.items():
+            n = len(pitches)
             if not question.asked(task, n):
                 continue
             if key in _TONE_COLUMNS and n == 0:
                 raise _err(source, f"{w}.tones", f"{key} is asked after task {task!r}, which plays no tones; "
-                           "give tones = [1, 2] (or the tasks)")
+                           "give tones = [1, 2] (or the tasks)" + texts.origin)
+            if key in COUNTED_PITCH and COUNTED_PITCH[key] not in pitches:
+                other = [k for k, p in COUNTED_PITCH.items() if p in pitches]
+                raise _err(source, f"{w}.key", f"{key} counts the {COUNTED_PITCH[key]} tones, but it is asked after "
+                           f"task {task!r}, which plays {list(pitches)}{texts.origin}; ask {other[0]} after that "
+                           "task (restrict the questions with tones or tasks)")
             twice = [j for j, other in enumerate(out) if other.key == key and other.asked(task, n)]
             if twice:
                 raise _err(source, f"{w}.key", f"duplicate key {key!r} for task {task!r} (also "
-                           f"{where}.questions[{twice[0]}]); restrict one of them with tones or tasks")
+                           f"{where_of[twice[0]]}); restrict one of them with tones or tasks")
         out.append(question)
+        where_of.append(w)
     return texts.fill(data.get("title"), f"{where}.title"), tuple(out)
 
 
-def parse_screens(screens: Any, *, source: str, targets: Targets, tasks: Mapping[str, int],
-                  preset: Mapping[str, Any]) -> Screens:
+def parse_screens(screens: Any, *, source: str, targets: Targets, tasks: Mapping[str, tuple[str, ...]],
+                  preset: Mapping[str, Any], questions: Any = None) -> Screens:
     """Parse ``[screens]``; None: the preset's (``preset``: the preset file's parsed ``[screens]`` table).
 
-    ``tasks``: task level -> its number of pitches (which post-video questions it gets).
+    ``tasks``: task level -> its pitches (which post-video questions it gets, which tone counts they ask).
+    ``questions``: the file's ``[[questions]]`` (the older form of post-video questions of new columns),
+    appended to ``[screens.post_video]``'s list.
     """
     origin = ""
     if screens is None:
@@ -563,7 +596,7 @@ def parse_screens(screens: Any, *, source: str, targets: Targets, tasks: Mapping
     examples = _table(screens["examples"], "screens.examples", source, _FIELDS["examples"])
     repeat = _table(screens["repeat"], "screens.repeat", source, _FIELDS["repeat"])
     thanks = _table(screens["thanks"], "screens.thanks", source, _FIELDS["thanks"])
-    post_title, post = _post_video(screens["post_video"], t, source, tasks)
+    post_title, post = _post_video(screens["post_video"], t, source, tasks, questions)
     form_texts = _table(screens.get("forms", preset["forms"]), "screens.forms", source, _FIELDS["forms"])
     return Screens(
         consent_title=t.fill(consent.get("title"), "screens.consent.title"),
