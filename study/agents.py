@@ -173,7 +173,10 @@ class OracleAgent:
     Presses its kind's first key (the protocol's: 'z' person, 'x' red circle) ``delay_s`` after each target
     first enters view (its first frame in the targets CSV, at ``frame / fps``
     seconds), reports no missed objects, full confidence (0) and the exact
-    tone counts it is told were played. Answers the questionnaires with the
+    tone counts it is told were played, of each pitch the trial's task plays (the protocol's
+    ``pitches``; a count of a pitch the task does not play is no answer, None). A protocol's own
+    post-video question (a new responses.csv column) has no truth to tell: the oracle answers its
+    scale's minimum, 0. Answers the questionnaires with the
     first option ("No" on Appendix B item 1; a number item: its minimum) and declines to repeat training.
 
     Parameters
@@ -210,11 +213,13 @@ class OracleAgent:
         return presses
 
     def post_video(self, trial: TrialContext, tones_presented: dict[str, int]) -> PostVideoAnswers:
+        pitches = trial.pitches if trial.pitches is not None else \
+            tuple(p for p in ("high", "low") if any(t["pitch"] == p for t in trial.tones))
+        counts = {p: int(tones_presented.get(p, 0)) if p in pitches else None for p in ("high", "low")}
         return PostVideoAnswers(missed_reported=0, marked_all_confidence=0,
-                                high_tones_reported=int(tones_presented.get("high", 0)),
-                                low_tones_reported=(int(tones_presented.get("low", 0))
-                                                    if trial.task == "two_tone" else None),
-                                tone_confidence=0, extra=tuple((key, 0) for key, _ in trial.questions))
+                                high_tones_reported=counts["high"], low_tones_reported=counts["low"],
+                                tone_confidence=0 if pitches else None,
+                                extra=tuple((key, 0) for key, _ in trial.questions))
 
     def repeat_training(self, passes_done: int) -> bool:
         return False

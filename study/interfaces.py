@@ -276,3 +276,6 @@ class Agent(Protocol):
     def repeat_training(self, passes_done: int) -> bool:
         """Whether to go through the training section once more."""
         ...
+
+    # optional: ``on_protocol(protocol)``, called with the session's protocol before its first screen
+    # (an agent that derives its answers from the protocol's questions; it may raise InputError)

@@ -337,6 +337,9 @@ class _Runner:
         else:
             self.source = ScriptedSource(self.agent, display=self.display, abort_keys=self.abort_keys)
             self.agent_name = str(getattr(self.agent, "name", cfg.agent))
+            on_protocol = getattr(self.agent, "on_protocol", None)  # optional (study.interfaces.Agent)
+            if on_protocol is not None:
+                on_protocol(self.protocol)
 
     def _protocol(self):
         """The design: a resumed session's from its schedule.json, a new one's from ``--protocol``."""

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Sequence
 
 from study.agent_api import FormAnswer, FormItem, KeyPress, PostVideoAnswers, TrialContext
-from wisar.simulation.model import (TrialPlan, answer_item, draw_subject, plan_trial, post_video_answers,
+from wisar.simulation.model import (TrialPlan, answer_item, copied_items, draw_subject, plan_trial, post_video_answers,
                                     scheduled_pitches, target_table, tone_reports)
 from wisar.simulation.params import ParticipantParams, load_params
 from wisar.simulation.streams import PHASE_CODES, STREAM_POST, STREAM_TONES, STREAM_TRIAL, rng_for
@@ -49,9 +49,15 @@ class ModelAgent:
         self.seed = int(seed)
         self.subject = draw_subject(self.params, seed=self.seed, run=self.run)
         self._plans: dict[tuple, TrialPlan] = {}
+        self._follows: dict[str, str] | None = None  # the thesis' until on_protocol
+
+    def on_protocol(self, protocol) -> None:
+        """The session's protocol, before its first screen: which follow-up items copy another's answer
+        (:func:`wisar.simulation.model.copied_items`; refused by name when its items do not allow it)."""
+        self._follows = copied_items(protocol.screens, self.params)
 
     def answer_form(self, item: FormItem) -> FormAnswer:
-        return answer_item(item, seed=self.seed, run=self.run, params=self.params)
+        return answer_item(item, seed=self.seed, run=self.run, params=self.params, follows=self._follows)
 
     def _plan(self, trial: TrialContext) -> TrialPlan:
         key = _trial_keys(trial)

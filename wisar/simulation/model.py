@@ -483,14 +483,14 @@ def tone_reports(presented: Mapping[str, int], *, display: str, task: str, subje
     independently, counted right, missed, counted twice, or (two-tone task)
     counted as the other pitch.
 
-    ``pitches`` are the task's (the pitches its schedule plays; default the thesis': both for
-    ``two_tone``, ``high`` for ``one_tone``); with two pitches a tone can be confused for the other.
+    ``pitches`` are the task's (the protocol's task level's pitches, or those its schedule plays;
+    default: the pitches ``presented`` counts); with two pitches a tone can be confused for the other.
     """
     t = params.tones
     p_err = tone_error_probability(display=display, task=task, subject=subject, params=params,
                                    factor=trial_factor(t.trial_cv, rng))
     if pitches is None:
-        pitches = ("high", "low") if task == "two_tone" else ("high",)
+        pitches = tuple(p for p in ("high", "low") if p in presented)
     if len(pitches) == 2:
         shares = (t.miss_share, t.double_share, t.confusion_share)
     else:
@@ -558,13 +558,53 @@ def _draw_option(options: Sequence[str], weights: Sequence[float] | None, rng: n
     return int(rng.choice(len(options), p=np.asarray(weights, float) / float(np.sum(weights))))
 
 
-def answer_item(item: FormItem, *, seed: int, run: int, params: ParticipantParams) -> FormAnswer:
+#: The follow-up item whose answer ``followup_4_follows_2`` copies, by the item that copies it (the keys of
+#: thesis Appendix C: item 4, preference in a real search, follows item 2, easiest to find objects in).
+FOLLOWS = {"4": "2"}
+
+
+def copied_items(screens, params: ParticipantParams) -> dict[str, str]:
+    """Which follow-up items of a protocol copy another's answer: ``{"4": "2"}`` or ``{}``.
+
+    ``followup_4_follows_2`` is the share of participants whose answer to follow-up item 4 is their
+    answer to item 2 (thesis 3.5). It applies to a protocol's ``screens`` (``Screens``) when its
+    follow-up questionnaire has both items with options (choice or Likert) and as many options each;
+    a protocol without an item 4 with options has nothing to copy (``{}``).
+
+    Raises
+    ------
+    InputError
+        With ``followup_4_follows_2 > 0``, an item 4 with options and no item 2 to copy, or one of
+        another type or number of options (naming both items and the parameter to set to 0).
+    """
+    items = {i.key: i for i in screens.questionnaire("followup").items}
+    out = {}
+    for key, source in FOLLOWS.items():
+        item = items.get(key)
+        if item is None or item.type not in ("choice", "likert") or params.questionnaire.followup_4_follows_2 == 0:
+            continue
+        other = items.get(source)
+        if other is None or other.type != item.type or len(other.options) != len(item.options):
+            what = ("the protocol's follow-up questionnaire has no item " + repr(source) if other is None else
+                    f"item {source!r} is a {other.type} item of {len(other.options)} options and item {key!r} a "
+                    f"{item.type} item of {len(item.options)}")
+            raise InputError(f"participant parameters: questionnaire.followup_4_follows_2 = "
+                             f"{params.questionnaire.followup_4_follows_2:g} copies the answer to follow-up item "
+                             f"{source!r} to item {key!r}, but {what}; set followup_4_follows_2 = 0 in the --params "
+                             "file (docs/simulation.md)")
+        out[key] = source
+    return out
+
+
+def answer_item(item: FormItem, *, seed: int, run: int, params: ParticipantParams,
+                follows: Mapping[str, str] | None = None) -> FormAnswer:
     """The participant's answer to one questionnaire item.
 
     Consent: its one option, the protocol's ``screens.consent.agree``. Items of
     ``[questionnaire.pre_training]`` / ``[questionnaire.followup]``: drawn with
     those proportions (which must have one value per option on screen);
-    follow-up item 4 copies item 2 with ``followup_4_follows_2``. Other items
+    a follow-up item of ``follows`` (:func:`copied_items` of the protocol; None: the thesis',
+    :data:`FOLLOWS`) copies the answer to the item it names with ``followup_4_follows_2``. Other items
     with options (choice, Likert): uniform; a Likert answer is its point's number. Number items:
     uniform over their range. Free-text items: one of ``comments``. The free text
     of a "Yes, explain" choice: one of ``explain_texts``.
@@ -583,11 +623,14 @@ def answer_item(item: FormItem, *, seed: int, run: int, params: ParticipantParam
                          f"proportions but the form shows {len(item.options)} options "
                          f"({', '.join(item.options)}); give one proportion per option")
     choice = _draw_option(item.options, weights, rng)
-    if item.form == "followup" and str(item.item) == "4":
+    follows = FOLLOWS if follows is None else follows
+    if item.form == "followup" and str(item.item) in follows:
+        source = follows[str(item.item)]
         if rng.random() < q.followup_4_follows_2:
-            item2 = q.proportions("followup", "2")
+            # the answer to the copied item: its own draw again (its proportions, its stream)
+            item2 = q.proportions("followup", source)
             if item2 is not None and len(item2) == len(item.options):
-                choice = _draw_option(item.options, item2, rng_for(seed, run, STREAM_FORM, "followup", "2"))
+                choice = _draw_option(item.options, item2, rng_for(seed, run, STREAM_FORM, "followup", source))
     answer = (item.values or item.options)[choice]
     text = ""
     if item.text_option is not None and item.options[choice] == item.text_option:
