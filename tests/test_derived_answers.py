@@ -71,6 +71,7 @@ def test_a_tone_count_is_asked_only_after_a_task_that_plays_its_pitch():
         "missed_reported", "marked_all_confidence", "low_tones_reported", "tone_confidence"]
 
 
+@pytest.mark.slow
 def test_the_oracle_counts_the_low_tones_of_a_low_one_tone_task(short_synth_set, tmp_path):
     from study.agents import OracleAgent
 
@@ -88,6 +89,7 @@ def test_the_oracle_counts_the_low_tones_of_a_low_one_tone_task(short_synth_set,
     assert seen == {"one_tone", "two_tone"}
 
 
+@pytest.mark.slow
 def test_the_simulated_participant_reports_a_low_count_near_the_low_tones_played(short_synth_set, tmp_path):
     from wisar.simulation.agent import make_model_agent
 
@@ -127,6 +129,7 @@ def test_follow_up_item_4_copies_item_2_only_where_the_protocol_has_both():
     assert copied_items(_parse(NO_ITEM_2).screens, none) == {}
 
 
+@pytest.mark.slow
 def test_a_simulated_session_of_a_protocol_without_item_2_is_refused_before_any_screen(short_synth_set, tmp_path):
     from wisar.simulation.agent import make_model_agent
 
@@ -140,6 +143,7 @@ def test_a_simulated_session_of_a_protocol_without_item_2_is_refused_before_any_
     assert items == {"1", "3", "4", "5"}
 
 
+@pytest.mark.slow
 def test_the_preset_s_simulated_follow_up_answers_still_copy_item_2():
     # the thesis' rule, now derived from the protocol: about followup_4_follows_2 of the participants answer
     # item 4 as item 2 (the rest draw item 4's own proportions, which agree by chance some of the time)

@@ -12,20 +12,11 @@ import pandas as pd
 import pytest
 
 from stimuli.fusion.modes import read_protocol
+from tests.test_protocol import VISIBLE_PARAMS  # the visible-only level's participant parameters
 from wisar.simulation.driver import estimate_power
 
 DATA = Path(__file__).parent / "data"
 GOLDEN = DATA / "protocol_golden"
-VISIBLE_PARAMS = """
-[levels.display.visible]
-detection_visible = 0.0
-detection_ir = -2.5
-detection_both = 0.0
-reaction_factor = 1.0
-false_alarms_per_min = 2.2
-tone_error_factor = 1.3
-tone_confidence_base = { two_tone = 1.4, one_tone = 1.6 }
-"""
 
 
 @pytest.mark.slow

@@ -154,6 +154,7 @@ def test_the_german_form_lines_are_drawn_with_their_glyphs(tmp_path):
     assert (drawn[0] != drawn[1]).any(axis=2).sum() > 200
 
 
+@pytest.mark.slow
 def test_a_session_of_the_german_protocol_shows_its_form_lines(short_synth_set, tmp_path):
     from study.agents import OracleAgent
     from study.display import Display

@@ -97,6 +97,7 @@ def test_bad_post_video_questions_are_refused_naming_the_field(case):
     assert f"p.toml: {expected}" in str(info.value) and "\n" not in str(info.value), str(info.value)
 
 
+@pytest.mark.slow
 def test_a_session_asks_the_one_list_and_leaves_a_column_empty_where_it_is_not_asked(short_synth_set, tmp_path):
     from study.agents import OracleAgent
     from study.session import SessionConfig, run_session
@@ -118,6 +119,7 @@ def test_a_session_asks_the_one_list_and_leaves_a_column_empty_where_it_is_not_a
     assert json.loads((folder / "session.json").read_text())["csv_version"] == S.CSV_VERSION
 
 
+@pytest.mark.slow
 def test_an_older_session_with_the_questions_table_is_read_resumed_scored_and_counted(short_synth_set, tmp_path):
     from analysis.scoring import score_study
     from stimuli.stimulus_set import load_set

@@ -46,6 +46,7 @@ def pressing_display(monkeypatch):
     return script, drawn
 
 
+@pytest.mark.slow
 def test_the_check_marks_with_the_protocol_s_keys_and_stops_at_its_abort_chord(pressing_display):
     import pygame
 
@@ -72,6 +73,7 @@ def test_without_a_protocol_the_check_uses_the_preset_s_keys(pressing_display):
     assert report["aborted"] is False and set(drawn) == {"Person marked", "Red circle marked"}
 
 
+@pytest.mark.slow
 def test_wisar_run_check_takes_the_keys_of_its_protocol(pressing_display, tmp_path, capsys):
     from wisar.cli import main
 

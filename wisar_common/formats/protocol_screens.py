@@ -388,18 +388,21 @@ class _Texts:
         self.origin = origin  # said after a placeholder error when the texts are the preset's
         self.words = {k.kind: SimpleNamespace(name=k.name, keys=k.keys_text, example=k.example) for k in targets.kinds}
 
-    def fill(self, value: Any, field: str, *, required: bool = True) -> str:
-        if value is None and not required:
-            return ""
+    def _placeholders(self, value: Any, field: str) -> list[tuple]:
+        """The (literal, name, spec, conversion) parts of a non-empty text (refused: no text, a lone brace)."""
         if not isinstance(value, str) or not value.strip():
             raise _err(self.source, field, "missing; expected a text" if value is None
                        else f"expected a non-empty text, got {value!r}")
         try:
-            parts = list(string.Formatter().parse(value))
+            return list(string.Formatter().parse(value))
         except ValueError as exc:
             raise _err(self.source, field, f"a brace without its pair ({exc}); write {{{{ and }}}} for literal "
                        "braces") from None
-        for _, name, spec, conv in parts:
+
+    def fill(self, value: Any, field: str, *, required: bool = True) -> str:
+        if value is None and not required:
+            return ""
+        for _, name, spec, conv in self._placeholders(value, field):
             if name is None:
                 continue
             kind, _, attr = name.partition(".")
@@ -411,15 +414,7 @@ class _Texts:
 
     def template(self, value: Any, field: str, names: tuple[str, ...]) -> str:
         """A text whose only placeholders are ``names`` (filled when shown); without ``names``, the text itself."""
-        if not isinstance(value, str) or not value.strip():
-            raise _err(self.source, field, "missing; expected a text" if value is None
-                       else f"expected a non-empty text, got {value!r}")
-        try:
-            parts = list(string.Formatter().parse(value))
-        except ValueError as exc:
-            raise _err(self.source, field, f"a brace without its pair ({exc}); write {{{{ and }}}} for literal "
-                       "braces") from None
-        for _, name, spec, conv in parts:
+        for _, name, spec, conv in self._placeholders(value, field):
             if name is not None and (name not in names or spec or conv):
                 allowed = " or ".join(f"{{{n}}}" for n in names) if names else "no placeholder"
                 raise _err(self.source, field, f"unknown placeholder {{{name}}}{self.origin}; this text takes "
