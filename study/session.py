@@ -722,7 +722,8 @@ class _Runner:
             n = 1
             while n <= len(pages):  # Backspace pages back (Appendix A: "you may refer back to them")
                 forward = self.text_screen(f"instructions_{n}", "instructions",
-                                           f"{screens.instructions_title} ({n} of {len(pages)})",
+                                           screens.forms.page_title.format(title=screens.instructions_title, n=n,
+                                                                           count=len(pages)),
                                            pages[n - 1], can_go_back=n > 1, series=pages)
                 n = n + 1 if forward else n - 1
         for item in pre:

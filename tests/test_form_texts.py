@@ -20,6 +20,7 @@ PRESET_TEXT = PRESETS["thesis2009"].read_text(encoding="utf-8")
 
 #: German lines with CJK words, one per field, each with the placeholders its field takes.
 GERMAN = {
+    "page_title": "{title} (Seite {n} von {count}) 页",
     "continue_hint": "Weiter mit der Leertaste. 继续",
     "back_hint": "Rücktaste: eine Seite zurück. 返回",
     "choice_hint": "Drücken Sie die Nummer Ihrer Antwort, dann Eingabe. 数字",
@@ -82,6 +83,7 @@ def _lines_of_every_form(screens) -> dict[str, str]:
     page = forms.TextScreen("p", "t", ("x",), texts=screens.forms)
     back = forms.TextScreen("p2", "t", ("x",), can_go_back=True, texts=screens.forms)
     seen["continue_hint"], seen["back_hint"] = page.view().hint, back.view().hint
+    seen["page_title"] = screens.forms.page_title.format(title=screens.instructions_title, n=2, count=3)
     return seen
 
 
@@ -104,6 +106,7 @@ def test_the_preset_s_form_lines_are_the_english_the_forms_had_word_for_word():
         "number_range": "Please type a number from 0 to 4.",
         "continue_hint": "Press the space bar to continue.",
         "back_hint": "Press the space bar to continue. Press Backspace to go back a page.",
+        "page_title": "Instructions (2 of 3)",
     }
     assert _lines_of_every_form(read_protocol().screens) == before
     # a form made without a protocol (tests, the rig check) shows the preset's lines
@@ -117,7 +120,8 @@ def test_a_german_and_cjk_protocol_s_lines_are_what_its_forms_show():
               "text_full": GERMAN["text_full"].format(max_chars=2),
               "free_text_label": GERMAN["free_text_label"].format(count=2, max_chars=2000),
               "number_range": GERMAN["number_range"].format(min=0, max=4),
-              "back_hint": GERMAN["continue_hint"] + " " + GERMAN["back_hint"]}
+              "back_hint": GERMAN["continue_hint"] + " " + GERMAN["back_hint"],
+              "page_title": "Instructions (Seite 2 von 3) 页"}
     assert seen == {**GERMAN, **filled}
     assert seen["number_range"] == "Bitte eine Zahl von 0 bis 4 tippen. 范围"
 
@@ -173,6 +177,7 @@ def test_a_session_of_the_german_protocol_shows_its_form_lines(short_synth_set, 
         mp.undo()
     by_name = {v.name: v for v in drawn}
     assert by_name["instructions_2"].hint == GERMAN["continue_hint"] + " " + GERMAN["back_hint"]
+    assert by_name["instructions_2"].title == "Instructions (Seite 2 von 3) 页"
     assert by_name["pre_training:1"].hint == GERMAN["choice_text_option_hint"]
     assert by_name["followup:5"].hint == GERMAN["free_text_hint"]
     post = [v for v in drawn if v.name.startswith("post_video:")]
@@ -189,6 +194,9 @@ BAD = {
     "a placeholder in a line that takes none": ({"choice_hint": "Nummer {count}"},
                                                 "screens.forms.choice_hint: unknown placeholder {count}; this text "
                                                 "takes no placeholder"),
+    "a page title with a placeholder of another line": ({"page_title": "{title} ({n}/{max})"},
+                                                        "screens.forms.page_title: unknown placeholder {max}; this "
+                                                        "text takes {title} or {n} or {count}"),
     "a lone brace": ({"number_label": "Antwort {"}, "screens.forms.number_label: a brace without its pair"),
 }
 

@@ -51,7 +51,7 @@ _SCREENS = {"consent", "instructions", "examples", "announce", "repeat", "pre_tr
 #: ``[screens.forms]``: the hint lines, labels and warnings of the forms (``study.forms``), each with the
 #: placeholders it may hold (filled in when it is shown: a number typed, a text box's size, a range).
 FORM_TEXT_PLACEHOLDERS = {
-    "continue_hint": (), "back_hint": (),
+    "page_title": ("title", "n", "count"), "continue_hint": (), "back_hint": (),
     "choice_hint": (), "choice_text_option_hint": (), "explain_hint": (), "explain_label": ("count", "max_chars"),
     "choose_first": (), "explain_first": (), "text_full": ("max_chars",),
     "free_text_hint": (), "free_text_label": ("count", "max_chars"),
@@ -240,6 +240,8 @@ class FormTexts:
 
     Attributes
     ----------
+    page_title : str
+        An instruction page's title: ``{title}`` (``screens.instructions.title``), page ``{n}`` of ``{count}``.
     continue_hint : str
         A text page's hint (the instruction pages): how to go on.
     back_hint : str
@@ -262,6 +264,7 @@ class FormTexts:
         Why Enter was refused: no number typed; the number is not ``{min}``..``{max}``.
     """
 
+    page_title: str
     continue_hint: str
     back_hint: str
     choice_hint: str
