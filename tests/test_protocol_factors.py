@@ -121,6 +121,16 @@ def test_a_bad_factor_is_refused_with_one_line_naming_the_field(old, new, expect
     assert "\n" not in str(info.value) and str(info.value).startswith("p.toml: ")
 
 
+def test_a_post_video_question_with_a_factors_key_is_refused_naming_the_factor():
+    # both would be a responses.csv column of the same name; [[questions]] is appended to the one list
+    text = OPACITY_TEXT + '\n[[questions]]\nkey = "opacity"\ntext = "How strong was the overlay (0-4)?"\nmax = 4\n'
+    with pytest.raises(InputError, match=r"^p.toml: factors\[0\]\.key: 'opacity' is also a post-video "
+                                         r"question's key") as info:
+        _parse(text)
+    assert "\n" not in str(info.value)
+    assert _parse(text.replace('key = "opacity"\ntext', 'key = "strength"\ntext')).questions[-1].key == "strength"
+
+
 def test_a_factor_level_the_table_never_schedules_is_refused_naming_the_level():
     rows = [["SHf", "SLf", "CHf", "CLf"] * 2] * 2
     table = "table = [\n" + "".join(f"  {json.dumps(r)},\n" for r in rows) + "]\n"

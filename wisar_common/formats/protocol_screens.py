@@ -2,7 +2,7 @@
 
 What the participant reads and answers -- the consent, the instruction pages, the screen before a
 video, the pre-training and follow-up questionnaires (choice, number, Likert and free-text items),
-the post-video questions, the thank-you page -- and what the participant looks for and presses:
+the post-video questions, the thank-you page, the forms' own hint lines -- and what the participant looks for and presses:
 the target kinds with their words, the keys that mark each kind, the confirmation text after a
 press, and the experimenter's abort chord. ``wisar_common.formats.protocol`` parses the rest of
 the file and calls :func:`parse_screens` and :func:`parse_targets`; ``docs/protocols.md``
@@ -10,7 +10,8 @@ describes every field.
 
 A file without ``[screens]`` (or without ``[[targets]]``) gets the preset ``thesis2009``'s (the
 thesis' Appendices A-C and its keys); a file with ``[screens]`` must give every screen, so a
-translated study never shows a forgotten English page.
+translated study never shows a forgotten English page -- except ``[screens.forms]`` (the forms'
+hint lines, added later), which a file written before it lacks and then gets the preset's.
 
 Texts may name a target kind's words with placeholders, ``{person.name}``, ``{person.keys}``
 (``'z'``, or ``'x' or '/'`` for two keys) and ``{person.example}``; ``{{`` and ``}}`` are literal
@@ -30,18 +31,32 @@ from wisar_common.errors import InputError
 ITEM_TYPES = ("choice", "number", "likert", "free_text")
 #: The questionnaires, in the order a session asks them (``wisar_common.formats.session.FORMS`` without consent).
 QUESTIONNAIRES = ("pre_training", "followup")
-#: responses.csv's own answer columns: the post-video questions of ``[screens.post_video]`` fill these
-#: (a protocol's new columns are ``[[questions]]``).
+#: responses.csv's own answer columns: post-video questions of ``[screens.post_video]`` with these keys fill
+#: them; a question with another key adds its own column (before ``t_s``, in the order of the list).
 POST_VIDEO_COLUMNS = ("missed_reported", "marked_all_confidence", "high_tones_reported", "low_tones_reported",
                       "tone_confidence")
 #: The post-video columns that count tones (asked only for a task that plays tones).
 _TONE_COLUMNS = {"high_tones_reported", "low_tones_reported", "tone_confidence"}
+#: The pitch each tone-count column counts (asked only after a task that plays it).
+COUNTED_PITCH = {"high_tones_reported": "high", "low_tones_reported": "low"}
+#: responses.csv's columns that are not answers: a post-video question may not take one of these keys.
+RESERVED_COLUMNS = ("run", "phase", "trial", "pass", "attempt", "video_id", "number", "display", "task",
+                    "frames_shown", "frames_dropped", "late_max_ms", "timing_ok", "t_s")
 #: Modifiers an abort chord must start with (no participant key needs them, so typing never aborts).
 ABORT_MODIFIERS = ("ctrl", "alt")
 _PLACEHOLDER_ATTRS = ("name", "keys", "example")
 
 _SCREENS = {"consent", "instructions", "examples", "announce", "repeat", "pre_training", "followup", "post_video",
-            "thanks"}
+            "thanks", "forms"}
+#: ``[screens.forms]``: the hint lines, labels and warnings of the forms (``study.forms``), each with the
+#: placeholders it may hold (filled in when it is shown: a number typed, a text box's size, a range).
+FORM_TEXT_PLACEHOLDERS = {
+    "page_title": ("title", "n", "count"), "continue_hint": (), "back_hint": (),
+    "choice_hint": (), "choice_text_option_hint": (), "explain_hint": (), "explain_label": ("count", "max_chars"),
+    "choose_first": (), "explain_first": (), "text_full": ("max_chars",),
+    "free_text_hint": (), "free_text_label": ("count", "max_chars"),
+    "number_label": (), "number_hint": (), "number_empty": (), "number_range": ("min", "max"),
+}
 _FIELDS = {
     "consent": {"title", "text", "agree"},
     "instructions": {"title", "pages"},
@@ -51,6 +66,7 @@ _FIELDS = {
     "questionnaire": {"title", "note", "items"},
     "post_video": {"title", "questions"},
     "thanks": {"title", "text", "hint"},
+    "forms": set(FORM_TEXT_PLACEHOLDERS),
 }
 _ITEM_FIELDS = {
     "choice": {"key", "type", "text", "options", "text_option", "max_chars", "table", "table_title"},
@@ -192,7 +208,8 @@ class Questionnaire:
 
 @dataclass(frozen=True)
 class PostVideoQuestion:
-    """A post-video question of ``[screens.post_video]``, a whole number 0..``max`` in responses.csv column ``key``.
+    """A post-video question of ``[screens.post_video]``, a whole number 0..``max`` in responses.csv column ``key``
+    (one of :data:`POST_VIDEO_COLUMNS`, or a column of the protocol's own: :attr:`new_column`).
 
     ``tones``: the numbers of tone pitches of the tasks it is asked for (empty: every task);
     ``tasks``: the task levels it is asked for (empty: every task). Both given: both must hold.
@@ -207,6 +224,62 @@ class PostVideoQuestion:
     def asked(self, task: str, n_pitches: int) -> bool:
         """Whether it is asked after a video of task level ``task`` that plays ``n_pitches`` pitches."""
         return (not self.tones or n_pitches in self.tones) and (not self.tasks or task in self.tasks)
+
+    @property
+    def new_column(self) -> bool:
+        """Whether its answers go to a responses.csv column of the protocol's own (not a built-in answer column)."""
+        return self.key not in POST_VIDEO_COLUMNS
+
+
+@dataclass(frozen=True)
+class FormTexts:
+    """The forms' own lines (``[screens.forms]``): hints under a form, labels of its text box, warnings.
+
+    Each is a text as the participant reads it; those with placeholders (:data:`FORM_TEXT_PLACEHOLDERS`)
+    are templates filled with :meth:`str.format` when shown (``{{``/``}}`` already literal in the others).
+
+    Attributes
+    ----------
+    page_title : str
+        An instruction page's title: ``{title}`` (``screens.instructions.title``), page ``{n}`` of ``{count}``.
+    continue_hint : str
+        A text page's hint (the instruction pages): how to go on.
+    back_hint : str
+        Added after it on a page that can go back.
+    choice_hint, choice_text_option_hint : str
+        A choice item's hint; the second for an item with an option that asks for an explanation.
+    explain_hint : str
+        The hint while that option is chosen and its text box takes the typing.
+    explain_label : str
+        The label of its text box (``{count}`` characters typed of at most ``{max_chars}``).
+    choose_first, explain_first : str
+        Why Enter was refused: nothing chosen yet; the explanation is empty.
+    text_full : str
+        A text box is full (at most ``{max_chars}`` characters).
+    free_text_hint, free_text_label : str
+        A free-text item's hint and the label of its box (``{count}``, ``{max_chars}``).
+    number_label, number_hint : str
+        A number item's (and a post-video question's) label of its field and hint.
+    number_empty, number_range : str
+        Why Enter was refused: no number typed; the number is not ``{min}``..``{max}``.
+    """
+
+    page_title: str
+    continue_hint: str
+    back_hint: str
+    choice_hint: str
+    choice_text_option_hint: str
+    explain_hint: str
+    explain_label: str
+    choose_first: str
+    explain_first: str
+    text_full: str
+    free_text_hint: str
+    free_text_label: str
+    number_label: str
+    number_hint: str
+    number_empty: str
+    number_range: str
 
 
 @dataclass(frozen=True)
@@ -242,6 +315,8 @@ class Screens:
         In the order asked.
     thanks_title, thanks_hint : str
     thanks_text : tuple of str
+    forms : FormTexts
+        The forms' own hint lines, labels and warnings (``[screens.forms]``).
     """
 
     consent_title: str
@@ -269,6 +344,7 @@ class Screens:
     thanks_title: str
     thanks_text: tuple[str, ...]
     thanks_hint: str
+    forms: FormTexts
 
     def questionnaire(self, form: str) -> Questionnaire:
         for q in self.questionnaires:
@@ -284,6 +360,11 @@ class Screens:
     def post_video_for(self, task: str, n_pitches: int) -> tuple[PostVideoQuestion, ...]:
         """The post-video questions asked after a video of ``task`` (``n_pitches`` pitches), in order."""
         return tuple(q for q in self.post_video if q.asked(task, n_pitches))
+
+    @property
+    def post_video_columns(self) -> tuple[str, ...]:
+        """The responses.csv columns the post-video questions add (keys not built in), in the list's order."""
+        return tuple(dict.fromkeys(q.key for q in self.post_video if q.new_column))
 
 
 # ---------------------------------------------------------------- parsing
@@ -310,18 +391,21 @@ class _Texts:
         self.origin = origin  # said after a placeholder error when the texts are the preset's
         self.words = {k.kind: SimpleNamespace(name=k.name, keys=k.keys_text, example=k.example) for k in targets.kinds}
 
-    def fill(self, value: Any, field: str, *, required: bool = True) -> str:
-        if value is None and not required:
-            return ""
+    def _placeholders(self, value: Any, field: str) -> list[tuple]:
+        """The (literal, name, spec, conversion) parts of a non-empty text (refused: no text, a lone brace)."""
         if not isinstance(value, str) or not value.strip():
             raise _err(self.source, field, "missing; expected a text" if value is None
                        else f"expected a non-empty text, got {value!r}")
         try:
-            parts = list(string.Formatter().parse(value))
+            return list(string.Formatter().parse(value))
         except ValueError as exc:
             raise _err(self.source, field, f"a brace without its pair ({exc}); write {{{{ and }}}} for literal "
                        "braces") from None
-        for _, name, spec, conv in parts:
+
+    def fill(self, value: Any, field: str, *, required: bool = True) -> str:
+        if value is None and not required:
+            return ""
+        for _, name, spec, conv in self._placeholders(value, field):
             if name is None:
                 continue
             kind, _, attr = name.partition(".")
@@ -330,6 +414,15 @@ class _Texts:
                 raise _err(self.source, field, f"unknown placeholder {{{name}}}{self.origin}; expected one of "
                            f"{known} (a [[targets]] kind's words) or {{{{ }}}} for literal braces")
         return value.format_map(self.words)
+
+    def template(self, value: Any, field: str, names: tuple[str, ...]) -> str:
+        """A text whose only placeholders are ``names`` (filled when shown); without ``names``, the text itself."""
+        for _, name, spec, conv in self._placeholders(value, field):
+            if name is not None and (name not in names or spec or conv):
+                allowed = " or ".join(f"{{{n}}}" for n in names) if names else "no placeholder"
+                raise _err(self.source, field, f"unknown placeholder {{{name}}}{self.origin}; this text takes "
+                           f"{allowed} ({{{{ }}}} for literal braces)")
+        return value if names else value.format()
 
     def paragraphs(self, value: Any, field: str) -> tuple[str, ...]:
         if not isinstance(value, list) or not value:
@@ -420,21 +513,29 @@ def _questionnaire(form: str, data: Any, texts: _Texts, source: str) -> Question
                          texts.fill(data.get("note"), f"{where}.note", required=False), tuple(out))
 
 
-def _post_video(data: Any, texts: _Texts, source: str, tasks: Mapping[str, int]) -> tuple[str, tuple]:
+def _post_video(data: Any, texts: _Texts, source: str, tasks: Mapping[str, tuple[str, ...]],
+                older: Any = None) -> tuple[str, tuple]:
     where = "screens.post_video"
     data = _table(data, where, source, _FIELDS["post_video"])
     items = data.get("questions")
     if not isinstance(items, list):
         raise _err(source, f"{where}.questions", f"missing; expected [[{where}.questions]] tables" if items is None
                    else f"expected [[{where}.questions]] tables, got {items!r}")
-    out = []
-    for i, q in enumerate(items):
-        w = f"{where}.questions[{i}]"
-        q = _table(q, w, source, _POST_FIELDS)
+    if older is not None and not isinstance(older, list):
+        raise _err(source, "questions", f"expected [[questions]] tables, got {older!r}")
+    # [[questions]], the form before one list (protocol copies in older sessions have it): appended, asked
+    # after every video; its keys are new columns
+    places = [(f"{where}.questions[{i}]", q, True) for i, q in enumerate(items)] + \
+        [(f"questions[{i}]", q, False) for i, q in enumerate(older or [])]
+    out, where_of = [], []
+    for w, q, own in places:
+        q = _table(q, w, source, _POST_FIELDS if own else {"key", "text", "max"})
         key = q.get("key")
-        if key not in POST_VIDEO_COLUMNS:
-            raise _err(source, f"{w}.key", f"expected one of responses.csv's answer columns {list(POST_VIDEO_COLUMNS)}"
-                       f", got {key!r} (a new column is a [[questions]] table)")
+        if not isinstance(key, str) or not key.isidentifier() or key in RESERVED_COLUMNS \
+                or (not own and key in POST_VIDEO_COLUMNS):
+            built_in = f"one of responses.csv's answer columns {list(POST_VIDEO_COLUMNS)} or " if own else ""
+            raise _err(source, f"{w}.key", f"expected {built_in}a new column name of letters, digits and '_' (not "
+                       f"one of responses.csv's own columns {list(RESERVED_COLUMNS)}), got {key!r}")
         text = texts.fill(q.get("text"), f"{w}.text")
         top = _whole(q.get("max"), f"{w}.max", source, minimum=1, maximum=999)
         tones = q.get("tones", [])
@@ -445,31 +546,40 @@ def _post_video(data: Any, texts: _Texts, source: str, tasks: Mapping[str, int])
             bad = next((t for t in on if t not in tasks), on) if isinstance(on, list) else on
             raise _err(source, f"{w}.tasks", f"unknown task level {bad!r}; expected some of {list(tasks)}")
         question = PostVideoQuestion(key, text, top, tuple(tones), tuple(on))
-        for task, n in tasks.items():
+        for task, pitches in tasks.items():
+            n = len(pitches)
             if not question.asked(task, n):
                 continue
             if key in _TONE_COLUMNS and n == 0:
                 raise _err(source, f"{w}.tones", f"{key} is asked after task {task!r}, which plays no tones; "
-                           "give tones = [1, 2] (or the tasks)")
+                           "give tones = [1, 2] (or the tasks)" + texts.origin)
+            if key in COUNTED_PITCH and COUNTED_PITCH[key] not in pitches:
+                other = [k for k, p in COUNTED_PITCH.items() if p in pitches]
+                raise _err(source, f"{w}.key", f"{key} counts the {COUNTED_PITCH[key]} tones, but it is asked after "
+                           f"task {task!r}, which plays {list(pitches)}{texts.origin}; ask {other[0]} after that "
+                           "task (restrict the questions with tones or tasks)")
             twice = [j for j, other in enumerate(out) if other.key == key and other.asked(task, n)]
             if twice:
                 raise _err(source, f"{w}.key", f"duplicate key {key!r} for task {task!r} (also "
-                           f"{where}.questions[{twice[0]}]); restrict one of them with tones or tasks")
+                           f"{where_of[twice[0]]}); restrict one of them with tones or tasks")
         out.append(question)
+        where_of.append(w)
     return texts.fill(data.get("title"), f"{where}.title"), tuple(out)
 
 
-def parse_screens(screens: Any, *, source: str, targets: Targets, tasks: Mapping[str, int],
-                  preset: Mapping[str, Any]) -> Screens:
+def parse_screens(screens: Any, *, source: str, targets: Targets, tasks: Mapping[str, tuple[str, ...]],
+                  preset: Mapping[str, Any], questions: Any = None) -> Screens:
     """Parse ``[screens]``; None: the preset's (``preset``: the preset file's parsed ``[screens]`` table).
 
-    ``tasks``: task level -> its number of pitches (which post-video questions it gets).
+    ``tasks``: task level -> its pitches (which post-video questions it gets, which tone counts they ask).
+    ``questions``: the file's ``[[questions]]`` (the older form of post-video questions of new columns),
+    appended to ``[screens.post_video]``'s list.
     """
     origin = ""
     if screens is None:
         screens, origin = preset, " (the file has no [screens], so these are the thesis2009 preset's screens)"
     screens = _table(screens, "screens", source, _SCREENS)
-    for name in sorted(_SCREENS):
+    for name in sorted(_SCREENS - {"forms"}):  # [screens.forms] came later: a file without it gets the preset's
         if name not in screens:
             raise _err(source, f"screens.{name}", f"missing; expected a [screens.{name}] table (every screen of "
                        "a protocol with [screens] is given; see docs/protocols.md)")
@@ -484,7 +594,8 @@ def parse_screens(screens: Any, *, source: str, targets: Targets, tasks: Mapping
     examples = _table(screens["examples"], "screens.examples", source, _FIELDS["examples"])
     repeat = _table(screens["repeat"], "screens.repeat", source, _FIELDS["repeat"])
     thanks = _table(screens["thanks"], "screens.thanks", source, _FIELDS["thanks"])
-    post_title, post = _post_video(screens["post_video"], t, source, tasks)
+    post_title, post = _post_video(screens["post_video"], t, source, tasks, questions)
+    form_texts = _table(screens.get("forms", preset["forms"]), "screens.forms", source, _FIELDS["forms"])
     return Screens(
         consent_title=t.fill(consent.get("title"), "screens.consent.title"),
         consent_text=t.fill(consent.get("text"), "screens.consent.text"),
@@ -509,7 +620,9 @@ def parse_screens(screens: Any, *, source: str, targets: Targets, tasks: Mapping
         post_video_title=post_title, post_video=post,
         thanks_title=t.fill(thanks.get("title"), "screens.thanks.title"),
         thanks_text=t.paragraphs(thanks.get("text"), "screens.thanks.text"),
-        thanks_hint=t.fill(thanks.get("hint"), "screens.thanks.hint"))
+        thanks_hint=t.fill(thanks.get("hint"), "screens.thanks.hint"),
+        forms=FormTexts(**{f: t.template(form_texts.get(f), f"screens.forms.{f}", names)
+                           for f, names in FORM_TEXT_PLACEHOLDERS.items()}))
 
 
 def _key_name(value: Any, field: str, source: str) -> str:
