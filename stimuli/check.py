@@ -12,7 +12,8 @@ wrong in one run. The checks:
 2. Every file named is present; every video opens and decodes with OpenCV,
    its decoded frame count equals ``frames`` and its fps equals ``fps``; the
    visible and IR video of an entry have the same number of frames.
-3. Every targets CSV reads (:func:`stimuli.stimulus_set.load_targets`), each
+3. Every targets CSV reads (:func:`stimuli.stimulus_set.load_targets`), its kinds are
+   kinds the protocol declares (``[[targets]]``; refused naming the kind), each
    row's ``frame`` lies in ``0 .. frames-1`` and its box inside the visible
    image; a target keeps one kind, variant and ``detectable_in``; a target
    has at most one row per frame.
@@ -57,12 +58,13 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
+import pandas as pd
 
 from wisar_common.errors import InputError
 from wisar_common.formats.protocol import Protocol
 from wisar_common.progress import progress
 from stimuli.fusion.modes import read_protocol
-from stimuli.stimulus_set.manifest import protocol_spec
+from stimuli.stimulus_set.manifest import is_kind_name, protocol_spec
 from stimuli.stimulus_set import (CACHE_NAME, calibration_problems, load_set, load_targets, parse_manifest,
                                   path_problem, targets_value_problems, verify_recorded)
 
@@ -440,17 +442,25 @@ def targets_problems(path: str | Path, *, n_frames: int | None, size: tuple[int,
 
 
 def _kind_problems(path: Path, protocol: Protocol) -> list[Problem]:
-    """A target kind of the CSV that the protocol has no keys for (``[[targets]]``): nobody could mark it,
-    so each of its targets would count as missed. (A protocol kind the set lacks is harmless: none to find.)"""
-    try:
-        kinds = load_targets(path)["kind"].astype(str)
-    except InputError:
+    """Target kinds of the CSV that the protocol does not declare (``[[targets]]``): nobody could mark them,
+    so each of their targets would count as missed. One problem per file, naming every such kind and its rows.
+    (A protocol kind the set lacks is harmless: none to find.)"""
+    try:  # the kind column alone: a bad value elsewhere in the file does not hide an undeclared kind
+        kinds = pd.read_csv(path, dtype=str, keep_default_na=False)["kind"].to_numpy(dtype=object)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, OSError, KeyError):
         return []  # _check_targets reports it
-    missing = sorted(set(kinds) - set(protocol.targets.kind_names))
-    return [Problem(str(path), "protocol.targets", f"targets of kind {k!r} ({int((kinds == k).sum())} rows), which protocol "
-                    f"{protocol.name!r} gives no keys ([[targets]] kinds {list(protocol.targets.kind_names)}): nobody "
-                    f"could mark them; add a [[targets]] entry kind = {k!r}, or use a protocol that has it")
-            for k in missing]
+    kinds = np.array([k if is_kind_name(k) else "" for k in kinds], dtype=object)  # a bad name: the format's problem
+    declared = list(protocol.targets.kind_names)
+    bad = (kinds != "") & ~np.isin(kinds, declared)
+    if not bad.any():
+        return []
+    missing = sorted(set(kinds[bad]))
+    idx = np.flatnonzero(bad) + 2  # file line numbers: header is line 1
+    shown = ", ".join(str(r) for r in idx[:5]) + (", ..." if len(idx) > 5 else "")
+    rows = f"row {shown}" if len(idx) == 1 else f"{len(idx)} rows ({shown})"
+    return [Problem(str(path), "kind", f"{rows} have kind {', '.join(repr(k) for k in missing)}, which protocol "
+                    f"{protocol.name!r} gives no keys ([[targets]] kinds {declared}): nobody could mark them; add "
+                    f"a [[targets]] entry kind = {missing[0]!r} (docs/protocols.md), or use a protocol that has it")]
 
 
 def _check_targets(path: Path, *, label: str, n_frames: int | None, size: tuple[int, int] | None) -> list[Problem]:

@@ -77,7 +77,7 @@ def _check(args: argparse.Namespace) -> int:
         from stimuli.check import check_set
 
         # the design's videos, and target kinds of the set that the protocol gives no keys
-        problems = [p for p in check_set(args.set, protocol=protocol) if p.field in ("videos", "protocol.targets")]
+        problems = [p for p in check_set(args.set, protocol=protocol) if p.field in ("videos", "kind")]
         if problems:
             raise InputError("; ".join(str(p) for p in problems))
         print(f"set {args.set}: its study videos are the design's 1-{protocol.study_videos}, and the protocol "

@@ -20,7 +20,7 @@ import pandas as pd
 
 from wisar_common.errors import InputError
 from wisar_common.formats.calibration import validate_calibration_dict
-from stimuli.stimulus_set.manifest import DETECTABLE_IN, TARGET_COLUMNS, TARGET_KINDS, load_targets
+from stimuli.stimulus_set.manifest import DETECTABLE_IN, KIND_NAME_RULE, TARGET_COLUMNS, is_kind_name, load_targets
 
 #: A calibration that passes validation; each field is checked on its own by putting it into a copy of this.
 _GOOD_CAMERA = {"image_size": [640, 480], "K": [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
@@ -124,11 +124,15 @@ def targets_value_problems(path) -> list[tuple[str, str]]:
         shown = ", ".join(str(r) for r in idx[:5]) + (", ..." if len(idx) > 5 else "")
         return f"row {shown}" if len(idx) == 1 else f"{len(idx)} rows ({shown})"
 
-    for col, allowed in (("kind", TARGET_KINDS), ("detectable_in", DETECTABLE_IN)):
-        bad = ~df[col].isin(allowed)
-        if bad.any():
-            values = sorted(set(df.loc[bad, col]))[:5]
-            out.append((col, f"expected one of {allowed}; {rows_of(bad)} have {', '.join(repr(v) for v in values)}"))
+    bad = ~df["kind"].map(is_kind_name)
+    if bad.any():
+        values = sorted(set(df.loc[bad, "kind"]))[:5]
+        out.append(("kind", f"expected {KIND_NAME_RULE}; {rows_of(bad)} have {', '.join(repr(v) for v in values)}"))
+    bad = ~df["detectable_in"].isin(DETECTABLE_IN)
+    if bad.any():
+        values = sorted(set(df.loc[bad, "detectable_in"]))[:5]
+        out.append(("detectable_in", f"expected one of {DETECTABLE_IN}; {rows_of(bad)} have "
+                    f"{', '.join(repr(v) for v in values)}"))
     nums = {}
     for col in ("frame", "x", "y", "w", "h"):
         nums[col] = pd.to_numeric(df[col], errors="coerce")

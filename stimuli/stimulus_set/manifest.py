@@ -43,8 +43,11 @@ manifest may carry other fields of its own, which are ignored.
 ``design.study_videos``; 1-8 in the thesis preset), the
 column of Table 3.1 (training videos: ``null``). The targets CSV has one row
 per target per frame in view, with the columns :data:`TARGET_COLUMNS`:
-``target_id, kind (person|circle), variant, detectable_in (visible|ir|both),
-frame, x, y, w, h`` (box in visible-frame pixels, x/y the top-left corner).
+``target_id, kind, variant, detectable_in (visible|ir|both),
+frame, x, y, w, h`` (box in visible-frame pixels, x/y the top-left corner). ``kind`` is a name
+(letters, digits, ``_``: :func:`is_kind_name`): the thesis' ``person`` and ``circle``
+(:data:`TARGET_KINDS`) or any kind the set's protocol declares in ``[[targets]]``; which kinds a
+set may hold is the protocol's (``wisar check`` refuses a kind its protocol gives no keys, by name).
 
 This module reads and checks the *format* of a set (manifest fields, the
 targets table). ``stimuli.check`` checks that the whole set is usable (files
@@ -69,6 +72,7 @@ FORMAT = "wisar-stimuli/2"
 #: The first version (no "fusion" or "ir_input"); still read, with the thesis' settings.
 FORMAT_V1 = "wisar-stimuli/1"
 TARGET_COLUMNS = ("target_id", "kind", "variant", "detectable_in", "frame", "x", "y", "w", "h")
+#: The thesis' target kinds (the preset ``thesis2009``'s ``[[targets]]``); a protocol may declare others.
 TARGET_KINDS = ("person", "circle")
 DETECTABLE_IN = ("visible", "ir", "both")
 ROLES = ("study", "training")
@@ -305,8 +309,22 @@ def protocol_spec(root: Path, data: dict) -> str | None:
     return spec if spec in PRESETS else str(Path(root) / spec)
 
 
-def load_targets(path: str | Path) -> pd.DataFrame:
+def is_kind_name(value: object) -> bool:
+    """Whether ``value`` can be a target kind: a name of letters, digits and ``_`` not starting with a digit
+    (what a protocol's ``[[targets]] kind`` must be, ``str.isidentifier``)."""
+    return isinstance(value, str) and value.isidentifier()
+
+
+#: How a kind must look, for error messages.
+KIND_NAME_RULE = ("a kind name: letters, digits and '_', not starting with a digit (person, circle or "
+                  "another kind the protocol's [[targets]] declares)")
+
+
+def load_targets(path: str | Path, kinds: tuple[str, ...] | None = None) -> pd.DataFrame:
     """Read a targets CSV, checking its columns and values.
+
+    ``kinds``: the target kinds allowed (a protocol's ``Targets.kind_names``); None: any kind name
+    (:func:`is_kind_name`; the stages that know the protocol refuse a kind it does not declare).
 
     Returns
     -------
@@ -335,7 +353,11 @@ def load_targets(path: str | Path) -> pd.DataFrame:
     missing = [c for c in TARGET_COLUMNS if c not in df.columns]
     if missing:
         raise InputError(f"{path}: missing columns {missing}; expected {list(TARGET_COLUMNS)}")
-    for col, allowed in (("kind", TARGET_KINDS), ("detectable_in", DETECTABLE_IN)):
+    badrows = df.index[~df["kind"].map(is_kind_name)]
+    if len(badrows):
+        r = badrows[0]
+        raise InputError(f"{path}: row {r + 2}, column 'kind': expected {KIND_NAME_RULE}, got {df.at[r, 'kind']!r}")
+    for col, allowed in ((("kind", kinds),) if kinds is not None else ()) + (("detectable_in", DETECTABLE_IN),):
         badrows = df.index[~df[col].isin(allowed)]
         if len(badrows):
             r = badrows[0]
