@@ -10,6 +10,7 @@ calls :func:`write_outputs`, which fits the models and writes into ``out``::
     anova.csv        every response's Type III ANOVA rows, with a 'response' column
     lsmeans.csv      every response's LS means by display, task and display x task
     targets.csv      detection per target by display, 'regularly_missed'
+    kinds.csv        hits, misses, reaction times and false positives per target kind
     report.md        the report (Markdown, figures linked from figures/)
     report.html      the same report, self-contained (figures embedded as base64 PNG)
     figures/*.png    lsmeans.png, detection_per_video.png, detection_per_target.png, followup.png
@@ -219,7 +220,11 @@ def write_outputs(scoring: ScoringResult, out: str | Path, *, ddf: str = "satter
                          "are the sessions completed? (use --include-incomplete for the others)")
     notes = list(scoring.notes)
     levels = T.Levels.of(scoring.protocol) if getattr(scoring, "protocol", None) is not None else T.Levels.default()
-    models = T.fit_responses(trials, ddf=ddf, fit=fit, levels=levels)
+    protocol = getattr(scoring, "protocol", None)
+    kind_resp = T.kind_responses(protocol)  # the kinds a protocol adds to the thesis' two: their own responses
+    added = tuple(r[:-len("_detection_rate")] for r in kind_resp if r.endswith("_detection_rate"))
+    models = T.fit_responses(T.with_kind_rates(trials, added), responses=(*T.RESPONSES, *kind_resp), ddf=ddf,
+                             fit=fit, levels=levels)
     for r, why in models.skipped.items():
         notes.append(f"{r}: no model ({why})")
     thesis = {t.key: t for t in T.thesis_lsmeans_tables(models)}
@@ -228,6 +233,10 @@ def write_outputs(scoring: ScoringResult, out: str | Path, *, ddf: str = "satter
     per_target = T.detection_per_target(det, missed_below=missed_below, levels=levels)
     per_video = T.detection_per_video(det, models, levels=levels)
     detection = T.detection_overall(trials, det, per_target)
+    from wisar_common.formats.protocol import preset_targets
+
+    by_kind = T.detection_by_kind(trials, det, protocol.targets if protocol is not None else preset_targets(),
+                                  levels=levels)
     if "detection_rate" in models and "video" in set(models["detection_rate"].anova["term"]):
         v = models["detection_rate"].term("video")
         detection.update(video_F=float(v["F"]), video_num_df=float(v["num_df"]), video_den_df=float(v["den_df"]),
@@ -252,6 +261,7 @@ def write_outputs(scoring: ScoringResult, out: str | Path, *, ddf: str = "satter
     if len(levels.display_order) > 2 or len(levels.task_order) > 2:
         csv("pairs", T.pairs_long(models))  # more than two levels: which pairs differ (Tukey)
     csv("targets", per_target)
+    csv("kinds", by_kind)
 
     figs = {
         "lsmeans": plots.plot_lsmeans(models, fig_dir / "lsmeans.png"),
@@ -265,7 +275,7 @@ def write_outputs(scoring: ScoringResult, out: str | Path, *, ddf: str = "satter
 
     rep = _build_report(scoring, models, thesis, per_video, per_target, detection, balance, figs, notes,
                         set_name=set_name, grace_s=grace_s, missed_below=missed_below, fusion_note=fusion_note,
-                        levels=levels)
+                        levels=levels, by_kind=by_kind)
     title = f"wisar-fusion study analysis{': ' + set_name if set_name else ''}"
     (out / "report.md").write_text(rep.markdown(out), encoding="utf-8")
     (out / "report.html").write_text(rep.html(title), encoding="utf-8")
@@ -275,7 +285,7 @@ def write_outputs(scoring: ScoringResult, out: str | Path, *, ddf: str = "satter
 
 
 def _build_report(scoring, models, thesis, per_video, per_target, detection, balance, figs, notes, *,
-                  set_name, grace_s, missed_below, fusion_note="", levels) -> _Report:
+                  set_name, grace_s, missed_below, fusion_note="", levels, by_kind=None) -> _Report:
     from wisar_common import __version__
 
     rep = _Report()
@@ -317,8 +327,11 @@ def _build_report(scoring, models, thesis, per_video, per_target, detection, bal
 
     rep.h(2, "Primary task: detection")
     d = detection
+    others = "".join(f", {kind} {_pct(d[f'{kind}_rate'])}" for kind in
+                     (by_kind["kind"] if by_kind is not None else ())
+                     if kind not in ("person", "circle") and f"{kind}_rate" in d)
     line = (f"{d['hits']} of {d['targets_shown']} target showings detected ({_pct(d['rate'])}; persons "
-            f"{_pct(d['person_rate'])}, red circles {_pct(d['circle_rate'])}).")
+            f"{_pct(d['person_rate'])}, red circles {_pct(d['circle_rate'])}{others}).")
     if "video_p" in d:
         line += (f" Video effect on the detection rate: F({d['video_num_df']:.0f}, {d['video_den_df']:.2f}) = "
                  f"{d['video_F']:.4f}, {T.p_text(d['video_p'])}.")
@@ -330,6 +343,22 @@ def _build_report(scoring, models, thesis, per_video, per_target, detection, bal
         rep.table(T.lsmeans_table(models, "detection_rate", "display", key="det", title="").table,
                   "Detection rate by display method (LS means)")
     rate_cols = ("rate", *[f"rate_{d}" for d in levels.display_order])
+    if by_kind is not None and len(by_kind):
+        bk = by_kind.assign(**{c: [_pct(x) for x in by_kind[c]] for c in rate_cols},
+                            **{c: ["" if x != x else f"{x:.2f} s" for x in by_kind[c]]
+                               for c in ("mean_latency_s", "median_latency_s")},
+                            false_positives_per_trial=[f"{x:.3f}" for x in by_kind["false_positives_per_trial"]])
+        rep.table(bk.rename(columns={"target_showings": "target showings", "mean_latency_s": "mean reaction time",
+                                     "median_latency_s": "median reaction time",
+                                     **{f"rate_{d}": levels.display_labels[d] for d in levels.display_order},
+                                     "false_positives": "false positives",
+                                     "false_positives_per_trial": "false positives per trial"}),
+                  "Detection by target kind (kinds.csv; reaction time: from the target entering view to the "
+                  "press that hit it)")
+        for r in T.kind_responses(scoring.protocol):
+            if r in models:
+                rep.p(f"{T.response_label(r)} by display: {_p_sentence(models[r], 'display')}; by secondary "
+                      f"task: {_p_sentence(models[r], 'task')}.")
     pv = per_video.assign(**{c: [_pct(x) for x in per_video[c]] for c in rate_cols})
     if "lsmean" in pv:
         pv = pv.assign(**{"LS mean (SE)": [T.fmt_est(a, b) for a, b in zip(pv["lsmean"], pv["se"])]}).drop(
@@ -396,9 +425,9 @@ def _build_report(scoring, models, thesis, per_video, per_target, detection, bal
     rep.h(2, "ANOVA tables")
     for r, m in models.models.items():
         vc = m.variance_components
-        rep.table(m.anova, f"{T.RESPONSES.get(r, r)} (n = {m.n}; variance components: subject "
+        rep.table(m.anova, f"{T.response_label(r)} (n = {m.n}; variance components: subject "
                            f"{vc.get('subject', float('nan')):.4f}, residual {vc.get('residual', float('nan')):.4f})")
-    rep.p("Files: trials.csv, detections.csv, presses.csv, sessions.csv, targets.csv, anova.csv, lsmeans.csv, "
+    rep.p("Files: trials.csv, detections.csv, presses.csv, sessions.csv, targets.csv, kinds.csv, anova.csv, lsmeans.csv, "
           "figures/*.png (columns described in docs/analysis.md).")
     return rep
 

@@ -108,17 +108,31 @@ from wisar_common.formats import session as F
 from wisar_common.formats.protocol import Protocol, preset_targets
 from wisar_common.formats.schedule import SCHEDULE_FORMAT, schedule_protocol
 from wisar_common.inputs import read_versioned_json
-from stimuli.stimulus_set import StimulusSet, diff_files, load_targets, set_identity
+from stimuli.stimulus_set import TARGET_KINDS, StimulusSet, diff_files, load_targets, set_identity
 
-#: One row per run x study trial (``trials.csv``).
-TRIAL_COLUMNS = (
-    "run", "video", "number", "position", "display", "task", "attempt",
-    "person_targets", "circle_targets", "targets",
-    "person_hits", "person_misses", "circle_hits", "circle_misses", "hits", "misses", "detection_rate",
-    "person_false_positives", "circle_false_positives", "false_positives",
-    "tones_presented_high", "tones_presented_low", "tones_reported_high", "tones_reported_low",
-    "miscounted_tones", "marked_all_confidence", "tone_confidence", "missed_reported",
-)
+def scored_kinds(protocol: Protocol | None) -> tuple[str, ...]:
+    """The target kinds ``trials.csv`` has columns for: the thesis' two (:data:`TARGET_KINDS`, always, so the
+    preset's columns stay as they were), then the protocol's other ``[[targets]]`` kinds in its order."""
+    extra = tuple(k for k in protocol.targets.kind_names if k not in TARGET_KINDS) if protocol is not None else ()
+    return TARGET_KINDS + extra
+
+
+def trial_columns(kinds: tuple[str, ...] = TARGET_KINDS) -> tuple[str, ...]:
+    """The columns of ``trials.csv`` for the target kinds ``kinds`` (:func:`scored_kinds`): per kind its
+    targets, hits, misses and false positives, each group followed by its total."""
+    return (
+        "run", "video", "number", "position", "display", "task", "attempt",
+        *(f"{k}_targets" for k in kinds), "targets",
+        *(c for k in kinds for c in (f"{k}_hits", f"{k}_misses")), "hits", "misses", "detection_rate",
+        *(f"{k}_false_positives" for k in kinds), "false_positives",
+        "tones_presented_high", "tones_presented_low", "tones_reported_high", "tones_reported_low",
+        "miscounted_tones", "marked_all_confidence", "tone_confidence", "missed_reported",
+    )
+
+
+#: One row per run x study trial (``trials.csv``) of the thesis' kinds; a protocol with more kinds adds
+#: their columns (:func:`trial_columns`).
+TRIAL_COLUMNS = trial_columns()
 
 #: One row per run x study trial x target (``detections.csv``).
 DETECTION_COLUMNS = (
@@ -500,6 +514,7 @@ def _score_session(folder: Path, schedule_path: Path, schedule: dict, session: d
     detail = np.array([d.strip().lower() for d in ev["detail"].to_numpy(dtype=object)], dtype=object)
     is_end, is_start = event == "video_end", event == "video_start"
     kind_of_key = protocol.targets.kind_of_key
+    kinds = scored_kinds(protocol)
     for t in trials:  # a target nobody had a key for would count as missed: refused, never scored so
         unmarkable = sorted({tr.kind for tr in tracks[t["video"]]} - set(protocol.targets.kind_names))
         if unmarkable:
@@ -555,8 +570,8 @@ def _score_session(folder: Path, schedule_path: Path, schedule: dict, session: d
         order = np.argsort(frames, kind="stable")
         sel, frames = sel[order], frames[order]
         keys = list(key_col[sel])
-        kinds, outcomes, tids, hit_press = match_presses(frames, keys, tracks[t["video"]], fps=video.fps,
-                                                         grace_s=config.grace_s, kind_of_key=kind_of_key)
+        kinds_pressed, outcomes, tids, hit_press = match_presses(frames, keys, tracks[t["video"]], fps=video.fps,
+                                                                 grace_s=config.grace_s, kind_of_key=kind_of_key)
         targets = _target_rows(tracks[t["video"]], hit_press, frames, video_t[sel], video.fps)
         tones = detail[this & is_tone]
         presented_high, presented_low = int((tones == "high").sum()), int((tones == "low").sum())
@@ -576,24 +591,21 @@ def _score_session(folder: Path, schedule_path: Path, schedule: dict, session: d
         reported_high, reported_low = ans("high_tones_reported"), ans("low_tones_reported")
         if "low" not in protocol.task(t["task"]).pitches:
             reported_low = math.nan
-        n = {"person": 0, "circle": 0}
-        h = {"person": 0, "circle": 0}
+        n = {k: 0 for k in kinds}
+        h = {k: 0 for k in kinds}
         for tr in targets:
             n[tr["kind"]] += 1
             h[tr["kind"]] += tr["hit"]
-        fp = {k: sum(1 for kd, o in zip(kinds, outcomes) if kd == k and o == "false_positive")
-              for k in ("person", "circle")}
+        fp = {k: sum(1 for kd, o in zip(kinds_pressed, outcomes) if kd == k and o == "false_positive")
+              for k in kinds}
         ident = {"run": run, **{k: t[k] for k in ("video", "number", "position", "display", "task")}}
+        n_all, h_all = sum(n.values()), sum(h.values())
         trial_rows.append({
             **ident, "attempt": int(attempt),
-            "person_targets": n["person"], "circle_targets": n["circle"], "targets": n["person"] + n["circle"],
-            "person_hits": h["person"], "person_misses": n["person"] - h["person"],
-            "circle_hits": h["circle"], "circle_misses": n["circle"] - h["circle"],
-            "hits": h["person"] + h["circle"], "misses": n["person"] + n["circle"] - h["person"] - h["circle"],
-            "detection_rate": ((h["person"] + h["circle"]) / (n["person"] + n["circle"])
-                               if targets else math.nan),
-            "person_false_positives": fp["person"], "circle_false_positives": fp["circle"],
-            "false_positives": fp["person"] + fp["circle"],
+            **{f"{k}_targets": n[k] for k in kinds}, "targets": n_all,
+            **{c: v for k in kinds for c, v in ((f"{k}_hits", h[k]), (f"{k}_misses", n[k] - h[k]))},
+            "hits": h_all, "misses": n_all - h_all, "detection_rate": h_all / n_all if targets else math.nan,
+            **{f"{k}_false_positives": fp[k] for k in kinds}, "false_positives": sum(fp.values()),
             "tones_presented_high": presented_high, "tones_presented_low": presented_low,
             "tones_reported_high": reported_high, "tones_reported_low": reported_low,
             "miscounted_tones": miscounted_tones(t["task"], presented_high=presented_high,
@@ -606,7 +618,7 @@ def _score_session(folder: Path, schedule_path: Path, schedule: dict, session: d
         press_ident = {k: v for k, v in ident.items() if k != "number"}
         press_rows += [{**press_ident, "t_s": float(t_s[j]), "frame": int(f), "video_t_s": float(video_t[j]),
                         "key": k, "kind": kd, "outcome": o, "target_id": tid}
-                       for j, f, k, kd, o, tid in zip(sel, frames, keys, kinds, outcomes, tids)]
+                       for j, f, k, kd, o, tid in zip(sel, frames, keys, kinds_pressed, outcomes, tids)]
     return trial_rows, det_rows, press_rows
 
 
@@ -715,7 +727,8 @@ def score_study(sessions_dir: str | Path, study_set: StimulusSet, *,
                           for sha, (p, runs) in protocols.items())
         raise InputError(f"{Path(sessions_dir)}: sessions of {len(protocols)} different protocols in one analysis: "
                          f"{named}; analyse each protocol's sessions from their own folder")
-    trials = pd.DataFrame(trial_rows, columns=list(TRIAL_COLUMNS))
+    used_protocol = next(iter(protocols.values()))[0] if protocols else None
+    trials = pd.DataFrame(trial_rows, columns=list(trial_columns(scored_kinds(used_protocol))))
     detections = pd.DataFrame(dets, columns=list(DETECTION_COLUMNS))
     press_df = pd.DataFrame(presses, columns=list(PRESS_COLUMNS))
     quest = (pd.concat(quests, ignore_index=True)[list(F.QUESTIONNAIRE_COLUMNS)] if quests
@@ -725,4 +738,4 @@ def score_study(sessions_dir: str | Path, study_set: StimulusSet, *,
     schedule_df = pd.DataFrame(sched, columns=["run", "position", "video", "number", "display", "task"])
     return ScoringResult(trials=trials, detections=detections, presses=press_df, questionnaire=quest,
                          schedule=schedule_df, sessions=pd.DataFrame(sessions, columns=list(SESSION_COLUMNS)),
-                         notes=tuple(notes), protocol=next(iter(protocols.values()))[0] if protocols else None)
+                         notes=tuple(notes), protocol=used_protocol)

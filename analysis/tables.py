@@ -46,6 +46,9 @@ RESPONSES = {
     "missed_reported": "Objects Reported Missed",
     "detection_rate": "Detection Rate",
 }
+#: The responses modelled for each target kind a protocol adds to the thesis' two (:func:`kind_responses`),
+#: as ``KIND_<suffix>``: the kind's per-trial detection rate (its hits / its targets) and false positives.
+KIND_RESPONSES = ("detection_rate", "false_positives")
 #: LS-means specifications computed for every response.
 LSMEAN_SPECS = ("display", "task", "display:task")
 #: Extra LS-means specifications for some responses (the per-video detection table).
@@ -115,6 +118,40 @@ class Levels:
                                      "protocol")
 
 FitFunction = Callable[..., object]
+
+
+def kind_responses(protocol: Protocol | None) -> tuple[str, ...]:
+    """The per-kind responses the analysis models by default, derived from the protocol's ``[[targets]]``.
+
+    For each kind beyond the thesis' person and circle (``stimuli.stimulus_set.TARGET_KINDS``), in the
+    protocol's order: ``KIND_detection_rate`` and ``KIND_false_positives`` (:data:`KIND_RESPONSES`). The
+    thesis' kinds get none (their per-kind columns are in trials.csv; the thesis modelled both kinds
+    together), so the preset's responses are :data:`RESPONSES` as before. None: the preset.
+    """
+    from stimuli.stimulus_set import TARGET_KINDS
+
+    kinds = protocol.targets.kind_names if protocol is not None else ()
+    return tuple(f"{k}_{r}" for k in kinds if k not in TARGET_KINDS for r in KIND_RESPONSES)
+
+
+def response_label(response: str) -> str:
+    """A response's label in tables: :data:`RESPONSES`'s, ``Detection Rate (vehicle)`` for a kind's own."""
+    if response in RESPONSES:
+        return RESPONSES[response]
+    for r in KIND_RESPONSES:
+        if response.endswith("_" + r):
+            return f"{RESPONSES[r]} ({response[:-len(r) - 1]})"
+    return response
+
+
+def with_kind_rates(trials: pd.DataFrame, kinds) -> pd.DataFrame:
+    """``trials`` with ``KIND_detection_rate`` (the kind's hits / its targets; NaN in a trial without one of
+    them) for each of ``kinds``: the per-kind response :func:`kind_responses` names."""
+    out = trials.copy()
+    for k in kinds:
+        n = out[f"{k}_targets"].astype(float)
+        out[f"{k}_detection_rate"] = (out[f"{k}_hits"].astype(float) / n).where(n > 0)
+    return out
 
 
 def _fit_function() -> FitFunction:
@@ -340,7 +377,7 @@ def lsmeans_table(models: ModelSet, response: str, spec: str, *, key: str, title
     lv = _levels(models)
     cols = spec.split(":")
     vals = _ordered(m.lsmeans[spec].copy(), cols, lv)
-    label = f"Least Squares Means (Std. Error) of {RESPONSES.get(response, response)}"
+    label = f"Least Squares Means (Std. Error) of {response_label(response)}"
     out = pd.DataFrame({
         **({"Display Method": vals["display"].map(lv.display_labels)} if "display" in cols else {}),
         **({"Secondary Task": vals["task"].map(lv.task_labels)} if "task" in cols else {}),
@@ -377,7 +414,7 @@ def main_effects_table(models: ModelSet) -> pd.DataFrame:
     for r, m in models.models.items():
         d = m.lsmeans["display"].set_index("display")
         t = m.lsmeans["task"].set_index("task")
-        row = {"response": RESPONSES.get(r, r)}
+        row = {"response": response_label(r)}
         for lv in levels.display_order:
             row[levels.display_labels[lv]] = fmt_est(d.loc[lv, "lsmean"], d.loc[lv, "se"]) if lv in d.index else ""
         row["p display"] = fmt_p(m.p("display"))
@@ -397,15 +434,15 @@ def detection_overall(trials: pd.DataFrame, detections: pd.DataFrame, per_target
     """Overall detection figures.
 
     Returns a dict: ``targets_shown`` (target showings), ``hits``,
-    ``rate`` (hits / showings), ``person_rate``, ``circle_rate``,
-    ``regularly_missed`` (list of ``video/target_id``) and
+    ``rate`` (hits / showings), ``person_rate``, ``circle_rate`` and ``KIND_rate`` for every other
+    kind of ``detections``, ``regularly_missed`` (list of ``video/target_id``) and
     ``rate_without_regularly_missed`` (the thesis' "only 2 % of the rest of
     the possible objects were missed").
     """
     shown = len(detections)
     hits = int(detections["hit"].sum()) if shown else 0
     out = {"targets_shown": shown, "hits": hits, "rate": hits / shown if shown else float("nan")}
-    for kind in ("person", "circle"):
+    for kind in dict.fromkeys(("person", "circle", *detections["kind"].astype(str))):
         d = detections[detections["kind"] == kind]
         out[f"{kind}_rate"] = float(d["hit"].mean()) if len(d) else float("nan")
     missed = per_target[per_target["regularly_missed"].to_numpy(dtype=bool)]
@@ -415,6 +452,50 @@ def detection_overall(trials: pd.DataFrame, detections: pd.DataFrame, per_target
     rest = detections[keep]
     out["rate_without_regularly_missed"] = float(rest["hit"].mean()) if len(rest) else float("nan")
     return out
+
+
+def detection_by_kind(trials: pd.DataFrame, detections: pd.DataFrame, targets, *,
+                      levels: Levels | None = None) -> pd.DataFrame:
+    """Hits, misses, reaction times and false positives per target kind (``kinds.csv``).
+
+    Parameters
+    ----------
+    trials, detections : DataFrame
+        ``trials.csv`` (with ``KIND_false_positives`` per kind) and ``detections.csv``.
+    targets : wisar_common.formats.protocol_screens.Targets
+        The sessions' protocol's kinds (one row each, in its order, with its ``name``), after them any
+        other kind of ``detections`` (none: the scorer refuses a kind the protocol does not declare).
+    levels : Levels, optional
+
+    Returns
+    -------
+    DataFrame
+        ``kind, name, target_showings, hits, misses, rate, rate_<display>`` (per display level in table
+        order), ``mean_latency_s, median_latency_s`` (seconds from the target entering view to the press
+        that hit it, over the hits), ``false_positives`` (presses of the kind's keys that hit nothing)
+        and ``false_positives_per_trial``.
+    """
+    levels = levels or Levels.default()
+    names = {k.kind: k.name for k in targets.kinds}
+    rows = []
+    for kind in dict.fromkeys((*targets.kind_names, *detections["kind"].astype(str))):
+        d = detections[detections["kind"] == kind]
+        hit = d[d["hit"].astype(bool)]
+        col = f"{kind}_false_positives"
+        fp = trials[col].astype(float) if col in trials else pd.Series(dtype=float)
+        row = {"kind": kind, "name": names.get(kind, kind), "target_showings": len(d), "hits": len(hit),
+               "misses": len(d) - len(hit), "rate": float(d["hit"].mean()) if len(d) else float("nan")}
+        for disp in levels.display_order:
+            g = d[d["display"] == disp]
+            row[f"rate_{disp}"] = float(g["hit"].mean()) if len(g) else float("nan")
+        row.update(mean_latency_s=float(hit["latency_s"].mean()) if len(hit) else float("nan"),
+                   median_latency_s=float(hit["latency_s"].median()) if len(hit) else float("nan"),
+                   false_positives=int(fp.sum()) if len(fp) else 0,
+                   false_positives_per_trial=float(fp.mean()) if len(fp) else float("nan"))
+        rows.append(row)
+    cols = ["kind", "name", "target_showings", "hits", "misses", "rate", *[f"rate_{d}" for d in levels.display_order],
+            "mean_latency_s", "median_latency_s", "false_positives", "false_positives_per_trial"]
+    return pd.DataFrame(rows, columns=cols)
 
 
 def detection_per_video(detections: pd.DataFrame, models: ModelSet | None = None, *,
