@@ -18,8 +18,9 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from wisar.simulation.model import (logistic, detection_terms, draw_subject, plan_trial, post_video_answers,
-                                    press_windows_s, pressable, scheduled_pitches, target_table, tone_reports)
+from wisar.simulation.model import (_preset_keys, detection_terms, draw_subject, keyed_false_alarm_share, logistic,
+                                    plan_trial, post_video_answers, press_windows_s, pressable, scheduled_pitches,
+                                    target_table, tone_reports)
 from wisar.simulation.params import ParticipantParams
 from wisar.simulation.profiles import VideoProfile
 from wisar.simulation.streams import PHASE_CODES, STREAM_POST, STREAM_TONES, STREAM_TRIAL, rng_for
@@ -27,7 +28,8 @@ from wisar.simulation.streams import PHASE_CODES, STREAM_POST, STREAM_TONES, STR
 
 def simulate_trials(params: ParticipantParams, *, runs: Sequence[int], seed: int,
                     videos: Sequence[VideoProfile],
-                    schedule: Callable[[int], Sequence[Mapping[str, Any]]]) -> pd.DataFrame:
+                    schedule: Callable[[int], Sequence[Mapping[str, Any]]],
+                    keys: Mapping[str, Sequence[str]] | None = None) -> pd.DataFrame:
     """Simulated study trials drawn straight from the model, without the runner or any pixels.
 
     The per-trial fast path (the reference :func:`wisar.simulation.driver.estimate_power`
@@ -50,6 +52,8 @@ def simulate_trials(params: ParticipantParams, *, runs: Sequence[int], seed: int
         ``schedule(run)`` -> the run's study trials in viewing order, each a
         mapping with ``position, video_id, display, task, tones`` (``tones`` a
         list of ``{"onset_s", "pitch"}``), as in ``schedule.json``.
+    keys : mapping of str to sequence of str, optional
+        The protocol's target kind -> marking keys (``Protocol.targets``); None: the preset's.
 
     Returns
     -------
@@ -69,7 +73,7 @@ def simulate_trials(params: ParticipantParams, *, runs: Sequence[int], seed: int
             key = (PHASE_CODES["study"], 0, int(trial["position"]), vid.video_id)
             display, task = trial["display"], trial["task"]
             plan = plan_trial(tables[vid.video_id], display=display, task=task, duration_s=vid.duration_s,
-                              subject=subject, params=params, rng=rng_for(seed, run, STREAM_TRIAL, *key))
+                              subject=subject, params=params, rng=rng_for(seed, run, STREAM_TRIAL, *key), keys=keys)
             pitches = scheduled_pitches(trial["tones"])
             presented = {p: 0 for p in pitches}
             for tone in trial["tones"]:
@@ -117,7 +121,8 @@ class StudyDesign:
         Whether the trial's task plays two pitches (then a tone can be confused for the other).
     fa_rate, tone_error_prob, tone_base : ndarray of float, shape (n_trials,)
         The trial's display and task levels' false-alarm rate per minute (display rate x task
-        factor), tone-error probability (task probability x display factor) and tone-confidence
+        factor x the share of false alarms on kinds with keys, 1 in the thesis:
+        :func:`~wisar.simulation.model.keyed_false_alarm_share`), tone-error probability (task probability x display factor) and tone-confidence
         base (:meth:`~wisar.simulation.params.ParticipantParams.display_level`, ``task_level``).
     position, n_targets, n_high, n_low : ndarray of int, shape (n_trials,)
         ``n_high``/``n_low``: tones presented (onset before the video's end;
@@ -162,8 +167,10 @@ FAST_RESPONSES = ("false_positives", "miscounted_tones", "hits", "misses", "dete
 
 
 def study_design(params: ParticipantParams, *, runs: Sequence[int], videos: Sequence[VideoProfile],
-                 schedule: Callable[[int], Sequence[Mapping[str, Any]]]) -> StudyDesign:
+                 schedule: Callable[[int], Sequence[Mapping[str, Any]]],
+                 keys: Mapping[str, Sequence[str]] | None = None) -> StudyDesign:
     """Flatten the schedules of ``runs`` into a :class:`StudyDesign` (arguments as :func:`simulate_trials`)."""
+    keyed = keyed_false_alarm_share(params, _preset_keys() if keys is None else keys)
     by_id = {v.video_id: v for v in videos}
     tables = {v.video_id: target_table(v.targets, fps=v.fps) for v in videos}
     cache: dict[tuple, tuple] = {}
@@ -181,7 +188,7 @@ def study_design(params: ParticipantParams, *, runs: Sequence[int], videos: Sequ
             two_pitches = len(scheduled_pitches(trial["tones"])) == 2
             two.append(two_pitches)
             # the same products, in the same order, as false_alarm_presses and tone_error_probability
-            fa_rate.append(d_level.false_alarms_per_min * t_level.false_alarm_factor)
+            fa_rate.append(d_level.false_alarms_per_min * t_level.false_alarm_factor * keyed)
             tone_p.append(t_level.tone_error_prob * d_level.tone_error_factor)
             tone_base.append(d_level.tone_base(task, display=display))
             pos.append(int(trial["position"]))

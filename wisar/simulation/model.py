@@ -243,6 +243,8 @@ def detection_terms(table: pd.DataFrame, *, display: str, task: str,
     logit += np.array([d.variant_shift(v) for v in table["variant"]])
     logit += d.size_logit_per_log * np.log(np.maximum(table["size_px"].to_numpy(float), 1e-3) / d.reference_size_px)
     logit += params.task_level(task).detection_logit
+    # the kind's shift last: 0.0 for the thesis' kinds, so their sums are what they were
+    logit += np.array([params.kind_level(str(k)).detection_logit for k in table["kind"]])
     view_s = np.maximum(table["view_s"].to_numpy(float), 1e-6)
     p_time = logistic(d.view_slope_per_log * np.log(view_s / d.half_view_s))
     hot = np.isin(where, ("ir", "both"))
@@ -253,7 +255,8 @@ def detection_terms(table: pd.DataFrame, *, display: str, task: str,
 
 
 def reaction_times_s(n: int, *, display: str, task: str, limit_s: np.ndarray, subject: SubjectTraits,
-                     params: ParticipantParams, rng: np.random.Generator) -> np.ndarray:
+                     params: ParticipantParams, rng: np.random.Generator,
+                     kinds: Sequence[str] | None = None) -> np.ndarray:
     """Lognormal reaction times (seconds after the target enters view), truncated at ``limit_s``.
 
     Drawn by inverse CDF from the lognormal restricted to ``(0, limit_s]``, so
@@ -263,13 +266,16 @@ def reaction_times_s(n: int, *, display: str, task: str, limit_s: np.ndarray, su
     ``scipy.special.ndtr``/``ndtri`` rather than ``scipy.stats.lognorm``,
     whose frozen distributions cost about a millisecond each to build, which
     the fast path of ``wisar power`` would pay per trial.) Shape (n,);
-    ``limit_s`` shape (n,), > 0.
+    ``limit_s`` shape (n,), > 0. ``kinds``: each target's kind (shape (n,)), whose
+    ``reaction_factor`` multiplies its median (:meth:`ParticipantParams.kind_level`); None: factors of 1.
     """
     r = params.reaction
     median = r.median_s * subject.reaction_factor
     median *= params.display_level(display).reaction_factor
     median *= params.task_level(task).reaction_factor
     mu, sd = math.log(median), max(r.log_sd, 1e-9)
+    if kinds is not None:  # ln(1) = 0 exactly: the thesis' kinds keep their draws
+        mu = mu + np.log(np.array([params.kind_level(str(k)).reaction_factor for k in kinds], float))
     limit_s = np.asarray(limit_s, float)
     top = ndtr((np.log(limit_s) - mu) / sd)
     u = rng.random(n)
@@ -333,7 +339,8 @@ def false_alarm_presses(table: pd.DataFrame, *, display: str, task: str, duratio
     display, times the two-tone factor, the subject's factor and a per-trial
     gamma factor of mean 1 and coefficient of variation ``trial_cv``: a
     negative binomial count, as over-dispersed as the thesis' data); each press
-    is on the person key with ``person_share``; its time is uniform over the
+    is of a target kind drawn with the kinds' ``false_alarm_share`` (:func:`false_alarm_kinds`: the
+    thesis' person with ``person_share``, else its circle); its time is uniform over the
     video less ``edge_s`` at each end (less a quarter at each end of a video
     shorter than ``4 * edge_s``), redrawn (up to :data:`FALSE_ALARM_REDRAWS`
     times) while it falls within ``clear_s`` of the in-view span of a target of
@@ -352,10 +359,12 @@ def false_alarm_presses(table: pd.DataFrame, *, display: str, task: str, duratio
     kinds = table["kind"].to_numpy()
     enter = table["enter_s"].to_numpy(float) - fa.clear_s
     leave = table["leave_s"].to_numpy(float) + fa.clear_s
-    spans = {kind: (enter[kinds == kind], leave[kinds == kind]) for kind in ("person", "circle")}
+    candidates, cum = false_alarm_kinds(params, keys_of)
+    spans = {kind: (enter[kinds == kind], leave[kinds == kind]) for kind in candidates}
     lo, hi = min(fa.edge_s, duration_s / 4), max(duration_s - fa.edge_s, duration_s * 3 / 4)
     for _ in range(n):
-        kind = "person" if rng.random() < fa.person_share else "circle"
+        u = rng.random()
+        kind = next((k for k, c in zip(candidates, cum) if u < c), candidates[-1])
         a, b = spans[kind]
         t = float(rng.uniform(lo, hi))
         for _attempt in range(FALSE_ALARM_REDRAWS):
@@ -367,6 +376,36 @@ def false_alarm_presses(table: pd.DataFrame, *, display: str, task: str, duratio
             times.append(t)
             pressed.append(key)
     return times, pressed
+
+
+def false_alarm_kinds(params: ParticipantParams,
+                      keys: Mapping[str, Sequence[str]]) -> tuple[tuple[str, ...], tuple[float, ...]]:
+    """The kinds a false alarm can be of and their cumulative probabilities.
+
+    The thesis' person and circle, then the protocol's other kinds (``keys``: kind -> keys), each with
+    its ``false_alarm_share`` (:meth:`ParticipantParams.kind_level`) over the sum of all of them. A
+    false alarm of a kind without keys is not pressed (a protocol that drops the circle keeps its
+    share unpressed, as before kinds were the protocol's). With the thesis' two the first threshold
+    is ``person_share`` exactly (``a + (1 - a)`` is 1 in floating point), so the draws are as they were.
+    """
+    candidates = tuple(dict.fromkeys(("person", "circle", *keys)))
+    shares = np.array([params.kind_level(k).false_alarm_share for k in candidates], float)
+    total = float(shares.sum())
+    if not total > 0:
+        raise InputError("participant parameters: the false_alarm_share of every target kind is 0; give one "
+                         "kind a share > 0 ([levels.kind.<kind>], false_alarms.person_share)")
+    return candidates, tuple(float(c) for c in np.cumsum(shares) / total)
+
+
+def keyed_false_alarm_share(params: ParticipantParams, keys: Mapping[str, Sequence[str]]) -> float:
+    """The share of false alarms that are pressed: of the kinds :func:`false_alarm_kinds` draws, those with keys
+    (exactly 1.0 when every one has keys, as in the thesis' protocol; what :func:`false_alarm_presses`
+    keeps, for the vectorised fast path)."""
+    candidates, cum = false_alarm_kinds(params, keys)
+    if all(keys.get(k) for k in candidates):
+        return 1.0
+    probs = np.diff(np.concatenate(([0.0], cum)))
+    return float(sum(p for k, p in zip(candidates, probs) if keys.get(k)))
 
 
 #: Presses are due at least this long before the video ends (seconds). Not a parameter: the runner
@@ -424,7 +463,7 @@ def plan_trial(table: pd.DataFrame, *, display: str, task: str, duration_s: floa
     idx = np.flatnonzero(detected)
     if len(idx):
         rt = reaction_times_s(len(idx), display=display, task=task, limit_s=limit[idx], subject=subject,
-                              params=params, rng=rng)
+                              params=params, rng=rng, kinds=kinds[idx])
         press[idx] = enter[idx] + rt
     fa_s, fa_keys = false_alarm_presses(table, display=display, task=task, duration_s=duration_s,
                                         subject=subject, params=params, rng=rng, keys=keys)

@@ -224,8 +224,30 @@ class TaskLevelParams:
     tone_error_prob: float
 
 
-#: The keys of ``[levels.display.<key>]`` and ``[levels.task.<key>]`` (levels beyond the thesis').
-_LEVEL_FIELDS = {"display": DisplayLevelParams, "task": TaskLevelParams}
+@dataclass(frozen=True)
+class KindParams:
+    """What one target kind does to the simulated participant (``[levels.kind.<kind>]``, :meth:`ParticipantParams.kind_level`).
+
+    Attributes
+    ----------
+    detection_logit : float
+        Notice log-odds shift of a target of this kind (0 for the thesis' person and red circle).
+    reaction_factor : float
+        Multiplies the median reaction time to a target of this kind (1 for the thesis' kinds).
+    false_alarm_share : float
+        Weight of this kind among the false-alarm presses: a false alarm is of kind k with probability
+        share_k / (sum of the shares of person, circle and the protocol's other kinds); the thesis' person
+        has ``false_alarms.person_share``, its circle ``1 - person_share``.
+    """
+
+    detection_logit: float
+    reaction_factor: float
+    false_alarm_share: float
+
+
+#: The keys of ``[levels.display.<key>]``, ``[levels.task.<key>]`` (levels beyond the thesis') and
+#: ``[levels.kind.<kind>]`` (target kinds beyond the thesis' person and circle).
+_LEVEL_FIELDS = {"display": DisplayLevelParams, "task": TaskLevelParams, "kind": KindParams}
 
 
 @dataclass(frozen=True)
@@ -293,9 +315,26 @@ class ParticipantParams:
                          f"[levels.task.{key}] table with {', '.join(f.name for f in dataclasses.fields(TaskLevelParams))} "
                          "to the --params file (docs/simulation.md)")
 
+    def kind_level(self, kind: str) -> KindParams:
+        """The parameters of target kind ``kind``; :class:`InputError` naming a kind without any."""
+        own = self._own_level("kind", kind)
+        if own is not None:
+            return own
+        share = self.false_alarms.person_share
+        if kind == "person":
+            return KindParams(0.0, 1.0, share)
+        if kind == "circle":
+            return KindParams(0.0, 1.0, 1.0 - share)
+        raise InputError(f"participant parameters: no parameters for target kind {kind!r}; add a "
+                         f"[levels.kind.{kind}] table with {', '.join(f.name for f in dataclasses.fields(KindParams))} "
+                         "to the --params file (docs/simulation.md)")
+
 
 def check_levels(params: ParticipantParams, protocol) -> None:
-    """Refuse a protocol with a display or task level the parameters have nothing for (naming it)."""
+    """Refuse a protocol with a display or task level, or a target kind, the parameters have nothing for
+    (naming it)."""
+    for kind in protocol.targets.kind_names:
+        params.kind_level(kind)
     for task in protocol.task_keys:
         params.task_level(task)
     for display in protocol.display_keys:
@@ -311,8 +350,8 @@ def _levels(data: Any, path: Path) -> tuple[tuple[str, str, Any], ...]:
     out = []
     for kind, tables in data.items():
         if kind not in _LEVEL_FIELDS or not isinstance(tables, dict):
-            raise InputError(f"{path}: unknown section [levels.{kind}]; expected [levels.display.<key>] or "
-                             "[levels.task.<key>]")
+            raise InputError(f"{path}: unknown section [levels.{kind}]; expected [levels.display.<key>], "
+                             "[levels.task.<key>] or [levels.kind.<kind>]")
         cls = _LEVEL_FIELDS[kind]
         names = [f.name for f in dataclasses.fields(cls)]
         for key, values in tables.items():
@@ -335,7 +374,8 @@ def _levels(data: Any, path: Path) -> tuple[tuple[str, str, Any], ...]:
                     kwargs[n] = _coerce(where, n, float, v, path)
                     if n == "tone_error_prob" and not 0.0 <= kwargs[n] <= 1.0:
                         raise InputError(f"{path}: '{where}.{n}' is a probability and must be in 0-1, got {kwargs[n]}")
-                    if n.endswith("factor") and not kwargs[n] > 0 or n == "false_alarms_per_min" and kwargs[n] < 0:
+                    if n.endswith("factor") and not kwargs[n] > 0 or \
+                            n in ("false_alarms_per_min", "false_alarm_share") and kwargs[n] < 0:
                         raise InputError(f"{path}: '{where}.{n}' must be {'> 0' if n.endswith('factor') else '>= 0'}, "
                                          f"got {kwargs[n]}")
             out.append((kind, str(key), cls(**kwargs)))
@@ -412,8 +452,9 @@ def _coerce(section: str, name: str, kind: Any, value: Any, path: Path) -> Any:
             raise InputError(f"{where} must be a non-empty list of strings, got {value!r}")
         return tuple(value)
     if name == "distractor_kinds":
-        if not isinstance(value, list) or not all(v in ("person", "circle") for v in value):
-            raise InputError(f"{where} must be a list of target kinds (\"person\", \"circle\"), got {value!r}")
+        if not isinstance(value, list) or not all(isinstance(v, str) and v.isidentifier() for v in value):
+            raise InputError(f"{where} must be a list of target kinds (\"person\", \"circle\" or a kind of the "
+                             f"protocol's [[targets]]), got {value!r}")
         return tuple(value)
     if name == "variant_logit":
         return tuple((str(k), _coerce(section, f"{name}.{k}", float, v, path)) for k, v in sorted(value.items()))

@@ -529,7 +529,8 @@ def power_curve(sizes: Sequence[int], *, reps: int = 1000, params=None, params_p
     if chunk_reps is None:
         chunk_reps = max(10, min(250, math.ceil(reps * len(sizes) / (4 * max(engine_workers, 2)) / len(sizes))))
     for n in sizes:
-        design = study_design(prm, runs=range(first_run, first_run + n), videos=videos, schedule=schedule)
+        design = study_design(prm, runs=range(first_run, first_run + n), videos=videos, schedule=schedule,
+                              keys={k.kind: k.keys for k in protocol.targets.kinds})
         tests = balanced_tests(design.trials, protocol.fixed, "run", factors=list(_FACTORS))
         for start in range(0, reps, chunk_reps):
             chunks.append(PowerChunk(design, tests, responses, int(seed), start, min(reps, start + chunk_reps),
