@@ -225,12 +225,20 @@ class Annotation:
     image_size : (int, int)
         (width, height) of the visible frames; boxes are clipped to it.
     targets : list of Target
+    kinds : tuple of str
+        The target kinds the kind key cycles through: the protocol's ``[[targets]]`` kinds (the thesis'
+        ``person``, ``circle`` by default); a kind of a loaded target that is not one of them is added
+        after them (so it is kept, and ``wisar check`` names it).
     """
 
-    def __init__(self, n_frames: int, image_size: tuple[int, int], targets: list[Target] | None = None) -> None:
+    def __init__(self, n_frames: int, image_size: tuple[int, int], targets: list[Target] | None = None, *,
+                 kinds: tuple[str, ...] = ("person", "circle")) -> None:
         self.n_frames = int(n_frames)
         self.image_size = (int(image_size[0]), int(image_size[1]))
         self.targets: list[Target] = list(targets or [])
+        self.kinds: tuple[str, ...] = tuple(dict.fromkeys((*kinds, *(t.kind for t in self.targets))))
+        if not self.kinds:
+            raise ValueError("Annotation: expected at least one target kind")
         self._undo: list[list[Target]] = []
         self.changed = False
         self._written: set[Path] = set()  # files this annotation wrote (a .bak keeps the file from before them)
@@ -257,8 +265,13 @@ class Annotation:
                 return t
         raise KeyError(target_id)
 
+    def next_kind(self, kind: str) -> str:
+        """The kind after ``kind`` in :attr:`kinds`, cyclically (the first for a kind not among them)."""
+        i = self.kinds.index(kind) if kind in self.kinds else -1
+        return self.kinds[(i + 1) % len(self.kinds)]
+
     def new_target(self, kind: str = "person") -> Target:
-        prefix = "p" if kind == "person" else "c"
+        prefix = kind[0]  # p1, c1 for the thesis' kinds; v1 for a vehicle
         used = {t.target_id for t in self.targets}
         n = 1
         while f"{prefix}{n}" in used:
@@ -340,8 +353,10 @@ class Annotation:
         return len(df)
 
     @classmethod
-    def from_csv(cls, path: str | Path, *, n_frames: int, image_size: tuple[int, int]) -> "Annotation":
-        """Read a targets CSV back as key frames and spans (raises InputError on a malformed file)."""
+    def from_csv(cls, path: str | Path, *, n_frames: int, image_size: tuple[int, int],
+                 kinds: tuple[str, ...] = ("person", "circle")) -> "Annotation":
+        """Read a targets CSV back as key frames and spans (raises InputError on a malformed file);
+        ``kinds`` as for :class:`Annotation`."""
         from stimuli.stimulus_set import load_targets
 
         df = load_targets(path)
@@ -362,7 +377,7 @@ class Annotation:
                 for k in _key_frames(frames[a:b + 1], boxes[a:b + 1]):
                     t.keys[int(frames[a + k])] = tuple(float(v) for v in boxes[a + k])
             targets.append(t)
-        return cls(n_frames, image_size, targets)
+        return cls(n_frames, image_size, targets, kinds=kinds)
 
 
 def _key_frames(frames: np.ndarray, boxes: np.ndarray, tol_px: float = 0.5) -> list[int]:

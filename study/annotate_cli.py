@@ -23,14 +23,19 @@ def register(subparsers) -> None:
     p.add_argument("set", metavar="SET", help="the stimulus set folder (with manifest.json)")
     p.add_argument("video_id", metavar="VIDEO_ID", help="the video's id in manifest.json, e.g. v1")
     p.add_argument("--size", type=window_size, default=(1280, 720), help="window size WIDTHxHEIGHT (default 1280x720)")
+    p.add_argument("--protocol", metavar="FILE", help="the study's protocol, whose [[targets]] kinds the K key cycles "
+                   "through (default: the one the set names, else the preset thesis2009: person, circle)")
     p.set_defaults(func=_annotate)
 
 
-def open_annotation(set_dir, video_id: str, *, threshold: int | str | None = None):
+def open_annotation(set_dir, video_id: str, *, threshold: int | str | None = None, protocol: str | None = None):
     """Everything the window needs for one video: (source, annotation, targets path, pipeline, config).
 
     Parameters
     ----------
+    protocol : str, optional
+        A protocol file or preset name whose ``[[targets]]`` kinds the annotation marks; default the set's
+        (``"protocol"`` of its manifest), else the preset ``thesis2009`` (``person``, ``circle``).
     threshold : int or str, optional
         When an IR pixel is hot for the ``detectable_in`` proposal (see
         :class:`study.annotate.AnnotateConfig`); default: the set's
@@ -48,7 +53,10 @@ def open_annotation(set_dir, video_id: str, *, threshold: int | str | None = Non
     from stimuli.stimulus_set import load_set
     from study.annotate import AnnotateConfig, Annotation, PairSource
 
+    from stimuli.fusion.modes import read_protocol
+
     s = load_set(set_dir)
+    kinds = read_protocol(protocol, stimulus_set=s).targets.kind_names
     v = s.video(video_id)
     ir_input = s.ir_input_settings()
     if ir_input.bits != 8 or v.ir.is_dir():
@@ -78,16 +86,16 @@ def open_annotation(set_dir, video_id: str, *, threshold: int | str | None = Non
             source.close()
             more = f" (and {len(problems) - 1} more; 'wisar check {set_dir}' lists them all)" if len(problems) > 1 else ""
             raise InputError(f"{problems[0]}{more}; the file is left as it is: fix it, or move it away to start afresh")
-        ann = Annotation.from_csv(v.targets, n_frames=v.frames, image_size=source.visible_size)
+        ann = Annotation.from_csv(v.targets, n_frames=v.frames, image_size=source.visible_size, kinds=kinds)
     else:
-        ann = Annotation(v.frames, source.visible_size)
+        ann = Annotation(v.frames, source.visible_size, kinds=kinds)
     return source, ann, v.targets, pipeline, config
 
 
 def _annotate(args: argparse.Namespace) -> int:
     from study.annotate_window import AnnotateWindow
 
-    source, ann, path, pipeline, config = open_annotation(args.set, args.video_id)
+    source, ann, path, pipeline, config = open_annotation(args.set, args.video_id, protocol=args.protocol)
     win = AnnotateWindow(source, ann, path, pipeline=pipeline, config=config, size=args.size,
                          title=f"wisar annotate {args.video_id}")
     try:

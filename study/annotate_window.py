@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from wisar_common.errors import InputError
-from study.annotate import (KIND_PRESETS, VARIANT_PRESETS, AnnotateConfig, Annotation, PairSource, Target, TrackingCancelled,
+from study.annotate import (KIND_PRESETS, AnnotateConfig, Annotation, PairSource, Target, TrackingCancelled,
                             propose_ir, track_target)
 from study.display import use_shared_memory_surface
 
@@ -39,7 +39,7 @@ HELP = (
     ("right click", "select target under it"),
     ("N", "new target (next box)"),
     ("Tab", "select next target"),
-    ("K", "kind person / circle"),
+    ("K", "next kind (protocol's)"),
     ("B / E", "next / typed variant"),
     ("[ / ]", "enters / leaves here"),
     ("I / T", "fill linear / tracker"),
@@ -159,7 +159,7 @@ class AnnotateWindow:
         self.font = pygame.font.SysFont("dejavusansmono,monospace", 12)
         self.frame = 0
         self.selected: Target | None = annotation.targets[0] if annotation.targets else None
-        self.new_kind = "person"
+        self.new_kind = annotation.kinds[0]
         self.playing = False
         self.show_help = True
         self.message = f"{len(annotation.targets)} targets loaded" if annotation.targets else \
@@ -360,16 +360,16 @@ class AnnotateWindow:
             self.message = f"selected {self.selected.target_id}"
         elif k == pg.K_k:
             if t is None:
-                self.new_kind = "circle" if self.new_kind == "person" else "person"
+                self.new_kind = self.ann.next_kind(self.new_kind)
                 self.message = f"next new target: {self.new_kind}"
             else:
                 self._edit()
-                t.kind = "circle" if t.kind == "person" else "person"
+                t.kind = self.ann.next_kind(t.kind)
                 self.message = f"{t.target_id}: kind {t.kind}"
         elif k == pg.K_b and t is not None:
             self._edit()
-            options = list(dict.fromkeys(list(KIND_PRESETS.get(t.kind, VARIANT_PRESETS))
-                                         + [x.variant for x in self.ann.targets if x.kind == t.kind]))
+            options = list(dict.fromkeys(list(KIND_PRESETS.get(t.kind, ()))
+                                         + [x.variant for x in self.ann.targets if x.kind == t.kind])) or [t.kind]
             t.variant = options[(options.index(t.variant) + 1) % len(options)] if t.variant in options else options[0]
             self.message = f"{t.target_id}: variant {t.variant}"
         elif k == pg.K_e and t is not None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -116,3 +117,256 @@ def test_check_refuses_a_kind_the_protocol_does_not_declare_by_name_and_accepts_
         [("kind", True)], problems
     assert "41 rows" in problems[0].message and "kind = 'vehicle'" in problems[0].message
     assert check_set(vehicle_set, protocol=_parse(vehicle_protocol_text())) == []
+
+
+# ---------------------------------------------------------------------- the documented example, end to end
+
+#: docs/stimuli.md's parameter file for the simulated participant's vehicles.
+VEHICLE_PARAMS = "[levels.kind.vehicle]\ndetection_logit = 0.5\nreaction_factor = 1.2\nfalse_alarm_share = 0.2\n"
+
+
+@pytest.mark.slow
+def test_the_documented_vehicle_example_runs_from_protocol_to_report(short_synth_set, tmp_path):
+    """docs/protocols.md "Adding a target kind" and docs/stimuli.md "A target kind of your own", as written:
+    protocol init + the [[targets]] block, the set's hand-written ground truth, check, protocol check --set,
+    schedule, a headless oracle session pressing 'v', simulated participants, analyze."""
+    import json
+
+    from tests.helpers.env import wisar
+
+    os_chdir = tmp_path
+    proto = os_chdir / "vehicles.toml"
+    assert wisar("protocol", "init", str(proto), "--from", "thesis2009").returncode == 0
+    proto.write_text(vehicle_protocol_text(proto.read_text(encoding="utf-8")), encoding="utf-8")
+    vset = tmp_path / "vset"
+    shutil.copytree(short_synth_set, vset)
+    truth = {v: add_vehicle(vset, v, first=f, last=l) for v, f, l in (("v1", 10, 70), ("v2", 5, 40), ("v3", 30, 80))}
+
+    refused = wisar("check", str(vset), "--quiet")  # the set's default protocol, thesis2009, has no vehicles
+    assert refused.returncode == 2 and "kind 'vehicle'" in refused.stderr and "thesis2009" in refused.stderr
+    assert wisar("check", str(vset), "--protocol", str(proto), "--quiet").returncode == 0
+    pc = wisar("protocol", "check", str(proto), "--set", str(vset))
+    assert pc.returncode == 0 and "has keys for every target kind" in pc.stdout, pc.stderr
+    sched = wisar("schedule", "--run", "0", "--set", str(vset), "--protocol", str(proto))
+    assert sched.returncode == 0 and json.loads(sched.stdout)["protocol"]["name"] == "thesis-with-vehicles"
+
+    sessions = tmp_path / "sessions"
+    run = wisar("run", "--run", "0", "--set", str(vset), "--protocol", str(proto), "--agent", "oracle", "--audio",
+                "none", "--clock", "virtual", "--sessions", str(sessions))
+    assert run.returncode == 0, run.stderr
+    ev = pd.read_csv(sessions / "run-0000" / "events.csv", keep_default_na=False)
+    assert {"z", "v"} <= set(ev.loc[ev["event"] == "key", "key"])
+
+    no_params = wisar("simulate", "--runs", "1-3", "--set", str(vset), "--sessions", str(sessions), "--protocol",
+                      str(proto))
+    assert no_params.returncode == 2 and "target kind 'vehicle'" in no_params.stderr
+    assert "[levels.kind.vehicle]" in no_params.stderr and len(no_params.stderr.strip().splitlines()) == 1
+    (tmp_path / "vehicle_params.toml").write_text(VEHICLE_PARAMS, encoding="utf-8")
+    sim = wisar("simulate", "--runs", "1-3", "--set", str(vset), "--sessions", str(sessions), "--protocol",
+                str(proto), "--params", str(tmp_path / "vehicle_params.toml"))
+    assert sim.returncode == 0, sim.stderr
+
+    report = tmp_path / "report"
+    an = wisar("analyze", str(sessions), "--set", str(vset), "--out", str(report))
+    assert an.returncode == 0, an.stderr
+    trials = pd.read_csv(report / "trials.csv")
+    oracle = trials[trials["run"] == 0].set_index("video")
+    n_vehicle = {v: 1 if v in truth else 0 for v in oracle.index}
+    # the oracle hits every target of the ground truth, vehicles included, and presses nothing else
+    assert oracle["vehicle_targets"].to_dict() == n_vehicle and oracle["vehicle_hits"].to_dict() == n_vehicle
+    assert (oracle["vehicle_misses"] == 0).all() and (oracle["false_positives"] == 0).all()
+    assert (trials["targets"] == trials["person_targets"] + trials["circle_targets"] + trials["vehicle_targets"]).all()
+    assert (trials["false_positives"] == trials[["person_false_positives", "circle_false_positives",
+                                                 "vehicle_false_positives"]].sum(axis=1)).all()
+    kinds = pd.read_csv(report / "kinds.csv").set_index("kind")
+    assert list(kinds.index) == ["person", "circle", "vehicle"]
+    det = pd.read_csv(report / "detections.csv")
+    veh = det[det["kind"] == "vehicle"]
+    assert kinds.loc["vehicle", "target_showings"] == len(veh) == 4 * 3  # 4 runs x 3 videos with a vehicle
+    assert kinds.loc["vehicle", "hits"] == veh["hit"].sum()
+    assert kinds.loc["vehicle", "mean_latency_s"] == pytest.approx(veh["latency_s"].mean())
+    assert kinds.loc["vehicle", "false_positives"] == trials["vehicle_false_positives"].sum()
+    lsm = pd.read_csv(report / "lsmeans.csv")
+    md = (report / "report.md").read_text(encoding="utf-8")
+    for response in ("vehicle_detection_rate", "vehicle_false_positives"):  # modelled, or the notes say why not
+        assert response in set(lsm["response"]) or f"{response}: no model (" in md, response
+    assert "Detection by target kind" in md and "| vehicle " in md and ", vehicle " in md, \
+        [ln for ln in md.splitlines() if "vehicle" in ln.lower()]
+    presses = pd.read_csv(report / "presses.csv")
+    assert set(presses.loc[presses["key"] == "v", "kind"]) == {"vehicle"}
+
+
+# ---------------------------------------------------------------------- the simulated participant, per kind
+
+def _kind_params(text: str, tmp_path: Path):
+    from wisar.simulation.params import load_params
+
+    path = tmp_path / "p.toml"
+    path.write_text(text, encoding="utf-8")
+    return load_params(path)
+
+
+def test_the_thesis_kinds_have_their_parameters_and_a_third_kind_without_any_is_refused_by_name(tmp_path):
+    from wisar.simulation.model import false_alarm_kinds
+    from wisar.simulation.params import check_levels, load_params
+
+    params = load_params()
+    share = params.false_alarms.person_share
+    assert (params.kind_level("person").false_alarm_share, params.kind_level("circle").false_alarm_share) == \
+        (share, 1.0 - share)
+    # with the thesis' two kinds the draw's threshold is person_share itself: the draws are as before
+    assert false_alarm_kinds(params, {"person": ("z",), "circle": ("x", "/")}) == (("person", "circle"), (share, 1.0))
+    with pytest.raises(InputError) as exc:
+        check_levels(params, _parse(vehicle_protocol_text()))
+    assert "target kind 'vehicle'" in str(exc.value) and "[levels.kind.vehicle]" in str(exc.value)
+    assert "detection_logit, reaction_factor, false_alarm_share" in str(exc.value)
+    check_levels(_kind_params(VEHICLE_PARAMS, tmp_path), _parse(vehicle_protocol_text()))
+    with pytest.raises(InputError, match=r"levels.kind.vehicle' lacks 'false_alarm_share'"):
+        _kind_params("[levels.kind.vehicle]\ndetection_logit = 0.5\nreaction_factor = 1.2\n", tmp_path)
+    with pytest.raises(InputError, match=r"levels.kind.vehicle.false_alarm_share' must be >= 0"):
+        _kind_params(VEHICLE_PARAMS.replace("= 0.2", "= -0.2"), tmp_path)
+
+
+def test_a_kind_s_parameters_shift_its_notice_odds_stretch_its_reactions_and_take_its_false_alarm_share(tmp_path):
+    from wisar.simulation.model import (AVERAGE_SUBJECT, detection_terms, false_alarm_presses, reaction_times_s,
+                                        target_table)
+
+    params = _kind_params("[levels.kind.vehicle]\ndetection_logit = -2.0\nreaction_factor = 2.0\n"
+                          "false_alarm_share = 0.45\n", tmp_path)
+    rows = [{"target_id": tid, "kind": kind, "variant": "", "detectable_in": "both", "frame": f, "x": 10.0,
+             "y": 10.0, "w": 16.0, "h": 16.0} for tid, kind in (("a", "person"), ("b", "vehicle"))
+            for f in range(30, 120)]
+    table = target_table(pd.DataFrame(rows), fps=30.0)
+    logit, _, _ = detection_terms(table, display="combined", task="one_tone", params=params)
+    assert logit[1] - logit[0] == pytest.approx(-2.0)  # the same target but for its kind
+    rng = np.random.default_rng(0)
+    n = 4000
+    rt = reaction_times_s(n, display="combined", task="one_tone", limit_s=np.full(n, 1e6), subject=AVERAGE_SUBJECT,
+                          params=params, rng=rng, kinds=np.array(["person", "vehicle"] * (n // 2)))
+    ratio = np.median(rt[1::2]) / np.median(rt[::2])
+    assert 1.85 < ratio < 2.15  # median reaction time x 2 (lognormal medians, 2000 draws each)
+    keys = {"person": ("z",), "circle": ("x",), "vehicle": ("v",)}
+    pressed = []
+    for seed in range(200):
+        _, k = false_alarm_presses(table, display="side_by_side", task="two_tone", duration_s=60.0,
+                                   subject=AVERAGE_SUBJECT, params=params, rng=np.random.default_rng(seed), keys=keys)
+        pressed += k
+    share = np.mean(np.array(pressed) == "v")  # 0.45 / (0.55 + 0.45 + 0.45)
+    assert len(pressed) > 400 and abs(share - 0.45 / 1.45) < 4 * np.sqrt(0.31 * 0.69 / len(pressed))
+
+
+@pytest.mark.slow
+def test_the_fast_path_draws_a_kind_as_the_agents_model_does():
+    """hits and false positives of wisar power's vectorised path against the agent's per-trial path, for a
+    protocol whose kinds are person and vehicle (the thesis' circles relabelled, no circle key: its share
+    of false alarms is never pressed)."""
+    import dataclasses
+
+    from wisar.simulation.fast import draw_study, simulate_trials, study_design
+    from wisar.simulation.params import KindParams, load_params
+    from wisar.simulation.profiles import ProfileSet, schedule_trials, thesis_like_videos
+
+    videos = [dataclasses.replace(v, targets=v.targets.replace({"kind": {"circle": "vehicle"}}))
+              for v in thesis_like_videos(duration_s=60.0)]
+    schedule = schedule_trials(ProfileSet(videos))
+    keys = {"person": ("z",), "vehicle": ("v",)}
+    base = load_params()
+    runs = range(1, 9)
+
+    def both(vehicle: KindParams):
+        params = dataclasses.replace(base, levels=base.levels + (("kind", "vehicle", vehicle),))
+        agent = pd.concat([simulate_trials(params, runs=runs, seed=s, videos=videos, schedule=schedule, keys=keys)
+                           for s in range(25)], ignore_index=True)
+        design = study_design(params, runs=runs, videos=videos, schedule=schedule, keys=keys)
+        fast = pd.concat([pd.DataFrame({k: v for k, v in draw_study(design, np.random.default_rng([7, r])).items()
+                                        if k in ("hits", "false_positives")}) for r in range(25)], ignore_index=True)
+        return agent, fast
+
+    agent, fast = both(KindParams(-3.0, 1.0, 0.3))
+    for resp in ("hits", "false_positives"):
+        se = np.sqrt(agent[resp].var() / len(agent) + fast[resp].var() / len(fast))
+        assert abs(agent[resp].mean() - fast[resp].mean()) < 4 * se, resp
+    easy, _ = both(KindParams(0.0, 1.0, 0.3))
+    se = np.sqrt(agent["hits"].var() / len(agent) + easy["hits"].var() / len(easy))
+    assert easy["hits"].mean() - agent["hits"].mean() > 4 * se  # the comparison sees the kind's parameter
+
+
+# ---------------------------------------------------------------------- making a set: wisar annotate
+
+def test_the_annotation_s_kind_key_cycles_through_the_protocol_s_kinds_and_saves_them(tmp_path):
+    from stimuli.stimulus_set import load_targets
+    from study.annotate import Annotation
+
+    ann = Annotation(90, (320, 240), kinds=("person", "circle", "vehicle"))
+    assert [ann.next_kind(k) for k in ("person", "circle", "vehicle")] == ["circle", "vehicle", "person"]
+    t = ann.new_target(ann.next_kind("circle"))
+    assert (t.target_id, t.kind, t.variant) == ("v1", "vehicle", "vehicle")
+    ann.set_key(t, 10, (20.0, 30.0, 24.0, 12.0))
+    ann.set_key(t, 20, (40.0, 30.0, 24.0, 12.0))
+    t.visible, t.ir_hot = True, False
+    assert ann.save(tmp_path / "v1_targets.csv") == 11
+    back = Annotation.from_csv(tmp_path / "v1_targets.csv", n_frames=90, image_size=(320, 240))
+    assert back.kinds == ("person", "circle", "vehicle")  # a loaded kind is kept among the ones K offers
+    df = load_targets(tmp_path / "v1_targets.csv", kinds=("person", "circle", "vehicle"))
+    assert set(df["kind"]) == {"vehicle"} and df["x"].tolist()[5] == pytest.approx(30.0)
+    # the thesis' kinds by default, as before
+    assert Annotation(90, (320, 240)).kinds == ("person", "circle")
+
+
+# ---------------------------------------------------------------------- a real X11 window
+
+_WINDOW_CHILD = r"""
+import json, sys
+from stimuli.fusion.modes import read_protocol
+from study.clock import RealClock
+from study.display import Display
+from study.presentation import play_video
+from study.ptb_keyboard import open_keyboard
+from study.rig_check import PatternFrames
+
+p = read_protocol(sys.argv[1])
+display = Display(size=(1280, 720), screenshots_dir=sys.argv[2])
+clock = RealClock()
+source = open_keyboard("sdl", display, clock)
+log = []
+play_video(display=display, clock=clock, keys=source, frames=PatternFrames(display.size, n_frames=120), fps=30.0,
+           n_frames=120, log=log.append, on_start=lambda t: print("started", flush=True),
+           confirmations=p.targets.confirmations, marking_keys=p.targets.marking_keys,
+           abort_keys=p.targets.abort_keys, screenshot_name="video")
+display.close()
+print(json.dumps([[r["event"], r.get("key")] for r in log if r["event"] in ("key", "key_other")]), flush=True)
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not (shutil.which("Xvfb") and shutil.which("xdotool")), reason="needs Xvfb and xdotool")
+def test_in_a_real_window_the_new_kind_s_key_marks_and_shows_its_confirmation(tmp_path):
+    import os
+    import subprocess
+    import sys
+    import time
+    import json
+
+    import cv2
+
+    from tests.helpers.xvfb import xvfb_display
+
+    proto = tmp_path / "vehicles.toml"
+    proto.write_text(vehicle_protocol_text(), encoding="utf-8")
+    with xvfb_display("1280x720") as name:
+        env = dict(os.environ, DISPLAY=name, SDL_VIDEODRIVER="x11", SDL_AUDIODRIVER="dummy")
+        child = subprocess.Popen([sys.executable, "-c", _WINDOW_CHILD, str(proto), str(tmp_path / "shots")], env=env,
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            assert child.stdout.readline().startswith("started"), child.stderr.read()
+            time.sleep(0.5)
+            subprocess.run(["xdotool", "key", "v"], env=env, check=True, timeout=30)
+            out, err = child.communicate(timeout=60)
+        finally:
+            if child.poll() is None:
+                child.kill()
+                child.wait(timeout=10)
+    assert json.loads(out.strip().splitlines()[-1]) == [["key", "v"]], err
+    shot = cv2.imread(str(tmp_path / "shots" / "video_confirmation.png"))
+    band = shot[600:, :, :]  # the confirmation band under the video: white text on black
+    assert ((band > 200).all(axis=2)).sum() > 300

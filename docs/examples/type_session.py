@@ -5,8 +5,9 @@
 Start `wisar run ... --min-screen-s 0.3` in the X display first. This script follows the session's
 events.csv: for every new screen it waits the minimum screen time and answers it as a participant
 would -- the first option of a choice (1, Enter), 0 for a number (0, Enter), space on text pages,
-Enter on a free-text question, "no" to repeating the training, and a person and a red-circle mark
-during every video. It ends when the session's status is no longer "running" (exit 0 when it
+Enter on a free-text question, "no" to repeating the training, and a mark of every target kind of
+the session's protocol during every video (its first key: 'z' for a person, 'x' for a red circle in
+the thesis' protocol, 'v' for the vehicle of docs/stimuli.md). It ends when the session's status is no longer "running" (exit 0 when it
 completed). Needs xdotool and a running X server in DISPLAY.
 """
 
@@ -34,6 +35,18 @@ def screens(events: Path) -> list[str]:
     return [r["detail"] for r in csv.DictReader(text.splitlines()) if r["event"] == "screen"]
 
 
+def marking_keys(folder: Path) -> tuple[str, ...]:
+    """The first key of each target kind of the protocol the session's schedule.json carries."""
+    import tomllib
+
+    try:
+        record = json.loads((folder / "schedule.json").read_text(encoding="utf-8")).get("protocol") or {}
+        targets = tomllib.loads(record["text"]).get("targets")
+    except (OSError, ValueError, KeyError):
+        targets = None
+    return tuple(t["keys"][0] for t in targets) if targets else ("z", "x")  # no [[targets]]: the thesis' kinds
+
+
 def status(folder: Path) -> str:
     try:
         return json.loads((folder / "session.json").read_text(encoding="utf-8"))["status"]
@@ -56,7 +69,7 @@ def main(folder: Path, timeout_s: float = 900.0) -> int:
         if name.startswith(("instructions", "examples", "announce", "thanks")):
             key("space")
         elif name.startswith("video_"):
-            for k in ("z", "x"):
+            for k in marking_keys(folder):
                 time.sleep(0.4)
                 key(k)
         elif name.startswith("post_video:"):
