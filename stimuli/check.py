@@ -424,7 +424,7 @@ def _calibration_fields(path: Path) -> list[tuple[str, str]]:
 
 
 def targets_problems(path: str | Path, *, n_frames: int | None, size: tuple[int, int] | None,
-                     label: str = "targets") -> list[Problem]:
+                     label: str = "targets", protocol: Protocol | None = None) -> list[Problem]:
     """Every problem of one targets CSV, as ``wisar check`` lists them (``wisar annotate`` refuses the same).
 
     Parameters
@@ -437,8 +437,11 @@ def targets_problems(path: str | Path, *, n_frames: int | None, size: tuple[int,
         The visible frame's (width, height); boxes must lie inside it. None: not checked.
     label : str
         The field named when the file as a whole is bad.
+    protocol : Protocol, optional
+        Also refuse target kinds it does not declare (``[[targets]]``), as ``wisar check`` does.
     """
-    return _check_targets(Path(path), label=label, n_frames=n_frames, size=size)
+    out = _check_targets(Path(path), label=label, n_frames=n_frames, size=size)
+    return out + (_kind_problems(Path(path), protocol) if protocol is not None else [])
 
 
 def _kind_problems(path: Path, protocol: Protocol) -> list[Problem]:

@@ -56,7 +56,8 @@ def open_annotation(set_dir, video_id: str, *, threshold: int | str | None = Non
     from stimuli.fusion.modes import read_protocol
 
     s = load_set(set_dir)
-    kinds = read_protocol(protocol, stimulus_set=s).targets.kind_names
+    study_protocol = read_protocol(protocol, stimulus_set=s)
+    kinds = study_protocol.targets.kind_names
     v = s.video(video_id)
     ir_input = s.ir_input_settings()
     if ir_input.bits != 8 or v.ir.is_dir():
@@ -80,8 +81,10 @@ def open_annotation(set_dir, video_id: str, *, threshold: int | str | None = Non
     if v.targets.exists():
         from stimuli.check import targets_problems
 
-        # the same checks as 'wisar check': a box outside the image or past the last frame is refused, not loaded
-        problems = targets_problems(v.targets, n_frames=v.frames, size=source.visible_size, label=f"{video_id}.targets")
+        # the same checks as 'wisar check': a box outside the image or past the last frame, or a kind the
+        # protocol does not declare, is refused, not loaded
+        problems = targets_problems(v.targets, n_frames=v.frames, size=source.visible_size, label=f"{video_id}.targets",
+                                    protocol=study_protocol)
         if problems:
             source.close()
             more = f" (and {len(problems) - 1} more; 'wisar check {set_dir}' lists them all)" if len(problems) > 1 else ""

@@ -126,7 +126,7 @@ def test_targets_csv_is_parsed_and_bad_values_name_row_and_column(tmp_path):
     bad = tmp_path / "b.csv"
     bad.write_text(",".join(TARGET_COLUMNS) + "\nP1,person,x,ir,1,1,1,1,1\nC1,square,x,both,2,1,1,1,1\n")
     with pytest.raises(InputError, match=r"row 3, column 'kind'.*'square'"):
-        load_targets(bad)
+        load_targets(bad, kinds=("person", "circle"))  # a kind is any name; the protocol's kinds refuse others
     short = tmp_path / "s.csv"
     short.write_text("target_id,kind\nP1,person\n")
     with pytest.raises(InputError, match="missing columns"):

@@ -8,6 +8,7 @@ thesis' two. The thesis preset stays as it was (tests/test_protocol.py's golden 
 
 from __future__ import annotations
 
+import functools
 import shutil
 from pathlib import Path
 
@@ -33,6 +34,7 @@ def vehicle_protocol_text(text: str = PRESET_TEXT) -> str:
             .replace('name = "thesis2009"', 'name = "thesis-with-vehicles"', 1))
 
 
+@functools.lru_cache(maxsize=8)
 def _parse(text: str):
     return parse_protocol(text, source="p.toml", modes=COMPOSE_MODES)
 
@@ -64,7 +66,7 @@ def test_a_bad_third_kind_is_refused_with_one_line_naming_the_field(old, new, me
     text = vehicle_protocol_text()
     block = VEHICLE_BLOCK.replace(old, new)
     with pytest.raises(InputError) as exc:
-        _parse(text.replace(VEHICLE_BLOCK, block))
+        parse_protocol(text.replace(VEHICLE_BLOCK, block), source="p.toml", modes=COMPOSE_MODES)
     assert message in str(exc.value) and "\n" not in str(exc.value)
 
 
@@ -144,7 +146,8 @@ def test_the_documented_vehicle_example_runs_from_protocol_to_report(short_synth
 
     refused = wisar("check", str(vset), "--quiet")  # the set's default protocol, thesis2009, has no vehicles
     assert refused.returncode == 2 and "kind 'vehicle'" in refused.stderr and "thesis2009" in refused.stderr
-    assert wisar("check", str(vset), "--protocol", str(proto), "--quiet").returncode == 0
+    checked = wisar("check", str(vset), "--protocol", str(proto), "--record")
+    assert checked.returncode == 0 and checked.stdout.strip().endswith("usable"), checked.stderr
     pc = wisar("protocol", "check", str(proto), "--set", str(vset))
     assert pc.returncode == 0 and "has keys for every target kind" in pc.stdout, pc.stderr
     sched = wisar("schedule", "--run", "0", "--set", str(vset), "--protocol", str(proto))
@@ -370,3 +373,50 @@ def test_in_a_real_window_the_new_kind_s_key_marks_and_shows_its_confirmation(tm
     shot = cv2.imread(str(tmp_path / "shots" / "video_confirmation.png"))
     band = shot[600:, :, :]  # the confirmation band under the video: white text on black
     assert ((band > 200).all(axis=2)).sum() > 300
+
+
+# ---------------------------------------------------------------------- the analysis' per-kind responses and table
+
+@pytest.mark.slow
+def test_a_kind_s_responses_are_derived_from_the_protocol_and_their_ls_means_are_the_balanced_means():
+    from analysis import tables as T
+    from tests.helpers.study_tables import model_fit, synthetic_study
+
+    assert T.kind_responses(_parse(PRESET_TEXT)) == ()  # the preset's responses are the thesis' only
+    vehicles = _parse(vehicle_protocol_text())
+    assert T.kind_responses(vehicles) == ("vehicle_detection_rate", "vehicle_false_positives")
+    assert T.response_label("vehicle_false_positives") == "False Positives (vehicle)"
+    trials = synthetic_study()[0]
+    rng = np.random.default_rng(3)
+    comb = (trials["display"] == "combined").to_numpy()
+    hits = (rng.random(len(trials)) < np.where(comb, 0.9, 0.55)).astype(int)
+    trials = trials.assign(vehicle_targets=1, vehicle_hits=hits, vehicle_misses=1 - hits,
+                           vehicle_false_positives=rng.poisson(np.where(comb, 0.3, 0.8)))
+    trials.loc[trials.index[:5], "vehicle_targets"] = 0  # trials without a vehicle: no rate, left out
+    trials.loc[trials.index[:5], ["vehicle_hits", "vehicle_misses"]] = 0
+    data = T.with_kind_rates(trials, ["vehicle"])
+    assert data["vehicle_detection_rate"].isna().sum() == 5
+    models = T.fit_responses(data, responses=T.kind_responses(vehicles), fit=model_fit())
+    assert set(models.models) == {"vehicle_detection_rate", "vehicle_false_positives"}
+    for resp in ("vehicle_false_positives",):  # balanced (Table 3.1, cyclic orders): LS means = plain means
+        lsm = models[resp].lsmeans["display"].set_index("display")["lsmean"]
+        plain = data.groupby("display")[resp].mean()
+        assert lsm.to_dict() == pytest.approx(plain.to_dict(), abs=1e-9)
+    assert models["vehicle_detection_rate"].p("display") < 1e-3  # the planted 0.9 vs 0.55
+
+
+def test_the_kind_table_counts_each_kind_s_hits_misses_reaction_times_and_false_positives():
+    from analysis import tables as T
+
+    det = pd.DataFrame({"kind": ["person", "vehicle", "vehicle", "vehicle"], "display": ["combined"] * 2 +
+                        ["side_by_side"] * 2, "hit": [1, 1, 0, 1], "latency_s": [0.5, 0.8, np.nan, 1.4]})
+    trials = pd.DataFrame({"person_false_positives": [1, 0], "circle_false_positives": [0, 0],
+                           "vehicle_false_positives": [2, 1]})
+    table = T.detection_by_kind(trials, det, _parse(vehicle_protocol_text()).targets).set_index("kind")
+    assert list(table.index) == ["person", "circle", "vehicle"]
+    v = table.loc["vehicle"]
+    assert (v["name"], v["target_showings"], v["hits"], v["misses"]) == ("Vehicle", 3, 2, 1)
+    assert (v["rate_combined"], v["rate_side_by_side"]) == (1.0, 0.5)
+    assert (v["mean_latency_s"], v["median_latency_s"]) == pytest.approx((1.1, 1.1))
+    assert (v["false_positives"], v["false_positives_per_trial"]) == (3, 1.5)
+    assert table.loc["circle", "target_showings"] == 0 and np.isnan(table.loc["circle", "rate"])

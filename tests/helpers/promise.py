@@ -547,6 +547,7 @@ def _annotate(w: WS) -> list[Case]:
         Case("annotate-video-non-utf8", ["annotate", w.root / "sets" / "video-non-utf8-name", "v1"], "",
              subprocess=True),
         Case("annotate-calibration-W-nan", ["annotate", w.root / "sets" / "calibration-W-nan", "v1"], ""),
+        Case("annotate-protocol-missing", ["annotate", w.set, "v1", "--protocol", w.root / "nope.toml"], "nope.toml"),
     ]
     return cases
 
