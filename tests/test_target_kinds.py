@@ -318,29 +318,6 @@ def test_the_annotation_s_kind_key_cycles_through_the_protocol_s_kinds_and_saves
 
 # ---------------------------------------------------------------------- a real X11 window
 
-_WINDOW_CHILD = r"""
-import json, sys
-from stimuli.fusion.modes import read_protocol
-from study.clock import RealClock
-from study.display import Display
-from study.presentation import play_video
-from study.ptb_keyboard import open_keyboard
-from study.rig_check import PatternFrames
-
-p = read_protocol(sys.argv[1])
-display = Display(size=(1280, 720), screenshots_dir=sys.argv[2])
-clock = RealClock()
-source = open_keyboard("sdl", display, clock)
-log = []
-play_video(display=display, clock=clock, keys=source, frames=PatternFrames(display.size, n_frames=120), fps=30.0,
-           n_frames=120, log=log.append, on_start=lambda t: print("started", flush=True),
-           confirmations=p.targets.confirmations, marking_keys=p.targets.marking_keys,
-           abort_keys=p.targets.abort_keys, screenshot_name="video")
-display.close()
-print(json.dumps([[r["event"], r.get("key")] for r in log if r["event"] in ("key", "key_other")]), flush=True)
-"""
-
-
 @pytest.mark.slow
 @pytest.mark.skipif(not (shutil.which("Xvfb") and shutil.which("xdotool")), reason="needs Xvfb and xdotool")
 def test_in_a_real_window_the_new_kind_s_key_marks_and_shows_its_confirmation(tmp_path):
@@ -356,23 +333,26 @@ def test_in_a_real_window_the_new_kind_s_key_marks_and_shows_its_confirmation(tm
 
     proto = tmp_path / "vehicles.toml"
     proto.write_text(vehicle_protocol_text(), encoding="utf-8")
+    # the child of test_protocol_screens' real-window test: play_video with the protocol's keys, the log printed
+    from tests.test_protocol_screens import _WINDOW_CHILD
+
     with xvfb_display("1280x720") as name:
         env = dict(os.environ, DISPLAY=name, SDL_VIDEODRIVER="x11", SDL_AUDIODRIVER="dummy")
-        child = subprocess.Popen([sys.executable, "-c", _WINDOW_CHILD, str(proto), str(tmp_path / "shots")], env=env,
-                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        try:
-            assert child.stdout.readline().startswith("started"), child.stderr.read()
-            time.sleep(0.5)
-            subprocess.run(["xdotool", "key", "v"], env=env, check=True, timeout=30)
-            out, err = child.communicate(timeout=60)
-        finally:
-            if child.poll() is None:
+        cmd = [sys.executable, "-c", _WINDOW_CHILD, str(proto), str(tmp_path / "shots")]
+        with subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) as child:
+            started = child.stdout.readline()
+            if started.startswith("started"):
+                time.sleep(0.5)
+                subprocess.run(["xdotool", "key", "v"], env=env, check=True, timeout=30)  # the vehicle's key
+            try:
+                out, err = child.communicate(timeout=60)
+            except subprocess.TimeoutExpired:
                 child.kill()
-                child.wait(timeout=10)
+                raise
+    assert started.startswith("started"), err
     assert json.loads(out.strip().splitlines()[-1]) == [["key", "v"]], err
     shot = cv2.imread(str(tmp_path / "shots" / "video_confirmation.png"))
-    band = shot[600:, :, :]  # the confirmation band under the video: white text on black
-    assert ((band > 200).all(axis=2)).sum() > 300
+    assert ((shot[600:] > 200).all(axis=2)).sum() > 300  # "Vehicle marked": white text in the band under the video
 
 
 # ---------------------------------------------------------------------- the analysis' per-kind responses and table
