@@ -36,6 +36,7 @@ from analysis import plots, tables as T
 from analysis.ddf import DDF_METHODS
 from analysis.scoring import ScoringConfig, ScoringResult, score_study
 from wisar_common.errors import InputError
+from wisar_common.formats.protocol import preset_targets
 
 
 
@@ -221,10 +222,9 @@ def write_outputs(scoring: ScoringResult, out: str | Path, *, ddf: str = "satter
     notes = list(scoring.notes)
     levels = T.Levels.of(scoring.protocol) if getattr(scoring, "protocol", None) is not None else T.Levels.default()
     protocol = getattr(scoring, "protocol", None)
-    kind_resp = T.kind_responses(protocol)  # the kinds a protocol adds to the thesis' two: their own responses
-    added = tuple(r[:-len("_detection_rate")] for r in kind_resp if r.endswith("_detection_rate"))
-    models = T.fit_responses(T.with_kind_rates(trials, added), responses=(*T.RESPONSES, *kind_resp), ddf=ddf,
-                             fit=fit, levels=levels)
+    # the kinds a protocol adds to the thesis' two get their own responses
+    models = T.fit_responses(T.with_kind_rates(trials, T.added_kinds(protocol)),
+                             responses=(*T.RESPONSES, *T.kind_responses(protocol)), ddf=ddf, fit=fit, levels=levels)
     for r, why in models.skipped.items():
         notes.append(f"{r}: no model ({why})")
     thesis = {t.key: t for t in T.thesis_lsmeans_tables(models)}
@@ -233,8 +233,6 @@ def write_outputs(scoring: ScoringResult, out: str | Path, *, ddf: str = "satter
     per_target = T.detection_per_target(det, missed_below=missed_below, levels=levels)
     per_video = T.detection_per_video(det, models, levels=levels)
     detection = T.detection_overall(trials, det, per_target)
-    from wisar_common.formats.protocol import preset_targets
-
     by_kind = T.detection_by_kind(trials, det, protocol.targets if protocol is not None else preset_targets(),
                                   levels=levels)
     if "detection_rate" in models and "video" in set(models["detection_rate"].anova["term"]):

@@ -191,7 +191,8 @@ class ScoringResult:
     Attributes
     ----------
     trials : DataFrame
-        Columns :data:`TRIAL_COLUMNS`, one row per run x scored study trial.
+        Columns :func:`trial_columns` of the protocol's kinds (:data:`TRIAL_COLUMNS` for the thesis'),
+        one row per run x scored study trial.
     detections : DataFrame
         Columns :data:`DETECTION_COLUMNS`, one row per run x trial x target.
     presses : DataFrame

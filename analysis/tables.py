@@ -120,6 +120,15 @@ class Levels:
 FitFunction = Callable[..., object]
 
 
+def added_kinds(protocol: Protocol | None) -> tuple[str, ...]:
+    """The protocol's target kinds beyond the thesis' person and circle, in its ``[[targets]]`` order
+    (``stimuli.stimulus_set.TARGET_KINDS``); None: the preset, none."""
+    from stimuli.stimulus_set import TARGET_KINDS
+
+    kinds = protocol.targets.kind_names if protocol is not None else ()
+    return tuple(k for k in kinds if k not in TARGET_KINDS)
+
+
 def kind_responses(protocol: Protocol | None) -> tuple[str, ...]:
     """The per-kind responses the analysis models by default, derived from the protocol's ``[[targets]]``.
 
@@ -128,10 +137,7 @@ def kind_responses(protocol: Protocol | None) -> tuple[str, ...]:
     thesis' kinds get none (their per-kind columns are in trials.csv; the thesis modelled both kinds
     together), so the preset's responses are :data:`RESPONSES` as before. None: the preset.
     """
-    from stimuli.stimulus_set import TARGET_KINDS
-
-    kinds = protocol.targets.kind_names if protocol is not None else ()
-    return tuple(f"{k}_{r}" for k in kinds if k not in TARGET_KINDS for r in KIND_RESPONSES)
+    return tuple(f"{k}_{r}" for k in added_kinds(protocol) for r in KIND_RESPONSES)
 
 
 def response_label(response: str) -> str:
