@@ -105,6 +105,8 @@ BAD = [
     ("overrides = { alpha = 0.25 }", "", r"no level of factor 'opacity' overrides anything|"),
     ("study_videos = 8", "study_videos = 4", r"design.study_videos: 4 videos are too few for the design's 8 cells"),
     ("study_videos = 8", "study_videos = 12", r"a Williams design over 8 cells needs a multiple of 8 videos, got 12"),
+    # "kind" names the target kinds' parameter tables ([levels.kind.KIND]) and the detections' column
+    ("key = \"opacity\"", "key = \"kind\"", r"factors\[0\]\.key: expected a new name .*got 'kind'"),
     ("[[factors.levels]]\nkey = \"strong\"", "[[factors.levelz]]\nkey = \"strong\"",
      r"factors\[0\]\.levelz: unknown field"),
 ]

@@ -70,7 +70,7 @@ _FACTOR_KEYS = {"key", "label", "levels"}
 _FACTOR_LEVEL_KEYS = {"key", "code", "label", "colour", "overrides"}
 #: Names a factor may not take: the model's other terms and the columns beside it in the session files.
 _RESERVED_FACTOR_KEYS = {"display", "task", "video", "position", "run", "participant", "cell", "code", "phase",
-                         "trial", "pass", "attempt", "number", "video_id"}
+                         "trial", "pass", "attempt", "number", "video_id", "kind"}
 
 
 @dataclass(frozen=True)
