@@ -56,6 +56,18 @@ def pytest_collection_modifyitems(config, items):
     items.sort(key=_module_rank)  # stable: each module's tests keep their order and stay together
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _remembered_ray_maps():
+    """Every in-process rig render of the run reuses the cameras' ray maps (tests/helpers/rigsets.py
+    ``RayMapCache``: the same arrays, computed once per camera and supersampling)."""
+    import stimuli.synthetic.rig as rig
+    from tests.helpers.rigsets import RayMapCache
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(rig, "_ray_map", RayMapCache(rig._ray_map))
+        yield rig._ray_map
+
+
 @pytest.fixture(scope="session")
 def data_cache(tmp_path_factory) -> DataCache:
     return DataCache(tmp_path_factory)

@@ -20,10 +20,21 @@ def calibrated(tmp_path_factory, rig_set):
     folder, truth = rig_set(pairs=8, seed=21)
     out = tmp_path_factory.mktemp("cal") / "calibration.json"
     report = out.parent / "report"
-    code = main(["calibrate", str(folder), "--out", str(out), "--report", str(report)])
-    assert code == 0
-    result = calibrate_folder(folder, show_progress=False)
-    return folder, truth, out, report, result
+    # the command's own result (its summary and pairs), kept as it returns: one calibration, not a second
+    # calibrate_folder run beside the command's
+    import stimuli.calibration.pipeline as pipeline
+
+    results, calibrate = [], pipeline.calibrate_folder
+
+    def keep(*args, **kwargs):
+        results.append(calibrate(*args, **kwargs))
+        return results[-1]
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(pipeline, "calibrate_folder", keep)
+        code = main(["calibrate", str(folder), "--out", str(out), "--report", str(report)])
+    assert code == 0 and len(results) == 1
+    return folder, truth, out, report, results[0]
 
 
 def _point_errors(result, truth, cam, kind):
@@ -126,9 +137,15 @@ def test_calibration_json_and_the_summary_carry_the_mounts_uncertainty_and_the_t
     assert f"mount rotation +/- {unc['rotation_se_deg']:.3f} deg" in result.summary()
 
 
-def test_with_three_pairs_the_summary_says_the_uncertainty_needs_four(calibrated):
-    folder = calibrated[0]
-    result = calibrate_folder(folder, exclude=("pair03", "pair04", "pair05", "pair06", "pair07"), show_progress=False)
+@pytest.fixture(scope="module")
+def three_pairs(calibrated):
+    """The set calibrated on its first three pairs, the other five excluded as ``--exclude`` does."""
+    return calibrate_folder(calibrated[0], exclude=("pair03", "pair04", "pair05", "pair06", "pair07"),
+                            show_progress=False)
+
+
+def test_with_three_pairs_the_summary_says_the_uncertainty_needs_four(three_pairs):
+    result = three_pairs
     assert result.calibration.extra["mount_uncertainty"] == {
         "method": "not estimated: the jackknife needs 4 pairs or more", "pairs": 3}
     assert "uncertainty: not estimated: the jackknife needs 4 pairs or more (3 used)" in result.summary()
@@ -141,8 +158,9 @@ def test_a_leave_one_out_fit_that_opencv_refuses_leaves_the_calibration_standing
         raise cv2.error("OpenCV(5.1.0) calibration.cpp:1: error: (-215:Assertion failed) ok in function 'f'")
 
     monkeypatch.setattr(pipeline, "mount_uncertainty", refuse)
-    result = calibrate_folder(calibrated[0], show_progress=False)
-    assert sum(p.used for p in result.pairs) == 8
+    # four pairs: the fewest the jackknife is tried with
+    result = calibrate_folder(calibrated[0], exclude=("pair04", "pair05", "pair06", "pair07"), show_progress=False)
+    assert sum(p.used for p in result.pairs) == 4
     assert "uncertainty: not estimated: a leave-one-out fit failed (OpenCV(5.1.0)" in result.summary()
 
 
@@ -154,12 +172,11 @@ def test_report_has_grid_undistortion_and_checkerboard_figures(calibrated):
             assert img is not None and img.shape[0] >= 480
 
 
-def test_excluded_pair_is_listed_as_rejected(calibrated):
-    folder, _, _, _, _ = calibrated
-    result = calibrate_folder(folder, exclude=["pair02"], show_progress=False)
-    rec = {p["name"]: p for p in result.calibration.pairs}
-    assert rec["pair02"] == {"name": "pair02", "used": False, "reason": "excluded by --exclude"}
-    assert sum(p["used"] for p in rec.values()) == 7
+def test_excluded_pair_is_listed_as_rejected(three_pairs):
+    rec = {p["name"]: p for p in three_pairs.calibration.pairs}
+    for name in ("pair03", "pair04", "pair05", "pair06", "pair07"):
+        assert rec[name] == {"name": name, "used": False, "reason": "excluded by --exclude"}
+    assert sum(p["used"] for p in rec.values()) == 3 and len(rec) == 8
 
 
 @pytest.mark.parametrize("rows, cols, spacing_m, distance_m, seed", [

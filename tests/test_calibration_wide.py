@@ -590,3 +590,34 @@ def test_every_windows_em_at_once_finds_known_crossings_and_stops_as_one_window_
                                     tol_px=1e-6)
         assert okk == ok[k]
         np.testing.assert_allclose(c[k], ck, atol=1e-9)
+
+
+def test_a_remembered_ray_map_is_the_computed_one_read_only_and_renders_the_same_rig_images(tmp_path, monkeypatch):
+    import stimuli.synthetic.rig as rig_module
+    from stimuli.synthetic.mount import Camera
+    from tests.helpers.rigsets import RayMapCache
+
+    compute = rig_module._ray_map.compute  # the session's cache (tests/conftest.py) wraps the renderer's own
+    cache = RayMapCache(compute, size=2)
+    K = np.array([[60.0, 0, 31.5], [0, 60, 23.5], [0, 0, 1]])
+    cams = [Camera(image_size=(64, 48), K=K, dist=np.array([d, 0.05, 0, 0, 0])) for d in (-0.3, -0.2, -0.1)]
+    first = cache(cams[0], 2)
+    assert cache(cams[0], 2) is first and cache.computed == 1
+    np.testing.assert_array_equal(first, compute(cams[0], 2))  # the oracle: the renderer's own computation
+    assert cache(cams[0], 3).shape == (144, 192, 2) and cache.computed == 2  # the supersampling is part of the key
+    with pytest.raises(ValueError, match="read-only"):
+        first[0, 0, 0] = 1.0
+    cache(cams[1], 2), cache(cams[2], 2)  # two more: the least recently used two are dropped
+    assert cache.computed == 4 and cache(cams[0], 2) is not first and cache.computed == 5
+    # a rig set rendered with the remembered maps is, byte for byte, the one rendered with the computed maps
+    from stimuli.synthetic.rig import DEFAULT_MOUNT
+
+    session = rig_module._ray_map
+    maps = session(DEFAULT_MOUNT.visible, 1), session(DEFAULT_MOUNT.ir, 2)  # remembered before the render
+    render_rig_set(tmp_path / "remembered", pairs=1, seed=2, supersample_visible=1, supersample_ir=2)
+    assert session(DEFAULT_MOUNT.visible, 1) is maps[0] and session(DEFAULT_MOUNT.ir, 2) is maps[1]
+    monkeypatch.setattr(rig_module, "_ray_map", compute)
+    render_rig_set(tmp_path / "computed", pairs=1, seed=2, supersample_visible=1, supersample_ir=2)
+    for cam in ("visible", "ir"):
+        assert ((tmp_path / "remembered" / f"pair00_{cam}.png").read_bytes()
+                == (tmp_path / "computed" / f"pair00_{cam}.png").read_bytes())

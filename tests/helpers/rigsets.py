@@ -34,3 +34,35 @@ def render_unseen_set(out: Path, *, mount: str, pairs: int, seed: int, rows: int
                            spacing_m=spacing_m, render=RenderOptions(**opts),
                            poses=PoseRange(distance_m=distance_m, corner_frac=corner_frac))
     return out, truth
+
+
+class RayMapCache:
+    """``stimuli.synthetic.rig._ray_map`` remembered per (camera, supersampling) for the test run's process.
+
+    Every ``render_rig_set`` call computes the undistorted ray of every sub-pixel of both cameras first
+    (``cv2.undistortPoints`` over 2-5 million points: 1-2 s of CPU for the default mount), and the tests
+    render many small sets with the same cameras. The map depends on the camera's size, K and distortion
+    and on the supersampling alone, so the same array serves every later call; it is handed out read-only
+    (a caller that wrote into it would fail, not change the next render). At most ``size`` maps are kept
+    (the largest are about 40 MB), the least recently used dropped first.
+    """
+
+    def __init__(self, compute, size: int = 6) -> None:
+        self.compute, self.size = compute, size
+        self.maps: dict[tuple, object] = {}
+        self.computed = 0  # maps made (the others were remembered): for the cache's own test
+
+    def __call__(self, camera, supersample: int):
+        import numpy as np
+
+        key = (tuple(camera.image_size), np.asarray(camera.K, float).tobytes(),
+               np.asarray(camera.dist, float).tobytes(), int(supersample))
+        rays = self.maps.pop(key, None)
+        if rays is None:
+            rays = self.compute(camera, supersample)
+            rays.setflags(write=False)
+            self.computed += 1
+            while len(self.maps) >= self.size:
+                self.maps.pop(next(iter(self.maps)))
+        self.maps[key] = rays  # last: the most recently used
+        return rays
