@@ -7,6 +7,7 @@ the IR's first frame) is the difference of the two start times.
 
 from __future__ import annotations
 
+import functools
 import json
 import subprocess
 import sys
@@ -91,12 +92,12 @@ def test_sync_refuses_a_camera_that_does_not_move():
 
 
 @pytest.mark.slow
-def test_sync_refuses_recordings_of_two_different_flights(flyover):
+def test_sync_refuses_recordings_of_two_different_flights(visible_motion):
     other = Flyover(make_texture(seed=5), Path2D(seed=9))
-    vis, ir = _pair(30, 9, 0.0)
+    _, ir = _pair(30, 9, 0.0)
     with pytest.raises(InputError, match="no cue decides the offset|the cues disagree"):
-        estimate_offset(motion_signal(flyover.frames(vis, 1200), fps=30),
-                        motion_signal(other.frames(ir, 360), fps=9), SyncConfig(max_offset_s=15))
+        estimate_offset(visible_motion(30, 1800), motion_signal(other.frames(ir, 360), fps=9),
+                        SyncConfig(max_offset_s=15))
 
 
 def test_cut_indices_pick_the_frames_taken_nearest_each_output_frame():
@@ -111,6 +112,20 @@ def _wisar(*args, cwd=None):
                           cwd=cwd, timeout=300)
 
 
+def _wisar_here(capsys, *args) -> subprocess.CompletedProcess:
+    """``wisar ARGS`` called in this process (``wisar.cli.main``): its exit code and output, as :func:`_wisar`
+    gives them for a real process (kept for one refusal, test_wisar_sync_refuses_a_static_pair_with_one_line)."""
+    from wisar.cli import main
+
+    capsys.readouterr()
+    try:
+        code = main([str(a) for a in args])
+    except SystemExit as exc:  # argparse's refusals end the process with their code
+        code = exc.code
+    out = capsys.readouterr()
+    return subprocess.CompletedProcess(["wisar", *map(str, args)], code, out.out, out.err)
+
+
 @pytest.fixture(scope="module")
 def recordings(tmp_path_factory, flyover):
     """25 s of visible (320x240 mp4, 30 fps) and IR (160x120 FFV1, 9 fps) with the IR starting 4.2 s later."""
@@ -123,9 +138,10 @@ def recordings(tmp_path_factory, flyover):
 
 
 @pytest.mark.slow
-def test_wisar_sync_then_cut_writes_an_aligned_pair_with_equal_frames_and_fps(recordings):
+def test_wisar_sync_then_cut_writes_an_aligned_pair_with_equal_frames_and_fps(recordings, capsys):
     d, vis, ir = recordings
-    res = _wisar("sync", d / "raw_visible.mp4", d / "raw_ir.mkv", "--json", d / "sync.json", "--plot", d / "c.png")
+    res = _wisar_here(capsys, "sync", d / "raw_visible.mp4", d / "raw_ir.mkv", "--json", d / "sync.json",
+                      "--plot", d / "c.png")
     assert res.returncode == 0, res.stderr
     assert "offset: +4.2" in res.stdout and "confidence: " in res.stdout
     data = json.loads((d / "sync.json").read_text())
@@ -139,8 +155,9 @@ def test_wisar_sync_then_cut_writes_an_aligned_pair_with_equal_frames_and_fps(re
     assert data["refined_by"] == ("" if data["cue"] == "global motion" else "global motion")
     png = cv2.imread(str(d / "c.png"))
     assert png is not None and png.shape[1] > 600
-    res = _wisar("cut", d / "raw_visible.mp4", d / "raw_ir.mkv", "--sync", d / "sync.json", "--start-s", "5",
-                 "--length-s", "10", "--out-visible", d / "v1_visible.mp4", "--out-ir", d / "v1_ir.mkv")
+    res = _wisar_here(capsys, "cut", d / "raw_visible.mp4", d / "raw_ir.mkv", "--sync", d / "sync.json",
+                      "--start-s", "5", "--length-s", "10", "--out-visible", d / "v1_visible.mp4",
+                      "--out-ir", d / "v1_ir.mkv")
     assert res.returncode == 0, res.stderr
     from stimuli.video import count_frames, iter_frames, video_info
 
@@ -160,10 +177,10 @@ def test_wisar_sync_then_cut_writes_an_aligned_pair_with_equal_frames_and_fps(re
 
 
 @pytest.mark.slow
-def test_wisar_sync_cut_in_one_step_and_refusals_exit_2_with_one_line(recordings, tmp_path):
+def test_wisar_sync_cut_in_one_step_and_refusals_exit_2_with_one_line(recordings, tmp_path, capsys):
     d, _, _ = recordings
-    res = _wisar("sync", d / "raw_visible.mp4", d / "raw_ir.mkv", "--cut", "--start-s", "5", "--length-s", "4",
-                 "--out-visible", tmp_path / "a.mkv", "--out-ir", tmp_path / "b.mkv")
+    res = _wisar_here(capsys, "sync", d / "raw_visible.mp4", d / "raw_ir.mkv", "--cut", "--start-s", "5",
+                      "--length-s", "4", "--out-visible", tmp_path / "a.mkv", "--out-ir", tmp_path / "b.mkv")
     assert res.returncode == 0, res.stderr
     from stimuli.video import count_frames
 
@@ -183,7 +200,7 @@ def test_wisar_sync_cut_in_one_step_and_refusals_exit_2_with_one_line(recordings
           "--out-visible", tmp_path / "g.mov", "--out-ir", tmp_path / "g.mkv"), "suffix '.mov'"),
     ]
     for args, text in cases:
-        res = _wisar(*args)
+        res = _wisar_here(capsys, *args)
         assert res.returncode == 2, (args, res.stderr)
         lines = res.stderr.strip().splitlines()
         assert len(lines) == 1 and text in lines[0] and "Traceback" not in res.stderr, res.stderr
@@ -267,10 +284,18 @@ def _people(t: float, n: int = 4) -> np.ndarray:
     return 0.5 + 0.35 * np.sin(2 * np.pi * (t / (5.0 + 1.7 * k) + phase)) * np.array([[1.0, 0.6]])
 
 
+@functools.lru_cache(maxsize=None)
+def _still_ground(size: tuple[int, int]) -> np.ndarray:
+    """The still mount's fixed ground at ``size`` (w, h), made once (read-only: each frame draws on a copy)."""
+    ground = cv2.resize(make_texture(shape=(240, 320), seed=7), size, interpolation=cv2.INTER_AREA)
+    ground.setflags(write=False)
+    return ground
+
+
 def _still_frame(t: float, size, *, ir: bool, rng: np.random.Generator) -> np.ndarray:
     """A still mount's frame at true time t: fixed ground, the people as discs (bright in IR), sensor noise."""
     w, h = size
-    ground = cv2.resize(make_texture(shape=(240, 320), seed=7), (w, h), interpolation=cv2.INTER_AREA)
+    ground = _still_ground((w, h))
     img = (255 - ground) // 2 + 20 if ir else ground.copy()
     for x, y in _people(t):
         cv2.circle(img, (int(x * w), int(y * h)), max(2, w // 40), 230 if ir else 40, -1)
