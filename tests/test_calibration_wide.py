@@ -502,9 +502,11 @@ def test_thin_wires_along_the_pixel_rows_refine_without_a_sub_pixel_bias_once_th
     rig = RigGeometry(rows=rows, cols=cols, spacing_m=s)
     grid = np.stack(list(np.meshgrid(np.arange(cols) * s, np.arange(rows) * s)) + [np.zeros((rows, cols))], -1)
     defaults = IterativeOptions()
+    # images cut to the rig and 40 px round it (the rig with its wire ends spans x, y 40-400 px in the visible,
+    # 50-230 px in the IR): the same sub-pixels on the rig as in 640x480 and 320x240 images, a third less to draw
     for cam_name, f, size, dist_m, width_m, psf, thesis_band, band in (
-            ("ir", 382.0, (320, 240), 1.91, 0.004, 0.85, 1.75, defaults.band_ir_px),
-            ("visible", 700.0, (640, 480), 1.75, 0.003, 0.45, 1.25, defaults.band_visible_px)):
+            ("ir", 382.0, (280, 232), 1.91, 0.004, 0.85, 1.75, defaults.band_ir_px),
+            ("visible", 700.0, (448, 368), 1.75, 0.003, 0.45, 1.25, defaults.band_visible_px)):
         K = np.array([[f, 0, size[0] / 2 - 0.5], [0, f, size[1] / 2 - 0.5], [0, 0, 1.0]])
         rays = _ray_map(Camera(image_size=size, K=K, dist=np.zeros(5)), 6)
         err = {"nearer line, thesis band": [], "nearer line, wider band": [], "default": []}
