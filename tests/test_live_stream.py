@@ -19,19 +19,19 @@ import cv2
 import numpy as np
 import pytest
 
-from tests.helpers.env import headless_env, wisar
+from tests.helpers.env import headless_env
 from tests.helpers.streams import need_ffmpeg, need_m3svd, panned_pair, udp_pair_sender, udp_sender
+from wisar.cli import main
 
 pytestmark = pytest.mark.slow  # streams in real time: seconds per test
 
 
 @pytest.fixture(scope="module")
 def calibration(tmp_path_factory) -> Path:
-    """The identity calibration of the registered M3SVD pairs, by the real command."""
+    """The identity calibration of the registered M3SVD pairs, by the real command (in this process)."""
     out = tmp_path_factory.mktemp("cal") / "calibration.json"
-    res = wisar("calibrate", "--from-similarity", "1,0,0", "--visible-size", "640x480", "--ir-size", "640x480",
-                "--out", str(out))
-    assert res.returncode == 0, res.stderr
+    assert main(["calibrate", "--from-similarity", "1,0,0", "--visible-size", "640x480", "--ir-size", "640x480",
+                 "--out", str(out)]) == 0
     return out
 
 
@@ -77,8 +77,8 @@ def test_a_missing_device_exits_2_naming_it(calibration):
 def test_frames_of_another_size_than_the_calibration_exit_2(tmp_path):
     vis, ir = need_m3svd()
     cal = tmp_path / "cal.json"
-    assert wisar("calibrate", "--from-similarity", "2,0,0", "--visible-size", "640x480", "--ir-size", "320x240",
-                 "--out", str(cal)).returncode == 0
+    assert main(["calibrate", "--from-similarity", "2,0,0", "--visible-size", "640x480", "--ir-size", "320x240",
+                 "--out", str(cal)]) == 0
     line = one_line_error(live("--visible", str(vis), "--ir", str(ir), "--calibration", str(cal), timeout=60))
     assert "--ir" in line and "640x480" in line and "320x240" in line
 
@@ -96,12 +96,19 @@ def test_a_palette_ir_stream_exits_2_saying_how_to_get_grey(tmp_path, calibratio
     assert "palette" in line.lower()
 
 
-def test_bad_options_exit_2_with_one_line(calibration):
+def test_bad_options_exit_2_with_one_line(calibration, capsys):
+    # refused before any stream is opened: in this process (wisar.cli.main; argparse's refusals end it with
+    # their code), the real process' exit 2 and one line being the tests above
     vis, ir = need_m3svd()
     for extra, word in ((["--threshold", "hot"], "--threshold"), (["--alpha", "2"], "--alpha"),
                         (["--ir-lag-ms", "soon"], "--ir-lag-ms"), (["--calibration", "/nonexistent/cal.json"], "cal.json")):
-        res = live("--visible", str(vis), "--ir", str(ir), "--calibration", str(calibration), *extra, timeout=60)
-        assert res.returncode == 2 and word in res.stderr and len(res.stderr.strip().splitlines()) == 1, res.stderr
+        capsys.readouterr()
+        try:
+            code = main(["live", "--visible", str(vis), "--ir", str(ir), "--calibration", str(calibration), *extra])
+        except SystemExit as exc:
+            code = exc.code
+        err = capsys.readouterr().err
+        assert code == 2 and word in err and len(err.strip().splitlines()) == 1, err
 
 
 # ---------------------------------------------------------------------------------------------- real streams
@@ -179,8 +186,8 @@ def test_a_recording_of_two_udp_streams_is_read_back_by_wisar_sync(tmp_path, cal
         frames = int(cv2.VideoCapture(str(seg)).get(cv2.CAP_PROP_FRAME_COUNT))
         assert frames == len(stamps[n]) == s["recording"][n]["written"] > 120, (n, frames, len(stamps[n]))
     out = tmp_path / "sync.json"
-    res = wisar("sync", str(seg_v), str(seg_i), "--max-offset-s", "2", "--json", str(out), timeout=300)
-    assert res.returncode == 0, res.stderr  # the two recorded streams move together: sync finds them
+    # the two recorded streams move together: sync (in this process) finds them
+    assert main(["sync", str(seg_v), str(seg_i), "--max-offset-s", "2", "--json", str(out)]) == 0
     got = json.loads(out.read_text())
     assert got["score"] >= 0.5
     # what the stamps say: IR frame 0's moment reached the visible stream 133 ms before IR frame 0
