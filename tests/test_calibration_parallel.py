@@ -20,17 +20,37 @@ from wisar.cli import main
 from wisar_common.errors import InputError
 
 
-def test_calibration_json_is_byte_identical_with_1_2_and_3_worker_processes(rig_set, tmp_path, capsys):
-    folder = rig_set(pairs=8, seed=21)[0]
-    texts = {}
-    for n in (1, 2, 3):  # 3: more processes than this machine's cores, pairs owned by slots 0, 1, 2
-        out = tmp_path / f"cal_{n}.json"
-        assert main(["calibrate", str(folder), "--out", str(out), "--workers", str(n)]) == 0
-        texts[n] = out.read_bytes()
-    summary = capsys.readouterr().out
+@pytest.fixture(scope="module")
+def by_workers(rig_set, tmp_path_factory):
+    """``wisar calibrate --workers N`` of the 8-pair set for N = 1, 2, 3: {N: (calibration.json bytes, the
+    command's result)}, and what the commands printed."""
+    import contextlib
+    import io
+
+    import stimuli.calibration.pipeline as pipeline
+
+    folder, tmp = rig_set(pairs=8, seed=21)[0], tmp_path_factory.mktemp("workers")
+    results, calibrate, printed = [], pipeline.calibrate_folder, io.StringIO()
+
+    def keep(*args, **kwargs):  # the command's own result, as it returns
+        results.append(calibrate(*args, **kwargs))
+        return results[-1]
+
+    made = {}
+    with pytest.MonkeyPatch.context() as mp, contextlib.redirect_stdout(printed):
+        mp.setattr(pipeline, "calibrate_folder", keep)
+        for n in (1, 2, 3):  # 3: more processes than this machine's cores, pairs owned by slots 0, 1, 2
+            out = tmp / f"cal_{n}.json"
+            assert main(["calibrate", str(folder), "--out", str(out), "--workers", str(n)]) == 0
+            made[n] = (out.read_bytes(), results[-1])
+    return made, printed.getvalue()
+
+
+def test_calibration_json_is_byte_identical_with_1_2_and_3_worker_processes(by_workers):
+    made, summary = by_workers
     assert "8 used" in summary
-    assert texts[2] == texts[1]
-    assert texts[3] == texts[1]
+    assert made[2][0] == made[1][0]
+    assert made[3][0] == made[1][0]
 
 
 def test_pair_workers_yield_in_task_order_and_raise_a_failed_task_at_its_turn():
@@ -69,9 +89,9 @@ def test_calibrate_folder_refuses_a_worker_count_that_is_not_a_whole_number_from
         calibrate_folder(tmp_path, show_progress=False, workers=bad)
 
 
-def test_default_workers_calibrate_a_set_as_the_serial_path_does(rig_set):
+def test_default_workers_calibrate_a_set_as_the_serial_path_does(rig_set, by_workers):
     folder = rig_set(pairs=8, seed=21)[0]
-    a = calibrate_folder(folder, show_progress=False, workers=1).calibration
+    a = by_workers[0][1][1].calibration  # the serial path: --workers 1
     b = calibrate_folder(folder, show_progress=False).calibration
     np.testing.assert_array_equal(a.W_ir_to_visible, b.W_ir_to_visible)
     assert a.extra == b.extra and a.pairs == b.pairs
