@@ -249,8 +249,14 @@ def steady_visible(steady):
     """(camera, cues without appearance, cues with it) of the steady flight's visible camera: 20 s from 5 s, made
     once per module (the cases below differ only in the IR's start and rate; the render is deterministic)."""
     vis = Camera((640, 480), 1.0, 0.0, start_s=5.0, fps=30)
-    vf = list(steady.frames(vis, 600))
-    cues = _cues(vf, vis.size, vis.size, 30, appearance=False), _cues(vf, vis.size, vis.size, 30)
+    from dataclasses import replace
+
+    from stimuli.sync import RecordingCues
+
+    full = _cues(steady.frames(vis, 600), vis.size, vis.size, 30)
+    # without appearance: the same motion and scene signals, the appearance left out (what
+    # recording_cues(appearance=False) returns, without measuring the motion a second time)
+    cues = RecordingCues(full.motion, replace(full.scene, appearance=None)), full
     for c in cues:  # shared: a test that changed them in place would fail, not spoil the next
         for part in (c.motion, c.scene):
             for value in vars(part).values() if part is not None else ():
