@@ -19,7 +19,7 @@ from wisar.simulation.fast import draw_study, simulate_trials, study_design
 from wisar.simulation.params import load_params
 from wisar.simulation.power import apply_effects, parse_effects, parse_study_sizes, power_curve, write_outputs
 from wisar.simulation.profiles import ProfileSet, schedule_trials, thesis_like_videos
-from tests.helpers.env import wisar
+from tests.helpers.env import wisar, wisar_in_process
 
 RUNS = range(1, 9)
 COMPARED = ("false_positives", "miscounted_tones", "hits", "missed_reported", "marked_all_confidence",
@@ -214,19 +214,20 @@ def test_power_cli_writes_the_curve_and_names_the_smallest_n(tmp_path):
     assert (out / "power_curve.html").is_file()
 
 
-@pytest.mark.parametrize("args, word", [
-    (["--runs", "3-2"], "--runs"),
-    (["--runs", "8-16:0"], "step"),
-    (["--runs", "10"], "--allow-unbalanced"),
-    (["--runs", "8", "--effect", "hits=2"], "--effect"),
-    (["--runs", "8", "--response", "colour"], "--response"),
-    (["--runs", "8", "--target", "1.5"], "--target"),
-    (["--runs", "8", "--scheduler", "tcp://127.0.0.1:9"], "--scheduler"),
+@pytest.mark.parametrize("args, word, process", [
+    (["--runs", "3-2"], "--runs", True),  # one real process: the entry point's exit status
+    (["--runs", "8-16:0"], "step", False),  # the others in-process (tests/helpers/env.py wisar_in_process)
+    (["--runs", "10"], "--allow-unbalanced", False),
+    (["--runs", "8", "--effect", "hits=2"], "--effect", False),
+    (["--runs", "8", "--response", "colour"], "--response", False),
+    (["--runs", "8", "--target", "1.5"], "--target", False),
+    (["--runs", "8", "--scheduler", "tcp://127.0.0.1:9"], "--scheduler", False),
 ])
 @pytest.mark.slow
-def test_power_cli_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, args, word):
+def test_power_cli_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, args, word, process):
     out = tmp_path / "pw"
-    proc = wisar("power", *args, "--reps", "2", "--out", str(out), timeout=120)
+    argv = ["power", *args, "--reps", "2", "--out", str(out)]
+    proc = wisar(*argv, timeout=120) if process else wisar_in_process(*argv, cwd=tmp_path)
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("wisar power: error:") and word in lines[0], proc.stderr
@@ -260,6 +261,6 @@ def test_power_cli_on_a_full_disk_exits_2_with_one_line_and_leaves_no_part_file(
 def test_power_cli_refuses_an_out_folder_it_cannot_make(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("x")
-    proc = wisar("power", "--runs", "4", "--reps", "2", "--jobs", "1", "--out", str(blocker / "pw"), timeout=120)
+    proc = wisar_in_process("power", "--runs", "4", "--reps", "2", "--jobs", "1", "--out", blocker / "pw", cwd=tmp_path)
     assert proc.returncode == 2 and "--out" in proc.stderr.strip().splitlines()[-1]
     assert "Traceback" not in proc.stderr

@@ -27,3 +27,22 @@ def wisar(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
     """``python -m wisar.cli ARGS`` headless, output captured as text."""
     return subprocess.run([sys.executable, "-m", "wisar.cli", *args], capture_output=True, text=True,
                           env=headless_env(), timeout=timeout)
+
+
+def wisar_in_process(*args, cwd=None, timeout_s: float = 120.0) -> subprocess.CompletedProcess:
+    """``wisar ARGS`` run by ``wisar.cli.main`` in this process, its fds 1 and 2 caught, as a CompletedProcess.
+
+    About 0.5-2 CPU-s cheaper than :func:`wisar` (no interpreter start, no imports). For what a real process
+    is the point of (the entry point's exit status, signals, crashes, full disks) use :func:`wisar`.
+    """
+    from contextlib import redirect_stderr, redirect_stdout
+    from pathlib import Path
+
+    from tests.helpers.promise_runner import run_case
+
+    argv = list(map(str, args))
+    # pytest's capture replaces sys.stdout/sys.stderr: point them back at fds 1 and 2, which run_case catches
+    with open(1, "w", closefd=False) as out, open(2, "w", closefd=False) as err, redirect_stdout(out), \
+            redirect_stderr(err):
+        r = run_case(argv, Path.cwd() if cwd is None else Path(cwd), timeout_s=timeout_s)
+    return subprocess.CompletedProcess(["wisar", *argv], r["rc"], r["stdout"], r["stderr"])
