@@ -249,8 +249,8 @@ def test_docs_list_every_session_json_field_that_a_resumed_session_writes(tmp_pa
     cfg = SessionConfig(run=3, set_path=short_synth_set, sessions_dir=tmp_path / "s", audio="none", clock="virtual",
                         window_size=(320, 240), check_set=False)
     with pytest.raises(KeyboardInterrupt):
-        run_session(cfg, agent=Interrupted())
-    folder = run_session(SessionConfig(**{**cfg.__dict__, "resume": True}), agent=OracleAgent())
+        run_session(cfg, agent=Interrupted(), draw_videos=False)  # undrawn: the same files (tests/test_frame_cache.py)
+    folder = run_session(SessionConfig(**{**cfg.__dict__, "resume": True}), agent=OracleAgent(), draw_videos=False)
     written = json.loads((folder / "session.json").read_text())
     assert written["status"] == "completed" and len(written["resumes"]) == 1 and written["timing"]
     documented = _documented_fields((Path(__file__).parents[1] / "docs" / "formats.md").read_text())

@@ -294,8 +294,9 @@ def test_responses_and_session_json_carry_each_trials_timing(stim, tmp_path):
     from wisar_common.formats.session import RESPONSE_COLUMNS
     from study.session import SessionConfig, run_session
 
+    # undrawn videos: the same session files (tests/test_frame_cache.py)
     folder = run_session(SessionConfig(run=4, set_path=stim, sessions_dir=tmp_path, audio="none", clock="virtual",
-                                       window_size=WINDOW), agent=OracleAgent())
+                                       window_size=WINDOW), agent=OracleAgent(), draw_videos=False)
     resp = rows(folder / "responses.csv")
     assert list(resp[0]) == list(RESPONSE_COLUMNS)
     s = json.loads((folder / "session.json").read_text())
@@ -315,7 +316,8 @@ def test_analysis_leaves_out_a_trial_that_failed_the_timing_limits_unless_told(s
     from study.session import SessionConfig, run_session
 
     folder = run_session(SessionConfig(run=5, set_path=stim, sessions_dir=tmp_path / "s", audio="none",
-                                       clock="virtual", window_size=WINDOW), agent=OracleAgent())
+                                       clock="virtual", window_size=WINDOW), agent=OracleAgent(),
+                         draw_videos=False)  # undrawn: the same files (tests/test_frame_cache.py)
     ev = rows(folder / "events.csv")
     end = next(e for e in ev if e["event"] == "video_end" and e["phase"] == "study" and e["trial"] == "3")
     log = CsvLog(folder / "events.csv", EVENT_COLUMNS)

@@ -184,7 +184,7 @@ def test_a_write_failure_mid_session_stops_it_interrupted_and_resume_completes(s
 
     monkeypatch.setattr(CsvLog, "write", failing)
     with pytest.raises(InputError, match="the disk is full") as info:
-        run_session(cfg, agent=OracleAgent())
+        run_session(cfg, agent=OracleAgent(), draw_videos=False)  # undrawn: the same files (tests/test_frame_cache.py)
     assert "stopped as interrupted" in str(info.value) and "--resume" in str(info.value)
     folder = tmp_path / "s" / "run-0003"
     assert json.loads((folder / "session.json").read_text())["status"] == "interrupted"
@@ -194,7 +194,7 @@ def test_a_write_failure_mid_session_stops_it_interrupted_and_resume_completes(s
     monkeypatch.undo()
     from dataclasses import replace
 
-    run_session(replace(cfg, resume=True), agent=OracleAgent())
+    run_session(replace(cfg, resume=True), agent=OracleAgent(), draw_videos=False)
     d = json.loads((folder / "session.json").read_text())
     assert d["status"] == "completed" and d["resumes"][0]["previous_status"] == "interrupted"
     after = rows(folder / "questionnaire.csv")

@@ -205,7 +205,8 @@ def test_the_model_participant_presses_the_protocol_s_keys_and_answers_every_ite
     proto = tmp_path / "custom.toml"
     proto.write_text(CUSTOM, encoding="utf-8")
     folder = run_session(SessionConfig(run=3, set_path=short_synth_set, sessions_dir=tmp_path / "s", audio="none",
-                                       clock="virtual", protocol=str(proto)), agent=make_model_agent(run=3, seed=1))
+                                       clock="virtual", protocol=str(proto)), agent=make_model_agent(run=3, seed=1),
+                         draw_videos=False)  # undrawn: the same files (tests/test_frame_cache.py)
     keys = {e["key"] for e in rows(folder / "events.csv") if e["event"] == "key"}
     assert keys and keys <= {"m", "k", "."}
     q = {r["item"]: r["answer"] for r in rows(folder / "questionnaire.csv") if r["form"] == "followup"}

@@ -190,7 +190,8 @@ class _AbortingAgent(OracleAgent):
 
 
 def test_abort_key_ends_the_session_as_aborted_and_keeps_the_data(stim, tmp_path):
-    folder = run_session(config(stim, tmp_path / "s", 2), agent=_AbortingAgent())
+    # undrawn videos: the same session files (tests/test_frame_cache.py)
+    folder = run_session(config(stim, tmp_path / "s", 2), agent=_AbortingAgent(), draw_videos=False)
     s = json.loads((folder / "session.json").read_text())
     assert s["status"] == "aborted"
     ev = rows(folder / "events.csv")

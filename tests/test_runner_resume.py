@@ -100,11 +100,11 @@ def test_resume_continues_at_the_questionnaire_item_where_it_stopped(stim, tmp_p
     cfg = SessionConfig(run=4, set_path=stim, sessions_dir=tmp_path, audio="none", clock="virtual",
                         window_size=(320, 240))
     with pytest.raises(KeyboardInterrupt):
-        run_session(cfg, agent=_Interrupted())
+        run_session(cfg, agent=_Interrupted(), draw_videos=False)  # undrawn: the same files (tests/test_frame_cache.py)
     folder = tmp_path / "run-0004"
     assert json.loads((folder / "session.json").read_text())["status"] == "interrupted"
     n_video_starts = sum(e["event"] == "video_start" for e in rows(folder / "events.csv"))
-    run_session(SessionConfig(**{**cfg.__dict__, "resume": True}), agent=OracleAgent())
+    run_session(SessionConfig(**{**cfg.__dict__, "resume": True}), agent=OracleAgent(), draw_videos=False)
     q = [(r["form"], r["item"]) for r in rows(folder / "questionnaire.csv")]
     assert q == [("consent", "1")] + [("pre_training", str(i)) for i in range(1, 7)] + \
         [("followup", str(i)) for i in range(1, 6)]

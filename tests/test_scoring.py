@@ -286,9 +286,10 @@ def test_a_session_played_by_the_real_runner_scores_as_its_key_times_say(tmp_pat
                     KeyPress(2.85, "/")]   # C1 left after frame 22, 0.6-0.7 s ago: hit within the grace period
 
     set_root = _tiny_real_set(tmp_path / "set")
+    # undrawn videos: the same session files (tests/test_frame_cache.py)
     folder = session_mod.run_session(session_mod.SessionConfig(
         run=2, set_path=set_root, sessions_dir=tmp_path / "sessions", audio="none", clock="virtual",
-        window_size=(320, 240)), agent=Scripted())
+        window_size=(320, 240)), agent=Scripted(), draw_videos=False)
     tr = score_study(tmp_path / "sessions", load_set(set_root)).trials
     assert len(tr) == 8 and (tr["run"] == 2).all()
     assert (tr["hits"] == 2).all() and (tr["misses"] == 0).all()
