@@ -364,14 +364,20 @@ def test_bad_screen_size_keyboard_or_minimum_time_exit_2_with_one_line(stim, tmp
     assert bad[0] in p.stderr and not any(tmp_path.iterdir())
 
 
-def test_a_headless_fullscreen_window_takes_the_screen_size(stim, tmp_path):
+def test_a_headless_fullscreen_window_takes_the_screen_size(stim, tmp_path, monkeypatch):
+    from study.agent_api import KeyPress
+    from study.agents import OracleAgent
     from wisar.cli import main
 
+    # the size is the point, not the videos: the oracle aborts (the experimenter's keys) 0.1 s into the first
+    # video, after every screen before it was drawn and shot at 1600x900 (a whole session of videos drawn at
+    # that size and saved is some 7 CPU-s)
+    monkeypatch.setattr(OracleAgent, "plan_video", lambda self, trial: [KeyPress(0.1, "ctrl+shift+q")])
     shots = tmp_path / "shots"
     code = main(["run", "--run", "2", "--set", str(stim), "--sessions", str(tmp_path / "s"), "--agent", "oracle",
                  "--clock", "virtual", "--audio", "none", "--fullscreen", "--screen-size", "1600x900",
                  "--screenshots", str(shots)])
-    assert code == 0
+    assert code == 3  # aborted by the experimenter
     import cv2
 
     img = cv2.imread(str(shots / "consent_1.png"))
