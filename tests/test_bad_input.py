@@ -20,9 +20,10 @@ is caught too, a traceback is reported as one), about 2 CPU-s cheaper than a
 process of its own each. The cases marked ``process`` run as real ``python -m
 wisar.cli`` processes instead: at least one per command, so that the exit
 status of the real entry point is proved for each, and the decoding of damaged
-videos, which could crash a process. The tests after the table run ``check``
-and ``analyze`` in-process the same way, except the still image named .mp4;
-the ``wisar run`` sessions and the rig check run as processes.
+videos, which could crash a process. The tests after the table run ``check``,
+``analyze``, the rig check and the resumed or cleared ``wisar run`` sessions
+in-process the same way (tests/helpers/env.py ``wisar_in_process``), except the
+still image named .mp4 and the full disk, which run as processes.
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ from typing import Callable
 import numpy as np
 import pytest
 
-from tests.helpers.env import headless_env
+from tests.helpers.env import headless_env, wisar_in_process
 
 def _probe_mount() -> bool:
     """Whether this process may mount a tmpfs (root with CAP_SYS_ADMIN, as in CI): tried once, for real."""
@@ -86,20 +87,6 @@ class Case:
     process: bool = False  # run as a real `python -m wisar.cli` process, not in the test's process
 
 
-def wisar_in_process(*args, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    """``wisar args`` run by ``wisar.cli.main`` in this process, its fds 1 and 2 caught, as a CompletedProcess."""
-    from contextlib import redirect_stderr, redirect_stdout
-
-    from tests.helpers.promise_runner import run_case
-
-    argv = list(map(str, args))
-    # pytest's capture replaces sys.stdout/sys.stderr: point them back at fds 1 and 2, which run_case catches
-    with open(1, "w", closefd=False) as out, open(2, "w", closefd=False) as err, redirect_stdout(out), \
-            redirect_stderr(err):
-        r = run_case(argv, Path.cwd() if cwd is None else cwd, timeout_s=120.0)
-    return subprocess.CompletedProcess(["wisar", *argv], r["rc"], r["stdout"], r["stderr"])
-
-
 def wisar(*args, timeout: float = 300) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "wisar.cli", *map(str, args)], env=headless_env(),
                           capture_output=True, text=True, timeout=timeout)
@@ -138,7 +125,8 @@ def ws(tmp_path_factory, short_synth_set):
     record_identity(load_set(sset))
     sessions = root / "sessions"
     run_session(SessionConfig(run=1, set_path=sset, sessions_dir=sessions, audio="none", clock="virtual",
-                              window_size=(320, 240), check_set=False), agent=OracleAgent())
+                              window_size=(320, 240), check_set=False), agent=OracleAgent(),
+                draw_videos=False)  # nobody sees it: the same session files (tests/test_frame_cache.py)
     rig = root / "rig"
     render_rig_set(rig, pairs=2, seed=1)
     cal = load_set(sset)
@@ -188,7 +176,7 @@ def _hardlink_ir(w: WS) -> None:
 CASES = [
     # -- fuse ------------------------------------------------------------------------------------------
     Case("fuse-out-is-visible-input", lambda w: ["fuse", *_fuse_files(w), "--out", _v(w, "v1_visible.mp4")],
-         "is the input", process=True),
+         "is the input"),
     Case("fuse-out-is-ir-input-in-set", lambda w: ["fuse", w.set, "v1", "--out", _v(w, "v1_ir.mp4")],
          "is the input"),
     Case("fuse-out-is-another-video-of-the-set",
@@ -434,7 +422,7 @@ def test_a_wedged_run_folder_without_session_json_is_cleared_and_run(ws, tmp_pat
     shutil.copyfile(ws.sessions / "run-0001" / "schedule.json", folder / "schedule.json")
     (folder / ".lock").write_text("")
     (folder / "events.csv").write_bytes(b"")
-    proc = wisar(*_run_args(ws, 42, sessions, "--resume"))
+    proc = wisar_in_process(*_run_args(ws, 42, sessions, "--resume"))
     assert proc.returncode == 0, proc.stderr
     assert "starting run 42 afresh" in proc.stderr
     assert json.loads((folder / "session.json").read_text())["status"] == "completed"
@@ -444,7 +432,7 @@ def test_a_run_folder_that_lost_its_session_json_is_resumed(ws, tmp_path):
     sessions = tmp_path / "sessions"
     shutil.copytree(ws.sessions / "run-0001", sessions / "run-0001")
     (sessions / "run-0001" / "session.json").write_text('{"format": "wisar-session/1", "run": 1, "sta')
-    proc = wisar(*_run_args(ws, 1, sessions))
+    proc = wisar_in_process(*_run_args(ws, 1, sessions))
     assert proc.returncode == 0, proc.stderr
     assert "rebuilding session.json" in proc.stderr
     assert (sessions / "run-0001" / "session.json.damaged").is_file()
@@ -489,8 +477,8 @@ def test_a_full_disk_stops_the_session_as_interrupted_and_resume_completes_once_
 
 
 def test_rig_check_with_audio_none_is_not_ok(ws):
-    proc = wisar("run", "--check", "--set", ws.set, "--audio", "none", "--check-seconds", "0.5",
-                 "--window", "320x240")
+    proc = wisar_in_process("run", "--check", "--set", ws.set, "--audio", "none", "--check-seconds", "0.5",
+                            "--window", "320x240")
     assert proc.returncode == 1, proc.stderr
     report = json.loads(proc.stdout)
     assert report["ok"] is False and "tones" in report["not_checked"][0]
