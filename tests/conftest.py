@@ -72,10 +72,10 @@ def short_synth_set(data_cache):
 @pytest.fixture(scope="session")
 def reduced_demo(data_cache):
     """The reduced ``wisar demo`` run (tests/helpers/demo.py): a DemoRun with its folder and output."""
-    from tests.helpers.demo import REDUCED_DURATION_S, REDUCED_RIG_PAIRS, REDUCED_RUNS, run_reduced_demo
+    from tests.helpers.demo import REDUCED_DURATION_S, REDUCED_JOBS, REDUCED_RIG_PAIRS, REDUCED_RUNS, run_reduced_demo
 
     return data_cache.get("demo", run_reduced_demo, runs=REDUCED_RUNS, duration_s=REDUCED_DURATION_S,
-                          rig_pairs=REDUCED_RIG_PAIRS)
+                          rig_pairs=REDUCED_RIG_PAIRS, jobs=REDUCED_JOBS)
 
 
 @pytest.fixture(scope="session")

@@ -24,7 +24,7 @@ from wisar.simulation.cli import parse_runs
 from wisar.simulation.driver import estimate_power, simulate_sessions
 from wisar.simulation.params import load_params
 from tests.helpers.demo import REDUCED_RUNS
-from tests.helpers.env import wisar
+from tests.helpers.env import wisar, wisar_in_process
 
 
 @pytest.fixture(scope="module")
@@ -111,8 +111,8 @@ def test_simulate_cli_bad_input_exits_2_with_one_line(demo, tmp_path):
     assert proc.returncode == 2 and "--runs" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
     bad = tmp_path / "p.toml"
     bad.write_text("[tones]\nnot_a_key = 1\n")
-    proc = wisar("simulate", "--runs", "1", "--set", str(demo.out / "set"), "--sessions", str(tmp_path / "x"),
-                 "--params", str(bad), timeout=60)
+    proc = wisar_in_process("simulate", "--runs", "1", "--set", demo.out / "set", "--sessions", tmp_path / "x",
+                            "--params", bad, cwd=tmp_path)  # one real process above is enough for the exit status
     assert proc.returncode == 2 and "tones.not_a_key" in proc.stderr
     assert not (tmp_path / "x").exists()
 
@@ -148,12 +148,14 @@ def test_power_finds_a_large_display_effect_and_not_a_null_one(tmp_path):
 
 @pytest.mark.slow
 def test_power_cli_prints_its_table_and_says_it_is_the_fast_path(tmp_path):
-    proc = wisar("power", "--runs", "4", "--reps", "2", "--jobs", "1", "--out", str(tmp_path / "pw"), timeout=120)
+    # in-process: tests/test_power.py runs 'wisar power' as a real process
+    proc = wisar_in_process("power", "--runs", "4", "--reps", "2", "--jobs", "1", "--out", tmp_path / "pw",
+                            cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert "fast path" in proc.stdout and "false_positives" in proc.stdout and "miscounted_tones" in proc.stdout
     per_rep = pd.read_csv(tmp_path / "pw" / "power_per_rep.csv")
     assert len(per_rep) == 4 and set(per_rep["response"]) == {"false_positives", "miscounted_tones"}
-    help_text = wisar("power", "--help", timeout=60).stdout
+    help_text = wisar_in_process("power", "--help", cwd=tmp_path).stdout
     assert "FAST PATH" in help_text
 
 

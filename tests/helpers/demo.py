@@ -1,4 +1,4 @@
-"""The reduced demo the demo and simulate tests share: ``wisar demo --runs 4 --duration-s 3 --rig-pairs 6``.
+"""The reduced demo the demo and simulate tests share: ``wisar demo --runs 4 --duration-s 3 --rig-pairs 6 --jobs 1``.
 
 Run as a subprocess (the real command line, headless). Its simulated sessions
 are what the simulate tests inspect, so the whole chain (rig -> calibrate ->
@@ -16,6 +16,7 @@ from tests.helpers.env import wisar
 REDUCED_RUNS = 4
 REDUCED_DURATION_S = 3.0
 REDUCED_RIG_PAIRS = 6
+REDUCED_JOBS = 1
 
 
 @dataclass(frozen=True)
@@ -29,6 +30,9 @@ class DemoRun:
 def run_reduced_demo(base: Path) -> DemoRun:
     """Run the reduced demo into ``base/demo``; its exit status and output."""
     out = base / "demo"
+    # --jobs 1: the set rendered and the sessions run without a second worker process to start (each started
+    # process imports the application again, 1-2 CPU-s); the parallel paths stay covered by the short synthetic
+    # set (2 workers) and tests/test_frame_cache.py (2 simulation jobs). The files are the same for any --jobs.
     proc = wisar("demo", "--out", str(out), "--runs", str(REDUCED_RUNS), "--duration-s", str(REDUCED_DURATION_S),
-                 "--rig-pairs", str(REDUCED_RIG_PAIRS))
+                 "--rig-pairs", str(REDUCED_RIG_PAIRS), "--jobs", str(REDUCED_JOBS))
     return DemoRun(out=out, returncode=proc.returncode, stdout=proc.stdout, stderr=proc.stderr)
