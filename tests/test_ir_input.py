@@ -11,13 +11,13 @@ from __future__ import annotations
 import json
 import os
 import subprocess
-import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
+from tests.helpers.env import wisar_in_process
 from tests.helpers.real import real_path
 from stimuli.calibration.factory import calibration_from_similarity
 from wisar_common.formats.calibration import save_calibration
@@ -43,9 +43,9 @@ def write_folder(folder: Path, frames, suffix=".png", start=0) -> Path:
 
 
 def wisar(*args, cwd=None) -> subprocess.CompletedProcess:
-    env = dict(os.environ, SDL_VIDEODRIVER="dummy", SDL_AUDIODRIVER="dummy")
-    return subprocess.run([sys.executable, "-m", "wisar.cli", *map(str, args)], capture_output=True, text=True,
-                          env=env, cwd=cwd, timeout=300)
+    """``wisar ARGS`` in this process (tests/helpers/env.py ``wisar_in_process``): what these commands make of
+    the set's settings is the point, not the process (tests/test_bad_input.py runs each command as a real one)."""
+    return wisar_in_process(*args, cwd=cwd)
 
 
 def assert_one_line_exit_2(res, *needles):

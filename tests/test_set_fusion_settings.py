@@ -9,9 +9,7 @@ what the library does with the set's settings), the thesis' numbers (150, 0.5, 3
 from __future__ import annotations
 
 import json
-import os
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -24,15 +22,16 @@ from wisar_common.errors import InputError
 from stimuli.fusion import THESIS_FUSION, FramePipeline, FusionSettings
 from stimuli.stimulus_set import load_set, parse_manifest
 from stimuli.video import VideoWriter, iter_frames
+from tests.helpers.env import wisar_in_process
 
 FPS = 10.0
 SIZE = (64, 48)
 
 
-def wisar(*args) -> subprocess.CompletedProcess:
-    env = dict(os.environ, SDL_VIDEODRIVER="dummy", SDL_AUDIODRIVER="dummy")
-    return subprocess.run([sys.executable, "-m", "wisar.cli", *map(str, args)], capture_output=True, text=True,
-                          env=env, timeout=300)
+def wisar(*args, cwd=None) -> subprocess.CompletedProcess:
+    """``wisar ARGS`` in this process (tests/helpers/env.py ``wisar_in_process``): what these commands make of
+    the set's settings is the point, not the process (tests/test_bad_input.py runs each command as a real one)."""
+    return wisar_in_process(*args, cwd=cwd)
 
 
 def frames(n: int, seed: int):
