@@ -30,6 +30,10 @@ IR = Camera((320, 240), 2.2, 3.0, start_s=0.0, fps=30, ir=True)
 #: flight before and after (a third of the footage, the fixture's main cost) is not rendered.
 SMOOTH_VIS, SMOOTH_IR = replace(VIS, start_s=11.0), replace(IR, start_s=11.0)
 SMOOTH_FRAMES = 1140
+#: The wobbling flight of the tracker test, the same way: its target is in view from 12.3 s (11.5 s in IR) to past
+#: its end at 20 s, so its cameras start at 11 s (the same frames from there on, 270 instead of 600).
+WOBBLE_VIS, WOBBLE_IR = replace(VIS, start_s=11.0), replace(IR, start_s=11.0)
+WOBBLE_FRAMES = 270
 TARGETS = (GroundTarget("p1", (1100, 640), (15, 9), "person", "white_blanket", hot=True),
            GroundTarget("c1", (1900, 560), (12, 12), "circle", "red_cold", hot=False, visible_grey=40))
 
@@ -147,8 +151,8 @@ def test_two_targets_on_5_key_frames_give_boxes_within_3_px_of_the_truth_and_che
 @pytest.mark.slow
 def test_tracker_fill_follows_a_wobbling_flight_where_linear_interpolation_cannot(tmp_path):
     fly = Flyover(make_texture(seed=4), Path2D(wobble_px=8, wobble_deg=1.0, seed=4), TARGETS[:1])
-    root = write_footage_set(tmp_path / "s", fly, VIS, IR, frames=600)
-    truth = _truth_rows(fly, TARGETS[0], VIS, 600)
+    root = write_footage_set(tmp_path / "s", fly, WOBBLE_VIS, WOBBLE_IR, frames=WOBBLE_FRAMES)
+    truth = _truth_rows(fly, TARGETS[0], WOBBLE_VIS, WOBBLE_FRAMES)
     win, source = _open(root)
     try:
         frames = sorted(truth)
