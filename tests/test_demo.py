@@ -17,7 +17,7 @@ import pytest
 from wisar_common.formats.calibration import load_calibration
 from stimuli.synthetic.mount import DEFAULT_MOUNT
 from tests.helpers.demo import REDUCED_RIG_PAIRS, REDUCED_RUNS
-from tests.helpers.env import wisar
+from tests.helpers.env import wisar_in_process
 
 
 @pytest.fixture(scope="module")
@@ -82,7 +82,8 @@ def test_demo_prints_the_report_path_and_the_display_ls_means_of_the_analysis(de
 @pytest.mark.slow
 def test_demo_refuses_a_non_empty_folder_with_one_line(tmp_path):
     (tmp_path / "keep.txt").write_text("data")
-    proc = wisar("demo", "--out", str(tmp_path), "--runs", "4", "--duration-s", "3", timeout=60)
+    # in-process (tests/test_bad_input.py runs the demo's refusal as a real process for the exit status)
+    proc = wisar_in_process("demo", "--out", tmp_path, "--runs", "4", "--duration-s", "3", cwd=tmp_path)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "not empty" in lines[0] and str(tmp_path) in lines[0]
@@ -92,6 +93,6 @@ def test_demo_refuses_a_non_empty_folder_with_one_line(tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("args, word", [(["--duration-s", "1"], "--duration-s"), (["--runs", "1"], "--runs")])
 def test_demo_bad_options_exit_2_naming_the_option(tmp_path, args, word):
-    proc = wisar("demo", "--out", str(tmp_path / "new"), *args, timeout=60)
+    proc = wisar_in_process("demo", "--out", tmp_path / "new", *args, cwd=tmp_path)
     assert proc.returncode == 2 and word in proc.stderr
     assert not (tmp_path / "new").exists()
