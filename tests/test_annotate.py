@@ -312,8 +312,9 @@ def test_a_malformed_existing_csv_is_refused_and_left_as_it_was(smooth_set, tmp_
                          text=True, timeout=120, env={**__import__("os").environ, "SDL_VIDEODRIVER": "dummy"})
     assert res.returncode == 2 and "field 'kind'" in res.stderr and len(res.stderr.strip().splitlines()) == 1
     assert (bad / "targets/v1_targets.csv").read_text() == text
-    res = subprocess.run([sys.executable, "-m", "wisar.cli", "annotate", str(bad), "v9"], capture_output=True,
-                         text=True, timeout=120)
+    from tests.helpers.env import wisar_in_process
+
+    res = wisar_in_process("annotate", bad, "v9", cwd=tmp_path)  # the real process above proved the exit status
     assert res.returncode == 2 and "no video with id 'v9'" in res.stderr
 
 
