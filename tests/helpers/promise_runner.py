@@ -29,14 +29,28 @@ from pathlib import Path
 
 
 def snapshot(root: Path) -> dict[str, tuple]:
-    """Every file and folder under ``root``: (is folder, size, mtime_ns)."""
+    """Every file and folder under ``root``: (is folder, size, mtime_ns); symbolic links are not followed.
+
+    By hand with ``os.scandir`` rather than ``os.walk`` and ``Path`` objects: the same entries (a folder
+    that cannot be listed is left out, as ``os.walk`` does) in a quarter of the time, about 4 ms against 16
+    for the fuzz test's workspace, which is snapshot after each of its ~700 cases.
+    """
     out = {}
-    for dirpath, dirnames, filenames in os.walk(root):
-        for name in dirnames + filenames:
-            p = Path(dirpath) / name
-            st = p.lstat()
-            d = p.is_dir() and not p.is_symlink()
-            out[os.fsdecode(p.relative_to(root))] = (d, 0 if d else st.st_size, 0 if d else st.st_mtime_ns)
+    stack = [(os.fspath(root), "")]
+    while stack:
+        path, rel = stack.pop()
+        try:
+            entries = os.scandir(path)
+        except OSError:
+            continue
+        with entries:
+            for e in entries:
+                key = f"{rel}{os.sep}{e.name}" if rel else e.name
+                st = e.stat(follow_symlinks=False)
+                d = e.is_dir(follow_symlinks=False)
+                out[os.fsdecode(key)] = (d, 0 if d else st.st_size, 0 if d else st.st_mtime_ns)
+                if d:
+                    stack.append((e.path, key))
     return out
 
 
