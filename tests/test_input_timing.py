@@ -294,8 +294,9 @@ def test_responses_and_session_json_carry_each_trials_timing(stim, tmp_path):
     from wisar_common.formats.session import RESPONSE_COLUMNS
     from study.session import SessionConfig, run_session
 
+    # undrawn videos: the same session files (tests/test_frame_cache.py)
     folder = run_session(SessionConfig(run=4, set_path=stim, sessions_dir=tmp_path, audio="none", clock="virtual",
-                                       window_size=WINDOW), agent=OracleAgent())
+                                       window_size=WINDOW), agent=OracleAgent(), draw_videos=False)
     resp = rows(folder / "responses.csv")
     assert list(resp[0]) == list(RESPONSE_COLUMNS)
     s = json.loads((folder / "session.json").read_text())
@@ -315,7 +316,8 @@ def test_analysis_leaves_out_a_trial_that_failed_the_timing_limits_unless_told(s
     from study.session import SessionConfig, run_session
 
     folder = run_session(SessionConfig(run=5, set_path=stim, sessions_dir=tmp_path / "s", audio="none",
-                                       clock="virtual", window_size=WINDOW), agent=OracleAgent())
+                                       clock="virtual", window_size=WINDOW), agent=OracleAgent(),
+                         draw_videos=False)  # undrawn: the same files (tests/test_frame_cache.py)
     ev = rows(folder / "events.csv")
     end = next(e for e in ev if e["event"] == "video_end" and e["phase"] == "study" and e["trial"] == "3")
     log = CsvLog(folder / "events.csv", EVENT_COLUMNS)
@@ -362,14 +364,20 @@ def test_bad_screen_size_keyboard_or_minimum_time_exit_2_with_one_line(stim, tmp
     assert bad[0] in p.stderr and not any(tmp_path.iterdir())
 
 
-def test_a_headless_fullscreen_window_takes_the_screen_size(stim, tmp_path):
+def test_a_headless_fullscreen_window_takes_the_screen_size(stim, tmp_path, monkeypatch):
+    from study.agent_api import KeyPress
+    from study.agents import OracleAgent
     from wisar.cli import main
 
+    # the size is the point, not the videos: the oracle aborts (the experimenter's keys) 0.1 s into the first
+    # video, after every screen before it was drawn and shot at 1600x900 (a whole session of videos drawn at
+    # that size and saved is some 7 CPU-s)
+    monkeypatch.setattr(OracleAgent, "plan_video", lambda self, trial: [KeyPress(0.1, "ctrl+shift+q")])
     shots = tmp_path / "shots"
     code = main(["run", "--run", "2", "--set", str(stim), "--sessions", str(tmp_path / "s"), "--agent", "oracle",
                  "--clock", "virtual", "--audio", "none", "--fullscreen", "--screen-size", "1600x900",
                  "--screenshots", str(shots)])
-    assert code == 0
+    assert code == 3  # aborted by the experimenter
     import cv2
 
     img = cv2.imread(str(shots / "consent_1.png"))
