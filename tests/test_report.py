@@ -107,7 +107,8 @@ def test_report_shows_thesis_tables_detection_questionnaires_balance_and_exclude
     assert f"{d['hits']} of {d['targets_shown']} target showings" in md
     assert T.p_text(d["video_p"]) in md
     # the per-video table counts target showings (targets x trials): its detected never exceed them
-    header = next(line for line in md.splitlines() if "| target showings |" in line)
+    # (the per-video table: the table by target kind has a 'target showings' column too)
+    header = next(line for line in md.splitlines() if "| video |" in line and "| target showings |" in line)
     assert "| trials | target showings | target showings detected |" in header
     cells = [c.strip() for c in header.strip("|").split("|")]
     body = md.splitlines()[md.splitlines().index(header) + 2:][:8]
