@@ -251,8 +251,10 @@ def _em_axis_crossings(u: np.ndarray, v: np.ndarray, w: np.ndarray, win: np.ndar
     """
     m = len(start)
     c = np.array(start, dtype=np.float64)
-    la = np.stack([np.zeros(m), np.ones(m), c[:, 1]], axis=1)  # along u: v = start_v
-    lb = np.stack([np.ones(m), np.zeros(m), c[:, 0]], axis=1)  # along v: u = start_u
+    # each window's two lines a u + b v = c as three arrays of coefficients each (one gather per
+    # coefficient below rather than of (N, 3) rows: a third of this function's time went there)
+    la = [np.zeros(m), np.ones(m), c[:, 1].copy()]  # along u: v = start_v
+    lb = [np.ones(m), np.zeros(m), c[:, 0].copy()]  # along v: u = start_u
     ok = np.zeros(m, dtype=bool)
     active = todo.copy()
     for _ in range(max_iter):
@@ -260,15 +262,19 @@ def _em_axis_crossings(u: np.ndarray, v: np.ndarray, w: np.ndarray, win: np.ndar
             break
         on = active[win]
         # every point still in the running (the first iterations): the arrays as they are, not copies
-        pu, pv, pw, pk = (u, v, w, win) if on.all() else (u[on], v[on], w[on], win[on])
-        A, B = la[pk], lb[pk]
-        da = np.abs(A[:, 0] * pu + A[:, 1] * pv - A[:, 2])
-        db = np.abs(B[:, 0] * pu + B[:, 1] * pv - B[:, 2])
+        if on.all():
+            pu, pv, pw, pk = u, v, w, win
+        else:
+            at = np.flatnonzero(on)
+            pu, pv, pw, pk = u[at], v[at], w[at], win[at]
+        da = np.abs(la[0][pk] * pu + la[1][pk] * pv - la[2][pk])
+        db = np.abs(lb[0][pk] * pu + lb[1][pk] * pv - lb[2][pk])
         sels = ((da <= band_px) & (da < db), (db <= band_px) & (db < da))
         lines = []
         enough = active.copy()
         for sel in sels:
-            k, uu, vv, ww = pk[sel], pu[sel], pv[sel], pw[sel]
+            at = np.flatnonzero(sel)
+            k, uu, vv, ww = pk[at], pu[at], pv[at], pw[at]
             enough &= np.bincount(k, minlength=m) >= 4
             with np.errstate(invalid="ignore", divide="ignore"):
                 sw = np.bincount(k, ww, m)
@@ -282,17 +288,19 @@ def _em_axis_crossings(u: np.ndarray, v: np.ndarray, w: np.ndarray, win: np.ndar
                 b = np.where(by_u, 1.0, -beta)
                 cc = np.where(by_u, vm - beta * um, um - beta * vm)
                 n = np.sqrt(a * a + b * b)
-            lines.append(np.stack([a / n, b / n, cc / n], axis=1))
+            lines.append((a / n, b / n, cc / n))
         active &= enough  # too few points on a line: not converged, at the last crossing
         new_a, new_b = lines
         with np.errstate(invalid="ignore", divide="ignore"):
-            det = new_a[:, 0] * new_b[:, 1] - new_a[:, 1] * new_b[:, 0]
+            det = new_a[0] * new_b[1] - new_a[1] * new_b[0]
             singular = np.abs(det) < 1e-12
             active &= ~singular
-            nx = (new_a[:, 2] * new_b[:, 1] - new_a[:, 1] * new_b[:, 2]) / det
-            ny = (new_a[:, 0] * new_b[:, 2] - new_a[:, 2] * new_b[:, 0]) / det
+            nx = (new_a[2] * new_b[1] - new_a[1] * new_b[2]) / det
+            ny = (new_a[0] * new_b[2] - new_a[2] * new_b[0]) / det
         step = np.where(active)[0]
-        la[step], lb[step] = new_a[step], new_b[step]
+        for line, new_line in ((la, new_a), (lb, new_b)):
+            for q in range(3):
+                line[q][step] = new_line[q][step]
         nxy = np.stack([nx, ny], axis=1)[step]
         out = np.hypot(nxy[:, 0], nxy[:, 1]) > half_px[step]
         moved = np.hypot(nxy[:, 0] - c[step, 0], nxy[:, 1] - c[step, 1])
@@ -392,6 +400,74 @@ def _whole_wire_crossings(pool, found, conv, *, rows, cols, spacing_m, band_px, 
     return np.where(conv[..., None], cross, found)
 
 
+def _window_pixels(weights: np.ndarray, pred: np.ndarray, half: np.ndarray,
+                   reach: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The pixels of every crossing's window that can enter the E-M, with their weights.
+
+    Window (i, j) is the square of half-size ``ceil(half[i, j])`` about the rounded prediction
+    ``pred[i, j]``, clipped to the image (none when under 4 pixels across); its weights are the
+    image's above the window's median (the background level is weight 0), and only pixels of positive
+    weight within ``reach`` pixels of either predicted wire (taken as straight through the window,
+    along the direction to the neighbouring predictions; a wide lens bends them by a few tenths of a
+    pixel over it) are kept. The windows of one size are taken together (a stack of patches, one
+    ``np.partition`` for their medians), pixel by pixel the arithmetic of a loop over the windows,
+    so the same numbers in the same order (a loop paid some 15 NumPy calls per window).
+
+    Returns
+    -------
+    xs, ys : ndarray of int, shape (N,)
+        The pixels, window by window in row-major order (i, j), row-major within a window.
+    w : ndarray, shape (N,)
+        Their weights, float64.
+    counts : ndarray of int, shape (rows * cols,)
+        Pixels per window.
+    """
+    h_img, w_img = weights.shape
+    rows, cols = pred.shape[:2]
+    rad = np.ceil(half).astype(int).ravel()
+    centre = np.rint(pred).astype(int).reshape(-1, 2)  # round half to even, as round()
+    ic, jc = np.arange(cols), np.arange(rows)
+    d_h = (pred[:, np.minimum(ic + 1, cols - 1)] - pred[:, np.maximum(ic - 1, 0)]).reshape(-1, 2)
+    d_v = (pred[np.minimum(jc + 1, rows - 1)] - pred[np.maximum(jc - 1, 0)]).reshape(-1, 2)
+    lim_h = reach * np.hypot(d_h[:, 0], d_h[:, 1])
+    lim_v = reach * np.hypot(d_v[:, 0], d_v[:, 1])
+    x0, x1 = np.maximum(centre[:, 0] - rad, 0), np.minimum(centre[:, 0] + rad, w_img - 1)
+    y0, y1 = np.maximum(centre[:, 1] - rad, 0), np.minimum(centre[:, 1] + rad, h_img - 1)
+    ww, hh = x1 - x0 + 1, y1 - y0 + 1
+    flat = pred.reshape(-1, 2)
+    n_win = rows * cols
+    taken = np.flatnonzero((ww >= 4) & (hh >= 4))  # x1 - x0 >= 3 and y1 - y0 >= 3: 4 pixels across or more
+    shape_key = hh[taken] * (w_img + 1) + ww[taken]
+    parts = []
+    for key in np.unique(shape_key):
+        g = taken[shape_key == key]
+        h, w = int(hh[g[0]]), int(ww[g[0]])
+        yy = y0[g, None] + np.arange(h)  # (G, h)
+        xx = x0[g, None] + np.arange(w)  # (G, w)
+        patch = weights[yy[:, :, None], xx[:, None, :]].astype(np.float64)  # (G, h, w)
+        n = h * w
+        m = n // 2
+        if n % 2:
+            med = np.partition(patch.reshape(len(g), n), m, axis=1)[:, m]
+        else:
+            part = np.partition(patch.reshape(len(g), n), (m - 1, m), axis=1)
+            med = 0.5 * (part[:, m - 1] + part[:, m])
+        wv = patch - med[:, None, None]
+        dx = (xx - flat[g, 0:1])[:, None, :]  # (G, 1, w)
+        dy = (yy - flat[g, 1:2])[:, :, None]  # (G, h, 1)
+        hx, hy = d_h[g, 0, None, None], d_h[g, 1, None, None]
+        vx, vy = d_v[g, 0, None, None], d_v[g, 1, None, None]
+        near = (wv > 0) & ((np.abs(hx * dy - hy * dx) <= lim_h[g, None, None])
+                           | (np.abs(vx * dy - vy * dx) <= lim_v[g, None, None]))
+        k, ys, xs = np.nonzero(near)
+        parts.append((g[k], xs + x0[g][k], ys + y0[g][k], wv[k, ys, xs]))
+    if not parts:
+        return (np.empty(0, dtype=np.intp), np.empty(0, dtype=np.intp), np.empty(0), np.zeros(n_win, dtype=np.intp))
+    win, xs, ys, wt = (np.concatenate(q) for q in zip(*parts))
+    order = np.argsort(win, kind="stable")  # window order, each window's pixels in their own order
+    return xs[order], ys[order], wt[order], np.bincount(win, minlength=n_win)
+
+
 def refine_in_rig_plane(weights: np.ndarray, K: np.ndarray, dist: np.ndarray, rvec: np.ndarray, tvec: np.ndarray,
                         *, rows: int, cols: int, spacing_m: float, refine: RefineOptions,
                         opts: IterativeOptions = IterativeOptions(),
@@ -440,44 +516,11 @@ def refine_in_rig_plane(weights: np.ndarray, K: np.ndarray, dist: np.ndarray, rv
     # every window's pixels, mapped onto the rig plane in one call
     band_first = refine.band_px * (opts.capture_band_factor if capture else 1.0)
     reach = band_first + (opts.capture_reach_px if capture else 1.5)
-    # each window's bounds and its two predicted wires' directions for all windows at once, as plain
-    # numbers (the same values as element by element: NumPy's per-call cost dominated this loop)
-    rad = np.ceil(half).astype(int).tolist()
-    centre = np.rint(pred).astype(int).tolist()  # round half to even, as round()
-    d_h = pred[:, np.minimum(np.arange(cols) + 1, cols - 1)] - pred[:, np.maximum(np.arange(cols) - 1, 0)]
-    d_v = pred[np.minimum(np.arange(rows) + 1, rows - 1)] - pred[np.maximum(np.arange(rows) - 1, 0)]
-    lim_h = (reach * np.hypot(d_h[..., 0], d_h[..., 1])).tolist()
-    lim_v = (reach * np.hypot(d_v[..., 0], d_v[..., 1])).tolist()
-    d_h, d_v, pred_l = d_h.tolist(), d_v.tolist(), pred.tolist()
-    xs_l, ys_l, wts = [], [], []
-    for i in range(rows):
-        for j in range(cols):
-            r = rad[i][j]
-            cx, cy = centre[i][j]
-            x0, x1 = max(cx - r, 0), min(cx + r, w_img - 1)
-            y0, y1 = max(cy - r, 0), min(cy + r, h_img - 1)
-            if x1 - x0 < 3 or y1 - y0 < 3:
-                wts.append(np.empty(0))
-                continue
-            patch = weights[y0:y1 + 1, x0:x1 + 1].astype(np.float64)
-            wv = patch - _median(patch)  # the background level of the window is weight 0
-            # only pixels with weight near the two predicted wires can enter the E-M: map only them.
-            # The wires are taken as straight through the window here (a wide lens bends them by
-            # a few tenths of a pixel over it), with ``reach`` pixels to spare.
-            px, py = pred_l[i][j]
-            dx = np.arange(x0, x1 + 1) - px  # (w,), broadcast against dy (h, 1)
-            dy = (np.arange(y0, y1 + 1) - py)[:, None]
-            (hx, hy), (vx, vy) = d_h[i][j], d_v[i][j]
-            near = (wv > 0) & ((np.abs(hx * dy - hy * dx) <= lim_h[i][j]) | (np.abs(vx * dy - vy * dx) <= lim_v[i][j]))
-            ys, xs = np.nonzero(near)
-            xs_l.append(xs + x0)
-            ys_l.append(ys + y0)
-            wts.append(wv[ys, xs])
-    counts = [len(w) for w in wts]
+    # every window's pixels near its two predicted wires, for all windows of one size at once
+    xs_all, ys_all, wts_all, counts = _window_pixels(weights, pred, half, reach)
     # OpenCV's iterative inverse; 20 rounds bring k1 = -0.4 at the image corner to 1e-8 of a pixel
     crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 20, 1e-10)
-    allpts = (np.stack([np.concatenate(xs_l), np.concatenate(ys_l)], axis=1).astype(np.float64) if xs_l
-              else np.empty((0, 2))).reshape(-1, 1, 2)
+    allpts = np.stack([xs_all, ys_all], axis=1).astype(np.float64).reshape(-1, 1, 2)
     if len(allpts) == 0:  # no wire anywhere near the prediction (a blank or foreign image)
         return pred, np.zeros((rows, cols), dtype=bool)
     # a pixel in the overlap of neighbouring windows (a third of them) is mapped once: undistortPoints
@@ -499,7 +542,6 @@ def refine_in_rig_plane(weights: np.ndarray, K: np.ndarray, dist: np.ndarray, rv
     v_all = (plane[:, 1] - w_i * spacing_m) * scale_px
     lim = (0.8 * mean_d).ravel()[win]
     keep = (np.abs(u_all) <= lim) & (np.abs(v_all) <= lim)
-    wts_all = np.concatenate(wts)
     if whole:
         # the whole wires start from the model's prediction (hundredths of a pixel off by now):
         # a window only has to hold what the per-crossing E-M would need to start, four pixels
