@@ -108,7 +108,11 @@ class IterativeOptions:
         whole-wire round) is below the tolerance: that round would only confirm the convergence.
         On the default 20-pair set the window rounds move 0.11 then 0.007 px (a ratio of 0.06) and
         the whole wires 0.024 px, so their second round (0.001 px, some 10 % of a calibration's CPU)
-        is left out. False: every stage runs until a round moves less than the tolerance.
+        is left out. False (default): every stage runs until a round moves less than the
+        tolerance. Not the default: the second whole-wire round moves the crossings by only
+        0.001 px, but the lens fitted to them by more than that suggests; on the benchmark's 12 sets
+        (``--mount default|a|b|widest --pairs 16 --seeds 0,1,2``) leaving it out moved Mount A seed
+        0's IR principal point error from 0.047 to 0.057 px (21 %; every other figure within 9 %).
     """
 
     max_rounds: int = 6
@@ -124,7 +128,7 @@ class IterativeOptions:
     band_visible_px: float = 1.75
     band_ir_px: float = 2.25
     exclude_junctions: bool = True
-    stop_on_predicted: bool = True
+    stop_on_predicted: bool = False
 
 
 def _neighbour_distances(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -380,7 +384,8 @@ def _whole_wire_crossings(pool, found, conv, *, rows, cols, spacing_m, band_px, 
         for (idx, off, pw, wpw, n_w), c, s in zip(fams, coef, sel):
             # every wire's weighted least squares at once, by its normal equations (a bincount per
             # moment rather than a solver call per wire: this runs some 10^3 times a calibration)
-            i_s, wpw_s, off_s = idx[s], wpw[:, s], off[s]  # the pixels taken, selected once
+            at = np.flatnonzero(s)
+            i_s, wpw_s, off_s = idx[at], wpw[:, at], off[at]  # the pixels taken, selected once
             mom = np.stack([np.bincount(i_s, weights=q, minlength=n_w) for q in wpw_s], axis=1)
             rhs = np.stack([np.bincount(i_s, weights=q * off_s, minlength=n_w) for q in wpw_s[:nd]], axis=1)
             enough = np.bincount(i_s, minlength=n_w) > 4 * nd

@@ -159,15 +159,22 @@ def follow_wire(line, xs: np.ndarray, ys: np.ndarray, strength: np.ndarray, tang
     coeffs = None
     sin_max = np.sin(np.radians(max_angle_deg))
 
-    def along(pred_slope):
+    def along(band, slope_at):
+        """``band`` where the ridge runs within ``max_angle_deg`` of the curve's direction, whose slope
+        ``slope_at(idx)`` gives at the pixels ``idx``; taken only at the pixels in the band (pixel by
+        pixel the same numbers as over all of them, for a tenth of the work)."""
         if tangent is None:
-            return True
+            return band
+        idx = np.flatnonzero(band)
+        pred_slope = slope_at(idx)
         ang = np.arctan(pred_slope) if horiz else np.pi / 2 - np.arctan(pred_slope)
-        return np.abs(np.sin(tangent - ang)) <= sin_max
+        out = np.zeros_like(band)
+        out[idx] = np.abs(np.sin(tangent[idx] - ang)) <= sin_max
+        return out
 
     c, sn = np.cos(line.theta), np.sin(line.theta)
     line_slope = -c / sn if horiz else -sn / c  # dy/dx or dx/dy of the Hough line
-    sel = (np.abs(o_all - o_pred) <= band_px) & along(np.full(s_all.shape, line_slope))
+    sel = along(np.abs(o_all - o_pred) <= band_px, lambda idx: np.full(idx.shape, line_slope))
     for r in range(rounds):
         if np.count_nonzero(sel) < 10:
             return None
@@ -182,8 +189,8 @@ def follow_wire(line, xs: np.ndarray, ys: np.ndarray, strength: np.ndarray, tang
         deg = min(full, 1 + r)
         coeffs = _polyfit(s - s0, o, deg, np.sqrt(w))
         t_all = s_all - s0
-        new_sel = (np.abs(o_all - _polyval(coeffs, t_all)) <= band_px) & \
-            along(_polyval(coeffs[:-1] * np.arange(deg, 0, -1), t_all))  # np.polyder's product
+        slope = coeffs[:-1] * np.arange(deg, 0, -1)  # np.polyder's product
+        new_sel = along(np.abs(o_all - _polyval(coeffs, t_all)) <= band_px, lambda idx: _polyval(slope, t_all[idx]))
         if np.array_equal(new_sel, sel) and deg == full:
             break
         sel = new_sel
@@ -214,15 +221,26 @@ def merge_curves(curves: list[WireCurve], *, min_gap_px: float) -> list[WireCurv
     """
     order = sorted(range(len(curves)), key=lambda k: -curves[k].support)
     kept: list[WireCurve] = []
+    # the comparison in Python floats: np.linspace's steps (i * step + lo, the last point hi) and
+    # WireCurve.position's Horner steps, so the same numbers, without NumPy's per-call overhead
+    # (some 4000 comparisons a calibration, two thirds of this function's time)
+    plain = {}
+
+    def position(c: WireCurve, t: float) -> float:
+        coeffs, s0 = plain[id(c)]
+        return _horner(coeffs, t - s0)
+
     for k in order:
         c = curves[k]
+        plain[id(c)] = ([float(v) for v in c.coeffs], float(c.s0))
         same = False
         for q in kept:
             lo, hi = max(c.s_range[0], q.s_range[0]), min(c.s_range[1], q.s_range[1])
             if hi <= lo:
                 continue
-            ts = np.linspace(lo, hi, 5)
-            if np.max(np.abs(c.position(ts) - q.position(ts))) < min_gap_px:
+            step = (hi - lo) / 4
+            diffs = [abs(position(c, t) - position(q, t)) for t in [i * step + lo for i in range(4)] + [hi]]
+            if all(d == d for d in diffs) and max(diffs) < min_gap_px:  # a NaN: np.max's NaN, not the same
                 same = True
                 break
         if not same:
