@@ -80,6 +80,11 @@ class IterativeOptions:
         When whole-wire rounds follow (``wire_degree`` > 0), the window rounds stop once the points
         move less than this, pixels RMS: they only have to bring the model close enough to judge
         the pairs and to start the whole wires, which then converge to ``tol_px`` on their own.
+        1 px (default): in practice the first window round only (it moves the followed wires'
+        crossings 0.1-0.3 px), since its second round (0.007 px on the default 20-pair set) left
+        the whole wires' result as it was: on the benchmark's 12 sets (``--mount
+        default|a|b|widest --pairs 16 --seeds 0,1,2``) every figure within 2.6 % of 0.02 px's
+        (204 of 228 identical), for a round less (3 rather than 4; about a tenth of the CPU).
     final_wire_degree : int
         When > 0, one more round after convergence with whole wires of this degree, for the
         cameras in ``final_wire_cameras`` (measured with 1: the crossings' RMS drops but the
@@ -106,13 +111,16 @@ class IterativeOptions:
         Stop the rounds also when the movement the next round is expected to make (this round's
         times the ratio of the last two rounds' movements, the window rounds' for the first
         whole-wire round) is below the tolerance: that round would only confirm the convergence.
-        On the default 20-pair set the window rounds move 0.11 then 0.007 px (a ratio of 0.06) and
+        On the default 20-pair set, with two window rounds (``window_tol_px`` 0.02), the window
+        rounds move 0.11 then 0.007 px (a ratio of 0.06) and
         the whole wires 0.024 px, so their second round (0.001 px, some 10 % of a calibration's CPU)
         is left out. False (default): every stage runs until a round moves less than the
         tolerance. Not the default: the second whole-wire round moves the crossings by only
         0.001 px, but the lens fitted to them by more than that suggests; on the benchmark's 12 sets
         (``--mount default|a|b|widest --pairs 16 --seeds 0,1,2``) leaving it out moved Mount A seed
         0's IR principal point error from 0.047 to 0.057 px (21 %; every other figure within 9 %).
+        With one window round (``window_tol_px`` 1 px, the default) it has no window rounds' ratio
+        to go by, so it changes nothing before the whole wires' own second round.
     """
 
     max_rounds: int = 6
@@ -122,7 +130,7 @@ class IterativeOptions:
     capture_band_factor: float = 2.0
     capture_reach_px: float = 4.0
     wire_degree: int = 3
-    window_tol_px: float = 0.02
+    window_tol_px: float = 1.0
     final_wire_degree: int = 0
     final_wire_cameras: tuple = ("ir",)
     band_visible_px: float = 1.75
