@@ -329,7 +329,13 @@ def _run_local(chunks, jobs: int, show_progress: bool, desc: str) -> list[dict]:
             for fut in it:
                 results.append(fut.result())
         except BaseException:  # Ctrl-C or a failed chunk: the chunks not started never start
+            workers = list((getattr(pool, "_processes", None) or {}).values())  # (shutdown forgets them)
             pool.shutdown(wait=False, cancel_futures=True)
+            # and the running ones stop now: their results are not wanted, and the pool would otherwise be
+            # waited for at exit (a chunk takes up to half a minute: Ctrl-C returned only then). A worker
+            # ignores SIGINT (below); SIGTERM ends it without a traceback
+            for proc in workers:
+                proc.terminate()
             raise
     return results
 
