@@ -465,7 +465,8 @@ def test_a_full_disk_stops_the_session_as_interrupted_and_resume_completes_once_
         kept = {name: rows(folder / name) for name in ("responses.csv", "questionnaire.csv")
                 if (folder / name).exists() and (folder / name).stat().st_size}
         subprocess.run(["mount", "-o", "remount,size=64m", str(disk)], check=True)
-        again = wisar(*_run_args(ws, 7, sessions, "--resume"))
+        # the resume in-process (~1.5 CPU-s of imports fewer): the full disk's exit status is the real process' above
+        again = wisar_in_process(*_run_args(ws, 7, sessions, "--resume"))
         assert again.returncode == 0, again.stderr
         assert json.loads((folder / "session.json").read_text())["status"] == "completed"
         for name, before in kept.items():

@@ -417,13 +417,14 @@ def test_the_docs_example_is_the_tests_protocol_and_parameters():
 def test_the_docs_opacity_example_runs_as_written(tmp_path):
     # every command of docs/protocols.md's example, in order, from a new folder; only the set's videos are
     # 3 s long and use the mount's true calibration (the commands are otherwise as written), and the power
-    # curve has fewer replications, so that the test takes a minute rather than ten
+    # curve has fewer replications, so that the test takes a minute rather than ten. The commands run
+    # in-process (wisar.cli.main, the same parser and exit status; fds 1 and 2 caught): what is proven is that
+    # the commands as written work together, not the entry point, whose exit statuses real processes prove
+    # (tests/test_promise.py's crash classes, tests/test_bad_input.py); ~1.5 CPU-s of imports saved per command
     import csv
-    import subprocess
-    import sys
 
     from stimuli.synthetic.flyover import calibration_from_mount
-    from tests.helpers.env import headless_env
+    from tests.helpers.env import wisar_in_process
     from wisar_common.formats.calibration import save_calibration
 
     protocol, params, commands = _docs_example()
@@ -434,13 +435,19 @@ def test_the_docs_opacity_example_runs_as_written(tmp_path):
     for line in commands:
         args = line.split()
         assert args[0] == "wisar", line
+        # one process each for synth, simulate and power (--workers/--jobs 1): their files are the same for any
+        # count (tests/test_power.py's curve for any process count, tests/test_frame_cache.py's sessions of 2
+        # jobs, the short set's 2 synth workers prove the parallel paths); a spawned worker imports the
+        # application again, 1-2 CPU-s each
         if args[1] == "synth":
-            args = [a if a != "20" else "3" for a in args] + ["--calibration", "cal.json", "--workers", "2"]
+            args = [a if a != "20" else "3" for a in args] + ["--calibration", "cal.json", "--workers", "1"]
+        if args[1] == "simulate":
+            args += ["--jobs", "1"]
         if args[1] == "power":
             args[args.index("--reps") + 1] = "4"
             args[args.index("--runs") + 1] = "8-16:8"
-        res = subprocess.run([sys.executable, "-m", "wisar.cli", *args[1:]], cwd=tmp_path, capture_output=True,
-                             text=True, env=headless_env(), timeout=900)
+            args += ["--jobs", "1"]
+        res = wisar_in_process(*args[1:], cwd=tmp_path, timeout_s=900)
         assert res.returncode == 0, (line, res.stderr[-2000:])
         out[args[1]] = res.stdout
     assert "2 displays x 2 tasks x 2 opacity = 8 cells" in out["protocol"] and "\nbalanced\n" in out["protocol"]

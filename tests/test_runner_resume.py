@@ -14,7 +14,7 @@ import pytest
 from wisar_common.errors import InputError
 from study.agents import OracleAgent
 from study.session import SessionConfig, run_session
-from tests.helpers.env import headless_env
+from tests.helpers.env import headless_env, wisar_in_process
 from tests.helpers.files import rows
 
 
@@ -63,7 +63,9 @@ def test_sigkill_in_the_middle_of_a_trial_then_resume_keeps_every_row_and_comple
     assert json.loads((folder / "session.json").read_text())["status"] == "running"
     last_t = max(float(r["t_s"]) for r in rows(folder / "events.csv"))
 
-    done = subprocess.run(cmd + ["--resume"], env=headless_env(), capture_output=True, text=True, timeout=120)
+    # the resume in-process (wisar.cli.main, the same files and exit status; ~1.5 CPU-s of imports fewer): the
+    # kill is what needs a real process
+    done = wisar_in_process(*cmd[3:], "--resume")
     assert done.returncode == 0, done.stderr
     for name, before in killed.items():
         assert (folder / name).read_bytes().startswith(before), f"{name}: rows written before the kill changed"

@@ -139,11 +139,13 @@ def test_the_documented_vehicle_example_runs_from_protocol_to_report(short_synth
     schedule, a headless oracle session pressing 'v', simulated participants, analyze."""
     import json
 
-    from tests.helpers.env import wisar
+    from tests.helpers.env import wisar, wisar_in_process as in_process
 
+    # the commands in-process (wisar.cli.main: the same parser, files and exit status, ~1.5 CPU-s of imports
+    # fewer each); the first refusal stays a real process, whose exit status 2 is the entry point's
     os_chdir = tmp_path
     proto = os_chdir / "vehicles.toml"
-    assert wisar("protocol", "init", str(proto), "--from", "thesis2009").returncode == 0
+    assert in_process("protocol", "init", str(proto), "--from", "thesis2009").returncode == 0
     proto.write_text(vehicle_protocol_text(proto.read_text(encoding="utf-8")), encoding="utf-8")
     vset = tmp_path / "vset"
     shutil.copytree(short_synth_set, vset)
@@ -151,31 +153,32 @@ def test_the_documented_vehicle_example_runs_from_protocol_to_report(short_synth
 
     refused = wisar("check", str(vset), "--quiet")  # the set's default protocol, thesis2009, has no vehicles
     assert refused.returncode == 2 and "kind 'vehicle'" in refused.stderr and "thesis2009" in refused.stderr
-    checked = wisar("check", str(vset), "--protocol", str(proto), "--record")
+    checked = in_process("check", str(vset), "--protocol", str(proto), "--record")
     assert checked.returncode == 0 and checked.stdout.strip().endswith("usable"), checked.stderr
-    pc = wisar("protocol", "check", str(proto), "--set", str(vset))
+    pc = in_process("protocol", "check", str(proto), "--set", str(vset))
     assert pc.returncode == 0 and "has keys for every target kind" in pc.stdout, pc.stderr
-    sched = wisar("schedule", "--run", "0", "--set", str(vset), "--protocol", str(proto))
+    sched = in_process("schedule", "--run", "0", "--set", str(vset), "--protocol", str(proto))
     assert sched.returncode == 0 and json.loads(sched.stdout)["protocol"]["name"] == "thesis-with-vehicles"
 
     sessions = tmp_path / "sessions"
-    run = wisar("run", "--run", "0", "--set", str(vset), "--protocol", str(proto), "--agent", "oracle", "--audio",
-                "none", "--clock", "virtual", "--sessions", str(sessions))
+    run = in_process("run", "--run", "0", "--set", str(vset), "--protocol", str(proto), "--agent", "oracle",
+                     "--audio", "none", "--clock", "virtual", "--sessions", str(sessions))
     assert run.returncode == 0, run.stderr
     ev = pd.read_csv(sessions / "run-0000" / "events.csv", keep_default_na=False)
     assert {"z", "v"} <= set(ev.loc[ev["event"] == "key", "key"])
 
-    no_params = wisar("simulate", "--runs", "1-3", "--set", str(vset), "--sessions", str(sessions), "--protocol",
-                      str(proto))
+    no_params = in_process("simulate", "--runs", "1-3", "--set", str(vset), "--sessions", str(sessions),
+                           "--protocol", str(proto))
     assert no_params.returncode == 2 and "target kind 'vehicle'" in no_params.stderr
     assert "[levels.kind.vehicle]" in no_params.stderr and len(no_params.stderr.strip().splitlines()) == 1
     (tmp_path / "vehicle_params.toml").write_text(VEHICLE_PARAMS, encoding="utf-8")
-    sim = wisar("simulate", "--runs", "1-3", "--set", str(vset), "--sessions", str(sessions), "--protocol",
-                str(proto), "--params", str(tmp_path / "vehicle_params.toml"))
+    sim = in_process("simulate", "--runs", "1-3", "--set", str(vset), "--sessions", str(sessions), "--protocol",
+                     str(proto), "--params", str(tmp_path / "vehicle_params.toml"), "--jobs", "1")  # the same
+    # sessions for any --jobs (tests/test_frame_cache.py runs 2); one spawned worker rather than two
     assert sim.returncode == 0, sim.stderr
 
     report = tmp_path / "report"
-    an = wisar("analyze", str(sessions), "--set", str(vset), "--out", str(report))
+    an = in_process("analyze", str(sessions), "--set", str(vset), "--out", str(report))
     assert an.returncode == 0, an.stderr
     trials = pd.read_csv(report / "trials.csv")
     oracle = trials[trials["run"] == 0].set_index("video")
