@@ -43,8 +43,10 @@ def _session(set_path, tmp_path, text, agent, run=1):
 
     proto = tmp_path / "p.toml"
     proto.write_text(text, encoding="utf-8")
+    # undrawn videos (nothing here looks at them): the same session files (tests/test_frame_cache.py)
     return run_session(SessionConfig(run=run, set_path=set_path, sessions_dir=tmp_path / "s", audio="none",
-                                     clock="virtual", window_size=(320, 240), protocol=str(proto)), agent=agent)
+                                     clock="virtual", window_size=(320, 240), protocol=str(proto)), agent=agent,
+                       draw_videos=False)
 
 
 def _played(folder):

@@ -172,7 +172,8 @@ def test_a_session_of_the_german_protocol_shows_its_form_lines(short_synth_set, 
     mp.setattr(Display, "draw_form", lambda self, view: (drawn.append(view), draw_form(self, view))[1])
     try:
         run_session(SessionConfig(run=0, set_path=short_synth_set, sessions_dir=tmp_path / "s", audio="none",
-                                  clock="virtual", protocol=str(proto)), agent=OracleAgent())
+                                  clock="virtual", protocol=str(proto)), agent=OracleAgent(),
+                    draw_videos=False)  # the forms are drawn; the videos undrawn: the same files (test_frame_cache)
     finally:
         mp.undo()
     by_name = {v.name: v for v in drawn}

@@ -106,7 +106,7 @@ def test_a_session_asks_the_one_list_and_leaves_a_column_empty_where_it_is_not_a
     proto.write_text(ONE_LIST, encoding="utf-8")
     folder = run_session(SessionConfig(run=2, set_path=short_synth_set, sessions_dir=tmp_path / "s", audio="none",
                                        clock="virtual", window_size=(320, 240), protocol=str(proto)),
-                         agent=OracleAgent())
+                         agent=OracleAgent(), draw_videos=False)  # undrawn: the same files (tests/test_frame_cache.py)
     assert header(folder / "responses.csv")[-3:] == ["effort", "pitch_sure", "t_s"]
     for r in rows(folder / "responses.csv"):
         assert r["effort"] == "0"

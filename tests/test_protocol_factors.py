@@ -372,7 +372,9 @@ def test_a_simulated_session_of_the_factor_protocol_through_the_runner(short_syn
     path.write_text(OPACITY_TEXT, encoding="utf-8")
     folder = run_session(SessionConfig(run=2, set_path=short_synth_set, sessions_dir=tmp_path / "s", audio="none",
                                        clock="virtual", window_size=(320, 240), protocol=str(path)),
-                         agent=make_model_agent(run=2, seed=0, params_path=PARAMS))
+                         agent=make_model_agent(run=2, seed=0, params_path=PARAMS),
+                         draw_videos=False)  # undrawn: the same files (tests/test_frame_cache.py); the levels'
+    # pixels are the oracle session's screenshots above
     study = [r for r in rows(folder / "responses.csv") if r["phase"] == "study"]
     assert len(study) == 8 and {r["opacity"] for r in study} == {"faint", "strong"}
 
@@ -530,11 +532,11 @@ def test_a_factor_session_interrupted_mid_study_resumes_with_each_trials_level(s
     path.write_text(OPACITY_TEXT, encoding="utf-8")
     cfg = SessionConfig(run=6, set_path=short_synth_set, sessions_dir=tmp_path / "s", audio="none", clock="virtual",
                         window_size=(320, 240), protocol=str(path))
-    with pytest.raises(KeyboardInterrupt):
-        run_session(cfg, agent=Interrupted())
+    with pytest.raises(KeyboardInterrupt):  # undrawn videos: the same files (tests/test_frame_cache.py)
+        run_session(cfg, agent=Interrupted(), draw_videos=False)
     folder = tmp_path / "s" / "run-0006"
     assert [r["opacity"] for r in rows(folder / "responses.csv") if r["phase"] == "study"]  # some rows before
-    run_session(SessionConfig(**{**cfg.__dict__, "resume": True}), agent=OracleAgent())
+    run_session(SessionConfig(**{**cfg.__dict__, "resume": True}), agent=OracleAgent(), draw_videos=False)
     sched = json.loads((folder / "schedule.json").read_text())
     level = {t["position"]: t["factors"]["opacity"] for t in sched["trials"]}
     study = [r for r in rows(folder / "responses.csv") if r["phase"] == "study"]
