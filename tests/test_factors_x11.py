@@ -57,11 +57,14 @@ def test_each_trial_in_a_real_window_shows_its_levels_overlay_opacity(tmp_path, 
     with xvfb_display("1280x800") as display:
         env = dict(os.environ, DISPLAY=display, SDL_VIDEODRIVER="x11", SDL_AUDIODRIVER="dummy",
                    PYGAME_HIDE_SUPPORT_PROMPT="1")
-        # the `wisar` command a lab runs (its window's class is the program's name, "wisar")
+        # the `wisar` command a lab runs (its window's class is the program's name, "wisar"); --min-screen-s 0:
+        # the oracle answers the screens before, between and after the videos at once rather than after 0.5 s each
+        # (about 35 s of waiting; what is looked at is only the videos, which play at their own speed)
         child = subprocess.Popen([shutil.which("wisar"), "run", "--run", "3", "--set", str(short_synth_set),
                                   "--protocol", str(protocol), "--agent", "oracle", "--clock", "real", "--audio",
                                   "none", "--sessions", str(sessions), "--window", "960x720", "--screenshots",
-                                  str(own)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                                  str(own), "--min-screen-s", "0"], env=env, stdout=subprocess.PIPE,
+                                 stderr=subprocess.PIPE, text=True)
         events = sessions / "run-0003" / "events.csv"
         deadline = time.monotonic() + 400
         try:
