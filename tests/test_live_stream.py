@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from tests.helpers.env import headless_env
-from tests.helpers.streams import need_ffmpeg, need_m3svd, panned_pair, udp_pair_sender, udp_sender
+from tests.helpers.streams import as_sent, need_ffmpeg, need_m3svd, panned_pair, udp_pair_sender, udp_sender
 from wisar.cli import main
 
 pytestmark = pytest.mark.slow  # streams in real time: seconds per test
@@ -41,6 +41,16 @@ def panned(tmp_path_factory):
     need_ffmpeg()
     vis, ir = need_m3svd()
     return panned_pair(vis, ir, tmp_path_factory.mktemp("pan"), ir_delay_frames=4)
+
+
+@pytest.fixture(scope="module")
+def sent(tmp_path_factory) -> tuple[Path, Path]:
+    """The real pair as the senders put it on the wire, encoded once for the module's streams
+    (tests/helpers/streams.py ``as_sent``): the same streams as encoding them on the fly, for a tenth of the
+    senders' CPU."""
+    need_ffmpeg()
+    out = tmp_path_factory.mktemp("sent")
+    return tuple(as_sent(p, out / name) for p, name in zip(need_m3svd(), ("visible", "infrared")))
 
 
 def live(*args: str, timeout: float = 120, env: dict | None = None) -> subprocess.CompletedProcess:
@@ -113,8 +123,8 @@ def test_bad_options_exit_2_with_one_line(calibration, capsys):
 
 # ---------------------------------------------------------------------------------------------- real streams
 
-def test_two_udp_streams_are_shown_and_a_killed_stream_reconnects_by_itself(tmp_path, calibration):
-    vis, ir = need_m3svd()
+def test_two_udp_streams_are_shown_and_a_killed_stream_reconnects_by_itself(tmp_path, calibration, sent):
+    vis, ir = sent
     stats = tmp_path / "stats.json"
     with udp_sender(vis, 42810):
         ir_sender = udp_sender(ir, 42811)
@@ -171,7 +181,8 @@ def test_a_recording_of_two_udp_streams_is_read_back_by_wisar_sync(tmp_path, cal
     rec, stats = tmp_path / "rec", tmp_path / "stats.json"
     # 15 fps and a small window: on a machine shared with other jobs, a 30 fps receiver that falls
     # behind loses UDP packets, and frames lost from both recordings blur their shared motion
-    with udp_pair_sender(pv, pi, 42820, 42821, fps=15):
+    out = tmp_path / "sent"
+    with udp_pair_sender(as_sent(pv, out, fps=15), as_sent(pi, out, fps=15), 42820, 42821):
         res = live("--visible", "udp://127.0.0.1:42820", "--ir", "udp://127.0.0.1:42821", "--calibration",
                    str(calibration), "--duration-s", "18", "--record", str(rec), "--segment-s", "60",
                    "--ir-lag-ms", "0", "--window-size", "640x480", "--stats", str(stats), timeout=120)
@@ -198,8 +209,8 @@ def test_a_recording_of_two_udp_streams_is_read_back_by_wisar_sync(tmp_path, cal
     assert abs(got["offset_s"] - expected) <= 2 / fps, (got["offset_s"], expected)
 
 
-def test_a_sigkill_during_recording_leaves_readable_segments(tmp_path, calibration):
-    vis, ir = need_m3svd()
+def test_a_sigkill_during_recording_leaves_readable_segments(tmp_path, calibration, sent):
+    vis, ir = sent
     rec = tmp_path / "rec"
     with udp_pair_sender(vis, ir, 42830, 42831):
         app = subprocess.Popen([sys.executable, "-m", "wisar.cli", "live", "--visible", "udp://127.0.0.1:42830",
@@ -230,8 +241,8 @@ def test_a_sigkill_during_recording_leaves_readable_segments(tmp_path, calibrati
 
 
 @pytest.mark.skipif(not (hasattr(os, "geteuid") and os.geteuid() == 0), reason="mounting a small tmpfs needs root")
-def test_a_full_disk_stops_the_recording_not_the_display(tmp_path, calibration):
-    vis, ir = need_m3svd()
+def test_a_full_disk_stops_the_recording_not_the_display(tmp_path, calibration, sent):
+    vis, ir = sent
     small = Path(tempfile.mkdtemp(prefix="wisar-live-full-"))
     if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=3m", "tmpfs", str(small)]).returncode != 0:
         pytest.skip("cannot mount a tmpfs here")

@@ -10,12 +10,12 @@ import shutil
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from tests.helpers.streams import need_m3svd, udp_pair_sender
-from tests.helpers.env import wisar
+from tests.helpers.streams import as_sent, need_m3svd, udp_pair_sender
 from tests.helpers.xvfb import xvfb_display
 
 pytestmark = [pytest.mark.skipif(not (shutil.which("Xvfb") and shutil.which("xdotool") and shutil.which("import")),
@@ -29,8 +29,11 @@ def _xdo(display, *args):
 
 
 def _shot(display, path) -> np.ndarray:
+    """The screen, as ``path`` with the suffix .bmp: uncompressed 24-bit pixels, the same as a PNG's (a PNG
+    of the full screen cost ``import`` about 0.5 CPU-s to compress, for pixels read back at once)."""
     import cv2
 
+    path = Path(path).with_suffix(".bmp")
     subprocess.run(["import", "-window", "root", str(path)], env={**os.environ, "DISPLAY": display},
                    check=True, timeout=60)
     return cv2.imread(str(path))
@@ -43,10 +46,13 @@ def magenta_fraction(bgr: np.ndarray) -> float:
 
 
 def _registered_calibration(tmp_path) -> str:
-    """The identity calibration of M3SVD's registered 640x480 pairs, written by ``wisar calibrate``."""
+    """The identity calibration of M3SVD's registered 640x480 pairs, written by ``wisar calibrate`` (in this
+    process: the calibration is not what these tests are about)."""
+    from wisar.cli import main
+
     cal = tmp_path / "cal.json"
-    assert wisar("calibrate", "--from-similarity", "1,0,0", "--visible-size", "640x480", "--ir-size", "640x480",
-                 "--out", str(cal)).returncode == 0
+    assert main(["calibrate", "--from-similarity", "1,0,0", "--visible-size", "640x480", "--ir-size", "640x480",
+                 "--out", str(cal)]) == 0
     return str(cal)
 
 
@@ -88,6 +94,8 @@ def test_the_live_window_shows_the_overlay_and_obeys_keys(tmp_path):
     vis, ir = need_m3svd()
     cal, stats = _registered_calibration(tmp_path), tmp_path / "stats.json"
     # p97: the warmest 3 % of the IR painted on every frame, flicker off: the overlay in every screenshot
+    # the clips encoded once as the sender puts them on the wire, then sent as they are (a tenth of its CPU)
+    vis, ir = (as_sent(p, tmp_path / name) for p, name in ((vis, "visible"), (ir, "infrared")))
     with xvfb_display("1920x1080") as display, udp_pair_sender(vis, ir, 42860, 42861), \
             _live_window(display, 42860, cal, stats, "p97") as (app, wid):
         time.sleep(3)
@@ -137,6 +145,7 @@ def test_up_and_down_step_the_scene_rules_k_in_the_live_window(tmp_path):
         with VideoWriter(path, fps=30, size=(640, 480)) as w:
             for _ in range(30):
                 w.write(frame[name])
+    vis, ir = as_sent(vis, tmp_path), as_sent(ir, tmp_path)  # 30 frames each, sent as they are
     cal, stats = _registered_calibration(tmp_path), tmp_path / "stats.json"
     with xvfb_display("1920x1080") as display, udp_pair_sender(vis, ir, 42870, 42871), \
             _live_window(display, 42870, cal, stats, "scene") as (app, wid):

@@ -73,18 +73,42 @@ def _running(cmd: list[str]) -> Iterator[subprocess.Popen]:
                 proc.wait(10)
 
 
+#: How the senders put a stream on the wire: MPEG-2 video (quality 3, a key frame every 10 frames, no B frames)
+#: in MPEG-TS.
+WIRE_CODEC = ("-c:v", "mpeg2video", "-q:v", "3", "-g", "10", "-bf", "0", "-f", "mpegts")
+
+
+def as_sent(path: Path, out: Path, *, fps: float | None = None) -> Path:
+    """``path`` encoded once as a sender puts it on the wire (:data:`WIRE_CODEC`; ``fps``: at this rate,
+    frames dropped or repeated by ffmpeg), as a ``.ts`` file in ``out``.
+
+    A sender given such a file copies its packets (``-c copy``) instead of encoding every frame again in
+    real time: the same stream on the wire for about a tenth of the sender's CPU (0.2 instead of 1.3 CPU-s
+    for 10 s of a pair), which a test's ``wisar live`` and the other tests running meanwhile get instead.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    ts = out / f"{path.stem}{'' if fps is None else f'_{fps:g}fps'}.ts"
+    ffmpeg("-i", str(path), "-an", *(["-r", f"{fps:g}"] if fps else []), *WIRE_CODEC, str(ts))
+    return ts
+
+
+def _wire(path: Path, scale: str | None = None, fps: float | None = None) -> list[str]:
+    """The output options sending ``path``: its packets as they are for a :func:`as_sent` file, else encoded."""
+    if Path(path).suffix == ".ts":
+        assert scale is None and fps is None, "a .ts made by as_sent is sent as it is: scale or fps it there"
+        return ["-c:v", "copy", "-f", "mpegts"]
+    return (["-vf", f"scale={scale}"] if scale else []) + (["-r", f"{fps:g}"] if fps else []) + list(WIRE_CODEC)
+
+
 @contextlib.contextmanager
 def udp_sender(path: Path, port: int, *, loop: bool = True, scale: str | None = None) -> Iterator[subprocess.Popen]:
-    """ffmpeg sending ``path`` at its own rate as MPEG-TS over UDP to 127.0.0.1:``port`` (looping)."""
+    """ffmpeg sending ``path`` at its own rate as MPEG-TS over UDP to 127.0.0.1:``port`` (looping); a ``.ts``
+    made by :func:`as_sent` as it is, any other video encoded on the fly (:data:`WIRE_CODEC`)."""
     assert port in PORTS, f"live tests use ports {PORTS.start}-{PORTS.stop - 1}, got {port}"
     cmd = [need_ffmpeg(), "-hide_banner", "-loglevel", "error", "-re"]
     if loop:
         cmd += ["-stream_loop", "-1"]
-    cmd += ["-i", str(path), "-an"]
-    if scale:
-        cmd += ["-vf", f"scale={scale}"]
-    cmd += ["-c:v", "mpeg2video", "-q:v", "3", "-g", "10", "-bf", "0", "-f", "mpegts",
-            f"udp://127.0.0.1:{port}?pkt_size=1316"]
+    cmd += ["-i", str(path), "-an", *_wire(path, scale), f"udp://127.0.0.1:{port}?pkt_size=1316"]
     with _running(cmd) as proc:
         yield proc
 
@@ -95,15 +119,13 @@ def udp_pair_sender(vis: Path, ir: Path, port_visible: int, port_ir: int, *,
                     fps: float | None = None) -> Iterator[subprocess.Popen]:
     """One ffmpeg sending both clips at their own rate to two UDP ports (looping), so the two streams
     start together as two cameras of one mount do: the IR's content lag is exactly the clips' own.
-    ``fps``: send at this rate instead (frames dropped or repeated by ffmpeg)."""
+    ``fps``: send at this rate instead (frames dropped or repeated by ffmpeg). ``.ts`` files made by
+    :func:`as_sent` are sent as they are (their rate and size chosen there)."""
     for port in (port_visible, port_ir):
         assert port in PORTS, f"live tests use ports {PORTS.start}-{PORTS.stop - 1}, got {port}"
     cmd = [need_ffmpeg(), "-hide_banner", "-loglevel", "error",
            "-re", "-stream_loop", "-1", "-i", str(vis), "-re", "-stream_loop", "-1", "-i", str(ir)]
-    for k, (port, scale) in enumerate(((port_visible, vis_scale), (port_ir, ir_scale))):
-        cmd += ["-map", f"{k}:v"] + (["-vf", f"scale={scale}"] if scale else []) + (
-            ["-r", f"{fps:g}"] if fps else []) + [
-            "-c:v", "mpeg2video", "-q:v", "3", "-g", "10", "-bf", "0", "-f", "mpegts",
-            f"udp://127.0.0.1:{port}?pkt_size=1316"]
+    for k, (path, port, scale) in enumerate(((vis, port_visible, vis_scale), (ir, port_ir, ir_scale))):
+        cmd += ["-map", f"{k}:v", *_wire(path, scale, fps), f"udp://127.0.0.1:{port}?pkt_size=1316"]
     with _running(cmd) as proc:
         yield proc
