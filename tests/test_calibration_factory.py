@@ -22,6 +22,7 @@ from stimuli.calibration.factory import calibration_from_similarity, fit_points
 from wisar_common.formats.calibration import load_calibration
 from wisar_common.errors import InputError
 from stimuli.fusion import FramePipeline
+from tests.helpers.env import wisar_in_process
 
 TRUE_W = np.array([[1.98, 0.03, 12.0], [-0.02, 2.01, -7.5], [1.0e-5, -2.0e-5, 1.0]])
 
@@ -138,7 +139,10 @@ def test_bad_calibration_input_exits_2_with_one_line_and_writes_nothing(tmp_path
         args, needles = ["--from-similarity=-1.5,0,0", *sizes], ["SCALE must be > 0"]
     else:
         args, needles = ["--from-similarity", "2,0,0"], ["--visible-size", "--ir-size"]
-    res = wisar("calibrate", *args, "--out", out)
+    # one refusal by a real process (its exit status and its one line on stderr), the others by the same
+    # command line in this process (tests/helpers/env.py wisar_in_process: fds 1 and 2 caught), 0.7 CPU-s less each
+    run = wisar if case == "three_pairs" else wisar_in_process
+    res = run("calibrate", *args, "--out", out)
     assert res.returncode == 2, res.stderr
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in res.stderr, res.stderr
