@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 import pytest
 
-from tests.helpers.env import headless_env
+from tests.helpers.env import headless_env, wisar_in_process
 from tests.helpers.streams import as_sent, need_ffmpeg, need_m3svd, panned_pair, udp_pair_sender, udp_sender
 from wisar.cli import main
 
@@ -58,6 +58,13 @@ def live(*args: str, timeout: float = 120, env: dict | None = None) -> subproces
                           env=env or headless_env(), timeout=timeout)
 
 
+def live_here(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
+    """``wisar live ARGS`` in this process (tests/helpers/env.py ``wisar_in_process``), for refusals whose
+    message is the point: a real process' exit 2 and one line are test_an_unreachable_url_... and the
+    streaming tests' (about 1 CPU-s of interpreter start and imports less each)."""
+    return wisar_in_process("live", *args, timeout_s=timeout)
+
+
 def one_line_error(res: subprocess.CompletedProcess) -> str:
     assert res.returncode == 2, (res.returncode, res.stdout, res.stderr)
     lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
@@ -79,8 +86,8 @@ def test_an_unreachable_url_exits_2_with_one_line_within_a_few_seconds(calibrati
 
 def test_a_missing_device_exits_2_naming_it(calibration):
     vis, _ = need_m3svd()
-    line = one_line_error(live("--visible", str(vis), "--ir", "/dev/video97", "--calibration", str(calibration),
-                               timeout=30))
+    line = one_line_error(live_here("--visible", str(vis), "--ir", "/dev/video97", "--calibration",
+                                    str(calibration), timeout=30))
     assert "/dev/video97" in line and "--ir" in line
 
 
@@ -89,7 +96,7 @@ def test_frames_of_another_size_than_the_calibration_exit_2(tmp_path):
     cal = tmp_path / "cal.json"
     assert main(["calibrate", "--from-similarity", "2,0,0", "--visible-size", "640x480", "--ir-size", "320x240",
                  "--out", str(cal)]) == 0
-    line = one_line_error(live("--visible", str(vis), "--ir", str(ir), "--calibration", str(cal), timeout=60))
+    line = one_line_error(live_here("--visible", str(vis), "--ir", str(ir), "--calibration", str(cal), timeout=60))
     assert "--ir" in line and "640x480" in line and "320x240" in line
 
 
@@ -102,7 +109,8 @@ def test_a_palette_ir_stream_exits_2_saying_how_to_get_grey(tmp_path, calibratio
         ok, frame = cap.read()
         writer.write(cv2.applyColorMap(cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY), cv2.COLORMAP_INFERNO))
     writer.release()
-    line = one_line_error(live("--visible", str(vis), "--ir", str(out), "--calibration", str(calibration), timeout=60))
+    line = one_line_error(live_here("--visible", str(vis), "--ir", str(out), "--calibration", str(calibration),
+                                    timeout=60))
     assert "palette" in line.lower()
 
 
