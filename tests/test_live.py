@@ -270,9 +270,10 @@ def _panned(frames: list[np.ndarray], seed: int) -> list[np.ndarray]:
     return out
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("delay_frames", [0, 4])
-def test_the_live_lag_estimate_finds_a_known_delay_of_a_real_pair_within_one_frame(delay_frames):
+@pytest.fixture(scope="module")
+def panned_real_pair():
+    """The first 330 frames of the real pair under one camera pan, seen by both (decoded and panned once for
+    both delays below: the frames do not depend on the delay; read-only, so a test cannot spoil the next)."""
     vis_path, ir_path = need_m3svd()
     from stimuli.video import iter_frames
 
@@ -280,7 +281,18 @@ def test_the_live_lag_estimate_finds_a_known_delay_of_a_real_pair_within_one_fra
     vis = [f for f, _ in zip(iter_frames(vis_path), range(n))]
     ir = [f for f, _ in zip(iter_frames(ir_path), range(n))]
     path_seed = 3
-    vis, ir = _panned(vis, path_seed), _panned(ir, path_seed)  # one camera pan, seen by both
+    pair = _panned(vis, path_seed), _panned(ir, path_seed)  # one camera pan, seen by both
+    for frames in pair:
+        for f in frames:
+            f.setflags(write=False)
+    return pair
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("delay_frames", [0, 4])
+def test_the_live_lag_estimate_finds_a_known_delay_of_a_real_pair_within_one_frame(delay_frames, panned_real_pair):
+    vis, ir = panned_real_pair
+    n = len(vis)
     tv, ti = MotionTrack(), MotionTrack()
     rng = np.random.default_rng(0)
     for k in range(n):  # arrival stamps with 5 ms of jitter; the IR delivers moment k delay frames later
