@@ -31,10 +31,10 @@ SLOW_DATA = ("short_synth_set", "reduced_demo", "rig_set", "unseen_rig_set")
 #: nothing left. The other modules follow in their usual order. Re-measure with ``--durations=0`` when a
 #: module grows or shrinks a lot; a module missing here is only scheduled later, never left out.
 LONGEST_FIRST = (
-    "test_live_stream.py", "test_sync.py", "test_calibration_e2e.py", "test_calibration_wide.py", "test_power.py",
+    "test_future_work_example.py", "test_live_stream.py", "test_sync.py", "test_calibration_e2e.py", "test_calibration_wide.py", "test_power.py",
     "test_bad_input.py", "test_simulate.py", "test_synth.py", "test_promise.py", "test_protocol_factors.py",
     "test_annotate.py", "test_xvfb_runner.py", "test_calibration_full_set.py", "test_input_timing.py",
-    "test_annotate_x11.py", "test_runner.py", "test_live_x11.py", "test_calibration_uncertainty.py",
+    "test_annotate_x11.py", "test_factors_x11.py", "test_target_kinds.py", "test_runner.py", "test_live_x11.py", "test_calibration_uncertainty.py",
     "test_runner_resume.py", "test_frame_cache.py", "test_check.py",
 )
 
