@@ -254,8 +254,10 @@ def test_a_whole_session_typed_from_outside_loses_no_key_and_no_screen_is_skippe
             elif name.startswith(("instructions", "examples", "announce", "thanks")):
                 xdo.key("space")
             elif name.startswith("video_"):
+                # 0.3 s apart, the last ~1.3 s into the 3 s video: on a loaded machine this loop and xdotool
+                # run late, and at 0.5 s apart the last key could reach the question after the video
                 for k in ("z", "ctrl", "x", "slash"):
-                    time.sleep(0.5)
+                    time.sleep(0.3)
                     xdo.key(k)
                     marks_sent += k != "ctrl"
             elif name == "post_video:tone_confidence":
