@@ -110,6 +110,7 @@ from wisar_common.formats.schedule import SCHEDULE_FORMAT, schedule_protocol
 from wisar_common.inputs import read_versioned_json
 from stimuli.stimulus_set import TARGET_KINDS, StimulusSet, diff_files, load_targets, set_identity
 
+
 def scored_kinds(protocol: Protocol | None) -> tuple[str, ...]:
     """The target kinds ``trials.csv`` has columns for: the thesis' two (:data:`TARGET_KINDS`, always, so the
     preset's columns stay as they were), then the protocol's other ``[[targets]]`` kinds in its order."""
@@ -146,7 +147,6 @@ PRESS_COLUMNS = (
     "run", "video", "position", "display", "task", "t_s", "frame", "video_t_s", "key", "kind",
     "outcome", "target_id",
 )
-
 
 
 def with_factor_columns(columns, protocol: Protocol | None) -> list[str]:

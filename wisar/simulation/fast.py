@@ -195,14 +195,10 @@ def study_design(params: ParticipantParams, *, runs: Sequence[int], videos: Sequ
             two_pitches = len(scheduled_pitches(trial["tones"])) == 2
             two.append(two_pitches)
             # the same products, in the same order, as false_alarm_presses and tone_error_probability
-            if factors:
-                effect = params.factor_effect(factors)
-                fa_rate.append(d_level.false_alarms_per_min * t_level.false_alarm_factor * keyed
-                               * effect.false_alarm_factor)
-                tone_p.append(t_level.tone_error_prob * d_level.tone_error_factor * effect.tone_error_factor)
-            else:
-                fa_rate.append(d_level.false_alarms_per_min * t_level.false_alarm_factor * keyed)
-                tone_p.append(t_level.tone_error_prob * d_level.tone_error_factor)
+            # without extra factors the effect's factors are 1.0, and x * 1.0 is x exactly: the thesis' rates as before
+            effect = params.factor_effect(factors)
+            fa_rate.append(d_level.false_alarms_per_min * t_level.false_alarm_factor * keyed * effect.false_alarm_factor)
+            tone_p.append(t_level.tone_error_prob * d_level.tone_error_factor * effect.tone_error_factor)
             tone_base.append(d_level.tone_base(task, display=display))
             pos.append(int(trial["position"]))
             dur.append(vid.duration_s)

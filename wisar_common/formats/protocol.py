@@ -31,7 +31,8 @@ from pathlib import Path
 from typing import Any, Collection, Mapping
 
 from wisar_common.errors import InputError
-from wisar_common.formats.protocol_screens import Screens, Targets, parse_screens, parse_targets
+from wisar_common.formats.protocol_screens import (POST_VIDEO_COLUMNS, RESERVED_COLUMNS, Screens, Targets, parse_screens,
+                                                  parse_targets)
 
 PROTOCOL_FORMAT = "wisar-protocol/1"
 #: The shipped presets: name -> file beside this module.
@@ -51,10 +52,8 @@ TRAINING_CELLS = ("spread", "all")
 
 _TOP_KEYS = {"format", "name", "description", "displays", "tasks", "factors", "tones", "design", "training",
              "analysis", "questions", "screens", "targets", "keys"}
-#: responses.csv's own columns: an extra factor may not take one of these keys.
-_RESERVED_QUESTION_KEYS = {"run", "phase", "trial", "pass", "attempt", "video_id", "number", "display", "task",
-                           "missed_reported", "marked_all_confidence", "high_tones_reported", "low_tones_reported",
-                           "tone_confidence", "frames_shown", "frames_dropped", "late_max_ms", "timing_ok", "t_s"}
+#: responses.csv's own columns (its non-answer columns and the built-in answers): a factor may not take one.
+_RESPONSE_COLUMNS = frozenset(RESERVED_COLUMNS + POST_VIDEO_COLUMNS)
 _LEVEL_KEYS = {"displays": {"key", "code", "label", "colour", "mode", "fusion"},
                "tasks": {"key", "code", "label", "pitches"}}
 _DESIGN_KEYS = {"study_videos", "counterbalancing", "order", "table", "allow_unbalanced"}
@@ -658,7 +657,7 @@ def _factors(items: Any, displays, tasks, source: str) -> tuple[Factor, ...]:
             raise _err(source, where, f"expected a table, got {item!r}")
         _unknown(item, _FACTOR_KEYS, where, source)
         key = _text(item, "key", where, source)
-        if not key.isidentifier() or key in _RESERVED_FACTOR_KEYS | _RESERVED_QUESTION_KEYS:
+        if not key.isidentifier() or key in _RESERVED_FACTOR_KEYS | _RESPONSE_COLUMNS:
             raise _err(source, f"{where}.key", f"expected a new name of letters, digits and '_' (not a model term "
                        f"or a column of the session files: {sorted(_RESERVED_FACTOR_KEYS)}), got {key!r}")
         if key in seen:
