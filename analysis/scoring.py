@@ -152,12 +152,7 @@ PRESS_COLUMNS = (
 def with_factor_columns(columns, protocol: Protocol | None) -> list[str]:
     """``columns`` with a column per extra factor of ``protocol`` (``[[factors]]``: the trial's level) after
     ``task``; unchanged without factors (the thesis)."""
-    columns = list(columns)
-    keys = list(protocol.factor_keys) if protocol is not None else []
-    if not keys:
-        return columns
-    at = columns.index("task") + 1
-    return columns[:at] + keys + columns[at:]
+    return list(F.with_factors(columns, protocol.factor_keys if protocol is not None else ()))
 
 
 #: One row per session folder found (``sessions.csv``).

@@ -536,14 +536,14 @@ def power_curve(sizes: Sequence[int], *, reps: int = 1000, params=None, params_p
     engine_workers = 1 if scheduler is not None else max(1, int(jobs))
     if chunk_reps is None:
         chunk_reps = max(10, min(250, math.ceil(reps * len(sizes) / (4 * max(engine_workers, 2)) / len(sizes))))
+    factors = (*_FACTORS, *protocol.factor_keys)  # the model's factor columns, the protocol's extra ones included
+    keys = {k.kind: k.keys for k in protocol.targets.kinds}
     for n in sizes:
-        design = study_design(prm, runs=range(first_run, first_run + n), videos=videos, schedule=schedule,
-                              keys={k.kind: k.keys for k in protocol.targets.kinds})
-        tests = balanced_tests(design.trials, protocol.fixed, "run", factors=[*_FACTORS, *protocol.factor_keys])
+        design = study_design(prm, runs=range(first_run, first_run + n), videos=videos, schedule=schedule, keys=keys)
+        tests = balanced_tests(design.trials, protocol.fixed, "run", factors=list(factors))
         for start in range(0, reps, chunk_reps):
             chunks.append(PowerChunk(design, tests, responses, int(seed), start, min(reps, start + chunk_reps),
-                                     protocol.fixed, tuple(protocol.display_order),
-                                     (*_FACTORS, *protocol.factor_keys)))
+                                     protocol.fixed, tuple(protocol.display_order), factors))
     desc = f"wisar power: {len(sizes)} study sizes x {reps} studies"
     if scheduler is not None:
         results = _run_dask(chunks, scheduler, show_progress, desc)

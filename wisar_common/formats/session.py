@@ -514,6 +514,16 @@ def validate_session(data: Mapping[str, Any], path: str | os.PathLike) -> None:
                          f"reads those), got {version!r}; a newer wisar wrote it: analyse it with that version")
 
 
+def with_factors(columns, factor_keys) -> tuple[str, ...]:
+    """``columns`` with the extra factors' columns (``factor_keys``: the trial's level of each) after ``task``,
+    where every file of a session and of the analysis puts them; unchanged without factors."""
+    columns, factor_keys = tuple(columns), tuple(factor_keys)
+    if not factor_keys:
+        return columns
+    at = columns.index("task") + 1
+    return columns[:at] + factor_keys + columns[at:]
+
+
 def responses_format(questions=(), factors=()) -> CsvFormat:
     """responses.csv's format with a protocol's post-video questions (their keys) as extra columns before ``t_s``
     and its extra factors (their keys: the trial's level, text) after ``task``.
@@ -525,8 +535,7 @@ def responses_format(questions=(), factors=()) -> CsvFormat:
     factor_keys = tuple(f.key if hasattr(f, "key") else str(f) for f in factors)
     if not keys and not factor_keys:
         return RESPONSES_CSV
-    at = RESPONSE_COLUMNS.index("task") + 1
-    columns = RESPONSE_COLUMNS[:at] + factor_keys + RESPONSE_COLUMNS[at:]
+    columns = with_factors(RESPONSE_COLUMNS, factor_keys)
     return CsvFormat(RESPONSES_CSV.filename, columns[:-1] + keys + columns[-1:],
                      RESPONSES_CSV.numeric + keys, RESPONSES_CSV.fsync)
 
