@@ -145,15 +145,6 @@ def tone_announcement(screens: Screens, pitches) -> tuple[str, tuple[str, ...]]:
     return screens.announce_title, screens.announcement(len(tuple(pitches)))
 
 
-def post_video_questions(screens: Screens, task: str, pitches) -> tuple[tuple[str, str, int], ...]:
-    """The post-video numeric questions of ``[screens.post_video]``: (field, question, maximum) in the order asked.
-
-    ``field`` is the responses.csv column (a built-in answer column, or one of the protocol's own). ``pitches`` as in :func:`tone_announcement`: which
-    questions a task gets is the protocol's (the thesis: tone questions for a task with tones only).
-    """
-    return tuple((q.key, q.text, q.max) for q in screens.post_video_for(task, len(tuple(pitches))))
-
-
 #: Keys that go back a page on the instruction pages.
 BACK_KEYS = ("backspace", "left")
 

@@ -115,13 +115,16 @@ def test_typed_numbers_come_back(value):
 
 
 def test_post_video_questions_ask_low_tones_only_in_the_two_tone_task():
-    two = [f for f, _, _ in forms.post_video_questions(TS.SCREENS, "two_tone", ("high", "low"))]
-    one = [f for f, _, _ in forms.post_video_questions(TS.SCREENS, "one_tone", ("high",))]
+    def asked(task, n_pitches):  # what the runner asks after a video of ``task``: (column, question, maximum)
+        return tuple((q.key, q.text, q.max) for q in TS.SCREENS.post_video_for(task, n_pitches))
+
+    two = [f for f, _, _ in asked("two_tone", 2)]
+    one = [f for f, _, _ in asked("one_tone", 1)]
     assert two == ["missed_reported", "marked_all_confidence", "high_tones_reported", "low_tones_reported",
                    "tone_confidence"]
     assert one == ["missed_reported", "marked_all_confidence", "high_tones_reported", "tone_confidence"]
-    assert dict((f, m) for f, _, m in forms.post_video_questions(TS.SCREENS, "one_tone", ("high",)))["tone_confidence"] == 4
-    assert forms.post_video_questions(TS.SCREENS, "silent", ()) == (
+    assert dict((f, m) for f, _, m in asked("one_tone", 1))["tone_confidence"] == 4
+    assert asked("silent", 0) == (
         ("missed_reported", "How many objects do you feel you saw but did not mark?", 99),
         ("marked_all_confidence", "How confident are you that you marked all of the objects in the video? "
                                   "(0 = very confident, 4 = not confident at all)", 4))
