@@ -107,20 +107,6 @@ class IterativeOptions:
         0.45 px off the pixel centres: 0.012-0.062 px RMS with the nearer-line rule, 0-0.033 px
         without the junctions; on the 28 benchmark sets, with the bands above, the median rotation
         error fell from 0.022 to 0.016 deg and the median W error from 0.17 to 0.14 px.)
-    stop_on_predicted : bool
-        Stop the rounds also when the movement the next round is expected to make (this round's
-        times the ratio of the last two rounds' movements, the window rounds' for the first
-        whole-wire round) is below the tolerance: that round would only confirm the convergence.
-        On the default 20-pair set, with two window rounds (``window_tol_px`` 0.02), the window
-        rounds move 0.11 then 0.007 px (a ratio of 0.06) and
-        the whole wires 0.024 px, so their second round (0.001 px, some 10 % of a calibration's CPU)
-        is left out. False (default): every stage runs until a round moves less than the
-        tolerance. Not the default: the second whole-wire round moves the crossings by only
-        0.001 px, but the lens fitted to them by more than that suggests; on the benchmark's 12 sets
-        (``--mount default|a|b|widest --pairs 16 --seeds 0,1,2``) leaving it out moved Mount A seed
-        0's IR principal point error from 0.047 to 0.057 px (21 %; every other figure within 9 %).
-        With one window round (``window_tol_px`` 1 px, the default) it has no window rounds' ratio
-        to go by, so it changes nothing before the whole wires' own second round.
     """
 
     max_rounds: int = 6
@@ -136,7 +122,6 @@ class IterativeOptions:
     band_visible_px: float = 1.75
     band_ir_px: float = 2.25
     exclude_junctions: bool = True
-    stop_on_predicted: bool = False
 
 
 def _neighbour_distances(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

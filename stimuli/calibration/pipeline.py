@@ -588,12 +588,12 @@ def _calibrate_folder(rig_dir, *, rows: int, cols: int, spacing_m: float, exclud
     obj = _object_points(rows, cols, spacing_m)
     cams = _fit_cameras(pairs, obj, sizes, rows, cols, rig_dir, options,
                         reject=options.points_method != "iterative")
-    rounds, contraction = 0, None
+    rounds = 0
     it = options.iterative
     if options.points_method == "iterative":
         # the pairs are judged on the per-window crossings: a whole wire (a cubic over the rig) would
         # smooth away a local bend that no lens makes and hide a bad pair from the residual rule
-        rounds, contraction = _iterate_control_points(pairs, obj, sizes, rows, cols, spacing_m, rig_dir, options, cams,
+        rounds = _iterate_control_points(pairs, obj, sizes, rows, cols, spacing_m, rig_dir, options, cams,
                                          it=replace(it, wire_degree=0, final_wire_degree=0,
                                                     tol_px=max(it.tol_px, it.window_tol_px) if it.wire_degree > 0
                                                     else it.tol_px), capture_first=True,
@@ -602,11 +602,8 @@ def _calibrate_folder(rig_dir, *, rows: int, cols: int, spacing_m: float, exclud
     cams = _leave_out_by_residual(pairs, obj, sizes, rows, cols, rig_dir, options, cams, pool)
     if options.points_method == "iterative" and it.wire_degree > 0:
         # then the whole wires, on the pairs kept, from the converged windows' model
-        # (the windows' contraction predicts the whole wires' next movement)
-        more, _ = _iterate_control_points(pairs, obj, sizes, rows, cols, spacing_m, rig_dir, options, cams, it=it,
-                                          capture_first=False, show_progress=show_progress, pool=pool,
-                                          contraction=contraction)
-        rounds += more
+        rounds += _iterate_control_points(pairs, obj, sizes, rows, cols, spacing_m, rig_dir, options, cams, it=it,
+                                          capture_first=False, show_progress=show_progress, pool=pool)
         cams = _fit_cameras(pairs, obj, sizes, rows, cols, rig_dir, options)
     for p in pairs:
         p.weights.clear()
@@ -887,31 +884,19 @@ def _fit_cameras(pairs, obj, sizes, rows, cols, rig_dir, options: CalibrationOpt
 
 def _iterate_control_points(pairs, obj, sizes, rows, cols, spacing_m, rig_dir, options: CalibrationOptions,
                             cams: dict, *, it: IterativeOptions, capture_first: bool,
-                            show_progress: bool = False, pool: PairWorkers | None = None,
-                            contraction: float | None = None) -> tuple[int, float | None]:
+                            show_progress: bool = False, pool: PairWorkers | None = None) -> int:
     """Fronto-parallel refinement rounds (``stimuli.calibration.iterative``) with the options ``it``
     (its ``wire_degree``: 0 windows round each crossing, > 0 whole wires) until the crossings move
     less than ``it.tol_px`` (RMS), then one round with whole wires of ``it.final_wire_degree`` when
     that is > 0; ``capture_first``: the first round starts with the wide capture band (the model
     may still be pixels off); ``pool``: the processes that own the pairs (default: this one).
-
-    With ``it.stop_on_predicted`` the rounds also stop when the movement the next round would make,
-    this round's RMS movement times ``contraction`` (the ratio of the last two rounds' movements;
-    from an earlier call until this one has two rounds of its own), is below ``it.tol_px``: the
-    rounds converge geometrically, so that round would only confirm the convergence.
-
-    Returns
-    -------
-    rounds : int
-    contraction : float or None
-        The ratio of the last two rounds' RMS movements (``contraction`` when fewer than two rounds ran).
-    """
+    Returns the number of rounds."""
     # each camera's E-M options in these rounds: its own, with the rig-plane band when one is set
     refine = {cam: replace(ropts, band_px=band) if band > 0 else ropts
               for cam, ropts, band in (("visible", options.refine_visible, it.band_visible_px),
                                        ("ir", options.refine_ir, it.band_ir_px))}
     fin = replace(it, wire_degree=it.final_wire_degree)
-    rnd, final, last = 0, False, None
+    rnd, final = 0, False
     while True:
         rnd += 1
         moved = []
@@ -937,16 +922,11 @@ def _iterate_control_points(pairs, obj, sizes, rows, cols, spacing_m, rig_dir, o
         models = {cam: "k1k2k3" if cams[cam][3] else "k1k2" for cam in ("visible", "ir")}
         cams.update(_fit_cameras(pairs, obj, sizes, rows, cols, rig_dir, options, models=models))
         if final:
-            return rnd, contraction
+            return rnd
         step = np.concatenate(moved) if moved else np.zeros(1)
-        rms = float(np.sqrt(np.mean(step ** 2)))
-        if last is not None and last > 0:
-            contraction = rms / last
-        last = rms
-        predicted = it.stop_on_predicted and contraction is not None and rms * contraction < it.tol_px
-        if rms < it.tol_px or predicted or rnd >= it.max_rounds:
+        if float(np.sqrt(np.mean(step ** 2))) < it.tol_px or rnd >= it.max_rounds:
             if it.final_wire_degree <= 0:
-                return rnd, contraction
+                return rnd
             final = True
 
 
