@@ -304,6 +304,35 @@ def wire_coverage(rays: np.ndarray, R_rig: np.ndarray, t_rig: np.ndarray, rig: R
     """
     R_rig = np.asarray(R_rig, dtype=np.float32)
     t_rig = np.asarray(t_rig, dtype=np.float32)
+    S = supersample
+    H, W = rays.shape[:2]
+    # Written by hand in bands of rows (not one numpy pass over the whole image per step): the twenty-odd
+    # element-wise steps below then work on arrays that stay in the CPU's cache (a band of 16 pixel rows is
+    # at most a few MB) rather than streaming 20-40 MB arrays from memory for each. Every sub-pixel's value
+    # is computed by the same operations as over the whole image (the row gradient's neighbours come from
+    # a one-row halo), so the coverage is bit for bit the same whatever the band height.
+    band = S * _BAND_PIXEL_ROWS
+    cov = np.empty((H // S, W // S), dtype=np.float32)
+    for r0 in range(0, H, band):
+        r1 = min(H, r0 + band)
+        h0, h1 = max(0, r0 - 1), min(H, r1 + 1)
+        part = _coverage_rows(rays[h0:h1], R_rig, t_rig, rig, wire_width_m=wire_width_m, profile=profile,
+                              psf_sigma_px=psf_sigma_px, supersample=S)[r0 - h0:r0 - h0 + (r1 - r0)]
+        cov[r0 // S:r1 // S] = part.reshape((r1 - r0) // S, S, W // S, S).mean(axis=(1, 3))
+    return cov
+
+
+#: Pixel rows of one band of :func:`wire_coverage`.
+_BAND_PIXEL_ROWS = 16
+
+
+def _coverage_rows(rays: np.ndarray, R_rig: np.ndarray, t_rig: np.ndarray, rig: RigGeometry, *,
+                   wire_width_m: float, profile: str, psf_sigma_px: float, supersample: int) -> np.ndarray:
+    """Wire coverage of every sub-pixel of ``rays`` (rows of the ray map, shape (h, W*S, 2)), float32 (h, W*S).
+
+    The first and last rows take their row gradient one-sided (as at an image's edge): the caller passes a
+    row more on each side than it keeps, except at the image's own edges.
+    """
     n = R_rig[:, 2]
     dx, dy = rays[..., 0], rays[..., 1]
     denom = n[0] * dx + n[1] * dy + n[2]
@@ -350,9 +379,8 @@ def wire_coverage(rays: np.ndarray, R_rig: np.ndarray, t_rig: np.ndarray, rig: R
         cov_horizontal = _profile_value(v - iv * s, fv, wire_width_m, profile) * ((u >= u_lo) & (u <= u_hi))
     # the wires in front of each other: where they cross the blurred bands multiply (for wires crossing at
     # right angles in the image the product of the two blurred bands is the blurred crossing exactly)
-    cov = cov_vertical + cov_horizontal - cov_vertical * cov_horizontal
-    H, W = cov.shape
-    return cov.reshape(H // S, S, W // S, S).mean(axis=(1, 3)).astype(np.float32)
+    return cov_vertical + cov_horizontal - cov_vertical * cov_horizontal
+
 
 
 def _smooth_noise(rng: np.random.Generator, size: tuple[int, int], scale_px: float) -> np.ndarray:
