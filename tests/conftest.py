@@ -39,6 +39,22 @@ LONGEST_FIRST = (
 )
 
 
+def pytest_xdist_auto_num_workers(config):
+    """``-n auto``: one worker more than the usable cores.
+
+    About a third of the whole suite's worker time is spent waiting on a real clock, not computing: the
+    sessions in a real X11 window play their videos in real time and wait for the keys typed into them, and
+    the live tests wait on their streams (measured on 2 cores: 1055 worker-seconds of tests for 763 CPU-seconds).
+    With one worker per core the core of a waiting worker stands idle; one worker more keeps both busy. The
+    real-time tests hold with it, as they must on any loaded machine: the runner's loop sleeps between frames
+    and the scheduler wakes a sleeper ahead of the CPU-bound workers. The fast suite (``-m "not slow"``) has
+    none of those and keeps one worker per core (a worker more would only collect the suite once more).
+    """
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    fast_only = "not slow" in (config.getoption("markexpr", "") or "")  # the fast suite waits on no real clock
+    return cores if fast_only else cores + 1
+
+
 def pytest_configure(config):
     if hasattr(config.option, "loadscopereorder"):  # pytest-xdist: keep the order below, not "most tests first"
         config.option.loadscopereorder = False
@@ -57,14 +73,15 @@ def pytest_collection_modifyitems(config, items):
 
 
 @pytest.fixture(scope="session", autouse=True)
-def _remembered_ray_maps():
+def _remembered_ray_maps(data_cache):
     """Every in-process rig render of the run reuses the cameras' ray maps (tests/helpers/rigsets.py
-    ``RayMapCache``: the same arrays, computed once per camera and supersampling)."""
+    ``RayMapCache``: the same arrays, computed once per camera and supersampling in the whole run and
+    shared by the workers through the data cache's folder)."""
     import stimuli.synthetic.rig as rig
     from tests.helpers.rigsets import RayMapCache
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(rig, "_ray_map", RayMapCache(rig._ray_map))
+        mp.setattr(rig, "_ray_map", RayMapCache(rig._ray_map, store=data_cache.root / "ray-maps"))
         yield rig._ray_map
 
 

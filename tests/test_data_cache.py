@@ -55,6 +55,44 @@ def test_two_workers_asking_at_once_make_an_item_once_and_both_get_it(tmp_path):
     assert folder.is_relative_to(tmp_path / "data-cache")  # the run's root, not a worker's own folder
 
 
+def _ray_map_worker(store: str, queue) -> None:
+    import numpy as np
+
+    import stimuli.synthetic.rig as rig
+    from stimuli.synthetic.mount import Camera
+    from tests.helpers.rigsets import RayMapCache
+
+    compute = getattr(rig._ray_map, "compute", rig._ray_map)  # the renderer's own, under the session's cache
+    cache = RayMapCache(compute, store=Path(store))
+    K = np.array([[60.0, 0, 31.5], [0, 60, 23.5], [0, 0, 1]])
+    rays = cache(Camera(image_size=(64, 48), K=K, dist=np.array([-0.3, 0.05, 0, 0, 0])), 3)
+    queue.put((cache.computed, rays.tobytes(), rays.shape, rays.flags.writeable))
+
+
+def test_two_workers_share_a_ray_map_one_computes_it_and_the_other_reads_the_same_array(tmp_path):
+    import numpy as np
+
+    import stimuli.synthetic.rig as rig
+    from stimuli.synthetic.mount import Camera
+
+    ctx = mp.get_context("fork")
+    queue = ctx.Queue()
+    procs = [ctx.Process(target=_ray_map_worker, args=(str(tmp_path / "ray-maps"), queue)) for _ in range(2)]
+    for p in procs:
+        p.start()
+    got = [queue.get(timeout=60) for _ in procs]
+    for p in procs:
+        p.join(timeout=30)
+        assert p.exitcode == 0
+    assert sorted(c for c, *_ in got) == [0, 1]  # one computed it, the other read what it wrote
+    compute = getattr(rig._ray_map, "compute", rig._ray_map)
+    K = np.array([[60.0, 0, 31.5], [0, 60, 23.5], [0, 0, 1]])
+    oracle = compute(Camera(image_size=(64, 48), K=K, dist=np.array([-0.3, 0.05, 0, 0, 0])), 3)
+    for _, data, shape, writeable in got:
+        assert shape == oracle.shape and data == oracle.tobytes() and not writeable
+    assert [p.suffix for p in (tmp_path / "ray-maps").iterdir() if p.suffix != ".lock"] == [".npy"]  # no tmp left
+
+
 def test_other_parameters_are_another_item_and_a_repeat_request_is_not_made_again(tmp_path, monkeypatch):
     monkeypatch.delenv("PYTEST_XDIST_WORKER", raising=False)
     assert shared_root(_Factory(tmp_path)) == tmp_path  # no xdist: the session's own base folder

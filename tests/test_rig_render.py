@@ -165,29 +165,27 @@ def test_the_blurred_wire_profile_is_the_profile_convolved_with_the_point_spread
     assert np.abs(got - expect).max() < 2e-4
 
 
-@pytest.mark.parametrize("mount_name, profile, psf, S", [("default", "flat", 0.5, 4), ("default", "round", 0.9, 6),
-                                                         ("widest", "gaussian", 0.6, 3), ("a", "flat", 0.0, 5),
-                                                         ("b", "round", 0.0, 1)])
-def test_coverage_in_bands_of_rows_is_bit_for_bit_the_whole_image_computation(monkeypatch, mount_name, profile,
-                                                                               psf, S):
+@pytest.mark.parametrize("k1, profile, psf, S", [(-0.11, "flat", 0.5, 4), (-0.24, "round", 0.9, 6),
+                                                 (-0.4, "gaussian", 0.6, 3), (-0.22, "flat", 0.0, 5),
+                                                 (0.0, "round", 0.0, 1)])
+def test_coverage_in_bands_of_rows_is_bit_for_bit_the_whole_image_computation(monkeypatch, k1, profile, psf, S):
     # the oracle: one band holding the whole image, which is the element-wise computation over the whole
-    # image at once (no halo rows, np.gradient's own one-sided edges)
+    # image at once (no halo rows, np.gradient's own one-sided edges); a small camera (120 rows: 8 bands of
+    # 16) with the barrel distortion of the mount presets, the rig tilted on all three axes
     import stimuli.synthetic.rig as rig
-    from stimuli.synthetic.mount import mount_preset
+    from stimuli.synthetic.mount import rotation_from_euler_deg
 
-    mount = DEFAULT_MOUNT if mount_name == "default" else mount_preset(mount_name)
-    geometry = RigGeometry(wire_extension_m=0.05, wire_width_visible_m=0.003, wire_width_ir_m=0.004)
-    pose = rig.sample_pose(np.random.default_rng(S), mount, geometry, rig.PoseRange(corner_frac=0.5))
-    for cam, R, t, width in ((mount.visible, pose["R"], pose["t_m"], 0.003),
-                             (mount.ir, mount.R_ir_to_visible.T @ pose["R"],
-                              mount.R_ir_to_visible.T @ (pose["t_m"] - mount.t_ir_to_visible_m), 0.004)):
-        rays = _ray_map(cam, S)
-        banded = wire_coverage(rays, R, t, geometry, supersample=S, wire_width_m=width, profile=profile,
-                               psf_sigma_px=psf)
-        monkeypatch.setattr(rig, "_BAND_PIXEL_ROWS", 10 ** 6)
-        whole = wire_coverage(rays, R, t, geometry, supersample=S, wire_width_m=width, profile=profile,
-                              psf_sigma_px=psf)
-        monkeypatch.undo()
-        assert banded.dtype == whole.dtype == np.float32 and banded.shape == whole.shape == cam.image_size[::-1]
-        assert whole.max() > 0.3  # the wires are there
-        assert np.array_equal(banded.view(np.uint32), whole.view(np.uint32))
+    cam = Camera(image_size=(160, 120), K=np.array([[150.0, 0, 79.5], [0, 150, 59.5], [0, 0, 1]]),
+                 dist=np.array([k1, 0.4 * abs(k1), 0.0005, -0.0004, 0.0]))
+    geometry = RigGeometry(wire_extension_m=0.05, wire_width_visible_m=0.006, wire_width_ir_m=0.008)
+    R = rotation_from_euler_deg(12.0, -18.0, 6.0)
+    t = np.array([0.0, 0.0, 1.4]) - R @ np.array([0.4, 0.3, 0.0])  # the rig's centre 1.4 m ahead
+    rays = _ray_map(cam, S)
+    banded = wire_coverage(rays, R, t, geometry, supersample=S, wire_width_m=0.006, profile=profile,
+                           psf_sigma_px=psf)
+    monkeypatch.setattr(rig, "_BAND_PIXEL_ROWS", 10 ** 6)
+    whole = wire_coverage(rays, R, t, geometry, supersample=S, wire_width_m=0.006, profile=profile,
+                          psf_sigma_px=psf)
+    assert banded.dtype == whole.dtype == np.float32 and banded.shape == whole.shape == (120, 160)
+    assert whole.max() > 0.3 and (whole > 0.05).mean() > 0.02  # the wires are there
+    assert np.array_equal(banded.view(np.uint32), whole.view(np.uint32))

@@ -382,7 +382,6 @@ def _coverage_rows(rays: np.ndarray, R_rig: np.ndarray, t_rig: np.ndarray, rig: 
     return cov_vertical + cov_horizontal - cov_vertical * cov_horizontal
 
 
-
 def _smooth_noise(rng: np.random.Generator, size: tuple[int, int], scale_px: float) -> np.ndarray:
     """Zero-mean, unit-std smooth noise of shape (h, w) with features of about ``scale_px``."""
     w, h = size

@@ -37,20 +37,48 @@ def render_unseen_set(out: Path, *, mount: str, pairs: int, seed: int, rows: int
 
 
 class RayMapCache:
-    """``stimuli.synthetic.rig._ray_map`` remembered per (camera, supersampling) for the test run's process.
+    """``stimuli.synthetic.rig._ray_map`` remembered per (camera, supersampling) for the test run.
 
     Every ``render_rig_set`` call computes the undistorted ray of every sub-pixel of both cameras first
     (``cv2.undistortPoints`` over 2-5 million points: 1-2 s of CPU for the default mount), and the tests
     render many small sets with the same cameras. The map depends on the camera's size, K and distortion
     and on the supersampling alone, so the same array serves every later call; it is handed out read-only
     (a caller that wrote into it would fail, not change the next render). At most ``size`` maps are kept
-    (the largest are about 40 MB), the least recently used dropped first.
+    in memory (the largest are about 40 MB), the least recently used dropped first.
+
+    With ``store`` (a folder every worker of the run sees: the run's data cache) a map is also written there
+    as ``.npy`` the first time any worker computes it, under an exclusive file lock, and the other workers
+    read it (about 20 ms for the largest) instead of computing it again.
     """
 
-    def __init__(self, compute, size: int = 6) -> None:
-        self.compute, self.size = compute, size
+    def __init__(self, compute, size: int = 6, store: Path | None = None) -> None:
+        self.compute, self.size, self.store = compute, size, store
         self.maps: dict[tuple, object] = {}
-        self.computed = 0  # maps made (the others were remembered): for the cache's own test
+        self.computed = 0  # maps made by this process (the others were remembered or read): for the cache's test
+
+    def _make(self, key: tuple, camera, supersample: int):
+        if self.store is None:
+            self.computed += 1
+            return self.compute(camera, supersample)
+        import fcntl
+        import hashlib
+        import os
+
+        import numpy as np
+
+        self.store.mkdir(parents=True, exist_ok=True)
+        stem = self.store / hashlib.sha256(repr(key).encode("utf-8")).hexdigest()[:20]
+        path = stem.with_suffix(".npy")
+        with open(stem.with_suffix(".lock"), "a+b") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)  # released on close, or when a crashed process exits
+            if path.exists():
+                return np.load(path)
+            rays = self.compute(camera, supersample)
+            self.computed += 1
+            tmp = stem.with_suffix(f".{os.getpid()}.tmp.npy")
+            np.save(tmp, rays)
+            os.replace(tmp, path)
+            return rays
 
     def __call__(self, camera, supersample: int):
         import numpy as np
@@ -59,9 +87,8 @@ class RayMapCache:
                np.asarray(camera.dist, float).tobytes(), int(supersample))
         rays = self.maps.pop(key, None)
         if rays is None:
-            rays = self.compute(camera, supersample)
+            rays = self._make(key, camera, supersample)
             rays.setflags(write=False)
-            self.computed += 1
             while len(self.maps) >= self.size:
                 self.maps.pop(next(iter(self.maps)))
         self.maps[key] = rays  # last: the most recently used
