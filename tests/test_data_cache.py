@@ -37,16 +37,22 @@ def _worker(run_root: str, worker: str, queue) -> None:
     queue.put((worker, item["pid"], str(item["folder"]), list(cache.made)))
 
 
-def test_two_workers_asking_at_once_make_an_item_once_and_both_get_it(tmp_path):
+def _in_processes(target, args: list[tuple], timeout_s: float = 60) -> list:
+    """Run ``target(*a, queue)`` for each ``a`` of ``args`` in forked processes at once; what each put in the queue."""
     ctx = mp.get_context("fork")
     queue = ctx.Queue()
-    procs = [ctx.Process(target=_worker, args=(str(tmp_path), w, queue)) for w in ("gw0", "gw1")]
+    procs = [ctx.Process(target=target, args=(*a, queue)) for a in args]
     for p in procs:
         p.start()
-    got = [queue.get(timeout=30) for _ in procs]
+    got = [queue.get(timeout=timeout_s) for _ in procs]
     for p in procs:
         p.join(timeout=30)
         assert p.exitcode == 0
+    return got
+
+
+def test_two_workers_asking_at_once_make_an_item_once_and_both_get_it(tmp_path):
+    got = _in_processes(_worker, [(str(tmp_path), w) for w in ("gw0", "gw1")], timeout_s=30)
     makers = [w for w, _, _, made in got if made == ["item"]]
     assert len(makers) == 1  # one worker made it, the other waited and loaded it
     assert len({pid for _, pid, _, _ in got}) == 1 and len({folder for _, _, folder, _ in got}) == 1
@@ -75,15 +81,7 @@ def test_two_workers_share_a_ray_map_one_computes_it_and_the_other_reads_the_sam
     import stimuli.synthetic.rig as rig
     from stimuli.synthetic.mount import Camera
 
-    ctx = mp.get_context("fork")
-    queue = ctx.Queue()
-    procs = [ctx.Process(target=_ray_map_worker, args=(str(tmp_path / "ray-maps"), queue)) for _ in range(2)]
-    for p in procs:
-        p.start()
-    got = [queue.get(timeout=60) for _ in procs]
-    for p in procs:
-        p.join(timeout=30)
-        assert p.exitcode == 0
+    got = _in_processes(_ray_map_worker, [(str(tmp_path / "ray-maps"),)] * 2)
     assert sorted(c for c, *_ in got) == [0, 1]  # one computed it, the other read what it wrote
     compute = getattr(rig._ray_map, "compute", rig._ray_map)
     K = np.array([[60.0, 0, 31.5], [0, 60, 23.5], [0, 0, 1]])
