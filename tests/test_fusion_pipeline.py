@@ -4,6 +4,7 @@ fuse() on the full remap and, on real frames, against Eq. 2.5/2.6 computed
 exactly (bilinear warp in float64, colorsys HSV), and the presentation frames."""
 
 import colorsys
+import dataclasses
 
 import cv2
 import numpy as np
@@ -445,3 +446,36 @@ def test_a_hot_pixel_in_the_far_corner_of_a_box_larger_than_the_kernel_makes_its
         ir[y1 - 1, x1 - 1] = 255
         ty, tx = divmod(i, ntx)
         assert p.hot_region(ir)[ty * th:(ty + 1) * th, tx * tw:(tx + 1) * tw].all(), i
+
+
+def test_pipelines_of_the_same_cameras_share_one_read_only_geometry_that_fuses_as_a_new_one(monkeypatch):
+    import stimuli.fusion.geometry as geometry
+    from stimuli.synthetic.mount import mount_preset
+
+    monkeypatch.setattr(geometry, "_GEOMETRIES", {})
+    first, second = calibration_of(DEFAULT_MOUNT), calibration_of(DEFAULT_MOUNT)  # equal, not the same object
+    second.extra["note"] = "another file of the same mount"
+    a, b = FramePipeline(first), FramePipeline(second, threshold=200, alpha=0.5)
+    assert a._geo is b._geo and len(geometry._GEOMETRIES) == 1
+    assert a.calibration is first and b.calibration is second and b.replace(alpha=0.2).calibration is second
+    with pytest.raises(ValueError, match="read-only"):
+        a._geo.map_x[0, 0] = 0.0
+    # another W, another undistortion or other cameras: geometries of their own
+    moved = dataclasses.replace(first, W_ir_to_visible=first.W_ir_to_visible @ np.array([[1, 0, 0.5], [0, 1, 0],
+                                                                                           [0, 0, 1.0]]))
+    others = [FramePipeline(moved), FramePipeline(first, undistort_visible=True),
+              FramePipeline(calibration_of(mount_preset("widest")))]
+    assert len({id(p._geo) for p in [a, *others]}) == 4
+    assert not np.array_equal(others[0]._geo.map_x, a._geo.map_x)
+    # the oracle: a geometry built anew for each pipeline (no sharing) gives the same frames, bit for bit
+    rng = np.random.default_rng(31)
+    vis = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    ir = random_ir(rng, (320, 240), "blobs")
+    shared = [(p.fused(vis, ir), p.aligned_ir(ir)) for p in (a, b, others[0])]
+    fresh = []
+    for cal, options in ((first, {}), (second, dict(threshold=200, alpha=0.5)), (moved, {})):
+        monkeypatch.setattr(geometry, "_GEOMETRIES", {})  # nothing remembered: this pipeline builds its own
+        fresh.append(FramePipeline(cal, **options))
+    assert fresh[0]._geo is not a._geo
+    for (fused, aligned), p in zip(shared, fresh):
+        assert np.array_equal(fused, p.fused(vis, ir)) and np.array_equal(aligned, p.aligned_ir(ir))

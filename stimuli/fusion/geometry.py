@@ -24,7 +24,9 @@ skip the tiles that cannot be hot.
 
 from __future__ import annotations
 
+import hashlib
 import math
+import threading
 from dataclasses import dataclass
 
 import cv2
@@ -193,6 +195,58 @@ def _build_geometry(cal: Calibration, undistort_visible: bool,
                      vis_map_x=vmx, vis_map_y=vmy, ir_undist_x=imx, ir_undist_y=imy, tile=(tw, th),
                      tiles=(ntx, nty), tile_map_x=cut(map_x), tile_map_y=cut(map_y), tile_rows=tile_rows,
                      strips=tuple(strips), box_index=box_index, calibration=cal)
+
+
+#: Geometries this process has built, by what they are made of (:func:`_geometry_key`), the most recently
+#: used last. A geometry is only read once built (its arrays are made read-only), so pipelines of the same
+#: cameras and W share one: a session's threshold tallies and its display, the many sessions of one
+#: simulation. The maps take 0.1-0.3 s for 640x480 (cv2.undistortPoints over every visible pixel), a few
+#: seconds for 4K. At most :data:`_GEOMETRIES_KEPT` are kept (about 6 MB each at 640x480, some 150 MB at
+#: 4K): a live window's base mount and its latest refinement. The lock guards the dict (a live window
+#: refines in a thread of its own); a geometry is built outside it.
+_GEOMETRIES: dict[bytes, _Geometry] = {}
+_GEOMETRIES_KEPT = 2
+_GEOMETRIES_LOCK = threading.Lock()
+
+
+def _geometry_key(cal: Calibration, undistort_visible: bool, tile_ir_px: tuple[int, int]) -> bytes:
+    """What a geometry is made of: both cameras' size, K and distortion, W, the undistortion and the tiles."""
+    parts = [repr((tuple(int(v) for v in cal.visible.image_size), tuple(int(v) for v in cal.ir.image_size),
+                   bool(undistort_visible), tuple(int(v) for v in tile_ir_px))).encode()]
+    for a in (cal.visible.K, cal.visible.dist, cal.ir.K, cal.ir.dist, cal.W_ir_to_visible):
+        a = np.asarray(a, dtype=np.float64)
+        parts += [repr(a.shape).encode(), a.tobytes()]
+    return hashlib.sha256(b"|".join(parts)).digest()
+
+
+def geometry_for(cal: Calibration, undistort_visible: bool,
+                 tile_ir_px: tuple[int, int] = _TILE_IR_PIXELS) -> _Geometry:
+    """:func:`_build_geometry` of ``cal``, built once per process for the same cameras and W (read-only arrays).
+
+    Raises
+    ------
+    ValueError
+        If ``cal`` is not a :class:`~wisar_common.formats.calibration.Calibration`.
+    """
+    if not isinstance(cal, Calibration):
+        return _build_geometry(cal, undistort_visible, tile_ir_px)  # its error message
+    key = _geometry_key(cal, undistort_visible, tile_ir_px)
+    with _GEOMETRIES_LOCK:
+        geo = _GEOMETRIES.pop(key, None)
+        if geo is not None:
+            _GEOMETRIES[key] = geo  # the most recently used
+            return geo
+    geo = _build_geometry(cal, undistort_visible, tile_ir_px)
+    for a in (geo.map_x, geo.map_y, geo.vis_map_x, geo.vis_map_y, geo.ir_undist_x, geo.ir_undist_y,
+              geo.tile_map_x, geo.tile_map_y, geo.tile_rows, geo.box_index):
+        if a is not None:
+            a.setflags(write=False)
+    with _GEOMETRIES_LOCK:
+        _GEOMETRIES.pop(key, None)  # another thread may have built it meanwhile: keep one
+        while _GEOMETRIES and len(_GEOMETRIES) >= _GEOMETRIES_KEPT:
+            _GEOMETRIES.pop(next(iter(_GEOMETRIES)))
+        _GEOMETRIES[key] = geo
+    return geo
 
 
 def _ir_maps(cal: Calibration, undistort_visible: bool) -> tuple[np.ndarray, np.ndarray]:

@@ -21,7 +21,7 @@ from wisar_common.formats.calibration import Calibration
 from stimuli.fusion.equations import (_check_bgr, _packed_table, _prepare_out, _same_or_separate, _scene_hot,
                                       as_grey, frame_statistics, scene_statistics, scene_threshold,
                                       threshold_for_frame)
-from stimuli.fusion.geometry import _build_geometry, _ir_max_radius, _shown, _shown_to_ir
+from stimuli.fusion.geometry import _ir_max_radius, _shown, _shown_to_ir, geometry_for
 from stimuli.fusion.settings import (THESIS_FUSION, ThresholdSpec, _check_alpha, _check_hue, celsius_threshold,
                                      global_parameters, parse_threshold, scene_parameters)
 from stimuli.fusion.tiles import _HotTileFuser
@@ -56,8 +56,9 @@ class FramePipeline:
 
     Notes
     -----
-    The maps are computed once, here (about 0.1 s for 640x480, a few seconds
-    for 4K). A pipeline keeps work buffers: use one pipeline per thread.
+    The maps are computed by the first pipeline of a process with these cameras
+    and W (about 0.1 s for 640x480, a few seconds for 4K); later ones share
+    them, read-only. A pipeline keeps work buffers: use one pipeline per thread.
     Methods accept the raw IR frame as (h, w) grey or (h, w, 3) BGR uint8,
     or (h, w) uint16 counts with ``ir_input``. A scene threshold over N > 1
     frames keeps the last N frames' statistics, updated by :meth:`fused`
@@ -72,7 +73,8 @@ class FramePipeline:
         self._hue_deg = _check_hue(hue_deg)
         self._ir_input = ir_input
         self._check_threshold_input()
-        self._geo = _build_geometry(calibration, bool(undistort_visible))
+        self._geo = geometry_for(calibration, bool(undistort_visible))  # built once per process per mount
+        self._calibration = calibration
         self._init_runtime()
 
     def _check_threshold_input(self) -> None:
@@ -103,6 +105,7 @@ class FramePipeline:
         new._ir_input = self._ir_input
         new._check_threshold_input()
         new._geo = self._geo
+        new._calibration = self._calibration
         new._init_runtime()
         return new
 
@@ -202,7 +205,7 @@ class FramePipeline:
             self._scene_window.append(frame_statistics(ir) if self._scene is not None else scene_statistics(ir))
 
     # read-only options
-    calibration = property(lambda self: self._geo.calibration)
+    calibration = property(lambda self: self._calibration)
     threshold = property(lambda self: self._threshold)
     ir_input = property(lambda self: self._ir_input)
     alpha = property(lambda self: self._alpha)
