@@ -221,13 +221,8 @@ def _geometry_key(cal: Calibration, undistort_visible: bool, tile_ir_px: tuple[i
 
 def geometry_for(cal: Calibration, undistort_visible: bool,
                  tile_ir_px: tuple[int, int] = _TILE_IR_PIXELS) -> _Geometry:
-    """:func:`_build_geometry` of ``cal``, built once per process for the same cameras and W (read-only arrays).
-
-    Raises
-    ------
-    ValueError
-        If ``cal`` is not a :class:`~wisar_common.formats.calibration.Calibration`.
-    """
+    """:func:`_build_geometry` of ``cal`` (which raises its ValueError for anything but a Calibration), built
+    once per process for the same cameras and W (:data:`_GEOMETRIES`); its arrays are read-only."""
     if not isinstance(cal, Calibration):
         return _build_geometry(cal, undistort_visible, tile_ir_px)  # its error message
     key = _geometry_key(cal, undistort_visible, tile_ir_px)
