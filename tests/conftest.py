@@ -76,12 +76,12 @@ def pytest_collection_modifyitems(config, items):
 def _remembered_ray_maps(data_cache):
     """Every in-process rig render of the run reuses the cameras' ray maps (tests/helpers/rigsets.py
     ``RayMapCache``: the same arrays, computed once per camera and supersampling in the whole run and
-    shared by the workers through the data cache's folder)."""
+    shared by the workers through the data cache)."""
     import stimuli.synthetic.rig as rig
     from tests.helpers.rigsets import RayMapCache
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(rig, "_ray_map", RayMapCache(rig._ray_map, store=data_cache.root / "ray-maps"))
+        mp.setattr(rig, "_ray_map", RayMapCache(rig._ray_map, store=data_cache))
         yield rig._ray_map
 
 

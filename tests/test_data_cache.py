@@ -61,7 +61,7 @@ def test_two_workers_asking_at_once_make_an_item_once_and_both_get_it(tmp_path):
     assert folder.is_relative_to(tmp_path / "data-cache")  # the run's root, not a worker's own folder
 
 
-def _ray_map_worker(store: str, queue) -> None:
+def _ray_map_worker(run_root: str, worker: str, queue) -> None:
     import numpy as np
 
     import stimuli.synthetic.rig as rig
@@ -69,7 +69,8 @@ def _ray_map_worker(store: str, queue) -> None:
     from tests.helpers.rigsets import RayMapCache
 
     compute = getattr(rig._ray_map, "compute", rig._ray_map)  # the renderer's own, under the session's cache
-    cache = RayMapCache(compute, store=Path(store))
+    os.environ["PYTEST_XDIST_WORKER"] = worker
+    cache = RayMapCache(compute, store=DataCache(_Factory(Path(run_root) / f"popen-{worker}")))
     K = np.array([[60.0, 0, 31.5], [0, 60, 23.5], [0, 0, 1]])
     rays = cache(Camera(image_size=(64, 48), K=K, dist=np.array([-0.3, 0.05, 0, 0, 0])), 3)
     queue.put((cache.computed, rays.tobytes(), rays.shape, rays.flags.writeable))
@@ -81,14 +82,14 @@ def test_two_workers_share_a_ray_map_one_computes_it_and_the_other_reads_the_sam
     import stimuli.synthetic.rig as rig
     from stimuli.synthetic.mount import Camera
 
-    got = _in_processes(_ray_map_worker, [(str(tmp_path / "ray-maps"),)] * 2)
+    got = _in_processes(_ray_map_worker, [(str(tmp_path), w) for w in ("gw0", "gw1")])
     assert sorted(c for c, *_ in got) == [0, 1]  # one computed it, the other read what it wrote
     compute = getattr(rig._ray_map, "compute", rig._ray_map)
     K = np.array([[60.0, 0, 31.5], [0, 60, 23.5], [0, 0, 1]])
     oracle = compute(Camera(image_size=(64, 48), K=K, dist=np.array([-0.3, 0.05, 0, 0, 0])), 3)
     for _, data, shape, writeable in got:
         assert shape == oracle.shape and data == oracle.tobytes() and not writeable
-    assert [p.suffix for p in (tmp_path / "ray-maps").iterdir() if p.suffix != ".lock"] == [".npy"]  # no tmp left
+    assert len(list((tmp_path / "data-cache").rglob("*.npy"))) == 1  # one map for both, in the run's cache
 
 
 def test_other_parameters_are_another_item_and_a_repeat_request_is_not_made_again(tmp_path, monkeypatch):

@@ -46,12 +46,12 @@ class RayMapCache:
     (a caller that wrote into it would fail, not change the next render). At most ``size`` maps are kept
     in memory (the largest are about 40 MB), the least recently used dropped first.
 
-    With ``store`` (a folder every worker of the run sees: the run's data cache) a map is also written there
-    as ``.npy`` the first time any worker computes it, under an exclusive file lock, and the other workers
-    read it (about 20 ms for the largest) instead of computing it again.
+    With ``store`` (the run's :class:`tests.helpers.cache.DataCache`, which every worker sees) a map is
+    made once in the whole run: the first worker to ask computes it and saves it as ``.npy`` through the
+    cache (under its file lock), the others read that file (about 20 ms for the largest) instead.
     """
 
-    def __init__(self, compute, size: int = 6, store: Path | None = None) -> None:
+    def __init__(self, compute, size: int = 6, store=None) -> None:
         self.compute, self.size, self.store = compute, size, store
         self.maps: dict[tuple, object] = {}
         self.computed = 0  # maps made by this process (the others were remembered or read): for the cache's test
@@ -60,25 +60,14 @@ class RayMapCache:
         if self.store is None:
             self.computed += 1
             return self.compute(camera, supersample)
-        import fcntl
-        import hashlib
-        import os
-
         import numpy as np
 
-        self.store.mkdir(parents=True, exist_ok=True)
-        stem = self.store / hashlib.sha256(repr(key).encode("utf-8")).hexdigest()[:20]
-        path = stem.with_suffix(".npy")
-        with open(stem.with_suffix(".lock"), "a+b") as lock:
-            fcntl.flock(lock, fcntl.LOCK_EX)  # released on close, or when a crashed process exits
-            if path.exists():
-                return np.load(path)
-            rays = self.compute(camera, supersample)
+        def save(folder: Path) -> Path:
             self.computed += 1
-            tmp = stem.with_suffix(f".{os.getpid()}.tmp.npy")
-            np.save(tmp, rays)
-            os.replace(tmp, path)
-            return rays
+            np.save(folder / "rays.npy", self.compute(camera, supersample))
+            return folder / "rays.npy"
+
+        return np.load(self.store.get("ray-map", save, key=key))
 
     def __call__(self, camera, supersample: int):
         import numpy as np
