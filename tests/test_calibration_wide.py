@@ -221,12 +221,14 @@ def test_the_fast_line_fit_is_the_thesis_regression_of_refine_fit_line():
 
 
 def test_the_window_median_is_numpys_median_for_odd_even_and_tied_windows():
-    from stimuli.calibration.iterative import _median
+    from stimuli.calibration.iterative import _row_medians
 
     rng = np.random.default_rng(5)
     for shape in ((1, 1), (1, 2), (9, 9), (8, 9), (30, 31), (31, 31)):  # windows clipped at the border are even
         for a in (rng.normal(size=shape), np.maximum(rng.normal(size=shape), 0), rng.integers(0, 4, shape) * 1.0):
-            assert _median(a) == float(np.median(a))
+            assert _row_medians(a.reshape(1, -1))[0] == float(np.median(a))
+        stack = rng.integers(0, 4, (7, *shape)) * 1.0  # seven windows of this size at once, as the rounds take them
+        assert np.array_equal(_row_medians(stack.reshape(7, -1)), np.median(stack.reshape(7, -1), axis=1))
 
 
 @pytest.mark.slow

@@ -148,16 +148,16 @@ def _horner(coef: np.ndarray, t: np.ndarray) -> np.ndarray:
     return acc
 
 
-def _median(a: np.ndarray) -> float:
-    """``np.median`` of all of ``a`` by one ``np.partition``: the same value, without the wrapper's
-    overhead, which dominated for the few hundred pixels of a window (called some 10^4 times)."""
-    flat = a.ravel()
-    n = flat.size
-    h = n // 2
+def _row_medians(a: np.ndarray) -> np.ndarray:
+    """``np.median(a, axis=1)`` of a (G, n) array by one ``np.partition``: the same values, without the
+    wrapper's overhead, which dominated for the few hundred pixels of a window (some 10^4 windows a
+    calibration, taken a size at a time)."""
+    n = a.shape[1]
+    m = n // 2
     if n % 2:
-        return float(np.partition(flat, h)[h])
-    part = np.partition(flat, (h - 1, h))
-    return 0.5 * (float(part[h - 1]) + float(part[h]))
+        return np.partition(a, m, axis=1)[:, m]
+    part = np.partition(a, (m - 1, m), axis=1)
+    return 0.5 * (part[:, m - 1] + part[:, m])
 
 
 def _fit_line_fast(u: np.ndarray, v: np.ndarray, w: np.ndarray) -> tuple[float, float, float]:
@@ -443,14 +443,7 @@ def _window_pixels(weights: np.ndarray, pred: np.ndarray, half: np.ndarray,
         yy = y0[g, None] + np.arange(h)  # (G, h)
         xx = x0[g, None] + np.arange(w)  # (G, w)
         patch = weights[yy[:, :, None], xx[:, None, :]].astype(np.float64)  # (G, h, w)
-        n = h * w
-        m = n // 2
-        if n % 2:
-            med = np.partition(patch.reshape(len(g), n), m, axis=1)[:, m]
-        else:
-            part = np.partition(patch.reshape(len(g), n), (m - 1, m), axis=1)
-            med = 0.5 * (part[:, m - 1] + part[:, m])
-        wv = patch - med[:, None, None]
+        wv = patch - _row_medians(patch.reshape(len(g), h * w))[:, None, None]
         dx = (xx - flat[g, 0:1])[:, None, :]  # (G, 1, w)
         dy = (yy - flat[g, 1:2])[:, :, None]  # (G, h, 1)
         hx, hy = d_h[g, 0, None, None], d_h[g, 1, None, None]
