@@ -12,7 +12,7 @@ import pandas as pd
 import pytest
 
 from stimuli.fusion.modes import read_protocol
-from tests.test_protocol import VISIBLE_PARAMS  # the visible-only level's participant parameters
+from tests.helpers.protocols import VISIBLE_PARAMS  # the visible-only level's participant parameters
 from wisar.simulation.driver import estimate_power
 
 DATA = Path(__file__).parent / "data"

@@ -34,7 +34,7 @@ from pathlib import Path
 import pytest
 
 from tests.helpers.xvfb import xvfb_display
-from tests.test_protocol import FUTURE, VISIBLE_PARAMS
+from tests.helpers.protocols import FUTURE, VISIBLE_PARAMS
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = "docs/examples/type_session.py"

@@ -19,10 +19,10 @@ from wisar_common.errors import InputError
 from wisar_common.formats import session as S
 from wisar_common.formats.protocol import PRESETS, load_protocol, parse_protocol, williams_rows
 from wisar_common.formats.schedule import load_schedule, schedule_protocol
+from tests.helpers.protocols import FUTURE, VISIBLE_PARAMS
 
 DATA = Path(__file__).resolve().parent / "data"
 GOLDEN = DATA / "protocol_golden"
-FUTURE = DATA / "protocols" / "future_work.toml"
 PRESET_TEXT = PRESETS["thesis2009"].read_text(encoding="utf-8")
 
 
@@ -496,17 +496,6 @@ def test_status_on_the_command_line_names_short_rows_and_the_next_run(tmp_path, 
 
 
 # ---------------------------------------------------------------------- the simulation: parameters per level, any block size
-
-VISIBLE_PARAMS = """
-[levels.display.visible]
-detection_visible = 0.0
-detection_ir = -2.5
-detection_both = 0.0
-reaction_factor = 1.0
-false_alarms_per_min = 2.2
-tone_error_factor = 1.3
-tone_confidence_base = { two_tone = 1.4, one_tone = 1.6 }
-"""
 
 
 def test_a_level_without_participant_parameters_is_refused_by_name(tmp_path):

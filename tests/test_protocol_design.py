@@ -22,7 +22,7 @@ from study.schedule import make_schedule, training_pass
 from study.status import next_run, study_status
 from wisar_common.errors import InputError
 from wisar_common.formats.protocol import PRESETS, TrainingRule, balance_text, describe, parse_protocol
-from tests.test_protocol import VISIBLE_PARAMS  # the visible-only level's parameters of docs/protocols.md
+from tests.helpers.protocols import VISIBLE_PARAMS  # the visible-only level's parameters of docs/protocols.md
 
 DATA = Path(__file__).resolve().parent / "data"
 FUTURE_TEXT = (DATA / "protocols" / "future_work.toml").read_text(encoding="utf-8")
