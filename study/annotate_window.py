@@ -25,7 +25,7 @@ import numpy as np
 from wisar_common.errors import InputError
 from study.annotate import (KIND_PRESETS, AnnotateConfig, Annotation, PairSource, Target, TrackingCancelled,
                             propose_ir, track_target)
-from study.display import use_shared_memory_surface
+from study.display import import_pygame, use_shared_memory_surface
 
 HELP = (
     ("Left/Right", "previous / next frame"),
@@ -137,9 +137,8 @@ class AnnotateWindow:
     def __init__(self, source: PairSource, annotation: Annotation, targets_path: str | Path, *, pipeline=None,
                  config: AnnotateConfig = AnnotateConfig(), size: tuple[int, int] = (1280, 720),
                  title: str = "wisar annotate") -> None:
-        os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
         use_shared_memory_surface()  # flips through X11 shared memory, not software OpenGL
-        import pygame
+        pygame = import_pygame()
 
         self.pg = pygame
         try:

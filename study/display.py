@@ -227,6 +227,31 @@ def use_shared_memory_surface() -> None:
     os.environ.setdefault("SDL_FRAMEBUFFER_ACCELERATION", "0")
 
 
+def import_pygame():
+    """``import pygame`` for a window: the support prompt hidden, and without setuptools' ``pkg_resources``.
+
+    pygame's ``pkgdata`` imports ``pkg_resources`` when it can, only to open its own font file (the
+    default font) through it; the import costs 0.1-0.15 s at every window's start, and pygame's fallback
+    opens the same file from pygame's folder. So ``pkg_resources`` is hidden while pygame is imported
+    (left as it was when something already imported it, and importable again afterwards).
+
+    Returns
+    -------
+    module
+        ``pygame``.
+    """
+    os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+    hidden = "pkg_resources" not in sys.modules
+    if hidden:
+        sys.modules["pkg_resources"] = None  # an import of it raises ImportError: pygame takes its fallback
+    try:
+        import pygame
+    finally:
+        if hidden and sys.modules.get("pkg_resources", 0) is None:
+            del sys.modules["pkg_resources"]
+    return pygame
+
+
 def describe_display(display) -> dict:
     """What session.json and the rig check's report record of a window (``study.interfaces.Display``).
 
@@ -261,10 +286,9 @@ class Display:
     def __init__(self, *, size: tuple[int, int] = (1280, 720), fullscreen: bool = False,
                  screenshots_dir: str | os.PathLike | None = None, title: str = "wisar-fusion user study",
                  screen_size: tuple[int, int] = (1920, 1080)) -> None:
-        os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
         use_shared_memory_surface()
         try:
-            import pygame
+            pygame = import_pygame()
         except ImportError as exc:  # pragma: no cover - pygame is a dependency
             raise InputError(f"pygame is not installed ({exc}); run 'pip install pygame'") from None
         self._pg = pygame
@@ -294,6 +318,7 @@ class Display:
             self.screenshots_dir.mkdir(parents=True, exist_ok=True)
         self._shots: set[str] = set()
         self._fonts: dict[int, object] = {}
+        self._wrapped: dict[tuple[str, object, int], tuple[str, ...]] = {}
         #: the font file text is drawn with (one with CJK glyphs), or None: pygame's default (no CJK)
         self.font_path = find_text_font(pygame.font)
         self._font_scale = 1.0
@@ -386,6 +411,20 @@ class Display:
         return f
 
     def _wrap(self, text: str, font, width: int) -> list[str]:
+        """``text`` broken at spaces into lines of at most ``width`` pixels in ``font`` (a longer word alone).
+
+        Remembered by (text, font, width): a form is laid out at every redraw, for each font size tried
+        until it fits, and measuring each line word by word was a fifth of a simulated session's drawing.
+        """
+        key = (text, font, width)
+        known = self._wrapped.get(key)
+        if known is None:
+            if len(self._wrapped) > 4096:  # a session's texts are a few hundred; a typed answer adds one per key
+                self._wrapped.clear()
+            known = self._wrapped[key] = tuple(self._measure_wrap(text, font, width))
+        return list(known)
+
+    def _measure_wrap(self, text: str, font, width: int) -> list[str]:
         lines: list[str] = []
         for para in text.split("\n"):
             words = para.split(" ")

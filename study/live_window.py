@@ -14,7 +14,7 @@ import os
 import time
 
 from wisar_common.errors import InputError
-from study.display import fit_rect, resize_frame, use_shared_memory_surface
+from study.display import fit_rect, import_pygame, resize_frame, use_shared_memory_surface
 
 STATUS_BG = (0, 0, 0)
 STATUS_FG = (235, 235, 235)
@@ -35,9 +35,8 @@ class LiveWindow:
 
     def __init__(self, *, size: tuple[int, int] = (1920, 1080), fullscreen: bool = False,
                  title: str = "wisar live") -> None:
-        os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
         use_shared_memory_surface()
-        import pygame  # the window's library, loaded only when a window opens
+        pygame = import_pygame()  # the window's library, loaded only when a window opens
 
         self._pg = pygame
         self._size = tuple(int(v) for v in size)

@@ -46,6 +46,21 @@ def test_every_command_help_loads_no_heavy_library():
     assert loaded == ""
 
 
+def test_wisar_live_and_its_window_load_no_pandas_scipy_or_matplotlib():
+    # the field's live display starts on a laptop at the mount: a command with a refused input has run every
+    # import of `wisar live` (they come first), and the window module is what it opens next
+    code = ("import sys, contextlib, io\n"
+            "from wisar.cli import main\n"
+            "with contextlib.redirect_stderr(io.StringIO()) as err:\n"
+            "    code = main(['live', '--visible', 'v.mp4', '--ir', 'i.mp4', '--calibration', 'missing.json'])\n"
+            "assert code == 2 and 'missing.json' in err.getvalue(), err.getvalue()\n"
+            "import study.live_window\n"
+            f"print(','.join(m for m in {HEAVY!r} if m in sys.modules))\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip().split(",") == ["cv2", "numpy"]
+
+
 # ---------------------------------------------------------------- import graph
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -238,4 +253,7 @@ def test_only_the_window_modules_import_pygame():
             if any(n == "pygame" or n.startswith("pygame.") for n in names):
                 found.add(mod)
     assert found <= set(PYGAME_MODULES), sorted(found - set(PYGAME_MODULES))
-    assert "study.live_window" in found
+    assert "study.display" in found
+    # the other two windows take pygame from the participant's window's import_pygame (no pkg_resources)
+    for mod in set(PYGAME_MODULES) - {"study.display"}:
+        assert "import_pygame()" in _modules()[mod][0].read_text(encoding="utf-8"), mod

@@ -182,3 +182,33 @@ def test_the_selection_highlight_is_centred_on_its_text(display):
     ink = np.nonzero((band.min(axis=2) > 200).sum(axis=1))[0]  # the white text inside the highlight
     above, below = ink.min(), (bottom - top) - ink.max()
     assert abs(above - below) <= 0.25 * (bottom - top), (above, below, bottom - top)
+
+
+def test_a_remembered_wrap_is_the_measured_wrap_for_every_text_font_and_width(display):
+    # the layout asks for the same wrap at every redraw; the remembered lines are those measured word by word,
+    # for texts of the thesis' screens, CJK and a word longer than the line, at two fonts and three widths
+    texts = [TS.FOLLOWUP[-1].question, *TS.INSTRUCTIONS[:5]]
+    texts += ["漢字 かな 한글 " * 12, "x" * 400 + " short", ""]
+    for px in (18, 27):
+        font = display._font(px)
+        for width in (200, 640, 1150):
+            for text in texts:
+                first = display._wrap(text, font, width)
+                assert first == display._measure_wrap(text, font, width)
+                assert all(font.size(ln)[0] <= width or " " not in ln for ln in first)
+                again = display._wrap(text, font, width)
+                assert again == first and again is not first  # a copy each time: a caller may change its list
+    assert len(display._wrapped) == 2 * 3 * len(set(texts))
+
+
+def test_the_window_imports_pygame_without_pkg_resources_and_leaves_it_importable():
+    import subprocess
+    import sys
+
+    code = ("import sys; from study.display import import_pygame; pg = import_pygame(); "
+            "print('pkg_resources' in sys.modules, pg.font.get_default_font()); "
+            "import pygame.pkgdata as d; f = d.getResource(pg.font.get_default_font(), 'pygame'); print(len(f.read()) > 1000); "
+            "import pkg_resources; print(pkg_resources.__name__)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["False", "freesansbold.ttf", "True", "pkg_resources"], out.stdout
