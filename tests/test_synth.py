@@ -254,3 +254,24 @@ def test_set_without_calibration_argument_is_calibrated_from_rendered_rig_images
     # a 2-video set is not a usable study set: check says why (numbers 2-8 missing), nothing else
     problems = check_set(root)
     assert len(problems) == 1 and "missing" in problems[0].message
+
+
+def test_projectors_of_one_camera_share_its_read_only_rays_which_are_opencvs_undistorted_pixels():
+    # every video of a set renders through the same two cameras: their rays are computed once per process
+    import dataclasses
+
+    from stimuli.synthetic import sensors
+
+    cam = DEFAULT_MOUNT.ir
+    a, b = GroundProjector(cam), GroundProjector(dataclasses.replace(cam, K=cam.K.copy(), dist=cam.dist.copy()))
+    assert a._rays is b._rays and not a._rays.flags.writeable
+    w, h = cam.image_size
+    xs, ys = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    want = cv2.undistortPoints(np.stack([xs.ravel(), ys.ravel()], 1).reshape(-1, 1, 2), cam.K, cam.dist,
+                               criteria=(cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 40, 1e-10))
+    assert np.array_equal(a._rays, want)
+    # another lens is another entry, not the first camera's rays
+    other = dataclasses.replace(cam, dist=cam.dist * 0.5)
+    c = GroundProjector(other)
+    assert c._rays is not a._rays and not np.array_equal(c._rays, a._rays)
+    assert len(sensors._RAYS) <= 4

@@ -40,11 +40,33 @@ def plane_homography(R_world_to_cam: np.ndarray, t_world_to_cam_m: np.ndarray) -
     return np.column_stack([R[:, 0], R[:, 1], np.asarray(t_world_to_cam_m, float).ravel()])
 
 
+#: The rays of the cameras this process rendered last, by (image size, K, distortion): every video of a set
+#: is seen by the same two cameras, and undistorting each pixel was 8 % of rendering a 4-s video.
+_RAYS: dict[tuple, np.ndarray] = {}
+
+
+def _rays_of(camera: Camera) -> np.ndarray:
+    """The undistorted normalised ray of every distorted pixel of ``camera``, read-only float64 (h*w, 1, 2)."""
+    K, dist = np.asarray(camera.K, np.float64), np.asarray(camera.dist, np.float64)
+    key = (tuple(camera.image_size), K.tobytes(), dist.tobytes())
+    rays = _RAYS.get(key)
+    if rays is None:
+        w, h = camera.image_size
+        xs, ys = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+        pix = np.stack([xs.ravel(), ys.ravel()], axis=1).reshape(-1, 1, 2)
+        rays = cv2.undistortPoints(pix, camera.K, camera.dist, criteria=_UNDISTORT_CRITERIA)
+        rays.setflags(write=False)  # shared by every projector of this camera
+        if len(_RAYS) >= 4:  # the two cameras of a mount, and of the one rendered before it
+            _RAYS.pop(next(iter(_RAYS)))
+        _RAYS[key] = rays
+    return rays
+
+
 class GroundProjector:
     """Render the ground plane z = 0 into one camera, lens distortion included.
 
     For every *distorted* output pixel the undistorted normalised ray is
-    computed once (``cv2.undistortPoints``, iterated to convergence); a frame
+    computed once per camera and process (``cv2.undistortPoints``, iterated to convergence); a frame
     is then one perspective transform of those rays onto the ground texture
     (``cv2.perspectiveTransform``) and one ``cv2.remap``: the distortion is
     exact and there is a single interpolation.
@@ -58,10 +80,7 @@ class GroundProjector:
     def __init__(self, camera: Camera) -> None:
         self.camera = camera
         w, h = camera.image_size
-        xs, ys = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
-        pix = np.stack([xs.ravel(), ys.ravel()], axis=1).reshape(-1, 1, 2)
-        # the undistorted normalised ray of every distorted output pixel, (h*w, 1, 2)
-        self._rays = cv2.undistortPoints(pix, camera.K, camera.dist, criteria=_UNDISTORT_CRITERIA)
+        self._rays = _rays_of(camera)
         self._shape = (h, w)
 
     def maps(self, texture_from_ground: np.ndarray, R_world_to_cam: np.ndarray,
