@@ -41,19 +41,30 @@ wrong in one run. The checks:
    the schedule applies), so a set that passes
    ``wisar check`` is not refused by ``wisar run``.
 
-The frame-size and frame-count rules are the functions :func:`size_problem`
-and :func:`frame_count_problem`, which ``wisar fuse`` applies too.
+The frame-size and frame-count rules are the functions
+:func:`stimuli.video.size_problem` and :func:`stimuli.video.frame_count_problem`
+(importable from here too), which ``wisar fuse`` and ``wisar live`` apply too.
 
 Frame counts are counted by decoding (``cv2.VideoCapture.grab``), not taken
 from the container, because a container's count can be an estimate and the
 runner shows the frames the decoder gives.
+
+A process decodes a video *file's content* once: what it decoded (frames,
+fps, size, bit depth) and :func:`threshold_tallies`' tally are kept by the
+SHA-256 of the file's bytes, which is computed each time (0.7 ms for a 4-s
+video of the synthetic sets, against 22 ms to decode it). A session checks
+its set before it starts, so a process running sessions one after another on
+one set (a test run, a script calling ``study.session.run_session``) decodes it once; a changed
+file has another hash and is decoded again. Results whose message names a
+file (a failure, a palette warning) are not kept.
 """
 
 from __future__ import annotations
 
 import re
+import threading
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -62,6 +73,8 @@ import pandas as pd
 
 from wisar_common.errors import InputError
 from wisar_common.formats.protocol import Protocol
+from wisar_common.inputs import sha256_file
+from stimuli.video import frame_count_problem, size_problem
 from wisar_common.progress import progress
 from stimuli.fusion.modes import read_protocol
 from stimuli.stimulus_set.manifest import is_kind_name, protocol_spec
@@ -111,7 +124,47 @@ class _Decoded:
     size: tuple[int, int]
 
 
+#: What this process decoded, by (what, SHA-256 of the video file's bytes): see the module's docstring.
+_DECODED: dict[tuple, object] = {}
+_DECODED_LOCK = threading.Lock()  # check_set decodes in two threads
+
+
+def _content(path: Path) -> str | None:
+    """The SHA-256 of a video file's bytes, or None for a frame folder or a file that cannot be read."""
+    if not path.is_file():
+        return None
+    try:
+        return sha256_file(path)
+    except OSError:
+        return None
+
+
+def _remembered(what: str, path: Path, decode: Callable[[Path], object], *extra) -> object:
+    """``decode(path)``, once per content of ``path`` (and ``extra``) in this process; a result that is a
+    message (it names the file) is given but not kept."""
+    sha = _content(path)
+    if sha is None:
+        return decode(path)
+    key = (what, sha, *extra)
+    with _DECODED_LOCK:
+        known = _DECODED.get(key)
+    if known is not None:
+        return known
+    res = decode(path)
+    if not isinstance(res, str) and getattr(res, "palette", None) is None:
+        with _DECODED_LOCK:
+            if len(_DECODED) > 4096:  # sets of a few dozen videos; a long test run checks many
+                _DECODED.clear()
+            _DECODED[key] = res
+    return res
+
+
 def _decode(path: Path) -> _Decoded | str:
+    """:func:`_decode_file`, once per file content in this process."""
+    return _remembered("video", path, _decode_file)
+
+
+def _decode_file(path: Path) -> _Decoded | str:
     """Open and decode a video to the end; the decoded frame count, or why it failed."""
     import cv2
 
@@ -152,25 +205,6 @@ def _decode(path: Path) -> _Decoded | str:
         cap.release()
 
 
-def size_problem(size: tuple[int, int], cam_size: tuple[int, int], *, camera: str, calibration: str) -> str | None:
-    """Why frames of ``size`` cannot be used with a calibration of ``cam_size`` (None when they match).
-
-    The one rule ``wisar check`` and ``wisar fuse`` apply: frames must have the calibrated size.
-    """
-    if tuple(size) == tuple(cam_size):
-        return None
-    return (f"is {size[0]}x{size[1]} pixels but the calibration's {camera}.image_size is {cam_size[0]}x"
-            f"{cam_size[1]} ({calibration}); calibrate the mount at the video's resolution")
-
-
-def frame_count_problem(visible_frames: int, ir_frames: int) -> str | None:
-    """Why a visible and an IR stream do not pair up frame by frame (None when the counts are equal)."""
-    if visible_frames == ir_frames:
-        return None
-    return (f"the visible video has {visible_frames} frames and the IR video {ir_frames}; the pair must have equal "
-            f"frame counts (trim the longer one so frame k of both was taken at the same moment)")
-
-
 @dataclass(frozen=True)
 class _DecodedIr:
     frames: int
@@ -181,11 +215,16 @@ class _DecodedIr:
 
 
 def _decode_ir(path: Path) -> _DecodedIr | str:
+    """:func:`_decode_ir_source`, once per file content in this process (a frame folder each time)."""
+    return _remembered("ir", path, _decode_ir_source)
+
+
+def _decode_ir_source(path: Path) -> _DecodedIr | str:
     """Decode an IR source (video or frame folder) to the end: frames, size, bit depth, palette check."""
     from stimuli.ir_input import iter_ir_frames, palette_problem
 
     if path.is_file():
-        res = _decode(path)
+        res = _decode_file(path)
         if isinstance(res, str):
             return res
         first = next(iter_ir_frames(path), None)
@@ -539,12 +578,15 @@ def threshold_tallies(root: str | Path, *, threshold=None) -> list[tuple[str, "P
     pipe = FramePipeline(load_calibration(sset.calibration),
                          threshold=settings.threshold if threshold is None else threshold,
                          ir_input=sset.ir_input_settings())
-    out = []
-    for v in sset.videos:
+    rule = (repr(pipe.threshold), repr(sset.ir_input_settings()), tuple(pipe.ir_size))
+
+    def tally_of(path: Path) -> PaintedTally:
         pipe.reset()
         tally = PaintedTally()
-        for ir in iter_ir_frames(v.ir):
+        for ir in iter_ir_frames(path):
             # the window advances as in a session, where every frame is shown once
             tally.add(*pipe.painted(ir, advance=True))
-        out.append((v.id, tally))
-    return out
+        return tally
+
+    # a copy each time: a caller may add to its tally
+    return [(v.id, replace(_remembered("tally", Path(v.ir), tally_of, *rule))) for v in sset.videos]

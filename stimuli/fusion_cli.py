@@ -167,11 +167,11 @@ def run_fuse(args: argparse.Namespace) -> int:
     import numpy as np
 
     from wisar_common.formats.calibration import load_calibration
-    from stimuli.check import frame_count_problem, size_problem
     from wisar_common.progress import progress
     from stimuli.fusion import FramePipeline
     from stimuli.ir_input import IrInput, check_frame_folder, ir_source_info, iter_ir_frames, palette_problem
-    from stimuli.video import FOURCC_BY_SUFFIX, VideoWriter, iter_frames, video_info
+    from stimuli.video import (FOURCC_BY_SUFFIX, VideoWriter, frame_count_problem, iter_frames, size_problem,
+                               video_info)
 
     vis_path, ir_path, cal_path, from_set = _sources(args)
     overrides = fusion_overrides(args)

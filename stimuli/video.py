@@ -429,3 +429,22 @@ def check_written(path: str | Path, frames: int) -> None:
     if full:
         raise OSError(errno.ENOSPC, f"the video written {got}: the disk is full", str(path))
     raise OSError(errno.EIO, f"the video written {got}", str(path))
+
+
+def size_problem(size: tuple[int, int], cam_size: tuple[int, int], *, camera: str, calibration: str) -> str | None:
+    """Why frames of ``size`` cannot be used with a calibration of ``cam_size`` (None when they match).
+
+    The one rule ``wisar check`` and ``wisar fuse`` apply: frames must have the calibrated size.
+    """
+    if tuple(size) == tuple(cam_size):
+        return None
+    return (f"is {size[0]}x{size[1]} pixels but the calibration's {camera}.image_size is {cam_size[0]}x"
+            f"{cam_size[1]} ({calibration}); calibrate the mount at the video's resolution")
+
+
+def frame_count_problem(visible_frames: int, ir_frames: int) -> str | None:
+    """Why a visible and an IR stream do not pair up frame by frame (None when the counts are equal)."""
+    if visible_frames == ir_frames:
+        return None
+    return (f"the visible video has {visible_frames} frames and the IR video {ir_frames}; the pair must have equal "
+            f"frame counts (trim the longer one so frame k of both was taken at the same moment)")

@@ -12,8 +12,10 @@ Times in a :class:`KeyPress` are seconds from the first frame of the video.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import pandas as pd
+if TYPE_CHECKING:  # only an annotation here: pandas costs a window 0.4 s to import (wisar live)
+    import pandas as pd
 
 from wisar_common.formats.protocol import preset_targets
 

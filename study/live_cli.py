@@ -119,13 +119,13 @@ def run_live(args: argparse.Namespace) -> int:
 
     from wisar_common.formats.calibration import load_calibration
     from wisar_common.outputs import check_folder, check_output_file, write_json_atomic
-    from stimuli.check import size_problem
     from stimuli.fusion import FramePipeline
     from stimuli.fusion.settings import THESIS_FUSION
     from stimuli.fusion_cli import _ir_gain_option, fusion_overrides
     from stimuli.ir_input import IrInput, palette_problem
     from stimuli.live.app import LiveApp, LiveOptions
     from stimuli.live.view import LiveSettings
+    from stimuli.video import size_problem
 
     settings = THESIS_FUSION.replace(**fusion_overrides(args))
     if args.stats:

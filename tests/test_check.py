@@ -195,3 +195,62 @@ def test_check_prints_per_video_the_share_its_threshold_paints_and_warns_on_noth
     err = capsys.readouterr().err
     assert err.count("wisar check: warning: video ") == len(sset.videos)
     assert "the threshold paints nothing on any of the" in err
+
+
+def test_a_process_decodes_a_videos_content_once_and_a_changed_file_again(good_set, tmp_path, monkeypatch):
+    # the session's check before every session of a set: the second check (and that of a copy) decodes nothing
+    # and finds what the first found; a video rewritten with other content is decoded again and its frames counted
+    from stimuli import check
+    from stimuli.stimulus_set import load_set
+
+    calls = []
+    real_file, real_ir = check._decode_file, check._decode_ir_source
+    monkeypatch.setattr(check, "_decode_file", lambda p: calls.append(p.name) or real_file(p))
+    monkeypatch.setattr(check, "_decode_ir_source", lambda p: calls.append(p.name) or real_ir(p))
+    monkeypatch.setattr(check, "_DECODED", {})
+    first = check_set(good_set)
+    n_files = 2 * len(load_set(good_set).videos)
+    assert first == [] and len(calls) >= n_files  # an IR video's decoder decodes it (its own call, and _decode_file)
+    calls.clear()
+    assert check_set(good_set) == first and calls == []
+    copy = tmp_path / "copy"
+    shutil.copytree(good_set, copy)
+    assert check_set(copy) == [] and calls == []  # the same bytes under another name
+    data = _manifest(copy)
+    i, v = _entry(data, "t1")
+    (copy / v["ir"]).unlink()
+    with VideoWriter(copy / v["ir"], fps=30.0, size=(320, 240), is_color=False) as w:
+        for _ in range(40):
+            w.write(np.full((240, 320), 80, np.uint8))
+    p = _only(check_set(copy), file_end="manifest.json", field_part=f"videos[{i}] (t1).ir")
+    assert "equal frame counts" in p.message and "40" in p.message
+    assert calls == [v["ir"].rsplit("/", 1)[-1]] * 2  # that file alone, decoded again
+    assert check_set(good_set) == []  # the original's content is still the original's result
+
+
+def test_threshold_tallies_are_counted_once_per_ir_content_and_rule_and_each_caller_gets_its_own(good_set,
+                                                                                               monkeypatch):
+    from stimuli import check
+    from stimuli.fusion import threshold_for_frame
+    from stimuli.ir_input import iter_ir_frames
+    from stimuli.stimulus_set import load_set
+
+    monkeypatch.setattr(check, "_DECODED", {})
+    decoded = []
+    import stimuli.ir_input as ir_input  # threshold_tallies imports iter_ir_frames from it where it is used
+
+    real_iter = ir_input.iter_ir_frames
+    monkeypatch.setattr(ir_input, "iter_ir_frames", lambda p, **kw: decoded.append(p) or real_iter(p, **kw))
+    first = dict(check.threshold_tallies(good_set, threshold=160))
+    sset = load_set(good_set)
+    assert len(decoded) == len(sset.videos)
+    for v in sset.videos:  # the oracle: numpy's share of the IR pixels above 160, frame by frame
+        shares = [float((f > threshold_for_frame(f, 160)).mean()) for f in real_iter(v.ir)]
+        assert first[v.id].frames == len(shares)
+        assert first[v.id].mean_share == pytest.approx(np.mean(shares), abs=1e-12)
+    first["v1"].add(1.0, 0, 0.0)  # a caller adding to its tally does not change the next caller's
+    decoded.clear()
+    again = dict(check.threshold_tallies(good_set, threshold=160))
+    assert decoded == [] and again["v1"].frames == first["v1"].frames - 1
+    other = dict(check.threshold_tallies(good_set, threshold=200))  # another rule: counted again
+    assert len(decoded) == len(sset.videos) and other["v1"].mean_share < again["v1"].mean_share
