@@ -10,7 +10,6 @@ trial decoded and composed by ``FrameSource``) and, for the analysis, its LS mea
 
 from __future__ import annotations
 
-import json
 import multiprocessing as mp
 import shutil
 
@@ -27,28 +26,16 @@ from study.session import SessionConfig, run_session
 from wisar.simulation.agent import ModelAgent
 from wisar.simulation.driver import SIMULATION_WINDOW, simulate_sessions
 from wisar_common.formats.calibration import load_calibration
+from tests.helpers.demo import assert_same_session
 
 pytestmark = pytest.mark.slow
 
-#: session.json keys that differ between any two runs of the same session (wall-clock times, process)
-VARYING = ("started_at", "ended_at", "pid")
 
 
 def _session(stim, sessions, run, **kw):
     cfg = SessionConfig(run=run, set_path=stim, sessions_dir=sessions, audio="none", clock="virtual",
                         agent="model", check_set=False, window_size=SIMULATION_WINDOW)
     return run_session(cfg, agent=ModelAgent(run=run, seed=0), **kw)
-
-
-def assert_same_session(a, b):
-    for name in ("events.csv", "responses.csv", "questionnaire.csv", "schedule.json"):
-        assert (a / name).read_bytes() == (b / name).read_bytes(), name
-    ja, jb = (json.loads((f / "session.json").read_text(encoding="utf-8")) for f in (a, b))
-    for j in (ja, jb):
-        for k in VARYING:
-            j.pop(k, None)
-        j["config"].pop("sessions_dir")
-    assert ja == jb
 
 
 def test_session_files_are_the_same_with_videos_drawn_or_undrawn(short_synth_set, tmp_path):

@@ -23,7 +23,7 @@ from wisar.simulation.agent import ModelAgent
 from wisar.simulation.cli import parse_runs
 from wisar.simulation.driver import estimate_power, simulate_sessions
 from wisar.simulation.params import load_params
-from tests.helpers.demo import REDUCED_RUNS
+from tests.helpers.demo import REDUCED_RUNS, assert_same_session
 from tests.helpers.env import wisar, wisar_in_process
 
 
@@ -96,6 +96,24 @@ def test_a_session_is_a_function_of_seed_and_run(demo, tmp_path):
         a = pd.read_csv(demo.out / "sessions" / "run-0002" / name)
         b = pd.read_csv(tmp_path / "again" / "run-0002" / name)
         pd.testing.assert_frame_equal(a, b)
+
+
+def test_workers_forked_from_the_runners_fork_server_write_the_sessions_spawned_ones_write(demo, tmp_path,
+                                                                                         monkeypatch):
+    # the workers are forks of a server that imported the runner once (Linux); spawned interpreters, each
+    # importing it, write the same session files (the demo's are the fork server's)
+    import multiprocessing as mp
+
+    from wisar.simulation import driver
+
+    assert driver._context().get_start_method() == "forkserver"
+    monkeypatch.setattr(driver, "_context", lambda: mp.get_context("spawn"))
+    runs = [1, 2]
+    results = simulate_sessions(runs, demo.out / "set", tmp_path / "spawned", seed=0, jobs=2, show_progress=False,
+                                check=False)
+    assert [r[2] for r in results] == ["completed"] * len(runs)
+    for r in runs:
+        assert_same_session(demo.out / "sessions" / f"run-{r:04d}", tmp_path / "spawned" / f"run-{r:04d}")
 
 
 def test_existing_run_folders_are_refused_before_any_session(demo, tmp_path):

@@ -118,6 +118,11 @@ def run_demo(opt: DemoOptions, *, log=print) -> DemoResult:
 
     _check_options(opt)
     load_params(opt.params)  # refuse bad parameters before any work
+    from wisar_common.processes import start_worker_server
+
+    # one fork server for the calibration's helpers and the renderer's and the runner's workers, importing
+    # all three once while the rig images render here (wisar_common.processes)
+    start_worker_server(["stimuli.calibration.pipeline", "stimuli.synthetic.flyover", "wisar.simulation.driver"])
     out = Path(opt.out)
     out.mkdir(parents=True, exist_ok=True)
     res = DemoResult(out=out, set_path=out / "set", sessions=out / "sessions", report=out / "report",

@@ -19,13 +19,14 @@ server process that has imported the calibration once, never of the caller with 
 
 from __future__ import annotations
 
-import multiprocessing
 from multiprocessing import forkserver
 import os
 import signal
 import threading
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any, Callable, Iterator, Sequence
+
+from wisar_common.processes import worker_context
 
 #: In a helper process: what the pairs it owns keep between tasks (pair name -> {camera -> wire weights}).
 STORE: dict[str, dict] = {}
@@ -51,13 +52,8 @@ def _main_thread() -> bool:
 
 
 def _context():
-    if "forkserver" in multiprocessing.get_all_start_methods():
-        ctx = multiprocessing.get_context("forkserver")
-        # the server imports the calibration once; each helper is then a cheap fork of it (only
-        # effective while no forkserver runs yet in this process)
-        ctx.set_forkserver_preload(["stimuli.calibration.pipeline"])
-        return ctx
-    return multiprocessing.get_context("spawn")
+    # the server imports the calibration once; each helper is then a cheap fork of it
+    return worker_context(["stimuli.calibration.pipeline"])
 
 
 def _ignoring_sigint(start: Callable[[], Any]) -> Any:

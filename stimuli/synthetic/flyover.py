@@ -627,7 +627,7 @@ def make_synthetic_set(out_dir: str | Path, *, seed: int = 0, duration_s: float 
         Progress bar on stderr.
     workers : int or None
         Processes rendering videos at once (default: the number of CPUs, at most 4). With more than
-        one, the videos are rendered in *spawned* processes, so a script that calls this function
+        one, the videos are rendered in worker processes (``wisar_common.processes``), so a script that calls this function
         must do so under ``if __name__ == "__main__":`` (the ``wisar`` command does); ``workers=1``
         renders in this process.
     plans : tuple of VideoPlan
@@ -685,11 +685,16 @@ def make_synthetic_set(out_dir: str | Path, *, seed: int = 0, duration_s: float 
 
 def _render_in_pool(plans, out: Path, *, seed: int, duration_s: float, calibration, cal_path: Path,
                     n_workers: int, total: int, show_progress: bool, results: dict) -> None:
-    """Render the videos (and the calibration) in ``n_workers`` spawned processes, with one progress bar."""
-    import concurrent.futures as cf
-    import multiprocessing as mp
+    """Render the videos (and the calibration) in ``n_workers`` worker processes, with one progress bar.
 
-    ctx = mp.get_context("spawn")
+    The workers are forks of a fork server that imported this module once (OpenCV, the renderer), where
+    there is one (``wisar_common.processes``).
+    """
+    import concurrent.futures as cf
+
+    from wisar_common.processes import worker_context
+
+    ctx = worker_context([__name__])
     with ctx.Manager() as manager:
         q = manager.Queue()
         with cf.ProcessPoolExecutor(max_workers=n_workers, mp_context=ctx, initializer=_worker_init) as pool:

@@ -8,6 +8,7 @@ synth -> check -> simulate -> analyze) runs once per test session (the
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,3 +37,20 @@ def run_reduced_demo(base: Path) -> DemoRun:
     proc = wisar("demo", "--out", str(out), "--runs", str(REDUCED_RUNS), "--duration-s", str(REDUCED_DURATION_S),
                  "--rig-pairs", str(REDUCED_RIG_PAIRS), "--jobs", str(REDUCED_JOBS))
     return DemoRun(out=out, returncode=proc.returncode, stdout=proc.stdout, stderr=proc.stderr)
+
+
+#: session.json keys that differ between any two runs of the same session (wall-clock times, process)
+VARYING = ("started_at", "ended_at", "pid")
+
+
+def assert_same_session(a: Path, b: Path) -> None:
+    """Session folders ``a`` and ``b`` hold the same session: the same CSV logs and schedule byte for byte, the same
+    session.json but for its wall-clock times, process id and sessions folder."""
+    for name in ("events.csv", "responses.csv", "questionnaire.csv", "schedule.json"):
+        assert (a / name).read_bytes() == (b / name).read_bytes(), name
+    ja, jb = (json.loads((f / "session.json").read_text(encoding="utf-8")) for f in (a, b))
+    for j in (ja, jb):
+        for k in VARYING:
+            j.pop(k, None)
+        j["config"].pop("sessions_dir")
+    assert ja == jb

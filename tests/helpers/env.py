@@ -46,3 +46,9 @@ def wisar_in_process(*args, cwd=None, timeout_s: float = 120.0) -> subprocess.Co
             redirect_stderr(err):
         r = run_case(argv, Path.cwd() if cwd is None else Path(cwd), timeout_s=timeout_s)
     return subprocess.CompletedProcess(["wisar", *argv], r["rc"], r["stdout"], r["stderr"])
+
+
+def worker_state(modules: list[str]) -> dict:
+    """In a worker process: which of ``modules`` it has imported, whether it ignores Ctrl-C, its parent's pid."""
+    return {"imported": [m for m in modules if m in sys.modules],
+            "sigint_ignored": signal.getsignal(signal.SIGINT) == signal.SIG_IGN, "ppid": os.getppid()}

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import math
-import multiprocessing as mp
 import os
 import tempfile
 import traceback
@@ -29,6 +28,7 @@ import pandas as pd
 from analysis.mixed import fit_mixed
 from analysis.tables import FACTORS
 from wisar_common.errors import InputError
+from wisar_common.processes import worker_context
 from wisar_common.progress import progress
 from stimuli.check import check_set
 from stimuli.stimulus_set import load_set
@@ -180,10 +180,16 @@ def simulate_sessions(runs, set_path, sessions_dir, *, seed: int = 0, params_pat
     return [results[r] for r in runs]
 
 
+def _context():
+    """The workers' start method (``wisar_common.processes``): forks of a fork server that imported the
+    runner once, where there is one (each spawned interpreter would import it again, about 1.3 s of CPU)."""
+    return worker_context([__name__])
+
+
 def _run_jobs(work: list[SimulationJob], *, jobs: int, show_progress: bool) -> dict[int, tuple[int, str, str]]:
-    """Run the jobs in ``jobs`` spawned worker processes; run -> (run, folder, status)."""
+    """Run the jobs in ``jobs`` worker processes (:func:`_context`); run -> (run, folder, status)."""
     results: dict[int, tuple[int, str, str]] = {}
-    ctx = mp.get_context("spawn")  # a clean interpreter per worker: no inherited pygame/SDL state
+    ctx = _context()
     pool = ctx.Pool(processes=max(1, min(int(jobs), len(work))), initializer=_worker_init)
     try:
         it = pool.imap_unordered(run_one, work)

@@ -27,7 +27,6 @@ from __future__ import annotations
 import dataclasses
 import html
 import math
-import multiprocessing as mp
 import os
 import time
 import warnings
@@ -43,6 +42,7 @@ from analysis.balanced import BalancedTests, balanced_tests
 from analysis.mixed import fit_mixed
 from wisar_common.errors import InputError
 from wisar_common.outputs import dumps_json
+from wisar_common.processes import worker_context
 from wisar_common.progress import progress
 from wisar.simulation.fast import FAST_RESPONSES, StudyDesign, draw_study, study_design
 from wisar.simulation.params import ParticipantParams, check_levels, load_params
@@ -320,7 +320,9 @@ def _run_local(chunks, jobs: int, show_progress: bool, desc: str) -> list[dict]:
             it = progress(it, total=len(chunks), desc=desc)
         return list(it)
     results = []
-    with ProcessPoolExecutor(max_workers=int(jobs), mp_context=mp.get_context("spawn")) as pool:
+    # forks of a fork server that imported this module once (wisar_common.processes), started in
+    # _submit_ignoring_interrupt with Ctrl-C ignored like the workers
+    with ProcessPoolExecutor(max_workers=int(jobs), mp_context=worker_context([__name__])) as pool:
         futures = _submit_ignoring_interrupt(pool, chunks)
         it = as_completed(futures)
         if show_progress:
