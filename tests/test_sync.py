@@ -339,3 +339,48 @@ def test_sync_refuses_recordings_shorter_than_4_s_naming_the_minimum():
     frames = [_still_frame(k / 30, (64, 48), ir=False, rng=rng) for k in range(100)]  # 3.3 s
     with pytest.raises(InputError, match=r"last 3\.3 s and 3\.3 s; sync needs at least 4 s of both"):
         estimate_offset(motion_signal(frames, fps=30), motion_signal(frames, fps=30))
+
+
+def test_motion_is_measured_on_one_opencv_thread_with_the_pools_numbers_and_the_count_restored(flyover):
+    # OpenCV's pool doubled the CPU of the small phase correlations for the same wall time; on one thread the
+    # numbers are the pool's bit for bit, and the thread count is restored when the last measuring thread leaves
+    import threading
+
+    from stimuli import sync
+
+    before = cv2.getNumThreads()
+    cv2.setNumThreads(2)
+    try:
+        vis, _ = _pair(30, 30, 0.0)
+        frames = list(flyover.frames(vis, 90))
+        seen = []
+        pooled = sync._recording_cues(iter(frames), fps=30, analysis_width_px=200, min_response=0.02, to_grid=None,
+                                      grid=None, appearance=True).motion
+
+        def counting():
+            for f in frames:
+                seen.append(cv2.getNumThreads())
+                yield f
+
+        one = motion_signal(counting(), fps=30)
+        assert set(seen) == {1} and cv2.getNumThreads() == 2
+        assert np.array_equal(one.shift_px, pooled.shift_px, equal_nan=True)
+        assert np.array_equal(one.response, pooled.response)
+        # two recordings measured in two threads at once (as sync_files does): one thread each, then 2 again
+        gate = threading.Barrier(2)
+        inside = []
+
+        def measure():
+            with sync._one_opencv_thread():
+                gate.wait(timeout=10)
+                inside.append(cv2.getNumThreads())
+                gate.wait(timeout=10)
+
+        threads = [threading.Thread(target=measure) for _ in range(2)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(timeout=20)
+        assert inside == [1, 1] and cv2.getNumThreads() == 2
+    finally:
+        cv2.setNumThreads(before)
