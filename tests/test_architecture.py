@@ -9,6 +9,14 @@ from pathlib import Path
 HEAVY = ("cv2", "pygame", "scipy", "numpy", "pandas", "statsmodels", "matplotlib", "sounddevice")
 
 
+def _heavy_loaded_after(code: str) -> list[str]:
+    """The HEAVY libraries a new interpreter has loaded after running ``code`` (which may print lines first)."""
+    code += f"print(','.join(m for m in {HEAVY!r} if m in sys.modules))\n"
+    res = subprocess.run([sys.executable, "-c", "import sys\n" + code], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    return [m for m in res.stdout.splitlines()[-1].split(",") if m] if res.stdout.strip() else []
+
+
 def test_wisar_help_loads_no_heavy_library():
     # `wisar --help` builds every stage's parser; heavy libraries load only inside a command.
     code = ("import sys, contextlib, io\n"
@@ -18,11 +26,8 @@ def test_wisar_help_loads_no_heavy_library():
             "        main(['--help'])\n"
             "    except SystemExit:\n"
             "        pass\n"
-            "assert 'calibrate' in out.getvalue() and 'analyze' in out.getvalue()\n"
-            f"print(','.join(m for m in {HEAVY!r} if m in sys.modules))\n")
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
-    assert res.returncode == 0, res.stderr
-    assert res.stdout.strip() == ""
+            "assert 'calibrate' in out.getvalue() and 'analyze' in out.getvalue()\n")
+    assert _heavy_loaded_after(code) == []
 
 
 def test_every_command_help_loads_no_heavy_library():
@@ -54,11 +59,8 @@ def test_wisar_live_and_its_window_load_no_pandas_scipy_or_matplotlib():
             "with contextlib.redirect_stderr(io.StringIO()) as err:\n"
             "    code = main(['live', '--visible', 'v.mp4', '--ir', 'i.mp4', '--calibration', 'missing.json'])\n"
             "assert code == 2 and 'missing.json' in err.getvalue(), err.getvalue()\n"
-            "import study.live_window\n"
-            f"print(','.join(m for m in {HEAVY!r} if m in sys.modules))\n")
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
-    assert res.returncode == 0, res.stderr
-    assert res.stdout.strip().split(",") == ["cv2", "numpy"]
+            "import study.live_window\n")
+    assert _heavy_loaded_after(code) == ["cv2", "numpy"]
 
 
 # ---------------------------------------------------------------- import graph

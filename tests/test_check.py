@@ -35,6 +35,14 @@ def _entry(data, vid):
     return i, data["videos"][i]
 
 
+def _forty_frame_ir(path):
+    """Replace the IR video at ``path`` with one of 40 flat frames (its pair has more)."""
+    path.unlink()
+    with VideoWriter(path, fps=30.0, size=(320, 240), is_color=False) as w:
+        for _ in range(40):
+            w.write(np.full((240, 320), 80, np.uint8))
+
+
 def _only(problems, *, file_end, field_part):
     hits = [p for p in problems if p.file.endswith(file_end) and field_part in p.field]
     assert hits, f"no problem on {file_end} / {field_part} in {[str(p) for p in problems]}"
@@ -69,10 +77,7 @@ def test_wrong_frame_count_names_the_video_and_frames(good_set):
 def test_visible_and_ir_of_unequal_length_are_reported(good_set):
     data = _manifest(good_set)
     i, v = _entry(data, "t1")
-    (good_set / v["ir"]).unlink()
-    with VideoWriter(good_set / v["ir"], fps=30.0, size=(320, 240), is_color=False) as w:
-        for _ in range(40):
-            w.write(np.full((240, 320), 80, np.uint8))
+    _forty_frame_ir(good_set / v["ir"])
     problems = check_set(good_set)
     p = _only(problems, file_end="manifest.json", field_part=f"videos[{i}] (t1).ir")
     assert "equal frame counts" in p.message and "40" in p.message
@@ -218,10 +223,7 @@ def test_a_process_decodes_a_videos_content_once_and_a_changed_file_again(good_s
     assert check_set(copy) == [] and calls == []  # the same bytes under another name
     data = _manifest(copy)
     i, v = _entry(data, "t1")
-    (copy / v["ir"]).unlink()
-    with VideoWriter(copy / v["ir"], fps=30.0, size=(320, 240), is_color=False) as w:
-        for _ in range(40):
-            w.write(np.full((240, 320), 80, np.uint8))
+    _forty_frame_ir(copy / v["ir"])
     p = _only(check_set(copy), file_end="manifest.json", field_part=f"videos[{i}] (t1).ir")
     assert "equal frame counts" in p.message and "40" in p.message
     assert calls == [v["ir"].rsplit("/", 1)[-1]] * 2  # that file alone, decoded again
@@ -232,7 +234,6 @@ def test_threshold_tallies_are_counted_once_per_ir_content_and_rule_and_each_cal
                                                                                                monkeypatch):
     from stimuli import check
     from stimuli.fusion import threshold_for_frame
-    from stimuli.ir_input import iter_ir_frames
     from stimuli.stimulus_set import load_set
 
     monkeypatch.setattr(check, "_DECODED", {})
