@@ -68,8 +68,6 @@ peak), ``window_centres_s``, ``cue`` (the deciding cue), ``refined_by``,
 from __future__ import annotations
 
 import math
-import threading
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Iterator
@@ -372,35 +370,6 @@ def motion_signal(frames: Iterable[np.ndarray], *, fps: float, analysis_width_px
     return recording_cues(frames, fps=fps, analysis_width_px=analysis_width_px, min_response=min_response).motion
 
 
-#: How many threads are inside :func:`_one_opencv_thread`, and OpenCV's thread count before the first.
-_ONE_THREAD = {"inside": 0, "before": None}
-_ONE_THREAD_LOCK = threading.Lock()
-
-
-@contextmanager
-def _one_opencv_thread() -> Iterator[None]:
-    """OpenCV on one thread while the motion is measured (restored when the last thread measuring leaves).
-
-    The frames are small (about 200 pixels wide): OpenCV's pool split each ``phaseCorrelate`` over the
-    cores and had them wait for each other, twice the CPU for the same wall time (600 frames of 640x480:
-    1.1-1.4 CPU-s on two threads against 0.6 on one, 0.6-0.8 s wall against 0.6), with the same numbers
-    bit for bit. :func:`sync_files` measures its two recordings in two threads already. OpenCV's count is
-    process-wide: another thread's OpenCV work meanwhile runs on one thread too.
-    """
-    with _ONE_THREAD_LOCK:
-        if _ONE_THREAD["inside"] == 0:
-            _ONE_THREAD["before"] = cv2.getNumThreads()
-            cv2.setNumThreads(1)
-        _ONE_THREAD["inside"] += 1
-    try:
-        yield
-    finally:
-        with _ONE_THREAD_LOCK:
-            _ONE_THREAD["inside"] -= 1
-            if _ONE_THREAD["inside"] == 0:
-                cv2.setNumThreads(_ONE_THREAD["before"])
-
-
 def recording_cues(frames: Iterable[np.ndarray], *, fps: float, analysis_width_px: int = 200,
                    min_response: float = 0.02, to_grid: np.ndarray | None = None,
                    grid: tuple[int, int] | None = None, appearance: bool = True) -> RecordingCues:
@@ -421,13 +390,6 @@ def recording_cues(frames: Iterable[np.ndarray], *, fps: float, analysis_width_p
     -------
     RecordingCues
     """
-    with _one_opencv_thread():
-        return _recording_cues(frames, fps=fps, analysis_width_px=analysis_width_px, min_response=min_response,
-                               to_grid=to_grid, grid=grid, appearance=appearance)
-
-
-def _recording_cues(frames: Iterable[np.ndarray], *, fps: float, analysis_width_px: int, min_response: float,
-                    to_grid: np.ndarray | None, grid: tuple[int, int] | None, appearance: bool) -> RecordingCues:
     shifts: list[tuple[float, float]] = []
     responses: list[float] = []
     energy: list[np.ndarray] = []
