@@ -10,8 +10,8 @@ named here once, and each worker is a fork of that small single-threaded process
 One fork server serves a whole process: its modules are those of the first stage that starts it (the
 others' workers import what they lack, as spawned ones would). A worker inherits the server's
 environment variables, not the caller's current ones; the stages give their workers what they need as
-arguments (and set what they need in the worker's initializer). Without ``forkserver`` (Windows, and
-macOS, where it is not the default): ``spawn``.
+arguments (and set what they need in the worker's initializer). Where there is no ``forkserver``
+(Windows): ``spawn``.
 """
 
 from __future__ import annotations
