@@ -434,7 +434,7 @@ def check_written(path: str | Path, frames: int) -> None:
 def size_problem(size: tuple[int, int], cam_size: tuple[int, int], *, camera: str, calibration: str) -> str | None:
     """Why frames of ``size`` cannot be used with a calibration of ``cam_size`` (None when they match).
 
-    The one rule ``wisar check`` and ``wisar fuse`` apply: frames must have the calibrated size.
+    The one rule ``wisar check``, ``wisar fuse`` and ``wisar live`` apply: frames must have the calibrated size.
     """
     if tuple(size) == tuple(cam_size):
         return None

@@ -414,7 +414,7 @@ class Display:
         """``text`` broken at spaces into lines of at most ``width`` pixels in ``font`` (a longer word alone).
 
         Remembered by (text, font, width): a form is laid out at every redraw, for each font size tried
-        until it fits, and measuring each line word by word was a fifth of a simulated session's drawing.
+        until it fits, and measuring each line word by word was a seventh of a simulated session's time.
         """
         key = (text, font, width)
         known = self._wrapped.get(key)

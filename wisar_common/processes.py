@@ -18,6 +18,9 @@ from __future__ import annotations
 
 import multiprocessing
 import multiprocessing.context
+import signal
+import threading
+from typing import Any, Callable
 
 
 def worker_context(preload: list[str]) -> multiprocessing.context.BaseContext:
@@ -41,26 +44,32 @@ def worker_context(preload: list[str]) -> multiprocessing.context.BaseContext:
     return ctx
 
 
+def ignoring_sigint(start: Callable[[], Any]) -> Any:
+    """``start()`` with Ctrl-C ignored (in the main thread), so the processes it starts inherit the ignored SIGINT.
+
+    Ctrl-C reaches every process of the terminal's group; a process started while SIGINT is ignored keeps
+    it ignored (Python leaves an ignored SIGINT alone at start-up, and a fork server's workers get the
+    server's), so only the calling process answers it and stops its workers. Outside the main thread
+    (where signals cannot be set) ``start()`` runs as it is.
+    """
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
+        return start()
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+
+
 def start_worker_server(preload: list[str]) -> None:
     """Start this process's fork server now, importing ``preload``, with Ctrl-C ignored in it and its workers.
 
     For a command that runs several stages' workers (``wisar demo``: the calibration's helpers, the
     renderer's and the runner's workers): the server imports every stage's modules once, while this
-    process goes on (on another core), so no worker imports them again. Ctrl-C then stops this process
-    alone, which stops its workers (none prints a traceback). Nothing happens without ``forkserver``,
-    or when a fork server already runs.
+    process goes on (on another core), so no worker imports them again. Nothing happens without
+    ``forkserver``, or when a fork server already runs.
     """
-    import signal
-    import threading
     from multiprocessing import forkserver
 
-    ctx = worker_context(preload)
-    if ctx.get_start_method() != "forkserver":
-        return
-    main = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
-    try:
-        forkserver.ensure_running()
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGINT, previous)
+    if worker_context(preload).get_start_method() == "forkserver":
+        ignoring_sigint(forkserver.ensure_running)

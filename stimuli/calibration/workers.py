@@ -26,7 +26,7 @@ import threading
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any, Callable, Iterator, Sequence
 
-from wisar_common.processes import worker_context
+from wisar_common.processes import ignoring_sigint, worker_context
 
 #: In a helper process: what the pairs it owns keep between tasks (pair name -> {camera -> wire weights}).
 STORE: dict[str, dict] = {}
@@ -47,23 +47,9 @@ def _init_helper() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # only the calling process answers Ctrl-C (see _start)
 
 
-def _main_thread() -> bool:
-    return threading.current_thread() is threading.main_thread()
-
-
 def _context():
     # the server imports the calibration once; each helper is then a cheap fork of it
     return worker_context(["stimuli.calibration.pipeline"])
-
-
-def _ignoring_sigint(start: Callable[[], Any]) -> Any:
-    """``start()`` with Ctrl-C ignored (in the main thread), so what it starts inherits the ignored SIGINT."""
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if _main_thread() else None
-    try:
-        return start()
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGINT, previous)
 
 
 def start_early(n: int | None) -> None:
@@ -80,7 +66,7 @@ def start_early(n: int | None) -> None:
         return
     ctx = _context()
     if ctx.get_start_method() == "forkserver":
-        _ignoring_sigint(forkserver.ensure_running)
+        ignoring_sigint(forkserver.ensure_running)
 
 
 class PairWorkers:
@@ -127,9 +113,9 @@ class PairWorkers:
             # only the fork and exec of the server here (nothing when start_early ran it); its imports
             # (some 0.6 s) run on their own while this process starts on its own tasks (the helpers
             # wait for them in _spawn)
-            _ignoring_sigint(forkserver.ensure_running)
+            ignoring_sigint(forkserver.ensure_running)
             return True
-        _ignoring_sigint(lambda: self._spawn(want))  # spawn: every helper a new interpreter, Ctrl-C ignored
+        ignoring_sigint(lambda: self._spawn(want))  # spawn: every helper a new interpreter, Ctrl-C ignored
         return False
 
     def _spawn(self, want: int) -> None:

@@ -42,7 +42,7 @@ from analysis.balanced import BalancedTests, balanced_tests
 from analysis.mixed import fit_mixed
 from wisar_common.errors import InputError
 from wisar_common.outputs import dumps_json
-from wisar_common.processes import worker_context
+from wisar_common.processes import ignoring_sigint, worker_context
 from wisar_common.progress import progress
 from wisar.simulation.fast import FAST_RESPONSES, StudyDesign, draw_study, study_design
 from wisar.simulation.params import ParticipantParams, check_levels, load_params
@@ -350,16 +350,7 @@ def _submit_ignoring_interrupt(pool, chunks) -> list:
     while SIGINT is ignored keeps it ignored (Python leaves an ignored SIGINT
     alone at start-up), so only this process stops, cancelling the rest.
     """
-    import signal
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        return [pool.submit(run_chunk, c) for c in chunks]
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        return [pool.submit(run_chunk, c) for c in chunks]
-    finally:
-        signal.signal(signal.SIGINT, previous)
+    return ignoring_sigint(lambda: [pool.submit(run_chunk, c) for c in chunks])
 
 
 #: The address schemes of dask.distributed's communication layers.
